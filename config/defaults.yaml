@@ -1,0 +1,61 @@
+# fishuav shared defaults, ROS 2 parameter-file form: serves every node in every namespace.
+# Values from the thesis (Tables 5.1, 5.2) and SPEC §5; SI units noted per key.
+# Scenario files (forage.yaml, evade.yaml, chase.yaml) override only what differs.
+/**:
+  ros__parameters:
+    vehicle:
+      mass: 0.5                 # kg (Table 5.1)
+      arm_length: 0.2           # m, lever L (Table 5.1)
+      inertia_x: 4.85e-3        # kg m^2 (Table 5.1)
+      inertia_y: 4.85e-3        # kg m^2
+      inertia_z: 8.81e-3        # kg m^2
+      rotor_inertia: 3.36e-5    # kg m^2, I_R (Table 5.1)
+      thrust_factor: 2.92e-6    # N s^2 (b, Table 5.1)
+      drag_factor: 1.12e-7      # N m s^2 (d, Table 5.1)
+      gravity: 9.81             # m/s^2
+      rotor_speed_min: 0.0      # rad/s (SPEC §2.4)
+      rotor_speed_max: 1000.0   # rad/s (SPEC §2.4)
+      tilt_max: 0.5235987755982988  # rad, theta_max = 30 deg (SPEC §2.1)
+      velocity_gain: [5.0, 5.0, 5.0]  # 1/s, k1 k2 k3 (§5.1)
+      pid_kp: 0.5               # attitude PID, N m / rad (§5.1)
+      pid_ki: 0.1               # N m / (rad s)
+      pid_kd: 0.3               # N m s / rad
+      vertical_accel_limit: 4.905  # m/s^2, |u~3| <= 0.5 g (SPEC §2.1)
+      azimuth_deadband: 0.05    # m/s^2, below it psi_d is held (SPEC §2.2)
+      mode: reduced             # reduced (thesis 3.13, roll = 0) | full (6-DOF 3.12)
+      integrator_step: 0.001    # s, RK4 step h, controllers every h (SPEC §1)
+    swarm:
+      n: 27                     # number of UAVs (Table 5.2)
+      dt: 0.2                   # s, network step / command hold (Table 5.2)
+      ideal_distance: 6.0       # m, r (Table 5.2)
+      comm_range: 9.0           # m, R = 1.5 r (SPEC §3.5; thesis's 4 m cannot be literal)
+      sensing_range: 30.0       # m, R_s (SPEC §3.5)
+      max_neighbors: 3          # N_k^max (Table 5.2)
+      step_size: 0.5            # mu, ATC step for w^f, w^p (Table 5.2)
+      global_velocity_step: 0.5 # mu_v (SPEC §3.3)
+      combination_rule: metropolis  # metropolis | uniform | relative_degree (SPEC §3.4)
+      alpha: 1.0                # weight of v^a (Table 5.2)
+      beta: 2.0                 # weight of v^b (Table 5.2)
+      gamma: 2.0                # weight of delta, 1/s (Table 5.2)
+      lambda_: 0.5              # lambda (Table 5.2)
+      v_max: 2.0                # m/s (SPEC §5)
+      arrival_radius: 5.0       # m, r_arr (SPEC §4.1)
+      attacker_radius: 10.0     # m, r_p (Table 5.2)
+      sigma_direction: 0.05     # 1, sigma_u (SPEC §3.1)
+      sigma_range: 0.5          # m, sigma_d (SPEC §3.1)
+      separation_guard: true    # SPEC §4.5b
+      separation_radius: 4.0    # m, r_safe
+      separation_gain: 1.5      # 1/s, k_sep
+      separation_horizon: 1.0   # s, tau
+      lattice_jitter: 0.3       # m, std of the initial jitter (SPEC §5)
+    attacker:
+      enabled: true
+      start: [5.0, 5.0, 5.0]    # m, world ENU (Table 5.2)
+      speed_ratio: 0.8          # c, attacker speed = c v_max (SPEC §4.6)
+      step_size: 0.5            # nu (SPEC §4.6)
+      capture_radius: 1.0       # m, r_cap (SPEC §4.6)
+    mission:
+      scenario: evade
+      target: [50.0, 50.0, 50.0]  # m, food w^f (Table 5.2)
+      max_time: 300.0           # s, T_max (SPEC §5)
+      seed: 7                   # default seed of every run

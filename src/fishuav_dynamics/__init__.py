@@ -1,0 +1,10 @@
+"""fishuav_dynamics: the quadrotor model and cascaded velocity controller (SPEC §1–§2).
+
+Public API: :class:`QuadrotorParams`, :func:`simulate`, :class:`Trajectory`, :class:`VehicleBatch`.
+"""
+
+from fishuav_dynamics.core.params import QuadrotorParams
+from fishuav_dynamics.core.paramspec import ConfigError
+from fishuav_dynamics.core.vehicle import Trajectory, VehicleBatch, simulate
+
+__all__ = ["ConfigError", "QuadrotorParams", "Trajectory", "VehicleBatch", "simulate"]

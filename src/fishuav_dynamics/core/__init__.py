@@ -1,0 +1,1 @@
+"""Pure vehicle core (no rclpy): parameters, frames, compiled kernels, state and simulate."""

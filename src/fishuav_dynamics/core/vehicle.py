@@ -1,0 +1,136 @@
+"""Vehicle state, the one stepping function, and ``simulate`` (SPEC §1–§2).
+
+:class:`VehicleBatch` holds N vehicles' plant and controller states. :meth:`VehicleBatch.hold`
+flies every vehicle's world-frame velocity command for one hold interval; the UAV node (N = 1) and
+the reference engine (the whole fleet) both call it, so there is one implementation.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from fishuav_dynamics.core import frames, kernels
+from fishuav_dynamics.core.params import QuadrotorParams
+
+VectorOrFunction = Callable[[float], Sequence[float]] | Sequence[float] | np.ndarray
+
+
+@dataclasses.dataclass
+class VehicleBatch:
+    """States of N vehicles (NED/FRD inside; read them through :meth:`world`)."""
+
+    params: QuadrotorParams
+    plant: np.ndarray  # (N, 12), layout in kernels
+    control: np.ndarray  # (N, 8)
+    rotor_speeds: np.ndarray  # (N, 4) applied, rad/s
+    saturated_steps: np.ndarray  # (N,) count of integrator steps with clipped rotors
+    steps: int = 0  # integrator steps flown so far
+
+    @classmethod
+    def hover(cls, params: QuadrotorParams, positions_enu: np.ndarray,
+              yaw_enu: float | np.ndarray = math.pi / 2) -> VehicleBatch:
+        """N vehicles at rest in hover at ``positions_enu`` (N, 3); default yaw faces north (psi_NED = 0)."""
+        positions_enu = np.atleast_2d(np.asarray(positions_enu, dtype=float))
+        n = positions_enu.shape[0]
+        plant = np.zeros((n, kernels.PLANT_SIZE))
+        plant[:, 0:3] = frames.enu_to_ned(positions_enu)
+        euler_ned = frames.attitude_enu_to_ned(
+            np.stack([np.zeros(n), np.zeros(n), np.broadcast_to(yaw_enu, (n,))], axis=-1))
+        plant[:, 6:9] = euler_ned
+        control = np.zeros((n, kernels.CONTROL_SIZE))
+        control[:, 6] = euler_ned[:, 2]  # held psi_d = current heading
+        rotors = np.full((n, 4), params.hover_rotor_speed)
+        return cls(params, plant, control, rotors, np.zeros(n, dtype=np.int64))
+
+    def __len__(self) -> int:
+        return self.plant.shape[0]
+
+    def steps_for(self, duration: float) -> int:
+        """Integrator steps in ``duration`` (must be a whole number of h)."""
+        n = duration / self.params.integrator_step
+        if abs(n - round(n)) > 1e-9 or n < 0:
+            raise ValueError(f"duration {duration} s is not a whole number of h = {self.params.integrator_step}")
+        return int(round(n))
+
+    def hold(self, v_cmd_world: np.ndarray, duration: float) -> None:
+        """Fly each vehicle's ENU velocity command (N, 3) for ``duration`` s (e.g. Δt = 0.2 s)."""
+        v_ned = np.ascontiguousarray(frames.enu_to_ned(np.atleast_2d(v_cmd_world)))
+        n_steps = self.steps_for(duration)
+        kernels.advance_hold_batch(self.plant, self.control, self.rotor_speeds, v_ned, n_steps,
+                                   self.params.mode_index, self.params.as_array(), self.saturated_steps)
+        self.steps += n_steps
+
+    def world(self) -> dict[str, np.ndarray]:
+        """ENU position/velocity, FLU Euler (roll, pitch, yaw) and FLU body rates, each (N, 3)."""
+        return frames.world_state(self.plant)
+
+    def copy(self) -> VehicleBatch:
+        return dataclasses.replace(self, plant=self.plant.copy(), control=self.control.copy(),
+                                   rotor_speeds=self.rotor_speeds.copy(),
+                                   saturated_steps=self.saturated_steps.copy())
+
+
+@dataclasses.dataclass(frozen=True)
+class Trajectory:
+    """Samples of one simulated flight, world ENU / body FLU, SI units."""
+
+    t: np.ndarray  # (S,) s
+    position: np.ndarray  # (S, 3) m, ENU
+    velocity: np.ndarray  # (S, 3) m/s, ENU
+    euler: np.ndarray  # (S, 3) rad, roll pitch yaw of FLU in ENU
+    body_rates: np.ndarray  # (S, 3) rad/s, FLU
+    rotor_speeds: np.ndarray  # (S, 4) rad/s, applied
+    saturated: np.ndarray  # (S,) bool, rotors clipped in the interval ending at this sample
+
+
+def _as_function(value: VectorOrFunction, size: int, name: str) -> Callable[[float], np.ndarray]:
+    if callable(value):
+        return lambda t: np.asarray(value(t), dtype=float).reshape(size)
+    const = np.asarray(value, dtype=float).reshape(size)
+    if not np.all(np.isfinite(const)):
+        raise ValueError(f"{name} must be finite")
+    return lambda t: const
+
+
+def simulate(params: QuadrotorParams, *, v_cmd: VectorOrFunction | None = None,
+             rotor_speeds: VectorOrFunction | None = None, duration: float, mode: str = "reduced",
+             state0: VehicleBatch | None = None, sample_dt: float = 0.01) -> Trajectory:
+    """Fly one vehicle closed loop (``v_cmd``: t -> ENU velocity) or open loop (``rotor_speeds``).
+
+    RK4 at h with the controller every h (SPEC §1). Commands are evaluated at the start of every step.
+    ``state0`` defaults to hover at the origin facing north; it is not modified.
+    """
+    if (v_cmd is None) == (rotor_speeds is None):
+        raise ValueError("give exactly one of v_cmd or rotor_speeds")
+    params = dataclasses.replace(params, mode=mode)
+    vehicle = (state0.copy() if state0 is not None else VehicleBatch.hover(params, np.zeros((1, 3))))
+    vehicle = dataclasses.replace(vehicle, params=params)
+    if len(vehicle) != 1:
+        raise ValueError("simulate flies one vehicle; state0 must hold exactly one")
+    h = params.integrator_step
+    per_sample = vehicle.steps_for(sample_dt)
+    n_samples = int(round(duration / sample_dt))
+    p, mode_index = params.as_array(), params.mode_index
+    closed_loop = v_cmd is not None
+    command = _as_function(v_cmd if closed_loop else rotor_speeds, 3 if closed_loop else 4,
+                           "v_cmd" if closed_loop else "rotor_speeds")
+    records = {"plant": [vehicle.plant[0].copy()], "rotors": [vehicle.rotor_speeds[0].copy()], "sat": [False]}
+    x, c, w = vehicle.plant[0], vehicle.control[0], vehicle.rotor_speeds[0]
+    for sample in range(n_samples):
+        t0 = sample * sample_dt
+        inputs = np.array([command(t0 + j * h) for j in range(per_sample)])
+        if closed_loop:
+            hits = kernels.advance(x, c, w, np.ascontiguousarray(frames.enu_to_ned(inputs)), mode_index, p)
+        else:
+            hits = kernels.advance_open_loop(x, w, np.ascontiguousarray(inputs), mode_index, p)
+        records["plant"].append(x.copy())
+        records["rotors"].append(w.copy())
+        records["sat"].append(hits > 0)
+    world = frames.world_state(np.array(records["plant"]))
+    return Trajectory(t=np.arange(n_samples + 1) * sample_dt, position=world["position"],
+                      velocity=world["velocity"], euler=world["euler"], body_rates=world["body_rates"],
+                      rotor_speeds=np.array(records["rotors"]), saturated=np.array(records["sat"]))

@@ -1,0 +1,1 @@
+"""fishuav_msgs_py: the message contract — topic names, QoS profiles, frame ids and codecs."""

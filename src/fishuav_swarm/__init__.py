@@ -1,0 +1,1 @@
+"""fishuav_swarm."""
