@@ -1,0 +1,182 @@
+"""Vehicle core: SPEC §6 items 1–3, the oracle, mixer, frames, open-loop physics (SPEC §1–§2)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from vehicle_oracle import OracleVehicle
+
+from fishuav_dynamics import QuadrotorParams, VehicleBatch, simulate
+from fishuav_dynamics.core import frames, kernels
+
+PARAMS = QuadrotorParams()
+P = PARAMS.as_array()
+
+
+def test_hover_rotor_speed_and_zero_acceleration():
+    assert PARAMS.hover_rotor_speed == pytest.approx(648.03, abs=0.01)
+    w_sq = np.full(4, PARAMS.hover_rotor_speed ** 2)
+    u1, u2, u3, u4 = kernels.rotor_inputs(w_sq, P)
+    x = np.zeros(12)
+    dx = np.zeros(12)
+    kernels.plant_derivative(x, u1, u2, u3, u4, 0.0, kernels.MODE_FULL, P, dx)
+    assert np.abs(dx).max() < 1e-12
+    traj = simulate(PARAMS, v_cmd=(0.0, 0.0, 0.0), duration=2.0)
+    assert np.abs(traj.position).max() < 1e-9
+    assert np.allclose(traj.rotor_speeds, PARAMS.hover_rotor_speed, atol=1e-6)
+
+
+def test_mixer_round_trip_inside_limits():
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        u = np.array([rng.uniform(3, 7), rng.uniform(-0.2, 0.2), rng.uniform(-0.2, 0.2), rng.uniform(-5e-3, 5e-3)])
+        w_sq = np.empty(4)
+        saturated = kernels.mix(*u, w_sq, P)
+        assert not saturated
+        assert np.allclose(kernels.rotor_inputs(w_sq, P), u, rtol=1e-12, atol=1e-15)
+
+
+def test_mixer_gives_yaw_lowest_priority_under_saturation():
+    hover_share = PARAMS.mass * PARAMS.gravity
+    u = (hover_share * 1.9, 0.0, 0.3, 0.1)  # near full thrust + pitch + a large yaw demand
+    w_sq = np.empty(4)
+    kernels.mix(*u, w_sq, P)
+    applied = kernels.rotor_inputs(w_sq, P)
+    assert w_sq.max() <= PARAMS.rotor_speed_max ** 2 + 1e-6
+    assert applied[0] == pytest.approx(u[0], rel=1e-12)  # thrust kept
+    assert applied[2] == pytest.approx(u[2], rel=1e-12)  # pitch kept
+    assert 0.0 < applied[3] < u[3]  # yaw cut to what fits
+    assert w_sq.max() == pytest.approx(PARAMS.rotor_speed_max ** 2)
+
+
+def test_mixer_flags_saturation_when_thrust_and_pitch_do_not_fit():
+    w_sq = np.empty(4)
+    assert kernels.mix(11.0, 0.0, 3.0, 0.0, w_sq, P)
+    assert w_sq.max() == pytest.approx(PARAMS.rotor_speed_max ** 2)
+    assert w_sq.min() >= 0.0
+
+
+def test_heading_error_of_350_degrees_wraps_to_minus_10():
+    assert math.degrees(kernels.wrap_angle(math.radians(350.0))) == pytest.approx(-10.0)
+    assert kernels.wrap_angle(math.pi) == pytest.approx(math.pi)
+    assert kernels.wrap_angle(-math.pi) == pytest.approx(math.pi)
+
+
+@pytest.mark.parametrize("mode", ["reduced", "full"])
+def test_thesis_step_response_to_0_4_on_every_axis(mode):
+    traj = simulate(PARAMS, v_cmd=(0.4, 0.4, 0.4), duration=20.0, mode=mode)
+    after2, after10 = traj.t >= 2.0, traj.t >= 10.0
+    assert np.abs(traj.velocity[after2, 2] - 0.4).max() < 0.005
+    assert np.abs(traj.velocity[after2, :2] - 0.4).max() < 0.05
+    assert np.abs(traj.velocity[after10, :2] - 0.4).max() < 0.01
+    assert np.abs(traj.body_rates[-1]).max() < 1e-3
+    assert np.abs(traj.body_rates).max() < 5.0
+    assert not traj.saturated.any()
+
+
+@pytest.mark.parametrize("direction", [(2, 0, 0), (0, -2, 0), (-1.4, 1.4, 0), (0, 0, -2), (1.2, -1.6, 0)])
+@pytest.mark.parametrize("mode", ["reduced", "full"])
+def test_two_metre_per_second_step_in_any_direction_settles(mode, direction):
+    # SPEC §2.2 N: within 10 % in about 1 s; the slow PID pole leaves a few-percent tail for ~4 s
+    traj = simulate(PARAMS, v_cmd=direction, duration=10.0, mode=mode, sample_dt=0.05)
+    error = np.linalg.norm(traj.velocity - np.array(direction, dtype=float), axis=1)
+    assert error[traj.t >= 1.5].max() < 0.1 * 2.0
+    assert error[-1] < 0.03
+
+
+@pytest.mark.parametrize("mode", ["reduced", "full"])
+def test_compiled_cascade_matches_plain_python_oracle(mode):
+    rng = np.random.default_rng(7)
+    params = QuadrotorParams(mode=mode)
+    for trial in range(6):
+        batch = VehicleBatch.hover(params, rng.normal(size=(1, 3)), yaw_enu=rng.uniform(-math.pi, math.pi))
+        batch.plant[0, 3:6] = rng.normal(scale=0.5, size=3)
+        if mode == "full":
+            batch.plant[0, 6] = rng.normal(scale=0.05)
+        batch.plant[0, 7] = rng.normal(scale=0.05)
+        oracle = OracleVehicle(params, mode, batch.plant[0], batch.control[0])
+        commands = rng.uniform(-2, 2, size=(4, 3))
+        for v_world in commands:
+            batch.hold(v_world[None, :], 0.05)
+            for _ in range(50):
+                oracle.step(frames.enu_to_ned(v_world))
+        assert np.abs(batch.plant[0] - oracle.x).max() < 1e-9, f"trial {trial}"
+        assert batch.saturated_steps[0] == oracle.saturated_steps
+
+
+def test_batch_of_vehicles_equals_each_vehicle_flown_alone():
+    rng = np.random.default_rng(3)
+    positions = rng.normal(scale=5, size=(5, 3))
+    commands = rng.uniform(-2, 2, size=(5, 3))
+    fleet = VehicleBatch.hover(PARAMS, positions)
+    fleet.hold(commands, 0.2)
+    for k in range(5):
+        alone = VehicleBatch.hover(PARAMS, positions[k:k + 1])
+        alone.hold(commands[k:k + 1], 0.2)
+        assert np.array_equal(alone.plant[0], fleet.plant[k])
+
+
+def test_reduced_and_full_modes_agree_when_roll_stays_zero():
+    # a northward command at psi_NED = 0 needs no roll; only the small gyroscopic roll differs
+    reduced = simulate(PARAMS, v_cmd=(0.0, 1.0, 0.3), duration=5.0, mode="reduced")
+    full = simulate(PARAMS, v_cmd=(0.0, 1.0, 0.3), duration=5.0, mode="full")
+    assert np.abs(full.euler[:, 0]).max() < 1e-3
+    assert np.abs(reduced.position - full.position).max() < 2e-3
+    vertical_r = simulate(PARAMS, v_cmd=(0.0, 0.0, 1.0), duration=3.0, mode="reduced")
+    vertical_f = simulate(PARAMS, v_cmd=(0.0, 0.0, 1.0), duration=3.0, mode="full")
+    assert np.abs(vertical_r.position - vertical_f.position).max() < 1e-12
+
+
+def test_frame_conversions_round_trip():
+    rng = np.random.default_rng(5)
+    vec = rng.normal(size=(50, 3))
+    assert np.allclose(frames.ned_to_enu(frames.enu_to_ned(vec)), vec)
+    assert np.allclose(frames.flu_to_frd(frames.frd_to_flu(vec)), vec)
+    assert np.linalg.det(frames.T_WORLD_TO_NED) == pytest.approx(1.0)
+    euler = np.column_stack([rng.uniform(-1, 1, 50), rng.uniform(-1.2, 1.2, 50), rng.uniform(-3, 3, 50)])
+    back = frames.attitude_enu_to_ned(frames.attitude_ned_to_enu(euler))
+    assert np.allclose(back, euler, atol=1e-12)
+    # heading north in NED (psi = 0) is yaw +90 deg in ENU; nose-up FRD pitch is negative FLU pitch
+    assert frames.attitude_ned_to_enu(np.array([0.0, 0.2, 0.0])) == pytest.approx([0.0, -0.2, math.pi / 2])
+    q = frames.quaternion_from_euler(euler)
+    assert np.allclose(np.linalg.norm(q, axis=1), 1.0)
+
+
+def test_equal_rotor_speeds_above_hover_climb_straight_up():
+    w = PARAMS.hover_rotor_speed * 1.05
+    traj = simulate(PARAMS, rotor_speeds=(w, w, w, w), duration=1.0, mode="full")
+    expected_acc = 4 * PARAMS.thrust_factor * w ** 2 / PARAMS.mass - PARAMS.gravity
+    assert traj.position[-1, 2] == pytest.approx(0.5 * expected_acc * 1.0 ** 2, rel=1e-9)
+    assert np.abs(traj.position[:, :2]).max() < 1e-12
+    assert np.abs(traj.euler).max() < 1e-12 + math.pi / 2 and np.abs(traj.body_rates).max() < 1e-12
+
+
+def test_differential_rotor_speeds_give_documented_torque_signs():
+    h = PARAMS.hover_rotor_speed
+    # rotor 1 (front) faster than rotor 3 (rear): nose up = negative FLU pitch rate
+    pitch = simulate(PARAMS, rotor_speeds=(h + 5, h, h - 5, h), duration=0.2, mode="full")
+    assert pitch.body_rates[-1, 1] < 0 and abs(pitch.body_rates[-1, 0]) < 1e-3 * abs(pitch.body_rates[-1, 1])
+    # rotor 2 (left) faster than rotor 4 (right): right side down = positive FLU roll rate
+    roll = simulate(PARAMS, rotor_speeds=(h, h + 5, h, h - 5), duration=0.2, mode="full")
+    assert roll.body_rates[-1, 0] > 0 and abs(roll.body_rates[-1, 1]) < 1e-3 * roll.body_rates[-1, 0]
+    # rotors 1 and 3 (counter-clockwise seen from above) faster: the body yaws clockwise, FLU yaw rate < 0
+    yaw = simulate(PARAMS, rotor_speeds=(h + 5, h - 5, h + 5, h - 5), duration=0.2, mode="full")
+    assert yaw.body_rates[-1, 2] < 0
+    assert np.abs(yaw.position[-1]).max() < 1e-3
+
+
+def test_simulate_rejects_ambiguous_or_bad_inputs():
+    with pytest.raises(ValueError):
+        simulate(PARAMS, duration=1.0)
+    with pytest.raises(ValueError):
+        simulate(PARAMS, v_cmd=(0, 0, 0), rotor_speeds=(0, 0, 0, 0), duration=1.0)
+    with pytest.raises(ValueError):
+        simulate(PARAMS, v_cmd=(math.nan, 0, 0), duration=1.0)
+
+
+def test_callable_command_is_followed():
+    traj = simulate(PARAMS, v_cmd=lambda t: (0.0, 0.5 if t > 1.0 else 0.0, 0.0), duration=12.0)
+    assert abs(traj.velocity[traj.t <= 1.0, 1]).max() < 1e-12
+    assert traj.velocity[-1, 1] == pytest.approx(0.5, abs=0.01)
