@@ -291,3 +291,13 @@ def advance_hold_batch(X, C, W, v_des_ned, n_steps, mode, p, saturated_steps):
         for s in range(n_steps):
             seq[s, 0], seq[s, 1], seq[s, 2] = v_des_ned[k, 0], v_des_ned[k, 1], v_des_ned[k, 2]
         saturated_steps[k] += advance(X[k], C[k], W[k], seq, mode, p)
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def advance_hold_batch_parallel(X, C, W, v_des_ned, n_steps, mode, p, saturated_steps):
+    """:func:`advance_hold_batch` with vehicles spread over the cores; results are bit-identical."""
+    for k in numba.prange(X.shape[0]):
+        seq = np.empty((n_steps, 3))
+        for s in range(n_steps):
+            seq[s, 0], seq[s, 1], seq[s, 2] = v_des_ned[k, 0], v_des_ned[k, 1], v_des_ned[k, 2]
+        saturated_steps[k] += advance(X[k], C[k], W[k], seq, mode, p)

@@ -16,6 +16,7 @@ import numpy as np
 from fishuav_dynamics.core import frames, kernels
 from fishuav_dynamics.core.params import QuadrotorParams
 
+PARALLEL_MIN_VEHICLES = 4  # below this a thread pool costs more than it saves
 VectorOrFunction = Callable[[float], Sequence[float]] | Sequence[float] | np.ndarray
 
 
@@ -60,8 +61,11 @@ class VehicleBatch:
         """Fly each vehicle's ENU velocity command (N, 3) for ``duration`` s (e.g. Δt = 0.2 s)."""
         v_ned = np.ascontiguousarray(frames.enu_to_ned(np.atleast_2d(v_cmd_world)))
         n_steps = self.steps_for(duration)
-        kernels.advance_hold_batch(self.plant, self.control, self.rotor_speeds, v_ned, n_steps,
-                                   self.params.mode_index, self.params.as_array(), self.saturated_steps)
+        # vehicles are independent: spread a fleet over the cores (bit-identical to the serial loop)
+        parallel = len(self) >= PARALLEL_MIN_VEHICLES
+        kernel = kernels.advance_hold_batch_parallel if parallel else kernels.advance_hold_batch
+        kernel(self.plant, self.control, self.rotor_speeds, v_ned, n_steps,
+               self.params.mode_index, self.params.as_array(), self.saturated_steps)
         self.steps += n_steps
 
     def world(self) -> dict[str, np.ndarray]:

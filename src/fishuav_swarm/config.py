@@ -1,0 +1,82 @@
+"""Run configuration: shared defaults, a scenario file, a user file and CLI overrides, validated.
+
+Files are ROS 2 parameter files (``/**: ros__parameters:``), merged in this order:
+``config/defaults.yaml`` → ``config/<scenario>.yaml`` → ``--config FILE`` → command-line flags.
+Every key is checked against the parameter dataclasses; the first bad one raises
+:class:`~fishuav_dynamics.ConfigError` naming it (the CLI turns that into exit code 2).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from fishuav_dynamics import ConfigError, QuadrotorParams
+from fishuav_dynamics.core.paramspec import deep_merge, read_ros_params_yaml
+from fishuav_swarm.core.params import AttackerParams, MissionParams, SwarmParams
+
+SCENARIOS = ("forage", "evade", "chase")
+BLOCKS = {"vehicle": QuadrotorParams, "swarm": SwarmParams, "attacker": AttackerParams, "mission": MissionParams}
+
+
+def config_dir() -> Path:
+    """The ``config/`` folder: ``$FISHUAV_CONFIG_DIR`` or the one at the repository root."""
+    env = os.environ.get("FISHUAV_CONFIG_DIR")
+    return Path(env) if env else Path(__file__).resolve().parents[2] / "config"
+
+
+@dataclasses.dataclass(frozen=True)
+class RunConfig:
+    """Everything a run needs, validated; the same object feeds the reference engine and the nodes."""
+
+    vehicle: QuadrotorParams
+    swarm: SwarmParams
+    attacker: AttackerParams
+    mission: MissionParams
+
+    def as_dict(self) -> dict[str, dict[str, Any]]:
+        out = {}
+        for block in BLOCKS:
+            values = dataclasses.asdict(getattr(self, block))
+            out[block] = {k: list(v) if isinstance(v, tuple) else v for k, v in values.items()}
+        return out
+
+    def to_ros_params_yaml(self) -> str:
+        """The resolved configuration as a ROS parameter file (re-loadable with ``--config``)."""
+        return yaml.safe_dump({"/**": {"ros__parameters": self.as_dict()}}, sort_keys=False)
+
+
+def build_config(values: dict[str, Any]) -> RunConfig:
+    """Validate a nested mapping {block: {key: value}} into a :class:`RunConfig`."""
+    unknown = sorted(set(values) - set(BLOCKS))
+    if unknown:
+        raise ConfigError(unknown[0], f"unknown block (known: {', '.join(BLOCKS)})")
+    parts = {}
+    for block, cls in BLOCKS.items():
+        body = values.get(block) or {}
+        if not isinstance(body, dict):
+            raise ConfigError(block, "expected a mapping of parameters")
+        parts[block] = cls.from_mapping(body, block)
+    config = RunConfig(**parts)
+    if config.swarm.sensing_range <= 2 * config.swarm.attacker_radius:
+        raise ConfigError("swarm.sensing_range", "must exceed 2 * attacker_radius (SPEC §3.5)")
+    return config
+
+
+def load_config(scenario: str | None = None, config_file: str | Path | None = None,
+                overrides: dict[str, dict[str, Any]] | None = None) -> RunConfig:
+    """Merge defaults, the scenario's file, an optional user file and overrides; validate."""
+    merged = read_ros_params_yaml(config_dir() / "defaults.yaml")
+    user = read_ros_params_yaml(config_file) if config_file else {}
+    chosen = scenario or (user.get("mission") or {}).get("scenario") or merged["mission"]["scenario"]
+    if chosen not in SCENARIOS:
+        raise ConfigError("mission.scenario", f"{chosen!r} is not one of {', '.join(SCENARIOS)}")
+    deep_merge(merged, read_ros_params_yaml(config_dir() / f"{chosen}.yaml"))
+    deep_merge(merged, user)
+    deep_merge(merged, overrides or {})
+    merged.setdefault("mission", {})["scenario"] = chosen
+    return build_config(merged)

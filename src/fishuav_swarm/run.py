@@ -1,0 +1,88 @@
+"""``python -m fishuav_swarm.run``: fly a scenario and write a run directory.
+
+Exit codes: 0 done (reached or not), 2 invalid configuration or flags (nothing written),
+130 interrupted (outputs flushed, ``summary.json`` says so).
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+from pathlib import Path
+from typing import Any
+
+from fishuav_dynamics import ConfigError
+from fishuav_swarm.config import SCENARIOS, RunConfig, load_config
+from fishuav_swarm.outputs import default_run_dir, summary_table
+
+ENGINES = ("reference", "ros")
+DEFAULT_ENGINE = "reference"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m fishuav_swarm.run",
+        description="Fly the fish-school UAV swarm (SPEC §4.7) and write summary.json, trajectories.csv, "
+                    "metrics.csv and config.yaml to the run directory.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser.add_argument("--engine", choices=ENGINES, default=DEFAULT_ENGINE,
+                        help="reference: in-process synchronous oracle; ros: the ROS 2 node graph")
+    parser.add_argument("--scenario", choices=SCENARIOS, default=None,
+                        help="forage (no attacker), evade (attacker at (5,5,5)) or chase (attacker at "
+                             "(-20,-20,-20)); default: the config file's, else evade")
+    parser.add_argument("--n", type=int, default=None, help="number of UAVs (default 27 from config)")
+    parser.add_argument("--seed", type=int, default=None, help="random seed (default 7 from config)")
+    parser.add_argument("--vehicle", choices=("dynamic", "kinematic"), default="dynamic",
+                        help="dynamic: quadrotor cascade holds each command for dt; kinematic: x += dt v (4.8)")
+    parser.add_argument("--config", type=Path, default=None,
+                        help="extra ROS parameter file (/**: ros__parameters:) merged over the scenario")
+    parser.add_argument("--out", type=Path, default=None, help="run directory (default runs/<time>-<scenario>)")
+    parser.add_argument("--duration", type=float, default=None,
+                        help="cap on simulated time in seconds (default: mission.max_time, 300 s)")
+    parser.add_argument("--quiet", action="store_true", help="no progress output")
+    return parser
+
+
+def resolve(args: argparse.Namespace) -> RunConfig:
+    """Flags + files -> a validated configuration (raises ConfigError naming the field)."""
+    overrides: dict[str, dict[str, Any]] = {"swarm": {}, "mission": {}}
+    if args.n is not None:
+        overrides["swarm"]["n"] = args.n
+    if args.seed is not None:
+        overrides["mission"]["seed"] = args.seed
+    if args.duration is not None:
+        if not args.duration > 0:
+            raise ConfigError("--duration", f"must be > 0 s, got {args.duration}")
+    return load_config(args.scenario, args.config, overrides)
+
+
+def _interrupt(signum: int, frame: object) -> None:
+    """SIGTERM ends a run like Ctrl-C: outputs flushed, summary marked interrupted."""
+    raise KeyboardInterrupt
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        config = resolve(args)
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    out_dir = args.out or default_run_dir(config.mission.scenario)
+    duration = min(args.duration, config.mission.max_time) if args.duration else config.mission.max_time
+    from fishuav_swarm.engine.reference import run_reference  # noqa: PLC0415 (keep --help fast)
+
+    previous = signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        summary = run_reference(config, vehicle=args.vehicle, duration=duration, out_dir=out_dir,
+                                show_progress=not args.quiet)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    print(summary_table(summary))
+    print(f"  run directory          {out_dir}")
+    return 130 if summary["interrupted"] else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
