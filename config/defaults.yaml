@@ -54,6 +54,7 @@
       speed_ratio: 0.8          # c, attacker speed = c v_max (SPEC §4.6)
       step_size: 0.5            # nu (SPEC §4.6)
       capture_radius: 1.0       # m, r_cap (SPEC §4.6)
+      capture_by_segment: false # also test closest approach of the step's two segments (SPEC §4.6)
     mission:
       scenario: evade
       target: [50.0, 50.0, 50.0]  # m, food w^f (Table 5.2)

@@ -74,22 +74,28 @@ class RunWriter:
                 f.close()
 
 
+def _pair(block: dict[str, Any] | None, unit: str) -> str:
+    if not block:
+        return "-"
+    values = [block.get("diffusion"), block.get("noncooperative")]
+    return " / ".join("-" if v is None else f"{v:.3f}" for v in values) + f" {unit}"
+
+
 def summary_table(summary: dict[str, Any]) -> str:
     """A short human-readable table of the summary for the terminal."""
-    msd = summary.get("msd", {})
+    msd = summary.get("msd") or {}
+    separation = summary.get("min_separation_m")
     rows = [
         ("scenario / engine", f"{summary['scenario']} / {summary['engine']} ({summary['vehicle']})"),
         ("UAVs / seed", f"{summary['n']} / {summary['seed']}"),
         ("simulated time", f"{summary['sim_time_s']:.1f} s"),
-        ("wall time / RTF", f"{summary['wall_time_s']:.2f} s / {summary['real_time_factor']:.1f}x"),
+        ("wall time / RTF", f"{summary['wall_time_s']:.2f} s / {summary['real_time_factor'] or 0:.1f}x"),
         ("reached", f"{summary['reached']}" + (f" at {summary['reach_time_s']:.1f} s"
                                                  if summary.get("reach_time_s") is not None else "")),
         ("captured", f"{len(summary['captured'])} {summary['captured']}"),
-        ("min separation", f"{summary['min_separation_m']:.2f} m"),
-        ("MSD target diff / nc", f"{msd.get('target', {}).get('diffusion', math.nan):.3f} / "
-                                 f"{msd.get('target', {}).get('noncooperative', math.nan):.3f} m^2"),
-        ("MSD attacker diff / nc", f"{msd.get('attacker', {}).get('diffusion', math.nan):.3f} / "
-                                   f"{msd.get('attacker', {}).get('noncooperative', math.nan):.3f} m^2"),
+        ("min separation", "-" if separation is None else f"{separation:.2f} m"),
+        ("MSD target diff / nc", _pair(msd.get("target"), "m^2")),
+        ("MSD attacker diff / nc", _pair(msd.get("attacker"), "m^2")),
         ("rotor saturation", f"{100 * summary.get('saturation_fraction', 0.0):.2f} %"),
         ("lost agents", f"{summary.get('lost_agents', [])}"),
         ("interrupted", f"{summary.get('interrupted', False)}"),

@@ -1,0 +1,137 @@
+"""The attacker: nearest-UAV chase with a noisy, filtered target estimate, SPEC §4.6 (4.34)–(4.36).
+
+One attacker; its sensing and filtering reuse the swarm's batched measurement and adapt functions with a
+batch of one, so the §3.1 noise model has one implementation. Its noise comes from
+``agent_generator(seed, ATTACKER_ID, SENSOR)``, 3 + 1 normals per step while a UAV is alive
+(:func:`fishuav_swarm.core.rng.draw_bearing_noise`), and none when no UAV is left.
+
+Per step i (SPEC §4.7 step 6, from the state at i): choose the nearest UAV (true positions at i, exact ties
+to the lowest id); measure it, s^n = w^p + d^n u^n; filter, w^n_i = (1 − ν) w^n_{i−1} + ν s^n_i (w^n_0 = s^n_0;
+as in (4.35) the filter is not reset when the chased UAV changes); chase, v^p_{i+1} = c v_max
+unit(w^n_i − w^p_i); move, w^p_{i+1} = w^p_i + Δt v^p_{i+1}. Captures (step 8) are tested after the UAVs move.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from fishuav_swarm.core import atc, measurement
+from fishuav_swarm.core.params import AttackerParams, SwarmParams
+
+NO_TARGET = -1
+
+
+@dataclasses.dataclass(frozen=True)
+class AttackerState:
+    """The attacker at step i (world ENU, SI)."""
+
+    position: np.ndarray  # (3,) m, w^p_i
+    velocity: np.ndarray  # (3,) m/s, v^p_i, the velocity it flew into w^p_i with
+    target_estimate: np.ndarray  # (3,) m, w^n of the last step: filtered location of the chased UAV
+    target_id: int = NO_TARGET  # id of the UAV chased in the last step
+    step: int = 0  # steps taken
+
+    @classmethod
+    def initial(cls, start: np.ndarray | tuple[float, float, float]) -> AttackerState:
+        """At rest at ``start`` with no target yet."""
+        position = np.asarray(start, dtype=float).reshape(3)
+        return cls(position=position.copy(), velocity=np.zeros(3), target_estimate=position.copy())
+
+
+def nearest_uav(attacker_position: np.ndarray, uav_positions: np.ndarray, uav_ids: np.ndarray) -> int:
+    """Row of the UAV closest to the attacker, exact ties to the lowest id, SPEC §4.6; −1 if none."""
+    uav_positions = np.asarray(uav_positions, dtype=float).reshape(-1, 3)
+    if uav_positions.shape[0] == 0:
+        return NO_TARGET
+    distance = np.linalg.norm(uav_positions - np.asarray(attacker_position, dtype=float), axis=-1)
+    tied = np.flatnonzero(distance == distance.min())
+    return int(tied[np.argmin(np.asarray(uav_ids)[tied])])
+
+
+def target_measurement(attacker_position: np.ndarray, target_position: np.ndarray, noise: np.ndarray,
+                       sigma_direction: float, sigma_range: float) -> np.ndarray:
+    """Measured UAV location s^n = w^p + d^n u^n, SPEC §4.6 (4.34) with the §3.1 noise; (3,).
+
+    ``noise`` (4,): standard-normal direction (3) then range (1) draws.
+    """
+    observer = np.asarray(attacker_position, dtype=float).reshape(1, 3)
+    noise = np.asarray(noise, dtype=float)
+    direction, distance = measurement.noisy_bearing(observer, np.asarray(target_position, dtype=float),
+                                                    noise[None, :3], noise[None, 3], sigma_direction,
+                                                    sigma_range)
+    return measurement.measured_location(observer, direction, distance)[0]
+
+
+def target_estimate_update(previous_estimate: np.ndarray, measured: np.ndarray, step_size: float) -> np.ndarray:
+    """Target filter w^n_i = (1 − ν) w^n_{i−1} + ν s^n_i, SPEC §4.6 (4.35); (3,)."""
+    return atc.adapt_step(np.asarray(previous_estimate)[None], np.asarray(measured)[None], step_size)[0]
+
+
+def chase_velocity(target_estimate: np.ndarray, attacker_position: np.ndarray, speed_ratio: float,
+                   v_max: float) -> np.ndarray:
+    """Chase velocity v^p_{i+1} = c v_max unit(w^n_i − w^p_i), SPEC §4.6 (4.36); (3,), 0 on the target."""
+    offset = np.asarray(target_estimate, dtype=float) - np.asarray(attacker_position, dtype=float)
+    distance = float(np.linalg.norm(offset))
+    if distance == 0.0:
+        return np.zeros(3)
+    return speed_ratio * v_max * offset / distance
+
+
+def advance_position(position: np.ndarray, velocity: np.ndarray, dt: float) -> np.ndarray:
+    """Position update w^p_{i+1} = w^p_i + Δt v^p_{i+1}, SPEC §4.6 (4.36, index corrected)."""
+    return np.asarray(position, dtype=float) + dt * np.asarray(velocity, dtype=float)
+
+
+def attacker_step(state: AttackerState, uav_positions: np.ndarray, uav_ids: np.ndarray, noise: np.ndarray,
+                  attacker: AttackerParams, swarm: SwarmParams) -> AttackerState:
+    """One attacker step i -> i+1 from the UAV positions at i, SPEC §4.6 (4.34)–(4.36).
+
+    ``uav_positions`` (N, 3) and ``uav_ids`` (N,) are the UAVs still alive; ``noise`` (4,) is ignored when
+    N = 0 (then the attacker hovers and the caller must not draw).
+    """
+    row = nearest_uav(state.position, uav_positions, uav_ids)
+    if row == NO_TARGET:
+        return dataclasses.replace(state, velocity=np.zeros(3), target_id=NO_TARGET, step=state.step + 1)
+    target_position = np.asarray(uav_positions, dtype=float).reshape(-1, 3)[row]
+    measured = target_measurement(state.position, target_position, noise, swarm.sigma_direction,
+                                  swarm.sigma_range)
+    if state.step == 0:
+        estimate = np.array(measured, copy=True)
+    else:
+        estimate = target_estimate_update(state.target_estimate, measured, attacker.step_size)
+    velocity = chase_velocity(estimate, state.position, attacker.speed_ratio, swarm.v_max)
+    return AttackerState(position=advance_position(state.position, velocity, swarm.dt), velocity=velocity,
+                         target_estimate=estimate, target_id=int(np.asarray(uav_ids)[row]), step=state.step + 1)
+
+
+def captured_at_end(uav_positions: np.ndarray, attacker_position: np.ndarray, capture_radius: float) -> np.ndarray:
+    """Capture test ‖x_k − w^p‖ < r_cap at the step's end, SPEC §4.6; (N,) bool."""
+    offsets = np.asarray(uav_positions, dtype=float).reshape(-1, 3) - np.asarray(attacker_position, dtype=float)
+    return np.linalg.norm(offsets, axis=-1) < capture_radius
+
+
+def captured_during_step(uav_start: np.ndarray, uav_end: np.ndarray, attacker_start: np.ndarray,
+                         attacker_end: np.ndarray, capture_radius: float) -> np.ndarray:
+    """Capture by closest approach over the step's two straight segments, SPEC §4.6; (N,) bool.
+
+    Both move at constant velocity over the same interval, so the distance at fraction t ∈ [0, 1] is
+    ‖r_0 + t (r_1 − r_0)‖ with r = x_k − w^p; its minimum over t (endpoints included) is compared with r_cap.
+    """
+    start = np.asarray(uav_start, dtype=float).reshape(-1, 3) - np.asarray(attacker_start, dtype=float)
+    end = np.asarray(uav_end, dtype=float).reshape(-1, 3) - np.asarray(attacker_end, dtype=float)
+    change = end - start
+    length2 = np.sum(change * change, axis=-1)
+    t = np.where(length2 > 0.0, -np.sum(start * change, axis=-1) / np.where(length2 > 0.0, length2, 1.0), 0.0)
+    t = np.clip(t, 0.0, 1.0)
+    closest = start + t[:, None] * change
+    return np.linalg.norm(closest, axis=-1) < capture_radius
+
+
+def captured(uav_start: np.ndarray, uav_end: np.ndarray, attacker_start: np.ndarray, attacker_end: np.ndarray,
+             capture_radius: float, by_segment: bool) -> np.ndarray:
+    """The capture test of SPEC §4.6: end-of-step distance, or closest approach if ``by_segment``; (N,) bool."""
+    if by_segment:
+        return captured_during_step(uav_start, uav_end, attacker_start, attacker_end, capture_radius)
+    return captured_at_end(uav_end, attacker_end, capture_radius)

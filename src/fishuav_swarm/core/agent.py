@@ -1,0 +1,226 @@
+"""One UAV's network step, split into the two phases a distributed agent needs, SPEC §4.7.
+
+Batched over B agents (B = 1 in a UAV node, B = N in the reference engine); there is one implementation.
+
+Per step i, for each agent k:
+
+1. (world side) :func:`make_observation`: own position/velocity, noisy bearings of food and attacker
+   (SPEC §3.1), and the degree |N_k| of the current diffusion graph (SPEC §3.5).
+2. :func:`adapt_phase`: s = x + d u, ψ^f, ψ^p (SPEC §3.2) and ψ^v (SPEC §3.3) -> :class:`ExchangePayload`,
+   sent to the graph neighbours.
+3. :func:`decide_phase`: with the neighbours' payloads and the UAVs sensed within R_s, combine w^f, w^p,
+   v^g; v^p (4.31); zone and v^a (§4.1); frame (§4.2); edges and v^b (§4.3); δ (§4.4); v (4.24), v_max clip
+   (§4.5), separation guard (§4.5b). Returns the new :class:`AgentMemory` and the command v_{k,i+1}.
+
+Initial step (memory.step == 0): w_0 = s_0 for every estimate (no combine), v^g_0 = 0 and v^p_0 = 0.
+Which UAV set feeds which rule: graph neighbours N_k (payloads) -> ATC and δ; sensed UAVs within R ->
+edge tests; sensed within R_s but beyond R -> C_k; all sensed UAVs -> separation guard.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from typing import TypeVar
+
+import numpy as np
+
+from fishuav_swarm.core import atc, cohesion, combination, edges, frame, measurement, weights, zones
+from fishuav_swarm.core.params import SwarmParams
+from fishuav_swarm.core.rng import ATTACKER_ROW, FOOD_ROW
+
+Batch = TypeVar("Batch")
+
+
+@dataclasses.dataclass(frozen=True)
+class Observation:
+    """What agent k has at the start of step i (all world ENU, SI)."""
+
+    position: np.ndarray  # (B, 3) m, own position x_{k,i}
+    velocity: np.ndarray  # (B, 3) m/s, own measured velocity (separation-guard prediction)
+    food_direction: np.ndarray  # (B, 3) noisy direction u^f (not unit)
+    food_distance: np.ndarray  # (B,) m, noisy range d^f
+    degree: np.ndarray  # (B,) int, |N_k| in the current diffusion graph, counting k
+    attacker_direction: np.ndarray | None = None  # (B, 3) u^p; None: no attacker in the scenario
+    attacker_distance: np.ndarray | None = None  # (B,) m, d^p
+
+
+@dataclasses.dataclass(frozen=True)
+class ExchangePayload:
+    """What agent k sends its graph neighbours in step i; neighbour payloads are padded to (B, K, ·)."""
+
+    psi_food: np.ndarray  # (B, 3) m, ψ^f_{k,i}
+    psi_attacker: np.ndarray  # (B, 3) m, ψ^p_{k,i} (zeros without an attacker)
+    psi_velocity: np.ndarray  # (B, 3) m/s, ψ^v_{k,i}
+    position: np.ndarray  # (B, 3) m, x_{k,i} (for δ)
+    velocity: np.ndarray  # (B, 3) m/s, measured velocity (informational)
+    degree: np.ndarray  # (B,) int, n_k (for the weights)
+
+
+@dataclasses.dataclass(frozen=True)
+class SensedUAVs:
+    """UAVs agent k senses within R_s (itself excluded), padded to (B, M, ·) with a mask."""
+
+    ids: np.ndarray  # (B, M) int, fleet ids (tie-break of the reunion target)
+    positions: np.ndarray  # (B, M, 3) m
+    velocities: np.ndarray  # (B, M, 3) m/s
+    mask: np.ndarray  # (B, M) bool
+
+
+@dataclasses.dataclass(frozen=True)
+class AgentMemory:
+    """Everything agent k keeps between steps; (B, ·) arrays."""
+
+    step: np.ndarray  # (B,) int, network steps completed
+    w_food: np.ndarray  # (B, 3) m, w^f_{k,i}
+    w_attacker: np.ndarray  # (B, 3) m, w^p_{k,i}
+    w_attacker_prev: np.ndarray  # (B, 3) m, w^p_{k,i-1}
+    v_global: np.ndarray  # (B, 3) m/s, v^g_{k,i}
+    v_attacker: np.ndarray  # (B, 3) m/s, v^p_{k,i} (4.31)
+    v_command: np.ndarray  # (B, 3) m/s, v_{k,i+1}: the last command (v_{k,0} = 0)
+    w_food_noncoop: np.ndarray  # (B, 3) m, non-cooperative baseline of w^f
+    w_attacker_noncoop: np.ndarray  # (B, 3) m, non-cooperative baseline of w^p
+    zone: np.ndarray  # (B,) int, ZONE_I..ZONE_IV of the last decision
+
+    @classmethod
+    def initial(cls, batch: int) -> AgentMemory:
+        """Memory before the first step (v_{k,0} = 0; estimates are set from s_0 at step 0)."""
+        zeros = np.zeros((batch, 3))
+        return cls(step=np.zeros(batch, dtype=np.int64), w_food=zeros, w_attacker=zeros,
+                   w_attacker_prev=zeros, v_global=zeros, v_attacker=zeros, v_command=zeros,
+                   w_food_noncoop=zeros, w_attacker_noncoop=zeros,
+                   zone=np.full(batch, zones.ZONE_I, dtype=np.int64))
+
+
+def take_rows(batch: Batch, rows: np.ndarray | Sequence[int] | slice) -> Batch:
+    """The agents ``rows`` of a batched dataclass (Observation, payload, memory, ...); None fields stay None."""
+    return dataclasses.replace(batch, **{f.name: (None if getattr(batch, f.name) is None
+                                                  else np.asarray(getattr(batch, f.name))[rows])
+                                         for f in dataclasses.fields(batch)})
+
+
+def concatenate_rows(batches: Sequence[Batch]) -> Batch:
+    """Stack batched dataclasses of the same type along the agent axis."""
+    first = batches[0]
+    return dataclasses.replace(first, **{f.name: (None if getattr(first, f.name) is None else
+                                                  np.concatenate([getattr(b, f.name) for b in batches]))
+                                         for f in dataclasses.fields(first)})
+
+
+def make_observation(position: np.ndarray, velocity: np.ndarray, degree: np.ndarray, food: np.ndarray,
+                     attacker: np.ndarray | None, noise: np.ndarray, params: SwarmParams) -> Observation:
+    """World side of SPEC §3.1: noisy bearings of the food and (if any) the attacker for B agents.
+
+    ``noise`` is (B, S, 4) from :func:`fishuav_swarm.core.rng.draw_sensor_noise` (row 0 food, row 1 attacker).
+    """
+    noise = np.asarray(noise, dtype=float)
+    food_direction, food_distance = measurement.noisy_bearing(
+        position, food, noise[:, FOOD_ROW, :3], noise[:, FOOD_ROW, 3], params.sigma_direction, params.sigma_range)
+    attacker_direction = attacker_distance = None
+    if attacker is not None:
+        attacker_direction, attacker_distance = measurement.noisy_bearing(
+            position, attacker, noise[:, ATTACKER_ROW, :3], noise[:, ATTACKER_ROW, 3],
+            params.sigma_direction, params.sigma_range)
+    return Observation(position=np.asarray(position, dtype=float), velocity=np.asarray(velocity, dtype=float),
+                       food_direction=food_direction, food_distance=food_distance,
+                       degree=np.asarray(degree, dtype=np.int64), attacker_direction=attacker_direction,
+                       attacker_distance=attacker_distance)
+
+
+def _measured_locations(observation: Observation) -> tuple[np.ndarray, np.ndarray]:
+    s_food = measurement.measured_location(observation.position, observation.food_direction,
+                                           observation.food_distance)
+    if observation.attacker_direction is None:
+        return s_food, np.zeros_like(s_food)
+    s_attacker = measurement.measured_location(observation.position, observation.attacker_direction,
+                                               observation.attacker_distance)
+    return s_food, s_attacker
+
+
+def adapt_phase(memory: AgentMemory, observation: Observation, params: SwarmParams) -> ExchangePayload:
+    """Adapt phase of SPEC §4.7 steps 1, 3, 4: this agent's exchange payload (ψ^f, ψ^p, ψ^v, x, v, n_k).
+
+    At step 0 ψ^f = s^f, ψ^p = s^p and ψ^v = 0 (the decide phase then sets w_0 = s_0 without combining).
+    """
+    first = (memory.step == 0)[:, None]
+    s_food, s_attacker = _measured_locations(observation)
+    psi_food = np.where(first, s_food, atc.adapt_step(memory.w_food, s_food, params.step_size))
+    psi_attacker = np.where(first, s_attacker, atc.adapt_step(memory.w_attacker, s_attacker, params.step_size))
+    psi_velocity = np.where(first, 0.0, atc.global_velocity_adapt(memory.v_global, memory.v_command,
+                                                                   params.global_velocity_step))
+    return ExchangePayload(psi_food=psi_food, psi_attacker=psi_attacker, psi_velocity=psi_velocity,
+                           position=np.array(observation.position, dtype=float),
+                           velocity=np.array(observation.velocity, dtype=float),
+                           degree=np.asarray(observation.degree, dtype=np.int64))
+
+
+def decide_phase(memory: AgentMemory, observation: Observation, own: ExchangePayload,
+                 neighbors: ExchangePayload, neighbor_mask: np.ndarray, sensed: SensedUAVs,
+                 params: SwarmParams) -> tuple[AgentMemory, np.ndarray]:
+    """Combine and decide, SPEC §4.7 steps 3–5: the new memory and the command v_{k,i+1} (B, 3), world ENU.
+
+    ``neighbors`` holds the graph neighbours' payloads padded to (B, K, ·) with ``neighbor_mask`` (B, K);
+    ``sensed`` the UAVs within R_s. Own memory and observation give x_k, v_{k,i} and the non-cooperative
+    baseline.
+    """
+    first = memory.step == 0
+    first3 = first[:, None]
+    has_attacker = observation.attacker_direction is not None
+    mask = np.asarray(neighbor_mask, dtype=bool)
+    position = np.asarray(observation.position, dtype=float)
+
+    # SPEC §3.2–§3.4: combine the intermediates (step 0: w_0 = s_0, v^g_0 = 0)
+    a = weights.combination_weights(params.combination_rule, own.degree, neighbors.degree, mask)
+    w_food = np.where(first3, own.psi_food, atc.combine_step(own.psi_food, neighbors.psi_food, a, mask))
+    w_attacker = np.where(first3, own.psi_attacker,
+                          atc.combine_step(own.psi_attacker, neighbors.psi_attacker, a, mask))
+    w_attacker_prev = np.where(first3, w_attacker, memory.w_attacker)
+    v_attacker = atc.attacker_velocity_estimate(w_attacker, w_attacker_prev, params.dt)
+    v_global = np.where(first3, 0.0, atc.combine_step(own.psi_velocity, neighbors.psi_velocity, a, mask))
+    s_food, s_attacker = _measured_locations(observation)
+    w_food_noncoop = np.where(first3, s_food,
+                              atc.noncooperative_step(memory.w_food_noncoop, s_food, params.step_size))
+    w_attacker_noncoop = np.where(first3, s_attacker,
+                                  atc.noncooperative_step(memory.w_attacker_noncoop, s_attacker, params.step_size))
+
+    # SPEC §4.1–§4.5b: motion rules
+    attacker_estimate = w_attacker if has_attacker else None
+    zone = zones.attacker_zone(position, attacker_estimate, v_attacker, params.attacker_radius)
+    v_avoid = zones.avoidance_velocity(zone, position, w_food, attacker_estimate, v_attacker,
+                                       params.attacker_radius, params.arrival_radius)
+    heading = frame.heading_vector(memory.v_command, v_global, position, w_food)
+    local = frame.local_frame(heading)
+    v_reunion = edges.reunion_velocity(position, local, sensed.positions, sensed.ids, sensed.mask,
+                                       params.comm_range, params.sensing_range)
+    delta = cohesion.cohesion_term(position, neighbors.position, mask, params.ideal_distance)
+    velocity = combination.combined_velocity(v_avoid, v_reunion, v_global, delta, params.alpha, params.beta,
+                                             params.gamma, params.lambda_)
+    velocity = combination.clip_speed(velocity, params.v_max)
+    if params.separation_guard:
+        velocity = combination.separation_guard(
+            velocity, position, observation.velocity, sensed.positions, sensed.velocities, sensed.mask,
+            params.separation_radius, params.separation_gain, params.separation_horizon, params.v_max)
+
+    new_memory = AgentMemory(step=memory.step + 1, w_food=w_food, w_attacker=w_attacker,
+                             w_attacker_prev=w_attacker_prev, v_global=v_global, v_attacker=v_attacker,
+                             v_command=velocity, w_food_noncoop=w_food_noncoop,
+                             w_attacker_noncoop=w_attacker_noncoop, zone=zone)
+    return new_memory, velocity
+
+
+def gather_payloads(payloads: ExchangePayload, neighbor_indices: np.ndarray) -> ExchangePayload:
+    """Whole-fleet helper: the (N, K, ·) neighbour payloads of every agent from the (N, ·) payloads.
+
+    ``neighbor_indices`` (N, K) from :func:`fishuav_swarm.core.graph.padded_rows`; masked slots are filled
+    with some agent's data and must be ignored through the mask.
+    """
+    return take_rows(payloads, np.asarray(neighbor_indices))
+
+
+def gather_sensed(ids: np.ndarray, positions: np.ndarray, velocities: np.ndarray, sensed_indices: np.ndarray,
+                  sensed_mask: np.ndarray) -> SensedUAVs:
+    """Whole-fleet helper: each agent's sensed UAVs from fleet arrays (N,), (N, 3) and padded rows (N, M)."""
+    sensed_indices = np.asarray(sensed_indices)
+    return SensedUAVs(ids=np.asarray(ids)[sensed_indices], positions=np.asarray(positions, dtype=float)[sensed_indices],
+                      velocities=np.asarray(velocities, dtype=float)[sensed_indices],
+                      mask=np.asarray(sensed_mask, dtype=bool))

@@ -1,0 +1,49 @@
+"""Velocity combination (4.24)/(4.25), the v_max clip (SPEC §4.5) and the separation guard (SPEC §4.5b).
+
+Batched: velocities (B, 3); the guard sees every UAV the agent senses within R_s, padded (B, M, 3) + mask.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+MIN_PREDICTED_DISTANCE = 0.05  # m, floor of d̂ in the separation guard (SPEC §4.5b)
+
+
+def switching_indicator(v_avoid: np.ndarray, v_reunion: np.ndarray) -> np.ndarray:
+    """Switch I = 0 if v^a = v^b = 0, else 1, SPEC §4.5 (4.25); (B,) float."""
+    active = np.any(np.asarray(v_avoid) != 0.0, axis=-1) | np.any(np.asarray(v_reunion) != 0.0, axis=-1)
+    return active.astype(float)
+
+
+def combined_velocity(v_avoid: np.ndarray, v_reunion: np.ndarray, v_global: np.ndarray, cohesion: np.ndarray,
+                      alpha: float, beta: float, gamma: float, lambda_: float) -> np.ndarray:
+    """v = λI(αv^a + βv^b) + (1 − λI)v^g + γδ, SPEC §4.5 (4.24); (B, 3), before the v_max clip."""
+    share = lambda_ * switching_indicator(v_avoid, v_reunion)[:, None]
+    return (share * (alpha * np.asarray(v_avoid, dtype=float) + beta * np.asarray(v_reunion, dtype=float))
+            + (1.0 - share) * np.asarray(v_global, dtype=float) + gamma * np.asarray(cohesion, dtype=float))
+
+
+def clip_speed(velocity: np.ndarray, v_max: float) -> np.ndarray:
+    """Scale v to v_max when ‖v‖ > v_max, SPEC §4.5; (B, 3)."""
+    velocity = np.asarray(velocity, dtype=float)
+    speed = np.linalg.norm(velocity, axis=-1, keepdims=True)
+    return np.where(speed > v_max, velocity * (v_max / np.where(speed > 0.0, speed, 1.0)), velocity)
+
+
+def separation_guard(velocity: np.ndarray, position: np.ndarray, own_velocity: np.ndarray,
+                     sensed_positions: np.ndarray, sensed_velocities: np.ndarray, sensed_mask: np.ndarray,
+                     safe_distance: float, gain: float, horizon: float, v_max: float) -> np.ndarray:
+    """Separation guard v <- clip(v + k_sep Σ_{d̂ < r_safe} (r_safe/d̂ − 1)(x̂_k − x̂_l)), SPEC §4.5b; (B, 3).
+
+    Predicted positions x̂ = x + τ v use the current (measured) velocities of k and of each sensed l;
+    d̂ = ‖x̂_k − x̂_l‖ is floored at 0.05 m.
+    """
+    predicted_self = np.asarray(position, dtype=float) + horizon * np.asarray(own_velocity, dtype=float)
+    predicted_others = (np.asarray(sensed_positions, dtype=float)
+                        + horizon * np.asarray(sensed_velocities, dtype=float))
+    away = predicted_self[:, None, :] - predicted_others
+    distance = np.maximum(np.linalg.norm(away, axis=-1), MIN_PREDICTED_DISTANCE)
+    close = np.asarray(sensed_mask, dtype=bool) & (distance < safe_distance)
+    push = np.where(close, safe_distance / distance - 1.0, 0.0)
+    return clip_speed(np.asarray(velocity, dtype=float) + gain * (push[..., None] * away).sum(axis=1), v_max)

@@ -1,0 +1,123 @@
+"""Swarm, attacker and mission parameters, SPEC §3–§5 (frozen, validated, YAML-loadable).
+
+Field names are exactly the keys of the ``swarm:``, ``attacker:`` and ``mission:`` blocks of
+``config/defaults.yaml``; defaults are the same values. Ranges live in the field metadata (:func:`param`);
+rules that tie two fields together are checked in ``__post_init__`` and name the offending field.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+from fishuav_dynamics.core.paramspec import ConfigError, from_mapping, param, read_ros_params_yaml
+
+COMBINATION_RULES = ("metropolis", "uniform", "relative_degree")
+SCENARIOS = ("forage", "evade", "chase")
+
+
+def _load_block(cls: type, block: str, paths: tuple[str | Path, ...]) -> Any:
+    """Merge the ``block:`` mapping of several ROS parameter files (later files override) into ``cls``."""
+    merged: dict[str, Any] = {}
+    for path in paths:
+        merged.update(read_ros_params_yaml(path).get(block, {}) or {})
+    return cls.from_mapping(merged)
+
+
+@dataclasses.dataclass(frozen=True)
+class SwarmParams:
+    """Network, estimation and motion-rule constants of the fleet (SPEC §3–§5, thesis Table 5.2)."""
+
+    n: int = param(27, doc="number of UAVs N", low=1)
+    dt: float = param(0.2, unit="s", doc="network step / command hold Δt", low=0.0, low_open=True)
+    ideal_distance: float = param(6.0, unit="m", doc="r, ideal spacing (4.17)", low=0.0, low_open=True)
+    comm_range: float = param(9.0, unit="m", doc="R, link and edge-test range (SPEC §3.5)",
+                              low=0.0, low_open=True)
+    sensing_range: float = param(30.0, unit="m", doc="R_s, reunion and guard sensing range (SPEC §3.5)",
+                                 low=0.0, low_open=True)
+    max_neighbors: int = param(3, doc="N_max, links per node in the diffusion graph", low=1)
+    step_size: float = param(0.5, doc="mu, ATC adaptation step for w^f, w^p (4.30)", low=0.0, high=1.0,
+                             low_open=True)
+    global_velocity_step: float = param(0.5, doc="mu_v, ATC step for v^g (4.33)", low=0.0, high=1.0,
+                                        low_open=True)
+    combination_rule: str = param("metropolis", doc="combination weights a_lk (SPEC §3.4)",
+                                  choices=COMBINATION_RULES)
+    alpha: float = param(1.0, unit="m/s", doc="weight of v^a (4.24)", low=0.0)
+    beta: float = param(2.0, unit="m/s", doc="weight of v^b (4.24)", low=0.0)
+    gamma: float = param(2.0, unit="1/s", doc="weight of delta (4.24)", low=0.0)
+    lambda_: float = param(0.5, doc="lambda, share of v^a/v^b against v^g (4.24)", low=0.0, high=1.0)
+    v_max: float = param(2.0, unit="m/s", doc="UAV speed limit (SPEC §5)", low=0.0, low_open=True)
+    arrival_radius: float = param(5.0, unit="m", doc="r_arr, Zone-I slow-down radius (SPEC §4.1)", low=0.0)
+    attacker_radius: float = param(10.0, unit="m", doc="r_p, danger radius (4.12)", low=0.0, low_open=True)
+    sigma_direction: float = param(0.05, doc="sigma_u, direction noise std (SPEC §3.1)", low=0.0)
+    sigma_range: float = param(0.5, unit="m", doc="sigma_d, range noise std (SPEC §3.1)", low=0.0)
+    separation_guard: bool = param(True, doc="SPEC §4.5b separation guard on/off")
+    separation_radius: float = param(4.0, unit="m", doc="r_safe of the separation guard", low=0.0,
+                                     low_open=True)
+    separation_gain: float = param(1.5, unit="1/s", doc="k_sep of the separation guard", low=0.0)
+    separation_horizon: float = param(1.0, unit="s", doc="tau, prediction horizon of the guard", low=0.0)
+    lattice_jitter: float = param(0.3, unit="m", doc="std of the initial lattice jitter (SPEC §5)", low=0.0)
+
+    def __post_init__(self) -> None:
+        if self.comm_range <= self.ideal_distance:
+            raise ConfigError("swarm.comm_range", f"must exceed ideal_distance r = {self.ideal_distance} m, "
+                              "else nodes at the ideal spacing have no links (SPEC §3.5)")
+        if self.sensing_range <= 2.0 * self.attacker_radius:
+            raise ConfigError("swarm.sensing_range", f"must exceed 2 attacker_radius = "
+                              f"{2.0 * self.attacker_radius} m, the gap Zone-IV flight opens (SPEC §3.5)")
+        if self.sensing_range < self.comm_range:
+            raise ConfigError("swarm.sensing_range", f"must be at least comm_range = {self.comm_range} m")
+
+    @classmethod
+    def from_mapping(cls, values: dict[str, Any], prefix: str = "swarm") -> SwarmParams:
+        return from_mapping(cls, values, prefix)
+
+    @classmethod
+    def from_yaml(cls, *paths: str | Path) -> SwarmParams:
+        """Load the ``swarm:`` block of one or more ROS parameter files (later files override)."""
+        return _load_block(cls, "swarm", paths)
+
+
+@dataclasses.dataclass(frozen=True)
+class AttackerParams:
+    """The attacker of SPEC §4.6 (thesis (4.34)–(4.36))."""
+
+    enabled: bool = param(True, doc="whether the scenario has an attacker")
+    start: tuple[float, float, float] = param((5.0, 5.0, 5.0), unit="m", doc="initial position, world ENU",
+                                              length=3)
+    speed_ratio: float = param(0.8, doc="c, attacker speed = c v_max (SPEC §4.6)", low=0.0, low_open=True)
+    step_size: float = param(0.5, doc="nu, adaptation step of the target estimate (4.35)", low=0.0,
+                             high=1.0, low_open=True)
+    capture_radius: float = param(1.0, unit="m", doc="r_cap, capture distance (SPEC §4.6)", low=0.0,
+                                  low_open=True)
+    capture_by_segment: bool = param(False, doc="also catch by closest approach within the step (SPEC §4.6)")
+
+    @classmethod
+    def from_mapping(cls, values: dict[str, Any], prefix: str = "attacker") -> AttackerParams:
+        return from_mapping(cls, values, prefix)
+
+    @classmethod
+    def from_yaml(cls, *paths: str | Path) -> AttackerParams:
+        """Load the ``attacker:`` block of one or more ROS parameter files (later files override)."""
+        return _load_block(cls, "attacker", paths)
+
+
+@dataclasses.dataclass(frozen=True)
+class MissionParams:
+    """Scenario, target and run limits (SPEC §5)."""
+
+    scenario: str = param("evade", doc="forage (S1), evade (S2) or chase (S3)", choices=SCENARIOS)
+    target: tuple[float, float, float] = param((50.0, 50.0, 50.0), unit="m", doc="food w^f, world ENU",
+                                               length=3)
+    max_time: float = param(300.0, unit="s", doc="T_max (SPEC §5)", low=0.0, low_open=True)
+    seed: int = param(7, doc="seed of every random stream of the run", low=0)
+
+    @classmethod
+    def from_mapping(cls, values: dict[str, Any], prefix: str = "mission") -> MissionParams:
+        return from_mapping(cls, values, prefix)
+
+    @classmethod
+    def from_yaml(cls, *paths: str | Path) -> MissionParams:
+        """Load the ``mission:`` block of one or more ROS parameter files (later files override)."""
+        return _load_block(cls, "mission", paths)

@@ -1,0 +1,64 @@
+"""Random generators of a run: one independent stream per (seed, agent, purpose), SPEC §3.1 and §5.
+
+Every random number of a run comes from ``agent_generator(seed, agent_id, stream)``, a
+``numpy.random.Generator`` (PCG64) seeded by ``SeedSequence([seed, agent_id, stream])``. A process that
+owns an agent (a ROS node, or the in-process reference engine looping over the fleet) builds the same
+generator from the same three integers, so a distributed run and the reference engine draw the same numbers.
+
+Streams:
+
+* ``SENSOR = 0``: per-step measurement noise. ``agent_id = k`` for UAV k (0-based fleet index), and
+  ``agent_id = ATTACKER_ID`` for the attacker's measurement of its target UAV.
+* ``LATTICE = 1``: the initial lattice jitter, one generator for the whole fleet with ``agent_id = 0``;
+  one call ``standard_normal((n, 3))`` (row k = UAV k's x, y, z), scaled by ``lattice_jitter``.
+
+Draw order of one network step (each agent advances only its own generator):
+
+* UAV k, every step while it is alive: target (food) bearing first, then, if an attacker exists, the
+  attacker bearing. One bearing is ``standard_normal(3)`` (direction noise n^u, multiplied by sigma_u)
+  followed by ``standard_normal()`` (range noise n^d, multiplied by sigma_d). So 4 normals per step without
+  an attacker, 8 with one. A captured UAV draws nothing more; the others' streams are unaffected.
+* Attacker, every step while at least one UAV is alive: one bearing (3 + 1 normals, same order) of the
+  UAV it chases, from ``agent_generator(seed, ATTACKER_ID, SENSOR)``. With no UAV left it draws nothing.
+
+:func:`draw_sensor_noise` and :func:`draw_bearing_noise` implement that order; use them, never draw by hand.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+SENSOR = 0
+LATTICE = 1
+ATTACKER_ID = 1_000_000
+FLEET_ID = 0  # agent_id used by fleet-wide streams (LATTICE)
+
+BEARING_SIZE = 4  # direction noise (3) then range noise (1)
+FOOD_ROW = 0
+ATTACKER_ROW = 1
+
+
+def agent_generator(seed: int, agent_id: int, stream: int) -> np.random.Generator:
+    """The generator of one agent's stream: PCG64 from ``SeedSequence([seed, agent_id, stream])``."""
+    if min(seed, agent_id, stream) < 0:
+        raise ValueError(f"seed, agent_id and stream must be >= 0, got {seed}, {agent_id}, {stream}")
+    return np.random.Generator(np.random.PCG64(np.random.SeedSequence([seed, agent_id, stream])))
+
+
+def draw_bearing_noise(generator: np.random.Generator) -> np.ndarray:
+    """Standard-normal noise of one bearing measurement: (4,) = direction (3) then range (1)."""
+    direction = generator.standard_normal(3)
+    distance = generator.standard_normal()
+    return np.append(direction, distance)
+
+
+def draw_sensor_noise(generator: np.random.Generator, with_attacker: bool) -> np.ndarray:
+    """One step's standard-normal sensor noise of one UAV: (S, 4), row 0 food, row 1 attacker if present.
+
+    Columns 0..2 are the direction noise, column 3 the range noise (multiply by sigma_u, sigma_d).
+    Stack the rows of B agents to (B, S, 4) for the batched measurement functions.
+    """
+    rows = [draw_bearing_noise(generator)]
+    if with_attacker:
+        rows.append(draw_bearing_noise(generator))
+    return np.stack(rows)

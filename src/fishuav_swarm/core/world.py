@@ -1,0 +1,96 @@
+"""The simulated environment of SPEC §3.5/§4.7, shared by the reference engine and the ROS world node.
+
+Ground truth in, per-agent views out: the radio graph N_k, degrees, who senses whom within R_s, each
+agent's sensor noise, the end test and the fleet metrics. Agents are always ordered by ascending id, so
+results do not depend on message arrival order.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from fishuav_swarm.core import graph, metrics, rng
+from fishuav_swarm.core.params import SwarmParams
+
+ALL_WITHIN_FACTOR = 1.5  # forage end: every UAV within 1.5 r_p = 15 m of the target (SPEC §5)
+
+
+@dataclasses.dataclass(frozen=True)
+class WorldView:
+    """What the radio and the proximity sensors give the B alive agents at one step (rows = agents)."""
+
+    ids: np.ndarray  # (B,) agent ids, ascending
+    adjacency: np.ndarray  # (B, B) bool, the diffusion graph (SPEC §3.5)
+    degrees: np.ndarray  # (B,) |N_k| counting k
+    neighbor_rows: np.ndarray  # (B, K) rows of graph neighbours, ascending id
+    neighbor_mask: np.ndarray  # (B, K) bool
+    sensed_rows: np.ndarray  # (B, M) rows of UAVs within R_s, ascending id
+    sensed_mask: np.ndarray  # (B, M) bool
+
+
+def perceive(ids: np.ndarray, positions: np.ndarray, params: SwarmParams) -> WorldView:
+    """Radio graph and sensing sets of the alive agents from their true positions (SPEC §3.5)."""
+    adjacency = graph.diffusion_graph(positions, params.comm_range, params.max_neighbors)
+    neighbor_rows, neighbor_mask = graph.padded_rows(adjacency)
+    sensed_rows, sensed_mask = graph.padded_rows(graph.within_range(positions, params.sensing_range))
+    return WorldView(ids=np.asarray(ids), adjacency=adjacency, degrees=graph.node_degrees(adjacency),
+                     neighbor_rows=neighbor_rows, neighbor_mask=neighbor_mask, sensed_rows=sensed_rows,
+                     sensed_mask=sensed_mask)
+
+
+def sensor_generators(seed: int, n: int) -> list[np.random.Generator]:
+    """Each UAV's own sensor-noise generator (stream SENSOR), index = agent id."""
+    return [rng.agent_generator(seed, k, rng.SENSOR) for k in range(n)]
+
+
+def draw_fleet_noise(generators: list[np.random.Generator], ids: np.ndarray, with_attacker: bool) -> np.ndarray:
+    """One step of sensor noise for the alive agents, in id order: (B, S, 4)."""
+    if len(ids) == 0:
+        return np.zeros((0, 2 if with_attacker else 1, rng.BEARING_SIZE))
+    return np.stack([rng.draw_sensor_noise(generators[int(k)], with_attacker) for k in ids])
+
+
+def centroid(positions: np.ndarray) -> np.ndarray:
+    return np.mean(np.asarray(positions, dtype=float), axis=0)
+
+
+def mission_reached(scenario: str, positions: np.ndarray, target: np.ndarray, arrival_radius: float,
+                    attacker_radius: float) -> bool:
+    """End test of SPEC §5 on the survivors' true positions.
+
+    forage: centroid within r_arr (5 m) of the target and every UAV within 1.5 r_p (15 m);
+    evade / chase: centroid within 1.5 r_p (15 m).
+    """
+    if len(positions) == 0:
+        return False
+    target = np.asarray(target, dtype=float)
+    to_centroid = float(np.linalg.norm(centroid(positions) - target))
+    if scenario == "forage":
+        farthest = float(np.max(np.linalg.norm(positions - target, axis=1)))
+        return to_centroid <= arrival_radius and farthest <= ALL_WITHIN_FACTOR * attacker_radius
+    return to_centroid <= ALL_WITHIN_FACTOR * attacker_radius
+
+
+def step_metrics(positions: np.ndarray, velocities: np.ndarray, adjacency: np.ndarray, zone: np.ndarray,
+                 w_food: np.ndarray, w_food_noncoop: np.ndarray, w_attacker: np.ndarray | None,
+                 w_attacker_noncoop: np.ndarray | None, target: np.ndarray,
+                 attacker_position: np.ndarray | None) -> dict[str, float]:
+    """The per-step metrics row (SPEC §6 quantities) of the alive fleet."""
+    counts = metrics.zone_counts(zone)
+    row = {
+        "alive": float(len(positions)),
+        "min_separation": metrics.min_pairwise_separation(positions),
+        "median_neighbor_distance": metrics.median_neighbor_distance(positions, adjacency),
+        "zone_1": counts[1], "zone_2": counts[2], "zone_3": counts[3], "zone_4": counts[4],
+        "msd_target_diffusion": metrics.mean_square_deviation(w_food, target),
+        "msd_target_noncooperative": metrics.mean_square_deviation(w_food_noncoop, target),
+        "algebraic_connectivity": graph.algebraic_connectivity(adjacency),
+        "mean_speed": metrics.mean_speed(velocities),
+        "centroid_to_target": float(np.linalg.norm(centroid(positions) - np.asarray(target, dtype=float))),
+    }
+    if attacker_position is not None and w_attacker is not None:
+        row["msd_attacker_diffusion"] = metrics.mean_square_deviation(w_attacker, attacker_position)
+        row["msd_attacker_noncooperative"] = metrics.mean_square_deviation(w_attacker_noncoop, attacker_position)
+    return row

@@ -1,0 +1,233 @@
+"""In-process synchronous reference engine: SPEC §4.7 step by step, the oracle of the ROS graph.
+
+It calls exactly the per-agent cores the ROS nodes call (``fishuav_swarm.core.agent``), batched over
+the alive agents in ascending id, the shared world model (``fishuav_swarm.core.world``), the attacker
+core, and the vehicle stepping function ``VehicleBatch.hold`` (dynamic) or (4.8) (kinematic).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fishuav_attacker.core import chase
+from fishuav_dynamics import VehicleBatch
+from fishuav_swarm.config import RunConfig
+from fishuav_swarm.core import agent, lattice, rng, world
+from fishuav_swarm.outputs import RunWriter
+from fishuav_swarm.progress import Progress
+
+VEHICLE_KINDS = ("dynamic", "kinematic")
+
+
+@dataclasses.dataclass
+class StepRecord:
+    """The fleet at the start of step i and what it decided (for CSV rows, metrics and tests)."""
+
+    step: int
+    t: float
+    ids: np.ndarray
+    positions: np.ndarray
+    velocities: np.ndarray
+    commands: np.ndarray
+    zone: np.ndarray
+    w_food: np.ndarray
+    w_attacker: np.ndarray
+    attacker_position: np.ndarray | None
+    attacker_velocity: np.ndarray | None
+    metrics: dict[str, float]
+
+
+class ReferenceEngine:
+    """The whole mission in one process; :meth:`step` advances one Δt."""
+
+    def __init__(self, config: RunConfig, vehicle: str = "dynamic") -> None:
+        if vehicle not in VEHICLE_KINDS:
+            raise ValueError(f"vehicle must be one of {VEHICLE_KINDS}, got {vehicle!r}")
+        self.config = config
+        self.vehicle_kind = vehicle
+        swarm, mission = config.swarm, config.mission
+        self.n = swarm.n
+        self.target = np.asarray(mission.target, dtype=float)
+        self.has_attacker = config.attacker.enabled
+        start = lattice.initial_positions(swarm.n, swarm.ideal_distance, swarm.lattice_jitter, mission.seed)
+        self.alive = np.ones(swarm.n, dtype=bool)
+        self.positions = start.copy()  # (N, 3) world ENU, truth (rows of dead agents frozen)
+        self.velocities = np.zeros((swarm.n, 3))
+        self.vehicles = VehicleBatch.hover(config.vehicle, start) if vehicle == "dynamic" else None
+        self.memory = agent.AgentMemory.initial(swarm.n)  # rows = alive agents in id order
+        self.generators = world.sensor_generators(mission.seed, swarm.n)
+        self.attacker = chase.AttackerState.initial(np.asarray(config.attacker.start, dtype=float))
+        self.attacker_generator = rng.agent_generator(mission.seed, rng.ATTACKER_ID, rng.SENSOR)
+        self.step_index = 0
+        self.captures: list[dict[str, float]] = []
+        self.integrator_steps = 0
+
+    @property
+    def t(self) -> float:
+        return self.step_index * self.config.swarm.dt
+
+    @property
+    def alive_ids(self) -> np.ndarray:
+        return np.flatnonzero(self.alive)
+
+    def reached(self) -> bool:
+        ids = self.alive_ids
+        return world.mission_reached(self.config.mission.scenario, self.positions[ids], self.target,
+                                     self.config.swarm.arrival_radius, self.config.swarm.attacker_radius)
+
+    def step(self) -> StepRecord:
+        """SPEC §4.7: measure, graph, ATC, v^g, motion rules, attacker, move, captures."""
+        swarm, attacker_params = self.config.swarm, self.config.attacker
+        ids = self.alive_ids
+        positions, velocities = self.positions[ids], self.velocities[ids]
+        view = world.perceive(ids, positions, swarm)
+        noise = world.draw_fleet_noise(self.generators, ids, self.has_attacker)
+        attacker_now = self.attacker.position.copy() if self.has_attacker else None
+        observation = agent.make_observation(positions, velocities, view.degrees, self.target, attacker_now,
+                                             noise, swarm)
+        payloads = agent.adapt_phase(self.memory, observation, swarm)
+        neighbors = agent.gather_payloads(payloads, view.neighbor_rows)
+        sensed = agent.gather_sensed(ids, positions, velocities, view.sensed_rows, view.sensed_mask)
+        self.memory, commands = agent.decide_phase(self.memory, observation, payloads, neighbors,
+                                                   view.neighbor_mask, sensed, swarm)
+        memory = self.memory
+        row = world.step_metrics(positions, velocities, view.adjacency, memory.zone, memory.w_food,
+                                 memory.w_food_noncoop, memory.w_attacker if self.has_attacker else None,
+                                 memory.w_attacker_noncoop if self.has_attacker else None, self.target,
+                                 attacker_now)
+        record = StepRecord(step=self.step_index, t=self.t, ids=ids, positions=positions.copy(),
+                            velocities=velocities.copy(), commands=commands.copy(), zone=memory.zone.copy(),
+                            w_food=memory.w_food.copy(), w_attacker=memory.w_attacker.copy(),
+                            attacker_position=attacker_now,
+                            attacker_velocity=self.attacker.velocity.copy() if self.has_attacker else None,
+                            metrics=row)
+        # 6. attacker from the state at i
+        if self.has_attacker:
+            a_noise = rng.draw_bearing_noise(self.attacker_generator) if len(ids) else np.zeros(rng.BEARING_SIZE)
+            self.attacker = chase.attacker_step(self.attacker, positions, ids, a_noise, attacker_params, swarm)
+        # 7. move the UAVs
+        self._move(ids, commands)
+        self.step_index += 1
+        # 8. captures
+        if self.has_attacker and len(ids):
+            caught = chase.captured(positions, self.positions[ids], attacker_now, self.attacker.position,
+                                    attacker_params.capture_radius, attacker_params.capture_by_segment)
+            if caught.any():
+                for row_index in np.flatnonzero(caught):
+                    self.captures.append({"agent": int(ids[row_index]), "t": self.t})
+                self.alive[ids[caught]] = False
+                self.memory = agent.take_rows(self.memory, np.flatnonzero(~caught))
+        return record
+
+    def _move(self, ids: np.ndarray, commands: np.ndarray) -> None:
+        dt = self.config.swarm.dt
+        if self.vehicles is None:  # (4.8) x_{k,i+1} = x_{k,i} + Δt v_{k,i+1}
+            self.positions[ids] = self.positions[ids] + dt * commands
+            self.velocities[ids] = commands
+            return
+        fleet = self.vehicles
+        sub = VehicleBatch(fleet.params, fleet.plant[ids], fleet.control[ids], fleet.rotor_speeds[ids],
+                           fleet.saturated_steps[ids])
+        sub.hold(commands, dt)
+        fleet.plant[ids], fleet.control[ids] = sub.plant, sub.control
+        fleet.rotor_speeds[ids], fleet.saturated_steps[ids] = sub.rotor_speeds, sub.saturated_steps
+        self.integrator_steps += len(ids) * sub.steps_for(dt)
+        state = sub.world()
+        self.positions[ids] = state["position"]
+        self.velocities[ids] = state["velocity"]
+
+    def saturation_fraction(self) -> float:
+        if self.vehicles is None or self.integrator_steps == 0:
+            return 0.0
+        return float(self.vehicles.saturated_steps.sum() / self.integrator_steps)
+
+
+def _finite_or_none(value: float) -> float | None:
+    return None if value is None or not math.isfinite(value) else float(value)
+
+
+def summarize(engine: ReferenceEngine, records_metrics: list[dict[str, float]], wall: float, reach_time: float | None,
+              interrupted: bool, engine_name: str = "reference", lost_agents: list[Any] | None = None) -> dict:
+    """The summary.json document (keys documented in the README)."""
+    config = engine.config
+
+    def time_mean(key: str) -> float | None:
+        values = [m[key] for m in records_metrics if key in m and math.isfinite(m[key])]
+        return float(np.mean(values)) if values else None
+
+    msd_attacker = None
+    if engine.has_attacker:
+        msd_attacker = {"diffusion": time_mean("msd_attacker_diffusion"),
+                        "noncooperative": time_mean("msd_attacker_noncooperative")}
+    separations = [m["min_separation"] for m in records_metrics if math.isfinite(m["min_separation"])]
+    sim_time = engine.t
+    return {
+        "scenario": config.mission.scenario, "engine": engine_name, "n": engine.n, "seed": config.mission.seed,
+        "vehicle": engine.vehicle_kind, "sim_time_s": sim_time, "wall_time_s": wall,
+        "real_time_factor": sim_time / wall if wall > 0 else None,
+        "reached": reach_time is not None, "reach_time_s": reach_time,
+        "captured": [c["agent"] for c in engine.captures], "captures": engine.captures,
+        "min_separation_m": _finite_or_none(min(separations)) if separations else None,
+        "msd": {"target": {"diffusion": time_mean("msd_target_diffusion"),
+                           "noncooperative": time_mean("msd_target_noncooperative")},
+                "attacker": msd_attacker},
+        "saturation_fraction": engine.saturation_fraction(),
+        "mean_speed_m_s": time_mean("mean_speed"),
+        "lost_agents": lost_agents or [], "interrupted": interrupted, "steps": engine.step_index,
+        "survivors": int(engine.alive.sum()),
+    }
+
+
+def run_reference(config: RunConfig, *, vehicle: str = "dynamic", duration: float | None = None,
+                  out_dir: str | Path | None = None, show_progress: bool = True) -> dict:
+    """Fly until the end test or ``duration`` (default T_max); stream outputs to ``out_dir`` if given."""
+    engine = ReferenceEngine(config, vehicle)
+    duration = config.mission.max_time if duration is None else duration
+    n_steps = int(math.ceil(duration / config.swarm.dt - 1e-9))
+    writer = RunWriter(Path(out_dir)) if out_dir is not None else None
+    if writer:
+        writer.write_config(config.to_ros_params_yaml())
+    progress = Progress(duration) if show_progress else None
+    metrics_rows: list[dict[str, float]] = []
+    reach_time, interrupted = None, False
+    start = time.perf_counter()
+    try:
+        for _ in range(n_steps):
+            record = engine.step()
+            metrics_rows.append(record.metrics)
+            if writer:
+                _write_record(writer, record, len(engine.captures))
+            if progress:
+                progress.update(engine.t, {z: int(record.metrics[f"zone_{z}"]) for z in (1, 2, 3, 4)},
+                                len(engine.captures), int(engine.alive.sum()))
+            if engine.reached():
+                reach_time = engine.t
+                break
+            if not engine.alive.any():
+                break
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        wall = time.perf_counter() - start
+        if progress:
+            progress.close()
+        summary = summarize(engine, metrics_rows, wall, reach_time, interrupted)
+        if writer:
+            writer.write_summary(summary)
+            writer.close()
+    return summary
+
+
+def _write_record(writer: RunWriter, record: StepRecord, captured_total: int) -> None:
+    metrics = dict(record.metrics, captured_total=captured_total)
+    attacker = None
+    if record.attacker_position is not None:
+        attacker = (record.attacker_position, record.attacker_velocity)
+    writer.write_step(record.t, record.ids, record.positions, record.velocities, record.zone, record.w_food,
+                      record.w_attacker, attacker, metrics)
