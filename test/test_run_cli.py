@@ -1,0 +1,88 @@
+"""``python -m fishuav_swarm.run``: outputs, flags and bad-config handling (exit 2, nothing written)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from fishuav_swarm import run
+
+SUMMARY_KEYS = {"scenario", "engine", "n", "seed", "vehicle", "sim_time_s", "wall_time_s", "real_time_factor",
+                "reached", "reach_time_s", "captured", "min_separation_m", "msd", "lost_agents", "interrupted"}
+
+
+def test_reference_run_writes_summary_trajectories_and_resolved_config(tmp_path, capsys):
+    out = tmp_path / "run"
+    code = run.main(["--engine", "reference", "--scenario", "evade", "--n", "9", "--seed", "3",
+                     "--vehicle", "kinematic", "--duration", "4", "--out", str(out), "--quiet"])
+    assert code == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert SUMMARY_KEYS <= set(summary)
+    assert summary["n"] == 9 and summary["seed"] == 3 and summary["scenario"] == "evade"
+    assert summary["sim_time_s"] == pytest.approx(4.0)
+    assert set(summary["msd"]) == {"target", "attacker"}
+    assert set(summary["msd"]["target"]) == {"diffusion", "noncooperative"}
+    with open(out / "trajectories.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert list(rows[0])[:9] == ["t", "agent", "role", "x", "y", "z", "vx", "vy", "vz"]
+    assert len(rows) == 20 * (9 + 1)  # 20 steps x (9 UAVs + the attacker)
+    assert {r["role"] for r in rows} == {"uav", "attacker"}
+    resolved = (out / "config.yaml").read_text()
+    assert "ros__parameters" in resolved and "n: 9" in resolved
+    # the resolved config reproduces the run
+    again = tmp_path / "again"
+    assert run.main(["--engine", "reference", "--config", str(out / "config.yaml"), "--vehicle", "kinematic",
+                     "--duration", "4", "--out", str(again), "--quiet"]) == 0
+    assert (again / "trajectories.csv").read_text() == (out / "trajectories.csv").read_text()
+    assert "captured" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(("args", "field"), [
+    (["--n", "-3"], "swarm.n"),
+    (["--seed", "-1"], "mission.seed"),
+    (["--duration", "0"], "--duration"),
+])
+def test_bad_flag_values_exit_2_naming_the_field_and_write_nothing(tmp_path, capsys, args, field):
+    out = tmp_path / "never"
+    assert run.main(["--engine", "reference", "--out", str(out), "--quiet", *args]) == 2
+    assert field in capsys.readouterr().err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(("yaml_body", "field"), [
+    ("    swarm:\n      attacker_radius: 0.0\n", "swarm.attacker_radius"),
+    ("    swarm:\n      attacker_radus: 10.0\n", "swarm.attacker_radus"),
+    ("    swarm:\n      n: many\n", "swarm.n"),
+    ("    mission:\n      scenario: picnic\n", "mission.scenario"),
+    ("    swarm:\n      combination_rule: majority\n", "swarm.combination_rule"),
+    ("    vehicle:\n      mass: -1\n", "vehicle.mass"),
+    ("    attacker:\n      start: [1, 2]\n", "attacker.start"),
+    ("    flock:\n      n: 3\n", "flock"),
+])
+def test_bad_config_file_exits_2_naming_the_field(tmp_path, capsys, yaml_body, field):
+    config = tmp_path / "bad.yaml"
+    config.write_text("/**:\n  ros__parameters:\n" + yaml_body)
+    out = tmp_path / "never"
+    assert run.main(["--engine", "reference", "--config", str(config), "--out", str(out), "--quiet"]) == 2
+    assert field in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_unreadable_config_and_unknown_scenario_exit_2(tmp_path, capsys):
+    assert run.main(["--engine", "reference", "--config", str(tmp_path / "missing.yaml"), "--quiet"]) == 2
+    assert "missing.yaml" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:
+        run.main(["--scenario", "picnic"])
+    assert exc.value.code == 2
+
+
+def test_help_documents_every_flag():
+    result = subprocess.run([sys.executable, "-m", "fishuav_swarm.run", "--help"], capture_output=True, text=True,
+                            check=True, cwd=Path(__file__).parents[1])
+    for flag in ("--engine", "--scenario", "--n", "--seed", "--vehicle", "--config", "--out", "--duration"):
+        assert flag in result.stdout
