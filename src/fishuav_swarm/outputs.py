@@ -96,7 +96,8 @@ def summary_table(summary: dict[str, Any]) -> str:
         ("min separation", "-" if separation is None else f"{separation:.2f} m"),
         ("MSD target diff / nc", _pair(msd.get("target"), "m^2")),
         ("MSD attacker diff / nc", _pair(msd.get("attacker"), "m^2")),
-        ("rotor saturation", f"{100 * summary.get('saturation_fraction', 0.0):.2f} %"),
+        ("rotor saturation", "-" if summary.get("saturation_fraction") is None
+         else f"{100 * summary['saturation_fraction']:.2f} %"),
         ("lost agents", f"{summary.get('lost_agents', [])}"),
         ("interrupted", f"{summary.get('interrupted', False)}"),
     ]

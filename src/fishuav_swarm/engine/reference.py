@@ -152,35 +152,34 @@ def _finite_or_none(value: float) -> float | None:
     return None if value is None or not math.isfinite(value) else float(value)
 
 
-def summarize(engine: ReferenceEngine, records_metrics: list[dict[str, float]], wall: float, reach_time: float | None,
-              interrupted: bool, engine_name: str = "reference", lost_agents: list[Any] | None = None) -> dict:
-    """The summary.json document (keys documented in the README)."""
-    config = engine.config
+def time_mean(rows: list[dict[str, float]], key: str) -> float | None:
+    values = [m[key] for m in rows if key in m and math.isfinite(m[key])]
+    return float(np.mean(values)) if values else None
 
-    def time_mean(key: str) -> float | None:
-        values = [m[key] for m in records_metrics if key in m and math.isfinite(m[key])]
-        return float(np.mean(values)) if values else None
 
+def summarize(config: RunConfig, *, engine_name: str, vehicle: str, metrics_rows: list[dict[str, float]],
+              sim_time: float, wall: float, reach_time: float | None, captures: list[dict[str, float]],
+              survivors: int, steps: int, interrupted: bool, saturation_fraction: float | None,
+              lost_agents: list[dict[str, Any]] | None = None) -> dict:
+    """The summary.json document (keys documented in the README); one function for every engine."""
     msd_attacker = None
-    if engine.has_attacker:
-        msd_attacker = {"diffusion": time_mean("msd_attacker_diffusion"),
-                        "noncooperative": time_mean("msd_attacker_noncooperative")}
-    separations = [m["min_separation"] for m in records_metrics if math.isfinite(m["min_separation"])]
-    sim_time = engine.t
+    if config.attacker.enabled:
+        msd_attacker = {"diffusion": time_mean(metrics_rows, "msd_attacker_diffusion"),
+                        "noncooperative": time_mean(metrics_rows, "msd_attacker_noncooperative")}
+    separations = [m["min_separation"] for m in metrics_rows if math.isfinite(m["min_separation"])]
     return {
-        "scenario": config.mission.scenario, "engine": engine_name, "n": engine.n, "seed": config.mission.seed,
-        "vehicle": engine.vehicle_kind, "sim_time_s": sim_time, "wall_time_s": wall,
+        "scenario": config.mission.scenario, "engine": engine_name, "n": config.swarm.n,
+        "seed": config.mission.seed, "vehicle": vehicle, "sim_time_s": sim_time, "wall_time_s": wall,
         "real_time_factor": sim_time / wall if wall > 0 else None,
         "reached": reach_time is not None, "reach_time_s": reach_time,
-        "captured": [c["agent"] for c in engine.captures], "captures": engine.captures,
+        "captured": [c["agent"] for c in captures], "captures": captures,
         "min_separation_m": _finite_or_none(min(separations)) if separations else None,
-        "msd": {"target": {"diffusion": time_mean("msd_target_diffusion"),
-                           "noncooperative": time_mean("msd_target_noncooperative")},
+        "msd": {"target": {"diffusion": time_mean(metrics_rows, "msd_target_diffusion"),
+                           "noncooperative": time_mean(metrics_rows, "msd_target_noncooperative")},
                 "attacker": msd_attacker},
-        "saturation_fraction": engine.saturation_fraction(),
-        "mean_speed_m_s": time_mean("mean_speed"),
-        "lost_agents": lost_agents or [], "interrupted": interrupted, "steps": engine.step_index,
-        "survivors": int(engine.alive.sum()),
+        "saturation_fraction": saturation_fraction,
+        "mean_speed_m_s": time_mean(metrics_rows, "mean_speed"),
+        "lost_agents": lost_agents or [], "interrupted": interrupted, "steps": steps, "survivors": survivors,
     }
 
 
@@ -217,7 +216,10 @@ def run_reference(config: RunConfig, *, vehicle: str = "dynamic", duration: floa
         wall = time.perf_counter() - start
         if progress:
             progress.close()
-        summary = summarize(engine, metrics_rows, wall, reach_time, interrupted)
+        summary = summarize(config, engine_name="reference", vehicle=vehicle, metrics_rows=metrics_rows,
+                            sim_time=engine.t, wall=wall, reach_time=reach_time, captures=engine.captures,
+                            survivors=int(engine.alive.sum()), steps=engine.step_index, interrupted=interrupted,
+                            saturation_fraction=engine.saturation_fraction() if vehicle == "dynamic" else None)
         if writer:
             writer.write_summary(summary)
             writer.close()
@@ -225,9 +227,8 @@ def run_reference(config: RunConfig, *, vehicle: str = "dynamic", duration: floa
 
 
 def _write_record(writer: RunWriter, record: StepRecord, captured_total: int) -> None:
-    metrics = dict(record.metrics, captured_total=captured_total)
     attacker = None
     if record.attacker_position is not None:
         attacker = (record.attacker_position, record.attacker_velocity)
     writer.write_step(record.t, record.ids, record.positions, record.velocities, record.zone, record.w_food,
-                      record.w_attacker, attacker, metrics)
+                      record.w_attacker, attacker, dict(record.metrics, captured_total=captured_total))

@@ -1,0 +1,167 @@
+"""Vehicle throughput: simulated vehicle-seconds per wall-second, ours versus RotorPy, same run.
+
+Ours: the closed-loop cascade of SPEC §2 at reference accuracy (RK4, h = 1 ms, controllers every h),
+held 0.2 s at a time: one vehicle, a batch of 27 flown in sequence (the serial kernel), and the same
+27 through ``VehicleBatch.hold``, which spreads a fleet over the cores. Each row is measured in
+interleaved rounds and the best round is reported, with wall- and CPU-time throughput, because the
+machine may be shared (CPU time shows what the thread pool costs).
+
+RotorPy (``pip install rotorpy==3.0.0``, a bench-only extra): ``Multirotor`` (Crazyflie parameters,
+aerodynamics and motor lag on, scipy ``solve_ivp`` RK45 per step) with ``SE3Control`` at 100 Hz,
+tracking the same velocity commands (flat output x_dot = command, x = its integral). If RotorPy cannot be imported the
+reason is printed and only our numbers are reported.
+
+    .venv/bin/python bench/vehicle.py [--seconds 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from fishuav_dynamics import QuadrotorParams, VehicleBatch
+from fishuav_dynamics.core import frames, kernels
+
+HOLD = 0.2  # s, network step Δt (SPEC §1)
+ROTORPY_RATE = 100.0  # Hz
+N_COMMANDS = 16
+# a task both vehicles fly well: RotorPy's Crazyflie loses track of 2 m/s steps every 0.2 s
+COMMAND_SPEED = 1.0  # m/s
+COMMAND_PERIOD = 1.0  # s
+
+
+def command_sequence(n_vehicles: int, seed: int = 3) -> np.ndarray:
+    """(N_COMMANDS, n, 3) world ENU velocity commands, |v| <= COMMAND_SPEED, each flown COMMAND_PERIOD."""
+    rng = np.random.default_rng(seed)
+    v = rng.uniform(-COMMAND_SPEED, COMMAND_SPEED, (N_COMMANDS, n_vehicles, 3))
+    return v / np.maximum(1.0, np.linalg.norm(v, axis=-1, keepdims=True) / COMMAND_SPEED)
+
+
+def command_at(commands: np.ndarray, t: float) -> np.ndarray:
+    return commands[int(t / COMMAND_PERIOD + 1e-9) % N_COMMANDS]
+
+
+class Meter:
+    """Wall and process-CPU time of a loop; CPU time is less disturbed by other load on the machine."""
+
+    def __init__(self, seconds: float) -> None:
+        self.seconds = seconds
+        self.wall0, self.cpu0 = time.perf_counter(), time.process_time()
+
+    def running(self) -> bool:
+        return time.perf_counter() - self.wall0 < self.seconds
+
+    def result(self, vehicle_seconds: float, **extra: float) -> dict[str, float]:
+        wall, cpu = time.perf_counter() - self.wall0, time.process_time() - self.cpu0
+        return {"vehicle_s": vehicle_seconds, "wall_s": wall, "cpu_s": cpu,
+                "per_wall_s": vehicle_seconds / wall, "per_cpu_s": vehicle_seconds / cpu, **extra}
+
+
+def bench_ours(n_vehicles: int, seconds: float, serial: bool = False) -> dict[str, float]:
+    """``VehicleBatch.hold`` (a fleet is spread over the cores), or with ``serial`` the one-by-one kernel."""
+    params = QuadrotorParams()
+    positions = np.column_stack([np.arange(n_vehicles) * 6.0, np.zeros(n_vehicles), np.full(n_vehicles, 10.0)])
+    batch = VehicleBatch.hover(params, positions)
+    commands = command_sequence(n_vehicles)
+    if serial:
+        p, mode, n_steps = params.as_array(), params.mode_index, batch.steps_for(HOLD)
+
+        def hold(v_world: np.ndarray) -> None:  # VehicleBatch.hold without the thread pool
+            kernels.advance_hold_batch(batch.plant, batch.control, batch.rotor_speeds,
+                                       np.ascontiguousarray(frames.enu_to_ned(v_world)), n_steps, mode, p,
+                                       batch.saturated_steps)
+    else:
+        def hold(v_world: np.ndarray) -> None:
+            batch.hold(v_world, HOLD)
+    t0 = time.perf_counter()
+    hold(commands[0])  # compiles (or loads the numba cache) on first use
+    warmup = time.perf_counter() - t0
+    holds = 0
+    meter = Meter(seconds)
+    while meter.running():
+        hold(command_at(commands, holds * HOLD))
+        holds += 1
+    assert np.all(np.isfinite(batch.plant)), "vehicle state diverged"
+    return meter.result(n_vehicles * holds * HOLD, warmup_s=warmup)
+
+
+def bench_rotorpy(seconds: float) -> dict[str, float]:
+    from rotorpy.controllers.quadrotor_control import SE3Control
+    from rotorpy.vehicles.crazyflie_params import quad_params
+    from rotorpy.vehicles.multirotor import Multirotor
+
+    vehicle = Multirotor(quad_params)
+    controller = SE3Control(quad_params)
+    state = {key: np.array(value, dtype=float) for key, value in vehicle.initial_state.items()}
+    commands = command_sequence(1)[:, 0, :]
+    dt = 1.0 / ROTORPY_RATE
+    x_ref = state["x"].copy()
+    steps = 0
+    meter = Meter(seconds)
+    while meter.running():
+        v_cmd = command_at(commands, steps * dt)
+        flat = {"x": x_ref, "x_dot": v_cmd, "x_ddot": np.zeros(3), "x_dddot": np.zeros(3),
+                "x_ddddot": np.zeros(3), "yaw": 0.0, "yaw_dot": 0.0, "yaw_ddot": 0.0}
+        control = controller.update(steps * dt, state, flat)
+        state = vehicle.step(state, control, dt)
+        x_ref = x_ref + v_cmd * dt
+        steps += 1
+    assert np.all(np.isfinite(state["x"])), "RotorPy state diverged"
+    return meter.result(steps * dt, warmup_s=0.0, tracking_error_m=float(np.linalg.norm(state["x"] - x_ref)))
+
+
+def best_of(rounds: list[dict[str, float]]) -> dict[str, float]:
+    """The least disturbed round (highest throughput per wall-second)."""
+    return max(rounds, key=lambda r: r["per_wall_s"])
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--seconds", type=float, default=3.0, help="wall time per row, split over rounds [s]")
+    parser.add_argument("--rounds", type=int, default=3, help="interleaved rounds; the best is reported")
+    args = parser.parse_args()
+    per_round = args.seconds / args.rounds
+    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
+          f"load average {os.getloadavg()[0]:.2f}; {args.rounds} interleaved rounds of {per_round:.2f} s per row")
+    cases: list[tuple[str, int, Callable[[], dict[str, float]]]] = [
+        ("fishuav cascade, RK4 1 ms, ctrl 1 kHz", 1, lambda: bench_ours(1, per_round, serial=True)),
+        ("fishuav cascade, 27 in sequence", 27, lambda: bench_ours(27, per_round, serial=True)),
+        ("fishuav cascade, 27 on the thread pool", 27, lambda: bench_ours(27, per_round)),
+    ]
+    try:
+        import rotorpy  # noqa: F401
+
+        cases.append(("RotorPy Multirotor+SE3Control, 100 Hz", 1, lambda: bench_rotorpy(per_round)))
+    except Exception as exc:  # noqa: BLE001 - any import failure of the optional extra
+        print(f"RotorPy not measured: {type(exc).__name__}: {exc}")
+    rounds: list[list[dict[str, float]]] = [[] for _ in cases]
+    for _ in range(args.rounds):
+        for i, (_name, _n, run) in enumerate(cases):
+            try:
+                rounds[i].append(run())
+            except Exception as exc:  # noqa: BLE001 - report and go on with the other rows
+                print(f"{cases[i][0]} failed: {type(exc).__name__}: {exc}")
+    rows = [(name, n, best_of(r)) for (name, n, _), r in zip(cases, rounds, strict=True) if r]
+    print()
+    print(f"{'simulator':<40} {'N':>3} {'veh-s':>8} {'wall s':>7} {'veh-s/wall-s':>13} {'veh-s/CPU-s':>12}")
+    for name, n, r in rows:
+        print(f"{name:<40} {n:>3} {r['vehicle_s']:>8.1f} {r['wall_s']:>7.2f} {r['per_wall_s']:>13.1f} "
+              f"{r['per_cpu_s']:>12.1f}")
+    theirs = next((r for name, _, r in rows if name.startswith("RotorPy")), None)
+    if theirs is not None:
+        print()
+        for name, _n, ours in rows:
+            if not name.startswith("RotorPy"):
+                print(f"ratio {name + ' / RotorPy':<50} {ours['per_wall_s'] / theirs['per_wall_s']:7.1f}x "
+                      f"per wall-s, {ours['per_cpu_s'] / theirs['per_cpu_s']:7.1f}x per CPU-s")
+        print(f"RotorPy position tracking error at the end of its best round: {theirs['tracking_error_m']:.3f} m")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

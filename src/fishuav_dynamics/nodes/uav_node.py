@@ -1,0 +1,349 @@
+"""One UAV as a ROS 2 node (namespace ``uav_<k>``): cmd_vel in, odom out, the core in between.
+
+- subscribes ``/uav_<k>/cmd_vel`` (geometry_msgs/TwistStamped, ``world`` ENU, m/s)
+- publishes ``/uav_<k>/odom`` (nav_msgs/Odometry; pose in ``world``, twist in ``uav_<k>/base_link``,
+  stamps in simulated time) and ``/uav_<k>/rejected_commands`` (std_msgs/UInt64)
+
+The node is thin: it holds a :class:`~fishuav_dynamics.VehicleBatch` with N = 1 and calls
+``hold`` once per step. A lockstep clock calls :meth:`UavNode.tick` (one hold interval, returns
+and publishes the odometry); with ``free_run: true`` a wall timer calls it instead.
+
+Parameters: every :class:`~fishuav_dynamics.QuadrotorParams` field as ``vehicle.<field>`` with a
+descriptor generated from its metadata, plus ``agent_id``, ``initial_position``, ``hold_interval``,
+``free_run`` and ``v_max``. All are read once at start-up (read-only). Load them from
+``config/defaults.yaml`` with ``--ros-args --params-file`` or :func:`parameter_overrides_from_yaml`.
+
+Demo: ``python -m fishuav_dynamics.nodes.uav_node [--ros-args -p agent_id:=3 -r __ns:=/uav_3]``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import rclpy
+from builtin_interfaces.msg import Time as TimeMsg
+from geometry_msgs.msg import TwistStamped
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+from rclpy.context import Context
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.time import Time
+from std_msgs.msg import UInt64
+
+from fishuav_dynamics import ConfigError, QuadrotorParams, VehicleBatch
+from fishuav_dynamics.core.paramspec import deep_merge, describe, read_ros_params_yaml
+from fishuav_msgs_py import codecs, names, qos
+
+VEHICLE_PREFIX = "vehicle"
+MAX_AGENT_ID = 2**31 - 1
+BURST_LOG_PERIOD = 5.0  # s (wall), reminder period while a burst of bad commands goes on
+
+
+@dataclasses.dataclass(frozen=True)
+class ParameterSpec:
+    """One declared parameter: name, default value and its ROS descriptor."""
+
+    name: str
+    default: Any
+    descriptor: ParameterDescriptor
+
+
+def _description(doc: str, unit: str) -> str:
+    return f"{doc} [{unit}]" if unit else doc
+
+
+def _double_range(low: float | None, high: float | None) -> list[FloatingPointRange]:
+    return [FloatingPointRange(from_value=-math.inf if low is None else float(low),
+                               to_value=math.inf if high is None else float(high), step=0.0)]
+
+
+def dataclass_parameter_specs(cls: type, prefix: str) -> list[ParameterSpec]:
+    """``<prefix>.<field>`` specs from a :func:`~fishuav_dynamics.core.paramspec.param` dataclass.
+
+    Type from the default, range from ``low``/``high`` (FloatingPointRange / IntegerRange; an open
+    bound is checked by the dataclass itself), description ``"<doc> [<unit>]"``, all read-only.
+    """
+    specs = []
+    for field, meta in describe(cls).items():
+        default, low, high = meta["default"], meta.get("low"), meta.get("high")
+        bounds = f"{'(' if meta.get('low_open') else '['}{'-inf' if low is None else low}, " \
+                 f"{'inf' if high is None else high}]"
+        text = _description(meta.get("doc", ""), meta.get("unit", ""))
+        if isinstance(default, str):
+            choices = meta.get("choices") or ()
+            descriptor = ParameterDescriptor(type=ParameterType.PARAMETER_STRING, description=text,
+                                             additional_constraints=f"one of: {', '.join(choices)}"
+                                             if choices else "", read_only=True)
+        elif isinstance(default, tuple):
+            default = [float(v) for v in default]
+            descriptor = ParameterDescriptor(
+                type=ParameterType.PARAMETER_DOUBLE_ARRAY, description=text, read_only=True,
+                additional_constraints=f"{meta.get('length')} values, each in {bounds}")
+        elif isinstance(default, bool):
+            descriptor = ParameterDescriptor(type=ParameterType.PARAMETER_BOOL, description=text,
+                                             read_only=True)
+        elif isinstance(default, int):
+            descriptor = ParameterDescriptor(
+                type=ParameterType.PARAMETER_INTEGER, description=text, read_only=True,
+                additional_constraints=f"in {bounds}",
+                integer_range=[IntegerRange(from_value=int(low) if low is not None else -2**63,
+                                            to_value=int(high) if high is not None else 2**63 - 1,
+                                            step=0)])
+        else:
+            default = float(default)
+            descriptor = ParameterDescriptor(type=ParameterType.PARAMETER_DOUBLE, description=text,
+                                             read_only=True, floating_point_range=_double_range(low, high),
+                                             additional_constraints=f"in {bounds}")
+        specs.append(ParameterSpec(f"{prefix}.{field}", default, descriptor))
+    return specs
+
+
+def vehicle_parameter_specs() -> list[ParameterSpec]:
+    """``vehicle.<field>`` for every :class:`QuadrotorParams` field."""
+    return dataclass_parameter_specs(QuadrotorParams, VEHICLE_PREFIX)
+
+
+def node_parameter_specs(agent_id: int = 0, initial_position: Sequence[float] = (0.0, 0.0, 0.0),
+                         hold_interval: float = 0.2, free_run: bool = False,
+                         v_max: float = 2.0) -> list[ParameterSpec]:
+    """The node's own parameters; the arguments are their defaults."""
+    read_only = {"read_only": True}
+    return [
+        ParameterSpec("agent_id", int(agent_id), ParameterDescriptor(
+            type=ParameterType.PARAMETER_INTEGER, description="UAV index k: topics /uav_<k>/..., "
+            "frame uav_<k>/base_link [1]", integer_range=[IntegerRange(from_value=0, to_value=MAX_AGENT_ID,
+                                                                        step=1)], **read_only)),
+        ParameterSpec("initial_position", [float(v) for v in initial_position], ParameterDescriptor(
+            type=ParameterType.PARAMETER_DOUBLE_ARRAY, description="start position, world ENU, in hover "
+            "facing north [m]", additional_constraints="3 finite values", **read_only)),
+        ParameterSpec("hold_interval", float(hold_interval), ParameterDescriptor(
+            type=ParameterType.PARAMETER_DOUBLE, description="simulated time one tick() flies the last "
+            "good command for, Δt of SPEC §1 [s]", floating_point_range=_double_range(0.0, 60.0),
+            additional_constraints="(0, 60], a whole number of vehicle.integrator_step", **read_only)),
+        ParameterSpec("free_run", bool(free_run), ParameterDescriptor(
+            type=ParameterType.PARAMETER_BOOL, description="tick on a wall timer every hold_interval "
+            "(single-vehicle demo) instead of waiting for a lockstep clock [bool]", **read_only)),
+        ParameterSpec("v_max", float(v_max), ParameterDescriptor(
+            type=ParameterType.PARAMETER_DOUBLE, description="speed envelope: faster cmd_vel commands "
+            "are scaled down to it [m/s]", floating_point_range=_double_range(0.0, 100.0),
+            additional_constraints="(0, 100]", **read_only)),
+    ]
+
+
+def _flatten(tree: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    flat = {}
+    for key, value in tree.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            flat.update(_flatten(value, f"{name}."))
+        else:
+            flat[name] = value
+    return flat
+
+
+def _coerce(value: Any, kind: int) -> Any:
+    """YAML value -> the declared parameter type (ints where doubles are declared become floats)."""
+    if kind == ParameterType.PARAMETER_DOUBLE and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    if kind == ParameterType.PARAMETER_DOUBLE_ARRAY and isinstance(value, (list, tuple)):
+        return [float(v) if isinstance(v, int) and not isinstance(v, bool) else v for v in value]
+    return value
+
+
+def parameter_overrides_from_yaml(*paths: str | Path) -> list[Parameter]:
+    """Read ROS parameter files (``/**: ros__parameters:`` form, later files win) into overrides.
+
+    Only the parameters :class:`UavNode` declares are returned (the ``swarm:``, ``mission:``, ...
+    blocks of a shared file are left out); the ``vehicle:`` block is validated against
+    :class:`QuadrotorParams` first, so an unknown key or a bad value raises :class:`ConfigError`.
+    """
+    merged: dict[str, Any] = {}
+    for path in paths:
+        deep_merge(merged, read_ros_params_yaml(path))
+    QuadrotorParams.from_mapping(merged.get(VEHICLE_PREFIX, {}) or {})
+    specs = {s.name: s for s in vehicle_parameter_specs() + node_parameter_specs()}
+    return [Parameter(name, value=_coerce(value, specs[name].descriptor.type))
+            for name, value in _flatten(merged).items() if name in specs]
+
+
+def _time_ns(sim_time: float | Time | TimeMsg) -> int:
+    if isinstance(sim_time, Time):
+        return sim_time.nanoseconds
+    if isinstance(sim_time, TimeMsg):
+        return sim_time.sec * 1_000_000_000 + sim_time.nanosec
+    if not math.isfinite(sim_time) or sim_time < 0:
+        raise ValueError(f"sim_time must be finite and non-negative, got {sim_time!r}")
+    return int(round(float(sim_time) * 1e9))
+
+
+class UavNode(Node):
+    """One quadrotor flying its last good world-frame velocity command (SPEC §1–§2).
+
+    Constructor arguments are the defaults of the same-named parameters; overrides (``--ros-args``,
+    ``--params-file`` or ``parameter_overrides``) win. ``agent_id`` also names the namespace.
+    """
+
+    def __init__(self, agent_id: int = 0, *, initial_position: Sequence[float] = (0.0, 0.0, 0.0),
+                 hold_interval: float = 0.2, free_run: bool = False, v_max: float = 2.0,
+                 parameter_overrides: list[Parameter] | None = None, context: Context | None = None,
+                 cli_args: list[str] | None = None) -> None:
+        super().__init__(names.UAV_NODE_NAME, namespace=names.uav_namespace(agent_id), context=context,
+                         cli_args=cli_args, parameter_overrides=parameter_overrides,
+                         automatically_declare_parameters_from_overrides=False)
+        try:
+            self._configure(node_parameter_specs(agent_id, initial_position, hold_interval, free_run, v_max))
+        except BaseException:
+            self.destroy_node()  # a node that failed to configure leaves nothing behind in the context
+            raise
+
+    def _configure(self, node_specs: list[ParameterSpec]) -> None:
+        specs = vehicle_parameter_specs() + node_specs
+        for spec in specs:
+            try:
+                self.declare_parameter(spec.name, spec.default, spec.descriptor)
+            except (InvalidParameterTypeException, InvalidParameterValueException) as exc:
+                raise ConfigError(spec.name, str(exc)) from exc
+        value = {spec.name: self.get_parameter(spec.name).value for spec in specs}
+
+        self.params = QuadrotorParams.from_mapping(
+            {name.split(".", 1)[1]: v for name, v in value.items() if name.startswith(VEHICLE_PREFIX + ".")})
+        self.agent_id = int(value["agent_id"])
+        self.v_max = float(value["v_max"])
+        self.hold_interval = float(value["hold_interval"])
+        self.free_run = bool(value["free_run"])
+        position = np.asarray(value["initial_position"], dtype=float)
+        if position.shape != (3,) or not np.all(np.isfinite(position)):
+            raise ConfigError("initial_position", f"expected 3 finite values, got {value['initial_position']!r}")
+        if self.v_max <= 0.0:
+            raise ConfigError("v_max", f"must be positive, got {self.v_max}")
+        self.vehicle = VehicleBatch.hover(self.params, position[None, :])
+        try:
+            if self.vehicle.steps_for(self.hold_interval) == 0:
+                raise ValueError(f"must be positive, got {self.hold_interval}")
+        except ValueError as exc:
+            raise ConfigError("hold_interval", str(exc)) from exc
+        if names.agent_from_namespace(self.get_namespace()) != self.agent_id:
+            self.get_logger().warning(f"namespace {self.get_namespace()} does not match agent_id {self.agent_id}; "
+                                      f"topics follow agent_id ({names.odom_topic(self.agent_id)})")
+
+        self.command_world = np.zeros(3)  # last good command, m/s ENU; hover until one arrives
+        self.rejected_commands = 0
+        self.clipped_commands = 0
+        self.sim_time_ns = 0
+        self._burst_reason: str | None = None
+        self._burst_length = 0
+        self.child_frame_id = names.base_link(self.agent_id)
+
+        self._odom_pub = self.create_publisher(Odometry, names.odom_topic(self.agent_id), qos.STATE_QOS)
+        self._rejected_pub = self.create_publisher(UInt64, names.rejected_commands_topic(self.agent_id),
+                                                   qos.COUNTER_QOS)
+        self._cmd_sub = self.create_subscription(TwistStamped, names.cmd_vel_topic(self.agent_id),
+                                                 self.on_cmd_vel, qos.COMMAND_QOS)
+        self._rejected_pub.publish(UInt64(data=0))
+        self._timer = self.create_timer(self.hold_interval, self._on_timer) if self.free_run else None
+        self.get_logger().info(f"UAV {self.agent_id} in hover at {position.tolist()} m, mode {self.params.mode}, "
+                               f"hold {self.hold_interval} s, {'free run' if self.free_run else 'lockstep'}")
+
+    @property
+    def sim_time(self) -> float:
+        """Simulated time of the current state, s."""
+        return self.sim_time_ns * 1e-9
+
+    def odometry(self) -> Odometry:
+        """The current state as Odometry, stamped with :attr:`sim_time` (nothing is flown or published)."""
+        state = self.vehicle.world()
+        stamp = TimeMsg(sec=self.sim_time_ns // 1_000_000_000, nanosec=self.sim_time_ns % 1_000_000_000)
+        return codecs.odometry_from_state(state["position"][0], state["velocity"][0], state["euler"][0],
+                                          state["body_rates"][0], stamp, self.child_frame_id)
+
+    def tick(self, sim_time: float | Time | TimeMsg | None = None) -> Odometry:
+        """Fly the last good command for one hold interval, publish and return the odometry.
+
+        ``sim_time`` is the simulated time at the *end* of the interval, which stamps the odometry
+        (seconds, rclpy Time or builtin_interfaces/Time); None continues the node's own clock by
+        ``hold_interval``. It may not go backwards.
+        """
+        t_ns = self.sim_time_ns + int(round(self.hold_interval * 1e9)) if sim_time is None else _time_ns(sim_time)
+        if t_ns < self.sim_time_ns:
+            raise ValueError(f"sim_time {t_ns * 1e-9} s is before the current {self.sim_time} s")
+        self.vehicle.hold(self.command_world[None, :], self.hold_interval)
+        self.sim_time_ns = t_ns
+        msg = self.odometry()
+        self._odom_pub.publish(msg)
+        return msg
+
+    def on_cmd_vel(self, msg: TwistStamped) -> None:
+        """Keep a good (or clipped) command for the next tick; reject NaN/Inf and wrong frames."""
+        v_world, reason = codecs.decode_cmd_vel(msg, self.v_max)
+        if v_world is not None:
+            self.command_world = v_world
+        if reason == codecs.ACCEPTED:
+            self._end_burst()
+            return
+        if reason == codecs.CLIPPED:
+            self.clipped_commands += 1
+            detail = f"clipped to {self.v_max} m/s"
+        else:
+            self.rejected_commands += 1
+            self._rejected_pub.publish(UInt64(data=self.rejected_commands))
+            detail = (f"rejected ({reason}, frame_id {msg.header.frame_id!r}); keeping "
+                      f"{self.command_world.round(3).tolist()} m/s")
+        self._log_bad_command(reason, detail)
+
+    def _log_bad_command(self, reason: str, detail: str) -> None:
+        """Warn once when a burst of bad commands starts; remind every BURST_LOG_PERIOD while it lasts."""
+        if reason != self._burst_reason:
+            self._end_burst()
+            self._burst_reason = reason
+            self.get_logger().warning(f"cmd_vel {detail} (rejected so far: {self.rejected_commands}, "
+                                      f"clipped: {self.clipped_commands})")
+        else:
+            self.get_logger().warning(f"cmd_vel still {reason}: {self._burst_length + 1} in a row",
+                                      throttle_duration_sec=BURST_LOG_PERIOD, skip_first=True)
+        self._burst_length += 1
+
+    def _end_burst(self) -> None:
+        if self._burst_reason is not None and self._burst_length > 1:
+            self.get_logger().info(f"cmd_vel burst over: {self._burst_length} commands {self._burst_reason}")
+        self._burst_reason, self._burst_length = None, 0
+
+    def _on_timer(self) -> None:
+        self.tick()
+
+
+def main(args: list[str] | None = None) -> int:
+    """Free-running single-vehicle demo: hover until a cmd_vel arrives, publish odom every 0.2 s."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = UavNode(free_run=True)
+        executor = EventsExecutor()
+        executor.add_node(node)
+        # EventsExecutor.spin() of rclpy 7.1.6 holds the GIL in a busy loop and services no timers;
+        # spin_once does, and returns to Python so Ctrl-C is seen
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.5)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ConfigError as exc:
+        print(f"uav_node: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

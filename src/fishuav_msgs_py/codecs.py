@@ -1,0 +1,195 @@
+"""Pure conversions between the vehicle core's arrays and std ROS messages (REP-103 / REP-105).
+
+Odometry (REP-105): ``pose`` is the body pose in ``header.frame_id`` (``world``, ENU) and
+``twist`` is expressed in ``child_frame_id`` (``uav_<k>/base_link``, FLU). The core works with
+world-frame velocity, so :func:`odometry_from_state` rotates it into the body and
+:func:`state_from_odometry` rotates it back. Rotation math comes from
+:mod:`fishuav_dynamics.core.frames`; the math lives in the array helpers at the top of this
+module, the message functions below them only move numbers in and out of fields.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import TwistStamped
+from nav_msgs.msg import Odometry
+
+from fishuav_dynamics.core import frames
+from fishuav_msgs_py.names import WORLD_FRAME
+
+# reasons returned by decode_cmd_vel / check_command
+ACCEPTED = "ok"
+CLIPPED = "clipped"
+NON_FINITE = "non_finite"
+WRONG_FRAME = "wrong_frame"
+
+# a command this close above the envelope is rounding, not over-speed (a swarm clipping to v_max)
+SPEED_TOLERANCE = 1e-9
+
+
+class CodecError(ValueError):
+    """A message that cannot be decoded (wrong frame, non-finite or degenerate fields)."""
+
+
+# ----------------------------------------------------------------------------------------------
+# pure helpers (arrays in, arrays out)
+
+def body_from_world(vec_world: np.ndarray, euler_flu: np.ndarray) -> np.ndarray:
+    """Rotate a world-ENU vector into the FLU body with ZYX Euler ``euler_flu``: R^T v."""
+    e = np.asarray(euler_flu, dtype=float)
+    rotation = frames.rotation_zyx(e[..., 0], e[..., 1], e[..., 2])
+    return np.einsum("...ji,...j->...i", rotation, np.asarray(vec_world, dtype=float))
+
+
+def world_from_body(vec_body: np.ndarray, euler_flu: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`body_from_world`: R v."""
+    e = np.asarray(euler_flu, dtype=float)
+    rotation = frames.rotation_zyx(e[..., 0], e[..., 1], e[..., 2])
+    return np.einsum("...ij,...j->...i", rotation, np.asarray(vec_body, dtype=float))
+
+
+def euler_from_quaternion(quaternion_xyzw: np.ndarray) -> np.ndarray:
+    """Quaternion (x, y, z, w) -> ZYX Euler (roll, pitch, yaw); inverse of frames.quaternion_from_euler.
+
+    The quaternion is normalised first; a zero quaternion raises :class:`CodecError`.
+    """
+    q = np.asarray(quaternion_xyzw, dtype=float)
+    norm = np.linalg.norm(q, axis=-1, keepdims=True)
+    if not np.all(np.isfinite(q)) or np.any(norm < 1e-9):
+        raise CodecError(f"orientation {q.tolist()} is not a rotation")
+    x, y, z, w = np.moveaxis(q / norm, -1, 0)
+    rotation = np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], axis=-1),
+        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], axis=-1),
+        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], axis=-1),
+    ], axis=-2)
+    return frames.euler_zyx(rotation)
+
+
+def clip_speed(v_world: np.ndarray, max_speed: float) -> tuple[np.ndarray, bool]:
+    """Scale ``v_world`` down to ``max_speed`` if its norm exceeds it (SPEC §4.5). Returns (v, clipped)."""
+    v = np.asarray(v_world, dtype=float)
+    speed = float(np.linalg.norm(v))
+    if speed <= max_speed * (1.0 + SPEED_TOLERANCE):
+        return v.copy(), False
+    return v * (max_speed / speed), True
+
+
+def check_command(v_world: np.ndarray, frame_id: str, max_speed: float) -> tuple[np.ndarray | None, str]:
+    """Validate a world velocity command: (v, "ok"), (clipped v, "clipped") or (None, reason)."""
+    if frame_id != WORLD_FRAME:
+        return None, WRONG_FRAME
+    v = np.asarray(v_world, dtype=float)
+    if v.shape != (3,) or not np.all(np.isfinite(v)):
+        return None, NON_FINITE
+    v, clipped = clip_speed(v, max_speed)
+    return v, (CLIPPED if clipped else ACCEPTED)
+
+
+# ----------------------------------------------------------------------------------------------
+# stamps
+
+def stamp_from_seconds(t: float) -> Time:
+    """Simulated time in seconds -> builtin_interfaces/Time (non-negative, nanosecond resolution)."""
+    if not math.isfinite(t) or t < 0.0:
+        raise ValueError(f"stamp must be finite and non-negative, got {t!r}")
+    total_ns = int(round(t * 1e9))
+    return Time(sec=total_ns // 1_000_000_000, nanosec=total_ns % 1_000_000_000)
+
+
+def seconds_from_stamp(stamp: Time) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def _as_stamp(stamp: Time | float) -> Time:
+    return stamp if isinstance(stamp, Time) else stamp_from_seconds(float(stamp))
+
+
+# ----------------------------------------------------------------------------------------------
+# messages
+
+@dataclasses.dataclass(frozen=True)
+class OdometryState:
+    """What an Odometry message carries, in the core's terms: world ENU / body FLU, SI units."""
+
+    position: np.ndarray  # (3,) m, world ENU
+    velocity: np.ndarray  # (3,) m/s, world ENU (rotated out of the child frame)
+    euler: np.ndarray  # (3,) rad, ZYX roll pitch yaw of FLU in ENU
+    body_rates: np.ndarray  # (3,) rad/s, FLU
+    stamp: float  # s, simulated time
+    frame_id: str
+    child_frame_id: str
+
+
+def odometry_from_state(position_enu: np.ndarray, velocity_enu: np.ndarray, euler_flu: np.ndarray,
+                        body_rates_flu: np.ndarray, stamp: Time | float, child_frame_id: str,
+                        frame_id: str = WORLD_FRAME) -> Odometry:
+    """Vehicle state -> nav_msgs/Odometry: pose in ``frame_id`` (world ENU), twist in the child (FLU).
+
+    ``stamp`` is simulated time (builtin_interfaces/Time or seconds). Covariances stay zero
+    (the simulator's state is exact).
+    """
+    position = np.asarray(position_enu, dtype=float).reshape(3)
+    euler = np.asarray(euler_flu, dtype=float).reshape(3)
+    v_body = body_from_world(np.asarray(velocity_enu, dtype=float).reshape(3), euler)
+    rates = np.asarray(body_rates_flu, dtype=float).reshape(3)
+    qx, qy, qz, qw = frames.quaternion_from_euler(euler)
+    msg = Odometry()
+    msg.header.stamp = _as_stamp(stamp)
+    msg.header.frame_id = frame_id
+    msg.child_frame_id = child_frame_id
+    pose = msg.pose.pose
+    pose.position.x, pose.position.y, pose.position.z = (float(c) for c in position)
+    pose.orientation.x, pose.orientation.y = float(qx), float(qy)
+    pose.orientation.z, pose.orientation.w = float(qz), float(qw)
+    twist = msg.twist.twist
+    twist.linear.x, twist.linear.y, twist.linear.z = (float(c) for c in v_body)
+    twist.angular.x, twist.angular.y, twist.angular.z = (float(c) for c in rates)
+    return msg
+
+
+def state_from_odometry(msg: Odometry, expected_frame: str = WORLD_FRAME) -> OdometryState:
+    """nav_msgs/Odometry -> :class:`OdometryState` with the velocity rotated back into the world.
+
+    Raises :class:`CodecError` if ``header.frame_id`` is not ``expected_frame`` or a field is
+    not finite.
+    """
+    if msg.header.frame_id != expected_frame:
+        raise CodecError(f"odometry frame_id {msg.header.frame_id!r}, expected {expected_frame!r}")
+    pose, twist = msg.pose.pose, msg.twist.twist
+    position = np.array([pose.position.x, pose.position.y, pose.position.z])
+    quaternion = np.array([pose.orientation.x, pose.orientation.y, pose.orientation.z,
+                           pose.orientation.w])
+    v_body = np.array([twist.linear.x, twist.linear.y, twist.linear.z])
+    rates = np.array([twist.angular.x, twist.angular.y, twist.angular.z])
+    if not all(np.all(np.isfinite(a)) for a in (position, quaternion, v_body, rates)):
+        raise CodecError("odometry has a non-finite field")
+    euler = euler_from_quaternion(quaternion)
+    return OdometryState(position=position, velocity=world_from_body(v_body, euler), euler=euler,
+                         body_rates=rates, stamp=seconds_from_stamp(msg.header.stamp),
+                         frame_id=msg.header.frame_id, child_frame_id=msg.child_frame_id)
+
+
+def twist_stamped(v_world: np.ndarray, stamp: Time | float, frame_id: str = WORLD_FRAME) -> TwistStamped:
+    """World ENU velocity command (m/s) -> geometry_msgs/TwistStamped in ``world``; angular = 0."""
+    v = np.asarray(v_world, dtype=float).reshape(3)
+    msg = TwistStamped()
+    msg.header.stamp = _as_stamp(stamp)
+    msg.header.frame_id = frame_id
+    msg.twist.linear.x, msg.twist.linear.y, msg.twist.linear.z = (float(c) for c in v)
+    return msg
+
+
+def decode_cmd_vel(msg: TwistStamped, max_speed: float) -> tuple[np.ndarray | None, str]:
+    """geometry_msgs/TwistStamped -> (v_world, reason) with the checks of :func:`check_command`.
+
+    Rejected (v is None): ``header.frame_id`` other than ``world`` ("wrong_frame"), a NaN/Inf
+    component ("non_finite"). Accepted: "ok", or "clipped" when ‖v‖ > ``max_speed`` (v scaled down,
+    direction kept). The angular part is ignored: the vehicle chooses its own heading (SPEC §2.2).
+    """
+    lin = msg.twist.linear
+    return check_command(np.array([lin.x, lin.y, lin.z], dtype=float), msg.header.frame_id, max_speed)

@@ -1,0 +1,58 @@
+"""QoS profiles of every fishuav topic, in one place.
+
+- :data:`STATE_QOS` — odometry (``/uav_<k>/odom``, ``/attacker/odom``): reliable, keep last 10,
+  volatile. In lockstep every 0.2 s sample feeds the next network step, so none may be dropped;
+  depth 10 absorbs a slow subscriber for two simulated seconds; late joiners need no history.
+- :data:`COMMAND_QOS` — ``/uav_<k>/cmd_vel``: the same profile as state. Reliable because a lost
+  command would make the vehicle fly the previous one for another hold interval.
+- :data:`EXCHANGE_QOS` — ``/uav_<k>/diffusion``: reliable, keep last 2, **transient local**: a neighbour
+  that subscribes late (the graph changed this step) still receives this step's exchange.
+- :data:`STATUS_QOS` — ``/swarm/status``: reliable, keep last 1, transient local, so a node that starts
+  or re-subscribes late still learns the current tick and who is alive.
+- :data:`CLOCK_QOS` — ``/clock`` publisher: reliable, keep last 1, volatile. Only the newest time
+  matters. rclpy's own time source subscribes best-effort depth 1, which a reliable publisher
+  still serves (a reliable subscriber would not match a best-effort publisher, hence reliable here).
+- :data:`COUNTER_QOS` — ``/uav_<k>/rejected_commands``: reliable, keep last 1, transient local,
+  so a tool that starts late still sees the current count.
+"""
+
+from __future__ import annotations
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+STATE_QOS = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST,
+    depth=10,
+    durability=DurabilityPolicy.VOLATILE,
+)
+
+COMMAND_QOS = STATE_QOS
+
+CLOCK_QOS = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    durability=DurabilityPolicy.VOLATILE,
+)
+
+COUNTER_QOS = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+
+EXCHANGE_QOS = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST,
+    depth=2,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+
+STATUS_QOS = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)

@@ -1,0 +1,55 @@
+"""Plumbing shared by the swarm's nodes: parameter blocks, node options, rejection counters."""
+
+from __future__ import annotations
+
+import collections
+from typing import Any
+
+from rcl_interfaces.msg import IntegerRange, ParameterDescriptor, ParameterType
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from fishuav_dynamics import QuadrotorParams
+from fishuav_msgs_py.parameters import ParameterSpec, dataclass_parameter_specs, declare_blocks, declare_specs
+from fishuav_swarm.core.params import AttackerParams, MissionParams, SwarmParams
+
+BLOCK_CLASSES = {"vehicle": QuadrotorParams, "swarm": SwarmParams, "attacker": AttackerParams,
+                 "mission": MissionParams}
+USE_SIM_TIME = Parameter("use_sim_time", value=True)
+
+
+def block_specs(*blocks: str) -> list[ParameterSpec]:
+    return [spec for block in blocks for spec in dataclass_parameter_specs(BLOCK_CLASSES[block], block)]
+
+
+def agent_id_spec(agent_id: int) -> ParameterSpec:
+    return ParameterSpec("agent_id", int(agent_id), ParameterDescriptor(
+        type=ParameterType.PARAMETER_INTEGER, description="agent index k (topics /uav_<k>/...) [1]", read_only=True,
+        integer_range=[IntegerRange(from_value=0, to_value=2**31 - 1, step=1)]))
+
+
+def declare(node: Node, blocks: tuple[str, ...], extra: list[ParameterSpec] = ()) -> tuple[dict[str, Any], dict]:
+    """Declare the blocks and the extra specs; returns ({block: dataclass}, {extra name: value})."""
+    params = declare_blocks(node, {b: BLOCK_CLASSES[b] for b in blocks})
+    return params, declare_specs(node, list(extra))
+
+
+class RejectionCounter:
+    """Counts rejected messages by reason and logs the first of each burst (then throttled)."""
+
+    def __init__(self, node: Node, what: str) -> None:
+        self.node, self.what = node, what
+        self.by_reason: collections.Counter[str] = collections.Counter()
+
+    @property
+    def total(self) -> int:
+        return sum(self.by_reason.values())
+
+    def reject(self, reason: str, detail: str) -> None:
+        first = self.by_reason[reason] == 0
+        self.by_reason[reason] += 1
+        message = f"rejected {self.what} ({reason}): {detail} [{self.by_reason[reason]} so far]"
+        if first:
+            self.node.get_logger().warning(message)
+        else:
+            self.node.get_logger().warning(message, throttle_duration_sec=5.0)

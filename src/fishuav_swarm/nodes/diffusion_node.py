@@ -1,0 +1,269 @@
+"""One agent's mind as a ROS 2 node: ATC diffusion with its radio neighbours and the motion rules.
+
+Per lockstep step i it needs its own odometry ``/uav_<k>/odom`` (stamped t_i), its sensor readings and
+radio neighbourhood ``/uav_<k>/sensing`` from the world, and the exchange ``/uav_<l>/diffusion`` of every
+current neighbour l. It subscribes only to its neighbours' exchange topics, re-subscribing as the graph
+changes; the subscriptions of the last ``neighbor_cache`` former neighbours are kept (so a neighbour that
+comes back costs no rediscovery), but only current neighbours' messages are ever used (``consumed``
+records every (step, sender) combined, for tests). Then: adapt -> publish ψ -> combine -> motion rules
+(one call each into ``fishuav_swarm.core.agent``), publish ``/uav_<k>/cmd_vel`` stamped t_i and
+``/uav_<k>/estimate``.
+
+A neighbour that has not answered ``neighbor_timeout`` wall seconds after this agent's own exchange is
+left out of this step's combine (counted in ``missing_neighbors``). Malformed, stale or foreign messages are
+rejected, logged (throttled) and counted in ``rejected.by_reason``; they never stop the node.
+"""
+
+from __future__ import annotations
+
+import collections
+import time
+
+import numpy as np
+from geometry_msgs.msg import TwistStamped
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from std_msgs.msg import Float64MultiArray
+
+from fishuav_msgs_py import codecs, names, qos, records
+from fishuav_msgs_py.parameters import ParameterSpec
+from fishuav_swarm.core import agent
+from fishuav_swarm.nodes.common import USE_SIM_TIME, RejectionCounter, agent_id_spec, block_specs, declare
+
+NODE_NAME = "diffusion"
+STEP_TOLERANCE = 1e-6  # a stamp must be within this many steps of a whole step
+
+
+def step_of(stamp_s: float, dt: float) -> int | None:
+    """The lockstep index of a stamp, or None if the stamp is not on the Δt grid."""
+    step = round(stamp_s / dt)
+    return step if abs(stamp_s / dt - step) < STEP_TOLERANCE and step >= 0 else None
+
+
+def node_specs(agent_id: int, neighbor_cache: int = 4, neighbor_timeout: float = 5.0) -> list[ParameterSpec]:
+    return [agent_id_spec(agent_id),
+            ParameterSpec("neighbor_cache", int(neighbor_cache), ParameterDescriptor(
+                type=ParameterType.PARAMETER_INTEGER, read_only=True,
+                description="subscriptions of former neighbours kept open [1]")),
+            ParameterSpec("neighbor_timeout", float(neighbor_timeout), ParameterDescriptor(
+                type=ParameterType.PARAMETER_DOUBLE, read_only=True,
+                description="wall time to wait for a neighbour's exchange before combining without it [s]"))]
+
+
+class DiffusionNode(Node):
+    """Agent k's estimation and decision (SPEC §3–§4.5b) over ROS topics; the math is in the cores."""
+
+    def __init__(self, agent_id: int, *, parameter_overrides=None, context=None, cli_args=None,
+                 neighbor_cache: int = 4, neighbor_timeout: float = 5.0) -> None:
+        super().__init__(NODE_NAME, namespace=names.uav_namespace(agent_id), context=context, cli_args=cli_args,
+                         parameter_overrides=[USE_SIM_TIME, *(parameter_overrides or [])],
+                         automatically_declare_parameters_from_overrides=False, enable_rosout=False,
+                         start_parameter_services=False)
+        params, extra = declare(self, ("swarm", "attacker", "mission"),
+                                node_specs(agent_id, neighbor_cache, neighbor_timeout))
+        self.swarm, self.attacker_params = params["swarm"], params["attacker"]
+        self.agent_id = int(extra["agent_id"])
+        self.neighbor_cache = int(extra["neighbor_cache"])
+        self.neighbor_timeout = float(extra["neighbor_timeout"])
+        self.dt = self.swarm.dt
+        self.memory = agent.AgentMemory.initial(1)
+        self.step = 0  # the step being worked on
+        self.alive = True
+        self.odom: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self.sensing: dict[int, dict[str, np.ndarray]] = {}
+        self.inbox: dict[int, dict[int, dict[str, np.ndarray]]] = collections.defaultdict(dict)
+        self.payload: agent.ExchangePayload | None = None
+        self._payload_time = 0.0
+        self.consumed: list[tuple[int, int]] = []  # (step, sender) of every exchange used in a combine
+        self.missing_neighbors = 0
+        self.rejected = RejectionCounter(self, "message")
+        self._exchange_subs: collections.OrderedDict[int, object] = collections.OrderedDict()
+
+        self._exchange_pub = self.create_publisher(Float64MultiArray, names.diffusion_topic(self.agent_id),
+                                                   qos.EXCHANGE_QOS)
+        self._cmd_pub = self.create_publisher(TwistStamped, names.cmd_vel_topic(self.agent_id), qos.COMMAND_QOS)
+        self._estimate_pub = self.create_publisher(Float64MultiArray, names.estimate_topic(self.agent_id),
+                                                   qos.STATE_QOS)
+        self.create_subscription(Odometry, names.odom_topic(self.agent_id), self.on_odom, qos.STATE_QOS)
+        self.create_subscription(Float64MultiArray, names.sensing_topic(self.agent_id), self.on_sensing,
+                                 qos.STATE_QOS)
+        self.create_subscription(Float64MultiArray, names.STATUS, self.on_status, qos.STATUS_QOS)
+        self.create_timer(0.05, self._check_timeout, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    # ------------------------------------------------------------------ inputs
+    def _acceptable_step(self, step: int | None, what: str) -> bool:
+        if step is None:
+            self.rejected.reject("off_grid", f"{what} stamp not on the {self.dt} s grid")
+            return False
+        if step < self.step:
+            self.rejected.reject("stale", f"{what} for step {step}, working on {self.step}")
+            return False
+        if step > self.step + 1:
+            self.rejected.reject("future", f"{what} for step {step}, working on {self.step}")
+            return False
+        return True
+
+    def on_odom(self, msg: Odometry) -> None:
+        try:
+            state = codecs.state_from_odometry(msg)
+        except codecs.CodecError as exc:
+            self.rejected.reject("bad_odometry", str(exc))
+            return
+        if msg.child_frame_id != names.base_link(self.agent_id):
+            self.rejected.reject("wrong_frame", f"odometry child frame {msg.child_frame_id!r}")
+            return
+        step = step_of(state.stamp, self.dt)
+        if self._acceptable_step(step, "odometry"):
+            self.odom[step] = (state.position, state.velocity)
+            self._progress()
+
+    def on_sensing(self, msg: Float64MultiArray) -> None:
+        try:
+            fields = records.decode(records.SENSING, msg)
+            step = records.integer(fields["step"], "step")
+            if records.integer(fields["agent"], "agent") != self.agent_id:
+                raise records.RecordError("wrong_agent", f"sensing for agent {fields['agent'][0]}")
+            fields["neighbors"] = records.integers(fields["neighbors"], "neighbors")
+            fields["sensed_ids"] = records.integers(fields["sensed_ids"], "sensed_ids")
+            if self.agent_id in fields["neighbors"] or np.any(np.diff(fields["neighbors"]) <= 0):
+                raise records.RecordError("bad_value", "neighbours must be ascending and exclude the agent")
+            if ("attacker_direction" in fields) != self.attacker_params.enabled:
+                raise records.RecordError("wrong_labels", "attacker reading present/absent against the scenario")
+        except records.RecordError as exc:
+            self.rejected.reject(exc.reason, str(exc))
+            return
+        if self._acceptable_step(step, "sensing"):
+            self.sensing[step] = fields
+            self._subscribe_neighbors(fields["neighbors"])
+            self._progress()
+
+    def on_exchange(self, sender: int, msg: Float64MultiArray) -> None:
+        try:
+            fields = records.decode(records.EXCHANGE, msg)
+            step = records.integer(fields["step"], "step")
+            if records.integer(fields["sender"], "sender") != sender:
+                raise records.RecordError("wrong_sender", f"sender {fields['sender'][0]} on /uav_{sender}")
+            records.integer(fields["degree"], "degree", low=1)
+        except records.RecordError as exc:
+            self.rejected.reject(exc.reason, str(exc))
+            return
+        if self._acceptable_step(step, f"exchange from {sender}"):
+            self.inbox[step][sender] = fields
+            self._progress()
+
+    def on_status(self, msg: Float64MultiArray) -> None:
+        try:
+            fields = records.decode(records.STATUS, msg)
+            alive = records.integers(fields["alive"], "alive")
+        except records.RecordError as exc:
+            self.rejected.reject(exc.reason, str(exc))
+            return
+        if self.alive and (self.agent_id not in alive or fields["done"][0] > 0):
+            self.alive = False
+            for sub in self._exchange_subs.values():
+                self.destroy_subscription(sub)
+            self._exchange_subs.clear()
+
+    def _subscribe_neighbors(self, neighbors: np.ndarray) -> None:
+        """Subscribe to every current neighbour's exchange; keep a few former ones (LRU), drop the rest."""
+        for sender in (int(x) for x in neighbors):
+            if sender in self._exchange_subs:
+                self._exchange_subs.move_to_end(sender)
+                continue
+            self._exchange_subs[sender] = self.create_subscription(
+                Float64MultiArray, names.diffusion_topic(sender),
+                lambda msg, sender=sender: self.on_exchange(sender, msg), qos.EXCHANGE_QOS)
+        current = set(int(x) for x in neighbors)
+        former = [s for s in self._exchange_subs if s not in current]
+        for sender in former[:max(0, len(former) - self.neighbor_cache)]:
+            self.destroy_subscription(self._exchange_subs.pop(sender))
+
+    @property
+    def subscribed_senders(self) -> set[int]:
+        return set(self._exchange_subs)
+
+    # ------------------------------------------------------------------ the step
+    def _observation(self, fields: dict[str, np.ndarray], position: np.ndarray,
+                     velocity: np.ndarray) -> agent.Observation:
+        has_attacker = "attacker_direction" in fields
+        return agent.Observation(
+            position=position[None, :], velocity=velocity[None, :],
+            food_direction=fields["food_direction"][None, :], food_distance=fields["food_distance"].copy(),
+            degree=np.array([records.integer(fields["degree"], "degree", low=1)], dtype=np.int64),
+            attacker_direction=fields["attacker_direction"][None, :] if has_attacker else None,
+            attacker_distance=fields["attacker_distance"].copy() if has_attacker else None)
+
+    def _progress(self, timed_out: bool = False) -> None:
+        while self.alive:
+            i = self.step
+            if i not in self.sensing or i not in self.odom:
+                return
+            sensing = self.sensing[i]
+            position, velocity = self.odom[i]
+            observation = self._observation(sensing, position, velocity)
+            if self.payload is None:
+                self.payload = agent.adapt_phase(self.memory, observation, self.swarm)
+                self._publish_exchange(i, self.payload)
+                self._payload_time = time.monotonic()
+            expected = [int(x) for x in sensing["neighbors"]]
+            present = [s for s in expected if s in self.inbox.get(i, {})]
+            if len(present) < len(expected):
+                if not timed_out:
+                    return
+                self.missing_neighbors += len(expected) - len(present)
+                self.get_logger().warning(f"step {i}: no exchange from {sorted(set(expected) - set(present))} "
+                                          f"within {self.neighbor_timeout} s; combining without them")
+            self._decide(i, observation, sensing, present)
+            timed_out = False
+
+    def _decide(self, i: int, observation: agent.Observation, sensing: dict[str, np.ndarray],
+                present: list[int]) -> None:
+        inbox = self.inbox.get(i, {})
+        width = max(1, len(present))
+        neighbor_rows = [inbox[s] for s in present]
+
+        def stack(label: str, size: int) -> np.ndarray:
+            out = np.zeros((1, width, size))
+            for j, row in enumerate(neighbor_rows):
+                out[0, j] = row[label]
+            return out
+
+        degrees = np.ones((1, width), dtype=np.int64)
+        for j, row in enumerate(neighbor_rows):
+            degrees[0, j] = int(row["degree"][0])
+        neighbors = agent.ExchangePayload(
+            psi_food=stack("psi_food", 3), psi_attacker=stack("psi_attacker", 3),
+            psi_velocity=stack("psi_velocity", 3), position=stack("position", 3), velocity=stack("velocity", 3),
+            degree=degrees)
+        mask = np.zeros((1, width), dtype=bool)
+        mask[0, :len(present)] = True
+        ids = sensing["sensed_ids"]
+        sensed = agent.SensedUAVs(ids=ids[None, :], positions=sensing["sensed_positions"].reshape(1, -1, 3),
+                                  velocities=sensing["sensed_velocities"].reshape(1, -1, 3),
+                                  mask=np.ones((1, ids.size), dtype=bool))
+        self.memory, command = agent.decide_phase(self.memory, observation, self.payload, neighbors, mask, sensed,
+                                                  self.swarm)
+        self.consumed.extend((i, s) for s in present)
+        stamp = i * self.dt
+        self._estimate_pub.publish(records.encode(records.ESTIMATE, {
+            "step": i, "agent": self.agent_id, "zone": self.memory.zone[0], "w_food": self.memory.w_food[0],
+            "w_attacker": self.memory.w_attacker[0], "w_food_noncoop": self.memory.w_food_noncoop[0],
+            "w_attacker_noncoop": self.memory.w_attacker_noncoop[0], "command": command[0]}))
+        self._cmd_pub.publish(codecs.twist_stamped(command[0], stamp))
+        self.sensing.pop(i, None)
+        self.odom.pop(i, None)
+        self.inbox.pop(i, None)
+        self.payload = None
+        self.step = i + 1
+
+    def _publish_exchange(self, i: int, payload: agent.ExchangePayload) -> None:
+        self._exchange_pub.publish(records.encode(records.EXCHANGE, {
+            "step": i, "sender": self.agent_id, "degree": payload.degree[0], "position": payload.position[0],
+            "velocity": payload.velocity[0], "psi_food": payload.psi_food[0],
+            "psi_attacker": payload.psi_attacker[0], "psi_velocity": payload.psi_velocity[0]}))
+
+    def _check_timeout(self) -> None:
+        if self.payload is not None and time.monotonic() - self._payload_time > self.neighbor_timeout:
+            self._progress(timed_out=True)

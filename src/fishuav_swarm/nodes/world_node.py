@@ -1,0 +1,318 @@
+"""The simulated environment and lockstep clock as a ROS 2 node (SPEC §3.5, §4.7 steps 1, 2, 8).
+
+It owns ground truth from every ``/uav_<k>/odom`` and ``/attacker/odom``; simulates each agent's sensors
+(noisy bearings of the target and the attacker, UAVs within R_s) and the radio (the degree-bounded graph)
+and sends them on ``/uav_<k>/sensing``; detects captures and the end of the mission; and writes the run's
+outputs through the same functions as the reference engine (``fishuav_swarm.core.world``).
+
+Lockstep: tick i publishes ``/clock`` = t_i, ``/swarm/status`` (step i, the alive ids) and the sensing of
+step i. The barrier of tick i+1 is complete when every alive UAV's odometry stamped t_{i+1}, the attacker's
+odometry stamped t_{i+1} and every agent's estimate of step i have arrived. An agent whose part has not
+arrived ``barrier_timeout`` wall seconds after the tick is declared lost (reported in ``lost_agents``) and
+the run goes on without it.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMsg
+from std_msgs.msg import Float64MultiArray
+
+from fishuav_attacker.core import chase
+from fishuav_msgs_py import codecs, names, qos, records
+from fishuav_msgs_py.parameters import ParameterSpec
+from fishuav_swarm.config import RunConfig
+from fishuav_swarm.core import agent, lattice, world
+from fishuav_swarm.engine.reference import summarize
+from fishuav_swarm.nodes.common import USE_SIM_TIME, RejectionCounter, declare
+from fishuav_swarm.nodes.diffusion_node import step_of
+from fishuav_swarm.outputs import RunWriter
+from fishuav_swarm.progress import Progress
+
+NODE_NAME = "world"
+
+
+def node_specs(vehicle: str, barrier_timeout: float, rtf: float) -> list[ParameterSpec]:
+    return [
+        ParameterSpec("vehicle_kind", vehicle, ParameterDescriptor(
+            type=ParameterType.PARAMETER_STRING, read_only=True, description="dynamic or kinematic",
+            additional_constraints="one of: dynamic, kinematic")),
+        ParameterSpec("barrier_timeout", float(barrier_timeout), ParameterDescriptor(
+            type=ParameterType.PARAMETER_DOUBLE, read_only=True,
+            description="wall time after a tick before a silent agent is declared lost [s]")),
+        ParameterSpec("rtf", float(rtf), ParameterDescriptor(
+            type=ParameterType.PARAMETER_DOUBLE, read_only=True,
+            description="pace the clock to at most this many times real time, 0 = as fast as it goes [1]")),
+    ]
+
+
+class WorldNode(Node):
+    """Ground truth, sensors, radio, captures, metrics and the lockstep barrier."""
+
+    def __init__(self, *, parameter_overrides=None, context=None, vehicle: str = "dynamic",
+                 duration: float | None = None, out_dir: str | Path | None = None, barrier_timeout: float = 10.0,
+                 rtf: float = 0.0, show_progress: bool = False) -> None:
+        super().__init__(NODE_NAME, context=context, parameter_overrides=[USE_SIM_TIME, *(parameter_overrides or [])],
+                         automatically_declare_parameters_from_overrides=False, enable_rosout=False,
+                         start_parameter_services=False)
+        params, extra = declare(self, ("vehicle", "swarm", "attacker", "mission"),
+                                node_specs(vehicle, barrier_timeout, rtf))
+        self.config = RunConfig(**params)
+        swarm, mission = self.config.swarm, self.config.mission
+        self.vehicle_kind = extra["vehicle_kind"]
+        self.barrier_timeout = float(extra["barrier_timeout"])
+        self.rtf = float(extra["rtf"])
+        self.n, self.dt = swarm.n, swarm.dt
+        self.duration = mission.max_time if duration is None else min(duration, mission.max_time)
+        self.last_step = int(math.ceil(self.duration / self.dt - 1e-9))
+        self.target = np.asarray(mission.target, dtype=float)
+        self.has_attacker = self.config.attacker.enabled
+        self.generators = world.sensor_generators(mission.seed, self.n)
+        self.initial_positions = lattice.initial_positions(self.n, swarm.ideal_distance, swarm.lattice_jitter,
+                                                           mission.seed)
+        self.alive = np.ones(self.n, dtype=bool)
+        self.step = 0  # the state index the barrier waits for
+        self.odom_inbox: dict[int, dict[int, tuple[np.ndarray, np.ndarray]]] = {}
+        self.estimate_inbox: dict[int, dict[int, dict[str, np.ndarray]]] = {}
+        self.attacker_inbox: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self.previous: dict | None = None  # what tick i-1 sent, for the records and captures of step i-1
+        self.captures: list[dict[str, float]] = []
+        self.lost_agents: list[dict[str, object]] = []
+        self.metrics_rows: list[dict[str, float]] = []
+        self.records: list[dict] = []  # per step: ids, positions, commands (for tests / equivalence)
+        self.reach_time: float | None = None
+        self.done = False
+        self.interrupted = False
+        self.summary: dict | None = None
+        self.rejected = RejectionCounter(self, "message")
+        self._tick_wall = time.monotonic()
+        self._start_wall: float | None = None
+        self.writer = RunWriter(Path(out_dir)) if out_dir is not None else None
+        if self.writer:
+            self.writer.write_config(self.config.to_ros_params_yaml())
+        self.progress = Progress(self.duration) if show_progress else None
+
+        self._sensing_pubs = [self.create_publisher(Float64MultiArray, names.sensing_topic(k), qos.STATE_QOS)
+                              for k in range(self.n)]
+        self._status_pub = self.create_publisher(Float64MultiArray, names.STATUS, qos.STATUS_QOS)
+        self._clock_pub = self.create_publisher(ClockMsg, names.CLOCK, qos.CLOCK_QOS)
+        for k in range(self.n):
+            self.create_subscription(Odometry, names.odom_topic(k), lambda m, k=k: self.on_uav_odom(k, m),
+                                     qos.STATE_QOS)
+            self.create_subscription(Float64MultiArray, names.estimate_topic(k),
+                                     lambda m, k=k: self.on_estimate(k, m), qos.STATE_QOS)
+        if self.has_attacker:
+            self.create_subscription(Odometry, names.ATTACKER_ODOM, self.on_attacker_odom, qos.STATE_QOS)
+        self.create_timer(0.02, self._on_wall_timer, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    # ------------------------------------------------------------------ inputs
+    def _step_ok(self, step: int | None, what: str) -> bool:
+        if step is None or step < self.step - 1 or step > self.step:
+            self.rejected.reject("off_step", f"{what} for step {step}, barrier at {self.step}")
+            return False
+        return True
+
+    def on_uav_odom(self, k: int, msg: Odometry) -> None:
+        try:
+            state = codecs.state_from_odometry(msg)
+        except codecs.CodecError as exc:
+            self.rejected.reject("bad_odometry", str(exc))
+            return
+        step = step_of(state.stamp, self.dt)
+        if self._step_ok(step, f"odometry of {k}") and self.alive[k]:
+            self.odom_inbox.setdefault(step, {})[k] = (state.position, state.velocity)
+            self._try_advance()
+
+    def on_attacker_odom(self, msg: Odometry) -> None:
+        try:
+            state = codecs.state_from_odometry(msg)
+        except codecs.CodecError as exc:
+            self.rejected.reject("bad_odometry", str(exc))
+            return
+        step = step_of(state.stamp, self.dt)
+        if self._step_ok(step, "attacker odometry"):
+            self.attacker_inbox[step] = (state.position, state.velocity)
+            self._try_advance()
+
+    def on_estimate(self, k: int, msg: Float64MultiArray) -> None:
+        try:
+            fields = records.decode(records.ESTIMATE, msg)
+            step = records.integer(fields["step"], "step")
+            if records.integer(fields["agent"], "agent") != k:
+                raise records.RecordError("wrong_sender", f"estimate of {fields['agent'][0]} on /uav_{k}")
+        except records.RecordError as exc:
+            self.rejected.reject(exc.reason, str(exc))
+            return
+        if step == self.step - 1 and self.alive[k]:
+            self.estimate_inbox.setdefault(step, {})[k] = fields
+            self._try_advance()
+        else:
+            self.rejected.reject("off_step", f"estimate of {k} for step {step}, barrier at {self.step}")
+
+    # ------------------------------------------------------------------ barrier
+    def _missing(self) -> tuple[list[int], bool]:
+        """Alive agents whose part of the current barrier is missing, and whether the attacker's is."""
+        i = self.step
+        odoms = self.odom_inbox.get(i, {})
+        estimates = self.estimate_inbox.get(i - 1, {})
+        need_estimate = set(self.previous["ids"].tolist()) if self.previous else set()
+        missing = [int(k) for k in np.flatnonzero(self.alive)
+                   if k not in odoms or (k in need_estimate and k not in estimates)]
+        attacker_missing = self.has_attacker and i not in self.attacker_inbox
+        return missing, attacker_missing
+
+    def _try_advance(self) -> None:
+        while not self.done:
+            missing, attacker_missing = self._missing()
+            if missing or attacker_missing:
+                return
+            if self.rtf > 0 and self._start_wall is not None:
+                due = self._start_wall + self.step * self.dt / self.rtf
+                if time.monotonic() < due:
+                    return  # the wall timer comes back
+            self._advance()
+
+    def _on_wall_timer(self) -> None:
+        if self.done:
+            return
+        self._try_advance()
+        if self.done:
+            return
+        if time.monotonic() - self._tick_wall > self.barrier_timeout and (self.previous or self.step == 0):
+            missing, attacker_missing = self._missing()
+            if self.step == 0:
+                return  # start-up: the runner decides how long discovery may take
+            t = self.step * self.dt
+            for k in missing:
+                self.alive[k] = False
+                self.lost_agents.append({"agent": k, "t": t, "reason": "barrier timeout"})
+                self.get_logger().error(f"agent {k} silent for {self.barrier_timeout} s at t={t:.1f} s: lost")
+            if attacker_missing:
+                self.has_attacker = False
+                self.lost_agents.append({"agent": "attacker", "t": t, "reason": "barrier timeout"})
+                self.get_logger().error(f"attacker silent for {self.barrier_timeout} s: lost")
+            self._try_advance()
+
+    def _advance(self) -> None:
+        """Barrier complete for state i: record step i-1 and its captures, end test, then tick i."""
+        i, swarm = self.step, self.config.swarm
+        if self._start_wall is None:
+            self._start_wall = time.monotonic()
+        odoms = self.odom_inbox.pop(i, {})
+        attacker_now, attacker_velocity = (self.attacker_inbox.pop(i, (None, None)) if self.has_attacker
+                                           else (None, None))
+        if self.previous is not None:
+            ids = np.flatnonzero(self.alive)
+            self._record_previous(i, ids, np.array([odoms[k][0] for k in ids]).reshape(-1, 3), attacker_now)
+        ids = np.flatnonzero(self.alive)
+        positions = np.array([odoms[k][0] for k in ids]).reshape(-1, 3)
+        velocities = np.array([odoms[k][1] for k in ids]).reshape(-1, 3)
+        if self.previous is not None and world.mission_reached(
+                self.config.mission.scenario, positions, self.target, swarm.arrival_radius, swarm.attacker_radius):
+            self.reach_time = i * self.dt
+            self.finish()
+            return
+        if i >= self.last_step or len(ids) == 0:
+            self.finish()
+            return
+        self._tick(i, ids, positions, velocities, attacker_now, attacker_velocity)
+
+    def _record_previous(self, i: int, ids_now: np.ndarray, positions_now: np.ndarray,
+                         attacker_now: np.ndarray | None) -> None:
+        """Metrics and CSV rows of step i-1 (as the reference engine records them), then its captures."""
+        prev, swarm, attacker = self.previous, self.config.swarm, self.config.attacker
+        estimates = self.estimate_inbox.pop(i - 1, {})
+        present = np.array([k in estimates for k in prev["ids"]], dtype=bool)
+        ids = prev["ids"][present]
+        est = [estimates[k] for k in ids]
+
+        def column(label: str) -> np.ndarray:
+            return np.array([e[label] for e in est]).reshape(len(ids), -1)
+
+        zone = column("zone")[:, 0].astype(np.int64) if len(ids) else np.zeros(0, dtype=np.int64)
+        w_food, w_attacker = column("w_food"), column("w_attacker")
+        adjacency = prev["adjacency"][np.ix_(present, present)]
+        row = world.step_metrics(prev["positions"][present], prev["velocities"][present], adjacency, zone, w_food,
+                                 column("w_food_noncoop"), w_attacker if prev["attacker"] is not None else None,
+                                 column("w_attacker_noncoop") if prev["attacker"] is not None else None,
+                                 self.target, prev["attacker"])
+        self.metrics_rows.append(row)
+        self.records.append({"step": i - 1, "ids": ids, "positions": prev["positions"][present],
+                             "commands": column("command")})
+        if self.writer:
+            attacker_row = None if prev["attacker"] is None else (prev["attacker"], prev["attacker_velocity"])
+            self.writer.write_step((i - 1) * self.dt, ids, prev["positions"][present], prev["velocities"][present],
+                                   zone, w_food, w_attacker, attacker_row,
+                                   dict(row, captured_total=len(self.captures)))
+        if self.progress:
+            self.progress.update(i * self.dt, {z: int(row[f"zone_{z}"]) for z in (1, 2, 3, 4)}, len(self.captures),
+                                 int(self.alive.sum()))
+        # SPEC §4.7 step 8: captures over the step i-1 -> i
+        if prev["attacker"] is not None and attacker_now is not None and len(ids_now):
+            start = {int(k): p for k, p in zip(prev["ids"], prev["positions"], strict=True)}
+            moved = np.array([k in start for k in ids_now])
+            if moved.any():
+                caught = chase.captured(np.array([start[k] for k in ids_now[moved]]), positions_now[moved],
+                                        prev["attacker"], attacker_now, attacker.capture_radius,
+                                        attacker.capture_by_segment)
+                for k in ids_now[moved][caught]:
+                    self.alive[k] = False
+                    self.captures.append({"agent": int(k), "t": i * self.dt})
+
+    def _tick(self, i: int, ids: np.ndarray, positions: np.ndarray, velocities: np.ndarray,
+              attacker_now: np.ndarray | None, attacker_velocity: np.ndarray | None) -> None:
+        """SPEC §4.7 steps 1–2 for tick i: clock, status, and every alive agent's sensing."""
+        swarm = self.config.swarm
+        view = world.perceive(ids, positions, swarm)
+        noise = world.draw_fleet_noise(self.generators, ids, self.has_attacker)
+        observation = agent.make_observation(positions, velocities, view.degrees, self.target,
+                                             attacker_now if self.has_attacker else None, noise, swarm)
+        t = i * self.dt
+        self._clock_pub.publish(ClockMsg(clock=codecs.stamp_from_seconds(t)))
+        self._status_pub.publish(records.encode(records.STATUS, {"step": i, "alive": ids, "done": 0}))
+        for row, k in enumerate(ids):
+            neighbors = ids[view.neighbor_rows[row][view.neighbor_mask[row]]]
+            sensed_rows = view.sensed_rows[row][view.sensed_mask[row]]
+            fields = {"step": i, "agent": k, "food_direction": observation.food_direction[row],
+                      "food_distance": observation.food_distance[row:row + 1]}
+            if observation.attacker_direction is not None:
+                fields["attacker_direction"] = observation.attacker_direction[row]
+                fields["attacker_distance"] = observation.attacker_distance[row:row + 1]
+            fields.update({"degree": view.degrees[row], "neighbors": neighbors, "sensed_ids": ids[sensed_rows],
+                           "sensed_positions": positions[sensed_rows], "sensed_velocities": velocities[sensed_rows]})
+            self._sensing_pubs[k].publish(records.encode(records.SENSING, fields))
+        self.previous = {"ids": ids, "positions": positions, "velocities": velocities,
+                         "adjacency": view.adjacency, "attacker": attacker_now,
+                         "attacker_velocity": attacker_velocity}
+        self.step = i + 1
+        self._tick_wall = time.monotonic()
+
+    # ------------------------------------------------------------------ end
+    def finish(self, interrupted: bool = False) -> dict:
+        """Stop the clock, tell every node the run is over, write summary.json; idempotent."""
+        if self.summary is not None:
+            return self.summary
+        self.done, self.interrupted = True, interrupted
+        alive = np.flatnonzero(self.alive)
+        self._status_pub.publish(records.encode(records.STATUS, {"step": self.step, "alive": alive, "done": 1}))
+        wall = time.monotonic() - (self._start_wall or time.monotonic())
+        if self.progress:
+            self.progress.close()
+        sim_time = max(0, self.step - 1) * self.dt
+        self.summary = summarize(self.config, engine_name="ros", vehicle=self.vehicle_kind,
+                                 metrics_rows=self.metrics_rows, sim_time=sim_time, wall=wall,
+                                 reach_time=self.reach_time, captures=self.captures, survivors=len(alive),
+                                 steps=max(0, self.step - 1), interrupted=interrupted, saturation_fraction=None,
+                                 lost_agents=self.lost_agents)
+        if self.writer:
+            self.writer.write_summary(self.summary)
+            self.writer.close()
+        return self.summary
