@@ -5,6 +5,6 @@ Public API: :class:`QuadrotorParams`, :func:`simulate`, :class:`Trajectory`, :cl
 
 from fishuav_dynamics.core.params import QuadrotorParams
 from fishuav_dynamics.core.paramspec import ConfigError
-from fishuav_dynamics.core.vehicle import Trajectory, VehicleBatch, simulate
+from fishuav_dynamics.core.vehicle import KinematicBatch, Trajectory, VehicleBatch, simulate
 
-__all__ = ["ConfigError", "QuadrotorParams", "Trajectory", "VehicleBatch", "simulate"]
+__all__ = ["ConfigError", "KinematicBatch", "QuadrotorParams", "Trajectory", "VehicleBatch", "simulate"]

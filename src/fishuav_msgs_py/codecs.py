@@ -70,6 +70,16 @@ def euler_from_quaternion(quaternion_xyzw: np.ndarray) -> np.ndarray:
     return frames.euler_zyx(rotation)
 
 
+def odometry_velocity(velocity_world: np.ndarray, euler_flu: np.ndarray) -> np.ndarray:
+    """The world velocity a reader of :func:`odometry_from_state` gets back (rounding included), (..., 3).
+
+    The same operations as encode + decode, so the reference engine sees bit for bit what a node
+    decoding ``/uav_<k>/odom`` sees.
+    """
+    body = body_from_world(velocity_world, euler_flu)
+    return world_from_body(body, euler_from_quaternion(frames.quaternion_from_euler(euler_flu)))
+
+
 def clip_speed(v_world: np.ndarray, max_speed: float) -> tuple[np.ndarray, bool]:
     """Scale ``v_world`` down to ``max_speed`` if its norm exceeds it (SPEC §4.5). Returns (v, clipped)."""
     v = np.asarray(v_world, dtype=float)

@@ -30,7 +30,7 @@ class ParameterSpec:
     descriptor: ParameterDescriptor
 
 
-def _double_range(low: float | None, high: float | None) -> list[FloatingPointRange]:
+def double_range(low: float | None, high: float | None) -> list[FloatingPointRange]:
     return [FloatingPointRange(from_value=-math.inf if low is None else float(low),
                                to_value=math.inf if high is None else float(high), step=0.0)]
 
@@ -63,7 +63,7 @@ def dataclass_parameter_specs(cls: type, prefix: str) -> list[ParameterSpec]:
         else:
             default = float(default)
             descriptor = ParameterDescriptor(type=ParameterType.PARAMETER_DOUBLE, description=text, read_only=True,
-                                             floating_point_range=_double_range(low, high),
+                                             floating_point_range=double_range(low, high),
                                              additional_constraints=f"in {bounds}")
         specs.append(ParameterSpec(f"{prefix}.{field}", default, descriptor))
     return specs

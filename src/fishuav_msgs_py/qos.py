@@ -5,7 +5,7 @@
   depth 10 absorbs a slow subscriber for two simulated seconds; late joiners need no history.
 - :data:`COMMAND_QOS` — ``/uav_<k>/cmd_vel``: the same profile as state. Reliable because a lost
   command would make the vehicle fly the previous one for another hold interval.
-- :data:`EXCHANGE_QOS` — ``/uav_<k>/diffusion``: reliable, keep last 2, **transient local**: a neighbour
+- :data:`EXCHANGE_QOS` — ``/uav_<k>/diffusion``: reliable, keep last 1, **transient local**: a neighbour
   that subscribes late (the graph changed this step) still receives this step's exchange.
 - :data:`STATUS_QOS` — ``/swarm/status``: reliable, keep last 1, transient local, so a node that starts
   or re-subscribes late still learns the current tick and who is alive.
@@ -46,7 +46,7 @@ COUNTER_QOS = QoSProfile(
 EXCHANGE_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     history=HistoryPolicy.KEEP_LAST,
-    depth=2,
+    depth=1,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
 

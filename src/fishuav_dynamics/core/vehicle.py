@@ -77,6 +77,56 @@ class VehicleBatch:
                                    rotor_speeds=self.rotor_speeds.copy(),
                                    saturated_steps=self.saturated_steps.copy())
 
+    def take(self, rows: np.ndarray) -> VehicleBatch:
+        """The vehicles ``rows`` as a new batch (copies)."""
+        return VehicleBatch(self.params, self.plant[rows], self.control[rows], self.rotor_speeds[rows],
+                            self.saturated_steps[rows], self.steps)
+
+    def put(self, rows: np.ndarray, sub: VehicleBatch) -> None:
+        """Write a batch made by :meth:`take` back into ``rows``."""
+        self.plant[rows], self.control[rows] = sub.plant, sub.control
+        self.rotor_speeds[rows], self.saturated_steps[rows] = sub.rotor_speeds, sub.saturated_steps
+
+
+@dataclasses.dataclass
+class KinematicBatch:
+    """N point vehicles of thesis (4.8), x_{k,i+1} = x_{k,i} + Δt v_{k,i+1}: the same interface as
+    :class:`VehicleBatch` (no attitude, no rotors), so a node or the engine swaps one for the other."""
+
+    params: QuadrotorParams
+    positions: np.ndarray  # (N, 3) m, ENU
+    velocities: np.ndarray  # (N, 3) m/s, ENU: the command being flown
+    steps: int = 0
+
+    @classmethod
+    def hover(cls, params: QuadrotorParams, positions_enu: np.ndarray, yaw_enu: float = 0.0) -> KinematicBatch:
+        positions = np.atleast_2d(np.asarray(positions_enu, dtype=float)).copy()
+        return cls(params, positions, np.zeros_like(positions))
+
+    def __len__(self) -> int:
+        return self.positions.shape[0]
+
+    def steps_for(self, duration: float) -> int:
+        return VehicleBatch.steps_for(self, duration)  # same whole-number-of-h rule
+
+    def hold(self, v_cmd_world: np.ndarray, duration: float) -> None:
+        """(4.8): move every vehicle by ``duration`` times its ENU command (N, 3)."""
+        v = np.atleast_2d(np.asarray(v_cmd_world, dtype=float))
+        self.positions = self.positions + duration * v
+        self.velocities = v.copy()
+        self.steps += self.steps_for(duration)
+
+    def world(self) -> dict[str, np.ndarray]:
+        zeros = np.zeros_like(self.positions)
+        return {"position": self.positions.copy(), "velocity": self.velocities.copy(), "euler": zeros,
+                "body_rates": zeros.copy()}
+
+    def take(self, rows: np.ndarray) -> KinematicBatch:
+        return KinematicBatch(self.params, self.positions[rows], self.velocities[rows], self.steps)
+
+    def put(self, rows: np.ndarray, sub: KinematicBatch) -> None:
+        self.positions[rows], self.velocities[rows] = sub.positions, sub.velocities
+
 
 @dataclasses.dataclass(frozen=True)
 class Trajectory:

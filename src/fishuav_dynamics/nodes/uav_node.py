@@ -31,6 +31,7 @@ from builtin_interfaces.msg import Time as TimeMsg
 from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+from rclpy.clock import Clock, ClockType
 from rclpy.context import Context
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException
@@ -38,74 +39,18 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.time import Time
-from std_msgs.msg import UInt64
+from std_msgs.msg import Float64MultiArray, UInt64
 
-from fishuav_dynamics import ConfigError, QuadrotorParams, VehicleBatch
+from fishuav_dynamics import ConfigError, KinematicBatch, QuadrotorParams, VehicleBatch
 from fishuav_dynamics.core.paramspec import deep_merge, describe, read_ros_params_yaml
-from fishuav_msgs_py import codecs, names, qos
+from fishuav_msgs_py import codecs, names, qos, records
+from fishuav_msgs_py.parameters import ParameterSpec, dataclass_parameter_specs, double_range, overrides_from_tree
 
 VEHICLE_PREFIX = "vehicle"
+VEHICLE_KINDS = ("dynamic", "kinematic")
+ANNOUNCE_PERIOD = 0.2  # s (wall), lockstep start-up: initial odometry repeated until the first tick
 MAX_AGENT_ID = 2**31 - 1
 BURST_LOG_PERIOD = 5.0  # s (wall), reminder period while a burst of bad commands goes on
-
-
-@dataclasses.dataclass(frozen=True)
-class ParameterSpec:
-    """One declared parameter: name, default value and its ROS descriptor."""
-
-    name: str
-    default: Any
-    descriptor: ParameterDescriptor
-
-
-def _description(doc: str, unit: str) -> str:
-    return f"{doc} [{unit}]" if unit else doc
-
-
-def _double_range(low: float | None, high: float | None) -> list[FloatingPointRange]:
-    return [FloatingPointRange(from_value=-math.inf if low is None else float(low),
-                               to_value=math.inf if high is None else float(high), step=0.0)]
-
-
-def dataclass_parameter_specs(cls: type, prefix: str) -> list[ParameterSpec]:
-    """``<prefix>.<field>`` specs from a :func:`~fishuav_dynamics.core.paramspec.param` dataclass.
-
-    Type from the default, range from ``low``/``high`` (FloatingPointRange / IntegerRange; an open
-    bound is checked by the dataclass itself), description ``"<doc> [<unit>]"``, all read-only.
-    """
-    specs = []
-    for field, meta in describe(cls).items():
-        default, low, high = meta["default"], meta.get("low"), meta.get("high")
-        bounds = f"{'(' if meta.get('low_open') else '['}{'-inf' if low is None else low}, " \
-                 f"{'inf' if high is None else high}]"
-        text = _description(meta.get("doc", ""), meta.get("unit", ""))
-        if isinstance(default, str):
-            choices = meta.get("choices") or ()
-            descriptor = ParameterDescriptor(type=ParameterType.PARAMETER_STRING, description=text,
-                                             additional_constraints=f"one of: {', '.join(choices)}"
-                                             if choices else "", read_only=True)
-        elif isinstance(default, tuple):
-            default = [float(v) for v in default]
-            descriptor = ParameterDescriptor(
-                type=ParameterType.PARAMETER_DOUBLE_ARRAY, description=text, read_only=True,
-                additional_constraints=f"{meta.get('length')} values, each in {bounds}")
-        elif isinstance(default, bool):
-            descriptor = ParameterDescriptor(type=ParameterType.PARAMETER_BOOL, description=text,
-                                             read_only=True)
-        elif isinstance(default, int):
-            descriptor = ParameterDescriptor(
-                type=ParameterType.PARAMETER_INTEGER, description=text, read_only=True,
-                additional_constraints=f"in {bounds}",
-                integer_range=[IntegerRange(from_value=int(low) if low is not None else -2**63,
-                                            to_value=int(high) if high is not None else 2**63 - 1,
-                                            step=0)])
-        else:
-            default = float(default)
-            descriptor = ParameterDescriptor(type=ParameterType.PARAMETER_DOUBLE, description=text,
-                                             read_only=True, floating_point_range=_double_range(low, high),
-                                             additional_constraints=f"in {bounds}")
-        specs.append(ParameterSpec(f"{prefix}.{field}", default, descriptor))
-    return specs
 
 
 def vehicle_parameter_specs() -> list[ParameterSpec]:
@@ -114,8 +59,8 @@ def vehicle_parameter_specs() -> list[ParameterSpec]:
 
 
 def node_parameter_specs(agent_id: int = 0, initial_position: Sequence[float] = (0.0, 0.0, 0.0),
-                         hold_interval: float = 0.2, free_run: bool = False,
-                         v_max: float = 2.0) -> list[ParameterSpec]:
+                         hold_interval: float = 0.2, free_run: bool = False, v_max: float = 2.0,
+                         lockstep: bool = False, vehicle_kind: str = "dynamic") -> list[ParameterSpec]:
     """The node's own parameters; the arguments are their defaults."""
     read_only = {"read_only": True}
     return [
@@ -128,36 +73,22 @@ def node_parameter_specs(agent_id: int = 0, initial_position: Sequence[float] = 
             "facing north [m]", additional_constraints="3 finite values", **read_only)),
         ParameterSpec("hold_interval", float(hold_interval), ParameterDescriptor(
             type=ParameterType.PARAMETER_DOUBLE, description="simulated time one tick() flies the last "
-            "good command for, Δt of SPEC §1 [s]", floating_point_range=_double_range(0.0, 60.0),
+            "good command for, Δt of SPEC §1 [s]", floating_point_range=double_range(0.0, 60.0),
             additional_constraints="(0, 60], a whole number of vehicle.integrator_step", **read_only)),
         ParameterSpec("free_run", bool(free_run), ParameterDescriptor(
             type=ParameterType.PARAMETER_BOOL, description="tick on a wall timer every hold_interval "
             "(single-vehicle demo) instead of waiting for a lockstep clock [bool]", **read_only)),
         ParameterSpec("v_max", float(v_max), ParameterDescriptor(
             type=ParameterType.PARAMETER_DOUBLE, description="speed envelope: faster cmd_vel commands "
-            "are scaled down to it [m/s]", floating_point_range=_double_range(0.0, 100.0),
+            "are scaled down to it [m/s]", floating_point_range=double_range(0.0, 100.0),
             additional_constraints="(0, 100]", **read_only)),
+        ParameterSpec("lockstep", bool(lockstep), ParameterDescriptor(
+            type=ParameterType.PARAMETER_BOOL, description="graph mode: a cmd_vel stamped with the current "
+            "simulated time flies one hold interval and publishes odom (one barrier step) [bool]", **read_only)),
+        ParameterSpec("vehicle_kind", str(vehicle_kind), ParameterDescriptor(
+            type=ParameterType.PARAMETER_STRING, description="dynamic (quadrotor cascade) or kinematic "
+            "(x += dt v, SPEC (4.8))", additional_constraints="one of: dynamic, kinematic", **read_only)),
     ]
-
-
-def _flatten(tree: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-    flat = {}
-    for key, value in tree.items():
-        name = f"{prefix}{key}"
-        if isinstance(value, dict):
-            flat.update(_flatten(value, f"{name}."))
-        else:
-            flat[name] = value
-    return flat
-
-
-def _coerce(value: Any, kind: int) -> Any:
-    """YAML value -> the declared parameter type (ints where doubles are declared become floats)."""
-    if kind == ParameterType.PARAMETER_DOUBLE and isinstance(value, int) and not isinstance(value, bool):
-        return float(value)
-    if kind == ParameterType.PARAMETER_DOUBLE_ARRAY and isinstance(value, (list, tuple)):
-        return [float(v) if isinstance(v, int) and not isinstance(v, bool) else v for v in value]
-    return value
 
 
 def parameter_overrides_from_yaml(*paths: str | Path) -> list[Parameter]:
@@ -171,9 +102,11 @@ def parameter_overrides_from_yaml(*paths: str | Path) -> list[Parameter]:
     for path in paths:
         deep_merge(merged, read_ros_params_yaml(path))
     QuadrotorParams.from_mapping(merged.get(VEHICLE_PREFIX, {}) or {})
-    specs = {s.name: s for s in vehicle_parameter_specs() + node_parameter_specs()}
-    return [Parameter(name, value=_coerce(value, specs[name].descriptor.type))
-            for name, value in _flatten(merged).items() if name in specs]
+    return overrides_from_tree(merged, vehicle_parameter_specs() + node_parameter_specs())
+
+
+def _ns_to_msg(t_ns: int) -> TimeMsg:
+    return TimeMsg(sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000)
 
 
 def _time_ns(sim_time: float | Time | TimeMsg) -> int:
@@ -195,13 +128,15 @@ class UavNode(Node):
 
     def __init__(self, agent_id: int = 0, *, initial_position: Sequence[float] = (0.0, 0.0, 0.0),
                  hold_interval: float = 0.2, free_run: bool = False, v_max: float = 2.0,
+                 lockstep: bool = False, vehicle_kind: str = "dynamic",
                  parameter_overrides: list[Parameter] | None = None, context: Context | None = None,
                  cli_args: list[str] | None = None) -> None:
         super().__init__(names.UAV_NODE_NAME, namespace=names.uav_namespace(agent_id), context=context,
                          cli_args=cli_args, parameter_overrides=parameter_overrides,
                          automatically_declare_parameters_from_overrides=False)
         try:
-            self._configure(node_parameter_specs(agent_id, initial_position, hold_interval, free_run, v_max))
+            self._configure(node_parameter_specs(agent_id, initial_position, hold_interval, free_run, v_max,
+                                                 lockstep, vehicle_kind))
         except BaseException:
             self.destroy_node()  # a node that failed to configure leaves nothing behind in the context
             raise
@@ -221,12 +156,19 @@ class UavNode(Node):
         self.v_max = float(value["v_max"])
         self.hold_interval = float(value["hold_interval"])
         self.free_run = bool(value["free_run"])
+        self.lockstep = bool(value["lockstep"])
+        self.vehicle_kind = str(value["vehicle_kind"])
+        if self.vehicle_kind not in VEHICLE_KINDS:
+            raise ConfigError("vehicle_kind", f"{self.vehicle_kind!r} is not one of {', '.join(VEHICLE_KINDS)}")
+        if self.lockstep and self.free_run:
+            raise ConfigError("lockstep", "lockstep and free_run exclude each other")
         position = np.asarray(value["initial_position"], dtype=float)
         if position.shape != (3,) or not np.all(np.isfinite(position)):
             raise ConfigError("initial_position", f"expected 3 finite values, got {value['initial_position']!r}")
         if self.v_max <= 0.0:
             raise ConfigError("v_max", f"must be positive, got {self.v_max}")
-        self.vehicle = VehicleBatch.hover(self.params, position[None, :])
+        vehicle_class = VehicleBatch if self.vehicle_kind == "dynamic" else KinematicBatch
+        self.vehicle = vehicle_class.hover(self.params, position[None, :])
         try:
             if self.vehicle.steps_for(self.hold_interval) == 0:
                 raise ValueError(f"must be positive, got {self.hold_interval}")
@@ -251,6 +193,11 @@ class UavNode(Node):
                                                  self.on_cmd_vel, qos.COMMAND_QOS)
         self._rejected_pub.publish(UInt64(data=0))
         self._timer = self.create_timer(self.hold_interval, self._on_timer) if self.free_run else None
+        self.started = False  # lockstep: the world's first status has been seen
+        if self.lockstep:
+            self.create_subscription(Float64MultiArray, names.STATUS, self._on_status, qos.STATUS_QOS)
+            self._announce = self.create_timer(ANNOUNCE_PERIOD, self._announce_initial_state,
+                                               clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f"UAV {self.agent_id} in hover at {position.tolist()} m, mode {self.params.mode}, "
                                f"hold {self.hold_interval} s, {'free run' if self.free_run else 'lockstep'}")
 
@@ -283,7 +230,34 @@ class UavNode(Node):
         return msg
 
     def on_cmd_vel(self, msg: TwistStamped) -> None:
-        """Keep a good (or clipped) command for the next tick; reject NaN/Inf and wrong frames."""
+        """Keep a good (or clipped) command for the next tick; reject NaN/Inf and wrong frames.
+
+        In lockstep mode a command stamped with the current simulated time then flies one hold
+        interval (a bad one flies the last good command, so the barrier never stalls); a command with
+        any other stamp is rejected without flying.
+        """
+        if self.lockstep:
+            stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            if stamp_ns != self.sim_time_ns:
+                self.rejected_commands += 1
+                self._rejected_pub.publish(UInt64(data=self.rejected_commands))
+                self._log_bad_command("off_step", f"stamped {stamp_ns * 1e-9:.3f} s at {self.sim_time:.3f} s; ignored")
+                return
+        self._apply_command(msg)
+        if self.lockstep:
+            self.tick(_ns_to_msg(self.sim_time_ns + int(round(self.hold_interval * 1e9))))
+
+    def _on_status(self, msg: Float64MultiArray) -> None:
+        self.started = True
+
+    def _announce_initial_state(self) -> None:
+        """Lockstep start-up: repeat the initial odometry until the world's first tick is seen."""
+        if self.started or self.sim_time_ns != 0:
+            self._announce.cancel()
+            return
+        self._odom_pub.publish(self.odometry())
+
+    def _apply_command(self, msg: TwistStamped) -> None:
         v_world, reason = codecs.decode_cmd_vel(msg, self.v_max)
         if v_world is not None:
             self.command_world = v_world

@@ -16,7 +16,8 @@ from typing import Any
 import numpy as np
 
 from fishuav_attacker.core import chase
-from fishuav_dynamics import VehicleBatch
+from fishuav_dynamics import KinematicBatch, VehicleBatch
+from fishuav_msgs_py.codecs import odometry_velocity
 from fishuav_swarm.config import RunConfig
 from fishuav_swarm.core import agent, lattice, rng, world
 from fishuav_swarm.outputs import RunWriter
@@ -59,7 +60,8 @@ class ReferenceEngine:
         self.alive = np.ones(swarm.n, dtype=bool)
         self.positions = start.copy()  # (N, 3) world ENU, truth (rows of dead agents frozen)
         self.velocities = np.zeros((swarm.n, 3))
-        self.vehicles = VehicleBatch.hover(config.vehicle, start) if vehicle == "dynamic" else None
+        vehicle_class = VehicleBatch if vehicle == "dynamic" else KinematicBatch
+        self.vehicles = vehicle_class.hover(config.vehicle, start)
         self.memory = agent.AgentMemory.initial(swarm.n)  # rows = alive agents in id order
         self.generators = world.sensor_generators(mission.seed, swarm.n)
         self.attacker = chase.AttackerState.initial(np.asarray(config.attacker.start, dtype=float))
@@ -126,24 +128,17 @@ class ReferenceEngine:
         return record
 
     def _move(self, ids: np.ndarray, commands: np.ndarray) -> None:
-        dt = self.config.swarm.dt
-        if self.vehicles is None:  # (4.8) x_{k,i+1} = x_{k,i} + Δt v_{k,i+1}
-            self.positions[ids] = self.positions[ids] + dt * commands
-            self.velocities[ids] = commands
-            return
-        fleet = self.vehicles
-        sub = VehicleBatch(fleet.params, fleet.plant[ids], fleet.control[ids], fleet.rotor_speeds[ids],
-                           fleet.saturated_steps[ids])
-        sub.hold(commands, dt)
-        fleet.plant[ids], fleet.control[ids] = sub.plant, sub.control
-        fleet.rotor_speeds[ids], fleet.saturated_steps[ids] = sub.rotor_speeds, sub.saturated_steps
-        self.integrator_steps += len(ids) * sub.steps_for(dt)
+        """SPEC §4.7 step 7 with the vehicles' own stepping function; velocities as odometry reports them."""
+        sub = self.vehicles.take(ids)
+        sub.hold(commands, self.config.swarm.dt)
+        self.vehicles.put(ids, sub)
+        self.integrator_steps += len(ids) * sub.steps_for(self.config.swarm.dt)
         state = sub.world()
         self.positions[ids] = state["position"]
-        self.velocities[ids] = state["velocity"]
+        self.velocities[ids] = odometry_velocity(state["velocity"], state["euler"])
 
     def saturation_fraction(self) -> float:
-        if self.vehicles is None or self.integrator_steps == 0:
+        if not isinstance(self.vehicles, VehicleBatch) or self.integrator_steps == 0:
             return 0.0
         return float(self.vehicles.saturated_steps.sum() / self.integrator_steps)
 

@@ -78,6 +78,7 @@ class DiffusionNode(Node):
         self._payload_time = 0.0
         self.consumed: list[tuple[int, int]] = []  # (step, sender) of every exchange used in a combine
         self.missing_neighbors = 0
+        self.late_exchanges = 0  # exchanges of finished steps (durable history replayed to new subscriptions)
         self.rejected = RejectionCounter(self, "message")
         self._exchange_subs: collections.OrderedDict[int, object] = collections.OrderedDict()
 
@@ -148,6 +149,9 @@ class DiffusionNode(Node):
             records.integer(fields["degree"], "degree", low=1)
         except records.RecordError as exc:
             self.rejected.reject(exc.reason, str(exc))
+            return
+        if step < self.step:
+            self.late_exchanges += 1  # a replay of the durable history to a new subscription: normal
             return
         if self._acceptable_step(step, f"exchange from {sender}"):
             self.inbox[step][sender] = fields

@@ -218,10 +218,10 @@ class WorldNode(Node):
         if self.previous is not None and world.mission_reached(
                 self.config.mission.scenario, positions, self.target, swarm.arrival_radius, swarm.attacker_radius):
             self.reach_time = i * self.dt
-            self.finish()
+            self.finish(sim_time=i * self.dt)
             return
         if i >= self.last_step or len(ids) == 0:
-            self.finish()
+            self.finish(sim_time=i * self.dt)
             return
         self._tick(i, ids, positions, velocities, attacker_now, attacker_velocity)
 
@@ -296,7 +296,7 @@ class WorldNode(Node):
         self._tick_wall = time.monotonic()
 
     # ------------------------------------------------------------------ end
-    def finish(self, interrupted: bool = False) -> dict:
+    def finish(self, interrupted: bool = False, sim_time: float | None = None) -> dict:
         """Stop the clock, tell every node the run is over, write summary.json; idempotent."""
         if self.summary is not None:
             return self.summary
@@ -306,11 +306,12 @@ class WorldNode(Node):
         wall = time.monotonic() - (self._start_wall or time.monotonic())
         if self.progress:
             self.progress.close()
-        sim_time = max(0, self.step - 1) * self.dt
+        steps = round(sim_time / self.dt) if sim_time is not None else max(0, self.step - 1)
+        sim_time = steps * self.dt
         self.summary = summarize(self.config, engine_name="ros", vehicle=self.vehicle_kind,
                                  metrics_rows=self.metrics_rows, sim_time=sim_time, wall=wall,
                                  reach_time=self.reach_time, captures=self.captures, survivors=len(alive),
-                                 steps=max(0, self.step - 1), interrupted=interrupted, saturation_fraction=None,
+                                 steps=steps, interrupted=interrupted, saturation_fraction=None,
                                  lost_agents=self.lost_agents)
         if self.writer:
             self.writer.write_summary(self.summary)

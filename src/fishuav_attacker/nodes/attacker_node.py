@@ -1,0 +1,104 @@
+"""The attacker (SPEC §4.6) as a ROS 2 node: it chases the nearest UAV pose it sees.
+
+Subscribes every ``/uav_<k>/odom`` and ``/swarm/status``; at tick i (status) it waits for the odometry
+stamped t_i of every alive UAV, then takes one :func:`fishuav_attacker.core.chase.attacker_step` (nearest
+UAV, its own noisy measurement of it, ν-filter, chase at c·v_max) and publishes ``/attacker/odom`` stamped
+t_{i+1}. Before the first tick it repeats its initial odometry so the world's start-up barrier sees it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from nav_msgs.msg import Odometry
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from std_msgs.msg import Float64MultiArray
+
+from fishuav_attacker.core import chase
+from fishuav_msgs_py import codecs, names, qos, records
+from fishuav_swarm.core import rng
+from fishuav_swarm.nodes.common import USE_SIM_TIME, RejectionCounter, declare
+from fishuav_swarm.nodes.diffusion_node import step_of
+
+NODE_NAME = "attacker"
+ANNOUNCE_PERIOD = 0.2  # s (wall)
+
+
+class AttackerNode(Node):
+    """Thin wrapper around the chase core; one instance per run."""
+
+    def __init__(self, *, parameter_overrides=None, context=None, cli_args=None) -> None:
+        super().__init__(NODE_NAME, namespace=names.ATTACKER_NAMESPACE, context=context, cli_args=cli_args,
+                         parameter_overrides=[USE_SIM_TIME, *(parameter_overrides or [])],
+                         automatically_declare_parameters_from_overrides=False, enable_rosout=False,
+                         start_parameter_services=False)
+        params, _ = declare(self, ("swarm", "attacker", "mission"))
+        self.swarm, self.params, mission = params["swarm"], params["attacker"], params["mission"]
+        self.dt, self.n = self.swarm.dt, self.swarm.n
+        self.state = chase.AttackerState.initial(np.asarray(self.params.start, dtype=float))
+        self.generator = rng.agent_generator(mission.seed, rng.ATTACKER_ID, rng.SENSOR)
+        self.step = 0
+        self.done = False
+        self.status: dict[int, np.ndarray] = {}
+        self.inbox: dict[int, dict[int, np.ndarray]] = {}
+        self.rejected = RejectionCounter(self, "message")
+        self._odom_pub = self.create_publisher(Odometry, names.ATTACKER_ODOM, qos.STATE_QOS)
+        for k in range(self.n):
+            self.create_subscription(Odometry, names.odom_topic(k), lambda m, k=k: self.on_uav_odom(k, m),
+                                     qos.STATE_QOS)
+        self.create_subscription(Float64MultiArray, names.STATUS, self.on_status, qos.STATUS_QOS)
+        self._announce = self.create_timer(ANNOUNCE_PERIOD, self._announce_initial_state,
+                                           clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _publish(self, step: int) -> None:
+        self._odom_pub.publish(codecs.odometry_from_state(self.state.position, self.state.velocity, np.zeros(3),
+                                                          np.zeros(3), step * self.dt, names.ATTACKER_BASE_LINK))
+
+    def _announce_initial_state(self) -> None:
+        if self.status or self.step > 0:
+            self._announce.cancel()
+            return
+        self._publish(0)
+
+    def on_status(self, msg: Float64MultiArray) -> None:
+        try:
+            fields = records.decode(records.STATUS, msg)
+            step = records.integer(fields["step"], "step")
+            alive = records.integers(fields["alive"], "alive", high=self.n)
+        except records.RecordError as exc:
+            self.rejected.reject(exc.reason, str(exc))
+            return
+        if fields["done"][0] > 0:
+            self.done = True
+            return
+        if step >= self.step:
+            self.status[step] = alive
+            self._progress()
+
+    def on_uav_odom(self, k: int, msg: Odometry) -> None:
+        try:
+            state = codecs.state_from_odometry(msg)
+        except codecs.CodecError as exc:
+            self.rejected.reject("bad_odometry", str(exc))
+            return
+        step = step_of(state.stamp, self.dt)
+        if step is None or step < self.step or step > self.step + 1:
+            self.rejected.reject("off_step", f"odometry of {k} for step {step}, attacker at {self.step}")
+            return
+        self.inbox.setdefault(step, {})[k] = state.position
+        self._progress()
+
+    def _progress(self) -> None:
+        while not self.done and self.step in self.status:
+            i = self.step
+            alive = self.status[i]
+            seen = self.inbox.get(i, {})
+            if any(int(k) not in seen for k in alive):
+                return
+            positions = np.array([seen[int(k)] for k in alive]).reshape(-1, 3)
+            noise = rng.draw_bearing_noise(self.generator) if len(alive) else np.zeros(rng.BEARING_SIZE)
+            self.state = chase.attacker_step(self.state, positions, alive, noise, self.params, self.swarm)
+            self._publish(i + 1)
+            self.status.pop(i)
+            self.inbox.pop(i, None)
+            self.step = i + 1

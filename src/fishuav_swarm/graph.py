@@ -1,0 +1,121 @@
+"""The ROS 2 node graph of a run: which nodes exist, their parameters, and the in-process (``single``) layout.
+
+Nodes per run: one ``UavNode`` and one ``DiffusionNode`` per agent, one ``AttackerNode`` (if the scenario has
+one) and the ``WorldNode``. Every node gets its parameters as overrides built from the resolved
+:class:`RunConfig` (the same values the reference engine uses), through the descriptors it declares.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from fishuav_attacker.nodes.attacker_node import AttackerNode
+from fishuav_dynamics.nodes.uav_node import UavNode
+from fishuav_msgs_py.parameters import coerce
+from fishuav_swarm.config import RunConfig
+from fishuav_swarm.core import lattice
+from fishuav_swarm.nodes.common import block_specs
+from fishuav_swarm.nodes.diffusion_node import DiffusionNode
+from fishuav_swarm.nodes.world_node import WorldNode
+
+
+def config_overrides(config: RunConfig) -> list[Parameter]:
+    """Every ``block.key`` of the configuration as a typed parameter override."""
+    kinds = {s.name: s.descriptor.type for s in block_specs("vehicle", "swarm", "attacker", "mission")}
+    out = []
+    for block, values in config.as_dict().items():
+        for key, value in values.items():
+            name = f"{block}.{key}"
+            out.append(Parameter(name, value=coerce(value, kinds[name])))
+    return out
+
+
+@dataclasses.dataclass(frozen=True)
+class NodeSpec:
+    """One node of the graph: kind ('uav', 'diffusion', 'attacker', 'world') and agent id."""
+
+    kind: str
+    agent: int = -1
+
+    def label(self) -> str:
+        return f"{self.kind}:{self.agent}" if self.agent >= 0 else self.kind
+
+    @classmethod
+    def parse(cls, text: str) -> NodeSpec:
+        kind, _, agent = text.partition(":")
+        return cls(kind, int(agent) if agent else -1)
+
+
+def agent_specs(config: RunConfig) -> list[NodeSpec]:
+    """All nodes but the world, agent by agent (UAV then diffusion), then the attacker."""
+    specs = [NodeSpec(kind, k) for k in range(config.swarm.n) for kind in ("uav", "diffusion")]
+    if config.attacker.enabled:
+        specs.append(NodeSpec("attacker"))
+    return specs
+
+
+def make_node(spec: NodeSpec, config: RunConfig, vehicle: str, context: Context | None,
+              world_options: dict[str, Any] | None = None) -> Node:
+    """Create one node of the graph with its parameters from ``config``."""
+    overrides = config_overrides(config)
+    if spec.kind == "uav":
+        start = lattice.initial_positions(config.swarm.n, config.swarm.ideal_distance, config.swarm.lattice_jitter,
+                                          config.mission.seed)[spec.agent]
+        return UavNode(spec.agent, initial_position=[float(v) for v in start], hold_interval=config.swarm.dt,
+                       v_max=config.swarm.v_max, lockstep=True, vehicle_kind=vehicle,
+                       parameter_overrides=overrides, context=context)
+    if spec.kind == "diffusion":
+        return DiffusionNode(spec.agent, parameter_overrides=overrides, context=context)
+    if spec.kind == "attacker":
+        return AttackerNode(parameter_overrides=overrides, context=context)
+    if spec.kind == "world":
+        return WorldNode(parameter_overrides=overrides, context=context, vehicle=vehicle, **(world_options or {}))
+    raise ValueError(f"unknown node kind {spec.kind!r}")
+
+
+def spin_until(executor: EventsExecutor, done, timeout_sec: float = 0.05) -> None:
+    """Spin with ``spin_once`` until ``done()`` (EventsExecutor.spin() starves timers in these wheels)."""
+    while not done():
+        executor.spin_once(timeout_sec=timeout_sec)
+
+
+def run_single(config: RunConfig, *, vehicle: str = "dynamic", duration: float | None = None, out_dir=None,
+               show_progress: bool = False, rtf: float = 0.0, barrier_timeout: float = 10.0,
+               context: Context | None = None) -> tuple[dict, WorldNode, list[Node]]:
+    """Every node in this process on one EventsExecutor (the ``single`` layout, what in-process tests use).
+
+    Returns (summary, world node, other nodes); the nodes are destroyed, their state stays readable.
+    """
+    own_context = context is None
+    if own_context:
+        context = Context()
+        rclpy.init(context=context)
+    nodes: list[Node] = []
+    world = None
+    try:
+        world = make_node(NodeSpec("world"), config, vehicle, context,
+                          {"duration": duration, "out_dir": out_dir, "barrier_timeout": barrier_timeout,
+                           "rtf": rtf, "show_progress": show_progress})
+        nodes = [make_node(spec, config, vehicle, context) for spec in agent_specs(config)]
+        executor = EventsExecutor(context=context)
+        for node in [world, *nodes]:
+            executor.add_node(node)
+        try:
+            spin_until(executor, lambda: world.done)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            world.finish(interrupted=True)
+        executor.shutdown()
+        return world.summary, world, nodes
+    finally:
+        for node in nodes + ([world] if world is not None else []):
+            node.destroy_node()
+        if own_context:
+            rclpy.try_shutdown(context=context)
