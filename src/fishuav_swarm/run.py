@@ -16,8 +16,10 @@ from fishuav_dynamics import ConfigError
 from fishuav_swarm.config import SCENARIOS, RunConfig, load_config
 from fishuav_swarm.outputs import default_run_dir, summary_table
 
-ENGINES = ("reference", "ros")
-DEFAULT_ENGINE = "reference"
+LAYOUTS = ("packed", "agent", "node", "single")  # fishuav_swarm.launcher.LAYOUTS (imported lazily)
+
+ENGINES = ("ros", "reference")
+DEFAULT_ENGINE = "ros"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -40,6 +42,17 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--out", type=Path, default=None, help="run directory (default runs/<time>-<scenario>)")
     parser.add_argument("--duration", type=float, default=None,
                         help="cap on simulated time in seconds (default: mission.max_time, 300 s)")
+    parser.add_argument("--layout", choices=LAYOUTS, default="packed",
+                        help="ros engine: packed (agents packed into one worker per core), agent (a process per "
+                             "agent), node (a process per node), single (everything in this process)")
+    parser.add_argument("--domain-id", type=int, default=None,
+                        help="ROS_DOMAIN_ID of the run (0-101; default $ROS_DOMAIN_ID or 0); discovery is "
+                             "limited to localhost")
+    parser.add_argument("--rtf", type=float, default=0.0,
+                        help="ros engine: pace the clock to at most this many times real time (0 = as fast as "
+                             "it goes)")
+    parser.add_argument("--barrier-timeout", type=float, default=10.0,
+                        help="ros engine: wall seconds a silent agent is waited for before it is declared lost")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
     return parser
 
@@ -51,9 +64,14 @@ def resolve(args: argparse.Namespace) -> RunConfig:
         overrides["swarm"]["n"] = args.n
     if args.seed is not None:
         overrides["mission"]["seed"] = args.seed
-    if args.duration is not None:
-        if not args.duration > 0:
-            raise ConfigError("--duration", f"must be > 0 s, got {args.duration}")
+    if args.duration is not None and not args.duration > 0:
+        raise ConfigError("--duration", f"must be > 0 s, got {args.duration}")
+    if args.domain_id is not None and not 0 <= args.domain_id <= 101:
+        raise ConfigError("--domain-id", f"must be in [0, 101], got {args.domain_id}")
+    if not args.rtf >= 0:
+        raise ConfigError("--rtf", f"must be >= 0, got {args.rtf}")
+    if not args.barrier_timeout > 0:
+        raise ConfigError("--barrier-timeout", f"must be > 0 s, got {args.barrier_timeout}")
     return load_config(args.scenario, args.config, overrides)
 
 
@@ -71,12 +89,23 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     out_dir = args.out or default_run_dir(config.mission.scenario)
     duration = min(args.duration, config.mission.max_time) if args.duration else config.mission.max_time
-    from fishuav_swarm.engine.reference import run_reference  # noqa: PLC0415 (keep --help fast)
-
     previous = signal.signal(signal.SIGTERM, _interrupt)
     try:
-        summary = run_reference(config, vehicle=args.vehicle, duration=duration, out_dir=out_dir,
-                                show_progress=not args.quiet)
+        if args.engine == "reference":
+            from fishuav_swarm.engine.reference import run_reference  # noqa: PLC0415 (keep --help fast)
+
+            summary = run_reference(config, vehicle=args.vehicle, duration=duration, out_dir=out_dir,
+                                    show_progress=not args.quiet)
+        else:
+            from fishuav_swarm.launcher import LaunchError, run_ros  # noqa: PLC0415
+
+            try:
+                summary = run_ros(config, vehicle=args.vehicle, layout=args.layout, duration=duration,
+                                  out_dir=out_dir, show_progress=not args.quiet, rtf=args.rtf,
+                                  domain_id=args.domain_id, barrier_timeout=args.barrier_timeout)
+            except LaunchError as exc:
+                print(f"error: {exc}", file=sys.stderr)
+                return 1
     finally:
         signal.signal(signal.SIGTERM, previous)
     print(summary_table(summary))

@@ -95,10 +95,14 @@ class WorldNode(Node):
         self.rejected = RejectionCounter(self, "message")
         self._tick_wall = time.monotonic()
         self._start_wall: float | None = None
+        self._graph_ready = False
+        self._created = time.monotonic()
+        self.startup_s: float | None = None  # wall time from creation to the first tick (discovery)
         self.writer = RunWriter(Path(out_dir)) if out_dir is not None else None
         if self.writer:
             self.writer.write_config(self.config.to_ros_params_yaml())
-        self.progress = Progress(self.duration) if show_progress else None
+        self.show_progress = show_progress
+        self.progress: Progress | None = None  # starts with the first tick
 
         self._sensing_pubs = [self.create_publisher(Float64MultiArray, names.sensing_topic(k), qos.STATE_QOS)
                               for k in range(self.n)]
@@ -169,8 +173,27 @@ class WorldNode(Node):
         attacker_missing = self.has_attacker and i not in self.attacker_inbox
         return missing, attacker_missing
 
+    def graph_ready(self) -> bool:
+        """Start-up: every publisher sees its expected subscribers (discovery complete), SPEC-free plumbing."""
+        if self._graph_ready:
+            return True
+        attacker = 1 if self.has_attacker else 0
+        for k in range(self.n):
+            if (self.count_subscribers(names.odom_topic(k)) < 2 + attacker
+                    or self.count_subscribers(names.cmd_vel_topic(k)) < 1
+                    or self.count_publishers(names.cmd_vel_topic(k)) < 1
+                    or self.count_subscribers(names.sensing_topic(k)) < 1
+                    or self.count_publishers(names.estimate_topic(k)) < 1):
+                return False
+        if self.count_subscribers(names.STATUS) < 2 * self.n + attacker:
+            return False
+        self._graph_ready = True
+        return True
+
     def _try_advance(self) -> None:
         while not self.done:
+            if self.step == 0 and not self.graph_ready():
+                return
             missing, attacker_missing = self._missing()
             if missing or attacker_missing:
                 return
@@ -206,6 +229,8 @@ class WorldNode(Node):
         i, swarm = self.step, self.config.swarm
         if self._start_wall is None:
             self._start_wall = time.monotonic()
+            self.startup_s = self._start_wall - self._created
+            self.progress = Progress(self.duration) if self.show_progress else None
         odoms = self.odom_inbox.pop(i, {})
         attacker_now, attacker_velocity = (self.attacker_inbox.pop(i, (None, None)) if self.has_attacker
                                            else (None, None))

@@ -1,0 +1,76 @@
+"""A worker process of the ROS engine: ``python -m fishuav_swarm.worker --config FILE --vehicle V --nodes ...``.
+
+It creates the listed nodes (``uav:3,diffusion:3,attacker``) in one rclpy context, spins them on one
+EventsExecutor until SIGINT/SIGTERM or the world's ``done`` status, and exits. It dies with its parent
+(``PR_SET_PDEATHSIG``), so an interrupted runner leaves no orphans.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ctypes
+import signal
+import sys
+
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
+from std_msgs.msg import Float64MultiArray
+
+from fishuav_dynamics import ConfigError
+from fishuav_msgs_py import names, qos
+from fishuav_swarm.config import load_config
+from fishuav_swarm.graph import NodeSpec, make_node
+
+
+def die_with_parent() -> None:
+    """Ask Linux to send SIGTERM to this process when its parent exits (no orphans)."""
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG = 1
+    except OSError:
+        pass
+
+
+def _interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m fishuav_swarm.worker")
+    parser.add_argument("--config", required=True, help="resolved ROS parameter file of the run")
+    parser.add_argument("--vehicle", choices=("dynamic", "kinematic"), default="dynamic")
+    parser.add_argument("--nodes", required=True, help="comma-separated kind[:agent] list")
+    args = parser.parse_args(argv)
+    die_with_parent()
+    signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        config = load_config(config_file=args.config)
+    except ConfigError as exc:
+        print(f"worker: {exc}", file=sys.stderr)
+        return 2
+    context = Context()
+    rclpy.init(context=context)
+    nodes = []
+    done = []
+    try:
+        nodes = [make_node(NodeSpec.parse(text), config, args.vehicle, context) for text in args.nodes.split(",")]
+        executor = EventsExecutor(context=context)
+        for node in nodes:
+            executor.add_node(node)
+        nodes[0].create_subscription(Float64MultiArray, names.STATUS,
+                                     lambda msg: done.append(True) if msg.data and msg.data[-1] > 0 else None,
+                                     qos.STATUS_QOS)
+        while not done and context.ok():
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
