@@ -5,8 +5,10 @@
   depth 10 absorbs a slow subscriber for two simulated seconds; late joiners need no history.
 - :data:`COMMAND_QOS` — ``/uav_<k>/cmd_vel``: the same profile as state. Reliable because a lost
   command would make the vehicle fly the previous one for another hold interval.
-- :data:`EXCHANGE_QOS` — ``/uav_<k>/diffusion``: reliable, keep last 1, **transient local**: a neighbour
-  that subscribes late (the graph changed this step) still receives this step's exchange.
+- :data:`EXCHANGE_QOS` — ``/uav_<k>/diffusion`` writer: reliable, keep last 1, **transient local**: a
+  neighbour that subscribes late (the graph changed this step) still receives this step's exchange.
+  :data:`EXCHANGE_READER_QOS` is the reader side, keep last 10: with depth 1 a second (hostile) writer on
+  the topic could displace the genuine sample from the reader's history.
 - :data:`STATUS_QOS` — ``/swarm/status``: reliable, keep last 1, transient local, so a node that starts
   or re-subscribes late still learns the current tick and who is alive.
 - :data:`CLOCK_QOS` — ``/clock`` publisher: reliable, keep last 1, volatile. Only the newest time
@@ -47,6 +49,13 @@ EXCHANGE_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     history=HistoryPolicy.KEEP_LAST,
     depth=1,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+
+EXCHANGE_READER_QOS = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST,
+    depth=10,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
 

@@ -194,6 +194,8 @@ class UavNode(Node):
         self._rejected_pub.publish(UInt64(data=0))
         self._timer = self.create_timer(self.hold_interval, self._on_timer) if self.free_run else None
         self.started = False  # lockstep: the world's first status has been seen
+        self.world_tick_ns = -1  # lockstep: simulated time of the latest tick the world announced
+        self._pending_command: TwistStamped | None = None
         if self.lockstep:
             self.create_subscription(Float64MultiArray, names.STATUS, self._on_status, qos.STATUS_QOS)
             self._announce = self.create_timer(ANNOUNCE_PERIOD, self._announce_initial_state,
@@ -236,19 +238,37 @@ class UavNode(Node):
         interval (a bad one flies the last good command, so the barrier never stalls); a command with
         any other stamp is rejected without flying.
         """
-        if self.lockstep:
-            stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-            if stamp_ns != self.sim_time_ns:
-                self.rejected_commands += 1
-                self._rejected_pub.publish(UInt64(data=self.rejected_commands))
-                self._log_bad_command("off_step", f"stamped {stamp_ns * 1e-9:.3f} s at {self.sim_time:.3f} s; ignored")
-                return
-        self._apply_command(msg)
-        if self.lockstep:
-            self.tick(_ns_to_msg(self.sim_time_ns + int(round(self.hold_interval * 1e9))))
+        if not self.lockstep:
+            self._apply_command(msg)
+            return
+        stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        hold_ns = int(round(self.hold_interval * 1e9))
+        if stamp_ns != self.sim_time_ns:
+            self.rejected_commands += 1
+            self._rejected_pub.publish(UInt64(data=self.rejected_commands))
+            self._log_bad_command("off_step", f"stamped {stamp_ns * 1e-9:.3f} s at {self.sim_time:.3f} s; ignored")
+            return
+        if self.world_tick_ns < self.sim_time_ns:
+            self._pending_command = msg  # its tick has not been announced yet (topics race): fly it then
+            return
+        if self._apply_command(msg):
+            self._pending_command = None
+            self.tick(_ns_to_msg(self.sim_time_ns + hold_ns))
 
     def _on_status(self, msg: Float64MultiArray) -> None:
+        """The world's tick: a command for step i is flown only once tick i has been announced."""
+        try:
+            fields = records.decode(records.STATUS, msg)
+            step = records.integer(fields["step"], "step")
+        except records.RecordError as exc:
+            self.rejected_commands += 1
+            self._log_bad_command(exc.reason, f"status rejected: {exc}")
+            return
         self.started = True
+        self.world_tick_ns = max(self.world_tick_ns, step * int(round(self.hold_interval * 1e9)))
+        pending, self._pending_command = self._pending_command, None
+        if pending is not None and self.world_tick_ns >= self.sim_time_ns:
+            self.on_cmd_vel(pending)
 
     def _announce_initial_state(self) -> None:
         """Lockstep start-up: repeat the initial odometry until the world's first tick is seen."""
@@ -257,13 +277,14 @@ class UavNode(Node):
             return
         self._odom_pub.publish(self.odometry())
 
-    def _apply_command(self, msg: TwistStamped) -> None:
+    def _apply_command(self, msg: TwistStamped) -> bool:
+        """Decode and keep a command; False when it was rejected (the last good one stays)."""
         v_world, reason = codecs.decode_cmd_vel(msg, self.v_max)
         if v_world is not None:
             self.command_world = v_world
         if reason == codecs.ACCEPTED:
             self._end_burst()
-            return
+            return True
         if reason == codecs.CLIPPED:
             self.clipped_commands += 1
             detail = f"clipped to {self.v_max} m/s"
@@ -273,6 +294,7 @@ class UavNode(Node):
             detail = (f"rejected ({reason}, frame_id {msg.header.frame_id!r}); keeping "
                       f"{self.command_world.round(3).tolist()} m/s")
         self._log_bad_command(reason, detail)
+        return v_world is not None
 
     def _log_bad_command(self, reason: str, detail: str) -> None:
         """Warn once when a burst of bad commands starts; remind every BURST_LOG_PERIOD while it lasts."""

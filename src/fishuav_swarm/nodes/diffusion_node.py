@@ -178,7 +178,7 @@ class DiffusionNode(Node):
                 continue
             self._exchange_subs[sender] = self.create_subscription(
                 Float64MultiArray, names.diffusion_topic(sender),
-                lambda msg, sender=sender: self.on_exchange(sender, msg), qos.EXCHANGE_QOS)
+                lambda msg, sender=sender: self.on_exchange(sender, msg), qos.EXCHANGE_READER_QOS)
         current = set(int(x) for x in neighbors)
         former = [s for s in self._exchange_subs if s not in current]
         for sender in former[:max(0, len(former) - self.neighbor_cache)]:

@@ -271,7 +271,8 @@ class WorldNode(Node):
                                  self.target, prev["attacker"])
         self.metrics_rows.append(row)
         self.records.append({"step": i - 1, "ids": ids, "positions": prev["positions"][present],
-                             "commands": column("command")})
+                             "commands": column("command"), "graph_ids": prev["ids"],
+                             "adjacency": prev["adjacency"]})
         if self.writer:
             attacker_row = None if prev["attacker"] is None else (prev["attacker"], prev["attacker_velocity"])
             self.writer.write_step((i - 1) * self.dt, ids, prev["positions"][present], prev["velocities"][present],

@@ -1,0 +1,185 @@
+"""The ROS 2 graph: bit-identical to the reference engine, neighbours only, robust to bad input and lost agents."""
+
+from __future__ import annotations
+
+import csv
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+from std_msgs.msg import Float64MultiArray
+
+from fishuav_msgs_py import codecs, names, qos, records
+from fishuav_swarm.config import load_config
+from fishuav_swarm.engine.reference import ReferenceEngine
+from fishuav_swarm.graph import NodeSpec, agent_specs, make_node, run_single
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def assert_equal_to_reference(config, vehicle, world) -> int:
+    engine = ReferenceEngine(config, vehicle)
+    for record in world.records:
+        reference = engine.step()
+        assert reference.step == record["step"]
+        assert np.array_equal(reference.ids, record["ids"]), record["step"]
+        assert np.array_equal(reference.positions, record["positions"]), record["step"]
+        assert np.array_equal(reference.commands, record["commands"]), record["step"]
+    return len(world.records)
+
+
+@pytest.mark.parametrize("scenario", ["forage", "evade", "chase"])
+def test_single_layout_equals_reference_engine_bit_for_bit(scenario, ros_context):
+    config = load_config(scenario, overrides={"swarm": {"n": 6}, "mission": {"seed": 11}})
+    summary, world, _ = run_single(config, vehicle="kinematic", duration=8.0, context=ros_context,
+                                   barrier_timeout=20.0)
+    assert assert_equal_to_reference(config, "kinematic", world) == 40
+    assert summary["sim_time_s"] == pytest.approx(8.0) and summary["lost_agents"] == []
+
+
+def test_single_layout_with_quadrotor_dynamics_equals_reference(ros_context):
+    config = load_config("evade", overrides={"swarm": {"n": 4}, "mission": {"seed": 2}})
+    _, world, _ = run_single(config, vehicle="dynamic", duration=4.0, context=ros_context, barrier_timeout=20.0)
+    assert assert_equal_to_reference(config, "dynamic", world) == 20
+
+
+def test_captures_remove_agents_in_the_graph_as_in_the_engine(ros_context):
+    config = load_config("evade", overrides={"swarm": {"n": 8}, "attacker": {"speed_ratio": 1.5},
+                                             "mission": {"seed": 3}})
+    summary, world, _ = run_single(config, vehicle="kinematic", duration=40.0, context=ros_context,
+                                   barrier_timeout=20.0)
+    engine = ReferenceEngine(config, "kinematic")
+    assert_equal_to_reference(config, "kinematic", world)
+    for _ in world.records:
+        engine.step()
+    assert summary["captured"] == [c["agent"] for c in engine.captures]
+    assert summary["captured"], "a fast attacker should catch someone in 40 s"
+
+
+def test_diffusion_nodes_only_ever_use_their_current_neighbours_exchange(ros_context):
+    config = load_config("evade", overrides={"swarm": {"n": 9}, "mission": {"seed": 5}})
+    _, world, nodes = run_single(config, vehicle="kinematic", duration=10.0, context=ros_context, barrier_timeout=20.0)
+    graphs = {r["step"]: (list(r["graph_ids"]), r["adjacency"]) for r in world.records}
+    diffusion = [n for n in nodes if type(n).__name__ == "DiffusionNode"]
+    used = 0
+    for node in diffusion:
+        for step, sender in node.consumed:
+            ids, adjacency = graphs[step]
+            assert adjacency[ids.index(node.agent_id), ids.index(sender)], (node.agent_id, step, sender)
+            used += 1
+        assert len(node.subscribed_senders) <= config.swarm.max_neighbors + node.neighbor_cache
+    assert used > 9 * 50 * 0.5  # on average more than half a neighbour per agent per step was heard
+
+
+class Heckler(Node):
+    """Publishes malformed and hostile messages on every input topic of agent 0 and the world."""
+
+    def __init__(self, context: Context) -> None:
+        super().__init__("heckler", context=context)
+        self.sensing = self.create_publisher(Float64MultiArray, names.sensing_topic(0), qos.STATE_QOS)
+        self.exchange = self.create_publisher(Float64MultiArray, names.diffusion_topic(1), qos.EXCHANGE_QOS)
+        self.estimate = self.create_publisher(Float64MultiArray, names.estimate_topic(0), qos.STATE_QOS)
+        self.status = self.create_publisher(Float64MultiArray, names.STATUS, qos.STATUS_QOS)
+        self.cmd = self.create_publisher(codecs.TwistStamped, names.cmd_vel_topic(2), qos.COMMAND_QOS)
+        self.sent = 0
+
+    def volley(self, rng: np.random.Generator) -> None:
+        good_exchange = {"step": 0, "sender": 1, "degree": 2, "position": [0, 0, 0], "velocity": [0, 0, 0],
+                         "psi_food": [1, 2, 3], "psi_attacker": [0, 0, 0], "psi_velocity": [0, 0, 0]}
+        bad = [
+            dict(good_exchange, psi_food=[np.nan, 0, 0]),
+            dict(good_exchange, sender=7),
+            dict(good_exchange, step=10**6),
+            dict(good_exchange, degree=0.5),
+            dict(good_exchange, position=[1e308, np.inf, 0]),
+        ]
+        for fields in bad:
+            self.exchange.publish(records.encode(records.EXCHANGE, fields))
+        wrong = Float64MultiArray(data=list(rng.normal(size=int(rng.integers(0, 40)))))
+        for pub in (self.sensing, self.exchange, self.estimate):
+            pub.publish(wrong)
+        self.sensing.publish(records.encode(records.SENSING, {"step": 0, "agent": 5, "food_direction": [1, 0, 0],
+                                                             "food_distance": [1], "degree": 1, "neighbors": [],
+                                                             "sensed_ids": [], "sensed_positions": [],
+                                                             "sensed_velocities": []}))
+        self.estimate.publish(records.encode(records.ESTIMATE, {"step": 3, "agent": 4, "zone": 1, "w_food": [0] * 3,
+                                                               "w_attacker": [0] * 3, "w_food_noncoop": [0] * 3,
+                                                               "w_attacker_noncoop": [0] * 3, "command": [0] * 3}))
+        self.cmd.publish(codecs.twist_stamped([np.nan, 0, 0], 0.0))
+        self.sent += 10 + 1
+
+
+def test_hostile_messages_are_rejected_counted_and_change_nothing(ros_context):
+    config = load_config("evade", overrides={"swarm": {"n": 3}, "mission": {"seed": 4}})
+    world = make_node(NodeSpec("world"), config, "kinematic", ros_context, {"duration": 6.0, "barrier_timeout": 20.0})
+    nodes = [make_node(spec, config, "kinematic", ros_context) for spec in agent_specs(config)]
+    heckler = Heckler(ros_context)
+    executor = EventsExecutor(context=ros_context)
+    for node in [world, heckler, *nodes]:
+        executor.add_node(node)
+    rng = np.random.default_rng(0)
+    spins = 0
+    try:
+        while not world.done:
+            if spins % 20 == 0 and heckler.sent < 1100:
+                heckler.volley(rng)
+            executor.spin_once(timeout_sec=0.01)
+            spins += 1
+    finally:
+        executor.shutdown()
+        for node in [world, heckler, *nodes]:
+            node.destroy_node()
+    assert assert_equal_to_reference(config, "kinematic", world) == 30
+    diffusion0 = next(n for n in nodes if type(n).__name__ == "DiffusionNode" and n.agent_id == 0)
+    assert diffusion0.rejected.total > 0 and world.rejected.total > 0
+    assert {"wrong_labels", "wrong_agent"} <= set(diffusion0.rejected.by_reason) | set(world.rejected.by_reason)
+
+
+def test_a_silent_agent_is_declared_lost_and_the_run_goes_on(ros_context):
+    config = load_config("forage", overrides={"swarm": {"n": 4}, "mission": {"seed": 1}})
+    world = make_node(NodeSpec("world"), config, "kinematic", ros_context, {"duration": 6.0, "barrier_timeout": 1.0})
+    nodes = {spec: make_node(spec, config, "kinematic", ros_context) for spec in agent_specs(config)}
+    executor = EventsExecutor(context=ros_context)
+    for node in [world, *nodes.values()]:
+        executor.add_node(node)
+    killed = False
+    try:
+        while not world.done:
+            executor.spin_once(timeout_sec=0.01)
+            if not killed and world.step >= 10:
+                for spec in (NodeSpec("uav", 2), NodeSpec("diffusion", 2)):
+                    executor.remove_node(nodes[spec])  # agent 2 goes silent mid-run
+                killed = True
+    finally:
+        executor.shutdown()
+        for node in [world, *nodes.values()]:
+            node.destroy_node()
+    summary = world.summary
+    assert [lost["agent"] for lost in summary["lost_agents"]] == [2]
+    assert summary["sim_time_s"] == pytest.approx(6.0)
+    assert 2 not in world.records[-1]["ids"] and len(world.records[-1]["ids"]) == 3
+
+
+@pytest.mark.slow
+def test_multi_process_agent_layout_writes_the_reference_trajectories(tmp_path):
+    common = ["--scenario", "chase", "--n", "9", "--seed", "5", "--vehicle", "kinematic", "--duration", "12",
+              "--quiet"]
+    env_run = [sys.executable, "-m", "fishuav_swarm.run"]
+    subprocess.run([*env_run, "--engine", "reference", "--out", str(tmp_path / "ref"), *common], check=True,
+                   cwd=ROOT, capture_output=True)
+    result = subprocess.run([*env_run, "--engine", "ros", "--layout", "agent", "--out", str(tmp_path / "ros"),
+                             *common], cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr[-2000:]
+    ref = (tmp_path / "ref" / "trajectories.csv").read_text()
+    ros = (tmp_path / "ros" / "trajectories.csv").read_text()
+    assert ros == ref
+    with open(tmp_path / "ros" / "trajectories.csv") as f:
+        assert len(list(csv.DictReader(f))) == 60 * 10
+    leftover = subprocess.run(["pgrep", "-f", "fishuav_swarm.worker"], capture_output=True, text=True)
+    assert leftover.stdout.strip() == ""
