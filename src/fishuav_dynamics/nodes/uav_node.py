@@ -18,7 +18,6 @@ Demo: ``python -m fishuav_dynamics.nodes.uav_node [--ros-args -p agent_id:=3 -r 
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import sys
 from collections.abc import Sequence
@@ -30,7 +29,7 @@ import rclpy
 from builtin_interfaces.msg import Time as TimeMsg
 from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+from rcl_interfaces.msg import IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
 from rclpy.context import Context
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
@@ -42,7 +41,7 @@ from rclpy.time import Time
 from std_msgs.msg import Float64MultiArray, UInt64
 
 from fishuav_dynamics import ConfigError, KinematicBatch, QuadrotorParams, VehicleBatch
-from fishuav_dynamics.core.paramspec import deep_merge, describe, read_ros_params_yaml
+from fishuav_dynamics.core.paramspec import deep_merge, read_ros_params_yaml
 from fishuav_msgs_py import codecs, names, qos, records
 from fishuav_msgs_py.parameters import ParameterSpec, dataclass_parameter_specs, double_range, overrides_from_tree
 

@@ -30,7 +30,7 @@ from std_msgs.msg import Float64MultiArray
 from fishuav_msgs_py import codecs, names, qos, records
 from fishuav_msgs_py.parameters import ParameterSpec
 from fishuav_swarm.core import agent
-from fishuav_swarm.nodes.common import USE_SIM_TIME, RejectionCounter, agent_id_spec, block_specs, declare
+from fishuav_swarm.nodes.common import USE_SIM_TIME, RejectionCounter, agent_id_spec, declare
 
 NODE_NAME = "diffusion"
 STEP_TOLERANCE = 1e-6  # a stamp must be within this many steps of a whole step

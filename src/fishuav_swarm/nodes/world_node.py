@@ -253,7 +253,7 @@ class WorldNode(Node):
     def _record_previous(self, i: int, ids_now: np.ndarray, positions_now: np.ndarray,
                          attacker_now: np.ndarray | None) -> None:
         """Metrics and CSV rows of step i-1 (as the reference engine records them), then its captures."""
-        prev, swarm, attacker = self.previous, self.config.swarm, self.config.attacker
+        prev, attacker = self.previous, self.config.attacker
         estimates = self.estimate_inbox.pop(i - 1, {})
         present = np.array([k in estimates for k in prev["ids"]], dtype=bool)
         ids = prev["ids"][present]
