@@ -71,10 +71,25 @@ def padded_rows(adjacency: np.ndarray, width: int | None = None) -> tuple[np.nda
     return indices, mask
 
 
+DENSE_EIGEN_LIMIT = 150  # above this many nodes λ₂ comes from a sparse shift-invert solve
+
+
 def algebraic_connectivity(adjacency: np.ndarray) -> float:
-    """λ₂ of the graph Laplacian L = D − A (0 for a disconnected graph or a single node)."""
+    """λ₂ of the graph Laplacian L = D − A (0 for a disconnected graph or a single node).
+
+    Dense ``eigvalsh`` for small fleets; for large ones (the graph has degree ≤ N_max, so L is sparse) the
+    two smallest eigenvalues by shift-invert Lanczos around a small negative shift, O(N) instead of O(N³).
+    """
     adjacency = np.asarray(adjacency, dtype=float)
-    if adjacency.shape[0] < 2:
+    n = adjacency.shape[0]
+    if n < 2:
         return 0.0
-    laplacian = np.diag(adjacency.sum(axis=1)) - adjacency
-    return float(max(np.linalg.eigvalsh(laplacian)[1], 0.0))
+    degrees = adjacency.sum(axis=1)
+    if n <= DENSE_EIGEN_LIMIT:
+        return float(max(np.linalg.eigvalsh(np.diag(degrees) - adjacency)[1], 0.0))
+    from scipy import sparse  # noqa: PLC0415 (only large fleets pay the import)
+    from scipy.sparse.linalg import eigsh  # noqa: PLC0415
+
+    laplacian = (sparse.diags(degrees) - sparse.csr_matrix(adjacency)).tocsc()
+    values = eigsh(laplacian, k=2, sigma=-1e-2, which="LM", return_eigenvectors=False)
+    return float(max(np.sort(values)[1], 0.0))
