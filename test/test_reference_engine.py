@@ -130,3 +130,14 @@ def test_other_fleet_sizes_run():
         for _ in range(10):
             engine.step()
         assert engine.positions.shape == (n, 3) and np.all(np.isfinite(engine.positions))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario", ["evade", "chase"])
+def test_dynamic_vehicles_with_separation_guard_reach_without_captures(scenario):
+    """SPEC §6.11b: with quadrotor dynamics and the guard, the mission ends within T_max, nobody caught."""
+    engine, rows, reach = fly(scenario, 1, vehicle="dynamic", max_time=300.0)
+    assert reach is not None and reach <= 300.0
+    assert not engine.captures
+    assert series(rows, "min_separation").min() >= 1.5
+    assert engine.saturation_fraction() < 0.05
