@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import csv
+import json
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +21,7 @@ from fishuav_msgs_py import codecs, names, qos, records
 from fishuav_swarm.config import load_config
 from fishuav_swarm.engine.reference import ReferenceEngine
 from fishuav_swarm.graph import NodeSpec, agent_specs, make_node, run_single
+from fishuav_swarm.launcher import shm_files
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -167,6 +171,7 @@ def test_a_silent_agent_is_declared_lost_and_the_run_goes_on(ros_context):
 
 @pytest.mark.slow
 def test_multi_process_agent_layout_writes_the_reference_trajectories(tmp_path):
+    shm_before = shm_files()
     common = ["--scenario", "chase", "--n", "9", "--seed", "5", "--vehicle", "kinematic", "--duration", "12",
               "--quiet"]
     env_run = [sys.executable, "-m", "fishuav_swarm.run"]
@@ -180,5 +185,30 @@ def test_multi_process_agent_layout_writes_the_reference_trajectories(tmp_path):
     assert ros == ref
     with open(tmp_path / "ros" / "trajectories.csv") as f:
         assert len(list(csv.DictReader(f))) == 60 * 10
+    leftover = subprocess.run(["pgrep", "-f", "fishuav_swarm.worker"], capture_output=True, text=True)
+    assert leftover.stdout.strip() == ""
+    assert not (shm_files() - shm_before), "Fast DDS shared memory left behind"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_interrupting_the_runner_stops_every_process_and_flushes_outputs(tmp_path, sig):
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "fishuav_swarm.run", "--layout", "agent", "--n", "4",
+                             "--vehicle", "kinematic", "--rtf", "4", "--out", str(out), "--quiet"],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        metrics = out / "metrics.csv"
+        if metrics.exists() and len(metrics.read_text().splitlines()) > 5:
+            break
+        time.sleep(0.2)
+    proc.send_signal(sig)
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stderr[-2000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["interrupted"] is True and 0 < summary["sim_time_s"] < 300
+    assert len((out / "metrics.csv").read_text().splitlines()) >= 5
+    time.sleep(0.5)
     leftover = subprocess.run(["pgrep", "-f", "fishuav_swarm.worker"], capture_output=True, text=True)
     assert leftover.stdout.strip() == ""

@@ -31,6 +31,7 @@ from rclpy.experimental import EventsExecutor
 
 from fishuav_swarm.config import RunConfig
 from fishuav_swarm.graph import NodeSpec, agent_specs, make_node, run_single
+from fishuav_swarm.outputs import write_summary
 
 LAYOUTS = ("packed", "agent", "node", "single")
 PROFILE_THRESHOLD = 32  # processes beyond which localhost discovery needs a wider peer range
@@ -97,18 +98,52 @@ def ros_environment(domain_id: int, processes: int, scratch: Path) -> dict[str, 
     return env
 
 
-def _shm_files_of(pids: list[int]) -> list[str]:
-    """Fast DDS shared-memory files whose lock names a pid of ours (left behind only after SIGKILL)."""
-    out = []
-    for path in glob.glob("/dev/shm/fastrtps_*"):
-        for pid in pids:
-            if f"_{pid}_" in path or path.endswith(f"_{pid}"):
-                out.append(path)
-    return out
+SHM_PATTERNS = ("/dev/shm/fastrtps_*", "/dev/shm/sem.fastrtps_*")
 
 
-def stop_workers(procs: list[subprocess.Popen], grace: float = 10.0) -> list[int]:
-    """SIGINT, wait ``grace`` s, SIGKILL the rest; returns the pids that had to be killed."""
+def shm_files() -> set[str]:
+    """Fast DDS shared-memory segments and semaphores present now."""
+    return {path for pattern in SHM_PATTERNS for path in glob.glob(pattern)}
+
+
+def _mapped_shm_files() -> set[str]:
+    """Fast DDS segments another live process still maps (those must stay; this process's own may go:
+    the run is over, its peers are gone, and unlinking a mapped file leaves the mapping valid)."""
+    mapped = set()
+    own = f"/proc/{os.getpid()}/maps"
+    for maps in glob.glob("/proc/[0-9]*/maps"):
+        if maps == own:
+            continue
+        try:
+            with open(maps) as f:
+                mapped.update(line.split(None, 5)[-1].strip() for line in f if "/dev/shm/" in line)
+        except OSError:
+            continue
+    return mapped
+
+
+def remove_orphaned_shm(before: set[str]) -> int:
+    """Remove the segments created during this run that no live process maps (a killed worker's)."""
+    stale = (shm_files() - before) - _mapped_shm_files()
+    removed = 0
+    for path in stale:
+        try:
+            os.unlink(path)
+            removed += 1
+        except OSError:
+            pass
+    return removed
+
+
+def stop_workers(procs: list[subprocess.Popen], grace: float = 10.0, own_exit: float = 10.0) -> list[int]:
+    """Give workers ``own_exit`` s to leave on the world's done status, then SIGINT, wait ``grace`` s,
+    SIGKILL the rest; returns the pids that had to be killed."""
+    deadline = time.monotonic() + own_exit
+    for proc in procs:
+        try:
+            proc.wait(timeout=max(0.01, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            pass
     for proc in procs:
         if proc.poll() is None:
             proc.send_signal(signal.SIGINT)
@@ -124,11 +159,6 @@ def stop_workers(procs: list[subprocess.Popen], grace: float = 10.0) -> list[int
             proc.kill()
             proc.wait()
             killed.append(proc.pid)
-    for path in _shm_files_of(killed):
-        try:
-            os.unlink(path)
-        except OSError:
-            pass
     return killed
 
 
@@ -152,6 +182,7 @@ def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packe
         config_file.write_text(config.to_ros_params_yaml())
         child_env = dict(os.environ, **env)
         procs: list[subprocess.Popen] = []
+        shm_before = shm_files()
         context = Context()
         rclpy.init(context=context)
         world = None
@@ -179,10 +210,9 @@ def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packe
                             raise LaunchError(f"graph not discovered within {startup_timeout} s")
             except KeyboardInterrupt:
                 world.finish(interrupted=True)
-            summary = dict(world.summary)
-            summary["layout"] = layout
-            summary["processes"] = len(procs) + 1
-            summary["startup_s"] = world.startup_s
+            summary = dict(world.summary, layout=layout, processes=len(procs) + 1, startup_s=world.startup_s)
+            if out_dir is not None:
+                write_summary(Path(out_dir), summary)
             for _ in range(20):  # let the done status reach everyone
                 executor.spin_once(timeout_sec=0.01)
             executor.shutdown()
@@ -196,3 +226,4 @@ def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packe
                     world.finish(interrupted=True)
                 world.destroy_node()
             rclpy.try_shutdown(context=context)
+            remove_orphaned_shm(shm_before)

@@ -31,6 +31,13 @@ def _fmt(value: float) -> str:
     return "" if value is None or (isinstance(value, float) and math.isnan(value)) else repr(float(value))
 
 
+def write_summary(out_dir: Path, summary: dict[str, Any]) -> None:
+    """Write ``summary.json`` atomically (a reader never sees half a file)."""
+    tmp = Path(out_dir) / "summary.json.tmp"
+    tmp.write_text(json.dumps(summary, indent=2, sort_keys=False))
+    tmp.replace(Path(out_dir) / "summary.json")
+
+
 class RunWriter:
     """Streams per-step rows to CSV files as the run goes (nothing is lost if it is cut short)."""
 
@@ -64,9 +71,7 @@ class RunWriter:
         self._metrics.writerow([ts] + [_fmt(metrics.get(c, math.nan)) for c in METRIC_COLUMNS[1:]])
 
     def write_summary(self, summary: dict[str, Any]) -> None:
-        tmp = self.out_dir / "summary.json.tmp"
-        tmp.write_text(json.dumps(summary, indent=2, sort_keys=False))
-        tmp.replace(self.out_dir / "summary.json")
+        write_summary(self.out_dir, summary)
 
     def close(self) -> None:
         for f in (self._traj_file, self._metric_file):

@@ -66,6 +66,9 @@ def main(argv: list[str] | None = None) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        # a signal landing inside rclpy's C++ teardown aborts the process: tear down undisturbed
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
         for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown(context=context)
