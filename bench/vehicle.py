@@ -131,7 +131,7 @@ def main() -> int:
     cases: list[tuple[str, int, Callable[[], dict[str, float]]]] = [
         ("fishuav cascade, RK4 1 ms, ctrl 1 kHz", 1, lambda: bench_ours(1, per_round, serial=True)),
         ("fishuav cascade, 27 in sequence", 27, lambda: bench_ours(27, per_round, serial=True)),
-        ("fishuav cascade, 27 on the thread pool", 27, lambda: bench_ours(27, per_round)),
+        ("fishuav cascade, 27 via VehicleBatch.hold", 27, lambda: bench_ours(27, per_round)),
     ]
     try:
         import rotorpy  # noqa: F401
