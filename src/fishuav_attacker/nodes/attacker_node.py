@@ -17,8 +17,7 @@ from std_msgs.msg import Float64MultiArray
 from fishuav_attacker.core import chase
 from fishuav_msgs_py import codecs, names, qos, records
 from fishuav_swarm.core import rng
-from fishuav_swarm.nodes.common import USE_SIM_TIME, RejectionCounter, declare
-from fishuav_swarm.nodes.diffusion_node import step_of
+from fishuav_swarm.nodes.common import USE_SIM_TIME, RejectionCounter, declare, decode_odometry
 
 NODE_NAME = "attacker"
 ANNOUNCE_PERIOD = 0.2  # s (wall)
@@ -76,12 +75,10 @@ class AttackerNode(Node):
             self._progress()
 
     def on_uav_odom(self, k: int, msg: Odometry) -> None:
-        try:
-            state = codecs.state_from_odometry(msg)
-        except codecs.CodecError as exc:
-            self.rejected.reject("bad_odometry", str(exc))
+        decoded = decode_odometry(msg, self.dt, self.rejected)
+        if decoded is None:
             return
-        step = step_of(state.stamp, self.dt)
+        state, step = decoded
         if step is None or step < self.step or step > self.step + 1:
             self.rejected.reject("off_step", f"odometry of {k} for step {step}, attacker at {self.step}")
             return

@@ -5,11 +5,13 @@ from __future__ import annotations
 import collections
 from typing import Any
 
+from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from fishuav_dynamics import QuadrotorParams
+from fishuav_msgs_py import codecs
 from fishuav_msgs_py.parameters import ParameterSpec, dataclass_parameter_specs, declare_blocks, declare_specs
 from fishuav_swarm.core.params import AttackerParams, MissionParams, SwarmParams
 
@@ -32,6 +34,29 @@ def declare(node: Node, blocks: tuple[str, ...], extra: list[ParameterSpec] = ()
     """Declare the blocks and the extra specs; returns ({block: dataclass}, {extra name: value})."""
     params = declare_blocks(node, {b: BLOCK_CLASSES[b] for b in blocks})
     return params, declare_specs(node, list(extra))
+
+
+STEP_TOLERANCE = 1e-6  # a stamp must be within this many steps of a whole step
+
+
+def step_of(stamp_s: float, dt: float) -> int | None:
+    """The lockstep index of a stamp, or None if the stamp is not on the Δt grid."""
+    step = round(stamp_s / dt)
+    return step if abs(stamp_s / dt - step) < STEP_TOLERANCE and step >= 0 else None
+
+
+def decode_odometry(msg: Odometry, dt: float, rejected: RejectionCounter,
+                    child_frame_id: str | None = None) -> tuple[codecs.OdometryState, int | None] | None:
+    """Odometry -> (state, lockstep step or None off the grid); malformed ones are rejected (None)."""
+    try:
+        state = codecs.state_from_odometry(msg)
+    except codecs.CodecError as exc:
+        rejected.reject("bad_odometry", str(exc))
+        return None
+    if child_frame_id is not None and msg.child_frame_id != child_frame_id:
+        rejected.reject("wrong_frame", f"odometry child frame {msg.child_frame_id!r}")
+        return None
+    return state, step_of(state.stamp, dt)
 
 
 class RejectionCounter:

@@ -30,16 +30,9 @@ from std_msgs.msg import Float64MultiArray
 from fishuav_msgs_py import codecs, names, qos, records
 from fishuav_msgs_py.parameters import ParameterSpec
 from fishuav_swarm.core import agent
-from fishuav_swarm.nodes.common import USE_SIM_TIME, RejectionCounter, agent_id_spec, declare
+from fishuav_swarm.nodes.common import USE_SIM_TIME, RejectionCounter, agent_id_spec, declare, decode_odometry
 
 NODE_NAME = "diffusion"
-STEP_TOLERANCE = 1e-6  # a stamp must be within this many steps of a whole step
-
-
-def step_of(stamp_s: float, dt: float) -> int | None:
-    """The lockstep index of a stamp, or None if the stamp is not on the Δt grid."""
-    step = round(stamp_s / dt)
-    return step if abs(stamp_s / dt - step) < STEP_TOLERANCE and step >= 0 else None
 
 
 def node_specs(agent_id: int, neighbor_cache: int = 4, neighbor_timeout: float = 5.0) -> list[ParameterSpec]:
@@ -107,15 +100,10 @@ class DiffusionNode(Node):
         return True
 
     def on_odom(self, msg: Odometry) -> None:
-        try:
-            state = codecs.state_from_odometry(msg)
-        except codecs.CodecError as exc:
-            self.rejected.reject("bad_odometry", str(exc))
+        decoded = decode_odometry(msg, self.dt, self.rejected, names.base_link(self.agent_id))
+        if decoded is None:
             return
-        if msg.child_frame_id != names.base_link(self.agent_id):
-            self.rejected.reject("wrong_frame", f"odometry child frame {msg.child_frame_id!r}")
-            return
-        step = step_of(state.stamp, self.dt)
+        state, step = decoded
         if self._acceptable_step(step, "odometry"):
             self.odom[step] = (state.position, state.velocity)
             self._progress()

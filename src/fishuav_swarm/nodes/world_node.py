@@ -32,8 +32,7 @@ from fishuav_msgs_py.parameters import ParameterSpec
 from fishuav_swarm.config import RunConfig
 from fishuav_swarm.core import agent, lattice, world
 from fishuav_swarm.engine.reference import summarize
-from fishuav_swarm.nodes.common import USE_SIM_TIME, RejectionCounter, declare
-from fishuav_swarm.nodes.diffusion_node import step_of
+from fishuav_swarm.nodes.common import USE_SIM_TIME, RejectionCounter, declare, decode_odometry
 from fishuav_swarm.outputs import RunWriter
 from fishuav_swarm.progress import Progress
 
@@ -125,23 +124,19 @@ class WorldNode(Node):
         return True
 
     def on_uav_odom(self, k: int, msg: Odometry) -> None:
-        try:
-            state = codecs.state_from_odometry(msg)
-        except codecs.CodecError as exc:
-            self.rejected.reject("bad_odometry", str(exc))
+        decoded = decode_odometry(msg, self.dt, self.rejected)
+        if decoded is None:
             return
-        step = step_of(state.stamp, self.dt)
+        state, step = decoded
         if self._step_ok(step, f"odometry of {k}") and self.alive[k]:
             self.odom_inbox.setdefault(step, {})[k] = (state.position, state.velocity)
             self._try_advance()
 
     def on_attacker_odom(self, msg: Odometry) -> None:
-        try:
-            state = codecs.state_from_odometry(msg)
-        except codecs.CodecError as exc:
-            self.rejected.reject("bad_odometry", str(exc))
+        decoded = decode_odometry(msg, self.dt, self.rejected)
+        if decoded is None:
             return
-        step = step_of(state.stamp, self.dt)
+        state, step = decoded
         if self._step_ok(step, "attacker odometry"):
             self.attacker_inbox[step] = (state.position, state.velocity)
             self._try_advance()
