@@ -1,0 +1,273 @@
+"""The swarm scene as a ``visualization_msgs/MarkerArray`` for RViz / Foxglove (pure builder).
+
+One call of :func:`scene_markers` draws one instant of the mission in ``world`` (ENU, z up):
+
+================================  ==========  ============================================================
+namespace / id                    type        what
+================================  ==========  ============================================================
+``uav`` / agent id ``k``          SPHERE      UAV ``k``, :data:`UAV_DIAMETER` wide, coloured by its zone
+                                              (:data:`ZONE_COLORS`)
+``attacker`` / 0                  CUBE        the attacker, :data:`ATTACKER_SIZE` wide
+``attacker`` / 1                  SPHERE      translucent danger sphere of radius r_p (Zone IV inside)
+``attacker`` / 2                  SPHERE      translucent sphere of radius 2 r_p (Zone I outside)
+``target`` / 0                    LINE_LIST   a green × (two horizontal strokes) at the target
+``edges`` / 0                     LINE_LIST   the communication graph, 2 points per edge
+``food_estimates`` / 0            POINTS      every UAV's estimate w^f of the target (blue)
+``attacker_estimates`` / 0        POINTS      every UAV's estimate w^p of the attacker (magenta)
+================================  ==========  ============================================================
+
+Every marker is stamped with the simulated time, in ``frame_id`` (``world``), lifetime 0 (it persists
+until replaced or deleted) and ``frame_locked`` false. Ids are stable (a UAV keeps ``("uav", k)`` for
+its whole life), so a viewer updates markers in place. The builder is pure: the caller passes the keys
+it showed last time (``previous_ids``) and gets DELETE markers for those not drawn any more (a UAV that
+vanished, an attacker or estimates no longer given); :func:`shown_ids` reads the keys a MarkerArray
+leaves on screen, and :class:`SceneMarkers` is the few lines of state that chain the two.
+
+RViz sizes a SPHERE / CUBE by its diameter / edge (``scale``), a LINE_LIST by its line width
+(``scale.x``) and POINTS by point width and height (``scale.x``, ``scale.y``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import numbers
+from collections.abc import Iterable, Sequence
+
+import numpy as np
+from builtin_interfaces.msg import Duration, Time
+from geometry_msgs.msg import Point
+from std_msgs.msg import ColorRGBA
+from visualization_msgs.msg import Marker, MarkerArray
+
+from fishuav_msgs_py.codecs import stamp_from_seconds
+from fishuav_msgs_py.names import WORLD_FRAME
+
+MARKERS_TOPIC = "/swarm/markers"  # visualization_msgs/MarkerArray; moves to fishuav_msgs_py.names
+
+RGBA = tuple[float, float, float, float]
+MarkerKey = tuple[str, int]  # (namespace, id): what RViz / Foxglove identify a marker by
+
+# zone (fishuav_swarm.core.zones.ZONE_I..ZONE_IV) -> RGBA of the UAV sphere
+ZONE_COLORS: dict[int, RGBA] = {
+    1: (0.10, 0.75, 0.10, 1.0),  # I, attacker far (rho > 2 r_p): forage, green
+    2: (1.00, 0.85, 0.00, 1.0),  # II, attacker approaching (r_p <= rho <= 2 r_p): hold, yellow
+    3: (1.00, 0.50, 0.00, 1.0),  # III, attacker receding (r_p <= rho <= 2 r_p): recede, orange
+    4: (0.90, 0.05, 0.05, 1.0),  # IV, attacker within r_p: flee, red
+}
+ATTACKER_COLOR: RGBA = (0.48, 0.17, 0.75, 1.0)  # purple cube
+DANGER_COLOR: RGBA = (0.90, 0.05, 0.05, 0.20)  # sphere of radius r_p (translucent red)
+WARNING_COLOR: RGBA = (1.00, 0.50, 0.00, 0.10)  # sphere of radius 2 r_p (translucent orange)
+TARGET_COLOR: RGBA = (0.00, 0.60, 0.00, 1.0)  # the green x
+EDGE_COLOR: RGBA = (0.50, 0.50, 0.50, 0.60)
+FOOD_ESTIMATE_COLOR: RGBA = (0.10, 0.30, 1.00, 1.0)  # blue
+ATTACKER_ESTIMATE_COLOR: RGBA = (1.00, 0.00, 1.00, 1.0)  # magenta
+
+UAV_DIAMETER = 0.6  # m
+ATTACKER_SIZE = 1.0  # m, cube edge
+TARGET_ARM = 3.0  # m, length of each stroke of the x
+TARGET_LINE_WIDTH = 0.25  # m
+EDGE_LINE_WIDTH = 0.05  # m
+ESTIMATE_POINT_SIZE = 0.3  # m
+
+NS_UAV = "uav"
+NS_ATTACKER = "attacker"
+NS_TARGET = "target"
+NS_EDGES = "edges"
+NS_FOOD_ESTIMATES = "food_estimates"
+NS_ATTACKER_ESTIMATES = "attacker_estimates"
+ATTACKER_BODY_ID = 0
+ATTACKER_DANGER_ID = 1  # radius r_p
+ATTACKER_WARNING_ID = 2  # radius 2 r_p
+SINGLE_ID = 0  # id of the one marker in the target, edges and estimate namespaces
+
+_INT32_MAX = 2**31 - 1
+
+
+@dataclasses.dataclass(frozen=True)
+class Scene:
+    """One validated instant of the scene (what :func:`scene` returns); arrays are float64 / int64 copies."""
+
+    stamp_s: float
+    uav_ids: tuple[int, ...]
+    uav_positions: np.ndarray  # (N, 3) m, world
+    zones: np.ndarray  # (N,) 1..4
+    target: np.ndarray  # (3,) m
+    attacker_position: np.ndarray | None  # (3,) m, None without an attacker
+    attacker_radius: float  # r_p, m (nan without an attacker)
+    edges: np.ndarray  # (E, 2) row indices into uav_positions
+    food_estimates: np.ndarray | None  # (N, 3), non-finite rows = no estimate
+    attacker_estimates: np.ndarray | None  # (N, 3), non-finite rows = no estimate
+
+
+def scene(stamp_s: float, uav_ids: Sequence[int], uav_positions: np.ndarray, zones: np.ndarray,
+          target: np.ndarray, attacker_position: np.ndarray | None, attacker_radius: float,
+          edges: Iterable[tuple[int, int]], food_estimates: np.ndarray | None = None,
+          attacker_estimates: np.ndarray | None = None) -> Scene:
+    """Check and normalise the inputs of :func:`scene_markers` (shared with the Foxglove view).
+
+    Raises ValueError on a shape mismatch, a non-finite position / target / attacker, a duplicate or
+    negative agent id, a zone outside 1..4, an edge row outside 0..N-1 or a non-positive r_p (with an
+    attacker). Non-finite estimate rows are allowed: that UAV has no estimate yet and is not drawn.
+    """
+    stamp_s = float(stamp_s)
+    if not math.isfinite(stamp_s) or stamp_s < 0.0:
+        raise ValueError(f"stamp must be finite and non-negative, got {stamp_s!r}")
+    ids = tuple(uav_ids)
+    for k in ids:
+        if isinstance(k, bool) or not isinstance(k, numbers.Integral) or not 0 <= k <= _INT32_MAX:
+            raise ValueError(f"agent id must be an integer in 0..{_INT32_MAX}, got {k!r}")
+    ids = tuple(int(k) for k in ids)
+    if len(set(ids)) != len(ids):
+        raise ValueError(f"agent ids must be unique, got {list(ids)}")
+    n = len(ids)
+    positions = _finite_array(uav_positions, (n, 3), "uav_positions")
+    zone = np.asarray(zones)
+    if zone.shape != (n,) or not np.all(np.isin(zone, list(ZONE_COLORS))):
+        raise ValueError(f"zones must be ({n},) with values in 1..4, got {zone!r}")
+    target_arr = _finite_array(target, (3,), "target")
+    if attacker_position is None:
+        attacker_arr, radius = None, math.nan
+    else:
+        attacker_arr = _finite_array(attacker_position, (3,), "attacker_position")
+        radius = float(attacker_radius)
+        if not math.isfinite(radius) or radius <= 0.0:
+            raise ValueError(f"attacker_radius must be finite and positive, got {attacker_radius!r}")
+    edge_arr = np.array([] if edges is None else list(edges), dtype=np.int64)
+    if edge_arr.size == 0:
+        edge_arr = np.zeros((0, 2), dtype=np.int64)
+    if edge_arr.ndim != 2 or edge_arr.shape[1] != 2 or (edge_arr.size and (edge_arr.min() < 0 or edge_arr.max() >= n)):
+        raise ValueError(f"edges must be pairs of rows in 0..{n - 1}, got {edge_arr.tolist()}")
+    return Scene(stamp_s=stamp_s, uav_ids=ids, uav_positions=positions, zones=zone.astype(np.int64),
+                 target=target_arr, attacker_position=attacker_arr, attacker_radius=radius, edges=edge_arr,
+                 food_estimates=_estimates(food_estimates, n, "food_estimates"),
+                 attacker_estimates=_estimates(attacker_estimates, n, "attacker_estimates"))
+
+
+def scene_markers(stamp_s: float, uav_ids: Sequence[int], uav_positions: np.ndarray, zones: np.ndarray,
+                  target: np.ndarray, attacker_position: np.ndarray | None, attacker_radius: float,
+                  edges: Iterable[tuple[int, int]], food_estimates: np.ndarray | None = None,
+                  attacker_estimates: np.ndarray | None = None, frame_id: str = WORLD_FRAME, *,
+                  previous_ids: Iterable[MarkerKey] = ()) -> MarkerArray:
+    """The scene at simulated time ``stamp_s`` as a MarkerArray (see the module docstring for its markers).
+
+    ``uav_ids[i]`` is the agent id of row ``i`` of ``uav_positions`` (N, 3), ``zones`` (N,) and the
+    estimates (N, 3); ``edges`` are pairs of those rows. ``attacker_position`` None draws no attacker,
+    estimates None draw no estimate points. ``previous_ids`` are the (namespace, id) keys shown before
+    (:func:`shown_ids` of the previous array): those not drawn now come first, as DELETE markers.
+    """
+    s = scene(stamp_s, uav_ids, uav_positions, zones, target, attacker_position, attacker_radius, edges,
+              food_estimates, attacker_estimates)
+    stamp = stamp_from_seconds(s.stamp_s)
+    added: list[Marker] = []
+
+    def add(ns: str, marker_id: int, marker_type: int, color: RGBA, scale: tuple[float, float, float],
+            position: np.ndarray | None = None, points: np.ndarray | None = None) -> None:
+        marker = _marker(stamp, frame_id, ns, marker_id, Marker.ADD)
+        marker.type = marker_type
+        marker.color = _color(color)
+        marker.scale.x, marker.scale.y, marker.scale.z = (float(v) for v in scale)
+        if position is not None:
+            marker.pose.position = _point(position)
+        if points is not None:
+            marker.points = [_point(p) for p in points]
+        added.append(marker)
+
+    for k, p, z in zip(s.uav_ids, s.uav_positions, s.zones, strict=True):
+        add(NS_UAV, k, Marker.SPHERE, ZONE_COLORS[int(z)], (UAV_DIAMETER,) * 3, position=p)
+    if s.attacker_position is not None:
+        r = s.attacker_radius
+        add(NS_ATTACKER, ATTACKER_BODY_ID, Marker.CUBE, ATTACKER_COLOR, (ATTACKER_SIZE,) * 3, s.attacker_position)
+        add(NS_ATTACKER, ATTACKER_DANGER_ID, Marker.SPHERE, DANGER_COLOR, (2.0 * r,) * 3, s.attacker_position)
+        add(NS_ATTACKER, ATTACKER_WARNING_ID, Marker.SPHERE, WARNING_COLOR, (4.0 * r,) * 3, s.attacker_position)
+    add(NS_TARGET, SINGLE_ID, Marker.LINE_LIST, TARGET_COLOR, (TARGET_LINE_WIDTH, 0.0, 0.0),
+        points=target_cross(s.target))
+    add(NS_EDGES, SINGLE_ID, Marker.LINE_LIST, EDGE_COLOR, (EDGE_LINE_WIDTH, 0.0, 0.0),
+        points=s.uav_positions[s.edges.reshape(-1)])
+    for ns, estimates, color in ((NS_FOOD_ESTIMATES, s.food_estimates, FOOD_ESTIMATE_COLOR),
+                                 (NS_ATTACKER_ESTIMATES, s.attacker_estimates, ATTACKER_ESTIMATE_COLOR)):
+        if estimates is not None:
+            add(ns, SINGLE_ID, Marker.POINTS, color, (ESTIMATE_POINT_SIZE, ESTIMATE_POINT_SIZE, 0.0),
+                points=estimates[np.all(np.isfinite(estimates), axis=1)])
+
+    shown = {(m.ns, m.id) for m in added}
+    gone = sorted(set(previous_ids) - shown)
+    deletions = [_marker(stamp, frame_id, ns, marker_id, Marker.DELETE) for ns, marker_id in gone]
+    return MarkerArray(markers=deletions + added)
+
+
+def target_cross(target: np.ndarray, arm: float = TARGET_ARM) -> np.ndarray:
+    """The 4 LINE_LIST points of a horizontal x of stroke length ``arm`` centred on ``target``; (4, 3)."""
+    h = 0.5 * arm / math.sqrt(2.0)
+    offsets = np.array([[-h, -h, 0.0], [h, h, 0.0], [-h, h, 0.0], [h, -h, 0.0]])
+    return np.asarray(target, dtype=float) + offsets
+
+
+def shown_ids(markers: MarkerArray) -> frozenset[MarkerKey]:
+    """The (namespace, id) keys a MarkerArray leaves on screen: those of its ADD markers."""
+    return frozenset((m.ns, m.id) for m in markers.markers if m.action == Marker.ADD)
+
+
+class SceneMarkers:
+    """:func:`scene_markers` with the previous call's keys remembered, so vanished markers get deleted."""
+
+    def __init__(self, frame_id: str = WORLD_FRAME) -> None:
+        self.frame_id = frame_id
+        self.shown: frozenset[MarkerKey] = frozenset()
+
+    def update(self, stamp_s: float, uav_ids: Sequence[int], uav_positions: np.ndarray, zones: np.ndarray,
+               target: np.ndarray, attacker_position: np.ndarray | None, attacker_radius: float,
+               edges: Iterable[tuple[int, int]], food_estimates: np.ndarray | None = None,
+               attacker_estimates: np.ndarray | None = None) -> MarkerArray:
+        """The MarkerArray of this instant, with DELETE markers for what the last call showed and this one not."""
+        markers = scene_markers(stamp_s, uav_ids, uav_positions, zones, target, attacker_position,
+                                attacker_radius, edges, food_estimates, attacker_estimates, self.frame_id,
+                                previous_ids=self.shown)
+        self.shown = shown_ids(markers)
+        return markers
+
+    def clear(self, stamp_s: float) -> MarkerArray:
+        """DELETE markers for everything shown (e.g. on shutdown); afterwards nothing counts as shown."""
+        stamp = stamp_from_seconds(float(stamp_s))
+        markers = MarkerArray(markers=[_marker(stamp, self.frame_id, ns, marker_id, Marker.DELETE)
+                                       for ns, marker_id in sorted(self.shown)])
+        self.shown = frozenset()
+        return markers
+
+
+# ----------------------------------------------------------------------------------------------
+# helpers
+
+def _marker(stamp: Time, frame_id: str, ns: str, marker_id: int, action: int) -> Marker:
+    marker = Marker(ns=ns, id=int(marker_id), action=action, lifetime=Duration(sec=0, nanosec=0),
+                    frame_locked=False)
+    marker.header.stamp = stamp
+    marker.header.frame_id = frame_id
+    marker.pose.orientation.w = 1.0
+    return marker
+
+
+def _color(rgba: RGBA) -> ColorRGBA:
+    """ColorRGBA holds float32: round here, so a subscriber decodes exactly the message that was built."""
+    r, g, b, a = (float(np.float32(c)) for c in rgba)
+    return ColorRGBA(r=r, g=g, b=b, a=a)
+
+
+def _point(p: np.ndarray) -> Point:
+    return Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
+
+
+def _finite_array(value: np.ndarray, shape: tuple[int, ...], name: str) -> np.ndarray:
+    arr = np.array(value, dtype=float)
+    if arr.shape != shape or not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite with shape {shape}, got {arr!r}")
+    return arr
+
+
+def _estimates(value: np.ndarray | None, n: int, name: str) -> np.ndarray | None:
+    if value is None:
+        return None
+    arr = np.array(value, dtype=float)
+    if arr.shape != (n, 3):
+        raise ValueError(f"{name} must have shape ({n}, 3), got {arr.shape}")
+    return arr

@@ -1,0 +1,866 @@
+"""rosbag2-compatible MCAP recording (ROS 2 Jazzy bag layout, metadata version 9) without rosbag2.
+
+A bag is a directory ``<path>/`` holding ``metadata.yaml`` and one MCAP file ``<path>/<name>_0.mcap``
+(``name`` defaults to the directory name), the layout ``ros2 bag record -s mcap`` writes. The MCAP
+file is written with the ``mcap`` library (profile ``ros2``):
+
+- one Schema per message type: name ``pkg/msg/Type``, encoding ``ros2msg``, data = the full
+  concatenated ``.msg`` text the way rosbag2's ``LocalMessageDefinitionSource`` builds it (the
+  main ``.msg`` file verbatim, then every nested type depth-first, each introduced by a line of
+  80 ``=`` and ``MSG: pkg/Type``), read from ``share/<pkg>/msg/*.msg`` (see :func:`message_definition`);
+- one Channel per topic: message encoding ``cdr``, metadata ``offered_qos_profiles`` (a YAML string:
+  the version-9 list of QoS dicts, policies as lower-case names, durations as ``{sec, nsec}``) and
+  ``topic_type_hash`` (RIHS01, as rosbag2 Jazzy writes it);
+- Message records: the CDR bytes exactly as received (``raw=True`` subscriptions) or as
+  ``rclpy.serialization.serialize_message`` made them, ``log_time`` = the simulated stamp;
+- at close a Metadata record ``rosbag2`` with ``serialized_metadata`` (what rosbag2 Jazzy stores
+  in the file), then the summary and footer; then ``metadata.yaml``.
+
+The RIHS01 type hash comes from the ``share/<pkg>/msg/<Type>.json`` type descriptions that
+rosidl generates next to the ``.msg`` files (the same value ``rclpy`` reports as an endpoint's
+``topic_type_hash``); it is an empty string when that file is missing.
+
+:class:`BagWriter` never blocks its caller on disk: messages go through a bounded queue to one
+writer thread; when the queue is full the message is dropped and counted (``dropped``).
+:meth:`BagWriter.close` is idempotent, is registered with :mod:`atexit`, and is safe to call from a
+signal handler (it only enqueues a stop marker and joins the writer thread, which finalises the
+file); :meth:`BagWriter.close_on_signals` installs such handlers.
+
+:class:`Recorder` subscribes (``raw=True``) to topics of a node and feeds a :class:`BagWriter`,
+stamping each message with its simulated time (header stamp, ``/clock`` value, or the node clock).
+"""
+
+from __future__ import annotations
+
+import atexit
+import contextlib
+import dataclasses
+import importlib
+import json
+import logging
+import os
+import queue
+import re
+import signal
+import struct
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from functools import cache
+from pathlib import Path
+from typing import Any
+
+import yaml
+from mcap.writer import LIBRARY_IDENTIFIER, CompressionType
+from mcap.writer import Writer as McapWriter
+
+LOG = logging.getLogger(__name__)
+
+ROS_DISTRO = "jazzy"
+METADATA_VERSION = 9  # rosbag2 metadata version of Jazzy
+STORAGE_IDENTIFIER = "mcap"
+SERIALIZATION_FORMAT = "cdr"
+SCHEMA_ENCODING = "ros2msg"
+DEFINITION_SEPARATOR = "=" * 80 + "\n"
+
+# .msg primitive types (rosbag2's list plus wstring); anything else is a nested message type
+PRIMITIVE_TYPES = frozenset(
+    {
+        "bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16",
+        "int32", "uint32", "int64", "uint64", "string", "wstring",
+    }
+)
+
+_RMW_DURATION_INFINITE_NS = 9223372036854775807  # RMW_DURATION_INFINITE: {sec 9223372036, nsec 854775807}
+
+
+class DefinitionNotFoundError(LookupError):
+    """No ``.msg`` file for a type in any share directory searched."""
+
+
+# ----------------------------------------------------------------------------------------------
+# type names, message definitions, type hashes
+
+
+def type_name_of(msg_class: type) -> str:
+    """``pkg/msg/Type`` of a generated rclpy message class (e.g. ``nav_msgs/msg/Odometry``)."""
+    pkg = msg_class.__module__.split(".")[0]
+    return f"{pkg}/msg/{msg_class.__name__}"
+
+
+def normalize_type_name(type_name: str) -> str:
+    """``pkg/Type`` or ``pkg/msg/Type`` -> ``pkg/msg/Type``; raises ValueError on anything else."""
+    parts = type_name.strip("/").split("/")
+    if len(parts) == 2:
+        parts = [parts[0], "msg", parts[1]]
+    if len(parts) != 3 or not all(parts):
+        raise ValueError(f"not a ROS message type name: {type_name!r}")
+    return "/".join(parts)
+
+
+def import_message_class(type_name: str) -> type:
+    """The rclpy message class of ``pkg/msg/Type`` (imports ``pkg.msg``)."""
+    pkg, ns, name = normalize_type_name(type_name).split("/")
+    return getattr(importlib.import_module(f"{pkg}.{ns}"), name)
+
+
+def share_directories() -> list[Path]:
+    """Prefixes' ``share`` directories searched for interface files: ``AMENT_PREFIX_PATH``, then the venv."""
+    prefixes = [p for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+    prefixes += [sys.prefix, sys.base_prefix]
+    seen: list[Path] = []
+    for prefix in prefixes:
+        share = Path(prefix) / "share"
+        if share.is_dir() and share not in seen:
+            seen.append(share)
+    return seen
+
+
+def _interface_file(pkg: str, ns: str, name: str, suffix: str) -> Path | None:
+    for share in share_directories():
+        candidate = share / pkg / ns / f"{name}{suffix}"
+        if candidate.is_file():
+            return candidate
+    return None
+
+
+@cache
+def _msg_text(type_name: str) -> str:
+    pkg, ns, name = normalize_type_name(type_name).split("/")
+    path = _interface_file(pkg, ns, name, ".msg")
+    if path is None:
+        raise DefinitionNotFoundError(type_name)
+    return path.read_text(encoding="utf-8")
+
+
+def _msg_dependencies(text: str, package: str) -> list[str]:
+    """Nested types of one ``.msg`` text as ``pkg/Type`` (sorted, like rosbag2's std::set)."""
+    deps: set[str] = set()
+    for line in text.splitlines():
+        line = line.split("#", 1)[0].strip()
+        if not line:
+            continue
+        token = re.sub(r"\[[^\]]*\]$", "", line.split()[0])  # arrays: T[], T[3], T[<=3]
+        token = token.split("<", 1)[0]  # bounded strings: string<=10
+        if token in PRIMITIVE_TYPES or not re.fullmatch(r"[A-Za-z0-9_/]+", token):
+            continue
+        if "/" not in token:
+            token = f"{package}/{token}"
+        parts = token.split("/")
+        if len(parts) == 3:  # pkg/msg/Type written in full
+            token = f"{parts[0]}/{parts[2]}"
+        deps.add(token)
+    return sorted(deps)
+
+
+@cache
+def message_definition(type_name: str) -> str:
+    """Full ``ros2msg`` definition of ``type_name`` as rosbag2 writes it into the MCAP schema.
+
+    The main type's ``.msg`` text verbatim, then each nested type once, depth-first in sorted order,
+    as ``\\n`` + 80 ``=`` + ``\\nMSG: pkg/Type\\n`` + its ``.msg`` text. Raises
+    :class:`DefinitionNotFoundError` when a ``.msg`` file is missing.
+    """
+    seen: set[str] = set()
+
+    def append(name: str, depth: int) -> str:
+        if depth <= 0:
+            raise RecursionError(f"message definition of {type_name} nests too deep")
+        text = _msg_text(name)
+        out = [text]
+        for dep in _msg_dependencies(text, name.split("/")[0]):
+            if dep not in seen:
+                seen.add(dep)
+                out.append("\n" + DEFINITION_SEPARATOR + f"MSG: {dep}\n" + append(dep, depth - 1))
+        return "".join(out)
+
+    return append(normalize_type_name(type_name), 50)
+
+
+@cache
+def type_description_hash(type_name: str) -> str:
+    """RIHS01 hash of ``type_name`` from ``share/<pkg>/msg/<Type>.json``; ``""`` if unavailable."""
+    full = normalize_type_name(type_name)
+    pkg, ns, name = full.split("/")
+    path = _interface_file(pkg, ns, name, ".json")
+    if path is None:
+        return ""
+    try:
+        hashes = json.loads(path.read_text(encoding="utf-8")).get("type_hashes", [])
+    except (OSError, ValueError):
+        return ""
+    for entry in hashes:
+        if entry.get("type_name") == full:
+            return str(entry.get("hash_string", ""))
+    return ""
+
+
+# ----------------------------------------------------------------------------------------------
+# QoS profiles in rosbag2's version-9 form
+
+
+def _duration_dict(duration: Any) -> dict[str, int]:
+    ns = int(getattr(duration, "nanoseconds", duration))
+    if ns < 0 or ns >= _RMW_DURATION_INFINITE_NS:
+        ns = _RMW_DURATION_INFINITE_NS
+    return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+
+
+def _policy_name(policy: Any) -> str:
+    name = getattr(policy, "name", None)
+    return name.lower() if isinstance(name, str) else str(policy).lower()
+
+
+def qos_profile_dict(qos: Any) -> dict[str, Any]:
+    """One rclpy ``QoSProfile`` as the mapping rosbag2 (metadata version 9) writes."""
+    return {
+        "history": _policy_name(qos.history),
+        "depth": int(qos.depth),
+        "reliability": _policy_name(qos.reliability),
+        "durability": _policy_name(qos.durability),
+        "deadline": _duration_dict(qos.deadline),
+        "lifespan": _duration_dict(qos.lifespan),
+        "liveliness": _policy_name(qos.liveliness),
+        "liveliness_lease_duration": _duration_dict(qos.liveliness_lease_duration),
+        "avoid_ros_namespace_conventions": bool(qos.avoid_ros_namespace_conventions),
+    }
+
+
+def _qos_list(qos: Any) -> list[dict[str, Any]]:
+    if qos is None:
+        return []
+    if isinstance(qos, Mapping):
+        return [dict(qos)]
+    if isinstance(qos, Sequence) and not isinstance(qos, str | bytes):
+        return [dict(q) if isinstance(q, Mapping) else qos_profile_dict(q) for q in qos]
+    return [qos_profile_dict(qos)]
+
+
+class _Dumper(yaml.SafeDumper):
+    """Block YAML like yaml-cpp's: sequences indented under their key, ``~`` for null."""
+
+    def increase_indent(self, flow: bool = False, indentless: bool = False) -> None:
+        return super().increase_indent(flow, False)
+
+
+_Dumper.add_representer(type(None), lambda dumper, _: dumper.represent_scalar("tag:yaml.org,2002:null", "~"))
+
+
+def _dump_yaml(data: Any) -> str:
+    return yaml.dump(data, Dumper=_Dumper, sort_keys=False, default_flow_style=False, allow_unicode=True)
+
+
+def qos_profiles_yaml(qos: Any) -> str:
+    """``offered_qos_profiles`` channel-metadata string (YAML list; ``""`` for no profile)."""
+    profiles = _qos_list(qos)
+    return _dump_yaml(profiles).rstrip("\n") if profiles else ""
+
+
+# ----------------------------------------------------------------------------------------------
+# the writer
+
+_STOP = object()
+_COMPRESSION = {"none": CompressionType.NONE, "zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4}
+
+
+@dataclasses.dataclass
+class _Topic:
+    name: str
+    type_name: str
+    qos: list[dict[str, Any]]
+    type_hash: str
+    channel_id: int = -1
+    count: int = 0
+
+
+@dataclasses.dataclass(frozen=True)
+class _Register:
+    topic: str
+    type_name: str
+    qos: Any
+    type_hash: str | None
+
+
+class BagWriter:
+    """A rosbag2 bag directory (MCAP storage) written by a background thread.
+
+    ``write`` only enqueues (bounded by ``queue_size`` messages); a message that finds the queue full
+    is dropped and counted in :attr:`dropped`. :meth:`close` flushes, finalises the MCAP file (summary,
+    footer) and writes ``metadata.yaml``; it is idempotent, runs at interpreter exit if not called, and
+    may be called from a signal handler. ``flush_interval_s`` bounds how long a written message waits in
+    memory before its chunk goes to the file. ``compression`` is the MCAP chunk compression:
+    ``"none"`` (rosbag2's default), ``"zstd"`` or ``"lz4"``.
+    """
+
+    def __init__(
+        self,
+        path: Path | str,
+        *,
+        queue_size: int = 10_000,
+        compression: str = "none",
+        chunk_size: int = 1024 * 1024,
+        flush_interval_s: float | None = 1.0,
+        custom_data: Mapping[str, str] | None = None,
+    ) -> None:
+        if queue_size < 1:
+            raise ValueError("queue_size must be >= 1")
+        if compression not in _COMPRESSION:
+            raise ValueError(f"compression must be one of {sorted(_COMPRESSION)}, got {compression!r}")
+        self.path = Path(path)
+        if self.path.exists() and (not self.path.is_dir() or any(self.path.iterdir())):
+            raise FileExistsError(f"bag directory exists and is not empty: {self.path}")
+        self.path.mkdir(parents=True, exist_ok=True)
+        self.mcap_path = self.path / f"{self.path.name}_0.mcap"
+        self.metadata_path = self.path / "metadata.yaml"
+        self.queue_size = int(queue_size)
+        self.flush_interval_s = flush_interval_s
+        self.custom_data = {str(k): str(v) for k, v in (custom_data or {}).items()}
+        self.error: BaseException | None = None  # first failure of the writer thread, if any
+
+        self._stream = open(self.mcap_path, "wb")  # closed by _finalize
+        self._mcap = McapWriter(self._stream, chunk_size=chunk_size, compression=_COMPRESSION[compression])
+        self._mcap.start(profile="ros2", library=f"fishuav_msgs_py.recording; {LIBRARY_IDENTIFIER}")
+
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()  # put() is reentrant: safe in signal handlers
+        self._known_topics: set[str] = set()  # topics announced to the thread (caller side)
+        self._topics: dict[tuple[str, str], _Topic] = {}  # writer-thread side
+        self._schemas: dict[str, int] = {}
+        self._dropped: dict[str, int] = {}
+        self._drop_lock = threading.Lock()
+        self._min_time: int | None = None
+        self._max_time: int | None = None
+        self._closing = False
+        self._closer: int | None = None  # ident of the thread inside close(), to spot re-entry
+        self._finalized = threading.Event()
+        self._finalize_lock = threading.Lock()
+        self._failed = False
+        self._thread = threading.Thread(target=self._run, name=f"BagWriter[{self.path.name}]", daemon=True)
+        self._thread.start()
+        atexit.register(self._atexit_close)
+
+    # -- caller side ---------------------------------------------------------------------------
+
+    def add_topic(self, topic: str, type_name: str, qos: Any = None, *, type_hash: str | None = None) -> None:
+        """Declare ``topic`` (so it is in the bag even with no message) with its offered QoS profile(s).
+
+        ``qos`` is an rclpy ``QoSProfile``, a list of them (one per publisher) or None. The first
+        declaration of a topic wins; ``write`` declares undeclared topics itself. ``type_hash`` overrides
+        the RIHS01 hash looked up from the interface files.
+        """
+        if self._closing or topic in self._known_topics:
+            return
+        self._known_topics.add(topic)
+        self._queue.put(_Register(topic, normalize_type_name(type_name), qos, type_hash))
+
+    def write(
+        self,
+        topic: str,
+        type_name: str,
+        cdr_bytes: bytes,
+        log_time_ns: int | None = None,
+        qos: Any = None,
+        *,
+        publish_time_ns: int | None = None,
+    ) -> bool:
+        """Queue one CDR-serialised message; never blocks. False if it was dropped (queue full or closed).
+
+        ``log_time_ns`` is the message's (simulated) time; None means now (wall clock).
+        ``publish_time_ns`` defaults to ``log_time_ns``. ``qos`` is used only when this call declares the
+        topic (see :meth:`add_topic`).
+        """
+        if self._closing:  # closed (or closing): the run is over, nothing more goes in
+            return False
+        if self._failed:
+            self._count_drop(topic)
+            return False
+        if topic not in self._known_topics:
+            self.add_topic(topic, type_name, qos)
+        if self._queue.qsize() >= self.queue_size:
+            self._count_drop(topic)
+            return False
+        log_time = time.time_ns() if log_time_ns is None else int(log_time_ns)
+        publish_time = log_time if publish_time_ns is None else int(publish_time_ns)
+        data = cdr_bytes if isinstance(cdr_bytes, bytes) else bytes(cdr_bytes)
+        self._queue.put((topic, normalize_type_name(type_name), data, log_time, publish_time))
+        return True
+
+    def _count_drop(self, topic: str) -> None:
+        with self._drop_lock:
+            self._dropped[topic] = self._dropped.get(topic, 0) + 1
+
+    @property
+    def closed(self) -> bool:
+        """True once the bag is finalised (MCAP footer and metadata.yaml written)."""
+        return self._finalized.is_set()
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Messages written to the bag per topic (final after :meth:`close`)."""
+        out: dict[str, int] = {}
+        for info in list(self._topics.values()):
+            out[info.name] = out.get(info.name, 0) + info.count
+        return out
+
+    @property
+    def message_count(self) -> int:
+        return sum(self.counts.values())
+
+    @property
+    def dropped(self) -> dict[str, int]:
+        """Messages not written per topic: the queue was full, or the writer failed."""
+        return dict(self._dropped)
+
+    @property
+    def dropped_total(self) -> int:
+        return sum(self.dropped.values())
+
+    def close(self, timeout: float | None = 30.0) -> None:
+        """Flush the queue, finalise the MCAP file and write metadata.yaml. Idempotent.
+
+        Safe from a signal handler: it enqueues a stop marker (reentrant ``SimpleQueue.put``) and joins
+        the writer thread, which does the finalising; if called again while a close on the same thread is
+        in progress (a signal arriving during close) it returns at once and the outer call completes.
+        """
+        if self._finalized.is_set():
+            return
+        me = threading.get_ident()
+        if self._closer == me:
+            return
+        previous, self._closer = self._closer, me
+        try:
+            self._closing = True
+            if self._thread.is_alive() and self._thread.ident != me:
+                self._queue.put(_STOP)
+                self._thread.join(timeout)
+                if self._thread.is_alive():
+                    LOG.error("bag writer %s did not finish within %s s", self.path, timeout)
+                    return
+            if not self._finalized.is_set():  # the thread died or never ran: finalise here
+                self._drain()
+                self._finalize()
+            with contextlib.suppress(Exception):
+                atexit.unregister(self._atexit_close)
+        finally:
+            self._closer = previous
+
+    def _atexit_close(self) -> None:
+        try:
+            self.close()
+        except Exception:  # never raise at interpreter exit
+            LOG.exception("closing bag %s at exit failed", self.path)
+
+    def close_on_signals(self, signals: Iterable[int] = (signal.SIGINT, signal.SIGTERM)) -> None:
+        """Install handlers (main thread only) that close this bag, then run the previous handler.
+
+        The previous Python-level handler is chained (SIGINT's default raises KeyboardInterrupt; a
+        default SIGTERM re-kills the process after the bag is closed). Note ``signal.signal`` replaces
+        a C-level handler, e.g. rclpy's: call this before ``rclpy.init`` so rclpy chains to it.
+        """
+        for signum in signals:
+            previous = signal.getsignal(signum)
+
+            def handler(num: int, frame: Any, _previous: Any = previous) -> None:
+                self.close()
+                if callable(_previous):
+                    _previous(num, frame)
+                elif _previous == signal.SIG_DFL:
+                    signal.signal(num, signal.SIG_DFL)
+                    os.kill(os.getpid(), num)
+
+            signal.signal(signum, handler)
+
+    def __enter__(self) -> BagWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- writer thread -------------------------------------------------------------------------
+
+    def _run(self) -> None:
+        last_flush = time.monotonic()
+        dirty = False
+        try:
+            while True:
+                try:
+                    item = self._queue.get(timeout=self.flush_interval_s)
+                except queue.Empty:
+                    item = None
+                if item is _STOP:
+                    break
+                if item is not None:
+                    dirty |= self._handle(item)
+                if dirty and self.flush_interval_s is not None and not self._failed:
+                    now = time.monotonic()
+                    if now - last_flush >= self.flush_interval_s:
+                        self._mcap.flush()
+                        last_flush, dirty = now, False
+            self._drain()
+        except BaseException as exc:  # keep the bag finalisable whatever happened
+            self._fail(exc)
+            self._drain()
+        finally:
+            self._finalize()
+
+    def _drain(self) -> None:
+        while True:
+            try:
+                item = self._queue.get_nowait()
+            except queue.Empty:
+                return
+            if item is not _STOP:
+                self._handle(item)
+
+    def _fail(self, exc: BaseException) -> None:
+        if self.error is None:
+            self.error = exc
+            LOG.error("bag writer %s failed: %r; further messages are dropped", self.path, exc)
+        self._failed = True
+
+    def _handle(self, item: Any) -> bool:
+        """Write one queued item; True if a message went into the current chunk."""
+        if isinstance(item, _Register):
+            if not self._failed:
+                try:
+                    self._register(item.topic, item.type_name, item.qos, item.type_hash)
+                except Exception as exc:
+                    self._fail(exc)
+            return False
+        topic, type_name, data, log_time, publish_time = item
+        if self._failed:
+            self._count_drop(topic)
+            return False
+        try:
+            info = self._register(topic, type_name, None, None)
+            info.count += 1
+            self._mcap.add_message(info.channel_id, log_time, data, publish_time, sequence=info.count)
+        except Exception as exc:
+            self._fail(exc)
+            self._count_drop(topic)
+            return False
+        self._min_time = log_time if self._min_time is None else min(self._min_time, log_time)
+        self._max_time = log_time if self._max_time is None else max(self._max_time, log_time)
+        return True
+
+    def _register(self, topic: str, type_name: str, qos: Any, type_hash: str | None) -> _Topic:
+        key = (topic, type_name)
+        info = self._topics.get(key)
+        if info is not None:
+            return info
+        schema_id = self._schemas.get(type_name)
+        if schema_id is None:
+            try:
+                definition = message_definition(type_name)
+            except (DefinitionNotFoundError, ValueError, OSError, RecursionError) as exc:
+                LOG.warning("no message definition for %s (%s): schema left empty", type_name, exc)
+                definition = ""
+            schema_id = self._mcap.register_schema(
+                name=type_name, encoding=SCHEMA_ENCODING, data=definition.encode("utf-8")
+            )
+            self._schemas[type_name] = schema_id
+        info = _Topic(
+            name=topic,
+            type_name=type_name,
+            qos=_qos_list(qos),
+            type_hash=type_description_hash(type_name) if type_hash is None else type_hash,
+        )
+        info.channel_id = self._mcap.register_channel(
+            topic=topic,
+            message_encoding=SERIALIZATION_FORMAT,
+            schema_id=schema_id,
+            metadata={
+                "offered_qos_profiles": qos_profiles_yaml(info.qos),
+                "topic_type_hash": info.type_hash,
+            },
+        )
+        self._topics[key] = info
+        return info
+
+    def _bag_information(self) -> dict[str, Any]:
+        start = self._min_time or 0
+        duration = 0 if self._min_time is None else self._max_time - self._min_time
+        count = sum(t.count for t in self._topics.values())
+        custom = dict(self.custom_data)
+        dropped = self.dropped
+        custom["dropped_messages"] = str(sum(dropped.values()))
+        if dropped:
+            custom["dropped_messages_per_topic"] = json.dumps(dropped, sort_keys=True)
+        return {
+            "version": METADATA_VERSION,
+            "storage_identifier": STORAGE_IDENTIFIER,
+            "duration": {"nanoseconds": duration},
+            "starting_time": {"nanoseconds_since_epoch": start},
+            "message_count": count,
+            "topics_with_message_count": [
+                {
+                    "topic_metadata": {
+                        "name": t.name,
+                        "type": t.type_name,
+                        "serialization_format": SERIALIZATION_FORMAT,
+                        "offered_qos_profiles": t.qos,
+                        "type_description_hash": t.type_hash,
+                    },
+                    "message_count": t.count,
+                }
+                for t in self._topics.values()
+            ],
+            "compression_format": "",
+            "compression_mode": "",
+            "relative_file_paths": [self.mcap_path.name],
+            "files": [
+                {
+                    "path": self.mcap_path.name,
+                    "starting_time": {"nanoseconds_since_epoch": start},
+                    "duration": {"nanoseconds": duration},
+                    "message_count": count,
+                }
+            ],
+            "custom_data": custom or None,
+            "ros_distro": ROS_DISTRO,
+        }
+
+    def _finalize(self) -> None:
+        with self._finalize_lock:
+            if self._finalized.is_set():
+                return
+            try:
+                info = self._bag_information()
+                if not self._stream.closed:
+                    try:
+                        self._mcap.add_metadata("rosbag2", {"serialized_metadata": _dump_yaml(info)})
+                        self._mcap.finish()
+                        self._stream.flush()
+                        os.fsync(self._stream.fileno())
+                    finally:
+                        self._stream.close()
+                tmp = self.metadata_path.with_suffix(".yaml.tmp")
+                tmp.write_text(_dump_yaml({"rosbag2_bagfile_information": info}), encoding="utf-8")
+                tmp.replace(self.metadata_path)
+                if self.dropped_total:
+                    LOG.warning("bag %s: %d messages dropped %s", self.path, self.dropped_total, self.dropped)
+            except Exception as exc:
+                self._fail(exc)
+                LOG.exception("finalising bag %s failed", self.path)
+            finally:
+                self._finalized.set()
+
+
+# ----------------------------------------------------------------------------------------------
+# the recorder
+
+StampSource = str | Callable[[str, type, bytes], int | None]
+_TIME_FIELD_TYPES = ("std_msgs/Header", "builtin_interfaces/Time")
+
+
+def _cdr_time_at_start(data: bytes) -> int | None:
+    """Time (ns) of a message whose first field is a Header or a Time: ``sec``/``nanosec`` at offset 4."""
+    if len(data) < 12 or data[0] != 0:
+        return None
+    if data[1] == 1:
+        sec, nanosec = struct.unpack_from("<iI", data, 4)
+    elif data[1] == 0:
+        sec, nanosec = struct.unpack_from(">iI", data, 4)
+    else:  # other encapsulations (XCDR2, parameter lists): let the caller deserialise
+        return None
+    return sec * 1_000_000_000 + nanosec
+
+
+def _stamp_reader(msg_class: type) -> Callable[[bytes], int | None] | None:
+    """Reader of the message's own time (header stamp, or ``Clock.clock``); None if it has none."""
+    from rclpy.serialization import deserialize_message
+
+    fields = list(msg_class.get_fields_and_field_types().items())
+    if not fields:
+        return None
+    first_name, first_type = fields[0]
+    if first_type in _TIME_FIELD_TYPES:
+
+        def fast(data: bytes) -> int | None:
+            ns = _cdr_time_at_start(data)
+            if ns is not None:
+                return ns
+            value = getattr(deserialize_message(data, msg_class), first_name)
+            stamp = value.stamp if first_type == "std_msgs/Header" else value
+            return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+        return fast
+    header = next((name for name, typ in fields if typ == "std_msgs/Header"), None)
+    if header is None:
+        return None
+
+    def slow(data: bytes) -> int | None:
+        stamp = getattr(deserialize_message(data, msg_class), header).stamp
+        return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+    return slow
+
+
+def adapt_request_to_offers(endpoints: Sequence[Any], depth: int = 10) -> Any:
+    """Subscription QoS compatible with every publisher (rosbag2's rule): reliable / transient local
+    only if all publishers offer it."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    profiles = [e.qos_profile for e in endpoints]
+    reliable = bool(profiles) and all(p.reliability == ReliabilityPolicy.RELIABLE for p in profiles)
+    latched = bool(profiles) and all(p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in profiles)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE if reliable or not profiles else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+    )
+
+
+class Recorder:
+    """Record topics of ``node`` into ``writer`` through ``raw=True`` subscriptions (bytes kept as received).
+
+    ``topics``: ``(name, msg_class)`` or ``(name, msg_class, qos)`` entries. With a QoS the subscription
+    uses its reliability and durability (give the publishers' profile, e.g. ``qos.STATUS_QOS`` for a
+    transient-local topic) and the bag records it as the offered profile. Without one the request is
+    adapted to the publishers discovered so far (reliable volatile if none), and their offered profiles
+    are recorded. ``topics=None`` records every topic the graph shows (except ``exclude``): call
+    :meth:`discover` again, or pass ``discovery_period_s``, to pick up topics that appear later.
+
+    ``stamp_source`` sets each message's log time: ``"auto"`` (default) = the message's own stamp
+    (``header.stamp``, or the ``Time`` first field of e.g. ``rosgraph_msgs/Clock``), else the node's
+    clock (simulated with ``use_sim_time``); ``"clock"`` = always the node's clock; ``"receive"`` = wall
+    time at the callback; or a callable ``(topic, msg_class, data) -> ns | None`` (None: the node clock).
+    The subscription depth is ``max(depth, qos.depth)`` so a slow executor loses nothing.
+    """
+
+    def __init__(
+        self,
+        node: Any,
+        writer: BagWriter,
+        topics: Sequence[tuple[Any, ...]] | None = None,
+        stamp_source: StampSource = "auto",
+        *,
+        depth: int = 100,
+        exclude: Iterable[str] = ("/rosout", "/parameter_events"),
+        discovery_period_s: float | None = None,
+        callback_group: Any = None,
+    ) -> None:
+        if not callable(stamp_source) and stamp_source not in ("auto", "clock", "receive"):
+            raise ValueError(f"stamp_source must be 'auto', 'clock', 'receive' or a callable, got {stamp_source!r}")
+        self.node = node
+        self.writer = writer
+        self.stamp_source = stamp_source
+        self.depth = int(depth)
+        self.exclude = set(exclude)
+        self.callback_group = callback_group
+        self.received: dict[str, int] = {}
+        self._subscriptions: dict[str, Any] = {}
+        self._timer = None
+        if topics is None:
+            self.discover()
+            if discovery_period_s:
+                from rclpy.clock import Clock, ClockType
+
+                self._timer = node.create_timer(
+                    discovery_period_s, self.discover, clock=Clock(clock_type=ClockType.STEADY_TIME)
+                )
+        else:
+            for entry in topics:
+                name, msg_class, *rest = entry
+                self.add(name, msg_class, rest[0] if rest else None)
+
+    @property
+    def topics(self) -> list[str]:
+        """Resolved names of the recorded topics."""
+        return list(self._subscriptions)
+
+    def add(self, topic: str, msg_class: type, qos: Any = None) -> str:
+        """Subscribe to one more topic (see the class doc for ``qos``); returns its resolved name."""
+        from rclpy.qos import QoSProfile
+
+        name = self.node.resolve_topic_name(topic)
+        if name in self._subscriptions:
+            return name
+        type_name = type_name_of(msg_class)
+        if qos is None:
+            endpoints = [e for e in self.node.get_publishers_info_by_topic(name)]
+            request = adapt_request_to_offers(endpoints, self.depth)
+            offered = [e.qos_profile for e in endpoints] or [request]
+            hashes = {str(e.topic_type_hash) for e in endpoints} - {"INVALID"}
+            type_hash = hashes.pop() if len(hashes) == 1 else None
+        else:
+            request = QoSProfile(
+                history=qos.history,
+                depth=max(self.depth, int(qos.depth)),
+                reliability=qos.reliability,
+                durability=qos.durability,
+                deadline=qos.deadline,
+                lifespan=qos.lifespan,
+                liveliness=qos.liveliness,
+                liveliness_lease_duration=qos.liveliness_lease_duration,
+                avoid_ros_namespace_conventions=qos.avoid_ros_namespace_conventions,
+            )
+            offered, type_hash = [qos], None
+        self.writer.add_topic(name, type_name, offered, type_hash=type_hash)
+        self.received[name] = 0
+        callback = self._make_callback(name, type_name, msg_class)
+        self._subscriptions[name] = self.node.create_subscription(
+            msg_class, topic, callback, request, raw=True, callback_group=self.callback_group
+        )
+        return name
+
+    def discover(self) -> list[str]:
+        """Subscribe to graph topics not yet recorded (``topics=None`` mode); returns the new names."""
+        added = []
+        for name, types in self.node.get_topic_names_and_types():
+            if name in self._subscriptions or name in self.exclude or not types:
+                continue
+            if not self.node.get_publishers_info_by_topic(name):
+                continue
+            try:
+                msg_class = import_message_class(types[0])
+            except (ImportError, AttributeError, ValueError):
+                LOG.warning("cannot record %s: type %s not importable", name, types[0])
+                self.exclude.add(name)
+                continue
+            added.append(self.add(name, msg_class))
+        return added
+
+    def _make_callback(self, name: str, type_name: str, msg_class: type) -> Callable[[bytes], None]:
+        writer, clock = self.writer, self.node.get_clock()
+        source = self.stamp_source
+        received = self.received
+        if callable(source):
+
+            def stamp(data: bytes) -> int:
+                ns = source(name, msg_class, data)
+                return clock.now().nanoseconds if ns is None else int(ns)
+
+        elif source == "receive":
+
+            def stamp(data: bytes) -> int:
+                return time.time_ns()
+
+        else:
+            reader = _stamp_reader(msg_class) if source == "auto" else None
+
+            def stamp(data: bytes) -> int:
+                if reader is not None:
+                    try:
+                        ns = reader(data)
+                    except Exception:  # a malformed message still gets recorded
+                        ns = None
+                    if ns is not None:
+                        return ns
+                return clock.now().nanoseconds
+
+        def callback(data: bytes) -> None:
+            received[name] += 1
+            writer.write(name, type_name, data, stamp(data))
+
+        return callback
+
+    def destroy(self) -> None:
+        """Destroy the subscriptions (and discovery timer); the node and the writer stay open."""
+        if self._timer is not None:
+            self.node.destroy_timer(self._timer)
+            self._timer = None
+        for sub in self._subscriptions.values():
+            self.node.destroy_subscription(sub)
+        self._subscriptions.clear()

@@ -1,0 +1,669 @@
+"""``python -m fishuav_swarm.plot RUN_DIR``: figures, a GIF and a Markdown report of one run directory.
+
+Reads what :mod:`fishuav_swarm.run` writes (``trajectories.csv``, ``metrics.csv``, ``summary.json``,
+``config.yaml``) and writes, by default to ``RUN_DIR/figures``:
+
+* ``snapshots.png``: six 3-D snapshots evenly spaced over the run, like thesis Figs 5.3–5.22
+  (circles = UAVs coloured by zone, × = target, □ = attacker with its danger sphere r_p);
+* ``trajectories_3d.png``: every UAV's path (3-D and top view), the attacker's path, the target;
+* ``timeseries.png``: zone counts, separation, estimation MSD (diffusion vs non-cooperative), speed, distance;
+* ``report.md``: the summary as a table with the images embedded;
+* ``flight.gif``: the whole flight (≤ 150 frames), unless ``--no-animation`` or Pillow is missing.
+
+Only the Agg canvas is used (no pyplot, no global backend switch). Exit codes: 0 written,
+2 not a run directory (or bad flags).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import importlib.util
+import json
+import math
+import os
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+from matplotlib import colormaps
+from matplotlib.animation import PillowWriter
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.patches import Patch
+from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+
+ZONE_STYLE = {  # zone -> (legend label, colour)
+    1: ("I forage", "#2ca02c"),
+    2: ("II hold", "#1f77b4"),
+    3: ("III recede", "#ff7f0e"),
+    4: ("IV flee", "#d62728"),
+}
+ATTACKER_COLOR = "#7b2cbf"
+TARGET_COLOR = "black"
+CAPTURE_COLOR = "#d62728"  # capture-time lines
+GONE_COLOR = "#333333"  # last position of a captured / lost UAV
+SNAPSHOT_COUNT = 6
+MAX_FRAMES = 150
+TRAIL_S = 10.0  # s of path drawn behind each UAV in snapshots and the animation
+DEFAULTS = {"attacker_radius": 10.0, "separation_radius": 4.0, "ideal_distance": 6.0, "v_max": 2.0}
+FIGURE_NAMES = ("snapshots.png", "trajectories_3d.png", "timeseries.png")
+
+
+class NotARunError(ValueError):
+    """The directory does not hold the outputs of ``python -m fishuav_swarm.run``."""
+
+
+@dataclasses.dataclass
+class RunData:
+    """One run directory, loaded into arrays indexed (step, agent column)."""
+
+    run_dir: Path
+    times: np.ndarray  # (T,) s
+    agent_ids: np.ndarray  # (N,) UAV ids, ascending; column j of the arrays below is agent_ids[j]
+    positions: np.ndarray  # (T, N, 3) m ENU, NaN where the UAV has no row (captured, lost)
+    zones: np.ndarray  # (T, N) zone 1..4, 0 where absent
+    attacker: np.ndarray | None  # (T, 3) m, NaN where absent; None if the run has no attacker rows
+    metrics: dict[str, np.ndarray]  # metrics.csv column -> (M,) floats, NaN where empty
+    summary: dict[str, Any]
+    params: dict[str, dict[str, Any]]  # config.yaml ros__parameters ({} if missing)
+    target: np.ndarray | None  # (3,) m, mission.target
+
+    @property
+    def scenario(self) -> str:
+        return str(self.summary.get("scenario") or self.params.get("mission", {}).get("scenario") or "run")
+
+    def swarm_param(self, key: str) -> float:
+        value = self.params.get("swarm", {}).get(key)
+        return float(DEFAULTS[key] if value is None else value)
+
+    @property
+    def gone(self) -> dict[int, tuple[float, np.ndarray, str]]:
+        """Column -> (time, last position, "captured" | "lost") for UAVs whose rows stop before the end."""
+        captured = {int(c["agent"]) for c in self.summary.get("captures") or []} | {
+            int(a) for a in self.summary.get("captured") or []}
+        out = {}
+        present = np.isfinite(self.positions[:, :, 0])
+        for j in range(len(self.agent_ids)):
+            rows = np.flatnonzero(present[:, j])
+            if rows.size and rows[-1] < len(self.times) - 1:
+                kind = "captured" if int(self.agent_ids[j]) in captured or not self.summary else "lost"
+                out[j] = (float(self.times[rows[-1]]), self.positions[rows[-1], j].copy(), kind)
+        return out
+
+
+# --------------------------------------------------------------------------------------------- loading
+
+
+def _floats(values: Sequence[str]) -> np.ndarray:
+    return np.array([float(v) if v not in ("", "nan") else math.nan for v in values], dtype=float)
+
+
+def load_run(run_dir: str | Path) -> RunData:
+    """Read a run directory; raises :class:`NotARunError` saying what is missing."""
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise NotARunError(f"{run_dir} is not a directory")
+    traj_path, metrics_path = run_dir / "trajectories.csv", run_dir / "metrics.csv"
+    for path in (traj_path, metrics_path):
+        if not path.is_file():
+            raise NotARunError(f"{run_dir} is not a run directory: no {path.name} "
+                               "(expected the output of python -m fishuav_swarm.run)")
+    with open(traj_path, newline="") as f:
+        reader = csv.reader(f)
+        header = next(reader, None) or []
+        rows = [r for r in reader if len(r) == len(header)]  # drops a half-written last row of a killed run
+    col = {name: i for i, name in enumerate(header)}
+    missing = [c for c in ("t", "agent", "x", "y", "z") if c not in col]
+    if missing:
+        raise NotARunError(f"{traj_path} has no column {missing[0]!r}: not a fishuav trajectories file")
+    if not rows:
+        raise NotARunError(f"{traj_path} has no rows (the run stopped before its first step)")
+    try:
+        columns = list(zip(*rows, strict=True))
+        t = _floats(columns[col["t"]])
+        agent = np.array([int(float(a)) for a in columns[col["agent"]]])
+        xyz = np.stack([_floats(columns[col[c]]) for c in ("x", "y", "z")], axis=1)
+        zone = (np.array([int(float(z)) if z else 0 for z in columns[col["zone"]]])
+                if "zone" in col else np.ones(len(rows), dtype=int))
+    except (ValueError, IndexError) as exc:
+        raise NotARunError(f"{traj_path} is not a fishuav trajectories file ({exc})") from exc
+    role = np.array(columns[col["role"]]) if "role" in col else np.where(agent < 0, "attacker", "uav")
+    times, step = np.unique(np.round(t, 6), return_inverse=True)
+    uav = role == "uav"
+    if not uav.any():
+        raise NotARunError(f"{traj_path} has no UAV rows")
+    agent_ids, column = np.unique(agent[uav], return_inverse=True)
+    positions = np.full((len(times), len(agent_ids), 3), np.nan)
+    zones = np.zeros((len(times), len(agent_ids)), dtype=int)
+    positions[step[uav], column] = xyz[uav]
+    zones[step[uav], column] = zone[uav]
+    is_attacker = role == "attacker"
+    attacker = None
+    if is_attacker.any():
+        attacker = np.full((len(times), 3), np.nan)
+        attacker[step[is_attacker]] = xyz[is_attacker]
+
+    with open(metrics_path, newline="") as f:
+        reader = csv.DictReader(f)
+        metric_rows = list(reader)
+        names = list(reader.fieldnames or [])
+    if "t" not in names:
+        raise NotARunError(f"{metrics_path} has no column 't': not a fishuav metrics file")
+    try:
+        metrics = {name: _floats([r.get(name) or "" for r in metric_rows]) for name in names}
+    except ValueError as exc:
+        raise NotARunError(f"{metrics_path} is not a fishuav metrics file ({exc})") from exc
+    summary: dict[str, Any] = {}
+    if (run_dir / "summary.json").is_file():
+        try:
+            summary = json.loads((run_dir / "summary.json").read_text()) or {}
+        except json.JSONDecodeError as exc:
+            raise NotARunError(f"{run_dir / 'summary.json'} is not valid JSON ({exc})") from exc
+    params: dict[str, dict[str, Any]] = {}
+    if (run_dir / "config.yaml").is_file():
+        try:
+            document = yaml.safe_load((run_dir / "config.yaml").read_text()) or {}
+        except yaml.YAMLError as exc:
+            raise NotARunError(f"{run_dir / 'config.yaml'} is not valid YAML ({exc})") from exc
+        for node in document.values() if isinstance(document, dict) else []:
+            if isinstance(node, dict) and isinstance(node.get("ros__parameters"), dict):
+                params = node["ros__parameters"]
+                break
+    target = params.get("mission", {}).get("target")
+    return RunData(run_dir=run_dir, times=times, agent_ids=agent_ids, positions=positions, zones=zones,
+                   attacker=attacker, metrics=metrics, summary=summary, params=params,
+                   target=None if target is None else np.asarray(target, dtype=float))
+
+
+# --------------------------------------------------------------------------------------------- drawing helpers
+
+
+def _figure(width: float, height: float) -> Figure:
+    fig = Figure(figsize=(width, height))
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _scene_limits(data: RunData) -> np.ndarray:
+    """(3, 2) fixed axis limits: bounding box of all UAVs, the target and the attacker (with r_p), padded."""
+    points = [data.positions.reshape(-1, 3)]
+    if data.target is not None:
+        points.append(data.target[None, :])
+    if data.attacker is not None:
+        r_p = data.swarm_param("attacker_radius")
+        points += [data.attacker - r_p, data.attacker + r_p]
+    cloud = np.concatenate(points)
+    low, high = np.nanmin(cloud, axis=0), np.nanmax(cloud, axis=0)
+    pad = np.maximum(0.04 * (high - low).max(), 2.0)
+    return np.stack([low - pad, high + pad], axis=1)
+
+
+def _setup_3d(ax: Any, limits: np.ndarray, label_size: float = 9, zoom: float = 1.0) -> None:
+    ax.set_xlim(*limits[0])
+    ax.set_ylim(*limits[1])
+    ax.set_zlim(*limits[2])
+    spans = limits[:, 1] - limits[:, 0]
+    ax.set_box_aspect(np.maximum(spans / spans.max(), 0.3), zoom=zoom)  # true scale unless very flat
+    ax.set_xlabel("x (m)", fontsize=label_size, labelpad=-2)
+    ax.set_ylabel("y (m)", fontsize=label_size, labelpad=-2)
+    ax.set_zlabel("z (m)", fontsize=label_size, labelpad=-4)
+    ax.tick_params(labelsize=label_size - 2, pad=-2)
+    ax.view_init(elev=22, azim=-58)
+
+
+def _sphere(center: np.ndarray, radius: float, n: int = 14) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    u, v = np.meshgrid(np.linspace(0, 2 * np.pi, n), np.linspace(0, np.pi, n // 2 + 1))
+    return (center[0] + radius * np.cos(u) * np.sin(v), center[1] + radius * np.sin(u) * np.sin(v),
+            center[2] + radius * np.cos(v))
+
+
+def _marker_size(n: int) -> float:
+    return float(np.clip(7.5 * (27 / max(n, 1)) ** 0.25, 4.0, 10.0))
+
+
+def _trail(data: RunData, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every UAV's path over the last TRAIL_S seconds before step k, NaN-separated into one polyline."""
+    start = int(np.searchsorted(data.times, data.times[k] - TRAIL_S))
+    segment = data.positions[start:k + 1]  # (S, N, 3)
+    if segment.shape[0] < 2:
+        return np.array([np.nan]), np.array([np.nan]), np.array([np.nan])
+    gap = np.full((1, segment.shape[1], 3), np.nan)
+    line = np.concatenate([segment, gap]).transpose(1, 0, 2).reshape(-1, 3)
+    return line[:, 0], line[:, 1], line[:, 2]
+
+
+class Scene:
+    """The artists of one 3-D snapshot, updatable in place (the animation reuses one Scene)."""
+
+    def __init__(self, ax: Any, data: RunData, limits: np.ndarray, label_size: float = 9, zoom: float = 1.0) -> None:
+        self.ax, self.data = ax, data
+        self.r_p = data.swarm_param("attacker_radius")
+        _setup_3d(ax, limits, label_size, zoom)
+        size = _marker_size(len(data.agent_ids))
+        (self.trail,) = ax.plot([], [], [], color="0.45", lw=0.7, alpha=0.6)
+        self.zone_lines = {z: ax.plot([], [], [], ls="", marker="o", ms=size, mfc=color, mec="black", mew=0.5,
+                                      alpha=0.9)[0] for z, (_, color) in ZONE_STYLE.items()}
+        (self.gone,) = ax.plot([], [], [], ls="", marker="*", ms=size * 1.1, color=GONE_COLOR, alpha=0.8)
+        if data.target is not None:
+            ax.plot(*data.target[:, None], ls="", marker="x", ms=12, mew=2.5, color=TARGET_COLOR)
+        self.attacker_line = None
+        self.sphere = None
+        if data.attacker is not None:
+            (self.attacker_line,) = ax.plot([], [], [], ls="", marker="s", ms=size * 1.3, mfc="none",
+                                            mec=ATTACKER_COLOR, mew=2.0)
+        self.gone_info = data.gone
+
+    def update(self, k: int) -> None:
+        data = self.data
+        self.trail.set_data_3d(*_trail(data, k))
+        p, z = data.positions[k], data.zones[k]
+        for zone, line in self.zone_lines.items():
+            sel = (z == zone) & np.isfinite(p[:, 0])
+            line.set_data_3d(p[sel, 0], p[sel, 1], p[sel, 2])
+        gone = [pos for t, pos, _ in self.gone_info.values() if t < data.times[k]]
+        g = np.array(gone).reshape(-1, 3)
+        self.gone.set_data_3d(g[:, 0], g[:, 1], g[:, 2])
+        if self.sphere is not None:
+            self.sphere.remove()
+            self.sphere = None
+        if data.attacker is not None:
+            a = data.attacker[k]
+            self.attacker_line.set_data_3d(*a[:, None])  # arrays: Line3D needs them when NaN
+            if np.isfinite(a).all():
+                self.sphere = self.ax.plot_surface(*_sphere(a, self.r_p), color=ATTACKER_COLOR, alpha=0.10,
+                                                   linewidth=0, shade=False, antialiased=False)
+
+    def title(self, k: int) -> str:
+        alive = int(np.isfinite(self.data.positions[k, :, 0]).sum())
+        return f"t = {self.data.times[k]:.1f} s   ({alive}/{len(self.data.agent_ids)} UAVs)"
+
+
+def _scene_legend(data: RunData, with_trail: bool = True) -> list[Any]:
+    handles = [Line2D([], [], ls="", marker="o", ms=8, mfc=c, mec="black", mew=0.5, label=f"UAV, zone {lab}")
+               for lab, c in ZONE_STYLE.values()]
+    if data.target is not None:
+        handles.append(Line2D([], [], ls="", marker="x", ms=9, mew=2.5, color=TARGET_COLOR, label="target (food)"))
+    if data.attacker is not None:
+        handles.append(Line2D([], [], ls="", marker="s", ms=9, mfc="none", mec=ATTACKER_COLOR, mew=2,
+                              label="attacker"))
+        handles.append(Patch(facecolor=ATTACKER_COLOR, alpha=0.2,
+                             label=f"danger zone r_p = {data.swarm_param('attacker_radius'):g} m"))
+    kinds = {kind for _, _, kind in data.gone.values()}
+    if kinds:
+        handles.append(Line2D([], [], ls="", marker="*", ms=10, color=GONE_COLOR,
+                              label=" / ".join(sorted(kinds)) + " (last position)"))
+    if with_trail:
+        handles.append(Line2D([], [], color="0.55", lw=1, label=f"path, last {TRAIL_S:g} s"))
+    return handles
+
+
+def _run_label(data: RunData) -> str:
+    s = data.summary
+    parts = [data.scenario]
+    if s.get("engine"):
+        parts.append(f"{s['engine']} engine")
+    if s.get("vehicle"):
+        parts.append(f"{s['vehicle']} vehicles")
+    parts.append(f"N = {s.get('n', len(data.agent_ids))}")
+    if s.get("seed") is not None:
+        parts.append(f"seed {s['seed']}")
+    return ", ".join(parts)
+
+
+# --------------------------------------------------------------------------------------------- figures
+
+
+def snapshot_steps(n_steps: int, count: int = SNAPSHOT_COUNT) -> np.ndarray:
+    """Step indices of ``count`` instants evenly spaced from the first to the last step."""
+    return np.unique(np.round(np.linspace(0, n_steps - 1, count)).astype(int))
+
+
+def plot_snapshots(data: RunData, path: Path) -> Path:
+    steps = snapshot_steps(len(data.times))
+    cols = 3  # a short run (fewer than 6 steps) keeps the page width: legend and title fit
+    rows = math.ceil(len(steps) / cols)
+    fig = _figure(5.0 * cols, 4.5 * rows + 1.0)
+    limits = _scene_limits(data)
+    for i, k in enumerate(steps):
+        ax = fig.add_subplot(rows, cols, i + 1, projection="3d")
+        scene = Scene(ax, data, limits, zoom=1.08)
+        scene.update(int(k))
+        ax.set_title(scene.title(int(k)), fontsize=11, pad=-6)
+    fig.suptitle(f"Fleet at successive instants — {_run_label(data)}", fontsize=13)
+    fig.legend(handles=_scene_legend(data), loc="lower center", ncol=5, fontsize=9, frameon=False)
+    fig.subplots_adjust(left=0.0, right=0.98, top=0.93, bottom=0.08, wspace=0.0, hspace=0.1)
+    fig.savefig(path, dpi=90)
+    return path
+
+
+def plot_trajectories(data: RunData, path: Path) -> Path:
+    fig = _figure(14.5, 6.6)
+    limits = _scene_limits(data)
+    grid = fig.add_gridspec(1, 2, width_ratios=(1.2, 1.0))
+    ax3 = fig.add_subplot(grid[0], projection="3d")
+    _setup_3d(ax3, limits, 10, zoom=1.1)
+    top = fig.add_subplot(grid[1])
+    cmap = colormaps["viridis"]
+    n = len(data.agent_ids)
+    gone = data.gone
+    for j in range(n):
+        p = data.positions[:, j]
+        ok = np.isfinite(p[:, 0])
+        if not ok.any():
+            continue
+        color = cmap(j / max(n - 1, 1))
+        q = p[ok]
+        ax3.plot(q[:, 0], q[:, 1], q[:, 2], color=color, lw=0.7, alpha=0.8)
+        top.plot(q[:, 0], q[:, 1], color=color, lw=0.7, alpha=0.8)
+        end_marker = dict(marker="*", ms=11, color=GONE_COLOR) if j in gone else dict(
+            marker="o", ms=5, mfc=color, mec="black", mew=0.5)
+        for ax, pts in ((ax3, (q[[0], 0], q[[0], 1], q[[0], 2])), (top, (q[[0], 0], q[[0], 1]))):
+            ax.plot(*pts, ls="", marker="o", ms=4, mfc="white", mec="0.3", mew=0.8)
+        for ax, pts in ((ax3, (q[[-1], 0], q[[-1], 1], q[[-1], 2])), (top, (q[[-1], 0], q[[-1], 1]))):
+            ax.plot(*pts, ls="", **end_marker)
+    handles = [Line2D([], [], color=cmap(0.5), lw=1, label=f"UAV path ({n} UAVs, colour = id)"),
+               Line2D([], [], ls="", marker="o", ms=5, mfc="white", mec="0.3", label="start"),
+               Line2D([], [], ls="", marker="o", ms=5, mfc=cmap(0.5), mec="black", mew=0.5, label="end")]
+    if gone:
+        kinds = " / ".join(sorted({kind for _, _, kind in gone.values()}))
+        handles.append(Line2D([], [], ls="", marker="*", ms=11, color=GONE_COLOR, label=f"{kinds} ({len(gone)})"))
+    if data.attacker is not None:
+        a = data.attacker[np.isfinite(data.attacker[:, 0])]
+        ax3.plot(a[:, 0], a[:, 1], a[:, 2], color=ATTACKER_COLOR, lw=1.8, ls="--")
+        top.plot(a[:, 0], a[:, 1], color=ATTACKER_COLOR, lw=1.8, ls="--")
+        for ax, sl in ((ax3, slice(0, 3)), (top, slice(0, 2))):
+            ax.plot(*a[[0], sl].T, ls="", marker="s", ms=9, mfc="none", mec=ATTACKER_COLOR, mew=2)
+            ax.plot(*a[[-1], sl].T, ls="", marker="s", ms=9, mfc=ATTACKER_COLOR, mec=ATTACKER_COLOR)
+        handles += [Line2D([], [], color=ATTACKER_COLOR, lw=1.8, ls="--", label="attacker path"),
+                    Line2D([], [], ls="", marker="s", ms=8, mfc="none", mec=ATTACKER_COLOR, mew=2,
+                           label="attacker start"),
+                    Line2D([], [], ls="", marker="s", ms=8, mfc=ATTACKER_COLOR, mec=ATTACKER_COLOR,
+                           label="attacker end")]
+    if data.target is not None:
+        ax3.plot(*data.target[:, None], ls="", marker="x", ms=13, mew=3, color=TARGET_COLOR)
+        top.plot([data.target[0]], [data.target[1]], ls="", marker="x", ms=13, mew=3, color=TARGET_COLOR)
+        handles.append(Line2D([], [], ls="", marker="x", ms=9, mew=2.5, color=TARGET_COLOR, label="target (food)"))
+    top.set_xlim(*limits[0])
+    top.set_ylim(*limits[1])
+    top.set_aspect("equal", adjustable="box")
+    top.set_xlabel("x (m)")
+    top.set_ylabel("y (m)")
+    top.grid(alpha=0.3)
+    top.set_title("top view (x–y)")
+    ax3.set_title("3-D view")
+    t0, t1 = data.times[0], data.times[-1]
+    fig.suptitle(f"Trajectories, t = {t0:.0f}–{t1:.1f} s — {_run_label(data)}", fontsize=13)
+    fig.legend(handles=handles, loc="lower center", ncol=min(len(handles), 5), fontsize=9, frameon=False)
+    fig.subplots_adjust(left=0.0, right=0.97, top=0.9, bottom=0.15, wspace=0.08)
+    fig.savefig(path, dpi=90)
+    return path
+
+
+def _events(data: RunData, axes: Sequence[Any]) -> list[Any]:
+    """Capture times (red dotted) and the reach time (green dashed) on every panel; returns legend handles."""
+    handles = []
+    capture_times = sorted(float(c["t"]) for c in data.summary.get("captures") or [] if c.get("t") is not None)
+    if not capture_times:
+        capture_times = sorted(t for t, _, kind in data.gone.values() if kind == "captured")
+    reach = data.summary.get("reach_time_s")
+    for ax in axes:
+        for t in capture_times:
+            ax.axvline(t, color=CAPTURE_COLOR, ls=":", lw=0.9, alpha=0.7)
+        if reach is not None:
+            ax.axvline(reach, color="#2ca02c", ls="--", lw=1.2)
+    if capture_times:
+        handles.append(Line2D([], [], color=CAPTURE_COLOR, ls=":", lw=1, label=f"capture ({len(capture_times)})"))
+    if reach is not None:
+        handles.append(Line2D([], [], color="#2ca02c", ls="--", lw=1.2, label=f"reached, {reach:.1f} s"))
+    return handles
+
+
+def _positive(values: np.ndarray) -> np.ndarray:
+    return np.where(values > 0, values, np.nan)
+
+
+def _log_axis(ax: Any, series: Sequence[np.ndarray | None]) -> None:
+    """Log y with readable plain-number ticks (1-2-5 per decade when the data span few decades)."""
+    ax.set_yscale("log")
+    values = np.concatenate([_positive(s) for s in series if s is not None] or [np.array([np.nan])])
+    values = values[np.isfinite(values)]
+    decades = np.log10(values.max() / values.min()) if values.size else 0.0
+    if decades <= 3.0:
+        ax.yaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+        ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+        ax.yaxis.set_minor_formatter(NullFormatter())
+
+
+def _has(data: RunData, *names: str) -> bool:
+    return all(name in data.metrics and np.isfinite(data.metrics[name]).any() for name in names)
+
+
+def plot_timeseries(data: RunData, path: Path) -> Path:
+    m = data.metrics
+    t = m["t"]
+    panels = ["zones", "separation", "msd_target"]
+    if _has(data, "msd_attacker_diffusion"):
+        panels.append("msd_attacker")
+    panels += ["speed", "distance"]
+    heights = {"zones": 1.25, "separation": 1.0, "msd_target": 1.0, "msd_attacker": 1.0, "speed": 0.8,
+               "distance": 0.8}
+    fig = _figure(11, 1.95 * sum(heights[p] for p in panels) + 1.0)
+    axes = fig.subplots(len(panels), 1, sharex=True, gridspec_kw={"height_ratios": [heights[p] for p in panels]})
+    axes = np.atleast_1d(axes)
+    event_handles = _events(data, axes)
+    for ax, panel in zip(axes, panels, strict=True):
+        ax.grid(alpha=0.3)
+        if panel == "zones":
+            counts = [np.nan_to_num(m.get(f"zone_{z}", np.zeros_like(t))) for z in ZONE_STYLE]
+            ax.stackplot(t, *counts, colors=[c for _, c in ZONE_STYLE.values()], alpha=0.85,
+                         labels=[lab for lab, _ in ZONE_STYLE.values()], step="post")
+            ax.set_ylabel("UAVs per zone")
+            ax.set_ylim(0, len(data.agent_ids) * 1.05)
+            handles, labels = ax.get_legend_handles_labels()
+            ax.legend(handles[::-1], labels[::-1], loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=8,
+                      title="zone", title_fontsize=8)
+        elif panel == "separation":
+            if "min_separation" in m:
+                ax.plot(t, m["min_separation"], color="black", lw=1.2, label="minimum separation")
+            if "median_neighbor_distance" in m:
+                ax.plot(t, m["median_neighbor_distance"], color="#1f77b4", lw=1.0, alpha=0.8,
+                        label="median link length")
+            r_safe, r = data.swarm_param("separation_radius"), data.swarm_param("ideal_distance")
+            ax.axhline(r_safe, color=CAPTURE_COLOR, ls="--", lw=1, label=f"r_safe = {r_safe:g} m")
+            ax.axhline(r, color="#2ca02c", ls="-.", lw=1, label=f"r = {r:g} m")
+            ax.set_ylim(bottom=0)
+            ax.set_ylabel("separation (m)")
+            ax.legend(loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=8)
+        elif panel in ("msd_target", "msd_attacker"):
+            what = panel.split("_")[1]
+            for key, color, label in (("diffusion", "#1f77b4", "ATC diffusion"),
+                                      ("noncooperative", "#ff7f0e", "non-cooperative")):
+                name = f"msd_{what}_{key}"
+                if name in m:
+                    ax.plot(t, _positive(m[name]), color=color, lw=1.1, label=label)
+            _log_axis(ax, [m.get(f"msd_{what}_{key}") for key in ("diffusion", "noncooperative")])
+            ax.set_ylabel(f"{what} MSD (m²)")
+            ax.legend(loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=8, title=f"{what} estimate",
+                      title_fontsize=8)
+        elif panel == "speed":
+            if "mean_speed" in m:
+                ax.plot(t, m["mean_speed"], color="black", lw=1.1, label="mean UAV speed")
+            v_max = data.swarm_param("v_max")
+            ax.axhline(v_max, color="0.4", ls="--", lw=1, label=f"v_max = {v_max:g} m/s")
+            ax.set_ylim(0, v_max * 1.1)
+            ax.set_ylabel("speed (m/s)")
+            ax.legend(loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=8)
+        elif panel == "distance":
+            if "centroid_to_target" in m:
+                ax.plot(t, m["centroid_to_target"], color="#8c564b", lw=1.1, label="fleet centroid → target")
+            ax.set_ylim(bottom=0)
+            ax.set_ylabel("to target (m)")
+            handles, _ = ax.get_legend_handles_labels()
+            ax.legend(handles=handles + event_handles, loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=8)
+    top_margin = 0.55 / fig.get_figheight()
+    axes[-1].set_xlabel("time t (s)")
+    if len(t):
+        end = max(float(t[-1]), float(data.summary.get("reach_time_s") or 0.0))
+        axes[-1].set_xlim(t[0], end if end > t[0] else t[0] + 1)
+    fig.suptitle(f"Metrics over time — {_run_label(data)}", fontsize=12, x=0.02, ha="left")
+    fig.subplots_adjust(left=0.08, right=0.76, top=1 - top_margin, bottom=0.5 / fig.get_figheight(),
+                        hspace=0.12)
+    fig.align_ylabels(axes)
+    fig.savefig(path, dpi=100)
+    return path
+
+
+def write_animation(data: RunData, path: Path, max_frames: int = MAX_FRAMES, dpi: int = 72) -> Path:
+    frames = np.unique(np.round(np.linspace(0, len(data.times) - 1, min(max_frames, len(data.times)))).astype(int))
+    fps = int(np.clip(round(len(frames) / 12), 4, 15))  # about 12 s of GIF
+    fig = _figure(6.4, 6.0)
+    ax = fig.add_axes((0.0, 0.1, 1.0, 0.86), projection="3d")
+    scene = Scene(ax, data, _scene_limits(data), label_size=8, zoom=1.12)
+    label = _run_label(data)
+    title = fig.suptitle("", fontsize=9, y=0.99)
+    fig.legend(handles=_scene_legend(data, with_trail=False), loc="lower center", ncol=4, fontsize=7,
+               frameon=False, columnspacing=1.0, handletextpad=0.3)
+    writer = PillowWriter(fps=fps)
+    with writer.saving(fig, str(path), dpi):
+        for k in frames:
+            scene.update(int(k))
+            title.set_text(f"{label}\n{scene.title(int(k))}")
+            writer.grab_frame()
+    return path
+
+
+# --------------------------------------------------------------------------------------------- report
+
+
+def _num(value: Any, fmt: str, unit: str = "") -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "–"
+    return f"{value:{fmt}}{(' ' + unit) if unit else ''}"
+
+
+def _msd_pair(block: Any) -> str:
+    if not block:
+        return "– (no attacker)"
+    d, nc = block.get("diffusion"), block.get("noncooperative")
+    text = f"{_num(d, '.3f')} / {_num(nc, '.3f')} m²"
+    if d and nc:
+        text += f" (diffusion = {d / nc:.2f} × non-coop)"
+    return text
+
+
+def write_report(data: RunData, path: Path, images: Sequence[Path]) -> Path:
+    s = data.summary
+    msd = s.get("msd") or {}
+    captured = s.get("captured") or []
+    reached = s.get("reached")
+    reach = (f"yes, at {s['reach_time_s']:.1f} s" if reached and s.get("reach_time_s") is not None
+             else ("yes" if reached else ("no" if reached is not None else "–")))
+    captures = ", ".join(f"{int(c['agent'])} at {float(c['t']):.1f} s" for c in s.get("captures") or [])
+    target = "–" if data.target is None else "(" + ", ".join(f"{c:g}" for c in data.target) + ") m"
+    rows = [
+        ("scenario", data.scenario),
+        ("engine", s.get("engine", "–")),
+        ("UAVs N", s.get("n", len(data.agent_ids))),
+        ("seed", s.get("seed", "–")),
+        ("vehicle", s.get("vehicle", "–")),
+        ("target", target),
+        ("simulated time", _num(s.get("sim_time_s", float(data.times[-1])), ".1f", "s")),
+        ("wall time", _num(s.get("wall_time_s"), ".2f", "s")),
+        ("real-time factor", _num(s.get("real_time_factor"), ".1f", "×")),
+        ("reached target", reach),
+        ("captured", f"{len(captured)}" + (f" ({captures})" if captures else "")),
+        ("survivors", s.get("survivors", int(np.isfinite(data.positions[-1, :, 0]).sum()))),
+        ("min separation", _num(s.get("min_separation_m"), ".2f", "m")),
+        ("MSD target, diffusion / non-coop", _msd_pair(msd.get("target"))),
+        ("MSD attacker, diffusion / non-coop", _msd_pair(msd.get("attacker"))),
+        ("mean speed", _num(s.get("mean_speed_m_s"), ".2f", "m/s")),
+        ("rotor saturation", "–" if s.get("saturation_fraction") is None
+         else f"{100 * s['saturation_fraction']:.2f} %"),
+        ("lost agents", ", ".join(map(str, s.get("lost_agents") or [])) or "none"),
+        ("interrupted", "yes" if s.get("interrupted") else "no"),
+    ]
+    lines = [f"# fishuav run report: {data.scenario}", "",
+             f"Run directory: `{data.run_dir}` — {_run_label(data)}.", "",
+             "| quantity | value |", "|---|---|"]
+    lines += [f"| {k} | {str(v).replace('|', '/')} |" for k, v in rows]
+    captions = {
+        "snapshots.png": ("Snapshots", "The fleet at successive instants (circles = UAVs coloured by zone, "
+                                       "× = target" + (", □ = attacker with its danger sphere r_p"
+                                                       if data.attacker is not None else "")
+                          + "), as thesis Figs 5.3–5.22."),
+        "trajectories_3d.png": ("Trajectories", "Every UAV's path, start and end, the attacker's path and the target."),
+        "timeseries.png": ("Metrics over time", "Zone counts, separation, estimation MSD (ATC diffusion vs "
+                                                "non-cooperative, log scale), speed and distance to the target."),
+        "flight.gif": ("Animation", "The whole flight."),
+    }
+    for image in images:
+        title, caption = captions.get(image.name, (image.stem, ""))
+        link = Path(os.path.relpath(Path(image).resolve(), path.parent.resolve())).as_posix()
+        lines += ["", f"## {title}", "", caption, "", f"![{title}]({link})"]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+# --------------------------------------------------------------------------------------------- entry points
+
+
+def pillow_available() -> bool:
+    return importlib.util.find_spec("PIL") is not None
+
+
+def plot_run(run_dir: str | Path, out_dir: str | Path | None = None, animation: bool = True,
+             log: Any = None) -> list[Path]:
+    """Write the figures, report (and GIF) of ``run_dir`` to ``out_dir`` (default ``run_dir/figures``).
+
+    Returns the written paths (report last). Raises :class:`NotARunError` if ``run_dir`` is not a run.
+    ``log(message)`` receives progress and skip messages (default: print to stderr).
+    """
+    log = log or (lambda message: print(message, file=sys.stderr))
+    data = load_run(run_dir)
+    out = Path(out_dir) if out_dir is not None else Path(run_dir) / "figures"
+    out.mkdir(parents=True, exist_ok=True)
+    written = [plot_snapshots(data, out / "snapshots.png"), plot_trajectories(data, out / "trajectories_3d.png"),
+               plot_timeseries(data, out / "timeseries.png")]
+    if animation:
+        if pillow_available():
+            written.append(write_animation(data, out / "flight.gif"))
+        else:
+            log("Pillow is not importable: flight.gif skipped (pip install pillow)")
+    written.append(write_report(data, out / "report.md", written))
+    return written
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m fishuav_swarm.plot",
+        description="Plot a run directory of python -m fishuav_swarm.run: snapshots.png (thesis Figs 5.3-5.22 "
+                    "style), trajectories_3d.png, timeseries.png, flight.gif and report.md.")
+    parser.add_argument("run_dir", type=Path, help="run directory (trajectories.csv, metrics.csv, summary.json)")
+    parser.add_argument("--out", type=Path, default=None, help="output directory (default RUN_DIR/figures)")
+    parser.add_argument("--no-animation", action="store_true", help="skip flight.gif (the slow part)")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    start = time.perf_counter()
+    try:
+        written = plot_run(args.run_dir, args.out, animation=not args.no_animation)
+    except NotARunError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    for path in written:
+        print(path)
+    print(f"plotted in {time.perf_counter() - start:.1f} s", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,289 @@
+"""fishuav_swarm.foxglove_view: a live Foxglove WebSocket server on 127.0.0.1, read by a real client.
+
+The client speaks the Foxglove WebSocket protocol (subprotocol ``foxglove.sdk.v1``, the one foxglove-sdk
+0.30 accepts): JSON ``serverInfo`` / ``advertise`` from the server, a JSON ``subscribe`` from us, then
+binary message frames ``0x01 | subscription id u32 LE | log time u64 LE | protobuf payload``. The payload
+is decoded with the few lines of protobuf wire format below (no protobuf package needed). Skipped when
+foxglove-sdk or websockets is not installed.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import math
+import struct
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+SUBPROTOCOL = "foxglove.sdk.v1"
+TIMEOUT_S = 5.0  # bound of every wait in this file
+STAMP = 42.5
+IDS = [0, 3, 7, 8, 11]
+POSITIONS = np.array([[0.0, 0.0, 10.0], [5.0, 0.0, 10.0], [10.0, 2.0, 11.0], [0.0, 6.0, 9.0], [4.0, 4.0, 10.0]])
+ZONES = np.array([1, 2, 3, 4, 1])
+TARGET = np.array([100.0, 50.0, 10.0])
+ATTACKER = np.array([20.0, 20.0, 10.0])
+R_P = 10.0
+EDGES = [(0, 1), (1, 2), (0, 3), (3, 4)]
+FOOD = POSITIONS + np.array([90.0, 45.0, 0.0])
+ATTACKER_EST = np.tile(ATTACKER, (5, 1))
+SCENE = (IDS, POSITIONS, ZONES, TARGET, ATTACKER, R_P, EDGES, FOOD, ATTACKER_EST)
+
+# field numbers of the foxglove message schemas (checked against the SDK's own encoder below)
+UPDATE_DELETIONS, UPDATE_ENTITIES = 1, 2
+ENTITY_FRAME_ID, ENTITY_ID, ENTITY_CUBES, ENTITY_SPHERES, ENTITY_LINES = 2, 3, 8, 9, 11
+DELETION_ID = 3
+PRIMITIVE_SIZE, PRIMITIVE_COLOR = 2, 3
+LINE_POINTS = 5
+
+
+@pytest.fixture
+def fox():
+    pytest.importorskip("foxglove", reason="foxglove-sdk is not installed (pip install foxglove-sdk==0.30.3)")
+    return importlib.import_module("fishuav_swarm.foxglove_view")
+
+
+@pytest.fixture
+def client_lib():
+    return pytest.importorskip("websockets.sync.client", reason="websockets is not installed (pip install websockets)")
+
+
+@pytest.fixture
+def view(fox):
+    v = fox.FoxgloveView(port=0)  # a free port
+    try:
+        yield v
+    finally:
+        v.close()
+
+
+# ----------------------------------------------------------------------------------------------
+# protobuf wire format, just enough to read the payloads
+
+def _varint(data: bytes, i: int) -> tuple[int, int]:
+    value = shift = 0
+    while True:
+        byte = data[i]
+        i += 1
+        value |= (byte & 0x7F) << shift
+        shift += 7
+        if not byte & 0x80:
+            return value, i
+
+
+def fields(data: bytes) -> dict[int, list]:
+    """field number -> values (int for varints, bytes for length-delimited, float for fixed64 doubles)."""
+    out: dict[int, list] = {}
+    i = 0
+    while i < len(data):
+        key, i = _varint(data, i)
+        number, wire = key >> 3, key & 7
+        if wire == 0:
+            value, i = _varint(data, i)
+        elif wire == 1:
+            value, i = struct.unpack_from("<d", data, i)[0], i + 8
+        elif wire == 2:
+            length, i = _varint(data, i)
+            value, i = data[i:i + length], i + length
+        elif wire == 5:
+            value, i = struct.unpack_from("<f", data, i)[0], i + 4
+        else:
+            raise ValueError(f"wire type {wire}")
+        out.setdefault(number, []).append(value)
+    return out
+
+
+def vector(data: bytes) -> tuple[float, float, float]:
+    f = fields(data)
+    return tuple(f.get(n, [0.0])[0] for n in (1, 2, 3))
+
+
+def color(data: bytes) -> tuple[float, float, float, float]:
+    f = fields(data)
+    return tuple(f.get(n, [0.0])[0] for n in (1, 2, 3, 4))
+
+
+def decode_scene(payload: bytes) -> tuple[dict[str, dict[int, list]], list[str]]:
+    """SceneUpdate payload -> ({entity id: entity fields}, [deleted ids])."""
+    update = fields(payload)
+    entities = {}
+    for raw in update.get(UPDATE_ENTITIES, []):
+        entity = fields(raw)
+        entities[entity[ENTITY_ID][0].decode()] = entity
+    deleted = [fields(raw)[DELETION_ID][0].decode() for raw in update.get(UPDATE_DELETIONS, [])]
+    return entities, deleted
+
+
+def test_field_numbers_match_the_sdk_encoder(fox):
+    m = sys.modules["foxglove.messages"]
+    probe = m.SceneUpdate(deletions=[m.SceneEntityDeletion(id="gone")],
+                          entities=[m.SceneEntity(frame_id="world", id="e", spheres=[m.SpherePrimitive(
+                              size=m.Vector3(x=1.0, y=2.0, z=3.0), color=m.Color(r=0.5, a=1.0))])])
+    entities, deleted = decode_scene(probe.encode())
+    assert deleted == ["gone"]
+    assert entities["e"][ENTITY_FRAME_ID] == [b"world"]
+    sphere = fields(entities["e"][ENTITY_SPHERES][0])
+    assert vector(sphere[PRIMITIVE_SIZE][0]) == (1.0, 2.0, 3.0)
+    assert color(sphere[PRIMITIVE_COLOR][0]) == (0.5, 0.0, 0.0, 1.0)
+
+
+# ----------------------------------------------------------------------------------------------
+# a client
+
+class Client:
+    def __init__(self, ws) -> None:
+        self.ws = ws  # a websockets.sync.client.ClientConnection
+        self.server_info: dict | None = None
+        self.channels: dict[str, dict] = {}  # topic -> advertised channel
+
+    def handshake(self, topics: set[str]) -> None:
+        """Read JSON until serverInfo and the advertisement of every topic in ``topics`` arrived."""
+        deadline = time.monotonic() + TIMEOUT_S
+        while self.server_info is None or not topics <= set(self.channels):
+            message = self.ws.recv(timeout=max(deadline - time.monotonic(), 0.01))
+            assert isinstance(message, str), "binary frame before subscribing"
+            op = json.loads(message)
+            if op["op"] == "serverInfo":
+                self.server_info = op
+            elif op["op"] == "advertise":
+                self.channels.update({c["topic"]: c for c in op["channels"]})
+
+    def subscribe(self, subscription_id: int, topic: str) -> None:
+        channel_id = self.channels[topic]["id"]
+        self.ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": subscription_id,
+                                                                       "channelId": channel_id}]}))
+
+    def next_binary(self, publish, subscription_id: int) -> tuple[int, bytes]:
+        """Call ``publish()`` until a message frame of ``subscription_id`` arrives; (log time, payload)."""
+        deadline = time.monotonic() + TIMEOUT_S
+        while time.monotonic() < deadline:
+            publish()  # the subscription may reach the server after the first publish: repeat
+            try:
+                message = self.ws.recv(timeout=0.2)
+            except TimeoutError:
+                continue
+            if isinstance(message, bytes) and message[0] == 0x01:
+                opcode, sub, log_time = struct.unpack_from("<BIQ", message)
+                if sub == subscription_id:
+                    return log_time, message[13:]
+        raise AssertionError(f"no message for subscription {subscription_id} within {TIMEOUT_S} s")
+
+
+@pytest.fixture
+def client(view, client_lib):
+    with client_lib.connect(view.url, subprotocols=[SUBPROTOCOL], open_timeout=TIMEOUT_S, close_timeout=0.5,
+                            max_size=None) as ws:
+        yield Client(ws)
+
+
+# ----------------------------------------------------------------------------------------------
+
+def test_binds_loopback_only(view, fox):
+    assert view.host == fox.HOST == "127.0.0.1"
+    assert view.url == f"ws://127.0.0.1:{view.port}" and view.port > 0
+    proc = Path("/proc/net/tcp")
+    if not proc.exists():
+        pytest.skip("no /proc/net/tcp to read the listening address from")
+    listening = [line.split()[1] for line in proc.read_text().splitlines()[1:]
+                 if line.split()[3] == "0A" and int(line.split()[1].split(":")[1], 16) == view.port]
+    assert listening == [f"0100007F:{view.port:04X}"]  # 127.0.0.1 (little-endian hex), no 0.0.0.0 socket
+    tcp6 = Path("/proc/net/tcp6")
+    if tcp6.exists():
+        assert not [line for line in tcp6.read_text().splitlines()[1:]
+                    if line.split()[3] == "0A" and int(line.split()[1].split(":")[1], 16) == view.port]
+
+
+def test_client_receives_the_scene(view, client, fox):
+    client.handshake({fox.SCENE_CHANNEL, fox.POSES_CHANNEL})
+    assert client.ws.subprotocol == SUBPROTOCOL
+    assert "foxglove-sdk" in client.server_info["metadata"]["fg-library"]
+    scene_channel = client.channels[fox.SCENE_CHANNEL]
+    assert scene_channel["schemaName"] == "foxglove.SceneUpdate"
+    assert scene_channel["encoding"] == "protobuf"
+    assert client.channels[fox.POSES_CHANNEL]["schemaName"] == "foxglove.PosesInFrame"
+
+    client.subscribe(1, fox.SCENE_CHANNEL)
+    log_time, payload = client.next_binary(lambda: view.publish(STAMP, *SCENE), 1)
+    assert log_time == int(STAMP * 1e9)  # simulated time
+    entities, deleted = decode_scene(payload)
+    assert deleted == []
+    assert set(entities) == {*(f"uav/{k}" for k in IDS), "attacker", "target", "edges", "estimates/food",
+                             "estimates/attacker"}
+    assert all(e[ENTITY_FRAME_ID] == [b"world"] for e in entities.values())
+    markers = sys.modules["fishuav_msgs_py.markers"]
+    for k, zone in zip(IDS, ZONES, strict=True):
+        (sphere,) = [fields(s) for s in entities[f"uav/{k}"][ENTITY_SPHERES]]
+        assert vector(sphere[PRIMITIVE_SIZE][0]) == pytest.approx((0.6, 0.6, 0.6))
+        assert color(sphere[PRIMITIVE_COLOR][0]) == pytest.approx(markers.ZONE_COLORS[int(zone)])
+    attacker = entities["attacker"]
+    assert len(attacker[ENTITY_CUBES]) == 1
+    sizes = sorted(vector(fields(s)[PRIMITIVE_SIZE][0])[0] for s in attacker[ENTITY_SPHERES])
+    assert sizes == pytest.approx([2 * R_P, 4 * R_P])  # diameters of the r_p and 2 r_p spheres
+    (edges,) = [fields(line) for line in entities["edges"][ENTITY_LINES]]
+    assert len(edges[LINE_POINTS]) == 2 * len(EDGES)
+    assert len(entities["estimates/food"][ENTITY_SPHERES]) == len(IDS)
+
+    # UAV 7 (row 2) vanishes, so does the attacker: both are deleted by id
+    keep = [0, 1, 3, 4]
+    log_time, payload = client.next_binary(
+        lambda: view.publish(STAMP + 0.5, [IDS[r] for r in keep], POSITIONS[keep], ZONES[keep], TARGET, None, R_P,
+                             [(0, 1)], FOOD[keep], ATTACKER_EST[keep]), 1)
+    entities, deleted = decode_scene(payload)
+    assert log_time == int((STAMP + 0.5) * 1e9)
+    assert deleted == ["attacker", "uav/7"]
+    assert "uav/7" not in entities and "attacker" not in entities and "uav/8" in entities
+
+
+def test_client_receives_the_poses(view, client, fox):
+    client.handshake({fox.POSES_CHANNEL})
+    client.subscribe(5, fox.POSES_CHANNEL)
+    log_time, payload = client.next_binary(lambda: view.publish(STAMP, *SCENE), 5)
+    poses = fields(payload)  # PosesInFrame: timestamp 1, frame_id 2, poses 3; Pose: position 1
+    assert poses[2] == [b"world"]
+    positions = [vector(fields(p)[1][0]) for p in poses[3]]
+    assert np.array(positions) == pytest.approx(POSITIONS)
+
+
+def test_publish_never_blocks_on_a_stalled_client(view, client, fox):
+    client.handshake({fox.SCENE_CHANNEL})
+    client.subscribe(1, fox.SCENE_CHANNEL)
+    client.next_binary(lambda: view.publish(0.0, *SCENE), 1)
+    # the client now stops reading; the SDK queues (bounded, dropping the oldest) instead of blocking us
+    n = 2000
+    start = time.monotonic()
+    for step in range(n):
+        view.publish(step * 0.01, *SCENE)
+    elapsed = time.monotonic() - start
+    assert elapsed < TIMEOUT_S, f"{n} publishes took {elapsed:.2f} s"
+
+
+def test_publish_without_clients_and_after_close(fox):
+    v = fox.FoxgloveView(port=0)
+    try:
+        start = time.monotonic()
+        for step in range(200):
+            v.publish(step * 0.1, *SCENE)
+        assert time.monotonic() - start < TIMEOUT_S
+    finally:
+        v.close()
+    v.close()  # idempotent
+    v.publish(1.0, *SCENE)  # a no-op after close
+    with pytest.raises(ValueError):
+        v.publish(math.nan, *SCENE)
+
+
+def test_port_in_use_raises(view, fox):
+    with pytest.raises(RuntimeError, match="bind"):  # the SDK's FoxgloveError
+        fox.FoxgloveView(port=view.port)
+
+
+def test_missing_sdk_gives_an_install_hint(monkeypatch):
+    monkeypatch.setitem(sys.modules, "foxglove", None)  # makes `import foxglove` fail
+    monkeypatch.delitem(sys.modules, "fishuav_swarm.foxglove_view", raising=False)
+    with pytest.raises(ImportError, match=r"pip install foxglove-sdk==0\.30\.3"):
+        importlib.import_module("fishuav_swarm.foxglove_view")

@@ -1,0 +1,416 @@
+"""rosbag2-compatible MCAP recording: live in-process publishers -> Recorder -> BagWriter -> readers.
+
+Bags are read back with ``rosbags`` (AnyReader checks each embedded definition against the RIHS01 hash)
+and with ``mcap_ros2`` (which decodes from the ``ros2msg`` schema text alone).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import threading
+import time
+import warnings
+from pathlib import Path
+
+import pytest
+import rclpy
+import yaml
+from mcap.reader import make_reader
+from nav_msgs.msg import Odometry
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import serialize_message
+from rosbags.highlevel import AnyReader
+from rosbags.rosbag2 import Reader as Rosbag2Reader
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
+
+from fishuav_msgs_py import names, qos
+from fishuav_msgs_py.recording import (
+    DEFINITION_SEPARATOR,
+    BagWriter,
+    Recorder,
+    message_definition,
+    type_description_hash,
+)
+
+with warnings.catch_warnings():  # mcap-ros2-support 0.6 marks this module deprecated (still supported)
+    warnings.simplefilter("ignore", DeprecationWarning)
+    from mcap_ros2.reader import read_ros2_messages
+
+N = 25  # messages per streaming topic
+T0_NS = 1_000_000_000  # simulated start: 1 s
+DT_NS = 200_000_000  # 0.2 s network step
+LABELS = (("step", 1), ("position", 3), ("velocity", 3))
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _spin_until(executor, done, timeout=5.0):
+    deadline = time.monotonic() + timeout
+    while not done():
+        assert time.monotonic() < deadline, "timed out waiting on the graph"
+        executor.spin_once(timeout_sec=0.02)
+
+
+def _odometry(i: int) -> Odometry:
+    msg = Odometry()
+    t = T0_NS + i * DT_NS
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(t, 1_000_000_000)
+    msg.header.frame_id = names.WORLD_FRAME
+    msg.child_frame_id = names.base_link(0)
+    msg.pose.pose.position.x = float(i)
+    msg.pose.pose.position.z = 10.0 + 0.5 * i
+    msg.pose.pose.orientation.w = 1.0
+    msg.pose.covariance[0] = 0.01 * i
+    msg.twist.twist.linear.y = -float(i)
+    return msg
+
+
+def _record(i: int) -> Float64MultiArray:
+    msg = Float64MultiArray()
+    stride = 0
+    for label, size in LABELS:
+        msg.layout.dim.append(MultiArrayDimension(label=label, size=size, stride=stride))
+        stride += size
+    msg.data = [float(i), 1.0 * i, 2.0 * i, 3.0 * i, 0.5, -0.5, 0.25 * i]
+    return msg
+
+
+def _clock(i: int) -> Clock:
+    msg = Clock()
+    msg.clock.sec, msg.clock.nanosec = divmod(T0_NS + i * DT_NS, 1_000_000_000)
+    return msg
+
+
+def _read_rosbags(bag: Path) -> dict[str, list[tuple[int, object]]]:
+    out: dict[str, list[tuple[int, object]]] = {}
+    with AnyReader([bag]) as reader:  # no default typestore: the embedded definitions must suffice
+        for conn, timestamp, raw in reader.messages():
+            out.setdefault(conn.topic, []).append((timestamp, reader.deserialize(raw, conn.msgtype)))
+    return out
+
+
+def _metadata(bag: Path) -> dict:
+    return yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+
+
+def test_message_definitions_follow_rosbag2_convention():
+    for type_name, deps in [
+        ("nav_msgs/msg/Odometry", ["geometry_msgs/PoseWithCovariance", "std_msgs/Header", "builtin_interfaces/Time"]),
+        ("std_msgs/msg/Float64MultiArray", ["std_msgs/MultiArrayLayout", "std_msgs/MultiArrayDimension"]),
+        ("rosgraph_msgs/msg/Clock", ["builtin_interfaces/Time"]),
+    ]:
+        text = message_definition(type_name)
+        pkg, _, name = type_name.split("/")
+        own = (Path(sys.prefix) / "share" / pkg / "msg" / f"{name}.msg").read_text()
+        assert text.startswith(own + "\n" + DEFINITION_SEPARATOR + "MSG: ")
+        headers = [line[5:] for line in text.splitlines() if line.startswith("MSG: ")]
+        assert len(headers) == len(set(headers)) and set(deps) <= set(headers)
+        # the text alone defines the type: its RIHS01 hash is the generated one
+        store = get_typestore(Stores.EMPTY)
+        store.register(get_types_from_msg(text, type_name))
+        assert type_description_hash(type_name).startswith("RIHS01_")
+        assert store.hash_rihs01(type_name) == type_description_hash(type_name)
+
+
+def test_recorder_roundtrip_from_live_publishers(ros_context, tmp_path):
+    pub_node = rclpy.create_node("bag_publisher", context=ros_context)
+    rec_node = rclpy.create_node(
+        "bag_recorder", context=ros_context, parameter_overrides=[Parameter("use_sim_time", value=True)]
+    )
+    odom_topic, estimate_topic = names.odom_topic(0), names.estimate_topic(0)
+    odom_pub = pub_node.create_publisher(Odometry, odom_topic, qos.STATE_QOS)
+    estimate_pub = pub_node.create_publisher(Float64MultiArray, estimate_topic, qos.STATE_QOS)
+    clock_pub = pub_node.create_publisher(Clock, names.CLOCK, qos.CLOCK_QOS)
+    status_pub = pub_node.create_publisher(Float64MultiArray, names.STATUS, qos.STATUS_QOS)
+    status_pub.publish(_record(-1))  # before the recorder exists: only transient local delivers it
+
+    bag = tmp_path / "run"
+    writer = BagWriter(bag)
+    recorder = Recorder(
+        rec_node,
+        writer,
+        [
+            (odom_topic, Odometry, qos.STATE_QOS),
+            (estimate_topic, Float64MultiArray, qos.STATE_QOS),
+            (names.CLOCK, Clock, qos.CLOCK_QOS),
+            (names.STATUS, Float64MultiArray, qos.STATUS_QOS),
+        ],
+    )
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(pub_node)
+    executor.add_node(rec_node)
+    _spin_until(executor, lambda: recorder.received[names.STATUS] == 1
+                and all(p.get_subscription_count() > 0 for p in (odom_pub, estimate_pub, clock_pub)))
+
+    for i in range(N):  # lockstep, like the simulation: a tick is recorded before the next one goes out
+        clock_pub.publish(_clock(i))
+        odom_pub.publish(_odometry(i))
+        estimate_pub.publish(_record(i))
+        _spin_until(executor, lambda n=i + 1: all(recorder.received[t] == n for t in (odom_topic, estimate_topic)))
+    status_pub.publish(_record(N))
+    expected = {odom_topic: N, estimate_topic: N, names.CLOCK: N, names.STATUS: 2}
+    _spin_until(executor, lambda: recorder.received == expected)
+    type_hashes = {t: str(rec_node.get_publishers_info_by_topic(t)[0].topic_type_hash) for t in expected}
+    recorder.destroy()
+    writer.close()
+    writer.close()  # idempotent
+    assert writer.closed and writer.counts == expected and writer.dropped == {}
+    assert not writer.write(odom_topic, "nav_msgs/msg/Odometry", serialize_message(_odometry(0)), 0)
+
+    # -- rosbags: AnyReader (definitions checked against the RIHS01 digests) ---------------------
+    read = _read_rosbags(bag)
+    assert {topic: len(msgs) for topic, msgs in read.items()} == expected
+    stamps = [T0_NS + i * DT_NS for i in range(N)]
+    assert [t for t, _ in read[odom_topic]] == stamps  # log time = header stamp
+    assert [t for t, _ in read[names.CLOCK]] == stamps  # log time = the /clock value
+    for i, (_, msg) in enumerate(read[odom_topic]):
+        ref = _odometry(i)
+        assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (ref.header.stamp.sec, ref.header.stamp.nanosec)
+        assert msg.header.frame_id == names.WORLD_FRAME and msg.child_frame_id == names.base_link(0)
+        assert msg.pose.pose.position.x == i and msg.pose.pose.position.z == ref.pose.pose.position.z
+        assert msg.pose.covariance[0] == ref.pose.covariance[0] and msg.twist.twist.linear.y == -i
+    for i, (_, msg) in enumerate(read[estimate_topic]):
+        assert [(d.label, d.size, d.stride) for d in msg.layout.dim] == [("step", 1, 0), ("position", 3, 1),
+                                                                          ("velocity", 3, 4)]
+        assert list(msg.data) == list(_record(i).data)
+    # no header: the recorder node's simulated clock, fed by /clock (0 before the first tick)
+    estimate_times = [t for t, _ in read[estimate_topic]]
+    assert set(estimate_times) <= {0, *stamps} and estimate_times == sorted(estimate_times)
+    assert [list(m.data)[0] for _, m in read[names.STATUS]] == [-1.0, float(N)]
+
+    with Rosbag2Reader(bag) as reader:
+        assert reader.message_count == sum(expected.values())
+        by_topic = {c.topic: c for c in reader.connections}
+        latched = by_topic[names.STATUS].ext.offered_qos_profiles[0]
+        assert latched.durability.name == "TRANSIENT_LOCAL" and latched.reliability.name == "RELIABLE"
+        assert by_topic[odom_topic].digest == type_hashes[odom_topic]
+
+    # -- mcap_ros2: decodes from the schema text alone ---------------------------------------------
+    mcap_path = bag / "run_0.mcap"
+    decoded: dict[str, list] = {}
+    for m in read_ros2_messages(str(mcap_path)):
+        decoded.setdefault(m.channel.topic, []).append(m)
+    assert {topic: len(msgs) for topic, msgs in decoded.items()} == expected
+    for i, m in enumerate(decoded[odom_topic]):
+        assert m.log_time_ns == stamps[i] and m.ros_msg.pose.pose.position.x == i
+        assert m.ros_msg.header.stamp.sec == _odometry(i).header.stamp.sec
+        assert m.ros_msg.child_frame_id == names.base_link(0)
+    for i, m in enumerate(decoded[estimate_topic]):
+        assert [d.label for d in m.ros_msg.layout.dim] == [label for label, _ in LABELS]
+        assert list(m.ros_msg.data) == list(_record(i).data)
+    assert [m.ros_msg.clock.nanosec for m in decoded[names.CLOCK]] == [_clock(i).clock.nanosec for i in range(N)]
+
+    with mcap_path.open("rb") as f:
+        reader = make_reader(f)
+        header = reader.get_header()
+        assert header.profile == "ros2"
+        summary = reader.get_summary()
+        schemas = {s.name: s for s in summary.schemas.values()}
+        assert set(schemas) == {"nav_msgs/msg/Odometry", "std_msgs/msg/Float64MultiArray", "rosgraph_msgs/msg/Clock"}
+        for s in schemas.values():
+            assert s.encoding == "ros2msg" and s.data.decode() == message_definition(s.name)
+        channels = {c.topic: c for c in summary.channels.values()}
+        for topic, profile in [(odom_topic, qos.STATE_QOS), (names.STATUS, qos.STATUS_QOS)]:
+            c = channels[topic]
+            assert c.message_encoding == "cdr" and c.metadata["topic_type_hash"] == type_hashes[topic]
+            offered = yaml.safe_load(c.metadata["offered_qos_profiles"])
+            assert offered[0]["durability"] == profile.durability.name.lower()
+            assert offered[0]["reliability"] == "reliable" and offered[0]["depth"] == profile.depth
+        raw_odom = [m.data for _, ch, m in reader.iter_messages(topics=[odom_topic])]
+        assert raw_odom == [serialize_message(_odometry(i)) for i in range(N)]  # bytes kept as published
+        assert any(md.name == "rosbag2" for md in reader.iter_metadata())
+
+    # -- metadata.yaml (rosbag2 version 9) ---------------------------------------------------------
+    meta = _metadata(bag)
+    all_times = [t for msgs in read.values() for t, _ in msgs]
+    assert meta["version"] == 9 and meta["storage_identifier"] == "mcap" and meta["ros_distro"] == "jazzy"
+    assert meta["message_count"] == sum(expected.values())
+    assert meta["starting_time"]["nanoseconds_since_epoch"] == min(all_times)
+    assert meta["duration"]["nanoseconds"] == max(all_times) - min(all_times)
+    assert meta["relative_file_paths"] == ["run_0.mcap"]
+    assert meta["files"][0]["path"] == "run_0.mcap" and meta["files"][0]["message_count"] == meta["message_count"]
+    assert meta["compression_format"] == "" and meta["compression_mode"] == ""
+    topics = {t["topic_metadata"]["name"]: t for t in meta["topics_with_message_count"]}
+    assert {name: t["message_count"] for name, t in topics.items()} == expected
+    for name, t in topics.items():
+        assert t["topic_metadata"]["serialization_format"] == "cdr"
+        assert t["topic_metadata"]["type_description_hash"] == type_hashes[name]
+    assert topics[names.CLOCK]["topic_metadata"]["type"] == "rosgraph_msgs/msg/Clock"
+    assert topics[names.STATUS]["topic_metadata"]["offered_qos_profiles"][0]["durability"] == "transient_local"
+    assert topics[odom_topic]["topic_metadata"]["offered_qos_profiles"][0]["history"] == "keep_last"
+
+
+def test_discovery_records_all_topics_with_adapted_qos(ros_context, tmp_path):
+    pub_node = rclpy.create_node("latched_publisher", context=ros_context)
+    rec_node = rclpy.create_node("discovering_recorder", context=ros_context)
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    pub = pub_node.create_publisher(String, "/mission/name", latched)
+    pub.publish(String(data="fish school"))
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(pub_node)
+    executor.add_node(rec_node)
+    _spin_until(executor, lambda: rec_node.get_publishers_info_by_topic("/mission/name"))
+
+    bag = tmp_path / "discovered"
+    before = rec_node.get_clock().now().nanoseconds
+    with BagWriter(bag) as writer:
+        recorder = Recorder(rec_node, writer, None)
+        assert "/mission/name" in recorder.topics and "/rosout" not in recorder.topics
+        _spin_until(executor, lambda: recorder.received["/mission/name"] == 1)  # latched sample arrives late
+        recorder.destroy()
+    after = rec_node.get_clock().now().nanoseconds
+
+    read = _read_rosbags(bag)
+    [(stamp, msg)] = read["/mission/name"]
+    assert msg.data == "fish school" and before <= stamp <= after  # no header: the node clock (wall here)
+    topics = {t["topic_metadata"]["name"]: t["topic_metadata"] for t in _metadata(bag)["topics_with_message_count"]}
+    offered = topics["/mission/name"]["offered_qos_profiles"]
+    assert [(p["reliability"], p["durability"]) for p in offered] == [("reliable", "transient_local")]
+    assert topics["/mission/name"]["type_description_hash"] == type_description_hash("std_msgs/msg/String")
+
+
+def test_full_queue_counts_drops_and_never_blocks(tmp_path):
+    bag = tmp_path / "overflow"
+    writer = BagWriter(bag, queue_size=8, flush_interval_s=None)
+    gate, entered = threading.Event(), threading.Event()
+    real_add = writer._mcap.add_message
+
+    def slow_disk(*args, **kwargs):  # the writer thread stalls on its first message until released
+        entered.set()
+        gate.wait(10.0)
+        return real_add(*args, **kwargs)
+
+    writer._mcap.add_message = slow_disk
+    data = serialize_message(_odometry(1))
+    assert writer.write("/odom", "nav_msgs/Odometry", data, 5)
+    assert entered.wait(5.0)
+    accepted, worst = 1, 0.0
+    for i in range(2000):
+        start = time.perf_counter()
+        accepted += writer.write("/odom", "nav_msgs/Odometry", data, 10 + i)
+        worst = max(worst, time.perf_counter() - start)
+    assert worst < 0.05, f"write blocked for {worst:.3f} s"
+    dropped = 2001 - accepted
+    assert 0 < accepted <= 9 and writer.dropped == {"/odom": dropped} and writer.dropped_total == dropped
+    gate.set()
+    writer.close()
+    assert writer.counts == {"/odom": accepted}
+    meta = _metadata(bag)
+    assert meta["message_count"] == accepted and meta["custom_data"]["dropped_messages"] == str(dropped)
+    assert len(_read_rosbags(bag)["/odom"]) == accepted
+
+
+CHILD = textwrap.dedent(
+    """
+    import os, signal, sys, time
+    from nav_msgs.msg import Odometry
+    from rclpy.serialization import serialize_message
+    from fishuav_msgs_py.qos import STATE_QOS
+    from fishuav_msgs_py.recording import BagWriter
+
+    mode, bag = sys.argv[1], sys.argv[2]
+    writer = BagWriter(bag)
+    if mode == "sigterm":
+        writer.close_on_signals()
+    msg = Odometry()
+    for i in range(10**9):
+        msg.header.stamp.sec = i
+        writer.write("/uav_0/odom", "nav_msgs/msg/Odometry", serialize_message(msg), i * 10**9, qos=STATE_QOS)
+        if i == 49:
+            print("ready", flush=True)
+            if mode == "exit":
+                sys.exit(0)  # never closed: atexit finalises
+            if mode == "sigint":
+                os.kill(os.getpid(), signal.SIGINT)  # KeyboardInterrupt unwinds, atexit finalises
+        if i >= 49:
+            time.sleep(0.001)
+    """
+)
+
+
+CHILD_RCLPY = textwrap.dedent(
+    """
+    import sys
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rosgraph_msgs.msg import Clock
+    from fishuav_msgs_py.qos import CLOCK_QOS
+    from fishuav_msgs_py.recording import BagWriter, Recorder
+
+    writer = BagWriter(sys.argv[2])
+    rclpy.init()  # rclpy's own SIGINT/SIGTERM handlers: shut the context down, spin_once raises
+    node = rclpy.create_node("cut_short_recorder")
+    pub = node.create_publisher(Clock, "/clock", CLOCK_QOS)
+    recorder = Recorder(node, writer, [("/clock", Clock, CLOCK_QOS)])
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    i = 0
+    while True:
+        msg = Clock()
+        msg.clock.sec = i
+        pub.publish(msg)
+        executor.spin_once(timeout_sec=0.01)
+        i += 1
+        if recorder.received["/clock"] == 50:
+            print("ready", flush=True)
+    """
+)
+
+
+def _env() -> dict[str, str]:
+    return dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT / "src"), os.environ.get("PYTHONPATH", "")]))
+
+
+@pytest.mark.parametrize("mode", ["exit", "sigint", "sigterm"])
+def test_unclosed_or_interrupted_bag_is_finalised(tmp_path, mode):
+    """Never closed (atexit), KeyboardInterrupt (atexit), SIGTERM (close_on_signals): a readable bag."""
+    bag = tmp_path / f"cut_{mode}"
+    proc = subprocess.Popen([sys.executable, "-c", CHILD, mode, str(bag)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=_env())
+    try:
+        assert proc.stdout.readline().strip() == "ready"
+        if mode == "sigterm":
+            time.sleep(0.2)
+            proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    stderr = proc.stderr.read()
+    assert proc.returncode == {"exit": 0, "sigint": -signal.SIGINT, "sigterm": -signal.SIGTERM}[mode], stderr
+    if mode == "sigint":
+        assert "KeyboardInterrupt" in stderr
+
+    meta = _metadata(bag)
+    read = _read_rosbags(bag)["/uav_0/odom"]
+    assert len(read) >= 50 and meta["message_count"] == len(read)
+    assert [t for t, _ in read] == [i * 10**9 for i in range(len(read))]
+    assert [m.header.stamp.sec for _, m in read] == list(range(len(read)))
+    assert sum(1 for _ in read_ros2_messages(str(bag / f"{bag.name}_0.mcap"))) == len(read)
+
+
+def test_rclpy_run_stopped_by_sigterm_leaves_a_readable_bag(tmp_path):
+    """A recording node killed with SIGTERM: rclpy shuts down, the spin loop raises, atexit finalises."""
+    bag = tmp_path / "stopped"
+    proc = subprocess.Popen([sys.executable, "-c", CHILD_RCLPY, "rclpy", str(bag)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=_env())
+    try:
+        assert proc.stdout.readline().strip() == "ready"
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 1, proc.stderr.read()  # the loop died on the shut-down context
+    read = _read_rosbags(bag)["/clock"]
+    assert len(read) >= 50 and _metadata(bag)["message_count"] == len(read)
+    assert all(t == m.clock.sec * 10**9 for t, m in read)
