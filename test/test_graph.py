@@ -173,7 +173,7 @@ def test_a_silent_agent_is_declared_lost_and_the_run_goes_on(ros_context):
 def test_multi_process_agent_layout_writes_the_reference_trajectories(tmp_path):
     shm_before = shm_files()
     common = ["--scenario", "chase", "--n", "9", "--seed", "5", "--vehicle", "kinematic", "--duration", "12",
-              "--quiet"]
+              "--quiet", "--no-plot"]
     env_run = [sys.executable, "-m", "fishuav_swarm.run"]
     subprocess.run([*env_run, "--engine", "reference", "--out", str(tmp_path / "ref"), *common], check=True,
                    cwd=ROOT, capture_output=True)
@@ -195,7 +195,8 @@ def test_multi_process_agent_layout_writes_the_reference_trajectories(tmp_path):
 def test_interrupting_the_runner_stops_every_process_and_flushes_outputs(tmp_path, sig):
     out = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "fishuav_swarm.run", "--layout", "agent", "--n", "4",
-                             "--vehicle", "kinematic", "--rtf", "4", "--out", str(out), "--quiet"],
+                             "--vehicle", "kinematic", "--rtf", "4", "--out", str(out), "--quiet",
+                             "--no-plot"],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline:

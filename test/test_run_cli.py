@@ -19,8 +19,10 @@ SUMMARY_KEYS = {"scenario", "engine", "n", "seed", "vehicle", "sim_time_s", "wal
 def test_reference_run_writes_summary_trajectories_and_resolved_config(tmp_path, capsys):
     out = tmp_path / "run"
     code = run.main(["--engine", "reference", "--scenario", "evade", "--n", "9", "--seed", "3",
-                     "--vehicle", "kinematic", "--duration", "4", "--out", str(out), "--quiet"])
+                     "--vehicle", "kinematic", "--duration", "4", "--out", str(out), "--quiet", "--no-animation"])
     assert code == 0
+    report = (out / "figures" / "report.md").read_text()
+    assert "evade" in report and "snapshots.png" in report and (out / "figures" / "timeseries.png").stat().st_size
     summary = json.loads((out / "summary.json").read_text())
     assert SUMMARY_KEYS <= set(summary)
     assert summary["n"] == 9 and summary["seed"] == 3 and summary["scenario"] == "evade"
@@ -37,7 +39,7 @@ def test_reference_run_writes_summary_trajectories_and_resolved_config(tmp_path,
     # the resolved config reproduces the run
     again = tmp_path / "again"
     assert run.main(["--engine", "reference", "--config", str(out / "config.yaml"), "--vehicle", "kinematic",
-                     "--duration", "4", "--out", str(again), "--quiet"]) == 0
+                     "--duration", "4", "--out", str(again), "--quiet", "--no-plot"]) == 0
     assert (again / "trajectories.csv").read_text() == (out / "trajectories.csv").read_text()
     assert "captured" in capsys.readouterr().out
 

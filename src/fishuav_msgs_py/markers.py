@@ -41,9 +41,9 @@ from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
 from fishuav_msgs_py.codecs import stamp_from_seconds
-from fishuav_msgs_py.names import WORLD_FRAME
+from fishuav_msgs_py.names import MARKERS, WORLD_FRAME
 
-MARKERS_TOPIC = "/swarm/markers"  # visualization_msgs/MarkerArray; moves to fishuav_msgs_py.names
+MARKERS_TOPIC = MARKERS
 
 RGBA = tuple[float, float, float, float]
 MarkerKey = tuple[str, int]  # (namespace, id): what RViz / Foxglove identify a marker by

@@ -89,7 +89,7 @@ def spin_until(executor: EventsExecutor, done, timeout_sec: float = 0.05) -> Non
 
 def run_single(config: RunConfig, *, vehicle: str = "dynamic", duration: float | None = None, out_dir=None,
                show_progress: bool = False, rtf: float = 0.0, barrier_timeout: float = 10.0,
-               context: Context | None = None) -> tuple[dict, WorldNode, list[Node]]:
+               context: Context | None = None, foxglove_port: int | None = None) -> tuple[dict, WorldNode, list[Node]]:
     """Every node in this process on one EventsExecutor (the ``single`` layout, what in-process tests use).
 
     Returns (summary, world node, other nodes); the nodes are destroyed, their state stays readable.
@@ -103,7 +103,7 @@ def run_single(config: RunConfig, *, vehicle: str = "dynamic", duration: float |
     try:
         world = make_node(NodeSpec("world"), config, vehicle, context,
                           {"duration": duration, "out_dir": out_dir, "barrier_timeout": barrier_timeout,
-                           "rtf": rtf, "show_progress": show_progress})
+                           "rtf": rtf, "show_progress": show_progress, "foxglove_port": foxglove_port})
         nodes = [make_node(spec, config, vehicle, context) for spec in agent_specs(config)]
         executor = EventsExecutor(context=context)
         for node in [world, *nodes]:

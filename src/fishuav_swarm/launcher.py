@@ -165,7 +165,7 @@ def stop_workers(procs: list[subprocess.Popen], grace: float = 10.0, own_exit: f
 def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packed", duration: float | None = None,
             out_dir: str | Path | None = None, show_progress: bool = False, rtf: float = 0.0,
             domain_id: int | None = None, barrier_timeout: float = 10.0, startup_timeout: float = 120.0,
-            workers: int | None = None) -> dict:
+            workers: int | None = None, foxglove_port: int | None = None) -> dict:
     """Run the mission as a ROS 2 graph in ``layout``; returns the summary (also written to ``out_dir``)."""
     domain = int(os.environ.get("ROS_DOMAIN_ID", "0")) if domain_id is None else domain_id
     groups = [] if layout == "single" else partition(config, layout, workers)
@@ -175,7 +175,8 @@ def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packe
         os.environ.update(env)  # this process (the world) joins the same domain
         if layout == "single":
             summary, _, _ = run_single(config, vehicle=vehicle, duration=duration, out_dir=out_dir,
-                                       show_progress=show_progress, rtf=rtf, barrier_timeout=barrier_timeout)
+                                       show_progress=show_progress, rtf=rtf, barrier_timeout=barrier_timeout,
+                                       foxglove_port=foxglove_port)
             summary["layout"] = "single"
             return summary
         config_file = scratch / "config.yaml"
@@ -190,7 +191,7 @@ def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packe
         try:
             world = make_node(NodeSpec("world"), config, vehicle, context,
                               {"duration": duration, "out_dir": out_dir, "barrier_timeout": barrier_timeout,
-                               "rtf": rtf, "show_progress": show_progress})
+                               "rtf": rtf, "show_progress": show_progress, "foxglove_port": foxglove_port})
             for group in groups:
                 procs.append(subprocess.Popen(
                     [sys.executable, "-m", "fishuav_swarm.worker", "--config", str(config_file), "--vehicle",

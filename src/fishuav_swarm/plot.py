@@ -41,7 +41,7 @@ from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 
 ZONE_STYLE = {  # zone -> (legend label, colour)
     1: ("I forage", "#2ca02c"),
-    2: ("II hold", "#1f77b4"),
+    2: ("II hold", "#d4a017"),  # yellow, as the zone II markers (fishuav_msgs_py.markers)
     3: ("III recede", "#ff7f0e"),
     4: ("IV flee", "#d62728"),
 }

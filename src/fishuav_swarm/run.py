@@ -53,6 +53,13 @@ def build_parser() -> argparse.ArgumentParser:
                              "it goes)")
     parser.add_argument("--barrier-timeout", type=float, default=10.0,
                         help="ros engine: wall seconds a silent agent is waited for before it is declared lost")
+    parser.add_argument("--foxglove", type=int, nargs="?", const=8765, default=None, metavar="PORT",
+                        help="ros engine: serve a live Foxglove WebSocket view on 127.0.0.1:PORT (8765 when no "
+                             "PORT is given; needs the foxglove extra)")
+    parser.add_argument("--no-plot", action="store_true",
+                        help="do not write figures and report.md to <out>/figures at the end (python -m "
+                             "fishuav_swarm.plot RUN_DIR makes them later)")
+    parser.add_argument("--no-animation", action="store_true", help="figures without the flight.gif animation")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
     return parser
 
@@ -102,7 +109,8 @@ def main(argv: list[str] | None = None) -> int:
             try:
                 summary = run_ros(config, vehicle=args.vehicle, layout=args.layout, duration=duration,
                                   out_dir=out_dir, show_progress=not args.quiet, rtf=args.rtf,
-                                  domain_id=args.domain_id, barrier_timeout=args.barrier_timeout)
+                                  domain_id=args.domain_id, barrier_timeout=args.barrier_timeout,
+                                  foxglove_port=args.foxglove)
             except LaunchError as exc:
                 print(f"error: {exc}", file=sys.stderr)
                 return 1
@@ -110,6 +118,14 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(signal.SIGTERM, previous)
     print(summary_table(summary))
     print(f"  run directory          {out_dir}")
+    if not args.no_plot:
+        from fishuav_swarm.plot import plot_run  # noqa: PLC0415 (matplotlib only when plotting)
+
+        try:
+            written = plot_run(out_dir, animation=not args.no_animation)
+            print(f"  figures and report     {written[-1]}")
+        except Exception as exc:  # noqa: BLE001 (a figure must never cost the run its outputs)
+            print(f"warning: figures not written: {exc}", file=sys.stderr)
     return 130 if summary["interrupted"] else 0
 
 

@@ -25,9 +25,10 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64MultiArray
+from visualization_msgs.msg import MarkerArray
 
 from fishuav_attacker.core import chase
-from fishuav_msgs_py import codecs, names, qos, records
+from fishuav_msgs_py import codecs, markers, names, qos, records
 from fishuav_msgs_py.parameters import ParameterSpec
 from fishuav_swarm.config import RunConfig
 from fishuav_swarm.core import agent, lattice, world
@@ -58,7 +59,7 @@ class WorldNode(Node):
 
     def __init__(self, *, parameter_overrides=None, context=None, vehicle: str = "dynamic",
                  duration: float | None = None, out_dir: str | Path | None = None, barrier_timeout: float = 10.0,
-                 rtf: float = 0.0, show_progress: bool = False) -> None:
+                 rtf: float = 0.0, show_progress: bool = False, foxglove_port: int | None = None) -> None:
         super().__init__(NODE_NAME, context=context, parameter_overrides=[USE_SIM_TIME, *(parameter_overrides or [])],
                          automatically_declare_parameters_from_overrides=False, enable_rosout=False,
                          start_parameter_services=False)
@@ -114,6 +115,14 @@ class WorldNode(Node):
                                      lambda m, k=k: self.on_estimate(k, m), qos.STATE_QOS)
         if self.has_attacker:
             self.create_subscription(Odometry, names.ATTACKER_ODOM, self.on_attacker_odom, qos.STATE_QOS)
+        self._markers_pub = self.create_publisher(MarkerArray, names.MARKERS, qos.STATE_QOS)
+        self._scene = markers.SceneMarkers()
+        self.foxglove = None
+        if foxglove_port is not None:
+            from fishuav_swarm.foxglove_view import FoxgloveView  # noqa: PLC0415 (optional dependency)
+
+            self.foxglove = FoxgloveView(foxglove_port)
+            self.get_logger().info(f"live Foxglove view on {self.foxglove.url}")
         self.create_timer(0.02, self._on_wall_timer, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     # ------------------------------------------------------------------ inputs
@@ -273,6 +282,8 @@ class WorldNode(Node):
             self.writer.write_step((i - 1) * self.dt, ids, prev["positions"][present], prev["velocities"][present],
                                    zone, w_food, w_attacker, attacker_row,
                                    dict(row, captured_total=len(self.captures)))
+        self._publish_scene((i - 1) * self.dt, ids, prev["positions"][present], zone, adjacency, w_food,
+                            w_attacker if prev["attacker"] is not None else None, prev["attacker"])
         if self.progress:
             self.progress.update(i * self.dt, {z: int(row[f"zone_{z}"]) for z in (1, 2, 3, 4)}, len(self.captures),
                                  int(self.alive.sum()))
@@ -287,6 +298,17 @@ class WorldNode(Node):
                 for k in ids_now[moved][caught]:
                     self.alive[k] = False
                     self.captures.append({"agent": int(k), "t": i * self.dt})
+
+    def _publish_scene(self, t: float, ids: np.ndarray, positions: np.ndarray, zone: np.ndarray,
+                       adjacency: np.ndarray, w_food: np.ndarray, w_attacker: np.ndarray | None,
+                       attacker: np.ndarray | None) -> None:
+        """/swarm/markers (and the live Foxglove view): UAVs by zone, attacker, target, radio edges, estimates."""
+        edges = [(int(a), int(b)) for a, b in zip(*np.nonzero(np.triu(adjacency, k=1)), strict=True)]
+        scene = (t, ids, positions, zone, self.target, attacker, self.config.swarm.attacker_radius, edges, w_food,
+                 w_attacker)
+        self._markers_pub.publish(self._scene.update(*scene))
+        if self.foxglove is not None:
+            self.foxglove.publish(*scene)
 
     def _tick(self, i: int, ids: np.ndarray, positions: np.ndarray, velocities: np.ndarray,
               attacker_now: np.ndarray | None, attacker_velocity: np.ndarray | None) -> None:
@@ -337,4 +359,6 @@ class WorldNode(Node):
         if self.writer:
             self.writer.write_summary(self.summary)
             self.writer.close()
+        if self.foxglove is not None:
+            self.foxglove.close()
         return self.summary
