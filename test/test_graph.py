@@ -213,3 +213,42 @@ def test_interrupting_the_runner_stops_every_process_and_flushes_outputs(tmp_pat
     time.sleep(0.5)
     leftover = subprocess.run(["pgrep", "-f", "fishuav_swarm.worker"], capture_output=True, text=True)
     assert leftover.stdout.strip() == ""
+
+
+def test_every_run_leaves_a_rosbag2_mcap_bag_that_rosbags_and_mcap_ros2_read_back(tmp_path, ros_context):
+    from mcap_ros2.reader import read_ros2_messages
+    from rosbags.highlevel import AnyReader
+
+    config = load_config("evade", overrides={"swarm": {"n": 3}, "mission": {"seed": 8}})
+    summary, world, _ = run_single(config, vehicle="dynamic", duration=4.0, context=ros_context, out_dir=tmp_path,
+                                   barrier_timeout=20.0)
+    steps = round(summary["sim_time_s"] / config.swarm.dt)
+    assert steps == 20
+    odom_stamps: dict[str, set[int]] = {}
+    odom_first_last: dict[str, list] = {}
+    counts: dict[str, int] = {}
+    with AnyReader([tmp_path / "bag"]) as reader:
+        for connection, timestamp, raw in reader.messages():
+            counts[connection.topic] = counts.get(connection.topic, 0) + 1
+            if connection.topic.endswith("/odom") and connection.topic.startswith("/uav_"):
+                msg = reader.deserialize(raw, connection.msgtype)
+                stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+                assert stamp == timestamp
+                odom_stamps.setdefault(connection.topic, set()).add(stamp)
+                p = msg.pose.pose.position
+                odom_first_last.setdefault(connection.topic, {})[stamp] = (p.x, p.y, p.z)
+    for k in range(3):
+        for leaf in ("cmd_vel", "diffusion", "sensing", "estimate"):
+            assert counts[f"/uav_{k}/{leaf}"] == steps, (k, leaf)
+        assert len(odom_stamps[f"/uav_{k}/odom"]) == steps + 1  # t_0 .. t_20 (t_0 may repeat at start-up)
+    assert counts["/clock"] == steps and counts["/swarm/markers"] == steps
+    assert counts["/swarm/status"] >= steps + 1 and counts["/attacker/odom"] >= steps + 1
+    with open(tmp_path / "trajectories.csv") as f:
+        rows = [r for r in csv.DictReader(f) if r["agent"] == "0"]
+    dt_ns = round(config.swarm.dt * 1e9)
+    for row in (rows[0], rows[-1]):
+        stamp = round(float(row["t"]) / config.swarm.dt) * dt_ns
+        assert odom_first_last["/uav_0/odom"][stamp] == (float(row["x"]), float(row["y"]), float(row["z"]))
+    mcap_file = next((tmp_path / "bag").glob("*.mcap"))
+    decoded = sum(1 for m in read_ros2_messages(str(mcap_file), topics=["/uav_1/cmd_vel"]))
+    assert decoded == steps

@@ -8,6 +8,7 @@ one) and the ``WorldNode``. Every node gets its parameters as overrides built fr
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 from typing import Any
 
 import rclpy
@@ -81,6 +82,51 @@ def make_node(spec: NodeSpec, config: RunConfig, vehicle: str, context: Context 
     raise ValueError(f"unknown node kind {spec.kind!r}")
 
 
+def recorded_topics(config: RunConfig) -> list[tuple[str, type, object]]:
+    """Every swarm topic of a run with its type and publisher QoS (what the bag records)."""
+    from geometry_msgs.msg import TwistStamped  # noqa: PLC0415
+    from nav_msgs.msg import Odometry  # noqa: PLC0415
+    from rosgraph_msgs.msg import Clock  # noqa: PLC0415
+    from std_msgs.msg import Float64MultiArray, UInt64  # noqa: PLC0415
+    from visualization_msgs.msg import MarkerArray  # noqa: PLC0415
+
+    from fishuav_msgs_py import names, qos  # noqa: PLC0415
+
+    topics: list[tuple[str, type, object]] = []
+    for k in range(config.swarm.n):
+        topics += [(names.odom_topic(k), Odometry, qos.STATE_QOS),
+                   (names.cmd_vel_topic(k), TwistStamped, qos.COMMAND_QOS),
+                   (names.diffusion_topic(k), Float64MultiArray, qos.EXCHANGE_READER_QOS),
+                   (names.sensing_topic(k), Float64MultiArray, qos.STATE_QOS),
+                   (names.estimate_topic(k), Float64MultiArray, qos.STATE_QOS),
+                   (names.rejected_commands_topic(k), UInt64, qos.COUNTER_QOS)]
+    if config.attacker.enabled:
+        topics.append((names.ATTACKER_ODOM, Odometry, qos.STATE_QOS))
+    topics += [(names.STATUS, Float64MultiArray, qos.STATUS_QOS), (names.MARKERS, MarkerArray, qos.STATE_QOS),
+               (names.CLOCK, Clock, qos.CLOCK_QOS)]
+    return topics
+
+
+class BagRecording:
+    """A recorder node + rosbag2 MCAP writer for ``<out>/bag`` (written from a background thread)."""
+
+    def __init__(self, config: RunConfig, context: Context, bag_dir) -> None:
+        from fishuav_msgs_py.recording import BagWriter, Recorder  # noqa: PLC0415
+        from fishuav_swarm.nodes.common import USE_SIM_TIME  # noqa: PLC0415
+
+        self.writer = BagWriter(bag_dir)
+        self.node = Node("recorder", context=context, parameter_overrides=[USE_SIM_TIME],
+                         start_parameter_services=False, enable_rosout=False)
+        self.recorder = Recorder(self.node, self.writer, recorded_topics(config))
+
+    def close(self) -> dict[str, int]:
+        """Finalise the bag (idempotent); returns the message count per topic."""
+        self.recorder.destroy()
+        self.writer.close()
+        self.node.destroy_node()
+        return dict(self.writer.counts)
+
+
 def spin_until(executor: EventsExecutor, done, timeout_sec: float = 0.05) -> None:
     """Spin with ``spin_once`` until ``done()`` (EventsExecutor.spin() starves timers in these wheels)."""
     while not done():
@@ -89,7 +135,8 @@ def spin_until(executor: EventsExecutor, done, timeout_sec: float = 0.05) -> Non
 
 def run_single(config: RunConfig, *, vehicle: str = "dynamic", duration: float | None = None, out_dir=None,
                show_progress: bool = False, rtf: float = 0.0, barrier_timeout: float = 10.0,
-               context: Context | None = None, foxglove_port: int | None = None) -> tuple[dict, WorldNode, list[Node]]:
+               context: Context | None = None, foxglove_port: int | None = None,
+               record: bool = True) -> tuple[dict, WorldNode, list[Node]]:
     """Every node in this process on one EventsExecutor (the ``single`` layout, what in-process tests use).
 
     Returns (summary, world node, other nodes); the nodes are destroyed, their state stays readable.
@@ -100,21 +147,28 @@ def run_single(config: RunConfig, *, vehicle: str = "dynamic", duration: float |
         rclpy.init(context=context)
     nodes: list[Node] = []
     world = None
+    recording = None
     try:
+        recording = BagRecording(config, context, Path(out_dir) / "bag") if record and out_dir else None
         world = make_node(NodeSpec("world"), config, vehicle, context,
                           {"duration": duration, "out_dir": out_dir, "barrier_timeout": barrier_timeout,
-                           "rtf": rtf, "show_progress": show_progress, "foxglove_port": foxglove_port})
+                           "rtf": rtf, "show_progress": show_progress, "foxglove_port": foxglove_port,
+                           "recorder_subscribes": recording is not None})
         nodes = [make_node(spec, config, vehicle, context) for spec in agent_specs(config)]
         executor = EventsExecutor(context=context)
-        for node in [world, *nodes]:
+        for node in [world, *nodes] + ([recording.node] if recording else []):
             executor.add_node(node)
         try:
             spin_until(executor, lambda: world.done)
         except (KeyboardInterrupt, ExternalShutdownException):
             world.finish(interrupted=True)
+        for _ in range(20):  # the done status and the last markers reach the recorder
+            executor.spin_once(timeout_sec=0.01)
         executor.shutdown()
         return world.summary, world, nodes
     finally:
+        if recording is not None:
+            recording.close()
         for node in nodes + ([world] if world is not None else []):
             node.destroy_node()
         if own_context:

@@ -30,7 +30,7 @@ from rclpy.context import Context
 from rclpy.experimental import EventsExecutor
 
 from fishuav_swarm.config import RunConfig
-from fishuav_swarm.graph import NodeSpec, agent_specs, make_node, run_single
+from fishuav_swarm.graph import BagRecording, NodeSpec, agent_specs, make_node, run_single
 from fishuav_swarm.outputs import write_summary
 
 LAYOUTS = ("packed", "agent", "node", "single")
@@ -165,7 +165,7 @@ def stop_workers(procs: list[subprocess.Popen], grace: float = 10.0, own_exit: f
 def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packed", duration: float | None = None,
             out_dir: str | Path | None = None, show_progress: bool = False, rtf: float = 0.0,
             domain_id: int | None = None, barrier_timeout: float = 10.0, startup_timeout: float = 120.0,
-            workers: int | None = None, foxglove_port: int | None = None) -> dict:
+            workers: int | None = None, foxglove_port: int | None = None, record: bool = True) -> dict:
     """Run the mission as a ROS 2 graph in ``layout``; returns the summary (also written to ``out_dir``)."""
     domain = int(os.environ.get("ROS_DOMAIN_ID", "0")) if domain_id is None else domain_id
     groups = [] if layout == "single" else partition(config, layout, workers)
@@ -176,7 +176,7 @@ def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packe
         if layout == "single":
             summary, _, _ = run_single(config, vehicle=vehicle, duration=duration, out_dir=out_dir,
                                        show_progress=show_progress, rtf=rtf, barrier_timeout=barrier_timeout,
-                                       foxglove_port=foxglove_port)
+                                       foxglove_port=foxglove_port, record=record)
             summary["layout"] = "single"
             return summary
         config_file = scratch / "config.yaml"
@@ -187,11 +187,14 @@ def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packe
         context = Context()
         rclpy.init(context=context)
         world = None
+        recording = None
         started = time.monotonic()
         try:
+            recording = BagRecording(config, context, Path(out_dir) / "bag") if record and out_dir else None
             world = make_node(NodeSpec("world"), config, vehicle, context,
                               {"duration": duration, "out_dir": out_dir, "barrier_timeout": barrier_timeout,
-                               "rtf": rtf, "show_progress": show_progress, "foxglove_port": foxglove_port})
+                               "rtf": rtf, "show_progress": show_progress, "foxglove_port": foxglove_port,
+                               "recorder_subscribes": recording is not None})
             for group in groups:
                 procs.append(subprocess.Popen(
                     [sys.executable, "-m", "fishuav_swarm.worker", "--config", str(config_file), "--vehicle",
@@ -199,6 +202,8 @@ def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packe
                     env=child_env, stdin=subprocess.DEVNULL))
             executor = EventsExecutor(context=context)
             executor.add_node(world)
+            if recording is not None:
+                executor.add_node(recording.node)
             try:
                 while not world.done:
                     executor.spin_once(timeout_sec=0.05)
@@ -226,5 +231,7 @@ def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packe
                 if not world.done:
                     world.finish(interrupted=True)
                 world.destroy_node()
+            if recording is not None:
+                recording.close()
             rclpy.try_shutdown(context=context)
             remove_orphaned_shm(shm_before)

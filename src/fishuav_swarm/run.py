@@ -56,6 +56,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--foxglove", type=int, nargs="?", const=8765, default=None, metavar="PORT",
                         help="ros engine: serve a live Foxglove WebSocket view on 127.0.0.1:PORT (8765 when no "
                              "PORT is given; needs the foxglove extra)")
+    parser.add_argument("--no-record", action="store_true",
+                        help="ros engine: do not record the rosbag2 MCAP bag <out>/bag")
     parser.add_argument("--no-plot", action="store_true",
                         help="do not write figures and report.md to <out>/figures at the end (python -m "
                              "fishuav_swarm.plot RUN_DIR makes them later)")
@@ -110,7 +112,7 @@ def main(argv: list[str] | None = None) -> int:
                 summary = run_ros(config, vehicle=args.vehicle, layout=args.layout, duration=duration,
                                   out_dir=out_dir, show_progress=not args.quiet, rtf=args.rtf,
                                   domain_id=args.domain_id, barrier_timeout=args.barrier_timeout,
-                                  foxglove_port=args.foxglove)
+                                  foxglove_port=args.foxglove, record=not args.no_record)
             except LaunchError as exc:
                 print(f"error: {exc}", file=sys.stderr)
                 return 1

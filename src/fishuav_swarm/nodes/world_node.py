@@ -59,7 +59,8 @@ class WorldNode(Node):
 
     def __init__(self, *, parameter_overrides=None, context=None, vehicle: str = "dynamic",
                  duration: float | None = None, out_dir: str | Path | None = None, barrier_timeout: float = 10.0,
-                 rtf: float = 0.0, show_progress: bool = False, foxglove_port: int | None = None) -> None:
+                 rtf: float = 0.0, show_progress: bool = False, foxglove_port: int | None = None,
+                 recorder_subscribes: bool = False) -> None:
         super().__init__(NODE_NAME, context=context, parameter_overrides=[USE_SIM_TIME, *(parameter_overrides or [])],
                          automatically_declare_parameters_from_overrides=False, enable_rosout=False,
                          start_parameter_services=False)
@@ -96,6 +97,7 @@ class WorldNode(Node):
         self._tick_wall = time.monotonic()
         self._start_wall: float | None = None
         self._graph_ready = False
+        self._recorder = 1 if recorder_subscribes else 0  # a bag recorder also reads every topic
         self._created = time.monotonic()
         self.startup_s: float | None = None  # wall time from creation to the first tick (discovery)
         self.writer = RunWriter(Path(out_dir)) if out_dir is not None else None
@@ -181,15 +183,16 @@ class WorldNode(Node):
         """Start-up: every publisher sees its expected subscribers (discovery complete), SPEC-free plumbing."""
         if self._graph_ready:
             return True
-        attacker = 1 if self.has_attacker else 0
+        attacker, rec = (1 if self.has_attacker else 0), self._recorder
         for k in range(self.n):
-            if (self.count_subscribers(names.odom_topic(k)) < 2 + attacker
-                    or self.count_subscribers(names.cmd_vel_topic(k)) < 1
+            if (self.count_subscribers(names.odom_topic(k)) < 2 + attacker + rec
+                    or self.count_subscribers(names.cmd_vel_topic(k)) < 1 + rec
                     or self.count_publishers(names.cmd_vel_topic(k)) < 1
-                    or self.count_subscribers(names.sensing_topic(k)) < 1
-                    or self.count_publishers(names.estimate_topic(k)) < 1):
+                    or self.count_subscribers(names.sensing_topic(k)) < 1 + rec
+                    or self.count_publishers(names.estimate_topic(k)) < 1
+                    or self.count_subscribers(names.diffusion_topic(k)) < rec):
                 return False
-        if self.count_subscribers(names.STATUS) < 2 * self.n + attacker:
+        if self.count_subscribers(names.STATUS) < 2 * self.n + attacker + rec:
             return False
         self._graph_ready = True
         return True
