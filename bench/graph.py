@@ -54,7 +54,7 @@ from pathlib import Path
 from typing import Any
 
 REPO = Path(__file__).resolve().parents[1]
-LAYOUTS = ("packed", "agent", "node", "single")
+LAYOUTS = ("packed", "packed-norecord", "agent", "node", "single")  # "-norecord": the same without the bag
 RTF_GOALS = {"packed": 15.0, "agent": 8.0, "node": 3.0}
 STARTUP_GOAL_S = 10.0
 RSS_GOALS_BYTES = {"agent": 2 * 1024**3}
@@ -245,9 +245,10 @@ def problem_lines(text: str, lines: int) -> str:
 def run_layout(layout: str, duration: float, domain: int, timeout: float, stderr_lines: int) -> dict[str, Any]:
     out_root = Path(tempfile.mkdtemp(prefix=f"fishuav-graph-{layout}-"))
     out_dir = out_root / "run"
-    cmd = [sys.executable, "-m", "fishuav_swarm.run", "--engine", "ros", "--layout", layout, "--scenario", "evade",
-           "--n", "27", "--vehicle", "dynamic", "--duration", f"{duration:g}", "--out", str(out_dir), "--quiet",
-           "--domain-id", str(domain)]
+    base_layout, _, variant = layout.partition("-")
+    cmd = [sys.executable, "-m", "fishuav_swarm.run", "--engine", "ros", "--layout", base_layout, "--scenario",
+           "evade", "--n", "27", "--vehicle", "dynamic", "--duration", f"{duration:g}", "--out", str(out_dir),
+           "--quiet", "--no-plot", "--domain-id", str(domain)] + (["--no-record"] if variant == "norecord" else [])
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     env["PYTHONPATH"] = os.pathsep.join(p for p in (str(REPO / "src"), env.get("PYTHONPATH")) if p)
     workers_before, shm_before = pgrep(WORKER_PATTERN), shm_entries()
