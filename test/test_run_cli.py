@@ -34,6 +34,20 @@ def test_reference_run_writes_summary_trajectories_and_resolved_config(tmp_path,
     assert list(rows[0])[:9] == ["t", "agent", "role", "x", "y", "z", "vx", "vy", "vz"]
     assert len(rows) == 20 * (9 + 1)  # 20 steps x (9 UAVs + the attacker)
     assert {r["role"] for r in rows} == {"uav", "attacker"}
+    from rosbags.highlevel import AnyReader
+
+    counts: dict[str, int] = {}
+    odom0 = {}
+    with AnyReader([out / "bag"]) as reader:
+        for connection, timestamp, raw in reader.messages():
+            counts[connection.topic] = counts.get(connection.topic, 0) + 1
+            if connection.topic == "/uav_0/odom":
+                p = reader.deserialize(raw, connection.msgtype).pose.pose.position
+                odom0[timestamp] = (p.x, p.y, p.z)
+    assert counts["/uav_3/cmd_vel"] == 20 and counts["/uav_3/odom"] == 21 and counts["/clock"] == 21
+    assert counts["/attacker/odom"] == 21 and counts["/swarm/markers"] == 20
+    first = next(r for r in rows if r["agent"] == "0")
+    assert odom0[0] == (float(first["x"]), float(first["y"]), float(first["z"]))
     resolved = (out / "config.yaml").read_text()
     assert "ros__parameters" in resolved and "n: 9" in resolved
     # the resolved config reproduces the run

@@ -49,6 +49,8 @@ DEFAULT_SPIN_TIME = 1.5  # s of discovery before list / info answer
 DEFAULT_TIMEOUT = 5.0  # s echo / hz wait for a publisher
 DEFAULT_DEPTH = 10
 NODE_PREFIX = "_fishuav_topic_"
+NODE_NAME_WAIT = 2.0  # s info -v waits for endpoints' node names (they arrive after the endpoints)
+_UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"  # rmw's node name of an endpoint whose participant info is not in yet
 
 try:  # the real thing when a ROS install provides it (not in the PyPI wheels)
     from rosidl_runtime_py import message_to_yaml as _ros_message_to_yaml
@@ -301,12 +303,22 @@ def topic_info(node: Any, topic: str, *, verbose: bool = False, spin_time: float
     types = dict(node.get_topic_names_and_types()).get(topic)
     if not types:
         raise TopicError(f"Unknown topic '{topic}'")
-    lines = [f"Type: {', '.join(types)}", f"Publisher count: {node.count_publishers(topic)}"]
+    publishers = node.get_publishers_info_by_topic(topic)
+    subscriptions = node.get_subscriptions_info_by_topic(topic)
+    if verbose:  # node names travel apart from the endpoints (ros_discovery_info): give them a moment
+        def named() -> bool:
+            nonlocal publishers, subscriptions
+            publishers = node.get_publishers_info_by_topic(topic)
+            subscriptions = node.get_subscriptions_info_by_topic(topic)
+            return not any(info.node_name == _UNKNOWN_NODE for info in (*publishers, *subscriptions))
+
+        spin_for(node, NODE_NAME_WAIT, until=named)
+    lines = [f"Type: {', '.join(types)}", f"Publisher count: {len(publishers)}"]
     if verbose:
-        lines += [str(info) for info in node.get_publishers_info_by_topic(topic)]
-    lines.append(f"Subscription count: {node.count_subscribers(topic)}")
+        lines += [str(info) for info in publishers]
+    lines.append(f"Subscription count: {len(subscriptions)}")
     if verbose:
-        lines += [str(info) for info in node.get_subscriptions_info_by_topic(topic)]
+        lines += [str(info) for info in subscriptions]
     return ("\n\n" if verbose else "\n").join(lines)
 
 

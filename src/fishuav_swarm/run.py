@@ -57,7 +57,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="ros engine: serve a live Foxglove WebSocket view on 127.0.0.1:PORT (8765 when no "
                              "PORT is given; needs the foxglove extra)")
     parser.add_argument("--no-record", action="store_true",
-                        help="ros engine: do not record the rosbag2 MCAP bag <out>/bag")
+                        help="do not record the rosbag2 MCAP bag <out>/bag")
     parser.add_argument("--no-plot", action="store_true",
                         help="do not write figures and report.md to <out>/figures at the end (python -m "
                              "fishuav_swarm.plot RUN_DIR makes them later)")
@@ -104,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
             from fishuav_swarm.engine.reference import run_reference  # noqa: PLC0415 (keep --help fast)
 
             summary = run_reference(config, vehicle=args.vehicle, duration=duration, out_dir=out_dir,
-                                    show_progress=not args.quiet)
+                                    show_progress=not args.quiet, record=not args.no_record)
         else:
             from fishuav_swarm.launcher import LaunchError, run_ros  # noqa: PLC0415
 

@@ -42,6 +42,7 @@ class StepRecord:
     attacker_position: np.ndarray | None
     attacker_velocity: np.ndarray | None
     metrics: dict[str, float]
+    adjacency: np.ndarray | None = None
 
 
 class ReferenceEngine:
@@ -108,7 +109,7 @@ class ReferenceEngine:
                             w_food=memory.w_food.copy(), w_attacker=memory.w_attacker.copy(),
                             attacker_position=attacker_now,
                             attacker_velocity=self.attacker.velocity.copy() if self.has_attacker else None,
-                            metrics=row)
+                            metrics=row, adjacency=view.adjacency)
         # 6. attacker from the state at i
         if self.has_attacker:
             a_noise = rng.draw_bearing_noise(self.attacker_generator) if len(ids) else np.zeros(rng.BEARING_SIZE)
@@ -178,9 +179,20 @@ def summarize(config: RunConfig, *, engine_name: str, vehicle: str, metrics_rows
     }
 
 
+def _bag_state(engine: ReferenceEngine, bag, attacker_velocity: np.ndarray | None) -> None:
+    ids = engine.alive_ids
+    state = engine.vehicles.take(ids).world()  # the true state, as a UAV node encodes it
+    attacker = (engine.attacker.position, attacker_velocity) if engine.has_attacker else None
+    bag.write_state(engine.t, ids, state, attacker)
+
+
 def run_reference(config: RunConfig, *, vehicle: str = "dynamic", duration: float | None = None,
-                  out_dir: str | Path | None = None, show_progress: bool = True) -> dict:
-    """Fly until the end test or ``duration`` (default T_max); stream outputs to ``out_dir`` if given."""
+                  out_dir: str | Path | None = None, show_progress: bool = True, record: bool = True) -> dict:
+    """Fly until the end test or ``duration`` (default T_max); stream outputs to ``out_dir`` if given.
+
+    With ``record`` (and an ``out_dir``) the run also leaves ``<out_dir>/bag``, a rosbag2 MCAP bag of the
+    topics a ROS run would carry (see :mod:`fishuav_swarm.engine.bag`).
+    """
     engine = ReferenceEngine(config, vehicle)
     duration = config.mission.max_time if duration is None else duration
     n_steps = int(math.ceil(duration / config.swarm.dt - 1e-9))
@@ -190,15 +202,26 @@ def run_reference(config: RunConfig, *, vehicle: str = "dynamic", duration: floa
     progress = Progress(duration) if show_progress else None
     metrics_rows: list[dict[str, float]] = []
     reach_time, interrupted = None, False
+    bag = None
+    if writer and record:
+        from fishuav_swarm.engine.bag import EngineBag  # noqa: PLC0415 (message types only when recording)
+
+        bag = EngineBag(Path(out_dir) / "bag", config.swarm.attacker_radius, config.mission.target)
+        _bag_state(engine, bag, engine.attacker.velocity)
     start = time.perf_counter()
     try:
         for _ in range(n_steps):
-            record = engine.step()
-            metrics_rows.append(record.metrics)
+            record_ = engine.step()
+            metrics_rows.append(record_.metrics)
             if writer:
-                _write_record(writer, record, len(engine.captures))
+                _write_record(writer, record_, len(engine.captures))
+            if bag:
+                bag.write_decisions(record_.t, record_.ids, record_.commands, record_.positions, record_.zone,
+                                    record_.adjacency, record_.w_food,
+                                    record_.w_attacker if engine.has_attacker else None, record_.attacker_position)
+                _bag_state(engine, bag, engine.attacker.velocity)
             if progress:
-                progress.update(engine.t, {z: int(record.metrics[f"zone_{z}"]) for z in (1, 2, 3, 4)},
+                progress.update(engine.t, {z: int(record_.metrics[f"zone_{z}"]) for z in (1, 2, 3, 4)},
                                 len(engine.captures), int(engine.alive.sum()))
             if engine.reached():
                 reach_time = engine.t
@@ -218,6 +241,8 @@ def run_reference(config: RunConfig, *, vehicle: str = "dynamic", duration: floa
         if writer:
             writer.write_summary(summary)
             writer.close()
+        if bag:
+            bag.close()
     return summary
 
 
