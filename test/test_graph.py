@@ -210,6 +210,10 @@ def test_interrupting_the_runner_stops_every_process_and_flushes_outputs(tmp_pat
     summary = json.loads((out / "summary.json").read_text())
     assert summary["interrupted"] is True and 0 < summary["sim_time_s"] < 300
     assert len((out / "metrics.csv").read_text().splitlines()) >= 5
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([out / "bag"]) as reader:  # the bag of a run cut short is finalised and readable
+        assert sum(1 for _ in reader.messages(connections=[c for c in reader.connections if c.topic == "/clock"])) >= 5
     time.sleep(0.5)
     leftover = subprocess.run(["pgrep", "-f", "fishuav_swarm.worker"], capture_output=True, text=True)
     assert leftover.stdout.strip() == ""
