@@ -229,8 +229,6 @@ def test_list_cli(live):
     lines = result.stdout.splitlines()
     assert f"{ODOM_TOPIC} [nav_msgs/msg/Odometry]" in lines
     assert lines == sorted(lines)
-    plain = cli("list", "--spin-time", "1").stdout.splitlines()
-    assert ODOM_TOPIC in plain and all("[" not in line for line in plain)
 
 
 def test_info_counts_endpoints_and_verbose_shows_node_and_qos(node):

@@ -9,7 +9,9 @@ Verbs (output shaped like ``ros2 topic``)::
 
 Run it with the ``ROS_DOMAIN_ID`` (and ``ROS_AUTOMATIC_DISCOVERY_RANGE``) of the graph to inspect, e.g. a
 ``python -m fishuav_swarm.run`` in another shell. It uses its own rclpy context and a hidden node
-``_fishuav_topic_<pid>`` without parameter services or rosout.
+``_fishuav_topic_<pid>`` without parameter services or rosout. ``list`` and ``info`` answer after ``--spin-time``
+seconds of discovery (default 3.5: Fast DDS can take up to its 3 s announcement period to discover a peer; pass
+``--spin-time 1`` for a quick, possibly partial look).
 
 ``echo`` and ``hz`` wait up to ``--timeout`` seconds for a publisher, take the topic's type from it, import the
 message class and subscribe with a QoS matched to the publishers (reliable only if all publishers are reliable,
@@ -45,7 +47,9 @@ import yaml
 
 DEFAULT_TRUNCATE_LENGTH = 128  # ros2 topic echo --truncate-length default
 DEFAULT_WINDOW = 10000  # ros2 topic hz --window default
-DEFAULT_SPIN_TIME = 1.5  # s of discovery before list / info answer
+DEFAULT_SPIN_TIME = 3.5  # s of discovery before list / info answer: a Fast DDS participant announces itself
+# every 3 s and a new one sometimes only learns of a peer from that periodic announcement (measured on localhost:
+# half the peers in ~0.1 s, the rest up to 3.2 s), so a shorter wait can list a partial graph
 DEFAULT_TIMEOUT = 5.0  # s echo / hz wait for a publisher
 DEFAULT_DEPTH = 10
 NODE_PREFIX = "_fishuav_topic_"

@@ -79,7 +79,9 @@ class AttackerNode(Node):
         if decoded is None:
             return
         state, step = decoded
-        if step is None or step < self.step or step > self.step + 1:
+        if step is not None and step < self.step:
+            return  # the start-up state repeated after tick 0: already used
+        if step is None or step > self.step + 1:
             self.rejected.reject("off_step", f"odometry of {k} for step {step}, attacker at {self.step}")
             return
         self.inbox.setdefault(step, {})[k] = state.position

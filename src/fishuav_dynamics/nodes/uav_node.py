@@ -263,6 +263,10 @@ class UavNode(Node):
             self.rejected_commands += 1
             self._log_bad_command(exc.reason, f"status rejected: {exc}")
             return
+        if not self.started and self.sim_time_ns == 0:
+            # the world ticks only once every subscription is matched: repeat the initial state for any reader
+            # that matched after the last start-up announcement (duplicates of t_0 are harmless)
+            self._odom_pub.publish(self.odometry())
         self.started = True
         self.world_tick_ns = max(self.world_tick_ns, step * int(round(self.hold_interval * 1e9)))
         pending, self._pending_command = self._pending_command, None

@@ -104,6 +104,9 @@ class DiffusionNode(Node):
         if decoded is None:
             return
         state, step = decoded
+        if step is not None and step < self.step:
+            self.late_exchanges += 1  # the start-up state repeated after tick 0: already used
+            return
         if self._acceptable_step(step, "odometry"):
             self.odom[step] = (state.position, state.velocity)
             self._progress()

@@ -94,6 +94,7 @@ class WorldNode(Node):
         self.interrupted = False
         self.summary: dict | None = None
         self.rejected = RejectionCounter(self, "message")
+        self.late_messages = 0  # messages of steps already closed (duplicates), dropped silently
         self._tick_wall = time.monotonic()
         self._start_wall: float | None = None
         self._graph_ready = False
@@ -129,7 +130,10 @@ class WorldNode(Node):
 
     # ------------------------------------------------------------------ inputs
     def _step_ok(self, step: int | None, what: str) -> bool:
-        if step is None or step < self.step - 1 or step > self.step:
+        if step is not None and step < self.step:
+            self.late_messages += 1  # e.g. the start-up state repeated after tick 0: already have it
+            return False
+        if step is None or step > self.step:
             self.rejected.reject("off_step", f"{what} for step {step}, barrier at {self.step}")
             return False
         return True
@@ -267,7 +271,8 @@ class WorldNode(Node):
         est = [estimates[k] for k in ids]
 
         def column(label: str) -> np.ndarray:
-            return np.array([e[label] for e in est]).reshape(len(ids), -1)
+            size = dict(records.ESTIMATE.fields)[label]
+            return np.array([e[label] for e in est], dtype=float).reshape(len(ids), size)
 
         zone = column("zone")[:, 0].astype(np.int64) if len(ids) else np.zeros(0, dtype=np.int64)
         w_food, w_attacker = column("w_food"), column("w_attacker")
