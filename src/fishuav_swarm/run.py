@@ -99,6 +99,8 @@ def main(argv: list[str] | None = None) -> int:
     out_dir = args.out or default_run_dir(config.mission.scenario)
     duration = min(args.duration, config.mission.max_time) if args.duration else config.mission.max_time
     previous = signal.signal(signal.SIGTERM, _interrupt)
+    # Ctrl-C too, even when a non-interactive shell started us with SIGINT ignored (`cmd &`)
+    previous_int = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         if args.engine == "reference":
             from fishuav_swarm.engine.reference import run_reference  # noqa: PLC0415 (keep --help fast)
@@ -118,6 +120,7 @@ def main(argv: list[str] | None = None) -> int:
                 return 1
     finally:
         signal.signal(signal.SIGTERM, previous)
+        signal.signal(signal.SIGINT, previous_int)
     print(summary_table(summary))
     print(f"  run directory          {out_dir}")
     if not args.no_plot:
