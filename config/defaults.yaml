@@ -48,6 +48,7 @@
       separation_gain: 1.5      # 1/s, k_sep
       separation_horizon: 1.0   # s, tau
       lattice_jitter: 0.3       # m, std of the initial jitter (SPEC §5)
+      drop_rate: 0.0            # 1, probability that one ATC exchange l -> k is lost per step (radio model)
     attacker:
       enabled: true
       start: [5.0, 5.0, 5.0]    # m, world ENU (Table 5.2)

@@ -46,6 +46,15 @@ def test_single_layout_equals_reference_engine_bit_for_bit(scenario, ros_context
     assert summary["sim_time_s"] == pytest.approx(8.0) and summary["lost_agents"] == []
 
 
+def test_radio_message_loss_is_the_same_in_the_graph_and_the_engine(ros_context):
+    config = load_config("evade", overrides={"swarm": {"n": 6, "drop_rate": 0.3}, "mission": {"seed": 9}})
+    _, world, nodes = run_single(config, vehicle="kinematic", duration=6.0, context=ros_context, barrier_timeout=20.0)
+    assert assert_equal_to_reference(config, "kinematic", world) == 30
+    heard = sum(len(n.consumed) for n in nodes if type(n).__name__ == "DiffusionNode")
+    links = sum(int(r["adjacency"].sum()) for r in world.records)
+    assert 0.55 * links < heard < 0.85 * links  # about 70 % of the exchanges arrive
+
+
 def test_single_layout_with_quadrotor_dynamics_equals_reference(ros_context):
     config = load_config("evade", overrides={"swarm": {"n": 4}, "mission": {"seed": 2}})
     _, world, _ = run_single(config, vehicle="dynamic", duration=4.0, context=ros_context, barrier_timeout=20.0)

@@ -141,3 +141,15 @@ def test_dynamic_vehicles_with_separation_guard_reach_without_captures(scenario)
     assert not engine.captures
     assert series(rows, "min_separation").min() >= 1.5
     assert engine.saturation_fraction() < 0.05
+
+
+def test_radio_message_loss_of_20_percent_costs_at_most_half_again_the_msd():
+    """Issue 'faults': at drop rate 0.2 the diffusion MSD of the target stays <= 1.5x the lossless run."""
+    for seed in (1, 2):
+        msd = {}
+        for drop_rate in (0.0, 0.2):
+            engine = ReferenceEngine(load_config("forage", overrides={"swarm": {"drop_rate": drop_rate},
+                                                                      "mission": {"seed": seed}}), "kinematic")
+            rows = [engine.step().metrics for _ in range(300)]
+            msd[drop_rate] = np.mean([r["msd_target_diffusion"] for r in rows[5:]])
+        assert msd[0.0] < msd[0.2] <= 1.5 * msd[0.0], (seed, msd)

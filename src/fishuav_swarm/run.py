@@ -35,6 +35,8 @@ def build_parser() -> argparse.ArgumentParser:
                              "(-20,-20,-20)); default: the config file's, else evade")
     parser.add_argument("--n", type=int, default=None, help="number of UAVs (default 27 from config)")
     parser.add_argument("--seed", type=int, default=None, help="random seed (default 7 from config)")
+    parser.add_argument("--drop-rate", type=float, default=None,
+                        help="radio model: probability that one ATC exchange is lost in a step (default 0)")
     parser.add_argument("--vehicle", choices=("dynamic", "kinematic"), default="dynamic",
                         help="dynamic: quadrotor cascade holds each command for dt; kinematic: x += dt v (4.8)")
     parser.add_argument("--config", type=Path, default=None,
@@ -73,6 +75,8 @@ def resolve(args: argparse.Namespace) -> RunConfig:
         overrides["swarm"]["n"] = args.n
     if args.seed is not None:
         overrides["mission"]["seed"] = args.seed
+    if args.drop_rate is not None:
+        overrides["swarm"]["drop_rate"] = args.drop_rate
     if args.duration is not None and not args.duration > 0:
         raise ConfigError("--duration", f"must be > 0 s, got {args.duration}")
     if args.domain_id is not None and not 0 <= args.domain_id <= 101:

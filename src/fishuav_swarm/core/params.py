@@ -58,6 +58,8 @@ class SwarmParams:
     separation_gain: float = param(1.5, unit="1/s", doc="k_sep of the separation guard", low=0.0)
     separation_horizon: float = param(1.0, unit="s", doc="tau, prediction horizon of the guard", low=0.0)
     lattice_jitter: float = param(0.3, unit="m", doc="std of the initial lattice jitter (SPEC §5)", low=0.0)
+    drop_rate: float = param(0.0, doc="probability that one ATC exchange l -> k is lost in a step (radio model)",
+                             low=0.0, high=0.95)
 
     def __post_init__(self) -> None:
         if self.comm_range <= self.ideal_distance:

@@ -11,6 +11,9 @@ Streams:
   ``agent_id = ATTACKER_ID`` for the attacker's measurement of its target UAV.
 * ``LATTICE = 1``: the initial lattice jitter, one generator for the whole fleet with ``agent_id = 0``;
   one call ``standard_normal((n, 3))`` (row k = UAV k's x, y, z), scaled by ``lattice_jitter``.
+* ``RADIO = 2``: message loss of the radio model (``swarm.drop_rate`` > 0 only), ``agent_id = k`` for the
+  receiver k: every step one ``random(K)`` over k's graph neighbours in ascending id; neighbour j's exchange
+  is lost when its draw is below the drop rate. With ``drop_rate = 0`` nothing is drawn.
 
 Draw order of one network step (each agent advances only its own generator):
 
@@ -30,6 +33,7 @@ import numpy as np
 
 SENSOR = 0
 LATTICE = 1
+RADIO = 2
 ATTACKER_ID = 1_000_000
 FLEET_ID = 0  # agent_id used by fleet-wide streams (LATTICE)
 

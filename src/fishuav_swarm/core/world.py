@@ -40,6 +40,27 @@ def perceive(ids: np.ndarray, positions: np.ndarray, params: SwarmParams) -> Wor
                      sensed_mask=sensed_mask)
 
 
+def radio_generators(seed: int, n: int) -> list[np.random.Generator]:
+    """Each receiver's message-loss generator (stream RADIO), index = agent id."""
+    return [rng.agent_generator(seed, k, rng.RADIO) for k in range(n)]
+
+
+def drop_exchanges(view: WorldView, generators: list[np.random.Generator], drop_rate: float) -> WorldView:
+    """Radio message loss: each graph neighbour's exchange reaches agent k with probability 1 − p.
+
+    Draw order in ``fishuav_swarm.core.rng`` (stream RADIO). The graph, and so every degree, is unchanged:
+    a lost message is missing from k's combine (its weights renormalise, SPEC §3.4) and from its δ.
+    """
+    if drop_rate <= 0.0:
+        return view
+    mask = view.neighbor_mask.copy()
+    for row, k in enumerate(view.ids):
+        slots = np.flatnonzero(mask[row])
+        lost = generators[int(k)].random(slots.size) < drop_rate
+        mask[row, slots[lost]] = False
+    return dataclasses.replace(view, neighbor_mask=mask)
+
+
 def sensor_generators(seed: int, n: int) -> list[np.random.Generator]:
     """Each UAV's own sensor-noise generator (stream SENSOR), index = agent id."""
     return [rng.agent_generator(seed, k, rng.SENSOR) for k in range(n)]

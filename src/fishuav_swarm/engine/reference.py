@@ -65,6 +65,7 @@ class ReferenceEngine:
         self.vehicles = vehicle_class.hover(config.vehicle, start)
         self.memory = agent.AgentMemory.initial(swarm.n)  # rows = alive agents in id order
         self.generators = world.sensor_generators(mission.seed, swarm.n)
+        self.radio = world.radio_generators(mission.seed, swarm.n)
         self.attacker = chase.AttackerState.initial(np.asarray(config.attacker.start, dtype=float))
         self.attacker_generator = rng.agent_generator(mission.seed, rng.ATTACKER_ID, rng.SENSOR)
         self.step_index = 0
@@ -89,7 +90,7 @@ class ReferenceEngine:
         swarm, attacker_params = self.config.swarm, self.config.attacker
         ids = self.alive_ids
         positions, velocities = self.positions[ids], self.velocities[ids]
-        view = world.perceive(ids, positions, swarm)
+        view = world.drop_exchanges(world.perceive(ids, positions, swarm), self.radio, swarm.drop_rate)
         noise = world.draw_fleet_noise(self.generators, ids, self.has_attacker)
         attacker_now = self.attacker.position.copy() if self.has_attacker else None
         observation = agent.make_observation(positions, velocities, view.degrees, self.target, attacker_now,

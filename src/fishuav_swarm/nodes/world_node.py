@@ -77,6 +77,7 @@ class WorldNode(Node):
         self.target = np.asarray(mission.target, dtype=float)
         self.has_attacker = self.config.attacker.enabled
         self.generators = world.sensor_generators(mission.seed, self.n)
+        self.radio = world.radio_generators(mission.seed, self.n)
         self.initial_positions = lattice.initial_positions(self.n, swarm.ideal_distance, swarm.lattice_jitter,
                                                            mission.seed)
         self.alive = np.ones(self.n, dtype=bool)
@@ -322,7 +323,7 @@ class WorldNode(Node):
               attacker_now: np.ndarray | None, attacker_velocity: np.ndarray | None) -> None:
         """SPEC §4.7 steps 1–2 for tick i: clock, status, and every alive agent's sensing."""
         swarm = self.config.swarm
-        view = world.perceive(ids, positions, swarm)
+        view = world.drop_exchanges(world.perceive(ids, positions, swarm), self.radio, swarm.drop_rate)
         noise = world.draw_fleet_noise(self.generators, ids, self.has_attacker)
         observation = agent.make_observation(positions, velocities, view.degrees, self.target,
                                              attacker_now if self.has_attacker else None, noise, swarm)
