@@ -48,6 +48,10 @@
       separation_gain: 1.5      # 1/s, k_sep
       separation_horizon: 1.0   # s, tau
       lattice_jitter: 0.3       # m, std of the initial jitter (SPEC §5)
+      resilient_combine: false  # gate neighbours' psi^f/psi^p before combining (fault tolerance, README)
+      resilience_gate: 3.0      # 1, gate in measurement spreads sigma_s
+      liar: -1                  # agent broadcasting false estimates (-1: none)
+      liar_offset: [40.0, -40.0, 0.0]  # m, added to the liar's broadcast psi^f and psi^p
       drop_rate: 0.0            # 1, probability that one ATC exchange l -> k is lost per step (radio model)
     attacker:
       enabled: true

@@ -55,6 +55,13 @@ def test_radio_message_loss_is_the_same_in_the_graph_and_the_engine(ros_context)
     assert 0.55 * links < heard < 0.85 * links  # about 70 % of the exchanges arrive
 
 
+def test_liar_and_resilient_combine_are_the_same_in_the_graph_and_the_engine(ros_context):
+    config = load_config("evade", overrides={"swarm": {"n": 6, "liar": 2, "resilient_combine": True},
+                                             "mission": {"seed": 9}})
+    _, world, _ = run_single(config, vehicle="kinematic", duration=6.0, context=ros_context, barrier_timeout=20.0)
+    assert assert_equal_to_reference(config, "kinematic", world) == 30
+
+
 def test_single_layout_with_quadrotor_dynamics_equals_reference(ros_context):
     config = load_config("evade", overrides={"swarm": {"n": 4}, "mission": {"seed": 2}})
     _, world, _ = run_single(config, vehicle="dynamic", duration=4.0, context=ros_context, barrier_timeout=20.0)

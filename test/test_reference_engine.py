@@ -153,3 +153,25 @@ def test_radio_message_loss_of_20_percent_costs_at_most_half_again_the_msd():
             rows = [engine.step().metrics for _ in range(300)]
             msd[drop_rate] = np.mean([r["msd_target_diffusion"] for r in rows[5:]])
         assert msd[0.0] < msd[0.2] <= 1.5 * msd[0.0], (seed, msd)
+
+
+def honest_target_error(liar: int, resilient: bool, seed: int = 1, steps: int = 300) -> np.ndarray:
+    overrides = {"swarm": {"liar": liar, "resilient_combine": resilient}, "mission": {"seed": seed}}
+    engine = ReferenceEngine(load_config("forage", overrides=overrides), "kinematic")
+    target = np.asarray(engine.config.mission.target)
+    errors = []
+    for _ in range(steps):
+        record = engine.step()
+        honest = record.ids != liar
+        errors.append(np.linalg.norm(record.w_food[honest] - target, axis=1).mean())
+    return np.array(errors)
+
+
+def test_one_liar_drags_plain_atc_but_not_the_resilient_combine():
+    """Issue 'faults': one agent of 27 broadcasts a target 57 m off; gating keeps honest errors below 2 m."""
+    plain = honest_target_error(13, resilient=False)[50:]
+    gated = honest_target_error(13, resilient=True)[50:]
+    truthful = honest_target_error(-1, resilient=False)[50:]
+    assert plain.mean() > 2.5
+    assert gated.mean() < 2.0 and gated.mean() < 1.1 * truthful.mean()
+    assert honest_target_error(-1, resilient=True)[50:].mean() < 1.1 * truthful.mean()  # no cost without a liar

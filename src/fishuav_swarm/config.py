@@ -62,6 +62,8 @@ def build_config(values: dict[str, Any]) -> RunConfig:
             raise ConfigError(block, "expected a mapping of parameters")
         parts[block] = cls.from_mapping(body, block)
     config = RunConfig(**parts)
+    if config.swarm.liar >= config.swarm.n:
+        raise ConfigError("swarm.liar", f"{config.swarm.liar} is not an agent id (0..{config.swarm.n - 1}, or -1)")
     if config.swarm.sensing_range <= 2 * config.swarm.attacker_radius:
         raise ConfigError("swarm.sensing_range", "must exceed 2 * attacker_radius (SPEC §3.5)")
     return config

@@ -37,6 +37,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--seed", type=int, default=None, help="random seed (default 7 from config)")
     parser.add_argument("--drop-rate", type=float, default=None,
                         help="radio model: probability that one ATC exchange is lost in a step (default 0)")
+    parser.add_argument("--liar", type=int, default=None, metavar="K",
+                        help="agent K broadcasts false target/attacker estimates (swarm.liar_offset)")
+    parser.add_argument("--resilient", action="store_true",
+                        help="gated (resilient) combine of the target/attacker estimates (swarm.resilient_combine)")
     parser.add_argument("--vehicle", choices=("dynamic", "kinematic"), default="dynamic",
                         help="dynamic: quadrotor cascade holds each command for dt; kinematic: x += dt v (4.8)")
     parser.add_argument("--config", type=Path, default=None,
@@ -77,6 +81,10 @@ def resolve(args: argparse.Namespace) -> RunConfig:
         overrides["mission"]["seed"] = args.seed
     if args.drop_rate is not None:
         overrides["swarm"]["drop_rate"] = args.drop_rate
+    if args.liar is not None:
+        overrides["swarm"]["liar"] = args.liar
+    if args.resilient:
+        overrides["swarm"]["resilient_combine"] = True
     if args.duration is not None and not args.duration > 0:
         raise ConfigError("--duration", f"must be > 0 s, got {args.duration}")
     if args.domain_id is not None and not 0 <= args.domain_id <= 101:

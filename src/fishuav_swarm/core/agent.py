@@ -171,9 +171,19 @@ def decide_phase(memory: AgentMemory, observation: Observation, own: ExchangePay
 
     # SPEC §3.2–§3.4: combine the intermediates (step 0: w_0 = s_0, v^g_0 = 0)
     a = weights.combination_weights(params.combination_rule, own.degree, neighbors.degree, mask)
-    w_food = np.where(first3, own.psi_food, atc.combine_step(own.psi_food, neighbors.psi_food, a, mask))
+    a_food = a_attacker = a
+    mask_food = mask_attacker = mask
+    if params.resilient_combine:
+        mask_food, mask_attacker = (atc.gated_neighbors(own_psi, neighbor_psi, mask, position, params.sigma_direction,
+                                                        params.sigma_range, params.resilience_gate)
+                                    for own_psi, neighbor_psi in ((own.psi_food, neighbors.psi_food),
+                                                                  (own.psi_attacker, neighbors.psi_attacker)))
+        a_food = weights.combination_weights(params.combination_rule, own.degree, neighbors.degree, mask_food)
+        a_attacker = weights.combination_weights(params.combination_rule, own.degree, neighbors.degree,
+                                                 mask_attacker)
+    w_food = np.where(first3, own.psi_food, atc.combine_step(own.psi_food, neighbors.psi_food, a_food, mask_food))
     w_attacker = np.where(first3, own.psi_attacker,
-                          atc.combine_step(own.psi_attacker, neighbors.psi_attacker, a, mask))
+                          atc.combine_step(own.psi_attacker, neighbors.psi_attacker, a_attacker, mask_attacker))
     w_attacker_prev = np.where(first3, w_attacker, memory.w_attacker)
     v_attacker = atc.attacker_velocity_estimate(w_attacker, w_attacker_prev, params.dt)
     v_global = np.where(first3, 0.0, atc.combine_step(own.psi_velocity, neighbors.psi_velocity, a, mask))
@@ -206,6 +216,17 @@ def decide_phase(memory: AgentMemory, observation: Observation, own: ExchangePay
                              v_command=velocity, w_food_noncoop=w_food_noncoop,
                              w_attacker_noncoop=w_attacker_noncoop, zone=zone)
     return new_memory, velocity
+
+
+def broadcast_payload(payload: ExchangePayload, agent_ids: np.ndarray, params: SwarmParams) -> ExchangePayload:
+    """What the agents actually send (X, issue 'faults'): the configured liar adds ``liar_offset`` to the
+    ψ^f and ψ^p it broadcasts; everyone else sends the truth. The liar's own combine uses its true ψ."""
+    lying = np.asarray(agent_ids) == params.liar
+    if params.liar < 0 or not lying.any():
+        return payload
+    offset = np.where(lying[:, None], np.asarray(params.liar_offset, dtype=float), 0.0)
+    return dataclasses.replace(payload, psi_food=payload.psi_food + offset,
+                               psi_attacker=payload.psi_attacker + offset)
 
 
 def gather_payloads(payloads: ExchangePayload, neighbor_indices: np.ndarray) -> ExchangePayload:

@@ -50,3 +50,20 @@ def global_velocity_adapt(previous_global_velocity: np.ndarray, own_velocity: np
 def noncooperative_step(previous_estimate: np.ndarray, measurement: np.ndarray, step_size: float) -> np.ndarray:
     """Non-cooperative baseline w_{k,i} = (1 − μ) w_{k,i−1} + μ s_{k,i} (adapt only), SPEC §6.5."""
     return adapt_step(previous_estimate, measurement, step_size)
+
+
+def gated_neighbors(own_intermediate: np.ndarray, neighbor_intermediates: np.ndarray, neighbor_mask: np.ndarray,
+                    position: np.ndarray, sigma_direction: float, sigma_range: float,
+                    gate_sigmas: float) -> np.ndarray:
+    """Resilient combine (X, issue 'faults'): keep only neighbours whose ψ_l lies within a gate of the own ψ_k.
+
+    The gate is ``gate_sigmas`` times the measurement spread σ_s = sqrt(3 d² σ_u² + σ_d²) (SPEC §5, tr Cov(s)),
+    with d = ‖ψ_k − x_k‖ the agent's own estimate of its distance to the source. Honest neighbours'
+    intermediates differ by about μ σ_s; a neighbour broadcasting a location more than the gate away is left out
+    of this step's combine (its weight is renormalised away, SPEC §3.4). Returns the gated mask (B, K).
+    """
+    own = np.asarray(own_intermediate, dtype=float)
+    distance = np.linalg.norm(own - np.asarray(position, dtype=float), axis=-1)
+    spread = np.sqrt(3.0 * distance ** 2 * sigma_direction ** 2 + sigma_range ** 2)
+    offsets = np.linalg.norm(np.asarray(neighbor_intermediates, dtype=float) - own[:, None, :], axis=-1)
+    return np.asarray(neighbor_mask, dtype=bool) & (offsets <= gate_sigmas * spread[:, None])

@@ -58,6 +58,12 @@ class SwarmParams:
     separation_gain: float = param(1.5, unit="1/s", doc="k_sep of the separation guard", low=0.0)
     separation_horizon: float = param(1.0, unit="s", doc="tau, prediction horizon of the guard", low=0.0)
     lattice_jitter: float = param(0.3, unit="m", doc="std of the initial lattice jitter (SPEC §5)", low=0.0)
+    resilient_combine: bool = param(False, doc="gate neighbours' target/attacker intermediates (atc.gated_neighbors)")
+    resilience_gate: float = param(3.0, doc="gate of the resilient combine, in measurement spreads sigma_s",
+                                   low=0.0, low_open=True)
+    liar: int = param(-1, doc="agent that broadcasts false target/attacker estimates (-1: none)", low=-1)
+    liar_offset: tuple[float, float, float] = param((40.0, -40.0, 0.0), unit="m",
+                                                    doc="what the liar adds to the psi it broadcasts", length=3)
     drop_rate: float = param(0.0, doc="probability that one ATC exchange l -> k is lost in a step (radio model)",
                              low=0.0, high=0.95)
 

@@ -96,7 +96,7 @@ class ReferenceEngine:
         observation = agent.make_observation(positions, velocities, view.degrees, self.target, attacker_now,
                                              noise, swarm)
         payloads = agent.adapt_phase(self.memory, observation, swarm)
-        neighbors = agent.gather_payloads(payloads, view.neighbor_rows)
+        neighbors = agent.gather_payloads(agent.broadcast_payload(payloads, ids, swarm), view.neighbor_rows)
         sensed = agent.gather_sensed(ids, positions, velocities, view.sensed_rows, view.sensed_mask)
         self.memory, commands = agent.decide_phase(self.memory, observation, payloads, neighbors,
                                                    view.neighbor_mask, sensed, swarm)

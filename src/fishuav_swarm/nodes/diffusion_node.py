@@ -200,7 +200,8 @@ class DiffusionNode(Node):
             observation = self._observation(sensing, position, velocity)
             if self.payload is None:
                 self.payload = agent.adapt_phase(self.memory, observation, self.swarm)
-                self._publish_exchange(i, self.payload)
+                self._publish_exchange(i, agent.broadcast_payload(self.payload, np.array([self.agent_id]),
+                                                                  self.swarm))
                 self._payload_time = time.monotonic()
             expected = [int(x) for x in sensing["neighbors"]]
             present = [s for s in expected if s in self.inbox.get(i, {})]
