@@ -163,7 +163,7 @@ def test_hostile_messages_are_rejected_counted_and_change_nothing(ros_context):
 def test_a_silent_agent_is_declared_lost_and_the_run_goes_on(ros_context):
     config = load_config("forage", overrides={"swarm": {"n": 4}, "mission": {"seed": 1}})
     world = make_node(NodeSpec("world"), config, "kinematic", ros_context, {"duration": 6.0, "barrier_timeout": 1.0})
-    nodes = {spec: make_node(spec, config, "kinematic", ros_context) for spec in agent_specs(config)}
+    nodes = {spec: make_node(spec, config, "kinematic", ros_context, barrier_timeout=1.0) for spec in agent_specs(config)}
     executor = EventsExecutor(context=ros_context)
     for node in [world, *nodes.values()]:
         executor.add_node(node)
@@ -272,3 +272,63 @@ def test_every_run_leaves_a_rosbag2_mcap_bag_that_rosbags_and_mcap_ros2_read_bac
     mcap_file = next((tmp_path / "bag").glob("*.mcap"))
     decoded = sum(1 for m in read_ros2_messages(str(mcap_file), topics=["/uav_1/cmd_vel"]))
     assert decoded == steps
+
+
+@pytest.mark.slow
+def test_workers_exit_when_the_world_process_dies(tmp_path):
+    proc = subprocess.Popen([sys.executable, "-m", "fishuav_swarm.run", "--layout", "agent", "--n", "3",
+                             "--vehicle", "kinematic", "--rtf", "2", "--out", str(tmp_path / "run"), "--quiet",
+                             "--no-plot", "--no-record"], cwd=ROOT, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not (tmp_path / "run" / "metrics.csv").exists():
+        time.sleep(0.2)
+    time.sleep(1.0)
+    workers = subprocess.run(["pgrep", "-f", "fishuav_swarm.worker"], capture_output=True, text=True).stdout.split()
+    assert len(workers) == 4
+    proc.kill()  # SIGKILL: no clean-up code of the runner runs
+    proc.wait()
+    deadline = time.monotonic() + 15
+    while time.monotonic() < deadline:
+        left = subprocess.run(["pgrep", "-f", "fishuav_swarm.worker"], capture_output=True, text=True).stdout.split()
+        if not left:
+            break
+        time.sleep(0.2)
+    assert not left, f"workers still alive 15 s after the world died: {left}"
+    from fishuav_swarm.launcher import remove_orphaned_shm
+
+    remove_orphaned_shm(set())  # the SIGKILLed runner left its segments: clean our own
+
+
+@pytest.mark.slow
+def test_killing_three_agent_processes_mid_run_the_survivors_still_forage(tmp_path):
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "fishuav_swarm.run", "--layout", "agent", "--n", "9",
+                             "--scenario", "forage", "--vehicle", "kinematic", "--barrier-timeout", "2",
+                             "--out", str(out), "--quiet", "--no-plot", "--no-record"], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    rng = np.random.default_rng(3)
+    victims = sorted(rng.choice(9, size=3, replace=False).tolist())
+    kill_after_rows = sorted(rng.integers(20, 120, size=3).tolist())  # metrics rows (steps) at which to kill
+    killed = []
+    deadline = time.monotonic() + 300
+    while len(killed) < 3 and time.monotonic() < deadline and proc.poll() is None:
+        metrics = out / "metrics.csv"
+        rows = len(metrics.read_text().splitlines()) - 1 if metrics.exists() else 0
+        if rows >= kill_after_rows[len(killed)]:
+            victim = victims[len(killed)]
+            pids = subprocess.run(["pgrep", "-f", f"fishuav_swarm.worker.*--nodes uav:{victim},diffusion:{victim}$"],
+                                  capture_output=True, text=True).stdout.split()
+            assert len(pids) == 1, pids
+            subprocess.run(["kill", "-9", pids[0]], check=True)
+            killed.append(victim)
+        time.sleep(0.05)
+    _, stderr = proc.communicate(timeout=300)
+    assert proc.returncode == 0, stderr[-2000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert sorted(lost["agent"] for lost in summary["lost_agents"]) == victims
+    assert all(lost["t"] > 0 for lost in summary["lost_agents"])
+    assert summary["reached"] and summary["survivors"] == 6
+    from fishuav_swarm.launcher import remove_orphaned_shm
+
+    remove_orphaned_shm(set())  # SIGKILLed workers leave their Fast DDS segments: clean our own

@@ -63,9 +63,16 @@ def agent_specs(config: RunConfig) -> list[NodeSpec]:
     return specs
 
 
+NEIGHBOR_TIMEOUT_SHARE = 0.4  # a diffusion node gives up on a silent neighbour well before the world's barrier
+
+
 def make_node(spec: NodeSpec, config: RunConfig, vehicle: str, context: Context | None,
-              world_options: dict[str, Any] | None = None) -> Node:
-    """Create one node of the graph with its parameters from ``config``."""
+              world_options: dict[str, Any] | None = None, barrier_timeout: float = 10.0) -> Node:
+    """Create one node of the graph with its parameters from ``config``.
+
+    A diffusion node waits ``NEIGHBOR_TIMEOUT_SHARE * barrier_timeout`` for a silent neighbour, so the
+    neighbours of a dead agent still answer the world's barrier in time (no cascade of lost agents).
+    """
     overrides = config_overrides(config)
     if spec.kind == "uav":
         start = lattice.initial_positions(config.swarm.n, config.swarm.ideal_distance, config.swarm.lattice_jitter,
@@ -74,7 +81,8 @@ def make_node(spec: NodeSpec, config: RunConfig, vehicle: str, context: Context 
                        v_max=config.swarm.v_max, lockstep=True, vehicle_kind=vehicle,
                        parameter_overrides=overrides, context=context)
     if spec.kind == "diffusion":
-        return DiffusionNode(spec.agent, parameter_overrides=overrides, context=context)
+        return DiffusionNode(spec.agent, parameter_overrides=overrides, context=context,
+                             neighbor_timeout=NEIGHBOR_TIMEOUT_SHARE * barrier_timeout)
     if spec.kind == "attacker":
         return AttackerNode(parameter_overrides=overrides, context=context)
     if spec.kind == "world":
@@ -154,7 +162,8 @@ def run_single(config: RunConfig, *, vehicle: str = "dynamic", duration: float |
                           {"duration": duration, "out_dir": out_dir, "barrier_timeout": barrier_timeout,
                            "rtf": rtf, "show_progress": show_progress, "foxglove_port": foxglove_port,
                            "recorder_subscribes": recording is not None})
-        nodes = [make_node(spec, config, vehicle, context) for spec in agent_specs(config)]
+        nodes = [make_node(spec, config, vehicle, context, barrier_timeout=barrier_timeout)
+                 for spec in agent_specs(config)]
         executor = EventsExecutor(context=context)
         for node in [world, *nodes] + ([recording.node] if recording else []):
             executor.add_node(node)

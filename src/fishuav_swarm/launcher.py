@@ -198,7 +198,8 @@ def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packe
             for group in groups:
                 procs.append(subprocess.Popen(
                     [sys.executable, "-m", "fishuav_swarm.worker", "--config", str(config_file), "--vehicle",
-                     vehicle, "--nodes", ",".join(spec.label() for spec in group)],
+                     vehicle, "--barrier-timeout", str(barrier_timeout), "--nodes",
+                     ",".join(spec.label() for spec in group)],
                     env=child_env, stdin=subprocess.DEVNULL))
             executor = EventsExecutor(context=context)
             executor.add_node(world)

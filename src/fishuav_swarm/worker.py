@@ -11,6 +11,7 @@ import argparse
 import ctypes
 import signal
 import sys
+import time
 
 import rclpy
 from rclpy.context import Context
@@ -32,6 +33,27 @@ def die_with_parent() -> None:
         pass
 
 
+WORLD_TIMEOUT = 5.0  # s (wall): a worker whose world vanished (crashed, other host) gives up after this
+
+
+class WorldWatchdog:
+    """Notices that the world (clock, barrier) is gone, also when it is no parent of ours (another host)."""
+
+    def __init__(self, node, timeout: float) -> None:
+        self.node, self.timeout = node, timeout
+        self.seen = False
+        self.missing_since: float | None = None
+
+    def world_gone(self) -> bool:
+        if self.node.count_publishers(names.STATUS) > 0:
+            self.seen, self.missing_since = True, None
+            return False
+        if not self.seen:
+            return False  # still starting: the runner bounds start-up
+        self.missing_since = self.missing_since or time.monotonic()
+        return time.monotonic() - self.missing_since > self.timeout
+
+
 def _interrupt(signum: int, frame: object) -> None:
     raise KeyboardInterrupt
 
@@ -41,6 +63,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--config", required=True, help="resolved ROS parameter file of the run")
     parser.add_argument("--vehicle", choices=("dynamic", "kinematic"), default="dynamic")
     parser.add_argument("--nodes", required=True, help="comma-separated kind[:agent] list")
+    parser.add_argument("--barrier-timeout", type=float, default=10.0,
+                        help="the world's lost-agent timeout (diffusion nodes give up on neighbours earlier)")
+    parser.add_argument("--world-timeout", type=float, default=WORLD_TIMEOUT,
+                        help="exit when the world's status publisher has been gone this many seconds")
     args = parser.parse_args(argv)
     die_with_parent()
     signal.signal(signal.SIGTERM, _interrupt)
@@ -54,14 +80,16 @@ def main(argv: list[str] | None = None) -> int:
     nodes = []
     done = []
     try:
-        nodes = [make_node(NodeSpec.parse(text), config, args.vehicle, context) for text in args.nodes.split(",")]
+        nodes = [make_node(NodeSpec.parse(text), config, args.vehicle, context, barrier_timeout=args.barrier_timeout)
+                 for text in args.nodes.split(",")]
         executor = EventsExecutor(context=context)
         for node in nodes:
             executor.add_node(node)
         nodes[0].create_subscription(Float64MultiArray, names.STATUS,
                                      lambda msg: done.append(True) if msg.data and msg.data[-1] > 0 else None,
                                      qos.STATUS_QOS)
-        while not done and context.ok():
+        watchdog = WorldWatchdog(nodes[0], args.world_timeout)
+        while not done and context.ok() and not watchdog.world_gone():
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
