@@ -9,8 +9,10 @@ from __future__ import annotations
 
 import argparse
 import ctypes
+import os
 import signal
 import sys
+import threading
 import time
 
 import rclpy
@@ -54,7 +56,17 @@ class WorldWatchdog:
         return time.monotonic() - self.missing_since > self.timeout
 
 
+TEARDOWN_GRACE = 3.0  # s: after a stop signal, a teardown that hangs (dead DDS peers) is cut short
+
+
+def _hard_exit_later(code: int = 1) -> None:
+    timer = threading.Timer(TEARDOWN_GRACE, os._exit, args=(code,))
+    timer.daemon = True
+    timer.start()
+
+
 def _interrupt(signum: int, frame: object) -> None:
+    _hard_exit_later()
     raise KeyboardInterrupt
 
 
@@ -91,6 +103,8 @@ def main(argv: list[str] | None = None) -> int:
         watchdog = WorldWatchdog(nodes[0], args.world_timeout)
         while not done and context.ok() and not watchdog.world_gone():
             executor.spin_once(timeout_sec=0.1)
+        if not done:
+            _hard_exit_later()  # the world is gone: its peers may never answer our teardown
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
