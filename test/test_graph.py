@@ -163,7 +163,8 @@ def test_hostile_messages_are_rejected_counted_and_change_nothing(ros_context):
 def test_a_silent_agent_is_declared_lost_and_the_run_goes_on(ros_context):
     config = load_config("forage", overrides={"swarm": {"n": 4}, "mission": {"seed": 1}})
     world = make_node(NodeSpec("world"), config, "kinematic", ros_context, {"duration": 6.0, "barrier_timeout": 1.0})
-    nodes = {spec: make_node(spec, config, "kinematic", ros_context, barrier_timeout=1.0) for spec in agent_specs(config)}
+    nodes = {spec: make_node(spec, config, "kinematic", ros_context, barrier_timeout=1.0)
+             for spec in agent_specs(config)}
     executor = EventsExecutor(context=ros_context)
     for node in [world, *nodes.values()]:
         executor.add_node(node)

@@ -31,6 +31,10 @@ WRONG_FRAME = "wrong_frame"
 SPEED_TOLERANCE = 1e-9
 
 
+MAX_POSITION = 1e6  # m: an odometry position beyond this is not a vehicle of ours (e.g. a hostile 1e308)
+MAX_RATE = 1e3  # m/s or rad/s: the same for speeds and body rates
+
+
 class CodecError(ValueError):
     """A message that cannot be decoded (wrong frame, non-finite or degenerate fields)."""
 
@@ -178,6 +182,9 @@ def state_from_odometry(msg: Odometry, expected_frame: str = WORLD_FRAME) -> Odo
     rates = np.array([twist.angular.x, twist.angular.y, twist.angular.z])
     if not all(np.all(np.isfinite(a)) for a in (position, quaternion, v_body, rates)):
         raise CodecError("odometry has a non-finite field")
+    if np.abs(position).max() > MAX_POSITION or max(np.abs(v_body).max(), np.abs(rates).max()) > MAX_RATE:
+        raise CodecError(f"odometry beyond the plausible envelope (|p| <= {MAX_POSITION:g} m, "
+                         f"|v|, |omega| <= {MAX_RATE:g})")
     euler = euler_from_quaternion(quaternion)
     return OdometryState(position=position, velocity=world_from_body(v_body, euler), euler=euler,
                          body_rates=rates, stamp=seconds_from_stamp(msg.header.stamp),

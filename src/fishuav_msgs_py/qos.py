@@ -7,10 +7,14 @@
   command would make the vehicle fly the previous one for another hold interval.
 - :data:`EXCHANGE_QOS` — ``/uav_<k>/diffusion`` writer: reliable, keep last 1, **transient local**: a
   neighbour that subscribes late (the graph changed this step) still receives this step's exchange.
-  :data:`EXCHANGE_READER_QOS` is the reader side, keep last 10: with depth 1 a second (hostile) writer on
-  the topic could displace the genuine sample from the reader's history.
+  :data:`EXCHANGE_READER_QOS` is the reader side, keep last 100: with a shallow history a second (hostile)
+  writer flooding the topic could displace the genuine sample before it is taken.
 - :data:`STATUS_QOS` — ``/swarm/status``: reliable, keep last 1, transient local, so a node that starts
-  or re-subscribes late still learns the current tick and who is alive.
+  or re-subscribes late still learns the current tick and who is alive; :data:`STATUS_READER_QOS` is the
+  reader side, keep last 100 (a flood of bogus statuses must not displace the genuine tick).
+- :data:`READER_QOS` — the subscription side of state, command, sensing and estimate topics: the same
+  policies with keep last 100, so a flood on a topic (a hostile second writer) cannot push the genuine
+  sample of the current step out of the reader's history before it is taken.
 - :data:`CLOCK_QOS` — ``/clock`` publisher: reliable, keep last 1, volatile. Only the newest time
   matters. rclpy's own time source subscribes best-effort depth 1, which a reliable publisher
   still serves (a reliable subscriber would not match a best-effort publisher, hence reliable here).
@@ -55,7 +59,7 @@ EXCHANGE_QOS = QoSProfile(
 EXCHANGE_READER_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     history=HistoryPolicy.KEEP_LAST,
-    depth=10,
+    depth=100,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
 
@@ -63,5 +67,19 @@ STATUS_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     history=HistoryPolicy.KEEP_LAST,
     depth=1,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+
+READER_QOS = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST,
+    depth=100,
+    durability=DurabilityPolicy.VOLATILE,
+)
+
+STATUS_READER_QOS = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST,
+    depth=100,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )

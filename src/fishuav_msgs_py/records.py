@@ -26,6 +26,8 @@ from collections.abc import Callable, Mapping, Sequence
 import numpy as np
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
+MAX_MAGNITUDE = 1e9  # no field of a record (metres, m/s, ids, steps) is plausibly larger: 1e308 is hostile
+
 
 class RecordError(ValueError):
     """A malformed record; ``reason`` is a short code (wrong_layout, non_finite, wrong_length, ...)."""
@@ -109,6 +111,8 @@ def decode(schema: RecordSchema, msg: Float64MultiArray) -> dict[str, np.ndarray
         raise RecordError("wrong_length", f"{schema.name}: {data.size} values, layout covers {offset}")
     if not np.all(np.isfinite(data)):
         raise RecordError("non_finite", f"{schema.name}: NaN or Inf in the data")
+    if data.size and np.abs(data).max() > MAX_MAGNITUDE:
+        raise RecordError("out_of_range", f"{schema.name}: a value beyond ±{MAX_MAGNITUDE:g}")
     return fields
 
 

@@ -99,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
             executor.add_node(node)
         nodes[0].create_subscription(Float64MultiArray, names.STATUS,
                                      lambda msg: done.append(True) if msg.data and msg.data[-1] > 0 else None,
-                                     qos.STATUS_QOS)
+                                     qos.STATUS_READER_QOS)
         watchdog = WorldWatchdog(nodes[0], args.world_timeout)
         while not done and context.ok() and not watchdog.world_gone():
             executor.spin_once(timeout_sec=0.1)

@@ -44,8 +44,8 @@ class AttackerNode(Node):
         self._odom_pub = self.create_publisher(Odometry, names.ATTACKER_ODOM, qos.STATE_QOS)
         for k in range(self.n):
             self.create_subscription(Odometry, names.odom_topic(k), lambda m, k=k: self.on_uav_odom(k, m),
-                                     qos.STATE_QOS)
-        self.create_subscription(Float64MultiArray, names.STATUS, self.on_status, qos.STATUS_QOS)
+                                     qos.READER_QOS)
+        self.create_subscription(Float64MultiArray, names.STATUS, self.on_status, qos.STATUS_READER_QOS)
         self._announce = self.create_timer(ANNOUNCE_PERIOD, self._announce_initial_state,
                                            clock=Clock(clock_type=ClockType.STEADY_TIME))
 
@@ -67,12 +67,14 @@ class AttackerNode(Node):
         except records.RecordError as exc:
             self.rejected.reject(exc.reason, str(exc))
             return
+        if step != self.step:  # tick i comes only after this node published its state at t_i
+            self.rejected.reject("off_step", f"status for step {step}, attacker at {self.step}")
+            return
         if fields["done"][0] > 0:
             self.done = True
             return
-        if step >= self.step:
-            self.status[step] = alive
-            self._progress()
+        self.status[step] = alive
+        self._progress()
 
     def on_uav_odom(self, k: int, msg: Odometry) -> None:
         decoded = decode_odometry(msg, self.dt, self.rejected)
@@ -84,7 +86,12 @@ class AttackerNode(Node):
         if step is None or step > self.step + 1:
             self.rejected.reject("off_step", f"odometry of {k} for step {step}, attacker at {self.step}")
             return
-        self.inbox.setdefault(step, {})[k] = state.position
+        inbox = self.inbox.setdefault(step, {})
+        if k in inbox:
+            if not np.array_equal(inbox[k], state.position):
+                self.rejected.reject("duplicate", f"a second, different odometry of {k} for step {step}")
+            return
+        inbox[k] = state.position
         self._progress()
 
     def _progress(self) -> None:

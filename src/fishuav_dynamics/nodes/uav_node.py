@@ -189,14 +189,14 @@ class UavNode(Node):
         self._rejected_pub = self.create_publisher(UInt64, names.rejected_commands_topic(self.agent_id),
                                                    qos.COUNTER_QOS)
         self._cmd_sub = self.create_subscription(TwistStamped, names.cmd_vel_topic(self.agent_id),
-                                                 self.on_cmd_vel, qos.COMMAND_QOS)
+                                                 self.on_cmd_vel, qos.READER_QOS)
         self._rejected_pub.publish(UInt64(data=0))
         self._timer = self.create_timer(self.hold_interval, self._on_timer) if self.free_run else None
         self.started = False  # lockstep: the world's first status has been seen
         self.world_tick_ns = -1  # lockstep: simulated time of the latest tick the world announced
         self._pending_command: TwistStamped | None = None
         if self.lockstep:
-            self.create_subscription(Float64MultiArray, names.STATUS, self._on_status, qos.STATUS_QOS)
+            self.create_subscription(Float64MultiArray, names.STATUS, self._on_status, qos.STATUS_READER_QOS)
             self._announce = self.create_timer(ANNOUNCE_PERIOD, self._announce_initial_state,
                                                clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f"UAV {self.agent_id} in hover at {position.tolist()} m, mode {self.params.mode}, "
@@ -262,6 +262,11 @@ class UavNode(Node):
         except records.RecordError as exc:
             self.rejected_commands += 1
             self._log_bad_command(exc.reason, f"status rejected: {exc}")
+            return
+        if step * int(round(self.hold_interval * 1e9)) != self.sim_time_ns:
+            # the world announces tick i only after this vehicle reported its state at t_i
+            self.rejected_commands += 1
+            self._log_bad_command("off_step", f"status for step {step} at {self.sim_time:.3f} s; ignored")
             return
         if not self.started and self.sim_time_ns == 0:
             # the world ticks only once every subscription is matched: repeat the initial state for any reader

@@ -80,10 +80,10 @@ class DiffusionNode(Node):
         self._cmd_pub = self.create_publisher(TwistStamped, names.cmd_vel_topic(self.agent_id), qos.COMMAND_QOS)
         self._estimate_pub = self.create_publisher(Float64MultiArray, names.estimate_topic(self.agent_id),
                                                    qos.STATE_QOS)
-        self.create_subscription(Odometry, names.odom_topic(self.agent_id), self.on_odom, qos.STATE_QOS)
+        self.create_subscription(Odometry, names.odom_topic(self.agent_id), self.on_odom, qos.READER_QOS)
         self.create_subscription(Float64MultiArray, names.sensing_topic(self.agent_id), self.on_sensing,
-                                 qos.STATE_QOS)
-        self.create_subscription(Float64MultiArray, names.STATUS, self.on_status, qos.STATUS_QOS)
+                                 qos.READER_QOS)
+        self.create_subscription(Float64MultiArray, names.STATUS, self.on_status, qos.STATUS_READER_QOS)
         self.create_timer(0.05, self._check_timeout, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     # ------------------------------------------------------------------ inputs
@@ -99,6 +99,13 @@ class DiffusionNode(Node):
             return False
         return True
 
+    def _first(self, store: dict, key: int, what: str) -> bool:
+        """The first message for a step wins; a second, different one is rejected (a second writer)."""
+        if key in store:
+            self.rejected.reject("duplicate", f"a second {what} for {key} at step {self.step}")
+            return False
+        return True
+
     def on_odom(self, msg: Odometry) -> None:
         decoded = decode_odometry(msg, self.dt, self.rejected, names.base_link(self.agent_id))
         if decoded is None:
@@ -107,7 +114,9 @@ class DiffusionNode(Node):
         if step is not None and step < self.step:
             self.late_exchanges += 1  # the start-up state repeated after tick 0: already used
             return
-        if self._acceptable_step(step, "odometry"):
+        if step in self.odom and np.array_equal(self.odom[step][0], state.position):
+            return  # the same state again (start-up repeat)
+        if self._acceptable_step(step, "odometry") and self._first(self.odom, step, "odometry"):
             self.odom[step] = (state.position, state.velocity)
             self._progress()
 
@@ -126,7 +135,7 @@ class DiffusionNode(Node):
         except records.RecordError as exc:
             self.rejected.reject(exc.reason, str(exc))
             return
-        if self._acceptable_step(step, "sensing"):
+        if self._acceptable_step(step, "sensing") and self._first(self.sensing, step, "sensing"):
             self.sensing[step] = fields
             self._subscribe_neighbors(fields["neighbors"])
             self._progress()
@@ -144,16 +153,20 @@ class DiffusionNode(Node):
         if step < self.step:
             self.late_exchanges += 1  # a replay of the durable history to a new subscription: normal
             return
-        if self._acceptable_step(step, f"exchange from {sender}"):
+        if self._acceptable_step(step, f"exchange from {sender}") and self._first(self.inbox[step], sender, "exchange"):
             self.inbox[step][sender] = fields
             self._progress()
 
     def on_status(self, msg: Float64MultiArray) -> None:
         try:
             fields = records.decode(records.STATUS, msg)
-            alive = records.integers(fields["alive"], "alive")
+            step = records.integer(fields["step"], "step")
+            alive = records.integers(fields["alive"], "alive", high=self.swarm.n)
         except records.RecordError as exc:
             self.rejected.reject(exc.reason, str(exc))
+            return
+        if step != self.step:  # the world announces tick i only once this agent has finished step i-1
+            self.rejected.reject("off_step", f"status for step {step}, working on {self.step}")
             return
         if self.alive and (self.agent_id not in alive or fields["done"][0] > 0):
             self.alive = False

@@ -114,11 +114,11 @@ class WorldNode(Node):
         self._clock_pub = self.create_publisher(ClockMsg, names.CLOCK, qos.CLOCK_QOS)
         for k in range(self.n):
             self.create_subscription(Odometry, names.odom_topic(k), lambda m, k=k: self.on_uav_odom(k, m),
-                                     qos.STATE_QOS)
+                                     qos.READER_QOS)
             self.create_subscription(Float64MultiArray, names.estimate_topic(k),
-                                     lambda m, k=k: self.on_estimate(k, m), qos.STATE_QOS)
+                                     lambda m, k=k: self.on_estimate(k, m), qos.READER_QOS)
         if self.has_attacker:
-            self.create_subscription(Odometry, names.ATTACKER_ODOM, self.on_attacker_odom, qos.STATE_QOS)
+            self.create_subscription(Odometry, names.ATTACKER_ODOM, self.on_attacker_odom, qos.READER_QOS)
         self._markers_pub = self.create_publisher(MarkerArray, names.MARKERS, qos.STATE_QOS)
         self._scene = markers.SceneMarkers()
         self.foxglove = None
@@ -145,7 +145,12 @@ class WorldNode(Node):
             return
         state, step = decoded
         if self._step_ok(step, f"odometry of {k}") and self.alive[k]:
-            self.odom_inbox.setdefault(step, {})[k] = (state.position, state.velocity)
+            inbox = self.odom_inbox.setdefault(step, {})
+            if k in inbox:
+                if not np.array_equal(inbox[k][0], state.position):
+                    self.rejected.reject("duplicate", f"a second, different odometry of {k} for step {step}")
+                return
+            inbox[k] = (state.position, state.velocity)
             self._try_advance()
 
     def on_attacker_odom(self, msg: Odometry) -> None:
@@ -154,6 +159,10 @@ class WorldNode(Node):
             return
         state, step = decoded
         if self._step_ok(step, "attacker odometry"):
+            if step in self.attacker_inbox:
+                if not np.array_equal(self.attacker_inbox[step][0], state.position):
+                    self.rejected.reject("duplicate", f"a second, different attacker odometry for step {step}")
+                return
             self.attacker_inbox[step] = (state.position, state.velocity)
             self._try_advance()
 
@@ -167,7 +176,11 @@ class WorldNode(Node):
             self.rejected.reject(exc.reason, str(exc))
             return
         if step == self.step - 1 and self.alive[k]:
-            self.estimate_inbox.setdefault(step, {})[k] = fields
+            inbox = self.estimate_inbox.setdefault(step, {})
+            if k in inbox:
+                self.rejected.reject("duplicate", f"a second estimate of {k} for step {step}")
+                return
+            inbox[k] = fields
             self._try_advance()
         else:
             self.rejected.reject("off_step", f"estimate of {k} for step {step}, barrier at {self.step}")
