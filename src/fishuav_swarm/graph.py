@@ -135,6 +135,18 @@ class BagRecording:
         return dict(self.writer.counts)
 
 
+def make_world(config: RunConfig, vehicle: str, context: Context, *, duration: float | None, out_dir,
+               barrier_timeout: float, rtf: float, show_progress: bool, foxglove_port: int | None,
+               record: bool) -> tuple[WorldNode, BagRecording | None]:
+    """The world node of a run and, when recording into ``out_dir``, the bag recorder beside it."""
+    recording = BagRecording(config, context, Path(out_dir) / "bag") if record and out_dir else None
+    world = make_node(NodeSpec("world"), config, vehicle, context,
+                      {"duration": duration, "out_dir": out_dir, "barrier_timeout": barrier_timeout, "rtf": rtf,
+                       "show_progress": show_progress, "foxglove_port": foxglove_port,
+                       "recorder_subscribes": recording is not None})
+    return world, recording
+
+
 def spin_until(executor: EventsExecutor, done, timeout_sec: float = 0.05) -> None:
     """Spin with ``spin_once`` until ``done()`` (EventsExecutor.spin() starves timers in these wheels)."""
     while not done():
@@ -157,11 +169,9 @@ def run_single(config: RunConfig, *, vehicle: str = "dynamic", duration: float |
     world = None
     recording = None
     try:
-        recording = BagRecording(config, context, Path(out_dir) / "bag") if record and out_dir else None
-        world = make_node(NodeSpec("world"), config, vehicle, context,
-                          {"duration": duration, "out_dir": out_dir, "barrier_timeout": barrier_timeout,
-                           "rtf": rtf, "show_progress": show_progress, "foxglove_port": foxglove_port,
-                           "recorder_subscribes": recording is not None})
+        world, recording = make_world(config, vehicle, context, duration=duration, out_dir=out_dir,
+                                      barrier_timeout=barrier_timeout, rtf=rtf, show_progress=show_progress,
+                                      foxglove_port=foxglove_port, record=record)
         nodes = [make_node(spec, config, vehicle, context, barrier_timeout=barrier_timeout)
                  for spec in agent_specs(config)]
         executor = EventsExecutor(context=context)

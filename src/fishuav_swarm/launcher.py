@@ -30,7 +30,7 @@ from rclpy.context import Context
 from rclpy.experimental import EventsExecutor
 
 from fishuav_swarm.config import RunConfig
-from fishuav_swarm.graph import BagRecording, NodeSpec, agent_specs, make_node, run_single
+from fishuav_swarm.graph import NodeSpec, agent_specs, make_world, run_single
 from fishuav_swarm.outputs import write_summary
 
 LAYOUTS = ("packed", "agent", "node", "single")
@@ -190,11 +190,9 @@ def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packe
         recording = None
         started = time.monotonic()
         try:
-            recording = BagRecording(config, context, Path(out_dir) / "bag") if record and out_dir else None
-            world = make_node(NodeSpec("world"), config, vehicle, context,
-                              {"duration": duration, "out_dir": out_dir, "barrier_timeout": barrier_timeout,
-                               "rtf": rtf, "show_progress": show_progress, "foxglove_port": foxglove_port,
-                               "recorder_subscribes": recording is not None})
+            world, recording = make_world(config, vehicle, context, duration=duration, out_dir=out_dir,
+                                          barrier_timeout=barrier_timeout, rtf=rtf, show_progress=show_progress,
+                                          foxglove_port=foxglove_port, record=record)
             for group in groups:
                 procs.append(subprocess.Popen(
                     [sys.executable, "-m", "fishuav_swarm.worker", "--config", str(config_file), "--vehicle",
