@@ -4,19 +4,20 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from pathlib import Path
-from typing import Any
+from typing import ClassVar
 
 import numpy as np
 
-from fishuav_dynamics.core.paramspec import ConfigError, from_mapping, param, read_ros_params_yaml
+from fishuav_dynamics.core.paramspec import ConfigBlock, ConfigError, param
 
 MODES = ("reduced", "full")
 
 
 @dataclasses.dataclass(frozen=True)
-class QuadrotorParams:
+class QuadrotorParams(ConfigBlock):
     """Physical constants, limits and gains of one quadrotor (defaults: Table 5.1, SPEC §2)."""
+
+    BLOCK: ClassVar[str] = "vehicle"
 
     mass: float = param(0.5, unit="kg", doc="vehicle mass m", low=0.0, low_open=True)
     arm_length: float = param(0.2, unit="m", doc="lever L, centre to rotor", low=0.0, low_open=True)
@@ -69,14 +70,4 @@ class QuadrotorParams:
     def mode_index(self) -> int:
         return MODES.index(self.mode)
 
-    @classmethod
-    def from_mapping(cls, values: dict[str, Any], prefix: str = "vehicle") -> QuadrotorParams:
-        return from_mapping(cls, values, prefix)
 
-    @classmethod
-    def from_yaml(cls, *paths: str | Path) -> QuadrotorParams:
-        """Load the ``vehicle:`` block of one or more ROS parameter files (later files override)."""
-        merged: dict[str, Any] = {}
-        for path in paths:
-            merged.update(read_ros_params_yaml(path).get("vehicle", {}) or {})
-        return cls.from_mapping(merged)

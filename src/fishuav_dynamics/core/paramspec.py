@@ -11,7 +11,7 @@ import dataclasses
 import math
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import yaml
 
@@ -85,6 +85,25 @@ def from_mapping(cls: type, values: Mapping[str, Any], prefix: str) -> Any:
         raise ConfigError(f"{prefix}.{unknown[0]}", f"unknown key (known: {', '.join(sorted(fields))})")
     kwargs = {key: validate_value(f"{prefix}.{key}", fields[key], val) for key, val in values.items()}
     return cls(**kwargs)
+
+
+class ConfigBlock:
+    """Mixin of the parameter dataclasses: build one from its block (``BLOCK``) of the YAML configuration."""
+
+    BLOCK: ClassVar[str] = ""
+
+    @classmethod
+    def from_mapping(cls, values: Mapping[str, Any], prefix: str | None = None) -> Any:
+        """Validate ``values`` (missing keys take defaults, unknown keys fail) into an instance."""
+        return from_mapping(cls, values, prefix or cls.BLOCK)
+
+    @classmethod
+    def from_yaml(cls, *paths: str | Path) -> Any:
+        """Load this block from one or more ROS parameter files (later files override)."""
+        merged: dict[str, Any] = {}
+        for path in paths:
+            merged.update(read_ros_params_yaml(path).get(cls.BLOCK, {}) or {})
+        return cls.from_mapping(merged)
 
 
 def describe(cls: type) -> dict[str, dict[str, Any]]:

@@ -8,26 +8,20 @@ rules that tie two fields together are checked in ``__post_init__`` and name the
 from __future__ import annotations
 
 import dataclasses
-from pathlib import Path
-from typing import Any
+from typing import ClassVar
 
-from fishuav_dynamics.core.paramspec import ConfigError, from_mapping, param, read_ros_params_yaml
+from fishuav_dynamics.core.paramspec import ConfigBlock, ConfigError, param
 
 COMBINATION_RULES = ("metropolis", "uniform", "relative_degree")
 SCENARIOS = ("forage", "evade", "chase")
 
 
-def _load_block(cls: type, block: str, paths: tuple[str | Path, ...]) -> Any:
-    """Merge the ``block:`` mapping of several ROS parameter files (later files override) into ``cls``."""
-    merged: dict[str, Any] = {}
-    for path in paths:
-        merged.update(read_ros_params_yaml(path).get(block, {}) or {})
-    return cls.from_mapping(merged)
-
 
 @dataclasses.dataclass(frozen=True)
-class SwarmParams:
+class SwarmParams(ConfigBlock):
     """Network, estimation and motion-rule constants of the fleet (SPEC §3–§5, thesis Table 5.2)."""
+
+    BLOCK: ClassVar[str] = "swarm"
 
     n: int = param(27, doc="number of UAVs N", low=1)
     dt: float = param(0.2, unit="s", doc="network step / command hold Δt", low=0.0, low_open=True)
@@ -77,19 +71,14 @@ class SwarmParams:
         if self.sensing_range < self.comm_range:
             raise ConfigError("swarm.sensing_range", f"must be at least comm_range = {self.comm_range} m")
 
-    @classmethod
-    def from_mapping(cls, values: dict[str, Any], prefix: str = "swarm") -> SwarmParams:
-        return from_mapping(cls, values, prefix)
 
-    @classmethod
-    def from_yaml(cls, *paths: str | Path) -> SwarmParams:
-        """Load the ``swarm:`` block of one or more ROS parameter files (later files override)."""
-        return _load_block(cls, "swarm", paths)
 
 
 @dataclasses.dataclass(frozen=True)
-class AttackerParams:
+class AttackerParams(ConfigBlock):
     """The attacker of SPEC §4.6 (thesis (4.34)–(4.36))."""
+
+    BLOCK: ClassVar[str] = "attacker"
 
     enabled: bool = param(True, doc="whether the scenario has an attacker")
     start: tuple[float, float, float] = param((5.0, 5.0, 5.0), unit="m", doc="initial position, world ENU",
@@ -101,19 +90,14 @@ class AttackerParams:
                                   low_open=True)
     capture_by_segment: bool = param(False, doc="also catch by closest approach within the step (SPEC §4.6)")
 
-    @classmethod
-    def from_mapping(cls, values: dict[str, Any], prefix: str = "attacker") -> AttackerParams:
-        return from_mapping(cls, values, prefix)
 
-    @classmethod
-    def from_yaml(cls, *paths: str | Path) -> AttackerParams:
-        """Load the ``attacker:`` block of one or more ROS parameter files (later files override)."""
-        return _load_block(cls, "attacker", paths)
 
 
 @dataclasses.dataclass(frozen=True)
-class MissionParams:
+class MissionParams(ConfigBlock):
     """Scenario, target and run limits (SPEC §5)."""
+
+    BLOCK: ClassVar[str] = "mission"
 
     scenario: str = param("evade", doc="forage (S1), evade (S2) or chase (S3)", choices=SCENARIOS)
     target: tuple[float, float, float] = param((50.0, 50.0, 50.0), unit="m", doc="food w^f, world ENU",
@@ -121,11 +105,4 @@ class MissionParams:
     max_time: float = param(300.0, unit="s", doc="T_max (SPEC §5)", low=0.0, low_open=True)
     seed: int = param(7, doc="seed of every random stream of the run", low=0)
 
-    @classmethod
-    def from_mapping(cls, values: dict[str, Any], prefix: str = "mission") -> MissionParams:
-        return from_mapping(cls, values, prefix)
 
-    @classmethod
-    def from_yaml(cls, *paths: str | Path) -> MissionParams:
-        """Load the ``mission:`` block of one or more ROS parameter files (later files override)."""
-        return _load_block(cls, "mission", paths)
