@@ -12,6 +12,10 @@
 - :data:`STATUS_QOS` — ``/swarm/status``: reliable, keep last 1, transient local, so a node that starts
   or re-subscribes late still learns the current tick and who is alive; :data:`STATUS_READER_QOS` is the
   reader side, keep last 100 (a flood of bogus statuses must not displace the genuine tick).
+- :data:`ODOM_QOS` — ``/uav_<k>/odom``, ``/attacker/odom``: reliable, keep last 10, **transient local**, read
+  with :data:`ODOM_READER_QOS` (keep last 100, transient local): a reader whose match with a vehicle's writer
+  completes late (many processes starting at once) still gets the start-up state; older steps it is replayed
+  are dropped as late.
 - :data:`READER_QOS` — the subscription side of state, command, sensing and estimate topics: the same
   policies with keep last 100, so a flood on a topic (a hostile second writer) cannot push the genuine
   sample of the current step out of the reader's history before it is taken.
@@ -78,6 +82,20 @@ READER_QOS = QoSProfile(
 )
 
 STATUS_READER_QOS = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST,
+    depth=100,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+
+ODOM_QOS = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST,
+    depth=10,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+
+ODOM_READER_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     history=HistoryPolicy.KEEP_LAST,
     depth=100,

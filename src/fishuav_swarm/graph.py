@@ -102,14 +102,14 @@ def recorded_topics(config: RunConfig) -> list[tuple[str, type, object]]:
 
     topics: list[tuple[str, type, object]] = []
     for k in range(config.swarm.n):
-        topics += [(names.odom_topic(k), Odometry, qos.STATE_QOS),
+        topics += [(names.odom_topic(k), Odometry, qos.ODOM_QOS),
                    (names.cmd_vel_topic(k), TwistStamped, qos.COMMAND_QOS),
                    (names.diffusion_topic(k), Float64MultiArray, qos.EXCHANGE_READER_QOS),
                    (names.sensing_topic(k), Float64MultiArray, qos.STATE_QOS),
                    (names.estimate_topic(k), Float64MultiArray, qos.STATE_QOS),
                    (names.rejected_commands_topic(k), UInt64, qos.COUNTER_QOS)]
     if config.attacker.enabled:
-        topics.append((names.ATTACKER_ODOM, Odometry, qos.STATE_QOS))
+        topics.append((names.ATTACKER_ODOM, Odometry, qos.ODOM_QOS))
     topics += [(names.STATUS, Float64MultiArray, qos.STATUS_QOS), (names.MARKERS, MarkerArray, qos.STATE_QOS),
                (names.CLOCK, Clock, qos.CLOCK_QOS)]
     return topics

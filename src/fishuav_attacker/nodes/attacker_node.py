@@ -41,10 +41,10 @@ class AttackerNode(Node):
         self.status: dict[int, np.ndarray] = {}
         self.inbox: dict[int, dict[int, np.ndarray]] = {}
         self.rejected = RejectionCounter(self, "message")
-        self._odom_pub = self.create_publisher(Odometry, names.ATTACKER_ODOM, qos.STATE_QOS)
+        self._odom_pub = self.create_publisher(Odometry, names.ATTACKER_ODOM, qos.ODOM_QOS)
         for k in range(self.n):
             self.create_subscription(Odometry, names.odom_topic(k), lambda m, k=k: self.on_uav_odom(k, m),
-                                     qos.READER_QOS)
+                                     qos.ODOM_READER_QOS)
         self.create_subscription(Float64MultiArray, names.STATUS, self.on_status, qos.STATUS_READER_QOS)
         self._announce = self.create_timer(ANNOUNCE_PERIOD, self._announce_initial_state,
                                            clock=Clock(clock_type=ClockType.STEADY_TIME))

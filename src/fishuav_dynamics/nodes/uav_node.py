@@ -185,7 +185,7 @@ class UavNode(Node):
         self._burst_length = 0
         self.child_frame_id = names.base_link(self.agent_id)
 
-        self._odom_pub = self.create_publisher(Odometry, names.odom_topic(self.agent_id), qos.STATE_QOS)
+        self._odom_pub = self.create_publisher(Odometry, names.odom_topic(self.agent_id), qos.ODOM_QOS)
         self._rejected_pub = self.create_publisher(UInt64, names.rejected_commands_topic(self.agent_id),
                                                    qos.COUNTER_QOS)
         self._cmd_sub = self.create_subscription(TwistStamped, names.cmd_vel_topic(self.agent_id),

@@ -39,11 +39,11 @@ class EngineBag:
         for row, k in enumerate(ids):
             msg = codecs.odometry_from_state(state["position"][row], state["velocity"][row], state["euler"][row],
                                              state["body_rates"][row], t, names.base_link(int(k)))
-            self._put(names.odom_topic(int(k)), ODOMETRY, msg, t, qos.STATE_QOS)
+            self._put(names.odom_topic(int(k)), ODOMETRY, msg, t, qos.ODOM_QOS)
         if attacker is not None:
             msg = codecs.odometry_from_state(attacker[0], attacker[1], np.zeros(3), np.zeros(3), t,
                                              names.ATTACKER_BASE_LINK)
-            self._put(names.ATTACKER_ODOM, ODOMETRY, msg, t, qos.STATE_QOS)
+            self._put(names.ATTACKER_ODOM, ODOMETRY, msg, t, qos.ODOM_QOS)
 
     def write_decisions(self, t: float, ids: np.ndarray, commands: np.ndarray, positions: np.ndarray,
                         zone: np.ndarray, adjacency: np.ndarray, w_food: np.ndarray, w_attacker: np.ndarray | None,

@@ -33,6 +33,7 @@ from fishuav_swarm.core import agent
 from fishuav_swarm.nodes.common import USE_SIM_TIME, RejectionCounter, agent_id_spec, declare, decode_odometry
 
 NODE_NAME = "diffusion"
+STARTUP_GRACE = 2.0  # the first step's neighbour wait, in neighbour timeouts
 
 
 def node_specs(agent_id: int, neighbor_cache: int = 4, neighbor_timeout: float = 5.0) -> list[ParameterSpec]:
@@ -80,7 +81,7 @@ class DiffusionNode(Node):
         self._cmd_pub = self.create_publisher(TwistStamped, names.cmd_vel_topic(self.agent_id), qos.COMMAND_QOS)
         self._estimate_pub = self.create_publisher(Float64MultiArray, names.estimate_topic(self.agent_id),
                                                    qos.STATE_QOS)
-        self.create_subscription(Odometry, names.odom_topic(self.agent_id), self.on_odom, qos.READER_QOS)
+        self.create_subscription(Odometry, names.odom_topic(self.agent_id), self.on_odom, qos.ODOM_READER_QOS)
         self.create_subscription(Float64MultiArray, names.sensing_topic(self.agent_id), self.on_sensing,
                                  qos.READER_QOS)
         self.create_subscription(Float64MultiArray, names.STATUS, self.on_status, qos.STATUS_READER_QOS)
@@ -274,5 +275,8 @@ class DiffusionNode(Node):
             "psi_attacker": payload.psi_attacker[0], "psi_velocity": payload.psi_velocity[0]}))
 
     def _check_timeout(self) -> None:
-        if self.payload is not None and time.monotonic() - self._payload_time > self.neighbor_timeout:
+        # step 0: the exchange subscriptions were just created, so endpoint matching across processes may take a
+        # while; the first step gets STARTUP_GRACE times the wait (the world's first barrier gets the same)
+        limit = self.neighbor_timeout * (STARTUP_GRACE if self.step == 0 else 1.0)
+        if self.payload is not None and time.monotonic() - self._payload_time > limit:
             self._progress(timed_out=True)

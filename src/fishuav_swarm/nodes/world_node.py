@@ -38,6 +38,7 @@ from fishuav_swarm.outputs import RunWriter
 from fishuav_swarm.progress import Progress
 
 NODE_NAME = "world"
+STARTUP_GRACE = 2.0  # the first barrier after tick 0 waits this many barrier timeouts (endpoint matching)
 
 
 def node_specs(vehicle: str, barrier_timeout: float, rtf: float) -> list[ParameterSpec]:
@@ -114,11 +115,11 @@ class WorldNode(Node):
         self._clock_pub = self.create_publisher(ClockMsg, names.CLOCK, qos.CLOCK_QOS)
         for k in range(self.n):
             self.create_subscription(Odometry, names.odom_topic(k), lambda m, k=k: self.on_uav_odom(k, m),
-                                     qos.READER_QOS)
+                                     qos.ODOM_READER_QOS)
             self.create_subscription(Float64MultiArray, names.estimate_topic(k),
                                      lambda m, k=k: self.on_estimate(k, m), qos.READER_QOS)
         if self.has_attacker:
-            self.create_subscription(Odometry, names.ATTACKER_ODOM, self.on_attacker_odom, qos.READER_QOS)
+            self.create_subscription(Odometry, names.ATTACKER_ODOM, self.on_attacker_odom, qos.ODOM_READER_QOS)
         self._markers_pub = self.create_publisher(MarkerArray, names.MARKERS, qos.STATE_QOS)
         self._scene = markers.SceneMarkers()
         self.foxglove = None
@@ -234,7 +235,8 @@ class WorldNode(Node):
         self._try_advance()
         if self.done:
             return
-        if time.monotonic() - self._tick_wall > self.barrier_timeout and (self.previous or self.step == 0):
+        limit = self.barrier_timeout * (STARTUP_GRACE if self.step <= 1 else 1.0)  # first barrier: matching
+        if time.monotonic() - self._tick_wall > limit and (self.previous or self.step == 0):
             missing, attacker_missing = self._missing()
             if self.step == 0:
                 return  # start-up: the runner decides how long discovery may take
