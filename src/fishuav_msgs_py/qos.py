@@ -30,74 +30,24 @@ from __future__ import annotations
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-STATE_QOS = QoSProfile(
-    reliability=ReliabilityPolicy.RELIABLE,
-    history=HistoryPolicy.KEEP_LAST,
-    depth=10,
-    durability=DurabilityPolicy.VOLATILE,
-)
 
+def _reliable(depth: int, durability: DurabilityPolicy = DurabilityPolicy.VOLATILE) -> QoSProfile:
+    """Every fishuav profile is reliable keep-last; only depth and durability differ."""
+    return QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      durability=durability)
+
+
+_DURABLE = DurabilityPolicy.TRANSIENT_LOCAL
+
+STATE_QOS = _reliable(10)
 COMMAND_QOS = STATE_QOS
-
-CLOCK_QOS = QoSProfile(
-    reliability=ReliabilityPolicy.RELIABLE,
-    history=HistoryPolicy.KEEP_LAST,
-    depth=1,
-    durability=DurabilityPolicy.VOLATILE,
-)
-
-COUNTER_QOS = QoSProfile(
-    reliability=ReliabilityPolicy.RELIABLE,
-    history=HistoryPolicy.KEEP_LAST,
-    depth=1,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
-
-EXCHANGE_QOS = QoSProfile(
-    reliability=ReliabilityPolicy.RELIABLE,
-    history=HistoryPolicy.KEEP_LAST,
-    depth=1,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
-
-EXCHANGE_READER_QOS = QoSProfile(
-    reliability=ReliabilityPolicy.RELIABLE,
-    history=HistoryPolicy.KEEP_LAST,
-    depth=100,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
-
-STATUS_QOS = QoSProfile(
-    reliability=ReliabilityPolicy.RELIABLE,
-    history=HistoryPolicy.KEEP_LAST,
-    depth=1,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
-
-READER_QOS = QoSProfile(
-    reliability=ReliabilityPolicy.RELIABLE,
-    history=HistoryPolicy.KEEP_LAST,
-    depth=100,
-    durability=DurabilityPolicy.VOLATILE,
-)
-
-STATUS_READER_QOS = QoSProfile(
-    reliability=ReliabilityPolicy.RELIABLE,
-    history=HistoryPolicy.KEEP_LAST,
-    depth=100,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
-
-ODOM_QOS = QoSProfile(
-    reliability=ReliabilityPolicy.RELIABLE,
-    history=HistoryPolicy.KEEP_LAST,
-    depth=10,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
-
-ODOM_READER_QOS = QoSProfile(
-    reliability=ReliabilityPolicy.RELIABLE,
-    history=HistoryPolicy.KEEP_LAST,
-    depth=100,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
+CLOCK_QOS = _reliable(1)
+COUNTER_QOS = _reliable(1, _DURABLE)
+EXCHANGE_QOS = _reliable(1, _DURABLE)
+STATUS_QOS = _reliable(1, _DURABLE)
+ODOM_QOS = _reliable(10, _DURABLE)
+READER_QOS = _reliable(100)
+DURABLE_READER_QOS = _reliable(100, _DURABLE)  # the reader side of every transient-local topic
+EXCHANGE_READER_QOS = DURABLE_READER_QOS
+STATUS_READER_QOS = DURABLE_READER_QOS
+ODOM_READER_QOS = DURABLE_READER_QOS

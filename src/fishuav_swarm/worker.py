@@ -22,7 +22,7 @@ from rclpy.experimental import EventsExecutor
 from std_msgs.msg import Float64MultiArray
 
 from fishuav_dynamics import ConfigError
-from fishuav_msgs_py import names, qos
+from fishuav_msgs_py import names, qos, records
 from fishuav_swarm.config import load_config
 from fishuav_swarm.graph import NodeSpec, make_node
 
@@ -65,6 +65,14 @@ def _hard_exit_later(code: int = 1) -> None:
     timer.start()
 
 
+def run_is_over(msg: Float64MultiArray) -> bool:
+    """The world's final status (a malformed status never ends a worker)."""
+    try:
+        return records.decode(records.STATUS, msg)["done"][0] > 0
+    except records.RecordError:
+        return False
+
+
 def _interrupt(signum: int, frame: object) -> None:
     _hard_exit_later()
     raise KeyboardInterrupt
@@ -98,7 +106,7 @@ def main(argv: list[str] | None = None) -> int:
         for node in nodes:
             executor.add_node(node)
         nodes[0].create_subscription(Float64MultiArray, names.STATUS,
-                                     lambda msg: done.append(True) if msg.data and msg.data[-1] > 0 else None,
+                                     lambda msg: done.append(True) if run_is_over(msg) else None,
                                      qos.STATUS_READER_QOS)
         watchdog = WorldWatchdog(nodes[0], args.world_timeout)
         while not done and context.ok() and not watchdog.world_gone():

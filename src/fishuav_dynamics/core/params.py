@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from typing import ClassVar
 
@@ -56,7 +57,12 @@ class QuadrotorParams(ConfigBlock):
         return math.sqrt(self.mass * self.gravity / (4.0 * self.thrust_factor))
 
     def as_array(self) -> np.ndarray:
-        """Flat float64 vector for the compiled kernels; index names in :mod:`.kernels` (P_*)."""
+        """Flat float64 vector for the compiled kernels; index names in :mod:`.kernels` (P_*). Built once
+        per (frozen) instance: every hold interval of every vehicle passes it."""
+        return self._kernel_array
+
+    @functools.cached_property
+    def _kernel_array(self) -> np.ndarray:
         k1, k2, k3 = self.velocity_gain
         return np.array([
             self.mass, self.arm_length, self.inertia_x, self.inertia_y, self.inertia_z,
