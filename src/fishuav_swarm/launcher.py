@@ -12,10 +12,18 @@ and, past 32 processes, a Fast DDS profile that widens the localhost port range 
 (``maxInitialPeersRange``). They die with the runner (``PR_SET_PDEATHSIG``); on the way out the runner
 signals them, waits, then kills what is left and removes the Fast DDS shared-memory files of its own
 processes.
+
+Across hosts (``--part I/N``): N machines in one ROS domain each run ``python -m fishuav_swarm.run --part
+I/N`` with the same configuration; part I starts the workers of the I-th contiguous block of agent ids and
+part 1 also the world (clock, barrier, outputs, bag) and the attacker. Discovery then leaves localhost:
+multicast on the subnet, or, with ``--peers``, localhost plus the listed static peers only
+(``ROS_STATIC_PEERS``, for networks without multicast). The lockstep makes the result independent of where
+a node runs: a run split over hosts writes the same trajectories as on one host.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import glob
 import os
 import signal
@@ -25,10 +33,13 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 import rclpy
 from rclpy.context import Context
 from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
 
+from fishuav_msgs_py import names
 from fishuav_swarm.config import RunConfig
 from fishuav_swarm.graph import NodeSpec, agent_specs, make_world, run_single
 from fishuav_swarm.outputs import write_summary
@@ -67,17 +78,53 @@ class LaunchError(RuntimeError):
     """The graph could not be started (a worker died, discovery timed out)."""
 
 
-def partition(config: RunConfig, layout: str, workers: int | None = None) -> list[list[NodeSpec]]:
-    """The worker processes of a layout, each a list of nodes (the world is not included)."""
-    specs = agent_specs(config)
+@dataclasses.dataclass(frozen=True)
+class Part:
+    """This host's share of a multi-host run: part ``index`` of ``count`` (1-based; part 1 hosts the world)."""
+
+    index: int
+    count: int
+    peers: tuple[str, ...] = ()  # static discovery peers (addresses of the other hosts); empty = multicast
+
+    @classmethod
+    def parse(cls, text: str, peers: str | None = None) -> Part:
+        """``"2/3"`` (and ``"10.0.0.1,10.0.0.2"``) -> Part; raises ValueError with the reason."""
+        index, sep, count = text.partition("/")
+        if not sep or not index.strip().isdigit() or not count.strip().isdigit():
+            raise ValueError(f"must look like I/N (e.g. 2/3), got {text!r}")
+        part = cls(int(index), int(count), tuple(p.strip() for p in (peers or "").replace(";", ",").split(",")
+                                                 if p.strip()))
+        if not 1 <= part.index <= part.count:
+            raise ValueError(f"needs 1 <= I <= N, got {text!r}")
+        return part
+
+    @property
+    def hosts_world(self) -> bool:
+        return self.index == 1
+
+    def label(self) -> str:
+        return f"{self.index}/{self.count}"
+
+    def agents(self, n: int) -> list[int]:
+        """The contiguous block of agent ids this part flies (the blocks of all parts cover 0..n-1 once)."""
+        return [int(k) for k in np.array_split(np.arange(n), self.count)[self.index - 1]]
+
+
+def partition(config: RunConfig, layout: str, workers: int | None = None,
+              part: Part | None = None) -> list[list[NodeSpec]]:
+    """The worker processes of a layout, each a list of nodes (the world is not included); with ``part``,
+    only that host's share (its block of agents; the attacker goes with the world on part 1)."""
+    mine = set(part.agents(config.swarm.n)) if part is not None else set(range(config.swarm.n))
+    with_attacker = part is None or part.hosts_world
+    specs = [s for s in agent_specs(config) if s.agent in mine or (s.kind == "attacker" and with_attacker)]
     if layout == "node":
         return [[spec] for spec in specs]
-    agents = [[s for s in specs if s.agent == k] for k in range(config.swarm.n)]
+    agents = [[s for s in specs if s.agent == k] for k in sorted(mine)]
     attacker = [s for s in specs if s.kind == "attacker"]
     if layout == "agent":
         return agents + ([attacker] if attacker else [])
     if layout == "packed":
-        count = max(1, min(workers or os.cpu_count() or 1, len(agents)))
+        count = max(1, min(workers or os.cpu_count() or 1, len(agents) or 1))
         groups: list[list[NodeSpec]] = [[] for _ in range(count)]
         for k, nodes in enumerate(agents):
             groups[k % count].extend(nodes)
@@ -86,10 +133,17 @@ def partition(config: RunConfig, layout: str, workers: int | None = None) -> lis
     raise ValueError(f"layout must be one of {LAYOUTS}, got {layout!r}")
 
 
-def ros_environment(domain_id: int, processes: int, scratch: Path) -> dict[str, str]:
-    """The environment every process of the run shares (domain, localhost discovery, Fast DDS profile)."""
-    env = {"ROS_DOMAIN_ID": str(domain_id), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+def ros_environment(domain_id: int, processes: int, scratch: Path, part: Part | None = None) -> dict[str, str]:
+    """The environment every process of the run shares (domain, discovery range, Fast DDS profile).
+
+    One host: localhost-only discovery. A multi-host part: the subnet (multicast), or with static peers
+    localhost plus exactly those peers (``ROS_STATIC_PEERS``), nothing else.
+    """
+    discovery = "LOCALHOST" if part is None or part.peers else "SUBNET"
+    env = {"ROS_DOMAIN_ID": str(domain_id), "ROS_AUTOMATIC_DISCOVERY_RANGE": discovery,
            "RMW_IMPLEMENTATION": "rmw_fastrtps_cpp"}
+    if part is not None and part.peers:
+        env["ROS_STATIC_PEERS"] = ";".join(part.peers)
     if processes > PROFILE_THRESHOLD:
         profile = scratch / "fastdds_profile.xml"
         profile.write_text(FASTDDS_PROFILE.format(peers=max(100, 2 * processes + 10)))
@@ -162,16 +216,35 @@ def stop_workers(procs: list[subprocess.Popen], grace: float = 10.0, own_exit: f
     return killed
 
 
+def start_workers(groups: list[list[NodeSpec]], config_file: Path, vehicle: str, barrier_timeout: float,
+                  env: dict[str, str]) -> list[subprocess.Popen]:
+    """One ``fishuav_swarm.worker`` process per group of nodes."""
+    return [subprocess.Popen(
+        [sys.executable, "-m", "fishuav_swarm.worker", "--config", str(config_file), "--vehicle", vehicle,
+         "--barrier-timeout", str(barrier_timeout), "--nodes", ",".join(spec.label() for spec in group)],
+        env=env, stdin=subprocess.DEVNULL) for group in groups]
+
+
 def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packed", duration: float | None = None,
             out_dir: str | Path | None = None, show_progress: bool = False, rtf: float = 0.0,
             domain_id: int | None = None, barrier_timeout: float = 10.0, startup_timeout: float = 120.0,
-            workers: int | None = None, foxglove_port: int | None = None, record: bool = True) -> dict:
-    """Run the mission as a ROS 2 graph in ``layout``; returns the summary (also written to ``out_dir``)."""
+            workers: int | None = None, foxglove_port: int | None = None, record: bool = True,
+            part: Part | None = None) -> dict:
+    """Run the mission as a ROS 2 graph in ``layout``; returns the summary (also written to ``out_dir``).
+
+    With ``part`` (not part 1), this host only flies its share of the agents until the world ends the run
+    (see :func:`run_remote_part`).
+    """
     domain = int(os.environ.get("ROS_DOMAIN_ID", "0")) if domain_id is None else domain_id
-    groups = [] if layout == "single" else partition(config, layout, workers)
+    if part is not None and layout == "single":
+        raise ValueError("a multi-host part needs worker processes: layout packed, agent or node")
+    if part is not None and not part.hosts_world:
+        return run_remote_part(config, part, vehicle=vehicle, layout=layout, domain=domain,
+                               barrier_timeout=barrier_timeout, startup_timeout=startup_timeout, workers=workers)
+    groups = [] if layout == "single" else partition(config, layout, workers, part)
     with tempfile.TemporaryDirectory(prefix="fishuav-") as scratch_dir:
         scratch = Path(scratch_dir)
-        env = ros_environment(domain, len(groups) + 1, scratch)
+        env = ros_environment(domain, len(groups) + 1, scratch, part)
         os.environ.update(env)  # this process (the world) joins the same domain
         if layout == "single":
             summary, _, _ = run_single(config, vehicle=vehicle, duration=duration, out_dir=out_dir,
@@ -193,12 +266,7 @@ def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packe
             world, recording = make_world(config, vehicle, context, duration=duration, out_dir=out_dir,
                                           barrier_timeout=barrier_timeout, rtf=rtf, show_progress=show_progress,
                                           foxglove_port=foxglove_port, record=record)
-            for group in groups:
-                procs.append(subprocess.Popen(
-                    [sys.executable, "-m", "fishuav_swarm.worker", "--config", str(config_file), "--vehicle",
-                     vehicle, "--barrier-timeout", str(barrier_timeout), "--nodes",
-                     ",".join(spec.label() for spec in group)],
-                    env=child_env, stdin=subprocess.DEVNULL))
+            procs = start_workers(groups, config_file, vehicle, barrier_timeout, child_env)
             executor = EventsExecutor(context=context)
             executor.add_node(world)
             if recording is not None:
@@ -212,10 +280,13 @@ def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packe
                             raise LaunchError(f"worker {dead[0].args[-1]} exited with {dead[0].returncode} "
                                               "before the run started")
                         if time.monotonic() - started > startup_timeout:
-                            raise LaunchError(f"graph not discovered within {startup_timeout} s")
+                            raise LaunchError(f"graph not discovered within {startup_timeout} s"
+                                              + (" (are the other parts running?)" if part else ""))
             except KeyboardInterrupt:
                 world.finish(interrupted=True)
             summary = dict(world.summary, layout=layout, processes=len(procs) + 1, startup_s=world.startup_s)
+            if part is not None:
+                summary.update(part=part.label(), hosts=part.count)
             if out_dir is not None:
                 write_summary(Path(out_dir), summary)
             for _ in range(20):  # let the done status reach everyone
@@ -234,3 +305,55 @@ def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packe
                 recording.close()
             rclpy.try_shutdown(context=context)
             remove_orphaned_shm(shm_before)
+
+
+def run_remote_part(config: RunConfig, part: Part, *, vehicle: str, layout: str, domain: int,
+                    barrier_timeout: float, startup_timeout: float, workers: int | None = None) -> dict:
+    """Fly part ``I/N`` (I > 1) of a multi-host run: start this host's workers and wait until they leave.
+
+    Workers leave on the world's done status, or when the world's status publisher has been gone for the
+    worker's watchdog timeout (world crashed, link cut: the DDS lease expires first). If no world shows up
+    within ``startup_timeout`` the part gives up (LaunchError). Returns a short part summary.
+    """
+    groups = partition(config, layout, workers, part)
+    with tempfile.TemporaryDirectory(prefix="fishuav-") as scratch_dir:
+        scratch = Path(scratch_dir)
+        env = ros_environment(domain, len(groups) + 1, scratch, part)
+        os.environ.update(env)
+        config_file = scratch / "config.yaml"
+        config_file.write_text(config.to_ros_params_yaml())
+        shm_before = shm_files()
+        context = Context()
+        rclpy.init(context=context)
+        watcher = Node(f"part_{part.index}_of_{part.count}", context=context, enable_rosout=False,
+                       start_parameter_services=False)
+        executor = EventsExecutor(context=context)
+        executor.add_node(watcher)
+        procs = start_workers(groups, config_file, vehicle, barrier_timeout, dict(os.environ, **env))
+        started = time.monotonic()
+        world_seen_s: float | None = None
+        interrupted = False
+        try:
+            while any(p.poll() is None for p in procs):
+                executor.spin_once(timeout_sec=0.2)
+                if world_seen_s is None:
+                    if watcher.count_publishers(names.STATUS) > 0:
+                        world_seen_s = time.monotonic() - started
+                    elif any(p.poll() is not None for p in procs):
+                        dead = next(p for p in procs if p.poll() is not None)
+                        raise LaunchError(f"worker {dead.args[-1]} exited with {dead.returncode} before the run "
+                                          "started")
+                    elif time.monotonic() - started > startup_timeout:
+                        raise LaunchError(f"part {part.label()}: no world (part 1) discovered within "
+                                          f"{startup_timeout} s")
+        except KeyboardInterrupt:
+            interrupted = True
+        finally:
+            stop_workers(procs, own_exit=0.0 if interrupted else 10.0)
+            executor.shutdown()
+            watcher.destroy_node()
+            rclpy.try_shutdown(context=context)
+            remove_orphaned_shm(shm_before)
+        return {"part": part.label(), "hosts": part.count, "agents": part.agents(config.swarm.n),
+                "processes": len(procs), "worker_exit_codes": [p.returncode for p in procs],
+                "world_seen_s": world_seen_s, "wall_time_s": time.monotonic() - started, "interrupted": interrupted}

@@ -54,6 +54,14 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--domain-id", type=int, default=None,
                         help="ROS_DOMAIN_ID of the run (0-101; default $ROS_DOMAIN_ID or 0); discovery is "
                              "limited to localhost")
+    parser.add_argument("--part", default=None, metavar="I/N",
+                        help="ros engine, multi-host: this host runs part I of N (contiguous blocks of agent ids); "
+                             "part 1 also runs the world, the attacker and writes the outputs. Start every part "
+                             "with the same configuration and --domain-id. Discovery leaves localhost: multicast "
+                             "on the subnet, or --peers")
+    parser.add_argument("--peers", default=None, metavar="ADDR,ADDR",
+                        help="with --part: discover the other hosts at these addresses only (ROS_STATIC_PEERS; "
+                             "for networks without multicast) plus localhost")
     parser.add_argument("--rtf", type=float, default=0.0,
                         help="ros engine: pace the clock to at most this many times real time (0 = as fast as "
                              "it goes)")
@@ -93,7 +101,21 @@ def resolve(args: argparse.Namespace) -> RunConfig:
         raise ConfigError("--rtf", f"must be >= 0, got {args.rtf}")
     if not args.barrier_timeout > 0:
         raise ConfigError("--barrier-timeout", f"must be > 0 s, got {args.barrier_timeout}")
-    return load_config(args.scenario, args.config, overrides)
+    if args.peers is not None and args.part is None:
+        raise ConfigError("--peers", "only with --part I/N (a multi-host run)")
+    if args.part is not None:
+        if args.engine != "ros" or args.layout == "single":
+            raise ConfigError("--part", "needs --engine ros and a multi-process layout (packed, agent or node)")
+        from fishuav_swarm.launcher import Part  # noqa: PLC0415
+
+        try:
+            args.part = Part.parse(args.part, args.peers)
+        except ValueError as exc:
+            raise ConfigError("--part", str(exc)) from None
+    config = load_config(args.scenario, args.config, overrides)
+    if args.part is not None and config.swarm.n < args.part.count:
+        raise ConfigError("--part", f"N = {args.part.count} parts need at least N agents, got n = {config.swarm.n}")
+    return config
 
 
 def _interrupt(signum: int, frame: object) -> None:
@@ -126,13 +148,20 @@ def main(argv: list[str] | None = None) -> int:
                 summary = run_ros(config, vehicle=args.vehicle, layout=args.layout, duration=duration,
                                   out_dir=out_dir, show_progress=not args.quiet, rtf=args.rtf,
                                   domain_id=args.domain_id, barrier_timeout=args.barrier_timeout,
-                                  foxglove_port=args.foxglove, record=not args.no_record)
+                                  foxglove_port=args.foxglove, record=not args.no_record, part=args.part)
             except LaunchError as exc:
                 print(f"error: {exc}", file=sys.stderr)
                 return 1
     finally:
         signal.signal(signal.SIGTERM, previous)
         signal.signal(signal.SIGINT, previous_int)
+    if "scenario" not in summary:  # a remote part of a multi-host run: the world's host has the outputs
+        agents, seen = summary["agents"], summary["world_seen_s"]
+        print(f"part {summary['part']}: agents {agents[0]}-{agents[-1]} in {summary['processes']} worker(s), "
+              f"world found after {'-' if seen is None else f'{seen:.1f}'} s, left after "
+              f"{summary['wall_time_s']:.1f} s "
+              f"(worker exit codes {summary['worker_exit_codes']}); outputs are on part 1's host")
+        return 130 if summary["interrupted"] else 0
     print(summary_table(summary))
     print(f"  run directory          {out_dir}")
     if not args.no_plot:

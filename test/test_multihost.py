@@ -1,0 +1,64 @@
+"""A multi-host run over real UDP between network namespaces (``scripts/multihost_netns.py``).
+
+Three namespaces ("hosts") on a bridge in its own namespace, Fast DDS on UDPv4 only, 27 agents split
+9/9/9 with ``--part I/3``: the world's trajectories.csv equals a single-host run byte for byte. Skipped
+(with the reason) where network namespaces are not permitted.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "multihost_netns.py"
+sys.path.insert(0, str(SCRIPT.parent))
+import multihost_netns  # noqa: E402
+
+REASON = multihost_netns.netns_unavailable()
+
+
+@pytest.mark.skipif(REASON is not None, reason=f"network namespaces: {REASON}")
+@pytest.mark.parametrize("discovery", ["static peers", "multicast"])
+def test_three_hosts_in_namespaces_equal_the_single_host_run(tmp_path, discovery):
+    args = ["--hosts", "3", "--n", "27", "--duration", "6", "--out", str(tmp_path)]
+    if discovery == "multicast":
+        args.append("--multicast")
+    result = subprocess.run([sys.executable, str(SCRIPT), *args], capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    report = json.loads(result.stdout[result.stdout.index("{"):])
+    assert report["discovery"] == discovery
+    assert report["equals_single_host"] is True
+    assert report["world"]["steps"] == 30 and report["world"]["lost_agents"] == []
+    for i in (2, 3):  # the other hosts flew their own 9 agents and left on the world's done status
+        log = (tmp_path / f"host{i}.log").read_text()
+        assert f"part {i}/3: agents {9 * (i - 1)}-{9 * i - 1} in" in log
+    listed = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True).stdout
+    assert not any(ns in listed for ns in report["namespaces"])  # torn down
+
+
+def test_part_flags_are_validated(tmp_path):
+    from fishuav_swarm import run
+
+    assert run.main(["--part", "0/3", "--out", str(tmp_path / "a")]) == 2
+    assert run.main(["--part", "2/3", "--layout", "single", "--out", str(tmp_path / "b")]) == 2
+    assert run.main(["--peers", "10.0.0.2", "--out", str(tmp_path / "c")]) == 2
+    assert run.main(["--part", "1/3", "--n", "2", "--out", str(tmp_path / "d")]) == 2
+    assert not any(tmp_path.iterdir())
+
+
+def test_parts_split_the_agents_into_contiguous_blocks_and_the_attacker_goes_with_the_world():
+    from fishuav_swarm.config import load_config
+    from fishuav_swarm.launcher import Part, partition
+
+    config = load_config("evade", overrides={"swarm": {"n": 10}})
+    parts = [Part.parse(f"{i}/3", "10.0.0.1;10.0.0.2") for i in (1, 2, 3)]
+    assert [p.agents(10) for p in parts] == [[0, 1, 2, 3], [4, 5, 6], [7, 8, 9]]
+    assert parts[0].peers == ("10.0.0.1", "10.0.0.2")
+    labels = [[spec.label() for group in partition(config, "packed", 2, p) for spec in group] for p in parts]
+    assert "attacker" in labels[0] and all("attacker" not in lab for lab in labels[1:])
+    assert sorted(lab for labs in labels for lab in labs if lab.startswith("uav:")) == sorted(
+        f"uav:{k}" for k in range(10))
