@@ -11,8 +11,8 @@ Every host runs ``python -m fishuav_swarm.run --part I/N`` with Fast DDS on ``FA
 configuration on one host (localhost, ``--layout packed``) and compares ``trajectories.csv`` byte for byte.
 
 ``--cut I --cut-at S`` takes host I's link down S wall seconds after the parts started (a partition) and
-``--heal-at S`` brings it back; the comparison is then skipped and the script reports what the world saw
-(lost agents and when) and how each host's processes ended.
+``--heal-at S`` brings it back. The script then reports what the world saw (lost agents and when), how each
+host's processes ended and, after a heal, whether the run still equals the single-host one.
 
 Exit codes: 0 success (equal, or the partition run completed), 1 mismatch or failure, 77 skipped
 (not root / network namespaces not permitted; the reason is printed).
@@ -24,6 +24,7 @@ import argparse
 import json
 import os
 import secrets
+import signal
 import subprocess
 import sys
 import tempfile
@@ -131,6 +132,16 @@ def run_hosts(net: Network, args: argparse.Namespace, out: Path) -> dict:
             pending.append((args.heal_at, True))
     ended: dict[int, float] = {}
     deadline = started + args.timeout
+    try:
+        _supervise(net, args, procs, pending, events, ended, started, deadline)
+    except KeyboardInterrupt:
+        _reap(procs, events, ended, started)
+        raise
+    return _reap(procs, events, ended, started)
+
+
+def _supervise(net: Network, args: argparse.Namespace, procs: list, pending: list, events: list,
+               ended: dict[int, float], started: float, deadline: float) -> None:
     while len(ended) < len(procs) and time.monotonic() < deadline:
         now = time.monotonic() - started
         while pending and now >= pending[0][0]:
@@ -141,6 +152,9 @@ def run_hosts(net: Network, args: argparse.Namespace, out: Path) -> dict:
             if i not in ended and proc.poll() is not None:
                 ended[i] = round(time.monotonic() - started, 2)
         time.sleep(0.1)
+
+
+def _reap(procs: list, events: list, ended: dict[int, float], started: float) -> dict:
     for proc, log in procs:
         if proc.poll() is None:
             proc.terminate()
@@ -152,6 +166,10 @@ def run_hosts(net: Network, args: argparse.Namespace, out: Path) -> dict:
     return {"events": events, "exit_codes": [proc.returncode for proc, _ in procs],
             "ended_after_s": [ended.get(i) for i in range(1, len(procs) + 1)],
             "wall_s": round(time.monotonic() - started, 2)}
+
+
+def _terminate(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -176,6 +194,7 @@ def main(argv: list[str] | None = None) -> int:
     if reason:
         print(f"skipped: {reason}")
         return SKIPPED
+    signal.signal(signal.SIGTERM, _terminate)  # a killed script still tears its namespaces down
     out = args.out or Path(tempfile.mkdtemp(prefix="fishuav-multihost-"))
     out.mkdir(parents=True, exist_ok=True)
     with Network(args.hosts) as net:
@@ -188,14 +207,14 @@ def main(argv: list[str] | None = None) -> int:
         report["world"] = {k: world[k] for k in ("steps", "sim_time_s", "wall_time_s", "real_time_factor",
                                                   "lost_agents", "survivors", "reached", "startup_s")}
     ok = world is not None and report["exit_codes"][0] == 0
-    if not args.cut and ok:
+    if ok and (not args.cut or args.heal_at is not None):
         single = subprocess.run(run_command(args, out / "single", ["--layout", args.layout]),
                                 env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST"),
                                 capture_output=True, text=True)
         same = (single.returncode == 0 and (out / "single" / "trajectories.csv").read_bytes()
                 == (out / "host1" / "trajectories.csv").read_bytes())
         report["equals_single_host"] = same
-        ok = same and all(code == 0 for code in report["exit_codes"])
+        ok = (same or bool(args.cut)) and all(code == 0 for code in report["exit_codes"])
     report["out"] = str(out)
     print(json.dumps(report, indent=2))
     return 0 if ok else 1

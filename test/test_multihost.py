@@ -40,6 +40,39 @@ def test_three_hosts_in_namespaces_equal_the_single_host_run(tmp_path, discovery
     assert not any(ns in listed for ns in report["namespaces"])  # torn down
 
 
+def _run_script(tmp_path, *args: str) -> dict:
+    result = subprocess.run([sys.executable, str(SCRIPT), "--hosts", "3", "--n", "27", "--scenario", "forage",
+                             "--out", str(tmp_path), *args], capture_output=True, text=True, timeout=400)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    return json.loads(result.stdout[result.stdout.index("{"):])
+
+
+@pytest.mark.skipif(REASON is not None, reason=f"network namespaces: {REASON}")
+def test_a_partitioned_host_is_lost_and_the_other_hosts_go_on(tmp_path):
+    """Host 3's link cut for good: after the barrier timeout its 9 agents are lost (with their time), hosts 1-2
+    fly on to the end, and host 3's workers leave once the DDS lease of the world expires (+ the watchdog)."""
+    report = _run_script(tmp_path, "--duration", "30", "--cut", "3", "--cut-at", "8")
+    world = report["world"]
+    assert world["steps"] == 150 and world["survivors"] == 18
+    assert sorted(a["agent"] for a in world["lost_agents"]) == list(range(18, 27))
+    assert {a["reason"] for a in world["lost_agents"]} == {"barrier timeout"}
+    assert report["exit_codes"] == [0, 0, 0]
+    assert "part 3/3: agents 18-26" in (tmp_path / "host3.log").read_text()
+    assert report["ended_after_s"][2] < 8 + 20 + 5 + 15  # cut + lease (20 s) + watchdog (5 s) + slack
+
+
+@pytest.mark.skipif(REASON is not None, reason=f"network namespaces: {REASON}")
+def test_a_partition_shorter_than_the_barrier_timeout_heals_and_nobody_is_lost(tmp_path):
+    """Host 3 cut for 5 s (< the 10 s barrier timeout): reliable delivery catches up on heal and nobody is lost.
+    Longer than the neighbour timeout (0.4 x 10 s) its neighbours combine one step without host 3's exchanges,
+    so the estimates differ from the single-host run from there on (reported, not required equal)."""
+    report = _run_script(tmp_path, "--duration", "20", "--cut", "3", "--cut-at", "8", "--heal-at", "13")
+    assert [e["link"] for e in report["events"]] == ["down", "up"]
+    assert report["world"]["lost_agents"] == [] and report["world"]["survivors"] == 27
+    assert report["world"]["steps"] == 100 and report["exit_codes"] == [0, 0, 0]
+    assert isinstance(report["equals_single_host"], bool)
+
+
 def test_part_flags_are_validated(tmp_path):
     from fishuav_swarm import run
 

@@ -53,17 +53,12 @@ FASTDDS_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
       <transport_descriptor>
         <transport_id>fishuav_udp</transport_id>
         <type>UDPv4</type>
-        <maxInitialPeersRange>{peers}</maxInitialPeersRange>
-      </transport_descriptor>
-      <transport_descriptor>
-        <transport_id>fishuav_shm</transport_id>
-        <type>SHM</type>
-      </transport_descriptor>
+        <maxInitialPeersRange>{peers}</maxInitialPeersRange>{udp_extra}
+      </transport_descriptor>{shm_descriptor}
     </transport_descriptors>
     <participant profile_name="fishuav_participant" is_default_profile="true">
       <rtps>
-        <userTransports>
-          <transport_id>fishuav_shm</transport_id>
+        <userTransports>{shm_id}
           <transport_id>fishuav_udp</transport_id>
         </userTransports>
         <useBuiltinTransports>false</useBuiltinTransports>
@@ -72,6 +67,28 @@ FASTDDS_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
   </profiles>
 </dds>
 """
+SHM_DESCRIPTOR = """
+      <transport_descriptor>
+        <transport_id>fishuav_shm</transport_id>
+        <type>SHM</type>
+      </transport_descriptor>"""
+# Across hosts a peer whose link is gone (ARP unresolved) makes the kernel hold every datagram for it, up to
+# unres_qlen_bytes (208 KiB by default), against the sending socket's buffer. Fast DDS sends to every peer
+# through one socket, so with the default 208 KiB buffer one dead host fills it and stalls (or, non-blocking,
+# silences) the participant towards everyone. A 4 MiB send buffer (capped by net.core.wmem_max) leaves room
+# for the healthy peers; sends never block, a datagram that does not fit is dropped and reliability resends it.
+MULTI_HOST_SEND_BUFFER = 4 * 1024 * 1024  # bytes
+MULTI_HOST_UDP = ("\n        <non_blocking_send>true</non_blocking_send>"
+                  f"\n        <sendBufferSize>{MULTI_HOST_SEND_BUFFER}</sendBufferSize>")
+
+
+def fastdds_profile(processes: int, *, multi_host: bool, shared_memory: bool) -> str:
+    """The Fast DDS XML profile of a run (UDPv4 and, unless disabled, shared memory)."""
+    shm_id = "\n          <transport_id>fishuav_shm</transport_id>"
+    return FASTDDS_PROFILE.format(peers=max(100, 2 * processes + 10),
+                                  udp_extra=MULTI_HOST_UDP if multi_host else "",
+                                  shm_descriptor=SHM_DESCRIPTOR if shared_memory else "",
+                                  shm_id=shm_id if shared_memory else "")
 
 
 class LaunchError(RuntimeError):
@@ -137,16 +154,19 @@ def ros_environment(domain_id: int, processes: int, scratch: Path, part: Part | 
     """The environment every process of the run shares (domain, discovery range, Fast DDS profile).
 
     One host: localhost-only discovery. A multi-host part: the subnet (multicast), or with static peers
-    localhost plus exactly those peers (``ROS_STATIC_PEERS``), nothing else.
+    localhost plus exactly those peers (``ROS_STATIC_PEERS``), nothing else; its profile makes UDP sends
+    non-blocking. ``FASTDDS_BUILTIN_TRANSPORTS=UDPv4`` in the environment keeps shared memory out of the
+    profile too (all traffic on UDP, e.g. network namespaces sharing one ``/dev/shm``).
     """
     discovery = "LOCALHOST" if part is None or part.peers else "SUBNET"
     env = {"ROS_DOMAIN_ID": str(domain_id), "ROS_AUTOMATIC_DISCOVERY_RANGE": discovery,
            "RMW_IMPLEMENTATION": "rmw_fastrtps_cpp"}
     if part is not None and part.peers:
         env["ROS_STATIC_PEERS"] = ";".join(part.peers)
-    if processes > PROFILE_THRESHOLD:
+    if processes > PROFILE_THRESHOLD or part is not None:
         profile = scratch / "fastdds_profile.xml"
-        profile.write_text(FASTDDS_PROFILE.format(peers=max(100, 2 * processes + 10)))
+        udp_only = os.environ.get("FASTDDS_BUILTIN_TRANSPORTS", "").upper() == "UDPV4"
+        profile.write_text(fastdds_profile(processes, multi_host=part is not None, shared_memory=not udp_only))
         env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(profile)
         env["FASTDDS_DEFAULT_PROFILES_FILE"] = str(profile)
     return env
