@@ -3,10 +3,16 @@
 Unlike the per-agent rules, these functions take the whole fleet: a world/radio node (or the reference
 engine) calls them with the positions of the UAVs still alive, ordered by id, and hands each agent its rows.
 Row order = the caller's order, which is also the tie-break order.
+
+The fleet-wide searches run compiled pair loops (:func:`range_pairs`, :func:`range_rows`,
+:func:`min_distance`) instead of building (N, N) float temporaries; each distance is computed with the
+same operations as :func:`pairwise_distances`, so the results are identical to the exact dense versions
+kept here as ``*_dense`` / ``padded_rows_loop`` (compared in test/test_graph_fast.py).
 """
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 
@@ -16,11 +22,135 @@ def pairwise_distances(positions: np.ndarray) -> np.ndarray:
     return np.linalg.norm(positions[:, None, :] - positions[None, :, :], axis=-1)
 
 
+def pair_distances(positions: np.ndarray, first: np.ndarray, second: np.ndarray) -> np.ndarray:
+    """‖x_first − x_second‖ per pair, bit-identical to the entries of :func:`pairwise_distances`."""
+    positions = np.asarray(positions, dtype=float)
+    return np.linalg.norm(positions[first] - positions[second], axis=-1)
+
+
+@numba.njit(cache=True)
+def _distance(positions: np.ndarray, i: int, j: int) -> float:
+    """‖x_i − x_j‖ with numpy's operation order (squares summed x, y, z; no fused multiply-add)."""
+    dx = positions[i, 0] - positions[j, 0]
+    dy = positions[i, 1] - positions[j, 1]
+    dz = positions[i, 2] - positions[j, 2]
+    return np.sqrt(dx * dx + dy * dy + dz * dz)
+
+
+@numba.njit(cache=True)
+def _pairs_kernel(positions: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    n = positions.shape[0]
+    count = 0
+    for i in range(n):
+        for j in range(i + 1, n):
+            if _distance(positions, i, j) <= radius:
+                count += 1
+    first = np.empty(count, dtype=np.int64)
+    second = np.empty(count, dtype=np.int64)
+    distance = np.empty(count)
+    p = 0
+    for i in range(n):
+        for j in range(i + 1, n):
+            d = _distance(positions, i, j)
+            if d <= radius:
+                first[p], second[p], distance[p] = i, j, d
+                p += 1
+    return first, second, distance
+
+
+@numba.njit(cache=True)
+def _rows_kernel(positions: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    n = positions.shape[0]
+    counts = np.zeros(n, dtype=np.int64)
+    for i in range(n):
+        for j in range(i + 1, n):
+            if _distance(positions, i, j) <= radius:
+                counts[i] += 1
+                counts[j] += 1
+    width = max(counts.max(), 1) if n else 1
+    indices = np.zeros((n, width), dtype=np.int64)
+    mask = np.zeros((n, width), dtype=np.bool_)
+    fill = np.zeros(n, dtype=np.int64)
+    for i in range(n):  # row r receives its i < r first (outer loop), then its j > r: ascending
+        for j in range(i + 1, n):
+            if _distance(positions, i, j) <= radius:
+                indices[i, fill[i]] = j
+                mask[i, fill[i]] = True
+                fill[i] += 1
+                indices[j, fill[j]] = i
+                mask[j, fill[j]] = True
+                fill[j] += 1
+    return indices, mask
+
+
+@numba.njit(cache=True)
+def _min_distance_kernel(positions: np.ndarray) -> float:
+    n = positions.shape[0]
+    best = np.inf
+    for i in range(n):
+        for j in range(i + 1, n):
+            d = _distance(positions, i, j)
+            if d < best:
+                best = d
+    return best
+
+
+def _as_positions(positions: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(np.asarray(positions, dtype=float).reshape(-1, 3))
+
+
+def range_pairs(positions: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """All pairs i < j with ‖x_i − x_j‖ ≤ radius, sorted by (i, j): ``(first, second, distance)``.
+
+    The same set and distances as the upper triangle of :func:`pairwise_distances` ``<= radius``, from a
+    compiled pair loop (no (N, N) temporaries).
+    """
+    return _pairs_kernel(_as_positions(positions), float(radius))
+
+
+def range_rows(positions: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`padded_rows` of :func:`within_range` without the (N, N) matrix: ``(indices (N, K), mask (N, K))``."""
+    return _rows_kernel(_as_positions(positions), float(radius))
+
+
+def min_distance(positions: np.ndarray) -> float:
+    """Smallest ‖x_i − x_j‖ over pairs i ≠ j, as the minimum of :func:`pairwise_distances` (inf below 2)."""
+    return float(_min_distance_kernel(_as_positions(positions)))
+
+
+def _symmetric(n: int, first: np.ndarray, second: np.ndarray) -> np.ndarray:
+    adjacency = np.zeros((n, n), dtype=bool)
+    adjacency[first, second] = True
+    adjacency[second, first] = True
+    return adjacency
+
+
 def within_range(positions: np.ndarray, radius: float) -> np.ndarray:
     """Range set {l ≠ k : ‖x_l − x_k‖ ≤ radius} as a symmetric (N, N) bool matrix, SPEC §3.5 (N_k^R)."""
+    positions = _as_positions(positions)
+    first, second, _ = range_pairs(positions, radius)
+    return _symmetric(positions.shape[0], first, second)
+
+
+def within_range_dense(positions: np.ndarray, radius: float) -> np.ndarray:
+    """:func:`within_range` from the full distance matrix (the exact O(N²) oracle)."""
     inside = pairwise_distances(positions) <= radius
     np.fill_diagonal(inside, False)
     return inside
+
+
+@numba.njit(cache=True)
+def _greedy_links(first: np.ndarray, second: np.ndarray, n: int, max_neighbors: int) -> np.ndarray:
+    """Take the ordered candidate pairs while both endpoints have fewer than ``max_neighbors`` links."""
+    taken = np.zeros(first.size, dtype=np.bool_)
+    links = np.zeros(n, dtype=np.int64)
+    for p in range(first.size):
+        i, j = first[p], second[p]
+        if links[i] < max_neighbors and links[j] < max_neighbors:
+            taken[p] = True
+            links[i] += 1
+            links[j] += 1
+    return taken
 
 
 def diffusion_graph(positions: np.ndarray, comm_range: float, max_neighbors: int) -> np.ndarray:
@@ -29,6 +159,17 @@ def diffusion_graph(positions: np.ndarray, comm_range: float, max_neighbors: int
     Pairs within ``comm_range`` are taken by increasing distance (exact ties by (i, j), i < j) and linked
     when both endpoints still have fewer than ``max_neighbors`` links.
     """
+    positions = _as_positions(positions)
+    n = positions.shape[0]
+    first, second, pair_distance = range_pairs(positions, comm_range)
+    order = np.lexsort((second, first, pair_distance))
+    first, second = first[order], second[order]
+    taken = _greedy_links(first, second, n, int(max_neighbors))
+    return _symmetric(n, first[taken], second[taken])
+
+
+def diffusion_graph_dense(positions: np.ndarray, comm_range: float, max_neighbors: int) -> np.ndarray:
+    """:func:`diffusion_graph` from the full distance matrix with a Python greedy loop (the exact oracle)."""
     distances = pairwise_distances(positions)
     n = distances.shape[0]
     first, second = np.triu_indices(n, k=1)
@@ -51,11 +192,36 @@ def node_degrees(adjacency: np.ndarray) -> np.ndarray:
     return 1 + np.asarray(adjacency, dtype=bool).sum(axis=1)
 
 
+@numba.njit(cache=True)
+def _padded_rows_kernel(adjacency: np.ndarray, width: int) -> tuple[np.ndarray, np.ndarray]:
+    n = adjacency.shape[0]
+    indices = np.zeros((n, width), dtype=np.int64)
+    mask = np.zeros((n, width), dtype=np.bool_)
+    for k in range(n):
+        slot = 0
+        for j in range(adjacency.shape[1]):
+            if adjacency[k, j]:
+                indices[k, slot] = j
+                mask[k, slot] = True
+                slot += 1
+    return indices, mask
+
+
 def padded_rows(adjacency: np.ndarray, width: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Neighbour indices of every row, ascending, padded: ``(indices (N, K) int, mask (N, K) bool)``.
 
     Padding slots hold index 0 with mask False. ``width`` defaults to the largest row count (at least 1).
     """
+    adjacency = np.ascontiguousarray(adjacency, dtype=bool)
+    counts = adjacency.sum(axis=1)
+    width = max(int(counts.max(initial=0)), 1) if width is None else width
+    if counts.size and counts.max() > width:
+        raise ValueError(f"a row has {counts.max()} neighbours, more than width {width}")
+    return _padded_rows_kernel(adjacency, int(width))
+
+
+def padded_rows_loop(adjacency: np.ndarray, width: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`padded_rows` row by row (the straightforward oracle)."""
     adjacency = np.asarray(adjacency, dtype=bool)
     counts = adjacency.sum(axis=1)
     width = max(int(counts.max(initial=0)), 1) if width is None else width
@@ -72,8 +238,6 @@ def padded_rows(adjacency: np.ndarray, width: int | None = None) -> tuple[np.nda
 
 
 DENSE_EIGEN_LIMIT = 150  # above this many nodes λ₂ comes from a sparse shift-invert solve
-
-
 def algebraic_connectivity(adjacency: np.ndarray) -> float:
     """λ₂ of the graph Laplacian L = D − A (0 for a disconnected graph or a single node).
 

@@ -5,11 +5,16 @@ from __future__ import annotations
 import numpy as np
 
 from fishuav_swarm.core import zones
-from fishuav_swarm.core.graph import pairwise_distances
+from fishuav_swarm.core.graph import min_distance, pair_distances, pairwise_distances
 
 
 def min_pairwise_separation(positions: np.ndarray) -> float:
     """Smallest distance between two UAVs, m (inf with fewer than two)."""
+    return min_distance(positions)
+
+
+def min_pairwise_separation_dense(positions: np.ndarray) -> float:
+    """:func:`min_pairwise_separation` from the full distance matrix (the exact oracle)."""
     distances = pairwise_distances(positions)
     if distances.shape[0] < 2:
         return float("inf")
@@ -18,6 +23,15 @@ def min_pairwise_separation(positions: np.ndarray) -> float:
 
 def median_neighbor_distance(positions: np.ndarray, adjacency: np.ndarray) -> float:
     """Median length of the graph's edges, m (nan without edges)."""
+    first, second = np.nonzero(np.asarray(adjacency, dtype=bool))
+    upper = first < second
+    if not upper.any():
+        return float("nan")
+    return float(np.median(pair_distances(positions, first[upper], second[upper])))
+
+
+def median_neighbor_distance_dense(positions: np.ndarray, adjacency: np.ndarray) -> float:
+    """:func:`median_neighbor_distance` from the full distance matrix (the exact oracle)."""
     distances = pairwise_distances(positions)
     upper = np.triu(np.asarray(adjacency, dtype=bool), k=1)
     if not upper.any():

@@ -34,7 +34,7 @@ def perceive(ids: np.ndarray, positions: np.ndarray, params: SwarmParams) -> Wor
     """Radio graph and sensing sets of the alive agents from their true positions (SPEC §3.5)."""
     adjacency = graph.diffusion_graph(positions, params.comm_range, params.max_neighbors)
     neighbor_rows, neighbor_mask = graph.padded_rows(adjacency)
-    sensed_rows, sensed_mask = graph.padded_rows(graph.within_range(positions, params.sensing_range))
+    sensed_rows, sensed_mask = graph.range_rows(positions, params.sensing_range)  # = padded_rows(within_range)
     return WorldView(ids=np.asarray(ids), adjacency=adjacency, degrees=graph.node_degrees(adjacency),
                      neighbor_rows=neighbor_rows, neighbor_mask=neighbor_mask, sensed_rows=sensed_rows,
                      sensed_mask=sensed_mask)
