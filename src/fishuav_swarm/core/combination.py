@@ -5,6 +5,7 @@ Batched: velocities (B, 3); the guard sees every UAV the agent senses within R_s
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 MIN_PREDICTED_DISTANCE = 0.05  # m, floor of d̂ in the separation guard (SPEC §4.5b)
@@ -37,8 +38,56 @@ def separation_guard(velocity: np.ndarray, position: np.ndarray, own_velocity: n
     """Separation guard v <- clip(v + k_sep Σ_{d̂ < r_safe} (r_safe/d̂ − 1)(x̂_k − x̂_l)), SPEC §4.5b; (B, 3).
 
     Predicted positions x̂ = x + τ v use the current (measured) velocities of k and of each sensed l;
-    d̂ = ‖x̂_k − x̂_l‖ is floored at 0.05 m.
+    d̂ = ‖x̂_k − x̂_l‖ is floored at 0.05 m. The sum is one compiled pass over the sensed slots in slot
+    order with the operations of :func:`separation_guard_dense` (bit-identical).
     """
+    position = np.asarray(position, dtype=float)
+    batch = position.shape[0]
+    sensed_positions = np.asarray(sensed_positions, dtype=float)
+    slots = sensed_positions.shape[1] if sensed_positions.ndim == 3 else 0
+    shape = (batch, slots, 3)
+    push = _separation_push_kernel(
+        np.ascontiguousarray(np.broadcast_to(position, (batch, 3))),
+        np.ascontiguousarray(np.broadcast_to(np.asarray(own_velocity, dtype=float), (batch, 3))),
+        np.ascontiguousarray(np.broadcast_to(sensed_positions, shape)),
+        np.ascontiguousarray(np.broadcast_to(np.asarray(sensed_velocities, dtype=float), shape)),
+        np.ascontiguousarray(np.broadcast_to(np.asarray(sensed_mask, dtype=bool), shape[:2])),
+        float(safe_distance), float(horizon))
+    return clip_speed(np.asarray(velocity, dtype=float) + gain * push, v_max)
+
+
+@numba.njit(cache=True)
+def _separation_push_kernel(position: np.ndarray, own_velocity: np.ndarray, sensed_positions: np.ndarray,
+                            sensed_velocities: np.ndarray, mask: np.ndarray, safe_distance: float,
+                            horizon: float) -> np.ndarray:
+    """Σ_l (r_safe/d̂ − 1)(x̂_k − x̂_l) over the close sensed slots, (B, 3); the terms left out are exact zeros."""
+    batch, slots = mask.shape
+    total = np.zeros((batch, 3))
+    for b in range(batch):
+        sx = position[b, 0] + horizon * own_velocity[b, 0]
+        sy = position[b, 1] + horizon * own_velocity[b, 1]
+        sz = position[b, 2] + horizon * own_velocity[b, 2]
+        for m in range(slots):
+            if not mask[b, m]:
+                continue
+            ax = sx - (sensed_positions[b, m, 0] + horizon * sensed_velocities[b, m, 0])
+            ay = sy - (sensed_positions[b, m, 1] + horizon * sensed_velocities[b, m, 1])
+            az = sz - (sensed_positions[b, m, 2] + horizon * sensed_velocities[b, m, 2])
+            distance = np.sqrt(ax * ax + ay * ay + az * az)
+            if distance < MIN_PREDICTED_DISTANCE:
+                distance = MIN_PREDICTED_DISTANCE
+            if distance < safe_distance:
+                push = safe_distance / distance - 1.0
+                total[b, 0] += push * ax
+                total[b, 1] += push * ay
+                total[b, 2] += push * az
+    return total
+
+
+def separation_guard_dense(velocity: np.ndarray, position: np.ndarray, own_velocity: np.ndarray,
+                     sensed_positions: np.ndarray, sensed_velocities: np.ndarray, sensed_mask: np.ndarray,
+                     safe_distance: float, gain: float, horizon: float, v_max: float) -> np.ndarray:
+    """:func:`separation_guard` with padded numpy arrays (the exact oracle of the compiled kernel)."""
     predicted_self = np.asarray(position, dtype=float) + horizon * np.asarray(own_velocity, dtype=float)
     predicted_others = (np.asarray(sensed_positions, dtype=float)
                         + horizon * np.asarray(sensed_velocities, dtype=float))

@@ -7,6 +7,7 @@ candidates of C_k. Offsets are in k's frame W (:mod:`.frame`).
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from fishuav_swarm.core.frame import local_offsets as frame_offsets
@@ -45,8 +46,70 @@ def reunion_velocity(position: np.ndarray, frame: np.ndarray, sensed_positions: 
                      sensing_range: float) -> np.ndarray:
     """Reunion velocity v^b = unit(x_l̂ − x_k), l̂ = argmin_{C_k} ‖x_l − x_k‖, or 0 if C_k = ∅, SPEC §4.3 (4.16).
 
-    Exact distance ties go to the lowest id. Returns (B, 3).
+    Exact distance ties go to the lowest id. Returns (B, 3). One compiled pass over the sensed slots with
+    the operations of :func:`reunion_velocity_dense` (edge flags (4.15) and C_k as in :func:`edge_flags`,
+    :func:`reunion_candidates`), so the result is bit-identical.
     """
+    position = np.ascontiguousarray(position, dtype=float)
+    sensed_positions = np.asarray(sensed_positions, dtype=float)
+    batch = position.shape[0]
+    slots = sensed_positions.shape[1] if sensed_positions.ndim == 3 else 0
+    if slots == 0:
+        return np.zeros((batch, 3))
+    frame = np.broadcast_to(np.asarray(frame, dtype=float), (batch, 3, 3))
+    ids = np.broadcast_to(np.asarray(sensed_ids), (batch, slots)).astype(np.int64)
+    mask = np.broadcast_to(np.asarray(sensed_mask, dtype=bool), (batch, slots))
+    return _reunion_kernel(position, np.ascontiguousarray(frame), np.ascontiguousarray(sensed_positions),
+                           np.ascontiguousarray(ids), np.ascontiguousarray(mask), float(comm_range),
+                           float(sensing_range))
+
+
+@numba.njit(cache=True)
+def _reunion_kernel(position: np.ndarray, frame: np.ndarray, sensed_positions: np.ndarray, ids: np.ndarray,
+                    mask: np.ndarray, comm_range: float, sensing_range: float) -> np.ndarray:
+    batch, slots = mask.shape
+    result = np.zeros((batch, 3))
+    local = np.empty((slots, 2))
+    world = np.empty((slots, 3))
+    distance = np.empty(slots)
+    for b in range(batch):
+        front = left = right = True
+        for m in range(slots):
+            ox = sensed_positions[b, m, 0] - position[b, 0]
+            oy = sensed_positions[b, m, 1] - position[b, 1]
+            oz = sensed_positions[b, m, 2] - position[b, 2]
+            world[m, 0], world[m, 1], world[m, 2] = ox, oy, oz
+            distance[m] = np.sqrt(ox * ox + oy * oy + oz * oz)
+            # x^k_l = Wᵀ(x_l − x_k), components 1 and 2, summed in einsum's order
+            local[m, 0] = frame[b, 0, 0] * ox + frame[b, 1, 0] * oy + frame[b, 2, 0] * oz
+            local[m, 1] = frame[b, 0, 1] * ox + frame[b, 1, 1] * oy + frame[b, 2, 1] * oz
+            if mask[b, m] and distance[m] <= comm_range:
+                if local[m, 0] > 0.0:
+                    front = False
+                if local[m, 1] > 0.0:
+                    left = False
+                if local[m, 1] < 0.0:
+                    right = False
+        best = -1
+        for m in range(slots):
+            d = distance[m]
+            if not (mask[b, m] and d > comm_range and d <= sensing_range):
+                continue
+            if not ((front and local[m, 0] > 0.0) or (left and local[m, 1] > 0.0)
+                    or (right and local[m, 1] < 0.0)):
+                continue
+            if best < 0 or d < distance[best] or (d == distance[best] and ids[b, m] < ids[b, best]):
+                best = m
+        if best >= 0:
+            for c in range(3):
+                result[b, c] = world[best, c] / distance[best]
+    return result
+
+
+def reunion_velocity_dense(position: np.ndarray, frame: np.ndarray, sensed_positions: np.ndarray,
+                     sensed_ids: np.ndarray, sensed_mask: np.ndarray, comm_range: float,
+                     sensing_range: float) -> np.ndarray:
+    """:func:`reunion_velocity` with padded numpy arrays (the exact oracle of the compiled kernel)."""
     offsets_world = np.asarray(sensed_positions, dtype=float) - np.asarray(position, dtype=float)[:, None, :]
     distance = np.linalg.norm(offsets_world, axis=-1)
     sensed = np.asarray(sensed_mask, dtype=bool)
