@@ -244,16 +244,37 @@ def algebraic_connectivity(adjacency: np.ndarray) -> float:
     Dense ``eigvalsh`` for small fleets; for large ones (the graph has degree ≤ N_max, so L is sparse) the
     two smallest eigenvalues by shift-invert Lanczos around a small negative shift, O(N) instead of O(N³).
     """
-    adjacency = np.asarray(adjacency, dtype=float)
+    adjacency = np.asarray(adjacency)
     n = adjacency.shape[0]
     if n < 2:
         return 0.0
-    degrees = adjacency.sum(axis=1)
     if n <= DENSE_EIGEN_LIMIT:
-        return float(max(np.linalg.eigvalsh(np.diag(degrees) - adjacency)[1], 0.0))
-    from scipy import sparse  # noqa: PLC0415 (only large fleets pay the import)
-    from scipy.sparse.linalg import eigsh  # noqa: PLC0415
+        adjacency = adjacency.astype(float)
+        return float(max(np.linalg.eigvalsh(np.diag(adjacency.sum(axis=1)) - adjacency)[1], 0.0))
+    from scipy.sparse.linalg import eigsh  # noqa: PLC0415 (only large fleets pay the import)
 
-    laplacian = (sparse.diags(degrees) - sparse.csr_matrix(adjacency)).tocsc()
-    values = eigsh(laplacian, k=2, sigma=-1e-2, which="LM", return_eigenvectors=False)
+    values = eigsh(laplacian_csc(adjacency), k=2, sigma=-1e-2, which="LM", return_eigenvectors=False)
     return float(max(np.sort(values)[1], 0.0))
+
+
+def laplacian_csc(adjacency: np.ndarray) -> object:
+    """L = D − A as a scipy CSC matrix built from the edge list (no dense float copy of A).
+
+    The same matrix (structure, values, sorted indices, no stored zeros) as
+    ``(sparse.diags(degrees) - sparse.csr_matrix(adjacency)).tocsc()``.
+    """
+    from scipy import sparse  # noqa: PLC0415 (only large fleets pay the import)
+
+    if np.asarray(adjacency).dtype != bool:  # weighted: the general expression
+        adjacency = np.asarray(adjacency, dtype=float)
+        return (sparse.diags(adjacency.sum(axis=1)) - sparse.csr_matrix(adjacency)).tocsc()
+    adjacency = np.asarray(adjacency, dtype=bool)
+    n = adjacency.shape[0]
+    rows, columns = np.nonzero(adjacency)
+    degrees = np.bincount(rows, minlength=n).astype(float)
+    nodes = np.flatnonzero(degrees)
+    data = np.concatenate([np.full(rows.size, -1.0), degrees[nodes]])
+    laplacian = sparse.csc_matrix((data, (np.concatenate([rows, nodes]), np.concatenate([columns, nodes]))),
+                                  shape=(n, n))
+    laplacian.sort_indices()
+    return laplacian

@@ -62,7 +62,15 @@ def draw_sensor_noise(generator: np.random.Generator, with_attacker: bool) -> np
     Columns 0..2 are the direction noise, column 3 the range noise (multiply by sigma_u, sigma_d).
     Stack the rows of B agents to (B, S, 4) for the batched measurement functions.
     """
-    rows = [draw_bearing_noise(generator)]
-    if with_attacker:
-        rows.append(draw_bearing_noise(generator))
-    return np.stack(rows)
+    rows = 2 if with_attacker else 1
+    return draw_sensor_noise_into(generator, np.empty((rows, BEARING_SIZE)))
+
+
+def draw_sensor_noise_into(generator: np.random.Generator, out: np.ndarray) -> np.ndarray:
+    """:func:`draw_sensor_noise` written into a C-contiguous (S, 4) ``out`` (returned).
+
+    One ``standard_normal`` call of S x 4 values: a Generator draws normals one after another without
+    caching, so this is exactly the sequence of S bearings of :func:`draw_bearing_noise` (3 then 1 each).
+    """
+    generator.standard_normal(out=out.reshape(-1))
+    return out

@@ -70,7 +70,10 @@ def draw_fleet_noise(generators: list[np.random.Generator], ids: np.ndarray, wit
     """One step of sensor noise for the alive agents, in id order: (B, S, 4)."""
     if len(ids) == 0:
         return np.zeros((0, 2 if with_attacker else 1, rng.BEARING_SIZE))
-    return np.stack([rng.draw_sensor_noise(generators[int(k)], with_attacker) for k in ids])
+    noise = np.empty((len(ids), 2 if with_attacker else 1, rng.BEARING_SIZE))
+    for row, k in enumerate(np.asarray(ids).tolist()):
+        rng.draw_sensor_noise_into(generators[k], noise[row])
+    return noise
 
 
 def centroid(positions: np.ndarray) -> np.ndarray:
