@@ -241,7 +241,8 @@ def gather_payloads(payloads: ExchangePayload, neighbor_indices: np.ndarray) -> 
 def gather_sensed(ids: np.ndarray, positions: np.ndarray, velocities: np.ndarray, sensed_indices: np.ndarray,
                   sensed_mask: np.ndarray) -> SensedUAVs:
     """Whole-fleet helper: each agent's sensed UAVs from fleet arrays (N,), (N, 3) and padded rows (N, M)."""
-    sensed_indices = np.asarray(sensed_indices)
-    return SensedUAVs(ids=np.asarray(ids)[sensed_indices], positions=np.asarray(positions, dtype=float)[sensed_indices],
-                      velocities=np.asarray(velocities, dtype=float)[sensed_indices],
+    sensed_indices = np.asarray(sensed_indices)  # np.take: the same rows as fancy indexing, several times faster
+    return SensedUAVs(ids=np.take(np.asarray(ids), sensed_indices, axis=0),
+                      positions=np.take(np.asarray(positions, dtype=float), sensed_indices, axis=0),
+                      velocities=np.take(np.asarray(velocities, dtype=float), sensed_indices, axis=0),
                       mask=np.asarray(sensed_mask, dtype=bool))
