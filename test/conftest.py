@@ -27,3 +27,27 @@ def ros_context():
         yield context
     finally:
         rclpy.try_shutdown(context=context)
+
+
+def tagged_env(tag: str) -> dict[str, str]:
+    """The environment for a runner whose worker processes :func:`worker_pids` should find (they inherit it)."""
+    return dict(os.environ, FISHUAV_TEST_TAG=tag)
+
+
+def worker_pids(tag: str, pattern: str = "fishuav_swarm.worker") -> list[int]:
+    """Live worker processes started under ``tagged_env(tag)`` (not other runs on the machine)."""
+    import re
+    from pathlib import Path
+
+    found = []
+    marker = f"FISHUAV_TEST_TAG={tag}".encode()
+    for proc in Path("/proc").glob("[0-9]*"):
+        try:
+            cmdline = (proc / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace").strip()
+            if re.search(pattern, cmdline) and marker in (proc / "environ").read_bytes().split(b"\0"):
+                state = (proc / "stat").read_text().rsplit(")", 1)[1].split()[0]
+                if state != "Z":
+                    found.append(int(proc.name))
+        except OSError:
+            continue
+    return found

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -12,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import tagged_env, worker_pids
 from rclpy.context import Context
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
@@ -195,15 +197,15 @@ def test_multi_process_agent_layout_writes_the_reference_trajectories(tmp_path):
     subprocess.run([*env_run, "--engine", "reference", "--out", str(tmp_path / "ref"), *common], check=True,
                    cwd=ROOT, capture_output=True)
     result = subprocess.run([*env_run, "--engine", "ros", "--layout", "agent", "--out", str(tmp_path / "ros"),
-                             *common], cwd=ROOT, capture_output=True, text=True, timeout=600)
+                             *common], cwd=ROOT, capture_output=True, text=True, timeout=600,
+                            env=tagged_env(tmp_path.name))
     assert result.returncode == 0, result.stderr[-2000:]
     ref = (tmp_path / "ref" / "trajectories.csv").read_text()
     ros = (tmp_path / "ros" / "trajectories.csv").read_text()
     assert ros == ref
     with open(tmp_path / "ros" / "trajectories.csv") as f:
         assert len(list(csv.DictReader(f))) == 60 * 10
-    leftover = subprocess.run(["pgrep", "-f", "fishuav_swarm.worker"], capture_output=True, text=True)
-    assert leftover.stdout.strip() == ""
+    assert worker_pids(tmp_path.name) == []
     assert not (shm_files() - shm_before), "Fast DDS shared memory left behind"
 
 
@@ -214,7 +216,8 @@ def test_interrupting_the_runner_stops_every_process_and_flushes_outputs(tmp_pat
     proc = subprocess.Popen([sys.executable, "-m", "fishuav_swarm.run", "--layout", "agent", "--n", "4",
                              "--vehicle", "kinematic", "--rtf", "4", "--out", str(out), "--quiet",
                              "--no-plot"],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=tagged_env(tmp_path.name))
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline:
         metrics = out / "metrics.csv"
@@ -232,8 +235,7 @@ def test_interrupting_the_runner_stops_every_process_and_flushes_outputs(tmp_pat
     with AnyReader([out / "bag"]) as reader:  # the bag of a run cut short is finalised and readable
         assert sum(1 for _ in reader.messages(connections=[c for c in reader.connections if c.topic == "/clock"])) >= 5
     time.sleep(0.5)
-    leftover = subprocess.run(["pgrep", "-f", "fishuav_swarm.worker"], capture_output=True, text=True)
-    assert leftover.stdout.strip() == ""
+    assert worker_pids(tmp_path.name) == []
 
 
 def test_every_run_leaves_a_rosbag2_mcap_bag_that_rosbags_and_mcap_ros2_read_back(tmp_path, ros_context):
@@ -280,18 +282,18 @@ def test_workers_exit_when_the_world_process_dies(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "fishuav_swarm.run", "--layout", "agent", "--n", "3",
                              "--vehicle", "kinematic", "--rtf", "2", "--out", str(tmp_path / "run"), "--quiet",
                              "--no-plot", "--no-record"], cwd=ROOT, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
+                            stderr=subprocess.DEVNULL, env=tagged_env(tmp_path.name))
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and not (tmp_path / "run" / "metrics.csv").exists():
         time.sleep(0.2)
     time.sleep(1.0)
-    workers = subprocess.run(["pgrep", "-f", "fishuav_swarm.worker"], capture_output=True, text=True).stdout.split()
+    workers = worker_pids(tmp_path.name)
     assert len(workers) == 4
     proc.kill()  # SIGKILL: no clean-up code of the runner runs
     proc.wait()
     deadline = time.monotonic() + 15
     while time.monotonic() < deadline:
-        left = subprocess.run(["pgrep", "-f", "fishuav_swarm.worker"], capture_output=True, text=True).stdout.split()
+        left = worker_pids(tmp_path.name)
         if not left:
             break
         time.sleep(0.2)
@@ -307,7 +309,7 @@ def test_killing_three_agent_processes_mid_run_the_survivors_still_forage(tmp_pa
     proc = subprocess.Popen([sys.executable, "-m", "fishuav_swarm.run", "--layout", "agent", "--n", "9",
                              "--scenario", "forage", "--vehicle", "kinematic", "--barrier-timeout", "2",
                              "--out", str(out), "--quiet", "--no-plot", "--no-record"], cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=tagged_env(tmp_path.name))
     rng = np.random.default_rng(3)
     victims = sorted(rng.choice(9, size=3, replace=False).tolist())
     kill_after_rows = sorted(rng.integers(20, 120, size=3).tolist())  # metrics rows (steps) at which to kill
@@ -318,10 +320,9 @@ def test_killing_three_agent_processes_mid_run_the_survivors_still_forage(tmp_pa
         rows = len(metrics.read_text().splitlines()) - 1 if metrics.exists() else 0
         if rows >= kill_after_rows[len(killed)]:
             victim = victims[len(killed)]
-            pids = subprocess.run(["pgrep", "-f", f"fishuav_swarm.worker.*--nodes uav:{victim},diffusion:{victim}$"],
-                                  capture_output=True, text=True).stdout.split()
+            pids = worker_pids(tmp_path.name, f"fishuav_swarm.worker.*--nodes uav:{victim},diffusion:{victim}$")
             assert len(pids) == 1, pids
-            subprocess.run(["kill", "-9", pids[0]], check=True)
+            os.kill(pids[0], signal.SIGKILL)
             killed.append(victim)
         time.sleep(0.05)
     _, stderr = proc.communicate(timeout=300)
