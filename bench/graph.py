@@ -30,9 +30,16 @@ tree and this script) is reported as "foreign CPU", with the load average before
 Before each run the script waits (``--wait-idle``, up to 180 s) until no other fishuav worker runs and the rest
 of the machine uses < 0.3 cores.
 
+The fleet is ``--n`` (27); other N fill the near-cubic lattice of
+``fishuav_swarm.core.lattice`` (81 in 5x5x4, 243 in 7x6x6, x fastest).
+
 Goals: packed >= 15x real time, agent >= 8x, node >= 3x; start-up <= 10 s; total RSS <= 2 GiB for agent.
 
-    .venv/bin/python bench/graph.py [--quick] [--duration S] [--layouts packed,agent,node,single] [--json FILE]
+    .venv/bin/python bench/graph.py [--quick] [--duration S] [--layouts packed,agent,node,single] [--n 27,81,243]
+        [--json FILE]
+
+With several ``--n`` a scale table follows: RTF, wall s per tick, CPU s per simulated s, messages published
+per tick (the bag's MCAP message count / steps: every publish on a swarm topic), processes, memory.
 """
 
 from __future__ import annotations
@@ -242,18 +249,34 @@ def problem_lines(text: str, lines: int) -> str:
     return "\n".join(kept[-lines:])
 
 
-def run_layout(layout: str, duration: float, domain: int, timeout: float, stderr_lines: int) -> dict[str, Any]:
+def bag_message_count(bag_dir: Path) -> int | None:
+    """Messages in the run's rosbag2 MCAP bag (every publish on a swarm topic), from the MCAP summary."""
+    from mcap.reader import make_reader  # noqa: PLC0415
+
+    files = sorted(bag_dir.glob("*.mcap")) if bag_dir.is_dir() else []
+    total = 0
+    for path in files:
+        with open(path, "rb") as f:
+            summary = make_reader(f).get_summary()
+            if summary is None or summary.statistics is None:
+                return None
+            total += summary.statistics.message_count
+    return total if files else None
+
+
+def run_layout(layout: str, duration: float, domain: int, timeout: float, stderr_lines: int,
+               n: int = 27) -> dict[str, Any]:
     out_root = Path(tempfile.mkdtemp(prefix=f"fishuav-graph-{layout}-"))
     out_dir = out_root / "run"
     base_layout, _, variant = layout.partition("-")
     cmd = [sys.executable, "-m", "fishuav_swarm.run", "--engine", "ros", "--layout", base_layout, "--scenario",
-           "evade", "--n", "27", "--vehicle", "dynamic", "--duration", f"{duration:g}", "--out", str(out_dir),
+           "evade", "--n", str(n), "--vehicle", "dynamic", "--duration", f"{duration:g}", "--out", str(out_dir),
            "--quiet", "--no-plot", "--domain-id", str(domain)] + (["--no-record"] if variant == "norecord" else [])
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     env["PYTHONPATH"] = os.pathsep.join(p for p in (str(REPO / "src"), env.get("PYTHONPATH")) if p)
     workers_before, shm_before = pgrep(WORKER_PATTERN), shm_entries()
     load_before = os.getloadavg()[0]
-    result: dict[str, Any] = {"layout": layout, "domain_id": domain, "duration_s": duration, "command": cmd,
+    result: dict[str, Any] = {"layout": layout, "n": n, "domain_id": domain, "duration_s": duration, "command": cmd,
                               "load_average_before": load_before}
     children0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     self0, busy0 = time.process_time(), busy_cpu_s()
@@ -301,7 +324,11 @@ def run_layout(layout: str, duration: float, domain: int, timeout: float, stderr
         upper = command_wall - wall_time_s if wall_time_s is not None else None
         if layout == "single":
             startup, startup_source = upper, "command wall - wall_time_s (upper bound)"
+        messages = bag_message_count(out_dir / "bag")
+        steps = round(summary["sim_time_s"] / 0.2) if summary.get("sim_time_s") else None
         result.update({
+            "bag_messages": messages, "messages_per_tick": messages / steps if messages and steps else None,
+            "cpu_s_per_sim_s": tree_cpu / summary["sim_time_s"] if summary.get("sim_time_s") else None,
             "returncode": proc.returncode, "timed_out": timed_out, "command_wall_s": command_wall,
             "summary_found": bool(summary),
             "sim_time_s": summary.get("sim_time_s"), "wall_time_s": wall_time_s,
@@ -392,6 +419,18 @@ def print_table(results: list[dict[str, Any]]) -> None:
                  and r['startup_derived_s'] is not None else ""))
 
 
+def print_scale_table(results: list[dict[str, Any]]) -> None:
+    """How cost grows with N: RTF, CPU per simulated second, messages published per tick, memory."""
+    print("\n| layout | N | RTF | wall s per tick | CPU s per sim s | messages per tick | processes "
+          "| peak RSS total MiB | start-up s |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for r in results:
+        rtf = r.get("real_time_factor")
+        print(f"| {r['layout']} | {r['n']} | {fmt(rtf, '.2f', 'x')} | {fmt(0.2 / rtf if rtf else None, '.3f')} "
+              f"| {fmt(r.get('cpu_s_per_sim_s'), '.2f')} | {fmt(r.get('messages_per_tick'), '.0f')} "
+              f"| {r['processes_seen']} | {r['rss_total_bytes'] / MIB:.0f} | {fmt(r['startup_s'], '.1f')} |")
+
+
 def print_failures(results: list[dict[str, Any]]) -> None:
     for r in results:
         problems = []
@@ -428,17 +467,21 @@ def main() -> int:
                         help="before each run wait up to this many s for the machine to be quiet (no other "
                              "fishuav workers, < 0.3 cores busy elsewhere); 0 = do not wait [180]")
     parser.add_argument("--stderr-lines", type=int, default=25, help="stderr lines kept per run [25]")
+    parser.add_argument("--n", default="27",
+                        help="comma-separated fleet sizes; every layout runs at every size (e.g. 27,81,243) [27]")
     parser.add_argument("--json", metavar="FILE", help="write the results as JSON")
     args = parser.parse_args()
+    sizes = [int(x) for x in args.n.split(",") if x.strip()]
     layouts = [x.strip() for x in args.layouts.split(",") if x.strip()]
     bad = [x for x in layouts if x not in LAYOUTS]
     if bad or not layouts:
         parser.error(f"--layouts: unknown {bad or 'empty'}; choose from {','.join(LAYOUTS)}")
     duration = args.duration if args.duration is not None else (10.0 if args.quick else 30.0)
+    cases = [(layout, n) for n in sizes for layout in layouts]
     if args.domain_base is None:
-        domains = random.sample(list(DOMAIN_RANGE), len(layouts))
+        domains = random.sample(list(DOMAIN_RANGE), len(cases))
     else:
-        domains = [args.domain_base + i for i in range(len(layouts))]
+        domains = [args.domain_base + i for i in range(len(cases))]
         if any(d not in DOMAIN_RANGE for d in domains):
             parser.error(f"--domain-base: domains {domains} leave 20..60")
 
@@ -449,13 +492,13 @@ def main() -> int:
         print(f"note: fishuav worker processes already running before the bench: {sorted(pre_existing)}")
     results = []
     t_start = time.monotonic()
-    for layout, domain in zip(layouts, domains, strict=True):
+    for (layout, n), domain in zip(cases, domains, strict=True):
         idle = wait_idle(args.wait_idle) if args.wait_idle > 0 else None
         if idle and not idle["idle"]:
             print(f"{layout}: machine still busy after {idle['waited_s']:.0f} s ({idle['foreign_cores']:.2f} cores "
                   f"used elsewhere, other fishuav workers {idle['foreign_workers']}); running anyway", flush=True)
-        print(f"{layout}: running (domain {domain}) ...", flush=True)
-        r = run_layout(layout, duration, domain, args.timeout, args.stderr_lines)
+        print(f"{layout} N={n}: running (domain {domain}) ...", flush=True)
+        r = run_layout(layout, duration, domain, args.timeout, args.stderr_lines, n)
         r["idle_check"] = idle
         print(f"{layout}: exit {r['returncode']}, RTF {fmt(r['real_time_factor'], '.2f', 'x')}, command "
               f"{r['command_wall_s']:.1f} s, peak RSS total {r['rss_total_bytes'] / MIB:.0f} MiB, "
@@ -464,6 +507,8 @@ def main() -> int:
     total = time.monotonic() - t_start
 
     print_table(results)
+    if len(sizes) > 1:
+        print_scale_table(results)
     print_failures(results)
     print(f"\nbenchmark wall time {total:.1f} s; load average now {os.getloadavg()[0]:.2f}")
     if args.json:

@@ -41,12 +41,20 @@ WORLD_TIMEOUT = 5.0  # s (wall): a worker whose world vanished (crashed, other h
 class WorldWatchdog:
     """Notices that the world (clock, barrier) is gone, also when it is no parent of ours (another host)."""
 
+    CHECK_PERIOD = 0.5  # s (wall)
+
     def __init__(self, node, timeout: float) -> None:
         self.node, self.timeout = node, timeout
         self.seen = False
         self.missing_since: float | None = None
+        self._checked = -float("inf")
 
     def world_gone(self) -> bool:
+        """Checked at most every ``CHECK_PERIOD`` s (a graph query per spin cost a fifth of a worker's time)."""
+        now = time.monotonic()
+        if now - self._checked < self.CHECK_PERIOD:
+            return False
+        self._checked = now
         if self.node.count_publishers(names.STATUS) > 0:
             self.seen, self.missing_since = True, None
             return False

@@ -30,7 +30,7 @@ from std_msgs.msg import Float64MultiArray
 from fishuav_msgs_py import codecs, names, qos, records
 from fishuav_msgs_py.parameters import ParameterSpec
 from fishuav_swarm.core import agent
-from fishuav_swarm.nodes.common import USE_SIM_TIME, RejectionCounter, agent_id_spec, declare, decode_odometry
+from fishuav_swarm.nodes.common import RejectionCounter, agent_id_spec, declare, decode_odometry
 
 NODE_NAME = "diffusion"
 STARTUP_GRACE = 2.0  # the first step's neighbour wait, in neighbour timeouts
@@ -52,7 +52,7 @@ class DiffusionNode(Node):
     def __init__(self, agent_id: int, *, parameter_overrides=None, context=None, cli_args=None,
                  neighbor_cache: int = 4, neighbor_timeout: float = 5.0) -> None:
         super().__init__(NODE_NAME, namespace=names.uav_namespace(agent_id), context=context, cli_args=cli_args,
-                         parameter_overrides=[USE_SIM_TIME, *(parameter_overrides or [])],
+                         parameter_overrides=list(parameter_overrides or []),  # steps, not /clock: no sim time
                          automatically_declare_parameters_from_overrides=False, enable_rosout=False,
                          start_parameter_services=False)
         params, extra = declare(self, ("swarm", "attacker", "mission"),
@@ -69,6 +69,7 @@ class DiffusionNode(Node):
         self.sensing: dict[int, dict[str, np.ndarray]] = {}
         self.inbox: dict[int, dict[int, dict[str, np.ndarray]]] = collections.defaultdict(dict)
         self.payload: agent.ExchangePayload | None = None
+        self._observed: tuple[int, agent.Observation] | None = None  # (step, observation of that step)
         self._payload_time = 0.0
         self.consumed: list[tuple[int, int]] = []  # (step, sender) of every exchange used in a combine
         self.missing_neighbors = 0
@@ -210,8 +211,9 @@ class DiffusionNode(Node):
             if i not in self.sensing or i not in self.odom:
                 return
             sensing = self.sensing[i]
-            position, velocity = self.odom[i]
-            observation = self._observation(sensing, position, velocity)
+            if self._observed is None or self._observed[0] != i:  # built once per step, not per message
+                self._observed = (i, self._observation(sensing, *self.odom[i]))
+            observation = self._observed[1]
             if self.payload is None:
                 self.payload = agent.adapt_phase(self.memory, observation, self.swarm)
                 self._publish_exchange(i, agent.broadcast_payload(self.payload, np.array([self.agent_id]),

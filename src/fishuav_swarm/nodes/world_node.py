@@ -82,6 +82,7 @@ class WorldNode(Node):
         self.initial_positions = lattice.initial_positions(self.n, swarm.ideal_distance, swarm.lattice_jitter,
                                                            mission.seed)
         self.alive = np.ones(self.n, dtype=bool)
+        self._needed: tuple[int, int, int] | None = None  # (step, alive, estimates due): the barrier's counts
         self.step = 0  # the state index the barrier waits for
         self.odom_inbox: dict[int, dict[int, tuple[np.ndarray, np.ndarray]]] = {}
         self.estimate_inbox: dict[int, dict[int, dict[str, np.ndarray]]] = {}
@@ -216,9 +217,20 @@ class WorldNode(Node):
         self._graph_ready = True
         return True
 
+    def _barrier_may_be_complete(self) -> bool:
+        """O(1) pre-check before the O(N) :meth:`_missing` (called on every message): enough parts in?"""
+        if self._needed is None or self._needed[0] != self.step:  # once per tick and after a loss
+            prev = np.asarray(self.previous["ids"] if self.previous else [], dtype=int)
+            self._needed = (self.step, int(np.count_nonzero(self.alive)), int(np.count_nonzero(self.alive[prev])))
+        _, alive, estimates = self._needed
+        return (len(self.odom_inbox.get(self.step, ())) >= alive
+                and len(self.estimate_inbox.get(self.step - 1, ())) >= estimates)
+
     def _try_advance(self) -> None:
         while not self.done:
             if self.step == 0 and not self.graph_ready():
+                return
+            if not self._barrier_may_be_complete():
                 return
             missing, attacker_missing = self._missing()
             if missing or attacker_missing:
@@ -243,6 +255,7 @@ class WorldNode(Node):
             t = self.step * self.dt
             for k in missing:
                 self.alive[k] = False
+                self._needed = None
                 self.lost_agents.append({"agent": k, "t": t, "reason": "barrier timeout"})
                 self.get_logger().error(f"agent {k} silent for {self.barrier_timeout} s at t={t:.1f} s: lost")
             if attacker_missing:
@@ -321,6 +334,7 @@ class WorldNode(Node):
                                         attacker.capture_by_segment)
                 for k in ids_now[moved][caught]:
                     self.alive[k] = False
+                    self._needed = None
                     self.captures.append({"agent": int(k), "t": i * self.dt})
 
     def _publish_scene(self, t: float, ids: np.ndarray, positions: np.ndarray, zone: np.ndarray,
