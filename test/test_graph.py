@@ -14,12 +14,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import tagged_env, worker_pids
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.context import Context
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
-from fishuav_msgs_py import codecs, names, qos, records
+from fishuav_msgs_py import codecs, diagnostics, names, qos, records
 from fishuav_swarm.config import load_config
 from fishuav_swarm.engine.reference import ReferenceEngine
 from fishuav_swarm.graph import NodeSpec, agent_specs, make_node, run_single
@@ -141,6 +142,9 @@ def test_hostile_messages_are_rejected_counted_and_change_nothing(ros_context):
     world = make_node(NodeSpec("world"), config, "kinematic", ros_context, {"duration": 6.0, "barrier_timeout": 20.0})
     nodes = [make_node(spec, config, "kinematic", ros_context) for spec in agent_specs(config)]
     heckler = Heckler(ros_context)
+    reported: dict[str, dict[str, int]] = {}  # the latest /diagnostics counts per node
+    heckler.create_subscription(DiagnosticArray, names.DIAGNOSTICS,
+                                lambda msg: reported.update(diagnostics.decode_rejections(msg)), qos.READER_QOS)
     executor = EventsExecutor(context=ros_context)
     for node in [world, heckler, *nodes]:
         executor.add_node(node)
@@ -152,6 +156,17 @@ def test_hostile_messages_are_rejected_counted_and_change_nothing(ros_context):
                 heckler.volley(rng)
             executor.spin_once(timeout_sec=0.01)
             spins += 1
+        counted = {n.get_fully_qualified_name(): dict(n.rejected.by_reason) for n in [world, *nodes]
+                   if hasattr(n, "rejected")}
+        counted.update({n.get_fully_qualified_name(): dict(n.rejected_by_reason) for n in nodes
+                        if hasattr(n, "rejected_by_reason")})
+        for node in [world, *nodes]:  # the last change of every counter goes out
+            (node.rejected.diagnostics if hasattr(node, "rejected") else node._diagnostics).flush()
+        deadline = time.monotonic() + 5
+        while time.monotonic() < deadline and any(
+                {k: v for k, v in reported.get(name, {}).items() if k != "total"} != counts
+                for name, counts in counted.items() if counts):
+            executor.spin_once(timeout_sec=0.05)
     finally:
         executor.shutdown()
         for node in [world, heckler, *nodes]:
@@ -160,6 +175,11 @@ def test_hostile_messages_are_rejected_counted_and_change_nothing(ros_context):
     diffusion0 = next(n for n in nodes if type(n).__name__ == "DiffusionNode" and n.agent_id == 0)
     assert diffusion0.rejected.total > 0 and world.rejected.total > 0
     assert {"wrong_labels", "wrong_agent"} <= set(diffusion0.rejected.by_reason) | set(world.rejected.by_reason)
+    for name, counts in counted.items():  # every node's counts are on /diagnostics, reason by reason
+        if counts:
+            assert reported[name] == {**counts, "total": sum(counts.values())}, name
+    assert sum(reported[name]["total"] for name in counted if counted[name]) == sum(
+        sum(c.values()) for c in counted.values())
 
 
 def test_a_silent_agent_is_declared_lost_and_the_run_goes_on(ros_context):

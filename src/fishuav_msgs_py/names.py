@@ -15,6 +15,7 @@ ATTACKER_ODOM = "/attacker/odom"  # nav_msgs/Odometry of the attacker (SPEC §4.
 ATTACKER_BASE_LINK = "attacker/base_link"  # child frame of the attacker's odometry
 CLOCK = "/clock"  # rosgraph_msgs/Clock, simulated time
 MARKERS = "/swarm/markers"  # visualization_msgs/MarkerArray: the scene for RViz / Foxglove (markers.py)
+DIAGNOSTICS = "/diagnostics"  # diagnostic_msgs/DiagnosticArray: every node's rejection counts (diagnostics.py)
 STATUS = "/swarm/status"  # std_msgs/Float64MultiArray record: the world's tick (step, alive ids, done)
 
 # leaf names inside a UAV namespace (what the absolute names below are built from)

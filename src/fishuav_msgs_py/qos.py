@@ -22,6 +22,8 @@
 - :data:`CLOCK_QOS` — ``/clock`` publisher: reliable, keep last 1, volatile. Only the newest time
   matters. rclpy's own time source subscribes best-effort depth 1, which a reliable publisher
   still serves (a reliable subscriber would not match a best-effort publisher, hence reliable here).
+- :data:`DIAGNOSTICS_QOS` — ``/diagnostics``: reliable, keep last 10, volatile (the ROS default profile
+  that rqt and Foxglove's diagnostics panels subscribe with); read with :data:`READER_QOS`.
 - :data:`COUNTER_QOS` — ``/uav_<k>/rejected_commands``: reliable, keep last 1, transient local,
   so a tool that starts late still sees the current count.
 """
@@ -43,6 +45,7 @@ STATE_QOS = _reliable(10)
 COMMAND_QOS = STATE_QOS
 CLOCK_QOS = _reliable(1)
 COUNTER_QOS = _reliable(1, _DURABLE)
+DIAGNOSTICS_QOS = _reliable(10)
 EXCHANGE_QOS = _reliable(1, _DURABLE)
 STATUS_QOS = _reliable(1, _DURABLE)
 ODOM_QOS = _reliable(10, _DURABLE)

@@ -18,6 +18,7 @@ Demo: ``python -m fishuav_dynamics.nodes.uav_node [--ros-args -p agent_id:=3 -r 
 
 from __future__ import annotations
 
+import collections
 import math
 import sys
 from collections.abc import Sequence
@@ -43,6 +44,7 @@ from std_msgs.msg import Float64MultiArray, UInt64
 from fishuav_dynamics import ConfigError, KinematicBatch, QuadrotorParams, VehicleBatch
 from fishuav_dynamics.core.paramspec import deep_merge, read_ros_params_yaml
 from fishuav_msgs_py import codecs, names, qos, records
+from fishuav_msgs_py.diagnostics import RejectionDiagnostics
 from fishuav_msgs_py.parameters import ParameterSpec, dataclass_parameter_specs, double_range, overrides_from_tree
 
 VEHICLE_PREFIX = "vehicle"
@@ -179,6 +181,7 @@ class UavNode(Node):
 
         self.command_world = np.zeros(3)  # last good command, m/s ENU; hover until one arrives
         self.rejected_commands = 0
+        self.rejected_by_reason: collections.Counter[str] = collections.Counter()
         self.clipped_commands = 0
         self.sim_time_ns = 0
         self._burst_reason: str | None = None
@@ -191,6 +194,7 @@ class UavNode(Node):
         self._cmd_sub = self.create_subscription(TwistStamped, names.cmd_vel_topic(self.agent_id),
                                                  self.on_cmd_vel, qos.READER_QOS)
         self._rejected_pub.publish(UInt64(data=0))
+        self._diagnostics = RejectionDiagnostics(self)
         self._timer = self.create_timer(self.hold_interval, self._on_timer) if self.free_run else None
         self.started = False  # lockstep: the world's first status has been seen
         self.world_tick_ns = -1  # lockstep: simulated time of the latest tick the world announced
@@ -305,7 +309,11 @@ class UavNode(Node):
         return v_world is not None
 
     def _log_bad_command(self, reason: str, detail: str) -> None:
-        """Warn once when a burst of bad commands starts; remind every BURST_LOG_PERIOD while it lasts."""
+        """Count a rejection by reason (/diagnostics); warn once when a burst of bad commands starts, remind
+        every BURST_LOG_PERIOD while it lasts."""
+        if reason != codecs.CLIPPED:
+            self.rejected_by_reason[reason] += 1
+            self._diagnostics.update(self.rejected_by_reason)
         if reason != self._burst_reason:
             self._end_burst()
             self._burst_reason = reason

@@ -12,6 +12,7 @@ from rclpy.parameter import Parameter
 
 from fishuav_dynamics import QuadrotorParams
 from fishuav_msgs_py import codecs
+from fishuav_msgs_py.diagnostics import RejectionDiagnostics
 from fishuav_msgs_py.parameters import ParameterSpec, dataclass_parameter_specs, declare_blocks, declare_specs
 from fishuav_swarm.core.params import AttackerParams, MissionParams, SwarmParams
 
@@ -60,11 +61,13 @@ def decode_odometry(msg: Odometry, dt: float, rejected: RejectionCounter,
 
 
 class RejectionCounter:
-    """Counts rejected messages by reason and logs the first of each burst (then throttled)."""
+    """Counts rejected messages by reason, publishes the counts on /diagnostics and logs the first of each
+    burst (then throttled)."""
 
     def __init__(self, node: Node, what: str) -> None:
         self.node, self.what = node, what
         self.by_reason: collections.Counter[str] = collections.Counter()
+        self.diagnostics = RejectionDiagnostics(node)  # the counts on /diagnostics
 
     @property
     def total(self) -> int:
@@ -73,6 +76,7 @@ class RejectionCounter:
     def reject(self, reason: str, detail: str) -> None:
         first = self.by_reason[reason] == 0
         self.by_reason[reason] += 1
+        self.diagnostics.update(self.by_reason)
         message = f"rejected {self.what} ({reason}): {detail} [{self.by_reason[reason]} so far]"
         if first:
             self.node.get_logger().warning(message)
