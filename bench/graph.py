@@ -13,6 +13,9 @@ Measured per layout:
   mtime(config.yaml). For ``single`` the table shows the upper bound the command's wall time minus
   ``wall_time_s`` (imports and shut-down included); that bound is also in the table for every layout;
 - total wall time of the command (spawn to exit);
+- PSS (proportional set size: a page shared by k processes counts 1/k in each, /proc/<pid>/smaps_rollup): the
+  largest sum over the tree at one sample is the run's memory, and what the memory goal is checked against —
+  RSS sums count shared pages (libraries, and the zygote's pages its forked workers share) once per process;
 - RSS: every 0.2 s the runner and all its descendants (found through the parent pid in /proc/<pid>/stat) are
   sampled for VmRSS in /proc/<pid>/status; each pid's peak is kept. Reported: the largest per-process peak and
   the sum of the peaks (an upper bound of the tree's peak: shared pages, e.g. libraries, count once per
@@ -61,7 +64,9 @@ from pathlib import Path
 from typing import Any
 
 REPO = Path(__file__).resolve().parents[1]
-LAYOUTS = ("packed", "packed-norecord", "agent", "node", "single")  # "-norecord": the same without the bag
+LAYOUTS = ("packed", "packed-norecord", "agent", "agent-exec", "node", "node-exec", "single")
+# "-norecord": the same without the bag; "-exec": workers started as fresh interpreters instead of forked from the
+# warmed-up zygote (--spawn exec)
 RTF_GOALS = {"packed": 15.0, "agent": 8.0, "node": 3.0}
 STARTUP_GOAL_S = 10.0
 RSS_GOALS_BYTES = {"agent": 2 * 1024**3}
@@ -120,6 +125,18 @@ def status_kib(pid: int, keys: tuple[str, ...] = ("VmRSS", "VmHWM", "RssAnon")) 
     return out if "VmRSS" in out else None
 
 
+def pss_kib(pid: int) -> int | None:
+    """Proportional set size (shared pages divided among their users) from /proc/<pid>/smaps_rollup."""
+    try:
+        with open(f"/proc/{pid}/smaps_rollup") as f:
+            for line in f:
+                if line.startswith("Pss:"):
+                    return int(line.split()[1])
+    except (OSError, ValueError):
+        return None
+    return None
+
+
 def cmdline(pid: int) -> list[str]:
     try:
         with open(f"/proc/{pid}/cmdline", "rb") as f:
@@ -132,6 +149,8 @@ def role(args: list[str]) -> str:
     """A short name for a process of the run: runner, or the worker's --nodes list."""
     if "fishuav_swarm.run" in args:
         return "runner"
+    if "fishuav_swarm.zygote" in args:
+        return "zygote or a worker forked from it"
     if "--nodes" in args and args.index("--nodes") + 1 < len(args):
         nodes = args[args.index("--nodes") + 1]
         return f"worker {nodes if len(nodes) <= 40 else nodes[:37] + '...'}"
@@ -184,9 +203,11 @@ class Sampler:
         self.peaks: dict[int, dict[str, Any]] = {}
         self.max_alive = 0
         self.samples = 0
+        self.pss_total_peak_kib = 0  # the largest sum of PSS over the tree at one sample: the tree's memory
 
     def sample(self) -> None:
         alive = 0
+        pss_total = 0
         for pid in descendants(self.root):
             entry = self.peaks.get(pid)
             if entry is None:
@@ -202,7 +223,11 @@ class Sampler:
             entry["rss_kib"] = max(entry["rss_kib"], kib["VmRSS"])
             entry["hwm_kib"] = max(entry["hwm_kib"], kib.get("VmHWM", 0))
             entry["anon_kib"] = max(entry["anon_kib"], kib.get("RssAnon", 0))
+            pss = pss_kib(pid) or 0
+            entry["pss_kib"] = max(entry.get("pss_kib", 0), pss)
+            pss_total += pss
         self.max_alive = max(self.max_alive, alive)
+        self.pss_total_peak_kib = max(self.pss_total_peak_kib, pss_total)
         self.samples += 1
 
 
@@ -271,7 +296,8 @@ def run_layout(layout: str, duration: float, domain: int, timeout: float, stderr
     base_layout, _, variant = layout.partition("-")
     cmd = [sys.executable, "-m", "fishuav_swarm.run", "--engine", "ros", "--layout", base_layout, "--scenario",
            "evade", "--n", str(n), "--vehicle", "dynamic", "--duration", f"{duration:g}", "--out", str(out_dir),
-           "--quiet", "--no-plot", "--domain-id", str(domain)] + (["--no-record"] if variant == "norecord" else [])
+           "--quiet", "--no-plot", "--domain-id", str(domain)] + (["--no-record"] if variant == "norecord" else []) + (
+               ["--spawn", "exec"] if variant == "exec" else [])
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     env["PYTHONPATH"] = os.pathsep.join(p for p in (str(REPO / "src"), env.get("PYTHONPATH")) if p)
     workers_before, shm_before = pgrep(WORKER_PATTERN), shm_entries()
@@ -343,6 +369,8 @@ def run_layout(layout: str, duration: float, domain: int, timeout: float, stderr
             "rss_max_process_role": peaks[0]["role"] if peaks else None,
             "rss_total_bytes": sum(e["rss_kib"] for e in peaks) * 1024,
             "rss_anon_total_bytes": sum(e["anon_kib"] for e in peaks) * 1024,
+            "pss_total_peak_bytes": sampler.pss_total_peak_kib * 1024,
+            "pss_max_process_bytes": max((e.get("pss_kib", 0) for e in peaks), default=0) * 1024,
             "hwm_total_bytes": sum(e["hwm_kib"] for e in peaks) * 1024,
             "per_process": peaks,
             "tree_cpu_s": tree_cpu, "foreign_cpu_s": foreign_cpu,
@@ -371,15 +399,15 @@ def fmt(value: float | None, spec: str = ".2f", suffix: str = "") -> str:
 
 
 def goal_cells(r: dict[str, Any]) -> tuple[str, str, str]:
-    rtf_goal = RTF_GOALS.get(r["layout"])
+    rtf_goal = RTF_GOALS.get(r["layout"].partition("-")[0])
     rtf = r.get("real_time_factor")
     rtf_cell = "-" if rtf_goal is None else f">= {rtf_goal:g}x " + (
         "?" if rtf is None else ("yes" if rtf >= rtf_goal else "**no**"))
     up = r.get("startup_s")
     up_cell = f"<= {STARTUP_GOAL_S:g} s " + ("?" if up is None else ("yes" if up <= STARTUP_GOAL_S else "**no**"))
-    rss_goal = RSS_GOALS_BYTES.get(r["layout"])
-    rss_cell = "-" if rss_goal is None else f"<= {rss_goal / 1024**3:g} GiB " + (
-        "yes" if r["rss_total_bytes"] <= rss_goal else "**no**")
+    rss_goal = RSS_GOALS_BYTES.get(r["layout"].partition("-")[0])
+    rss_cell = "-" if rss_goal is None else f"PSS <= {rss_goal / 1024**3:g} GiB " + (
+        "yes" if r["pss_total_peak_bytes"] <= rss_goal else "**no**")
     return rtf_cell, up_cell, rss_cell
 
 
@@ -387,8 +415,9 @@ def print_table(results: list[dict[str, Any]]) -> None:
     print()
     print("| layout | processes (seen / max alive) | sim s | RTF | RTF goal | start-up s | start-up goal "
           "| cmd wall − run wall s | command wall s | run wall s | peak RSS max/process MiB | peak RSS total MiB "
-          "| RSS goal | reached | captured | lost agents | exit | aborts in stderr | leftover workers |")
-    print("|---|---:|---:|---:|---|---:|---|---:|---:|---:|---:|---:|---|:-:|---:|---:|---:|---:|---:|")
+          "| peak PSS total MiB | memory goal | reached | captured | lost agents | exit | aborts in stderr "
+          "| leftover workers |")
+    print("|---|---:|---:|---:|---|---:|---|---:|---:|---:|---:|---:|---:|---|:-:|---:|---:|---:|---:|---:|")
     for r in results:
         rtf_cell, up_cell, rss_cell = goal_cells(r)
         marker = {"summary.json": "", "file mtimes": " ~", }.get(r["startup_source"], " ≤")
@@ -399,7 +428,8 @@ def print_table(results: list[dict[str, Any]]) -> None:
               f"| {fmt(r['real_time_factor'], '.2f', 'x')} | {rtf_cell} | {fmt(r['startup_s'], '.2f')}{marker} "
               f"| {up_cell} | {fmt(r['startup_upper_bound_s'], '.2f')} | {r['command_wall_s']:.2f} "
               f"| {fmt(r['wall_time_s'], '.2f')} | {fmt((r['rss_max_process_bytes'] or 0) / MIB, '.0f')} "
-              f"| {r['rss_total_bytes'] / MIB:.0f} | {rss_cell} | {fmt(r['reached'], '')} "
+              f"| {r['rss_total_bytes'] / MIB:.0f} | {r['pss_total_peak_bytes'] / MIB:.0f} | {rss_cell} "
+              f"| {fmt(r['reached'], '')} "
               f"| {'-' if captured is None else len(captured)} | {'-' if lost is None else len(lost)} | {exit_cell} "
               f"| {r['fatal_errors_in_stderr']} | {len(r['leftover_workers'])} |")
     print("\nstart-up: plain = summary.json startup_s; ~ = derived from the run directory's file times "
@@ -422,13 +452,14 @@ def print_table(results: list[dict[str, Any]]) -> None:
 def print_scale_table(results: list[dict[str, Any]]) -> None:
     """How cost grows with N: RTF, CPU per simulated second, messages published per tick, memory."""
     print("\n| layout | N | RTF | wall s per tick | CPU s per sim s | messages per tick | processes "
-          "| peak RSS total MiB | start-up s |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+          "| peak RSS total MiB | peak PSS total MiB | start-up s |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in results:
         rtf = r.get("real_time_factor")
         print(f"| {r['layout']} | {r['n']} | {fmt(rtf, '.2f', 'x')} | {fmt(0.2 / rtf if rtf else None, '.3f')} "
               f"| {fmt(r.get('cpu_s_per_sim_s'), '.2f')} | {fmt(r.get('messages_per_tick'), '.0f')} "
-              f"| {r['processes_seen']} | {r['rss_total_bytes'] / MIB:.0f} | {fmt(r['startup_s'], '.1f')} |")
+              f"| {r['processes_seen']} | {r['rss_total_bytes'] / MIB:.0f} | {r['pss_total_peak_bytes'] / MIB:.0f} "
+              f"| {fmt(r['startup_s'], '.1f')} |")
 
 
 def print_failures(results: list[dict[str, Any]]) -> None:

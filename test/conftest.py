@@ -29,22 +29,28 @@ def ros_context():
         rclpy.try_shutdown(context=context)
 
 
+RUN_TAG = f"{os.getpid()}-{os.urandom(4).hex()}"  # unique per pytest session
+
+
 def tagged_env(tag: str) -> dict[str, str]:
     """The environment for a runner whose worker processes :func:`worker_pids` should find (they inherit it)."""
-    return dict(os.environ, FISHUAV_TEST_TAG=tag)
+    return dict(os.environ, FISHUAV_TEST_TAG=f"{RUN_TAG}-{tag}")
 
 
-def worker_pids(tag: str, pattern: str = "fishuav_swarm.worker") -> list[int]:
-    """Live worker processes started under ``tagged_env(tag)`` (not other runs on the machine)."""
+def worker_pids(tag: str, pattern: str = r"fishuav_swarm\.worker|^fw ") -> list[int]:
+    """Live worker processes started under ``tagged_env(tag)`` (not other runs on the machine). ``pattern`` is
+    searched in the process name (``fw uav:3`` for a worker forked by the zygote) and in its command line."""
     import re
     from pathlib import Path
 
     found = []
-    marker = f"FISHUAV_TEST_TAG={tag}".encode()
+    marker = f"FISHUAV_TEST_TAG={RUN_TAG}-{tag}".encode()
     for proc in Path("/proc").glob("[0-9]*"):
         try:
             cmdline = (proc / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace").strip()
-            if re.search(pattern, cmdline) and marker in (proc / "environ").read_bytes().split(b"\0"):
+            comm = (proc / "comm").read_text().strip()
+            matches = re.search(pattern, comm) or re.search(pattern, cmdline)
+            if matches and marker in (proc / "environ").read_bytes().split(b"\0"):
                 state = (proc / "stat").read_text().rsplit(")", 1)[1].split()[0]
                 if state != "Z":
                     found.append(int(proc.name))

@@ -340,7 +340,7 @@ def test_killing_three_agent_processes_mid_run_the_survivors_still_forage(tmp_pa
         rows = len(metrics.read_text().splitlines()) - 1 if metrics.exists() else 0
         if rows >= kill_after_rows[len(killed)]:
             victim = victims[len(killed)]
-            pids = worker_pids(tmp_path.name, f"fishuav_swarm.worker.*--nodes uav:{victim},diffusion:{victim}$")
+            pids = worker_pids(tmp_path.name, f"^fw uav:{victim}$")
             assert len(pids) == 1, pids
             os.kill(pids[0], signal.SIGKILL)
             killed.append(victim)

@@ -24,10 +24,10 @@ REASON = multihost_netns.netns_unavailable()
 @pytest.mark.skipif(REASON is not None, reason=f"network namespaces: {REASON}")
 @pytest.mark.parametrize("discovery", ["static peers", "multicast"])
 def test_three_hosts_in_namespaces_equal_the_single_host_run(tmp_path, discovery):
-    args = ["--hosts", "3", "--n", "27", "--duration", "6", "--out", str(tmp_path)]
+    args = ["--hosts", "3", "--n", "27", "--duration", "6", "--out", str(tmp_path), "--timeout", "240"]
     if discovery == "multicast":
         args.append("--multicast")
-    result = subprocess.run([sys.executable, str(SCRIPT), *args], capture_output=True, text=True, timeout=300)
+    result = subprocess.run([sys.executable, str(SCRIPT), *args], capture_output=True, text=True, timeout=400)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     report = json.loads(result.stdout[result.stdout.index("{"):])
     assert report["discovery"] == discovery
@@ -42,7 +42,8 @@ def test_three_hosts_in_namespaces_equal_the_single_host_run(tmp_path, discovery
 
 def _run_script(tmp_path, *args: str) -> dict:
     result = subprocess.run([sys.executable, str(SCRIPT), "--hosts", "3", "--n", "27", "--scenario", "forage",
-                             "--out", str(tmp_path), *args], capture_output=True, text=True, timeout=400)
+                             "--out", str(tmp_path), "--timeout", "300", *args], capture_output=True, text=True,
+                            timeout=500)  # the script's own --timeout comes first: it always tears down
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     return json.loads(result.stdout[result.stdout.index("{"):])
 

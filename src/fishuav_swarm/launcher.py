@@ -23,13 +23,16 @@ a node runs: a run split over hosts writes the same trajectories as on one host.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import glob
+import json
 import os
 import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -209,7 +212,7 @@ def remove_orphaned_shm(before: set[str]) -> int:
     return removed
 
 
-def stop_workers(procs: list[subprocess.Popen], grace: float = 10.0, own_exit: float = 10.0) -> list[int]:
+def stop_workers(procs: list, grace: float = 10.0, own_exit: float = 10.0) -> list[int]:
     """Give workers ``own_exit`` s to leave on the world's done status, then SIGINT, wait ``grace`` s,
     SIGKILL the rest; returns the pids that had to be killed."""
     deadline = time.monotonic() + own_exit
@@ -236,20 +239,129 @@ def stop_workers(procs: list[subprocess.Popen], grace: float = 10.0, own_exit: f
     return killed
 
 
+def worker_argv(group: list[NodeSpec], config_file: Path, vehicle: str, barrier_timeout: float) -> list[str]:
+    """The ``fishuav_swarm.worker`` arguments of one group of nodes."""
+    return ["--config", str(config_file), "--vehicle", vehicle, "--barrier-timeout", str(barrier_timeout),
+            "--nodes", ",".join(spec.label() for spec in group)]
+
+
+class ForkedWorker:
+    """A worker forked by the zygote, with the part of ``subprocess.Popen``'s interface the launcher uses."""
+
+    def __init__(self, pid: int, args: list[str], zygote: Zygote) -> None:
+        self.pid, self.args, self._zygote = pid, args, zygote
+
+    @property
+    def returncode(self) -> int | None:
+        return self._zygote.exit_codes.get(self.pid)
+
+    def poll(self) -> int | None:
+        return self.returncode
+
+    def wait(self, timeout: float | None = None) -> int:
+        deadline = None if timeout is None else time.monotonic() + timeout
+        with self._zygote.changed:
+            while self.returncode is None:
+                left = None if deadline is None else deadline - time.monotonic()
+                if left is not None and left <= 0:
+                    raise subprocess.TimeoutExpired(self.args, timeout)
+                if not self._zygote.changed.wait(timeout=left if left is not None else 1.0) and \
+                        not self._zygote.alive():
+                    self._zygote.exit_codes.setdefault(self.pid, -signal.SIGKILL)  # the zygote vanished
+        return self.returncode
+
+    def send_signal(self, sig: int) -> None:
+        if self.returncode is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(self.pid, sig)
+
+    def kill(self) -> None:
+        self.send_signal(signal.SIGKILL)
+
+
+class Zygote:
+    """The pre-forking starter (``fishuav_swarm.zygote``): one import and JIT warm-up, a fork per worker."""
+
+    def __init__(self, env: dict[str, str], ready_timeout: float = 120.0) -> None:
+        request_read, self._request = os.pipe()
+        self._reply, reply_write = os.pipe()
+        self.proc = subprocess.Popen([sys.executable, "-m", "fishuav_swarm.zygote", str(request_read),
+                                      str(reply_write)], env=env, stdin=subprocess.DEVNULL,
+                                     pass_fds=(request_read, reply_write))
+        os.close(request_read)
+        os.close(reply_write)
+        self.exit_codes: dict[int, int] = {}
+        self.changed = threading.Condition()
+        self._pids: list[int] = []
+        self._ready = threading.Event()
+        self._reader = threading.Thread(target=self._read, name="zygote-replies", daemon=True)
+        self._reader.start()
+        if not self._ready.wait(ready_timeout):
+            self.close()
+            raise LaunchError(f"the worker zygote was not ready within {ready_timeout} s "
+                              f"(exit code {self.proc.poll()})")
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def _read(self) -> None:
+        with os.fdopen(self._reply, "r") as replies:
+            for line in replies:
+                kind, *fields = line.split()
+                with self.changed:
+                    if kind == "ready":
+                        self._ready.set()
+                    elif kind == "pid":
+                        self._pids.append(int(fields[0]))
+                    elif kind == "exit":
+                        self.exit_codes[int(fields[0])] = int(fields[1])
+                    self.changed.notify_all()
+        with self.changed:  # the zygote is gone: whatever it did not report is lost
+            self.changed.notify_all()
+
+    def start(self, argvs: list[list[str]], timeout: float = 60.0) -> list[ForkedWorker]:
+        """Fork one worker per argv (then the request pipe is closed: the zygote only reaps from there on)."""
+        with os.fdopen(self._request, "w") as requests:
+            for argv in argvs:
+                requests.write(json.dumps(argv) + "\n")
+        deadline = time.monotonic() + timeout
+        with self.changed:
+            while len(self._pids) < len(argvs):
+                if time.monotonic() > deadline or not self.alive() and len(self._pids) < len(argvs):
+                    raise LaunchError(f"the zygote forked {len(self._pids)} of {len(argvs)} workers")
+                self.changed.wait(timeout=0.5)
+        return [ForkedWorker(pid, ["fishuav_swarm.worker", *argv], self) for pid, argv in zip(self._pids, argvs,
+                                                                                             strict=True)]
+
+    def close(self, timeout: float = 10.0) -> None:
+        with contextlib.suppress(OSError):
+            os.close(self._request)
+        try:
+            self.proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+
+
+SPAWNS = ("fork", "exec")  # workers forked from one warmed-up zygote (shared memory), or each started afresh
+
+
 def start_workers(groups: list[list[NodeSpec]], config_file: Path, vehicle: str, barrier_timeout: float,
-                  env: dict[str, str]) -> list[subprocess.Popen]:
-    """One ``fishuav_swarm.worker`` process per group of nodes."""
-    return [subprocess.Popen(
-        [sys.executable, "-m", "fishuav_swarm.worker", "--config", str(config_file), "--vehicle", vehicle,
-         "--barrier-timeout", str(barrier_timeout), "--nodes", ",".join(spec.label() for spec in group)],
-        env=env, stdin=subprocess.DEVNULL) for group in groups]
+                  env: dict[str, str], spawn: str = "fork") -> tuple[list, Zygote | None]:
+    """One ``fishuav_swarm.worker`` process per group of nodes: forked from a zygote, or ``exec``-ed afresh."""
+    argvs = [worker_argv(group, config_file, vehicle, barrier_timeout) for group in groups]
+    if spawn == "fork" and argvs:
+        zygote = Zygote(env)
+        return zygote.start(argvs), zygote
+    return [subprocess.Popen([sys.executable, "-m", "fishuav_swarm.worker", *argv], env=env,
+                             stdin=subprocess.DEVNULL) for argv in argvs], None
 
 
 def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packed", duration: float | None = None,
             out_dir: str | Path | None = None, show_progress: bool = False, rtf: float = 0.0,
             domain_id: int | None = None, barrier_timeout: float = 10.0, startup_timeout: float = 120.0,
             workers: int | None = None, foxglove_port: int | None = None, record: bool = True,
-            part: Part | None = None) -> dict:
+            part: Part | None = None, spawn: str = "fork") -> dict:
     """Run the mission as a ROS 2 graph in ``layout``; returns the summary (also written to ``out_dir``).
 
     With ``part`` (not part 1), this host only flies its share of the agents until the world ends the run
@@ -260,7 +372,8 @@ def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packe
         raise ValueError("a multi-host part needs worker processes: layout packed, agent or node")
     if part is not None and not part.hosts_world:
         return run_remote_part(config, part, vehicle=vehicle, layout=layout, domain=domain,
-                               barrier_timeout=barrier_timeout, startup_timeout=startup_timeout, workers=workers)
+                               barrier_timeout=barrier_timeout, startup_timeout=startup_timeout, workers=workers,
+                               spawn=spawn)
     groups = [] if layout == "single" else partition(config, layout, workers, part)
     with tempfile.TemporaryDirectory(prefix="fishuav-") as scratch_dir:
         scratch = Path(scratch_dir)
@@ -275,7 +388,8 @@ def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packe
         config_file = scratch / "config.yaml"
         config_file.write_text(config.to_ros_params_yaml())
         child_env = dict(os.environ, **env)
-        procs: list[subprocess.Popen] = []
+        procs: list = []
+        zygote: Zygote | None = None
         shm_before = shm_files()
         context = Context()
         rclpy.init(context=context)
@@ -286,7 +400,7 @@ def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packe
             world, recording = make_world(config, vehicle, context, duration=duration, out_dir=out_dir,
                                           barrier_timeout=barrier_timeout, rtf=rtf, show_progress=show_progress,
                                           foxglove_port=foxglove_port, record=record)
-            procs = start_workers(groups, config_file, vehicle, barrier_timeout, child_env)
+            procs, zygote = start_workers(groups, config_file, vehicle, barrier_timeout, child_env, spawn)
             executor = EventsExecutor(context=context)
             executor.add_node(world)
             if recording is not None:
@@ -317,6 +431,8 @@ def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packe
             killed = stop_workers(procs)
             if killed:
                 print(f"fishuav: killed {len(killed)} worker(s) that did not stop", file=sys.stderr)
+            if zygote is not None:
+                zygote.close()
             if world is not None:
                 if not world.done:
                     world.finish(interrupted=True)
@@ -328,7 +444,8 @@ def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packe
 
 
 def run_remote_part(config: RunConfig, part: Part, *, vehicle: str, layout: str, domain: int,
-                    barrier_timeout: float, startup_timeout: float, workers: int | None = None) -> dict:
+                    barrier_timeout: float, startup_timeout: float, workers: int | None = None,
+                    spawn: str = "fork") -> dict:
     """Fly part ``I/N`` (I > 1) of a multi-host run: start this host's workers and wait until they leave.
 
     Workers leave on the world's done status, or when the world's status publisher has been gone for the
@@ -349,7 +466,7 @@ def run_remote_part(config: RunConfig, part: Part, *, vehicle: str, layout: str,
                        start_parameter_services=False)
         executor = EventsExecutor(context=context)
         executor.add_node(watcher)
-        procs = start_workers(groups, config_file, vehicle, barrier_timeout, dict(os.environ, **env))
+        procs, zygote = start_workers(groups, config_file, vehicle, barrier_timeout, dict(os.environ, **env), spawn)
         started = time.monotonic()
         world_seen_s: float | None = None
         interrupted = False
@@ -370,6 +487,8 @@ def run_remote_part(config: RunConfig, part: Part, *, vehicle: str, layout: str,
             interrupted = True
         finally:
             stop_workers(procs, own_exit=0.0 if interrupted else 10.0)
+            if zygote is not None:
+                zygote.close()
             executor.shutdown()
             watcher.destroy_node()
             rclpy.try_shutdown(context=context)

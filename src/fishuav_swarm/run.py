@@ -62,6 +62,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--peers", default=None, metavar="ADDR,ADDR",
                         help="with --part: discover the other hosts at these addresses only (ROS_STATIC_PEERS; "
                              "for networks without multicast) plus localhost")
+    parser.add_argument("--spawn", choices=("fork", "exec"), default="fork",
+                        help="ros engine: fork the workers from one pre-imported, JIT-warmed zygote (shares memory, "
+                             "starts fast) or start each as a fresh interpreter")
     parser.add_argument("--rtf", type=float, default=0.0,
                         help="ros engine: pace the clock to at most this many times real time (0 = as fast as "
                              "it goes)")
@@ -148,7 +151,8 @@ def main(argv: list[str] | None = None) -> int:
                 summary = run_ros(config, vehicle=args.vehicle, layout=args.layout, duration=duration,
                                   out_dir=out_dir, show_progress=not args.quiet, rtf=args.rtf,
                                   domain_id=args.domain_id, barrier_timeout=args.barrier_timeout,
-                                  foxglove_port=args.foxglove, record=not args.no_record, part=args.part)
+                                  foxglove_port=args.foxglove, record=not args.no_record, part=args.part,
+                                  spawn=args.spawn)
             except LaunchError as exc:
                 print(f"error: {exc}", file=sys.stderr)
                 return 1

@@ -1,0 +1,108 @@
+"""A pre-forking worker starter: import and JIT-load everything once, then fork every worker from it.
+
+A worker process is mostly imports: NumPy, SciPy, rclpy, numba with LLVM and the loaded vehicle and swarm
+kernels (about 85 MiB private memory and 3 s per process when each starts from scratch). The launcher starts
+one zygote instead, ``python -m fishuav_swarm.zygote REQUEST_FD REPLY_FD``; it imports the worker, flies a
+two-agent reference engine one step (so every kernel a worker calls is compiled or loaded from the numba
+cache), says ``ready`` and then forks one child per request line (a JSON list: the worker's argv). The
+children share the imported pages copy-on-write and run :func:`fishuav_swarm.worker.main`; their command line
+is the zygote's, their name (``ps -o comm``, ``pgrep``) ``fw <first node>`` (``fw uav:3``; ``+`` when it holds
+more than one agent's pair of nodes); rclpy is imported
+but never initialised in the zygote, so each child starts its own DDS participant after the fork.
+
+Protocol (text lines): zygote -> launcher ``ready``, ``pid <pid>`` per request (in order), ``exit <pid> <code>``
+when a child ends (code as ``Popen.returncode``: negative = killed by that signal). The zygote dies with the
+launcher (parent-death signal; its children die with it in turn) and exits once the request pipe is closed
+and every child has been reaped.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import json
+import os
+import signal
+import sys
+
+
+def warm_up() -> None:
+    """Compile or load every kernel a worker calls (vehicle cascade, swarm cores) before forking."""
+    from fishuav_swarm.config import load_config  # noqa: PLC0415
+    from fishuav_swarm.engine.reference import ReferenceEngine  # noqa: PLC0415
+
+    for vehicle in ("dynamic", "kinematic"):
+        ReferenceEngine(load_config("evade", overrides={"swarm": {"n": 2}}), vehicle).step()
+
+
+def process_name(argv: list[str]) -> str:
+    """The forked worker's name in ps/top/pgrep (15 bytes): ``fw`` and its first node, ``+`` if more."""
+    nodes = argv[argv.index("--nodes") + 1].split(",") if "--nodes" in argv else ["?"]
+    return (f"fw {nodes[0]}" + ("+" if len(nodes) > 2 else ""))[:15]
+
+
+def _set_process_name(name: str) -> None:
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(15, name.encode()[:15], 0, 0, 0)  # PR_SET_NAME
+    except OSError:
+        pass
+
+
+def _child(argv: list[str], request_fd: int, reply_fd: int) -> None:
+    os.close(request_fd)
+    os.close(reply_fd)
+    _set_process_name(process_name(argv))
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGCHLD, signal.SIG_DFL)
+    from fishuav_swarm import worker  # noqa: PLC0415 (already imported before the fork)
+
+    code = 1
+    try:
+        code = worker.main(argv)
+    finally:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+
+
+def serve(request_fd: int, reply_fd: int) -> int:
+    from fishuav_swarm import worker  # noqa: PLC0415
+
+    worker.die_with_parent()
+    warm_up()
+    replies = os.fdopen(reply_fd, "w", buffering=1, closefd=False)
+    requests = os.fdopen(request_fd, "r", closefd=False)
+    replies.write("ready\n")
+    children: set[int] = set()
+
+    def reap(*_: object) -> None:
+        while children:
+            try:
+                pid, status = os.waitpid(-1, os.WNOHANG)
+            except ChildProcessError:
+                return
+            if pid == 0:
+                return
+            children.discard(pid)
+            replies.write(f"exit {pid} {os.waitstatus_to_exitcode(status)}\n")
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the launcher signals the workers themselves
+    for line in requests:
+        argv = json.loads(line)
+        pid = os.fork()
+        if pid == 0:
+            _child(argv, request_fd, reply_fd)
+        children.add(pid)
+        replies.write(f"pid {pid}\n")
+        reap()
+    while children:  # the launcher closed the request pipe: reap the rest
+        try:
+            pid, status = os.waitpid(-1, 0)
+        except ChildProcessError:
+            break
+        children.discard(pid)
+        replies.write(f"exit {pid} {os.waitstatus_to_exitcode(status)}\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(serve(int(sys.argv[1]), int(sys.argv[2])))
