@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import math
 
 import numpy as np
@@ -170,3 +171,51 @@ def test_clip_speed_leaves_slow_vectors_alone():
     v, clipped = codecs.clip_speed(np.array([0.1, -0.2, 0.3]), 2.0)
     assert not clipped
     np.testing.assert_array_equal(v, [0.1, -0.2, 0.3])
+
+
+def _odometry_fields(msg) -> list[float]:
+    pose, twist = msg.pose.pose, msg.twist.twist
+    return [pose.position.x, pose.position.y, pose.position.z, pose.orientation.x, pose.orientation.y,
+            pose.orientation.z, pose.orientation.w, twist.linear.x, twist.linear.y, twist.linear.z,
+            twist.angular.x, twist.angular.y, twist.angular.z]
+
+
+def test_odometry_fast_paths_are_bit_identical_to_the_numpy_oracles():
+    """The float fast paths of odometry_from_state / state_from_odometry against the array-helper oracles."""
+    rng = np.random.default_rng(11)
+    for trial in range(3000):
+        scale = (1e-6, 1e-3, 1.0)[trial % 3]
+        p, v, w = rng.normal(size=3) * 50, rng.normal(size=3) * 3, rng.normal(size=3)
+        e = rng.uniform(-np.pi, np.pi, 3) * scale
+        if trial % 7 == 0:
+            e[1] = np.pi / 2 * (1 - 1e-12)  # near gimbal lock
+        fast = codecs.odometry_from_state(p, v, e, w, 0.2 * trial, "uav_0/base_link")
+        oracle = codecs.odometry_from_state_numpy(p, v, e, w, 0.2 * trial, "uav_0/base_link")
+        assert _odometry_fields(fast) == _odometry_fields(oracle)
+        assert fast.header == oracle.header and fast.child_frame_id == oracle.child_frame_id
+        q = rng.normal(size=4) * (1.0 if trial % 2 else 3.0)
+        fast.pose.pose.orientation.x, fast.pose.pose.orientation.y = float(q[0]), float(q[1])
+        fast.pose.pose.orientation.z, fast.pose.pose.orientation.w = float(q[2]), float(q[3])
+        for msg in (fast, oracle):
+            a, b = codecs.state_from_odometry(msg), codecs.state_from_odometry_numpy(msg)
+            for field in ("position", "velocity", "euler", "body_rates"):
+                assert np.array_equal(getattr(a, field), getattr(b, field)), (trial, field)
+            assert (a.stamp, a.frame_id, a.child_frame_id) == (b.stamp, b.frame_id, b.child_frame_id)
+
+
+def test_odometry_fast_decoder_rejects_what_the_oracle_rejects():
+    base = codecs.odometry_from_state(np.zeros(3), np.ones(3), np.zeros(3), np.zeros(3), 0.0, "uav_0/base_link")
+    for path, value in (("pose.pose.position.x", np.nan), ("pose.pose.position.y", 2e6),
+                        ("twist.twist.linear.z", np.inf), ("twist.twist.angular.x", -2e3),
+                        ("pose.pose.orientation.w", 0.0)):
+        msg = copy.deepcopy(base)
+        if path.endswith("orientation.w"):
+            msg.pose.pose.orientation.x = msg.pose.pose.orientation.y = msg.pose.pose.orientation.z = 0.0
+        *parents, leaf = path.split(".")
+        obj = msg
+        for name in parents:
+            obj = getattr(obj, name)
+        setattr(obj, leaf, float(value))
+        for decode in (codecs.state_from_odometry, codecs.state_from_odometry_numpy):
+            with pytest.raises(codecs.CodecError):
+                decode(msg)

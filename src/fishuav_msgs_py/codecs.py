@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Sequence
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -105,6 +106,61 @@ def check_command(v_world: np.ndarray, frame_id: str, max_speed: float) -> tuple
 
 
 # ----------------------------------------------------------------------------------------------
+# one-vector fast paths (Python floats; the message functions' hot path)
+#
+# The same IEEE operations in the same order as the array helpers above, bit for bit (tested against them in
+# test/test_msgs_codecs.py): trigonometry stays in NumPy (its SIMD sin/cos/arctan2 differ from libm's in the last
+# bit), one call per function on a short vector; products and sums are plain floats. The summation orders are
+# those of ``np.einsum`` on one (3, 3) matrix: ``...ji`` adds left to right, ``...ij`` adds terms 0 and 2 first.
+
+Vec3 = tuple[float, float, float]
+
+
+def _rotation_rows(euler: Vec3) -> tuple[Vec3, Vec3, Vec3]:
+    """Rows of :func:`frames.rotation_zyx` for one Euler triple, as floats."""
+    cf, ct, cp = np.cos(euler).tolist()
+    sf, st, sp = np.sin(euler).tolist()
+    return ((cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf),
+            (sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf),
+            (-st, ct * sf, ct * cf))
+
+
+def _body_from_world_1(vec: Vec3, euler: Vec3) -> Vec3:
+    """:func:`body_from_world` of one vector: R^T v."""
+    (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = _rotation_rows(euler)
+    x, y, z = vec
+    return (a0 * x + b0 * y + c0 * z, a1 * x + b1 * y + c1 * z, a2 * x + b2 * y + c2 * z)
+
+
+def _world_from_body_1(vec: Vec3, euler: Vec3) -> Vec3:
+    """:func:`world_from_body` of one vector: R v (einsum's order: (r0 x + r2 z) + r1 y)."""
+    rows = _rotation_rows(euler)
+    x, y, z = vec
+    return tuple((r0 * x + r2 * z) + r1 * y for r0, r1, r2 in rows)
+
+
+def _quaternion_from_euler_1(euler: Vec3) -> tuple[float, float, float, float]:
+    """:func:`frames.quaternion_from_euler` of one Euler triple: (x, y, z, w)."""
+    half = np.array(euler) / 2
+    cr, cp, cy = np.cos(half).tolist()
+    sr, sp, sy = np.sin(half).tolist()
+    return (sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy,
+            cr * cp * cy + sr * sp * sy)
+
+
+def _euler_from_quaternion_1(x: float, y: float, z: float, w: float) -> Vec3:
+    """:func:`euler_from_quaternion` of one quaternion (normalised first; a zero one raises CodecError)."""
+    norm = math.sqrt(x * x + y * y + z * z + w * w)
+    if not all(math.isfinite(c) for c in (x, y, z, w)) or norm < 1e-9:
+        raise CodecError(f"orientation {[x, y, z, w]} is not a rotation")
+    x, y, z, w = x / norm, y / norm, z / norm, w / norm
+    r00, r10 = 1 - 2 * (y * y + z * z), 2 * (x * y + z * w)
+    r20, r21, r22 = 2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)
+    roll, yaw = np.arctan2((r21, r10), (r22, r00)).tolist()
+    return roll, -float(np.arcsin(min(max(r20, -1.0), 1.0))), yaw
+
+
+# ----------------------------------------------------------------------------------------------
 # stamps
 
 def stamp_from_seconds(t: float) -> Time:
@@ -145,19 +201,25 @@ def odometry_from_state(position_enu: np.ndarray, velocity_enu: np.ndarray, eule
     """Vehicle state -> nav_msgs/Odometry: pose in ``frame_id`` (world ENU), twist in the child (FLU).
 
     ``stamp`` is simulated time (builtin_interfaces/Time or seconds). Covariances stay zero
-    (the simulator's state is exact).
+    (the simulator's state is exact). Bit for bit :func:`odometry_from_state_numpy` (the oracle).
     """
-    position = np.asarray(position_enu, dtype=float).reshape(3)
-    euler = np.asarray(euler_flu, dtype=float).reshape(3)
-    v_body = body_from_world(np.asarray(velocity_enu, dtype=float).reshape(3), euler)
-    rates = np.asarray(body_rates_flu, dtype=float).reshape(3)
-    qx, qy, qz, qw = frames.quaternion_from_euler(euler)
+    position = np.asarray(position_enu, dtype=float).reshape(3).tolist()
+    euler = tuple(np.asarray(euler_flu, dtype=float).reshape(3).tolist())
+    v_body = _body_from_world_1(np.asarray(velocity_enu, dtype=float).reshape(3).tolist(), euler)
+    rates = np.asarray(body_rates_flu, dtype=float).reshape(3).tolist()
+    return _odometry_message(position, _quaternion_from_euler_1(euler), v_body, rates, stamp, child_frame_id,
+                             frame_id)
+
+
+def _odometry_message(position: Sequence[float], quaternion: Sequence[float], v_body: Sequence[float],
+                      rates: Sequence[float], stamp: Time | float, child_frame_id: str, frame_id: str) -> Odometry:
     msg = Odometry()
     msg.header.stamp = _as_stamp(stamp)
     msg.header.frame_id = frame_id
     msg.child_frame_id = child_frame_id
     pose = msg.pose.pose
     pose.position.x, pose.position.y, pose.position.z = (float(c) for c in position)
+    qx, qy, qz, qw = quaternion
     pose.orientation.x, pose.orientation.y = float(qx), float(qy)
     pose.orientation.z, pose.orientation.w = float(qz), float(qw)
     twist = msg.twist.twist
@@ -166,12 +228,48 @@ def odometry_from_state(position_enu: np.ndarray, velocity_enu: np.ndarray, eule
     return msg
 
 
+def odometry_from_state_numpy(position_enu: np.ndarray, velocity_enu: np.ndarray, euler_flu: np.ndarray,
+                              body_rates_flu: np.ndarray, stamp: Time | float, child_frame_id: str,
+                              frame_id: str = WORLD_FRAME) -> Odometry:
+    """:func:`odometry_from_state` through the array helpers (the oracle of its fast path)."""
+    position = np.asarray(position_enu, dtype=float).reshape(3)
+    euler = np.asarray(euler_flu, dtype=float).reshape(3)
+    v_body = body_from_world(np.asarray(velocity_enu, dtype=float).reshape(3), euler)
+    rates = np.asarray(body_rates_flu, dtype=float).reshape(3)
+    return _odometry_message(position, frames.quaternion_from_euler(euler), v_body, rates, stamp, child_frame_id,
+                             frame_id)
+
+
 def state_from_odometry(msg: Odometry, expected_frame: str = WORLD_FRAME) -> OdometryState:
     """nav_msgs/Odometry -> :class:`OdometryState` with the velocity rotated back into the world.
 
     Raises :class:`CodecError` if ``header.frame_id`` is not ``expected_frame`` or a field is
-    not finite.
+    not finite. Bit for bit :func:`state_from_odometry_numpy` (the oracle).
     """
+    if msg.header.frame_id != expected_frame:
+        raise CodecError(f"odometry frame_id {msg.header.frame_id!r}, expected {expected_frame!r}")
+    pose, twist = msg.pose.pose, msg.twist.twist
+    p, o, lin, ang = pose.position, pose.orientation, twist.linear, twist.angular
+    position = (p.x, p.y, p.z)
+    quaternion = (o.x, o.y, o.z, o.w)
+    v_body = (lin.x, lin.y, lin.z)
+    rates = (ang.x, ang.y, ang.z)
+    values = position + quaternion + v_body + rates
+    if not all(math.isfinite(c) for c in values):
+        raise CodecError("odometry has a non-finite field")
+    if (max(abs(c) for c in position) > MAX_POSITION
+            or max(abs(c) for c in v_body + rates) > MAX_RATE):
+        raise CodecError(f"odometry beyond the plausible envelope (|p| <= {MAX_POSITION:g} m, "
+                         f"|v|, |omega| <= {MAX_RATE:g})")
+    euler = _euler_from_quaternion_1(*quaternion)
+    return OdometryState(position=np.array(position), velocity=np.array(_world_from_body_1(v_body, euler)),
+                         euler=np.array(euler), body_rates=np.array(rates),
+                         stamp=seconds_from_stamp(msg.header.stamp), frame_id=msg.header.frame_id,
+                         child_frame_id=msg.child_frame_id)
+
+
+def state_from_odometry_numpy(msg: Odometry, expected_frame: str = WORLD_FRAME) -> OdometryState:
+    """:func:`state_from_odometry` through the array helpers (the oracle of its fast path)."""
     if msg.header.frame_id != expected_frame:
         raise CodecError(f"odometry frame_id {msg.header.frame_id!r}, expected {expected_frame!r}")
     pose, twist = msg.pose.pose, msg.twist.twist
