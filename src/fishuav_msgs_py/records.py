@@ -20,7 +20,9 @@ Records of the graph (sizes in values; K neighbours, M sensed UAVs):
 
 from __future__ import annotations
 
+import array
 import dataclasses
+import math
 from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
@@ -52,19 +54,31 @@ class RecordSchema:
         return tuple(label for label, _ in self.fields)
 
 
+_LAYOUT_CACHE_SIZE = 4096  # distinct layouts remembered by encode and decode (sensing varies with K and M)
+_encoded_layouts: dict[tuple, tuple[MultiArrayDimension, ...]] = {}
+
+
 def encode(schema: RecordSchema, values: Mapping[str, object]) -> Float64MultiArray:
     """Pack ``values`` (one array-like per field of ``schema``, in schema order) into a record."""
     msg = Float64MultiArray()
-    chunks, offset = [], 0
+    labels, chunks = [], []
     for label, _ in schema.fields:
         if label not in values:
             continue  # optional fields (size rule allows 0) may be left out
-        arr = np.asarray(values[label], dtype=np.float64).reshape(-1)
-        msg.layout.dim.append(MultiArrayDimension(label=label, size=int(arr.size), stride=offset))
-        chunks.append(arr)
-        offset += arr.size
+        labels.append(label)
+        chunks.append(np.asarray(values[label], dtype=np.float64).reshape(-1))
+    key = (schema.name, *labels, *(arr.size for arr in chunks))
+    dims = _encoded_layouts.get(key)
+    if dims is None:  # the dims of one layout are built once and shared (publishing only reads them)
+        offsets = np.cumsum([0] + [arr.size for arr in chunks]).tolist()
+        dims = tuple(MultiArrayDimension(label=label, size=arr.size, stride=offset)
+                     for label, arr, offset in zip(labels, chunks, offsets, strict=False))
+        if len(_encoded_layouts) >= _LAYOUT_CACHE_SIZE:
+            _encoded_layouts.clear()
+        _encoded_layouts[key] = dims
+    msg.layout.dim = list(dims)
     msg.layout.data_offset = 0
-    msg.data = np.concatenate(chunks).tolist() if chunks else []
+    msg.data = array.array("d", np.concatenate(chunks).tobytes()) if chunks else []
     return msg
 
 
@@ -83,8 +97,38 @@ def _expected_size(rule: object, label: str, got: int, fields: dict[str, np.ndar
     raise AssertionError(f"unknown size rule {rule!r} for {label}")
 
 
+_valid_layouts: dict[tuple, tuple[tuple[str, int, int], ...]] = {}
+
+
 def decode(schema: RecordSchema, msg: Float64MultiArray) -> dict[str, np.ndarray]:
-    """Unpack and validate a record against ``schema``; raises :class:`RecordError`."""
+    """Unpack and validate a record against ``schema``; raises :class:`RecordError`.
+
+    A layout already seen valid (schema, data length, every dim's label, size and stride) skips the layout
+    checks; anything else goes through :func:`decode_checked` (the oracle), which remembers it if valid.
+    """
+    raw = msg.data
+    data = (np.frombuffer(raw, dtype=np.float64) if isinstance(raw, array.array) and raw.typecode == "d"
+            else np.asarray(raw, dtype=np.float64))
+    key = (schema.name, msg.layout.data_offset, data.size, *((d.label, d.size, d.stride) for d in msg.layout.dim))
+    slices = _valid_layouts.get(key)
+    if slices is None:
+        fields = decode_checked(schema, msg)
+        if len(_valid_layouts) >= _LAYOUT_CACHE_SIZE:
+            _valid_layouts.clear()
+        _valid_layouts[key] = tuple((label, d.stride, d.stride + d.size)
+                                    for label, d in zip(fields, msg.layout.dim, strict=True))
+        return fields
+    if data.size:
+        largest = np.abs(data).max()
+        if not math.isfinite(largest):
+            raise RecordError("non_finite", f"{schema.name}: NaN or Inf in the data")
+        if largest > MAX_MAGNITUDE:
+            raise RecordError("out_of_range", f"{schema.name}: a value beyond ±{MAX_MAGNITUDE:g}")
+    return {label: data[start:stop] for label, start, stop in slices}
+
+
+def decode_checked(schema: RecordSchema, msg: Float64MultiArray) -> dict[str, np.ndarray]:
+    """:func:`decode` with every check, every time (its oracle and its path for a new layout)."""
     dims = list(msg.layout.dim)
     data = np.asarray(msg.data, dtype=np.float64)
     if msg.layout.data_offset != 0:
