@@ -209,15 +209,16 @@ def test_a_silent_agent_is_declared_lost_and_the_run_goes_on(ros_context):
 
 
 @pytest.mark.slow
-def test_multi_process_agent_layout_writes_the_reference_trajectories(tmp_path):
+@pytest.mark.parametrize("spawn", ["fork", "exec"])
+def test_multi_process_agent_layout_writes_the_reference_trajectories(tmp_path, spawn):
     shm_before = shm_files()
     common = ["--scenario", "chase", "--n", "9", "--seed", "5", "--vehicle", "kinematic", "--duration", "12",
               "--quiet", "--no-plot"]
     env_run = [sys.executable, "-m", "fishuav_swarm.run"]
     subprocess.run([*env_run, "--engine", "reference", "--out", str(tmp_path / "ref"), *common], check=True,
                    cwd=ROOT, capture_output=True)
-    result = subprocess.run([*env_run, "--engine", "ros", "--layout", "agent", "--out", str(tmp_path / "ros"),
-                             *common], cwd=ROOT, capture_output=True, text=True, timeout=600,
+    result = subprocess.run([*env_run, "--engine", "ros", "--layout", "agent", "--spawn", spawn, "--out",
+                             str(tmp_path / "ros"), *common], cwd=ROOT, capture_output=True, text=True, timeout=600,
                             env=tagged_env(tmp_path.name))
     assert result.returncode == 0, result.stderr[-2000:]
     ref = (tmp_path / "ref" / "trajectories.csv").read_text()
