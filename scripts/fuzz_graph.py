@@ -1,15 +1,24 @@
 """Fuzz the live graph: hostile messages on every input topic during a paced run, then compare with the oracle.
 
-``.venv/bin/python scripts/fuzz_graph.py`` (from the repository root). Found so far: every malformed message is
-rejected and counted, and at about 40 hostile messages per topic per second the trajectories stay bit-identical
-to the reference engine; at about 120 per second the EventsExecutor occasionally loses a genuine sample and the
-outcome changes (left for the faults issue). Not a CI test because of that flakiness.
+``.venv/bin/python scripts/fuzz_graph.py [RATE] [DURATION_S]`` (from the repository root; defaults 40 volleys
+per second, 32 s):
+an evade run of 3 agents paced to real time gets at least 1000 malformed or hostile messages on each of the 8
+input topics (sensing, exchange, estimate, status, cmd_vel, UAV and attacker odometry, clock). Checked: 0
+crashes, every node's rejections counted and published on ``/diagnostics`` (the script reads them back and
+compares them with the nodes' own counters), and the trajectories bit-identical to the reference engine. At
+about 40 hostile messages per topic per second that holds. Unpaced (~300 per topic per second, measured) the
+run stalls: every agent is lost at the first barrier, with the flood on /swarm/status, on an exchange topic or on
+/clock alone. Most likely the one Python thread that runs every node falls more than a reader history (100
+samples) behind and the step's genuine sample is displaced before it is taken: a hostile writer on a topic can
+starve its readers (DDS-Security would be the cure; not in these wheels). A long run, so a documented script;
+the CI test (``test_graph.py::test_hostile_messages_...``) sends ~1100 in 6 s.
 """
 
 from __future__ import annotations
 
 import os
 import sys
+import time
 
 os.environ.setdefault("ROS_DOMAIN_ID", str(os.getpid() % 100 + 1))
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
@@ -17,13 +26,14 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "test"))
 
 import numpy as np  # noqa: E402
 import rclpy  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from rclpy.context import Context  # noqa: E402
 from rclpy.experimental import EventsExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 from test_graph import assert_equal_to_reference  # noqa: E402
 
-from fishuav_msgs_py import codecs, names, qos, records  # noqa: E402
+from fishuav_msgs_py import codecs, diagnostics, names, qos, records  # noqa: E402
 from fishuav_swarm.config import load_config  # noqa: E402
 from fishuav_swarm.graph import NodeSpec, agent_specs, make_node  # noqa: E402
 
@@ -91,6 +101,13 @@ class Fuzzer(Node):
 
     def volley(self, rng: np.random.Generator) -> None:
         vec = [1.0, 2.0, 3.0]
+        only = os.environ.get("FUZZ_TOPICS")  # debugging aid: a comma-separated subset of the topics
+        if only:
+            publish = {key: pub.publish for key, pub in self.pubs.items()}
+            for key, pub in self.pubs.items():
+                if key not in only.split(","):
+                    pub.publish = lambda msg: None  # noqa: ARG005
+            self._restore = publish
         self.pubs["sensing"].publish(self._record(records.SENSING, rng, {
             "step": 0, "agent": 0, "food_direction": vec, "food_distance": [5.0], "attacker_direction": vec,
             "attacker_distance": [5.0], "degree": 2, "neighbors": [1], "sensed_ids": [1],
@@ -114,46 +131,67 @@ class Fuzzer(Node):
             self.sent[key] += 1
 
 
-def fuzz(ros_context, every: int = 3) -> None:
-    """About 40 hostile messages per topic per second during a paced run. At ~120 per topic per second the
-    lockstep loses genuine samples (EventsExecutor under flood); that limit is noted for the faults issue."""
+PER_TOPIC = 1000  # hostile messages on every input topic
+
+
+def fuzz(ros_context, rate: float = 40.0, duration: float = 32.0) -> dict[str, int]:
+    """``rate`` hostile volleys (one message per topic) per wall second during a run paced to real time;
+    returns what was sent per topic."""
     config = load_config("evade", overrides={"swarm": {"n": 3}, "mission": {"seed": 12}})
     world = make_node(NodeSpec("world"), config, "kinematic", ros_context,
-                      {"duration": 12.0, "barrier_timeout": 30.0, "rtf": 1.0}, barrier_timeout=30.0)
+                      {"duration": duration, "barrier_timeout": 30.0, "rtf": 1.0}, barrier_timeout=30.0)
     nodes = [make_node(spec, config, "kinematic", ros_context, barrier_timeout=30.0) for spec in agent_specs(config)]
     fuzzer = Fuzzer(ros_context, config.swarm.dt)
     executor = EventsExecutor(context=ros_context)
     for node in [world, fuzzer, *nodes]:
         executor.add_node(node)
+    reported: dict[str, dict[str, int]] = {}
+    fuzzer.create_subscription(DiagnosticArray, names.DIAGNOSTICS,
+                               lambda msg: reported.update(diagnostics.decode_rejections(msg)), qos.READER_QOS)
     rng = np.random.default_rng(2024)
-    during_run, spins = 0, 0
+    during_run = 0
+    next_volley = time.monotonic()
     try:
-        while not world.done:  # paced to real time: 12 s of flight under ~100 hostile volleys a second
-            if fuzzer.sent["odom"] < 1200 and spins % every == 0:
+        while not world.done:  # paced to real time under `rate` hostile volleys a second
+            if fuzzer.sent["odom"] < PER_TOPIC + 100 and time.monotonic() >= next_volley:
                 fuzzer.volley(rng)
                 during_run = fuzzer.sent["odom"]
-            for _ in range(12):
-                executor.spin_once(timeout_sec=0.002)
-            spins += 1
+                next_volley += 1.0 / rate
+            executor.spin_once(timeout_sec=0.002)
+        for node in [world, *nodes]:
+            (node.rejected.diagnostics if hasattr(node, "rejected") else node._diagnostics).flush()
+        for _ in range(100):
+            executor.spin_once(timeout_sec=0.01)
+        counted = {node.get_fully_qualified_name(): dict(node.rejected.by_reason if hasattr(node, "rejected")
+                                                         else node.rejected_by_reason) for node in [world, *nodes]}
     finally:
         executor.shutdown()
         for node in [world, fuzzer, *nodes]:
             node.destroy_node()
-    assert during_run >= 400 and min(fuzzer.sent.values()) >= 400
-    assert assert_equal_to_reference(config, "kinematic", world) == 60  # the outcome did not change
+    assert during_run >= PER_TOPIC and min(fuzzer.sent.values()) >= PER_TOPIC, fuzzer.sent
+    print("lost agents:", world.summary["lost_agents"], "rejected by the world:", dict(world.rejected.by_reason))
+    steps = round(world.summary["sim_time_s"] / config.swarm.dt)
+    assert assert_equal_to_reference(config, "kinematic", world) == steps  # the outcome did not change
     diffusion = {n.agent_id: n for n in nodes if type(n).__name__ == "DiffusionNode"}
     uav2 = next(n for n in nodes if type(n).__name__ == "UavNode" and n.agent_id == 2)
     attacker = next(n for n in nodes if type(n).__name__ == "AttackerNode")
     assert diffusion[0].rejected.total >= 400  # sensing + odometry
     assert world.rejected.total >= 400 and attacker.rejected.total >= 200
     assert uav2.rejected_commands >= 200
+    for name, counts in counted.items():  # every node's counts went out on /diagnostics
+        if counts:
+            assert reported[name] == {**counts, "total": sum(counts.values())}, name
+    print("sent per topic:", fuzzer.sent)
+    print("rejected per node (/diagnostics):", {name: c["total"] for name, c in sorted(reported.items())})
+    return fuzzer.sent
 
 
 if __name__ == "__main__":
     context = Context()
     rclpy.init(context=context)
     try:
-        fuzz(context, every=int(sys.argv[1]) if len(sys.argv) > 1 else 3)
+        fuzz(context, rate=float(sys.argv[1]) if len(sys.argv) > 1 else 40.0,
+             duration=float(sys.argv[2]) if len(sys.argv) > 2 else 32.0)
         print("outcome unchanged: trajectories bit-identical to the reference engine")
     finally:
         rclpy.try_shutdown(context=context)

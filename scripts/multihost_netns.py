@@ -168,30 +168,6 @@ def _reap(procs: list, events: list, ended: dict[int, float], started: float) ->
             "wall_s": round(time.monotonic() - started, 2)}
 
 
-def plot_alive(runs: dict[str, Path], path: Path) -> None:
-    """Figure: alive agents and distance of the centroid to the target over simulated time, one line per run."""
-    import csv  # noqa: PLC0415
-
-    import matplotlib  # noqa: PLC0415
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
-
-    fig, (ax_alive, ax_dist) = plt.subplots(1, 2, figsize=(10, 3.6))
-    for label, metrics in runs.items():
-        with open(metrics) as f:
-            rows = list(csv.DictReader(f))
-        t = [float(r["t"]) for r in rows]
-        ax_alive.step(t, [float(r["alive"]) for r in rows], where="post", label=label)
-        ax_dist.plot(t, [float(r["centroid_to_target"]) for r in rows], label=label)
-    ax_alive.set(xlabel="simulated time [s]", ylabel="alive agents", title="agents in the run")
-    ax_dist.set(xlabel="simulated time [s]", ylabel="centroid to target [m]", title="the fleet flies on")
-    ax_alive.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-
-
 def _terminate(signum: int, frame: object) -> None:
     raise KeyboardInterrupt
 
@@ -247,7 +223,9 @@ def main(argv: list[str] | None = None) -> int:
         runs = {"3 hosts" + (f", host {args.cut} cut" if args.cut else ""): out / "host1" / "metrics.csv"}
         if (out / "single" / "metrics.csv").exists():
             runs["1 host"] = out / "single" / "metrics.csv"
-        plot_alive(runs, args.figure)
+        from fishuav_swarm.plot import plot_fault_runs  # noqa: PLC0415 (matplotlib only when asked)
+
+        plot_fault_runs({label: path.parent for label, path in runs.items()}, args.figure)
     print(json.dumps(report, indent=2))
     return 0 if ok else 1
 

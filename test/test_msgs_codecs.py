@@ -258,3 +258,15 @@ def test_record_decode_with_cached_layouts_agrees_with_the_checked_oracle():
             assert _record_outcome(records.decode, schema, msg) == _record_outcome(records.decode_checked, schema,
                                                                                    msg)
     assert _record_outcome(records.decode, records.EXCHANGE, messages[0])["psi_food"] == [1.0, 2.0, 3.0]
+
+
+def test_editing_one_encoded_record_never_changes_the_next_one():
+    """Layouts are cached per shape, but every message owns its dims: forging a label on one message (as a
+    hostile test does) must not turn the next genuine message of the same layout into a rejected one."""
+    values = {"step": 3, "alive": [0, 1, 2], "done": 0}
+    forged = records.encode(records.STATUS, values)
+    forged.layout.dim[-1].label = "bogus"
+    with pytest.raises(records.RecordError):
+        records.decode(records.STATUS, forged)
+    genuine = records.encode(records.STATUS, values)
+    assert records.decode(records.STATUS, genuine)["step"][0] == 3

@@ -55,7 +55,7 @@ class RecordSchema:
 
 
 _LAYOUT_CACHE_SIZE = 4096  # distinct layouts remembered by encode and decode (sensing varies with K and M)
-_encoded_layouts: dict[tuple, tuple[MultiArrayDimension, ...]] = {}
+_encoded_layouts: dict[tuple, tuple[tuple[str, int, int], ...]] = {}  # (label, size, stride) per dim
 
 
 def encode(schema: RecordSchema, values: Mapping[str, object]) -> Float64MultiArray:
@@ -69,14 +69,16 @@ def encode(schema: RecordSchema, values: Mapping[str, object]) -> Float64MultiAr
         chunks.append(np.asarray(values[label], dtype=np.float64).reshape(-1))
     key = (schema.name, *labels, *(arr.size for arr in chunks))
     dims = _encoded_layouts.get(key)
-    if dims is None:  # the dims of one layout are built once and shared (publishing only reads them)
+    if dims is None:  # a layout's offsets are computed once; every message gets its own dim objects
         offsets = np.cumsum([0] + [arr.size for arr in chunks]).tolist()
-        dims = tuple(MultiArrayDimension(label=label, size=arr.size, stride=offset)
-                     for label, arr, offset in zip(labels, chunks, offsets, strict=False))
+        dims = tuple((label, int(arr.size), int(offset)) for label, arr, offset in zip(labels, chunks, offsets,
+                                                                                       strict=False))
         if len(_encoded_layouts) >= _LAYOUT_CACHE_SIZE:
             _encoded_layouts.clear()
         _encoded_layouts[key] = dims
-    msg.layout.dim = list(dims)
+    # never shared between messages: a caller that edits one message's layout (a test forging a bad label)
+    # must not change the next genuine message of the same layout
+    msg.layout.dim = [MultiArrayDimension(label=label, size=size, stride=stride) for label, size, stride in dims]
     msg.layout.data_offset = 0
     msg.data = array.array("d", np.concatenate(chunks).tobytes()) if chunks else []
     return msg

@@ -320,6 +320,30 @@ def _run_label(data: RunData) -> str:
 # --------------------------------------------------------------------------------------------- figures
 
 
+def plot_fault_runs(runs: dict[str, str | Path], path: str | Path, events: dict[str, list[float]] | None = None,
+                    title: str = "") -> Path:
+    """Fault studies (agents killed, a host cut off): alive agents and the fleet's distance to the target over
+    simulated time, one line per run directory's ``metrics.csv``; ``events`` marks times (e.g. losses) per run."""
+    fig = _figure(10, 3.6)
+    ax_alive, ax_dist = fig.subplots(1, 2)
+    for (label, run_dir), color in zip(runs.items(), colormaps["tab10"].colors, strict=False):
+        with open(Path(run_dir) / "metrics.csv") as f:
+            rows = list(csv.DictReader(f))
+        t = _floats([r["t"] for r in rows])
+        ax_alive.step(t, _floats([r["alive"] for r in rows]), where="post", label=label, color=color)
+        ax_dist.plot(t, _floats([r["centroid_to_target"] for r in rows]), label=label, color=color)
+        for when in (events or {}).get(label, []):
+            ax_alive.axvline(when, color=color, linestyle=":", linewidth=0.8)
+    ax_alive.set(xlabel="simulated time [s]", ylabel="alive agents", title="agents in the run")
+    ax_dist.set(xlabel="simulated time [s]", ylabel="centroid to target [m]", title="distance to the target")
+    ax_alive.legend(fontsize=8)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    return Path(path)
+
+
 def snapshot_steps(n_steps: int, count: int = SNAPSHOT_COUNT) -> np.ndarray:
     """Step indices of ``count`` instants evenly spaced from the first to the last step."""
     return np.unique(np.round(np.linspace(0, n_steps - 1, count)).astype(int))
