@@ -355,3 +355,14 @@ def test_killing_three_agent_processes_mid_run_the_survivors_still_forage(tmp_pa
     from fishuav_swarm.launcher import remove_orphaned_shm
 
     remove_orphaned_shm(set())  # SIGKILLed workers leave their Fast DDS segments: clean our own
+
+
+@pytest.mark.slow
+def test_fuzz_a_thousand_hostile_messages_on_every_input_topic(ros_context):
+    """scripts/fuzz_graph.py: >= 1000 malformed messages on each of 8 input topics during a 32 s paced run: no
+    crash, every rejection counted and on /diagnostics, trajectories bit-identical to the reference engine."""
+    sys.path.insert(0, str(ROOT / "scripts"))
+    import fuzz_graph
+
+    sent = fuzz_graph.fuzz(ros_context)
+    assert len(sent) == 8 and min(sent.values()) >= fuzz_graph.PER_TOPIC
