@@ -207,8 +207,9 @@ def main(argv: list[str] | None = None) -> int:
     summary_file = out / "host1" / "summary.json"
     world = json.loads(summary_file.read_text()) if summary_file.exists() else None
     if world:
-        report["world"] = {k: world[k] for k in ("steps", "sim_time_s", "wall_time_s", "real_time_factor",
-                                                  "lost_agents", "survivors", "reached", "startup_s")}
+        report["world"] = {k: world.get(k) for k in ("steps", "sim_time_s", "wall_time_s", "real_time_factor",
+                                                      "lost_agents", "rejoined_agents", "survivors", "reached",
+                                                      "startup_s")}
     ok = world is not None and report["exit_codes"][0] == 0
     if ok and (not args.cut or args.heal_at is not None):
         single = subprocess.run(run_command(args, out / "single", ["--layout", args.layout]),

@@ -263,9 +263,14 @@ class UavNode(Node):
         try:
             fields = records.decode(records.STATUS, msg)
             step = records.integer(fields["step"], "step")
+            dropped = self.agent_id not in records.integers(fields["alive"], "alive")
         except records.RecordError as exc:
             self.rejected_commands += 1
             self._log_bad_command(exc.reason, f"status rejected: {exc}")
+            return
+        hold_ns = int(round(self.hold_interval * 1e9))
+        if dropped and self.started and fields["done"][0] == 0 and step * hold_ns >= self.sim_time_ns:
+            self._rejoin(step)
             return
         if step * int(round(self.hold_interval * 1e9)) != self.sim_time_ns:
             # the world announces tick i only after this vehicle reported its state at t_i
@@ -281,6 +286,19 @@ class UavNode(Node):
         pending, self._pending_command = self._pending_command, None
         if pending is not None and self.world_tick_ns >= self.sim_time_ns:
             self.on_cmd_vel(pending)
+
+    def _rejoin(self, step: int) -> None:
+        """The world ticked ``step`` without this UAV (it was cut off and declared lost, or captured): hold the
+        state (a hover-in-place failsafe; the gap is not flown) and report it at the next tick's time, so that
+        a lost UAV whose link is back is re-admitted by the world (a captured one is ignored)."""
+        hold_ns = int(round(self.hold_interval * 1e9))
+        if self.sim_time_ns < (step + 1) * hold_ns:
+            if self.sim_time_ns < step * hold_ns:
+                self.get_logger().warning(f"the world is at step {step} without this UAV (at t={self.sim_time:.1f} s):"
+                                          " holding its state and asking to rejoin")
+            self.sim_time_ns = (step + 1) * hold_ns
+            self._pending_command = None
+            self._odom_pub.publish(self.odometry())
 
     def _announce_initial_state(self) -> None:
         """Lockstep start-up: repeat the initial odometry until the world's first tick is seen."""

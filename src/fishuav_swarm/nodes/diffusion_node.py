@@ -167,14 +167,30 @@ class DiffusionNode(Node):
         except records.RecordError as exc:
             self.rejected.reject(exc.reason, str(exc))
             return
+        done = fields["done"][0] > 0
+        if self.agent_id not in alive and not done and step >= self.step:
+            self._skip_to(step + 1)  # ticked without us (lost or captured): wait to be re-admitted
+            return
         if step != self.step:  # the world announces tick i only once this agent has finished step i-1
             self.rejected.reject("off_step", f"status for step {step}, working on {self.step}")
             return
-        if self.alive and (self.agent_id not in alive or fields["done"][0] > 0):
+        if self.alive and done:
             self.alive = False
             for sub in self._exchange_subs.values():
                 self.destroy_subscription(sub)
             self._exchange_subs.clear()
+
+    def _skip_to(self, step: int) -> None:
+        """The world went on without this agent (it was cut off and declared lost, or captured): drop the
+        unfinished steps and wait at ``step`` with the estimates it has; if the world re-admits it (a healed
+        link), that step's sensing arrives and it carries on."""
+        if self.step < step - 1:
+            self.get_logger().warning(f"the world is at step {step - 1} without this agent (working on {self.step}):"
+                                      f" skipping to step {step}")
+        self.step, self.payload, self._observed = step, None, None
+        for store in (self.sensing, self.odom, self.inbox):
+            for old in [i for i in store if i < step]:
+                del store[old]
 
     def _subscribe_neighbors(self, neighbors: np.ndarray) -> None:
         """Subscribe to every current neighbour's exchange; keep a few former ones (LRU), drop the rest."""

@@ -90,6 +90,8 @@ class WorldNode(Node):
         self.previous: dict | None = None  # what tick i-1 sent, for the records and captures of step i-1
         self.captures: list[dict[str, float]] = []
         self.lost_agents: list[dict[str, object]] = []
+        self.rejoined_agents: list[dict[str, object]] = []  # lost agents that came back (healed links)
+        self._lost_ids: set[int] = set()  # lost (not captured) agents the world would re-admit
         self.metrics_rows: list[dict[str, float]] = []
         self.records: list[dict] = []  # per step: ids, positions, commands (for tests / equivalence)
         self.reach_time: float | None = None
@@ -146,7 +148,11 @@ class WorldNode(Node):
         if decoded is None:
             return
         state, step = decoded
-        if self._step_ok(step, f"odometry of {k}") and self.alive[k]:
+        if not self._step_ok(step, f"odometry of {k}"):
+            return
+        if not self.alive[k] and k in self._lost_ids:
+            self._readmit(k)  # a lost agent is back (a healed link), in step with the barrier
+        if self.alive[k]:
             inbox = self.odom_inbox.setdefault(step, {})
             if k in inbox:
                 if not np.array_equal(inbox[k][0], state.position):
@@ -154,6 +160,16 @@ class WorldNode(Node):
                 return
             inbox[k] = (state.position, state.velocity)
             self._try_advance()
+
+    def _readmit(self, k: int) -> None:
+        """A lost agent's odometry arrived for the step the barrier waits for: it flies on from there (its
+        vehicle held its state while it was cut off; its estimates resume from where they were)."""
+        self.alive[k] = True
+        self._needed = None
+        self._lost_ids.discard(k)
+        t = self.step * self.dt
+        self.rejoined_agents.append({"agent": k, "t": t})
+        self.get_logger().warning(f"agent {k} is back at t={t:.1f} s: re-admitted")
 
     def on_attacker_odom(self, msg: Odometry) -> None:
         decoded = decode_odometry(msg, self.dt, self.rejected)
@@ -256,6 +272,7 @@ class WorldNode(Node):
             for k in missing:
                 self.alive[k] = False
                 self._needed = None
+                self._lost_ids.add(k)
                 self.lost_agents.append({"agent": k, "t": t, "reason": "barrier timeout"})
                 self.get_logger().error(f"agent {k} silent for {self.barrier_timeout} s at t={t:.1f} s: lost")
             if attacker_missing:
@@ -394,6 +411,7 @@ class WorldNode(Node):
                                  reach_time=self.reach_time, captures=self.captures, survivors=len(alive),
                                  steps=steps, interrupted=interrupted, saturation_fraction=None,
                                  lost_agents=self.lost_agents)
+        self.summary["rejoined_agents"] = self.rejoined_agents
         if self.writer:
             self.writer.write_summary(self.summary)
             self.writer.close()
