@@ -76,13 +76,16 @@ def test_a_partition_shorter_than_the_barrier_timeout_heals_and_nobody_is_lost(t
 
 @pytest.mark.skipif(REASON is not None, reason=f"network namespaces: {REASON}")
 def test_after_a_long_partition_the_lost_agents_rejoin_on_heal(tmp_path):
-    """Host 3 cut for 14 s (> the 10 s barrier timeout): its 9 agents are lost, their vehicles hold their state;
+    """Host 3 cut for 14 s (> the 10 s barrier timeout): its agents are lost, their vehicles hold their state;
     on heal (before the 20 s DDS lease expires) they report at the current tick, the world re-admits them and the
     run ends with all 27."""
     report = _run_script(tmp_path, "--duration", "40", "--cut", "3", "--cut-at", "8", "--heal-at", "22")
     world = report["world"]
-    assert sorted(a["agent"] for a in world["lost_agents"]) == list(range(18, 27))
-    assert sorted(a["agent"] for a in world["rejoined_agents"]) == list(range(18, 27))
+    lost = sorted(a["agent"] for a in world["lost_agents"])
+    # the cut host's agents whose part of the barrier was still missing at the cut (all 9, or one worker's when
+    # the cut falls between the two workers' messages) are lost; every lost one comes back
+    assert lost and set(lost) <= set(range(18, 27)), lost
+    assert sorted(a["agent"] for a in world["rejoined_agents"]) == lost
     lost_at = max(a["t"] for a in world["lost_agents"])
     assert all(a["t"] > lost_at for a in world["rejoined_agents"])
     assert world["survivors"] == 27 and world["steps"] == 200 and report["exit_codes"] == [0, 0, 0]
