@@ -159,7 +159,7 @@ def fuzz(ros_context, rate: float = 40.0, duration: float = 32.0) -> dict[str, i
                 next_volley += 1.0 / rate
             executor.spin_once(timeout_sec=0.002)
         for node in [world, *nodes]:
-            (node.rejected.diagnostics if hasattr(node, "rejected") else node._diagnostics).flush()
+            (node.rejected.diagnostics if hasattr(node, "rejected") else node.diagnostics).flush()
         for _ in range(100):
             executor.spin_once(timeout_sec=0.01)
         counted = {node.get_fully_qualified_name(): dict(node.rejected.by_reason if hasattr(node, "rejected")

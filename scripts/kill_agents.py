@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import re
 import signal
 import subprocess
 import sys
@@ -29,29 +28,16 @@ from pathlib import Path
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
-
-
-def agent_worker_pid(agent: int, tag: str) -> int | None:
-    """The worker process of one agent in the agent layout (forked: named ``fw uav:<k>``), of this run only."""
-    marker = f"FISHUAV_KILL_TAG={tag}".encode()
-    for proc in Path("/proc").glob("[0-9]*"):
-        try:
-            comm = (proc / "comm").read_text().strip()
-            cmdline = (proc / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
-            ours = marker in (proc / "environ").read_bytes().split(b"\0")
-        except OSError:
-            continue
-        if ours and (comm == f"fw uav:{agent}" or re.search(rf"--nodes uav:{agent},diffusion:{agent}\s*$", cmdline)):
-            return int(proc.name)
-    return None
+sys.path.insert(0, str(REPO / "test"))
+from conftest import tagged_env, worker_pids  # noqa: E402 (finds this run's workers by an inherited tag)
 
 
 def run(args: argparse.Namespace, out: Path, kill: bool) -> tuple[dict, list[dict]]:
-    tag = os.urandom(4).hex()
+    tag = f"kill-{os.urandom(4).hex()}"
     cmd = [sys.executable, "-m", "fishuav_swarm.run", "--scenario", "forage", "--layout", "agent", "--n",
            str(args.n), "--vehicle", args.vehicle, "--seed", str(args.run_seed), "--barrier-timeout",
            str(args.barrier_timeout), "--out", str(out), "--quiet", "--no-plot", "--no-record"]
-    env = dict(os.environ, FISHUAV_KILL_TAG=tag, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    env = dict(tagged_env(tag), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     env.setdefault("ROS_DOMAIN_ID", str(os.getpid() % 90 + 5))
     proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     rng = np.random.default_rng(args.seed)
@@ -64,9 +50,10 @@ def run(args: argparse.Namespace, out: Path, kill: bool) -> tuple[dict, list[dic
         rows = len(metrics.read_text().splitlines()) - 1 if metrics.exists() else 0
         if rows >= at_rows[len(killed)]:
             victim = victims[len(killed)]
-            pid = agent_worker_pid(victim, tag)
-            if pid is None:
-                raise RuntimeError(f"no worker process found for agent {victim}")
+            pids = worker_pids(tag, rf"^fw uav:{victim}$|--nodes uav:{victim},diffusion:{victim}\s*$")
+            if len(pids) != 1:
+                raise RuntimeError(f"expected one worker process for agent {victim}, found {pids}")
+            pid = pids[0]
             os.kill(pid, signal.SIGKILL)
             killed.append({"agent": victim, "pid": pid, "at_step": rows, "wall_s": round(time.monotonic() - started,
                                                                                           2)})

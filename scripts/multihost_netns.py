@@ -134,10 +134,9 @@ def run_hosts(net: Network, args: argparse.Namespace, out: Path) -> dict:
     deadline = started + args.timeout
     try:
         _supervise(net, args, procs, pending, events, ended, started, deadline)
-    except KeyboardInterrupt:
-        _reap(procs, events, ended, started)
-        raise
-    return _reap(procs, events, ended, started)
+    finally:  # also on Ctrl-C / SIGTERM: no part outlives the script
+        result = _reap(procs, events, ended, started)
+    return result
 
 
 def _supervise(net: Network, args: argparse.Namespace, procs: list, pending: list, events: list,

@@ -161,7 +161,7 @@ def test_hostile_messages_are_rejected_counted_and_change_nothing(ros_context):
         counted.update({n.get_fully_qualified_name(): dict(n.rejected_by_reason) for n in nodes
                         if hasattr(n, "rejected_by_reason")})
         for node in [world, *nodes]:  # the last change of every counter goes out
-            (node.rejected.diagnostics if hasattr(node, "rejected") else node._diagnostics).flush()
+            (node.rejected.diagnostics if hasattr(node, "rejected") else node.diagnostics).flush()
         deadline = time.monotonic() + 5
         while time.monotonic() < deadline and any(
                 {k: v for k, v in reported.get(name, {}).items() if k != "total"} != counts

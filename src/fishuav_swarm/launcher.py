@@ -35,6 +35,7 @@ import tempfile
 import threading
 import time
 from pathlib import Path
+from typing import IO
 
 import numpy as np
 import rclpy
@@ -212,24 +213,31 @@ def remove_orphaned_shm(before: set[str]) -> int:
     return removed
 
 
+def _wait_all(procs: list, seconds: float, floor: float) -> None:
+    """Wait up to ``seconds`` in all for the processes to end (at least ``floor`` s for each)."""
+    deadline = time.monotonic() + seconds
+    for proc in procs:
+        try:
+            proc.wait(timeout=max(floor, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            pass
+
+
+def raise_if_a_worker_died(procs: list) -> None:
+    """Start-up: a worker that already exited means the run cannot start (LaunchError)."""
+    dead = next((p for p in procs if p.poll() is not None), None)
+    if dead is not None:
+        raise LaunchError(f"worker {dead.args[-1]} exited with {dead.returncode} before the run started")
+
+
 def stop_workers(procs: list, grace: float = 10.0, own_exit: float = 10.0) -> list[int]:
     """Give workers ``own_exit`` s to leave on the world's done status, then SIGINT, wait ``grace`` s,
     SIGKILL the rest; returns the pids that had to be killed."""
-    deadline = time.monotonic() + own_exit
-    for proc in procs:
-        try:
-            proc.wait(timeout=max(0.01, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            pass
+    _wait_all(procs, own_exit, floor=0.01)
     for proc in procs:
         if proc.poll() is None:
             proc.send_signal(signal.SIGINT)
-    deadline = time.monotonic() + grace
-    for proc in procs:
-        try:
-            proc.wait(timeout=max(0.1, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            pass
+    _wait_all(procs, grace, floor=0.1)
     killed = []
     for proc in procs:
         if proc.poll() is None:
@@ -283,7 +291,8 @@ class Zygote:
     """The pre-forking starter (``fishuav_swarm.zygote``): one import and JIT warm-up, a fork per worker."""
 
     def __init__(self, env: dict[str, str], ready_timeout: float = 120.0) -> None:
-        request_read, self._request = os.pipe()
+        request_read, request_write = os.pipe()
+        self._requests: IO[str] | None = os.fdopen(request_write, "w")  # closed by start() or close(), once
         self._reply, reply_write = os.pipe()
         self.proc = subprocess.Popen([sys.executable, "-m", "fishuav_swarm.zygote", str(request_read),
                                       str(reply_write)], env=env, stdin=subprocess.DEVNULL,
@@ -321,29 +330,29 @@ class Zygote:
 
     def start(self, argvs: list[list[str]], timeout: float = 60.0) -> list[ForkedWorker]:
         """Fork one worker per argv (then the request pipe is closed: the zygote only reaps from there on)."""
-        with os.fdopen(self._request, "w") as requests:
+        requests, self._requests = self._requests, None
+        with requests:
             for argv in argvs:
                 requests.write(json.dumps(argv) + "\n")
         deadline = time.monotonic() + timeout
         with self.changed:
             while len(self._pids) < len(argvs):
-                if time.monotonic() > deadline or not self.alive() and len(self._pids) < len(argvs):
+                if time.monotonic() > deadline or not self.alive():
                     raise LaunchError(f"the zygote forked {len(self._pids)} of {len(argvs)} workers")
                 self.changed.wait(timeout=0.5)
         return [ForkedWorker(pid, ["fishuav_swarm.worker", *argv], self) for pid, argv in zip(self._pids, argvs,
                                                                                              strict=True)]
 
     def close(self, timeout: float = 10.0) -> None:
-        with contextlib.suppress(OSError):
-            os.close(self._request)
+        if self._requests is not None:  # never started: the zygote leaves when its request pipe closes
+            requests, self._requests = self._requests, None
+            with contextlib.suppress(OSError):
+                requests.close()
         try:
             self.proc.wait(timeout=timeout)
         except subprocess.TimeoutExpired:
             self.proc.kill()
             self.proc.wait()
-
-
-SPAWNS = ("fork", "exec")  # workers forked from one warmed-up zygote (shared memory), or each started afresh
 
 
 def start_workers(groups: list[list[NodeSpec]], config_file: Path, vehicle: str, barrier_timeout: float,
@@ -409,10 +418,7 @@ def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packe
                 while not world.done:
                     executor.spin_once(timeout_sec=0.05)
                     if world.step == 0:
-                        dead = [p for p in procs if p.poll() is not None]
-                        if dead:
-                            raise LaunchError(f"worker {dead[0].args[-1]} exited with {dead[0].returncode} "
-                                              "before the run started")
+                        raise_if_a_worker_died(procs)
                         if time.monotonic() - started > startup_timeout:
                             raise LaunchError(f"graph not discovered within {startup_timeout} s"
                                               + (" (are the other parts running?)" if part else ""))
@@ -476,11 +482,9 @@ def run_remote_part(config: RunConfig, part: Part, *, vehicle: str, layout: str,
                 if world_seen_s is None:
                     if watcher.count_publishers(names.STATUS) > 0:
                         world_seen_s = time.monotonic() - started
-                    elif any(p.poll() is not None for p in procs):
-                        dead = next(p for p in procs if p.poll() is not None)
-                        raise LaunchError(f"worker {dead.args[-1]} exited with {dead.returncode} before the run "
-                                          "started")
-                    elif time.monotonic() - started > startup_timeout:
+                        continue
+                    raise_if_a_worker_died(procs)
+                    if time.monotonic() - started > startup_timeout:
                         raise LaunchError(f"part {part.label()}: no world (part 1) discovered within "
                                           f"{startup_timeout} s")
         except KeyboardInterrupt:

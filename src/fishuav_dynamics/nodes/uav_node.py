@@ -156,6 +156,7 @@ class UavNode(Node):
         self.agent_id = int(value["agent_id"])
         self.v_max = float(value["v_max"])
         self.hold_interval = float(value["hold_interval"])
+        self.hold_ns = int(round(self.hold_interval * 1e9))  # the lockstep's step in simulated nanoseconds
         self.free_run = bool(value["free_run"])
         self.lockstep = bool(value["lockstep"])
         self.vehicle_kind = str(value["vehicle_kind"])
@@ -180,8 +181,7 @@ class UavNode(Node):
                                       f"topics follow agent_id ({names.odom_topic(self.agent_id)})")
 
         self.command_world = np.zeros(3)  # last good command, m/s ENU; hover until one arrives
-        self.rejected_commands = 0
-        self.rejected_by_reason: collections.Counter[str] = collections.Counter()
+        self.rejected_by_reason: collections.Counter[str] = collections.Counter()  # commands and statuses
         self.clipped_commands = 0
         self.sim_time_ns = 0
         self._burst_reason: str | None = None
@@ -194,7 +194,7 @@ class UavNode(Node):
         self._cmd_sub = self.create_subscription(TwistStamped, names.cmd_vel_topic(self.agent_id),
                                                  self.on_cmd_vel, qos.READER_QOS)
         self._rejected_pub.publish(UInt64(data=0))
-        self._diagnostics = RejectionDiagnostics(self)
+        self.diagnostics = RejectionDiagnostics(self)
         self._timer = self.create_timer(self.hold_interval, self._on_timer) if self.free_run else None
         self.started = False  # lockstep: the world's first status has been seen
         self.world_tick_ns = -1  # lockstep: simulated time of the latest tick the world announced
@@ -205,6 +205,11 @@ class UavNode(Node):
                                                clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f"UAV {self.agent_id} in hover at {position.tolist()} m, mode {self.params.mode}, "
                                f"hold {self.hold_interval} s, {'free run' if self.free_run else 'lockstep'}")
+
+    @property
+    def rejected_commands(self) -> int:
+        """Commands and statuses rejected so far (the count on ``/uav_<k>/rejected_commands``)."""
+        return sum(self.rejected_by_reason.values())
 
     @property
     def sim_time(self) -> float:
@@ -225,7 +230,7 @@ class UavNode(Node):
         (seconds, rclpy Time or builtin_interfaces/Time); None continues the node's own clock by
         ``hold_interval``. It may not go backwards.
         """
-        t_ns = self.sim_time_ns + int(round(self.hold_interval * 1e9)) if sim_time is None else _time_ns(sim_time)
+        t_ns = self.sim_time_ns + self.hold_ns if sim_time is None else _time_ns(sim_time)
         if t_ns < self.sim_time_ns:
             raise ValueError(f"sim_time {t_ns * 1e-9} s is before the current {self.sim_time} s")
         self.vehicle.hold(self.command_world[None, :], self.hold_interval)
@@ -245,18 +250,16 @@ class UavNode(Node):
             self._apply_command(msg)
             return
         stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-        hold_ns = int(round(self.hold_interval * 1e9))
         if stamp_ns != self.sim_time_ns:
-            self.rejected_commands += 1
-            self._rejected_pub.publish(UInt64(data=self.rejected_commands))
             self._log_bad_command("off_step", f"stamped {stamp_ns * 1e-9:.3f} s at {self.sim_time:.3f} s; ignored")
+            self._rejected_pub.publish(UInt64(data=self.rejected_commands))
             return
         if self.world_tick_ns < self.sim_time_ns:
             self._pending_command = msg  # its tick has not been announced yet (topics race): fly it then
             return
         if self._apply_command(msg):
             self._pending_command = None
-            self.tick(_ns_to_msg(self.sim_time_ns + hold_ns))
+            self.tick(_ns_to_msg(self.sim_time_ns + self.hold_ns))
 
     def _on_status(self, msg: Float64MultiArray) -> None:
         """The world's tick: a command for step i is flown only once tick i has been announced."""
@@ -265,16 +268,13 @@ class UavNode(Node):
             step = records.integer(fields["step"], "step")
             dropped = self.agent_id not in records.integers(fields["alive"], "alive")
         except records.RecordError as exc:
-            self.rejected_commands += 1
             self._log_bad_command(exc.reason, f"status rejected: {exc}")
             return
-        hold_ns = int(round(self.hold_interval * 1e9))
-        if dropped and self.started and fields["done"][0] == 0 and step * hold_ns >= self.sim_time_ns:
+        if dropped and self.started and fields["done"][0] == 0 and step * self.hold_ns >= self.sim_time_ns:
             self._rejoin(step)
             return
-        if step * int(round(self.hold_interval * 1e9)) != self.sim_time_ns:
+        if step * self.hold_ns != self.sim_time_ns:
             # the world announces tick i only after this vehicle reported its state at t_i
-            self.rejected_commands += 1
             self._log_bad_command("off_step", f"status for step {step} at {self.sim_time:.3f} s; ignored")
             return
         if not self.started and self.sim_time_ns == 0:
@@ -282,7 +282,7 @@ class UavNode(Node):
             # that matched after the last start-up announcement (duplicates of t_0 are harmless)
             self._odom_pub.publish(self.odometry())
         self.started = True
-        self.world_tick_ns = max(self.world_tick_ns, step * int(round(self.hold_interval * 1e9)))
+        self.world_tick_ns = max(self.world_tick_ns, step * self.hold_ns)
         pending, self._pending_command = self._pending_command, None
         if pending is not None and self.world_tick_ns >= self.sim_time_ns:
             self.on_cmd_vel(pending)
@@ -291,12 +291,11 @@ class UavNode(Node):
         """The world ticked ``step`` without this UAV (it was cut off and declared lost, or captured): hold the
         state (a hover-in-place failsafe; the gap is not flown) and report it at the next tick's time, so that
         a lost UAV whose link is back is re-admitted by the world (a captured one is ignored)."""
-        hold_ns = int(round(self.hold_interval * 1e9))
-        if self.sim_time_ns < (step + 1) * hold_ns:
-            if self.sim_time_ns < step * hold_ns:
+        if self.sim_time_ns < (step + 1) * self.hold_ns:
+            if self.sim_time_ns < step * self.hold_ns:
                 self.get_logger().warning(f"the world is at step {step} without this UAV (at t={self.sim_time:.1f} s):"
                                           " holding its state and asking to rejoin")
-            self.sim_time_ns = (step + 1) * hold_ns
+            self.sim_time_ns = (step + 1) * self.hold_ns
             self._pending_command = None
             self._odom_pub.publish(self.odometry())
 
@@ -319,11 +318,11 @@ class UavNode(Node):
             self.clipped_commands += 1
             detail = f"clipped to {self.v_max} m/s"
         else:
-            self.rejected_commands += 1
-            self._rejected_pub.publish(UInt64(data=self.rejected_commands))
             detail = (f"rejected ({reason}, frame_id {msg.header.frame_id!r}); keeping "
                       f"{self.command_world.round(3).tolist()} m/s")
         self._log_bad_command(reason, detail)
+        if reason != codecs.CLIPPED:
+            self._rejected_pub.publish(UInt64(data=self.rejected_commands))
         return v_world is not None
 
     def _log_bad_command(self, reason: str, detail: str) -> None:
@@ -331,7 +330,7 @@ class UavNode(Node):
         every BURST_LOG_PERIOD while it lasts."""
         if reason != codecs.CLIPPED:
             self.rejected_by_reason[reason] += 1
-            self._diagnostics.update(self.rejected_by_reason)
+            self.diagnostics.update(self.rejected_by_reason)
         if reason != self._burst_reason:
             self._end_burst()
             self._burst_reason = reason
