@@ -180,3 +180,42 @@ def test_callable_command_is_followed():
     traj = simulate(PARAMS, v_cmd=lambda t: (0.0, 0.5 if t > 1.0 else 0.0, 0.0), duration=12.0)
     assert abs(traj.velocity[traj.t <= 1.0, 1]).max() < 1e-12
     assert traj.velocity[-1, 1] == pytest.approx(0.5, abs=0.01)
+
+
+def test_shifted_sin_cos_equals_sin_cos_of_the_sum_on_both_branches():
+    """The RK4 stages' angle-addition shortcut: series branch (|delta| < 0.03) and direct branch."""
+    rng = np.random.default_rng(5)
+    angles = rng.uniform(-math.pi, math.pi, 400)
+    for delta_scale in (1e-6, 1e-3, 0.029, 0.2, 2.0):
+        for angle, delta in zip(angles, rng.uniform(-delta_scale, delta_scale, angles.size), strict=True):
+            s, c = kernels.shifted_sin_cos(angle, math.sin(angle), math.cos(angle), delta)
+            assert abs(s - math.sin(angle + delta)) < 1e-15
+            assert abs(c - math.cos(angle + delta)) < 1e-15
+
+
+def test_rk4_stage_trig_shortcut_matches_textbook_rk4():
+    """rk4_step (stage sin/cos by angle addition) vs textbook RK4 with sin/cos of every stage state."""
+    rng = np.random.default_rng(6)
+    scratch = [np.empty(12) for _ in range(5)]
+    h = PARAMS.integrator_step
+
+    def f(x, u, mode):
+        dx = np.empty(12)
+        kernels.plant_derivative(x, *u, 10.0, mode, P, dx)
+        return dx
+
+    for mode in (kernels.MODE_REDUCED, kernels.MODE_FULL):
+        for _ in range(100):
+            x = rng.normal(0.0, 1.0, 12)
+            x[9:12] *= 20.0  # Euler rates up to ~60 rad/s: stages on the direct branch too
+            if mode == kernels.MODE_REDUCED:
+                x[6] = x[9] = 0.0
+            u = (rng.uniform(3, 7), rng.uniform(-0.2, 0.2), rng.uniform(-0.2, 0.2), rng.uniform(-5e-3, 5e-3))
+            k1 = f(x, u, mode)
+            k2 = f(x + 0.5 * h * k1, u, mode)
+            k3 = f(x + 0.5 * h * k2, u, mode)
+            k4 = f(x + h * k3, u, mode)
+            expected = x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+            got = x.copy()
+            kernels.rk4_step(got, *u, 10.0, mode, P, *scratch)
+            assert np.abs(got - expected).max() < 1e-13

@@ -33,26 +33,29 @@ MODE_REDUCED, MODE_FULL = 0, 1
 PLANT_SIZE, CONTROL_SIZE = 12, 8
 
 jit = numba.njit(cache=True, fastmath=False, nogil=True)
+# small per-step helpers are inlined at numba IR level: no call, no array reference counting per call
+jit_inline = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
 
 
-@jit
+@jit_inline
 def wrap_angle(a: float) -> float:
     """Wrap an angle to (-pi, pi], SPEC §2.3."""
     return a - 2.0 * math.pi * math.ceil((a - math.pi) / (2.0 * math.pi))
 
 
-@jit
-def velocity_loop(v_des, v, p):
+@jit_inline
+def velocity_loop(v_des, v, tan_tilt, p):
     """Outer feedback-linearising velocity loop with saturations, SPEC §2.1 (3.21).
 
-    Returns (u~1, u~2, u~3, f_z) with u~3 in [-a_z, a_z] and |u~_h| <= f_z tan(theta_max).
+    ``tan_tilt`` = tan(theta_max). Returns (u~1, u~2, u~3, f_z) with u~3 in [-a_z, a_z] and
+    |u~_h| <= f_z tan(theta_max).
     """
     a1 = p[P_K1] * (v_des[0] - v[0])
     a2 = p[P_K2] * (v_des[1] - v[1])
     a3 = p[P_K3] * (v_des[2] - v[2])
     a3 = min(max(a3, -p[P_UZMAX]), p[P_UZMAX])
     fz = p[P_G] - a3
-    limit = fz * math.tan(p[P_TILT])
+    limit = fz * tan_tilt
     norm_h = math.hypot(a1, a2)
     if norm_h > limit:
         a1 *= limit / norm_h
@@ -60,11 +63,11 @@ def velocity_loop(v_des, v, p):
     return a1, a2, a3, fz
 
 
-@jit
-def invert_reduced(a1, a2, fz, psi, psi_held, p):
+@jit_inline
+def invert_reduced(a1, a2, fz, psi, sin_psi, cos_psi, psi_held, p):
     """Mode A inversion with atan2 and the yaw-branch choice, SPEC §2.2 (replaces (3.22)–(3.26)).
 
-    Returns (u1, theta_d, psi_d).
+    ``sin_psi``, ``cos_psi`` are sin/cos of the heading ``psi``. Returns (u1, theta_d, psi_d).
     """
     psi_d = psi_held
     if math.hypot(a1, a2) > p[P_DEADBAND]:
@@ -73,15 +76,18 @@ def invert_reduced(a1, a2, fz, psi, psi_held, p):
             psi_d = azimuth
         else:
             psi_d = wrap_angle(azimuth + math.pi)
-    theta_d = math.atan2(-(a1 * math.cos(psi) + a2 * math.sin(psi)), fz)
+    theta_d = math.atan2(-(a1 * cos_psi + a2 * sin_psi), fz)
     u1 = p[P_MASS] * fz / math.cos(theta_d)
     return u1, theta_d, psi_d
 
 
-@jit
-def invert_full(a1, a2, a3, fz, psi, p):
-    """Mode B (Voos-style) inversion with known psi, SPEC §2.2. Returns (u1, phi_d, theta_d, psi_d)."""
-    c, s = math.cos(psi), math.sin(psi)
+@jit_inline
+def invert_full(a1, a2, a3, fz, sin_psi, cos_psi, p):
+    """Mode B (Voos-style) inversion with known psi (given as sin/cos), SPEC §2.2.
+
+    Returns (u1, phi_d, theta_d, psi_d).
+    """
+    c, s = cos_psi, sin_psi
     ax = c * a1 + s * a2
     ay = -s * a1 + c * a2
     u1 = p[P_MASS] * math.sqrt(a1 * a1 + a2 * a2 + (a3 - p[P_G]) ** 2)
@@ -90,7 +96,7 @@ def invert_full(a1, a2, a3, fz, psi, p):
     return u1, phi_d, theta_d, 0.0
 
 
-@jit
+@jit_inline
 def pid_step(error, integral, previous_error, has_previous, p):
     """Discrete PID (3.18): rectangular integral, backward-difference derivative of the error.
 
@@ -102,7 +108,7 @@ def pid_step(error, integral, previous_error, has_previous, p):
     return p[P_KP] * error + p[P_KI] * integral + p[P_KD] * derivative, integral
 
 
-@jit
+@jit_inline
 def rotor_inputs(w_sq, p):
     """Virtual inputs from squared rotor speeds, (3.10)/(3.11): u = M w^2."""
     b, d = p[P_B], p[P_D]
@@ -113,7 +119,7 @@ def rotor_inputs(w_sq, p):
     return u1, u2, u3, u4
 
 
-@jit
+@jit_inline
 def mix(u1, u2, u3, u4, w_sq_out, p):
     """Mixer, (3.11) inverted, yaw lowest priority and rotor limits, SPEC §2.4.
 
@@ -155,11 +161,15 @@ def plant_derivative(x, u1, u2, u3, u4, q, mode, p, dx):
 
     ``q`` = w1 - w2 + w3 - w4 feeds the gyroscopic terms (3.9) (full mode only).
     """
+    plant_derivative_trig(x, math.sin(x[6]), math.cos(x[6]), math.sin(x[7]), math.cos(x[7]),
+                          math.sin(x[8]), math.cos(x[8]), u1, u2, u3, u4, q, mode, p, dx)
+
+
+@jit_inline
+def plant_derivative_trig(x, sf, cf, st, ct, sp, cp, u1, u2, u3, u4, q, mode, p, dx):
+    """(3.12)/(3.13) as :func:`plant_derivative`, given sin/cos of the Euler angles of ``x``."""
     m, L = p[P_MASS], p[P_ARM]
     Ix, Iy, Iz, IR = p[P_IX], p[P_IY], p[P_IZ], p[P_IR]
-    theta, psi = x[7], x[8]
-    st, ct = math.sin(theta), math.cos(theta)
-    sp, cp = math.sin(psi), math.cos(psi)
     dx[0], dx[1], dx[2] = x[3], x[4], x[5]
     if mode == MODE_REDUCED:
         dx[3] = -st * cp * u1 / m
@@ -172,8 +182,6 @@ def plant_derivative(x, u1, u2, u3, u4, q, mode, p, dx):
         dx[10] = L / Iy * u3
         dx[11] = u4 / Iz
         return
-    phi = x[6]
-    sf, cf = math.sin(phi), math.cos(phi)
     dphi, dtheta, dpsi = x[9], x[10], x[11]
     dx[3] = -(cf * st * cp + sf * sp) * u1 / m
     dx[4] = -(cf * st * sp - sf * cp) * u1 / m
@@ -184,21 +192,54 @@ def plant_derivative(x, u1, u2, u3, u4, q, mode, p, dx):
     dx[11] = dphi * dtheta * (Ix - Iy) / Iz + u4 / Iz
 
 
+SHIFT_SERIES_MAX = 0.03  # rad: below this the angle-addition series is exact to < 1e-19
+_S3, _S5, _S7 = -1.0 / 6.0, 1.0 / 120.0, -1.0 / 5040.0  # Taylor coefficients of sin
+_C2, _C4, _C6, _C8 = -0.5, 1.0 / 24.0, -1.0 / 720.0, 1.0 / 40320.0  # and of cos
+
+
+@jit_inline
+def shifted_sin_cos(angle, s, c, delta):
+    """sin and cos of ``angle + delta`` from s = sin(angle), c = cos(angle): angle addition.
+
+    For |delta| < SHIFT_SERIES_MAX (an RK4 stage moves an Euler angle by h times its rate) sin delta and
+    cos delta come from their Taylor series to delta^7 / delta^8 (truncation < 6e-20), which saves two
+    libm calls; otherwise sin/cos of the sum directly. Agrees with sin/cos of the sum to a few ulp.
+    """
+    if abs(delta) < SHIFT_SERIES_MAX:
+        d2 = delta * delta
+        sd = delta * (1.0 + d2 * (_S3 + d2 * (_S5 + d2 * _S7)))
+        cd = 1.0 + d2 * (_C2 + d2 * (_C4 + d2 * (_C6 + d2 * _C8)))
+        return s * cd + c * sd, c * cd - s * sd
+    return math.sin(angle + delta), math.cos(angle + delta)
+
+
 @jit
 def rk4_step(x, u1, u2, u3, u4, q, mode, p, k1, k2, k3, k4, tmp):
     """One classical RK4 step of length h with inputs held (zero-order hold), in place on ``x``."""
+    rk4_step_trig(x, math.sin(x[6]), math.cos(x[6]), math.sin(x[7]), math.cos(x[7]),
+                  math.sin(x[8]), math.cos(x[8]), u1, u2, u3, u4, q, mode, p, k1, k2, k3, k4, tmp)
+
+
+@jit_inline
+def _stage(x, sf, cf, st, ct, sp, cp, k, scale, u1, u2, u3, u4, q, mode, p, tmp, out):
+    """RK4 stage: derivative at x + scale * k, its Euler-angle trig by :func:`shifted_sin_cos`."""
+    for i in range(x.shape[0]):
+        tmp[i] = x[i] + scale * k[i]
+    sf2, cf2 = (0.0, 1.0) if mode == MODE_REDUCED else shifted_sin_cos(x[6], sf, cf, scale * k[6])
+    st2, ct2 = shifted_sin_cos(x[7], st, ct, scale * k[7])
+    sp2, cp2 = shifted_sin_cos(x[8], sp, cp, scale * k[8])
+    plant_derivative_trig(tmp, sf2, cf2, st2, ct2, sp2, cp2, u1, u2, u3, u4, q, mode, p, out)
+
+
+@jit_inline
+def rk4_step_trig(x, sf, cf, st, ct, sp, cp, u1, u2, u3, u4, q, mode, p, k1, k2, k3, k4, tmp):
+    """:func:`rk4_step` given sin/cos of the Euler angles of ``x`` (e.g. shared with the controller)."""
     h = p[P_H]
     n = x.shape[0]
-    plant_derivative(x, u1, u2, u3, u4, q, mode, p, k1)
-    for i in range(n):
-        tmp[i] = x[i] + 0.5 * h * k1[i]
-    plant_derivative(tmp, u1, u2, u3, u4, q, mode, p, k2)
-    for i in range(n):
-        tmp[i] = x[i] + 0.5 * h * k2[i]
-    plant_derivative(tmp, u1, u2, u3, u4, q, mode, p, k3)
-    for i in range(n):
-        tmp[i] = x[i] + h * k3[i]
-    plant_derivative(tmp, u1, u2, u3, u4, q, mode, p, k4)
+    plant_derivative_trig(x, sf, cf, st, ct, sp, cp, u1, u2, u3, u4, q, mode, p, k1)
+    _stage(x, sf, cf, st, ct, sp, cp, k1, 0.5 * h, u1, u2, u3, u4, q, mode, p, tmp, k2)
+    _stage(x, sf, cf, st, ct, sp, cp, k2, 0.5 * h, u1, u2, u3, u4, q, mode, p, tmp, k3)
+    _stage(x, sf, cf, st, ct, sp, cp, k3, h, u1, u2, u3, u4, q, mode, p, tmp, k4)
     for i in range(n):
         x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
     if mode == MODE_REDUCED:
@@ -206,21 +247,22 @@ def rk4_step(x, u1, u2, u3, u4, q, mode, p, k1, k2, k3, k4, tmp):
         x[9] = 0.0
 
 
-@jit
-def cascade_step(x, c, v_des, mode, p, w_sq):
+@jit_inline
+def cascade_step(x, c, v_des, mode, p, w_sq, sin_psi, cos_psi, tan_tilt):
     """Controller at one instant: velocity loop, inversion, PID, mixer (SPEC §2).
 
-    Updates the controller state ``c`` and writes applied squared rotor speeds to ``w_sq``.
-    Returns True when the rotors saturated.
+    ``sin_psi``/``cos_psi`` of the heading x[8] and ``tan_tilt`` = tan(theta_max) are passed in so the
+    step computes each once. Updates the controller state ``c`` and writes applied squared rotor
+    speeds to ``w_sq``. Returns True when the rotors saturated.
     """
-    a1, a2, a3, fz = velocity_loop(v_des, x[3:6], p)
+    a1, a2, a3, fz = velocity_loop(v_des, x[3:6], tan_tilt, p)
     phi, theta, psi = x[6], x[7], x[8]
     has_prev = c[7] > 0.5
     if mode == MODE_REDUCED:
-        u1, theta_d, psi_d = invert_reduced(a1, a2, fz, psi, c[6], p)
+        u1, theta_d, psi_d = invert_reduced(a1, a2, fz, psi, sin_psi, cos_psi, c[6], p)
         phi_d = 0.0
     else:
-        u1, phi_d, theta_d, psi_d = invert_full(a1, a2, a3, fz, psi, p)
+        u1, phi_d, theta_d, psi_d = invert_full(a1, a2, a3, fz, sin_psi, cos_psi, p)
     c[6] = psi_d
     e_pitch = theta_d - theta
     u3, c[1] = pid_step(e_pitch, c[1], c[4], has_prev, p)
@@ -248,13 +290,19 @@ def advance(x, c, w, v_des_seq, mode, p):
                            np.empty(PLANT_SIZE), np.empty(PLANT_SIZE))
     w_sq = np.empty(4)
     saturated = 0
+    tan_tilt = math.tan(p[P_TILT])
     for step in range(v_des_seq.shape[0]):
-        if cascade_step(x, c, v_des_seq[step], mode, p, w_sq):
+        # the Euler angles' sin/cos, once per step: shared by the controller and RK4's first stage
+        sf, cf = math.sin(x[6]), math.cos(x[6])
+        st, ct = math.sin(x[7]), math.cos(x[7])
+        sp, cp = math.sin(x[8]), math.cos(x[8])
+        if cascade_step(x, c, v_des_seq[step], mode, p, w_sq, sp, cp, tan_tilt):
             saturated += 1
         for i in range(4):
             w[i] = math.sqrt(w_sq[i])
         u1, u2, u3, u4 = rotor_inputs(w_sq, p)
-        rk4_step(x, u1, u2, u3, u4, w[0] - w[1] + w[2] - w[3], mode, p, k1, k2, k3, k4, tmp)
+        rk4_step_trig(x, sf, cf, st, ct, sp, cp, u1, u2, u3, u4, w[0] - w[1] + w[2] - w[3], mode, p,
+                      k1, k2, k3, k4, tmp)
     return saturated
 
 

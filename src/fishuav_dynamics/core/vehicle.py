@@ -16,9 +16,11 @@ import numpy as np
 from fishuav_dynamics.core import frames, kernels
 from fishuav_dynamics.core.params import QuadrotorParams
 
-# Fleets at least this big use the numba thread pool. Measured inside the reference engine (evade, N=27,
-# 2 shared cores): serial 50x real time, pool 24x, so small fleets stay serial.
-PARALLEL_MIN_VEHICLES = 256
+# Fleets at least this big use the numba thread pool (a node's single vehicle never does). Measured inside
+# the reference engine (bench/reference.py --quick, evade N=27, 2 cores, quiet machine): serial 66x real
+# time, pool 98x (vehicle hold 1.75 -> 0.82 ms per step). On a loaded machine an earlier kernel measured
+# the pool slower (24x vs 50x): the pool only pays with a free core.
+PARALLEL_MIN_VEHICLES = 16
 VectorOrFunction = Callable[[float], Sequence[float]] | Sequence[float] | np.ndarray
 
 
