@@ -59,12 +59,40 @@ class ExchangePayload:
 
 @dataclasses.dataclass(frozen=True)
 class SensedUAVs:
-    """UAVs agent k senses within R_s (itself excluded), padded to (B, M, ·) with a mask."""
+    """UAVs agent k senses within R_s (itself excluded): slots (B, M) with a mask.
 
-    ids: np.ndarray  # (B, M) int, fleet ids (tie-break of the reunion target)
-    positions: np.ndarray  # (B, M, 3) m
-    velocities: np.ndarray  # (B, M, 3) m/s
+    Padded (``rows`` None): ``ids`` (B, M), ``positions`` / ``velocities`` (B, M, 3), slot by slot. Indexed
+    (``rows`` given, :func:`gather_sensed`): ``ids`` (P,), ``positions`` / ``velocities`` (P, 3) are a pool
+    (the fleet) and slot (b, m) is pool row ``rows[b, m]``. Both forms give the same decisions bit for bit.
+    """
+
+    ids: np.ndarray  # (B, M) int, fleet ids (tie-break of the reunion target); (P,) when indexed
+    positions: np.ndarray  # (B, M, 3) m; (P, 3) when indexed
+    velocities: np.ndarray  # (B, M, 3) m/s; (P, 3) when indexed
     mask: np.ndarray  # (B, M) bool
+    rows: np.ndarray | None = None  # (B, M) int pool rows; None: padded
+
+    def padded(self) -> SensedUAVs:
+        """The same slots in the padded form (copies of the pool rows; masked slots hold pool row 0 or 0)."""
+        if self.rows is None:
+            return self
+        ids, positions, velocities, rows, mask = self.pool()
+        if ids.size == 0:
+            return SensedUAVs(ids=np.zeros(rows.shape, dtype=ids.dtype), positions=np.zeros(rows.shape + (3,)),
+                              velocities=np.zeros(rows.shape + (3,)), mask=mask)
+        return SensedUAVs(ids=np.take(ids, rows, axis=0), positions=np.take(positions, rows, axis=0),
+                          velocities=np.take(velocities, rows, axis=0), mask=mask)
+
+    def pool(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(ids (P,), positions (P, 3), velocities (P, 3), rows (B, M), mask (B, M))`` of either form."""
+        mask = np.asarray(self.mask, dtype=bool)
+        if self.rows is not None:
+            return (np.asarray(self.ids), np.asarray(self.positions, dtype=float),
+                    np.asarray(self.velocities, dtype=float), np.asarray(self.rows, dtype=np.int64), mask)
+        batch, slots = mask.shape
+        rows = np.arange(batch * slots, dtype=np.int64).reshape(batch, slots)
+        return (np.asarray(self.ids).reshape(-1), np.asarray(self.positions, dtype=float).reshape(-1, 3),
+                np.asarray(self.velocities, dtype=float).reshape(-1, 3), rows, mask)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -93,14 +121,20 @@ class AgentMemory:
 
 
 def take_rows(batch: Batch, rows: np.ndarray | Sequence[int] | slice) -> Batch:
-    """The agents ``rows`` of a batched dataclass (Observation, payload, memory, ...); None fields stay None."""
+    """The agents ``rows`` of a batched dataclass (Observation, payload, memory, ...); None fields stay None.
+
+    An indexed :class:`SensedUAVs` keeps its pool and takes the agents' slot rows and mask.
+    """
+    if isinstance(batch, SensedUAVs) and batch.rows is not None:
+        return dataclasses.replace(batch, rows=np.asarray(batch.rows)[rows], mask=np.asarray(batch.mask)[rows])
     return dataclasses.replace(batch, **{f.name: (None if getattr(batch, f.name) is None
                                                   else np.asarray(getattr(batch, f.name))[rows])
                                          for f in dataclasses.fields(batch)})
 
 
 def concatenate_rows(batches: Sequence[Batch]) -> Batch:
-    """Stack batched dataclasses of the same type along the agent axis."""
+    """Stack batched dataclasses of the same type along the agent axis (indexed SensedUAVs: padded copies)."""
+    batches = [b.padded() if isinstance(b, SensedUAVs) else b for b in batches]
     first = batches[0]
     return dataclasses.replace(first, **{f.name: (None if getattr(first, f.name) is None else
                                                   np.concatenate([getattr(b, f.name) for b in batches]))
@@ -200,16 +234,17 @@ def decide_phase(memory: AgentMemory, observation: Observation, own: ExchangePay
                                        params.attacker_radius, params.arrival_radius)
     heading = frame.heading_vector(memory.v_command, v_global, position, w_food)
     local = frame.local_frame(heading)
-    v_reunion = edges.reunion_velocity(position, local, sensed.positions, sensed.ids, sensed.mask,
-                                       params.comm_range, params.sensing_range)
+    sensed_ids, sensed_positions, sensed_velocities, sensed_rows, sensed_mask = sensed.pool()
+    v_reunion = edges.reunion_velocity_rows(position, local, sensed_positions, sensed_ids, sensed_rows, sensed_mask,
+                                            params.comm_range, params.sensing_range)
     delta = cohesion.cohesion_term(position, neighbors.position, mask, params.ideal_distance)
     velocity = combination.combined_velocity(v_avoid, v_reunion, v_global, delta, params.alpha, params.beta,
                                              params.gamma, params.lambda_)
     velocity = combination.clip_speed(velocity, params.v_max)
     if params.separation_guard:
-        velocity = combination.separation_guard(
-            velocity, position, observation.velocity, sensed.positions, sensed.velocities, sensed.mask,
-            params.separation_radius, params.separation_gain, params.separation_horizon, params.v_max)
+        velocity = combination.separation_guard_rows(
+            velocity, position, observation.velocity, sensed_positions, sensed_velocities, sensed_rows,
+            sensed_mask, params.separation_radius, params.separation_gain, params.separation_horizon, params.v_max)
 
     new_memory = AgentMemory(step=memory.step + 1, w_food=w_food, w_attacker=w_attacker,
                              w_attacker_prev=w_attacker_prev, v_global=v_global, v_attacker=v_attacker,
@@ -240,9 +275,17 @@ def gather_payloads(payloads: ExchangePayload, neighbor_indices: np.ndarray) -> 
 
 def gather_sensed(ids: np.ndarray, positions: np.ndarray, velocities: np.ndarray, sensed_indices: np.ndarray,
                   sensed_mask: np.ndarray) -> SensedUAVs:
-    """Whole-fleet helper: each agent's sensed UAVs from fleet arrays (N,), (N, 3) and padded rows (N, M)."""
-    sensed_indices = np.asarray(sensed_indices)  # np.take: the same rows as fancy indexing, several times faster
-    return SensedUAVs(ids=np.take(np.asarray(ids), sensed_indices, axis=0),
-                      positions=np.take(np.asarray(positions, dtype=float), sensed_indices, axis=0),
-                      velocities=np.take(np.asarray(velocities, dtype=float), sensed_indices, axis=0),
-                      mask=np.asarray(sensed_mask, dtype=bool))
+    """Whole-fleet helper: each agent's sensed UAVs from fleet arrays (N,), (N, 3) and padded rows (N, M).
+
+    Indexed form (nothing copied per slot): the fleet arrays are the pool and ``sensed_indices`` its rows.
+    :func:`gather_sensed_padded` is the same set copied out slot by slot.
+    """
+    return SensedUAVs(ids=np.asarray(ids), positions=np.asarray(positions, dtype=float),
+                      velocities=np.asarray(velocities, dtype=float), mask=np.asarray(sensed_mask, dtype=bool),
+                      rows=np.asarray(sensed_indices, dtype=np.int64))
+
+
+def gather_sensed_padded(ids: np.ndarray, positions: np.ndarray, velocities: np.ndarray,
+                         sensed_indices: np.ndarray, sensed_mask: np.ndarray) -> SensedUAVs:
+    """:func:`gather_sensed` in the padded form: (N, M, ·) copies of the sensed rows (the oracle)."""
+    return gather_sensed(ids, positions, velocities, sensed_indices, sensed_mask).padded()

@@ -38,27 +38,50 @@ def separation_guard(velocity: np.ndarray, position: np.ndarray, own_velocity: n
     """Separation guard v <- clip(v + k_sep Σ_{d̂ < r_safe} (r_safe/d̂ − 1)(x̂_k − x̂_l)), SPEC §4.5b; (B, 3).
 
     Predicted positions x̂ = x + τ v use the current (measured) velocities of k and of each sensed l;
-    d̂ = ‖x̂_k − x̂_l‖ is floored at 0.05 m. The sum is one compiled pass over the sensed slots in slot
-    order with the operations of :func:`separation_guard_dense` (bit-identical).
+    d̂ = ‖x̂_k − x̂_l‖ is floored at 0.05 m. Padded inputs (B, M, ·): the slots are the pool of
+    :func:`separation_guard_rows` (slot (b, m) is pool row b·M + m), so both give the same bits.
     """
     position = np.asarray(position, dtype=float)
     batch = position.shape[0]
     sensed_positions = np.asarray(sensed_positions, dtype=float)
     slots = sensed_positions.shape[1] if sensed_positions.ndim == 3 else 0
     shape = (batch, slots, 3)
+    rows = np.arange(batch * slots, dtype=np.int64).reshape(batch, slots)
+    return separation_guard_rows(velocity, position, own_velocity,
+                                 np.broadcast_to(sensed_positions, shape).reshape(-1, 3),
+                                 np.broadcast_to(np.asarray(sensed_velocities, dtype=float), shape).reshape(-1, 3),
+                                 rows, np.broadcast_to(np.asarray(sensed_mask, dtype=bool), shape[:2]),
+                                 safe_distance, gain, horizon, v_max)
+
+
+def separation_guard_rows(velocity: np.ndarray, position: np.ndarray, own_velocity: np.ndarray,
+                          pool_positions: np.ndarray, pool_velocities: np.ndarray, rows: np.ndarray,
+                          mask: np.ndarray, safe_distance: float, gain: float, horizon: float,
+                          v_max: float) -> np.ndarray:
+    """:func:`separation_guard`, SPEC §4.5b, with the sensed UAVs as rows of a pool.
+
+    Slot (b, m) of agent b is UAV ``rows[b, m]`` of ``pool_positions`` / ``pool_velocities`` (P, 3), used
+    where ``mask[b, m]``. The sum is one compiled pass over the slots in slot order with the operations of
+    :func:`separation_guard_dense` (bit-identical).
+    """
+    position = np.asarray(position, dtype=float)
+    batch = position.shape[0]
+    rows = np.asarray(rows, dtype=np.int64).reshape(batch, -1)
+    shape = rows.shape
     push = _separation_push_kernel(
         np.ascontiguousarray(np.broadcast_to(position, (batch, 3))),
         np.ascontiguousarray(np.broadcast_to(np.asarray(own_velocity, dtype=float), (batch, 3))),
-        np.ascontiguousarray(np.broadcast_to(sensed_positions, shape)),
-        np.ascontiguousarray(np.broadcast_to(np.asarray(sensed_velocities, dtype=float), shape)),
-        np.ascontiguousarray(np.broadcast_to(np.asarray(sensed_mask, dtype=bool), shape[:2])),
+        np.ascontiguousarray(np.asarray(pool_positions, dtype=float).reshape(-1, 3)),
+        np.ascontiguousarray(np.asarray(pool_velocities, dtype=float).reshape(-1, 3)),
+        np.ascontiguousarray(rows),
+        np.ascontiguousarray(np.broadcast_to(np.asarray(mask, dtype=bool), shape)),
         float(safe_distance), float(horizon))
     return clip_speed(np.asarray(velocity, dtype=float) + gain * push, v_max)
 
 
 @numba.njit(cache=True)
-def _separation_push_kernel(position: np.ndarray, own_velocity: np.ndarray, sensed_positions: np.ndarray,
-                            sensed_velocities: np.ndarray, mask: np.ndarray, safe_distance: float,
+def _separation_push_kernel(position: np.ndarray, own_velocity: np.ndarray, pool_positions: np.ndarray,
+                            pool_velocities: np.ndarray, rows: np.ndarray, mask: np.ndarray, safe_distance: float,
                             horizon: float) -> np.ndarray:
     """Σ_l (r_safe/d̂ − 1)(x̂_k − x̂_l) over the close sensed slots, (B, 3); the terms left out are exact zeros."""
     batch, slots = mask.shape
@@ -70,9 +93,10 @@ def _separation_push_kernel(position: np.ndarray, own_velocity: np.ndarray, sens
         for m in range(slots):
             if not mask[b, m]:
                 continue
-            ax = sx - (sensed_positions[b, m, 0] + horizon * sensed_velocities[b, m, 0])
-            ay = sy - (sensed_positions[b, m, 1] + horizon * sensed_velocities[b, m, 1])
-            az = sz - (sensed_positions[b, m, 2] + horizon * sensed_velocities[b, m, 2])
+            row = rows[b, m]
+            ax = sx - (pool_positions[row, 0] + horizon * pool_velocities[row, 0])
+            ay = sy - (pool_positions[row, 1] + horizon * pool_velocities[row, 1])
+            az = sz - (pool_positions[row, 2] + horizon * pool_velocities[row, 2])
             distance = np.sqrt(ax * ax + ay * ay + az * az)
             if distance < MIN_PREDICTED_DISTANCE:
                 distance = MIN_PREDICTED_DISTANCE

@@ -46,9 +46,8 @@ def reunion_velocity(position: np.ndarray, frame: np.ndarray, sensed_positions: 
                      sensing_range: float) -> np.ndarray:
     """Reunion velocity v^b = unit(x_l̂ − x_k), l̂ = argmin_{C_k} ‖x_l − x_k‖, or 0 if C_k = ∅, SPEC §4.3 (4.16).
 
-    Exact distance ties go to the lowest id. Returns (B, 3). One compiled pass over the sensed slots with
-    the operations of :func:`reunion_velocity_dense` (edge flags (4.15) and C_k as in :func:`edge_flags`,
-    :func:`reunion_candidates`), so the result is bit-identical.
+    Exact distance ties go to the lowest id. Padded inputs (B, M, ·); returns (B, 3). The padded slots are
+    the pool of :func:`reunion_velocity_rows` (slot (b, m) is pool row b·M + m), so both give the same bits.
     """
     position = np.ascontiguousarray(position, dtype=float)
     sensed_positions = np.asarray(sensed_positions, dtype=float)
@@ -56,17 +55,40 @@ def reunion_velocity(position: np.ndarray, frame: np.ndarray, sensed_positions: 
     slots = sensed_positions.shape[1] if sensed_positions.ndim == 3 else 0
     if slots == 0:
         return np.zeros((batch, 3))
-    frame = np.broadcast_to(np.asarray(frame, dtype=float), (batch, 3, 3))
     ids = np.broadcast_to(np.asarray(sensed_ids), (batch, slots)).astype(np.int64)
     mask = np.broadcast_to(np.asarray(sensed_mask, dtype=bool), (batch, slots))
-    return _reunion_kernel(position, np.ascontiguousarray(frame), np.ascontiguousarray(sensed_positions),
-                           np.ascontiguousarray(ids), np.ascontiguousarray(mask), float(comm_range),
-                           float(sensing_range))
+    rows = np.arange(batch * slots, dtype=np.int64).reshape(batch, slots)
+    return reunion_velocity_rows(position, frame, np.broadcast_to(sensed_positions, (batch, slots, 3)).reshape(-1, 3),
+                                 ids.reshape(-1), rows, mask, comm_range, sensing_range)
+
+
+def reunion_velocity_rows(position: np.ndarray, frame: np.ndarray, pool_positions: np.ndarray, pool_ids: np.ndarray,
+                          rows: np.ndarray, mask: np.ndarray, comm_range: float, sensing_range: float) -> np.ndarray:
+    """:func:`reunion_velocity`, SPEC §4.3 (4.15)/(4.16), with the sensed UAVs as rows of a pool.
+
+    Slot (b, m) of agent b is UAV ``rows[b, m]`` of ``pool_positions`` (P, 3) / ``pool_ids`` (P,), used where
+    ``mask[b, m]``; the reference engine passes the fleet arrays and its (N, M) sensed rows, so nothing is
+    gathered. One compiled pass over the slots with the operations of :func:`reunion_velocity_dense` (edge
+    flags (4.15) and C_k as in :func:`edge_flags`, :func:`reunion_candidates`): bit-identical.
+    """
+    position = np.ascontiguousarray(position, dtype=float)
+    batch = position.shape[0]
+    rows = np.asarray(rows, dtype=np.int64)
+    if rows.ndim != 2 or rows.shape[1] == 0:
+        return np.zeros((batch, 3))
+    frame = np.broadcast_to(np.asarray(frame, dtype=float), (batch, 3, 3))
+    shape = (batch, rows.shape[1])
+    return _reunion_kernel(position, np.ascontiguousarray(frame),
+                           np.ascontiguousarray(np.asarray(pool_positions, dtype=float).reshape(-1, 3)),
+                           np.ascontiguousarray(np.asarray(pool_ids).reshape(-1), dtype=np.int64),
+                           np.ascontiguousarray(np.broadcast_to(rows, shape)),
+                           np.ascontiguousarray(np.broadcast_to(np.asarray(mask, dtype=bool), shape)),
+                           float(comm_range), float(sensing_range))
 
 
 @numba.njit(cache=True)
-def _reunion_kernel(position: np.ndarray, frame: np.ndarray, sensed_positions: np.ndarray, ids: np.ndarray,
-                    mask: np.ndarray, comm_range: float, sensing_range: float) -> np.ndarray:
+def _reunion_kernel(position: np.ndarray, frame: np.ndarray, pool_positions: np.ndarray, pool_ids: np.ndarray,
+                    rows: np.ndarray, mask: np.ndarray, comm_range: float, sensing_range: float) -> np.ndarray:
     batch, slots = mask.shape
     result = np.zeros((batch, 3))
     local = np.empty((slots, 2))
@@ -75,15 +97,18 @@ def _reunion_kernel(position: np.ndarray, frame: np.ndarray, sensed_positions: n
     for b in range(batch):
         front = left = right = True
         for m in range(slots):
-            ox = sensed_positions[b, m, 0] - position[b, 0]
-            oy = sensed_positions[b, m, 1] - position[b, 1]
-            oz = sensed_positions[b, m, 2] - position[b, 2]
+            if not mask[b, m]:
+                continue
+            row = rows[b, m]
+            ox = pool_positions[row, 0] - position[b, 0]
+            oy = pool_positions[row, 1] - position[b, 1]
+            oz = pool_positions[row, 2] - position[b, 2]
             world[m, 0], world[m, 1], world[m, 2] = ox, oy, oz
             distance[m] = np.sqrt(ox * ox + oy * oy + oz * oz)
             # x^k_l = Wᵀ(x_l − x_k), components 1 and 2, summed in einsum's order
             local[m, 0] = frame[b, 0, 0] * ox + frame[b, 1, 0] * oy + frame[b, 2, 0] * oz
             local[m, 1] = frame[b, 0, 1] * ox + frame[b, 1, 1] * oy + frame[b, 2, 1] * oz
-            if mask[b, m] and distance[m] <= comm_range:
+            if distance[m] <= comm_range:
                 if local[m, 0] > 0.0:
                     front = False
                 if local[m, 1] > 0.0:
@@ -92,13 +117,16 @@ def _reunion_kernel(position: np.ndarray, frame: np.ndarray, sensed_positions: n
                     right = False
         best = -1
         for m in range(slots):
+            if not mask[b, m]:
+                continue
             d = distance[m]
-            if not (mask[b, m] and d > comm_range and d <= sensing_range):
+            if not (d > comm_range and d <= sensing_range):
                 continue
             if not ((front and local[m, 0] > 0.0) or (left and local[m, 1] > 0.0)
                     or (right and local[m, 1] < 0.0)):
                 continue
-            if best < 0 or d < distance[best] or (d == distance[best] and ids[b, m] < ids[b, best]):
+            if best < 0 or d < distance[best] or (d == distance[best]
+                                                  and pool_ids[rows[b, m]] < pool_ids[rows[b, best]]):
                 best = m
         if best >= 0:
             for c in range(3):

@@ -238,31 +238,153 @@ def padded_rows_loop(adjacency: np.ndarray, width: int | None = None) -> tuple[n
 
 
 DENSE_EIGEN_LIMIT = 150  # above this many nodes λ₂ comes from a sparse shift-invert solve
-def algebraic_connectivity(adjacency: np.ndarray) -> float:
-    """λ₂ of the graph Laplacian L = D − A (0 for a disconnected graph or a single node).
+EIGEN_SHIFT = -1e-2  # σ of the shift-invert solve: L − σI is positive definite, λ₂ = σ + 1/θ_max
+START_SEED = 0  # the fixed pseudo-random Lanczos start vector (projected off the constant vector)
 
-    Dense ``eigvalsh`` for small fleets; for large ones (the graph has degree ≤ N_max, so L is sparse) the
-    two smallest eigenvalues by shift-invert Lanczos around a small negative shift, O(N) instead of O(N³).
+
+def algebraic_connectivity(adjacency: np.ndarray) -> float:
+    """λ₂ of the graph Laplacian L = D − A (0 for a disconnected graph or a single node), SPEC §6.
+
+    Dense ``eigvalsh`` for small fleets (:func:`algebraic_connectivity_dense`). Large boolean graphs (degree
+    ≤ N_max, so L is sparse): a disconnected graph has λ₂ = 0 exactly (components counted on L's pattern, no
+    eigen-solve); a connected one has L's null space spanned by the constant vector 1, so λ₂ is the largest
+    eigenvalue θ of (L − σI)⁻¹ on 1⊥, one Lanczos (ARPACK) value with the constant vector projected out
+    (:func:`algebraic_connectivity_deflated`). Agrees with the dense solver to ~1e-12 (test/test_graph_metrics.py).
     """
     adjacency = np.asarray(adjacency)
     n = adjacency.shape[0]
     if n < 2:
         return 0.0
     if n <= DENSE_EIGEN_LIMIT:
-        adjacency = adjacency.astype(float)
-        return float(max(np.linalg.eigvalsh(np.diag(adjacency.sum(axis=1)) - adjacency)[1], 0.0))
+        return algebraic_connectivity_dense(adjacency)
+    if adjacency.dtype != bool:  # weighted: no component shortcut
+        return algebraic_connectivity_shift_invert(adjacency)
+    laplacian = laplacian_csc(adjacency)
+    if component_count(laplacian.indptr, laplacian.indices) > 1:
+        return 0.0
+    return algebraic_connectivity_deflated(laplacian)
+
+
+def algebraic_connectivity_dense(adjacency: np.ndarray) -> float:
+    """λ₂ of L = D − A from the dense ``numpy.linalg.eigvalsh`` (the oracle; O(N³))."""
+    adjacency = np.asarray(adjacency)
+    if adjacency.shape[0] < 2:
+        return 0.0
+    adjacency = adjacency.astype(float)
+    return float(max(np.linalg.eigvalsh(np.diag(adjacency.sum(axis=1)) - adjacency)[1], 0.0))
+
+
+def algebraic_connectivity_shift_invert(adjacency: np.ndarray) -> float:
+    """λ₂ as the second of the two smallest eigenvalues of L by shift-invert Lanczos around σ (k = 2)."""
     from scipy.sparse.linalg import eigsh  # noqa: PLC0415 (only large fleets pay the import)
 
-    values = eigsh(laplacian_csc(adjacency), k=2, sigma=-1e-2, which="LM", return_eigenvectors=False)
+    values = eigsh(laplacian_csc(adjacency), k=2, sigma=EIGEN_SHIFT, which="LM", return_eigenvectors=False)
     return float(max(np.sort(values)[1], 0.0))
+
+
+def algebraic_connectivity_deflated(laplacian: object) -> float:
+    """λ₂ of a connected graph's Laplacian (scipy sparse, N > 2): σ + 1/θ, θ the largest eigenvalue of
+    P (L − σI)⁻¹ P with P = I − 11ᵀ/N (1 is an eigenvector of (L − σI)⁻¹, so P commutes with it and the
+    eigenvalues on 1⊥ are 1/(λ_i − σ), i ≥ 2). L − σI is positive definite: LU without pivoting, minimum
+    degree ordering on its symmetric pattern.
+    """
+    from scipy import sparse  # noqa: PLC0415 (only large fleets pay the import)
+    from scipy.sparse.linalg import LinearOperator, eigsh, splu  # noqa: PLC0415
+
+    n = laplacian.shape[0]
+    shifted = (laplacian - EIGEN_SHIFT * sparse.identity(n, format="csc")).tocsc()
+    factor = splu(shifted, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+
+    def projected_inverse(x: np.ndarray) -> np.ndarray:
+        y = factor.solve(x - x.mean())
+        return y - y.mean()
+
+    start = np.random.default_rng(START_SEED).standard_normal(n)
+    operator = LinearOperator((n, n), matvec=projected_inverse, dtype=float)
+    theta = eigsh(operator, k=1, which="LA", v0=start - start.mean(), return_eigenvectors=False)[0]
+    return float(max(EIGEN_SHIFT + 1.0 / theta, 0.0))
+
+
+@numba.njit(cache=True)
+def _component_count_kernel(indptr: np.ndarray, indices: np.ndarray) -> int:
+    n = indptr.size - 1
+    seen = np.zeros(n, dtype=np.bool_)
+    stack = np.empty(n, dtype=np.int64)
+    components = 0
+    for root in range(n):
+        if seen[root]:
+            continue
+        components += 1
+        seen[root] = True
+        stack[0] = root
+        top = 1
+        while top:
+            top -= 1
+            node = stack[top]
+            for p in range(indptr[node], indptr[node + 1]):
+                other = indices[p]
+                if not seen[other]:
+                    seen[other] = True
+                    stack[top] = other
+                    top += 1
+    return components
+
+
+def component_count(indptr: np.ndarray, indices: np.ndarray) -> int:
+    """Number of connected components of the symmetric sparsity pattern (CSR/CSC ``indptr``, ``indices``)."""
+    return int(_component_count_kernel(np.asarray(indptr, dtype=np.int64), np.asarray(indices, dtype=np.int64)))
+
+
+@numba.njit(cache=True)
+def _laplacian_kernel(adjacency: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """CSC arrays of D − A for a bool adjacency without self-loops (row-major scan; rows ascend per column)."""
+    n = adjacency.shape[0]
+    degrees = np.zeros(n, dtype=np.int64)
+    column_counts = np.zeros(n, dtype=np.int64)
+    for i in range(n):
+        for j in range(n):
+            if adjacency[i, j]:
+                degrees[i] += 1
+                column_counts[j] += 1
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    for j in range(n):
+        indptr[j + 1] = indptr[j] + column_counts[j] + (1 if degrees[j] > 0 else 0)
+    indices = np.empty(indptr[n], dtype=np.int64)
+    data = np.empty(indptr[n])
+    fill = indptr[:n].copy()
+    for i in range(n):
+        for j in range(n):
+            if j == i and degrees[i] > 0:  # the diagonal entry sits between column i's rows < i and > i
+                indices[fill[i]] = i
+                data[fill[i]] = float(degrees[i])
+                fill[i] += 1
+            if adjacency[i, j]:
+                indices[fill[j]] = i
+                data[fill[j]] = -1.0
+                fill[j] += 1
+    return indptr, indices, data
 
 
 def laplacian_csc(adjacency: np.ndarray) -> object:
     """L = D − A as a scipy CSC matrix built from the edge list (no dense float copy of A).
 
     The same matrix (structure, values, sorted indices, no stored zeros) as
-    ``(sparse.diags(degrees) - sparse.csr_matrix(adjacency)).tocsc()``.
+    ``(sparse.diags(degrees) - sparse.csr_matrix(adjacency)).tocsc()`` (:func:`laplacian_csc_coo` builds it
+    through scipy); a bool adjacency without self-loops goes through one compiled scan.
     """
+    from scipy import sparse  # noqa: PLC0415 (only large fleets pay the import)
+
+    adjacency = np.asarray(adjacency)
+    if adjacency.dtype != bool or np.diagonal(adjacency).any():
+        return laplacian_csc_coo(adjacency)
+    n = adjacency.shape[0]
+    indptr, indices, data = _laplacian_kernel(np.ascontiguousarray(adjacency))
+    index_type = np.int32 if indices.size < np.iinfo(np.int32).max else np.int64
+    return sparse.csc_matrix((data, indices.astype(index_type), indptr.astype(index_type)), shape=(n, n))
+
+
+def laplacian_csc_coo(adjacency: np.ndarray) -> object:
+    """:func:`laplacian_csc` through scipy's COO -> CSC conversion (the oracle)."""
     from scipy import sparse  # noqa: PLC0415 (only large fleets pay the import)
 
     if np.asarray(adjacency).dtype != bool:  # weighted: the general expression
