@@ -38,48 +38,86 @@ def _distance(positions: np.ndarray, i: int, j: int) -> float:
 
 
 @numba.njit(cache=True)
-def _pairs_kernel(positions: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _columns(positions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """x, y, z as three contiguous columns (the row loops below then vectorise)."""
     n = positions.shape[0]
+    xs, ys, zs = np.empty(n), np.empty(n), np.empty(n)
+    for i in range(n):
+        xs[i], ys[i], zs[i] = positions[i, 0], positions[i, 1], positions[i, 2]
+    return xs, ys, zs
+
+
+@numba.njit(cache=True)
+def _distance_row(xs: np.ndarray, ys: np.ndarray, zs: np.ndarray, i: int, start: int, out: np.ndarray) -> None:
+    """out[j] = ‖x_i − x_j‖ for j >= start, with :func:`_distance`'s operations (for j < i the differences
+    change sign, their squares do not, so the distance is bit-identical to ‖x_j − x_i‖)."""
+    xi, yi, zi = xs[i], ys[i], zs[i]
+    for j in range(start, xs.size):
+        dx = xi - xs[j]
+        dy = yi - ys[j]
+        dz = zi - zs[j]
+        out[j] = np.sqrt(dx * dx + dy * dy + dz * dz)
+
+
+@numba.njit(cache=True)
+def _pairs_kernel(positions: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pairs i < j within ``radius`` in (i, j) order: one distance row per i, compacted without branches."""
+    n = positions.shape[0]
+    xs, ys, zs = _columns(positions)
+    row = np.empty(n)
+    hits = np.empty(n + 1, dtype=np.int64)
+    capacity = max(16, 8 * n)
+    first = np.empty(capacity, dtype=np.int64)
+    second = np.empty(capacity, dtype=np.int64)
+    distance = np.empty(capacity)
     count = 0
     for i in range(n):
+        _distance_row(xs, ys, zs, i, i + 1, row)
+        found = 0
         for j in range(i + 1, n):
-            if _distance(positions, i, j) <= radius:
-                count += 1
-    first = np.empty(count, dtype=np.int64)
-    second = np.empty(count, dtype=np.int64)
-    distance = np.empty(count)
-    p = 0
-    for i in range(n):
-        for j in range(i + 1, n):
-            d = _distance(positions, i, j)
-            if d <= radius:
-                first[p], second[p], distance[p] = i, j, d
-                p += 1
-    return first, second, distance
+            hits[found] = j
+            found += row[j] <= radius
+        if count + found > capacity:
+            capacity = max(2 * capacity, count + found)
+            first = np.concatenate((first[:count], np.empty(capacity - count, dtype=np.int64)))
+            second = np.concatenate((second[:count], np.empty(capacity - count, dtype=np.int64)))
+            distance = np.concatenate((distance[:count], np.empty(capacity - count)))
+        for h in range(found):
+            j = hits[h]
+            first[count], second[count], distance[count] = i, j, row[j]
+            count += 1
+    return first[:count].copy(), second[:count].copy(), distance[:count].copy()
 
 
 @numba.njit(cache=True)
 def _rows_kernel(positions: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """Padded range rows: an (N, N) within-radius table from full distance rows, then each row compacted."""
     n = positions.shape[0]
+    xs, ys, zs = _columns(positions)
+    inside = np.empty((n, n), dtype=np.bool_)
+    row = np.empty(n)
     counts = np.zeros(n, dtype=np.int64)
     for i in range(n):
-        for j in range(i + 1, n):
-            if _distance(positions, i, j) <= radius:
-                counts[i] += 1
-                counts[j] += 1
+        _distance_row(xs, ys, zs, i, 0, row)
+        count = 0
+        for j in range(n):
+            inside[i, j] = row[j] <= radius
+            count += inside[i, j]
+        if inside[i, i]:
+            inside[i, i] = False
+            count -= 1
+        counts[i] = count
     width = max(counts.max(), 1) if n else 1
     indices = np.zeros((n, width), dtype=np.int64)
     mask = np.zeros((n, width), dtype=np.bool_)
-    fill = np.zeros(n, dtype=np.int64)
-    for i in range(n):  # row r receives its i < r first (outer loop), then its j > r: ascending
-        for j in range(i + 1, n):
-            if _distance(positions, i, j) <= radius:
-                indices[i, fill[i]] = j
-                mask[i, fill[i]] = True
-                fill[i] += 1
-                indices[j, fill[j]] = i
-                mask[j, fill[j]] = True
-                fill[j] += 1
+    hits = np.empty(n + 1, dtype=np.int64)
+    for i in range(n):  # ascending j
+        found = 0
+        for j in range(n):
+            hits[found] = j
+            found += inside[i, j]
+        indices[i, :found] = hits[:found]
+        mask[i, :found] = True
     return indices, mask
 
 
@@ -118,7 +156,8 @@ def min_distance(positions: np.ndarray) -> float:
     return float(_min_distance_kernel(_as_positions(positions)))
 
 
-def _symmetric(n: int, first: np.ndarray, second: np.ndarray) -> np.ndarray:
+def symmetric_adjacency(n: int, first: np.ndarray, second: np.ndarray) -> np.ndarray:
+    """Symmetric (n, n) bool adjacency with the links (first, second) set both ways."""
     adjacency = np.zeros((n, n), dtype=bool)
     adjacency[first, second] = True
     adjacency[second, first] = True
@@ -129,7 +168,7 @@ def within_range(positions: np.ndarray, radius: float) -> np.ndarray:
     """Range set {l ≠ k : ‖x_l − x_k‖ ≤ radius} as a symmetric (N, N) bool matrix, SPEC §3.5 (N_k^R)."""
     positions = _as_positions(positions)
     first, second, _ = range_pairs(positions, radius)
-    return _symmetric(positions.shape[0], first, second)
+    return symmetric_adjacency(positions.shape[0], first, second)
 
 
 def within_range_dense(positions: np.ndarray, radius: float) -> np.ndarray:
@@ -157,15 +196,79 @@ def diffusion_graph(positions: np.ndarray, comm_range: float, max_neighbors: int
     """Greedy degree-bounded symmetric graph within R, SPEC §3.5; (N, N) bool adjacency without self-loops.
 
     Pairs within ``comm_range`` are taken by increasing distance (exact ties by (i, j), i < j) and linked
-    when both endpoints still have fewer than ``max_neighbors`` links.
+    when both endpoints still have fewer than ``max_neighbors`` links (:func:`diffusion_links`).
     """
     positions = _as_positions(positions)
-    n = positions.shape[0]
+    return symmetric_adjacency(positions.shape[0], *diffusion_links(positions, comm_range, max_neighbors))
+
+
+def diffusion_links(positions: np.ndarray, comm_range: float, max_neighbors: int) -> tuple[np.ndarray, np.ndarray]:
+    """The links (i, j), i < j, of :func:`diffusion_graph` (SPEC §3.5) in the order they are taken."""
+    positions = _as_positions(positions)
     first, second, pair_distance = range_pairs(positions, comm_range)
     order = np.lexsort((second, first, pair_distance))
     first, second = first[order], second[order]
-    taken = _greedy_links(first, second, n, int(max_neighbors))
-    return _symmetric(n, first[taken], second[taken])
+    taken = _greedy_links(first, second, positions.shape[0], int(max_neighbors))
+    return first[taken], second[taken]
+
+
+@numba.njit(cache=True)
+def _link_rows_kernel(n: int, first: np.ndarray, second: np.ndarray, width: int) -> tuple[np.ndarray, np.ndarray]:
+    indices = np.zeros((n, width), dtype=np.int64)
+    mask = np.zeros((n, width), dtype=np.bool_)
+    counts = np.zeros(n, dtype=np.int64)
+    for p in range(first.size):
+        for a, b in ((first[p], second[p]), (second[p], first[p])):
+            slot = counts[a]  # insertion into the ascending row
+            while slot > 0 and indices[a, slot - 1] > b:
+                indices[a, slot] = indices[a, slot - 1]
+                slot -= 1
+            indices[a, slot] = b
+            counts[a] += 1
+    for k in range(n):
+        mask[k, :counts[k]] = True
+    return indices, mask
+
+
+def link_rows(n: int, first: np.ndarray, second: np.ndarray, width: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`padded_rows` of the symmetric graph with links (first, second), i ≠ j, each once, without the
+    (N, N) matrix: ``(indices (N, K), mask (N, K))``, rows ascending, padding index 0 / mask False."""
+    first, second = np.asarray(first, dtype=np.int64), np.asarray(second, dtype=np.int64)
+    counts = np.bincount(first, minlength=n) + np.bincount(second, minlength=n) if first.size else np.zeros(n, int)
+    width = max(int(counts.max(initial=0)), 1) if width is None else width
+    if counts.size and counts.max() > width:
+        raise ValueError(f"a row has {counts.max()} neighbours, more than width {width}")
+    return _link_rows_kernel(int(n), first, second, int(width))
+
+
+@numba.njit(cache=True)
+def _upper_links_kernel(adjacency: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    n = adjacency.shape[0]
+    count = 0
+    for i in range(n):
+        for j in range(i + 1, n):
+            count += adjacency[i, j]
+    first = np.empty(count, dtype=np.int64)
+    second = np.empty(count, dtype=np.int64)
+    hits = np.empty(n + 1, dtype=np.int64)
+    p = 0
+    for i in range(n):
+        found = 0
+        for j in range(i + 1, n):
+            hits[found] = j
+            found += adjacency[i, j]
+        for h in range(found):
+            first[p], second[p] = i, hits[h]
+            p += 1
+    return first, second
+
+
+def upper_links(adjacency: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Entries (i, j) with i < j of a bool matrix in row-major order: ``np.nonzero`` filtered to i < j."""
+    adjacency = np.ascontiguousarray(adjacency, dtype=bool)
+    if adjacency.ndim != 2 or adjacency.shape[0] != adjacency.shape[1]:
+        raise ValueError(f"adjacency must be square, got shape {adjacency.shape}")
+    return _upper_links_kernel(adjacency)
 
 
 def diffusion_graph_dense(positions: np.ndarray, comm_range: float, max_neighbors: int) -> np.ndarray:
@@ -352,16 +455,21 @@ def _laplacian_kernel(adjacency: np.ndarray) -> tuple[np.ndarray, np.ndarray, np
     indices = np.empty(indptr[n], dtype=np.int64)
     data = np.empty(indptr[n])
     fill = indptr[:n].copy()
-    for i in range(n):
+    hits = np.empty(n + 1, dtype=np.int64)
+    for i in range(n):  # column j receives its rows in ascending i
+        if degrees[i] > 0:  # the diagonal entry sits between column i's rows < i and > i
+            indices[fill[i]] = i
+            data[fill[i]] = float(degrees[i])
+            fill[i] += 1
+        found = 0
         for j in range(n):
-            if j == i and degrees[i] > 0:  # the diagonal entry sits between column i's rows < i and > i
-                indices[fill[i]] = i
-                data[fill[i]] = float(degrees[i])
-                fill[i] += 1
-            if adjacency[i, j]:
-                indices[fill[j]] = i
-                data[fill[j]] = -1.0
-                fill[j] += 1
+            hits[found] = j
+            found += adjacency[i, j]
+        for h in range(found):
+            j = hits[h]
+            indices[fill[j]] = i
+            data[fill[j]] = -1.0
+            fill[j] += 1
     return indptr, indices, data
 
 

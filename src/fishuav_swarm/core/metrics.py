@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from fishuav_swarm.core import zones
-from fishuav_swarm.core.graph import min_distance, pair_distances, pairwise_distances
+from fishuav_swarm.core.graph import min_distance, pair_distances, pairwise_distances, upper_links
 
 
 def min_pairwise_separation(positions: np.ndarray) -> float:
@@ -23,11 +23,10 @@ def min_pairwise_separation_dense(positions: np.ndarray) -> float:
 
 def median_neighbor_distance(positions: np.ndarray, adjacency: np.ndarray) -> float:
     """Median length of the graph's edges, m (nan without edges)."""
-    first, second = np.nonzero(np.asarray(adjacency, dtype=bool))
-    upper = first < second
-    if not upper.any():
+    first, second = upper_links(adjacency)  # = np.nonzero(adjacency) with first < second, in that order
+    if first.size == 0:
         return float("nan")
-    return float(np.median(pair_distances(positions, first[upper], second[upper])))
+    return float(np.median(pair_distances(positions, first, second)))
 
 
 def median_neighbor_distance_dense(positions: np.ndarray, adjacency: np.ndarray) -> float:

@@ -32,10 +32,13 @@ class WorldView:
 
 def perceive(ids: np.ndarray, positions: np.ndarray, params: SwarmParams) -> WorldView:
     """Radio graph and sensing sets of the alive agents from their true positions (SPEC §3.5)."""
-    adjacency = graph.diffusion_graph(positions, params.comm_range, params.max_neighbors)
-    neighbor_rows, neighbor_mask = graph.padded_rows(adjacency)
+    n = len(positions)
+    first, second = graph.diffusion_links(positions, params.comm_range, params.max_neighbors)
+    adjacency = graph.symmetric_adjacency(n, first, second)  # = graph.diffusion_graph
+    neighbor_rows, neighbor_mask = graph.link_rows(n, first, second)  # = padded_rows(adjacency)
     sensed_rows, sensed_mask = graph.range_rows(positions, params.sensing_range)  # = padded_rows(within_range)
-    return WorldView(ids=np.asarray(ids), adjacency=adjacency, degrees=graph.node_degrees(adjacency),
+    degrees = 1 + neighbor_mask.sum(axis=1)  # = node_degrees(adjacency)
+    return WorldView(ids=np.asarray(ids), adjacency=adjacency, degrees=degrees,
                      neighbor_rows=neighbor_rows, neighbor_mask=neighbor_mask, sensed_rows=sensed_rows,
                      sensed_mask=sensed_mask)
 
