@@ -5,9 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from scipy import sparse
+from scipy.sparse import csgraph
 
 from fishuav_swarm.config import load_config
-from fishuav_swarm.core import combination, edges, frame, graph, lattice, metrics, rng, world
+from fishuav_swarm.core import agent, combination, edges, frame, graph, lattice, metrics, rng, world
+from fishuav_swarm.core.params import SwarmParams
 from fishuav_swarm.engine.reference import ReferenceEngine
 
 SIZES = (0, 1, 2, 5, 27, 150, 151, 400)
@@ -80,6 +82,185 @@ def test_motion_kernels_equal_numpy(seed: int) -> None:
         assert np.array_equal(combination.separation_guard(*args), combination.separation_guard_dense(*args))
 
 
+@pytest.mark.parametrize("n", SIZES)
+def test_link_and_pair_helpers_equal_dense(n: int) -> None:
+    for positions in fleets(n, n + 11):
+        distances = graph.pairwise_distances(positions)
+        upper_first, upper_second = np.triu_indices(n, k=1)
+        for radius in (3.0, 9.0, 30.0):
+            keep = distances[upper_first, upper_second] <= radius
+            first, second, distance = graph.range_pairs(positions, radius)
+            assert np.array_equal(first, upper_first[keep]) and np.array_equal(second, upper_second[keep])
+            assert np.array_equal(distance, distances[upper_first, upper_second][keep])
+        for max_neighbors in (1, 3, 6):
+            dense = graph.diffusion_graph_dense(positions, 9.0, max_neighbors)
+            first, second = graph.diffusion_links(positions, 9.0, max_neighbors)
+            assert np.all(first < second) and np.array_equal(graph.symmetric_adjacency(n, first, second), dense)
+            assert all(np.array_equal(a, b) for a, b in zip(graph.link_rows(n, first, second),
+                                                           graph.padded_rows_loop(dense), strict=True))
+            assert all(np.array_equal(a, b) for a, b in zip(graph.link_rows(n, second, first, width=7),
+                                                           graph.padded_rows_loop(dense, width=7), strict=True))
+            rows, columns = np.nonzero(dense)
+            upper = rows < columns
+            assert all(np.array_equal(a, b) for a, b in zip(graph.upper_links(dense), (rows[upper], columns[upper]),
+                                                           strict=True))
+    with pytest.raises(ValueError):
+        graph.link_rows(3, np.array([0, 0]), np.array([1, 2]), width=1)
+
+
+def test_upper_links_of_an_asymmetric_matrix_keep_numpy_order() -> None:
+    matrix = np.random.default_rng(4).random((40, 40)) < 0.2
+    rows, columns = np.nonzero(matrix)
+    upper = rows < columns
+    first, second = graph.upper_links(matrix)
+    assert np.array_equal(first, rows[upper]) and np.array_equal(second, columns[upper])
+
+
+def random_graphs(n: int, seed: int) -> list[np.ndarray]:
+    """Diffusion graphs of lattices (connected, usually), a path (tiny λ₂), a cycle (λ₂ double), a graph with an
+    isolated node, two far apart lattices, a random sparse graph and an empty one."""
+    generator = np.random.default_rng(seed)
+    graphs = [graph.diffusion_graph(lattice.initial_positions(n, 6.0, jitter, seed), 9.0, links)
+              for jitter, links in ((0.3, 3), (0.0, 3), (0.3, 6))]
+    path = np.zeros((n, n), dtype=bool)
+    path[np.arange(n - 1), np.arange(1, n)] = True
+    cycle = path.copy()
+    cycle[0, n - 1] = True
+    isolated = graphs[0].copy()
+    isolated[n // 2, :] = isolated[:, n // 2] = False
+    half = n // 2
+    far = np.concatenate([lattice.initial_positions(half, 6.0, 0.3, seed),
+                          lattice.initial_positions(n - half, 6.0, 0.3, seed + 1) + 500.0])
+    sparse_random = np.triu(generator.random((n, n)) < 4.0 / n, k=1)
+    graphs += [path, cycle, isolated, graph.diffusion_graph(far, 9.0, 3), sparse_random, np.zeros((n, n), bool)]
+    return [g | g.T for g in graphs]
+
+
+@pytest.mark.parametrize("n", [2, 3, 27, 150, 151, 220, 400])
+def test_algebraic_connectivity_matches_dense_oracle(n: int) -> None:
+    for adjacency in random_graphs(n, n):
+        dense = graph.algebraic_connectivity_dense(adjacency)
+        assert graph.algebraic_connectivity(adjacency) == pytest.approx(dense, rel=1e-9, abs=1e-9)
+        laplacian = graph.laplacian_csc(adjacency)
+        components = csgraph.connected_components(laplacian, directed=False)[0]
+        assert graph.component_count(laplacian.indptr, laplacian.indices) == components
+        assert (components > 1) == (dense < 1e-9)
+        if components == 1 and n > 2:
+            assert graph.algebraic_connectivity_deflated(laplacian) == pytest.approx(dense, rel=1e-9)
+        if n > graph.DENSE_EIGEN_LIMIT:
+            assert graph.algebraic_connectivity_shift_invert(adjacency) == pytest.approx(dense, rel=1e-9, abs=1e-9)
+    assert graph.algebraic_connectivity(np.zeros((1, 1), bool)) == 0.0
+    assert graph.algebraic_connectivity(np.zeros((0, 0), bool)) == 0.0
+
+
+@pytest.mark.parametrize("n", [1, 5, 160])
+def test_laplacian_kernel_equals_scipy_assembly(n: int) -> None:
+    generator = np.random.default_rng(n)
+    for adjacency in (*random_graphs(max(n, 2), n)[:5], generator.random((n, n)) < 0.1):  # last: asymmetric
+        adjacency = adjacency[:n, :n].copy()
+        np.fill_diagonal(adjacency, False)
+        fast, oracle = graph.laplacian_csc(adjacency), graph.laplacian_csc_coo(adjacency)
+        for attribute in ("indptr", "indices", "data"):
+            assert np.array_equal(getattr(fast, attribute), getattr(oracle, attribute))
+    loops = np.eye(n, dtype=bool)  # self-loops and weights take the scipy path
+    assert np.array_equal(graph.laplacian_csc(loops).toarray(), graph.laplacian_csc_coo(loops).toarray())
+    weighted = generator.random((n, n))
+    assert np.array_equal(graph.laplacian_csc(weighted).toarray(), graph.laplacian_csc_coo(weighted).toarray())
+
+
+def sensed_pool(seed: int, batch: int, pool_size: int, slots: int) -> tuple[np.ndarray, ...]:
+    """A pool of UAVs, (batch, slots) rows into it (masked slots point anywhere) and agents inside the pool."""
+    generator = np.random.default_rng(seed)
+    pool_positions = generator.uniform(0.0, 40.0, (pool_size, 3))
+    pool_positions[: pool_size // 4] = np.round(pool_positions[: pool_size // 4] / 3.0) * 3.0  # distance ties
+    pool_velocities = generator.normal(size=(pool_size, 3))
+    pool_ids = generator.permutation(10 * pool_size)[:pool_size]
+    rows = generator.integers(0, pool_size, (batch, slots))
+    mask = generator.random((batch, slots)) < 0.7
+    if batch:
+        mask[0] = False  # an agent that senses nobody
+    position = np.round(generator.uniform(0.0, 40.0, (batch, 3)) / 3.0) * 3.0
+    if batch > 1 and slots:
+        position[1] = pool_positions[rows[1, 0]] + [9.0, 0.0, 0.0]  # exactly at R from a sensed UAV
+    if batch > 2 and slots > 2 and pool_size > 2:  # agent 2 senses two UAVs 12 m away: the lower id wins
+        pool_positions[0], pool_positions[1] = position[2] + [12.0, 0.0, 0.0], position[2] + [0.0, 12.0, 0.0]
+        mask[2] = False
+        mask[2, :2] = True
+        rows[2, :2] = (1, 0) if pool_ids[1] < pool_ids[0] else (0, 1)  # lower id in the first slot ...
+        rows[3, :2], mask[3] = rows[2, 1::-1], mask[2]  # ... and in the second
+        position[3] = position[2]
+    return pool_positions, pool_velocities, pool_ids, rows, mask, position
+
+
+@pytest.mark.parametrize(("batch", "pool_size", "slots"), [(1, 1, 1), (1, 5, 0), (7, 30, 12), (60, 80, 50)])
+def test_sensed_row_kernels_equal_the_padded_oracles(batch: int, pool_size: int, slots: int) -> None:
+    pool_positions, pool_velocities, pool_ids, rows, mask, position = sensed_pool(batch + slots, batch, pool_size,
+                                                                                  slots)
+    local = frame.local_frame(np.random.default_rng(batch).normal(size=(batch, 3)))
+    sensed_positions, sensed_velocities, sensed_ids = pool_positions[rows], pool_velocities[rows], pool_ids[rows]
+    for comm_range, sensing_range in ((9.0, 30.0), (4.0, 12.0)):
+        fast = edges.reunion_velocity_rows(position, local, pool_positions, pool_ids, rows, mask, comm_range,
+                                           sensing_range)
+        assert np.array_equal(fast, edges.reunion_velocity_dense(position, local, sensed_positions, sensed_ids, mask,
+                                                                 comm_range, sensing_range))
+        assert np.array_equal(fast, edges.reunion_velocity(position, local, sensed_positions, sensed_ids, mask,
+                                                           comm_range, sensing_range))
+    velocity, own = np.random.default_rng(1).normal(size=(2, batch, 3))
+    for safe in (4.0, 15.0):
+        fast = combination.separation_guard_rows(velocity, position, own, pool_positions, pool_velocities, rows, mask,
+                                                 safe, 1.5, 1.0, 3.0)
+        padded = (velocity, position, own, sensed_positions, sensed_velocities, mask, safe, 1.5, 1.0, 3.0)
+        assert np.array_equal(fast, combination.separation_guard_dense(*padded))
+        assert np.array_equal(fast, combination.separation_guard(*padded))
+
+
+def test_sensed_forms_round_trip() -> None:
+    pool_positions, pool_velocities, pool_ids, rows, mask, _ = sensed_pool(3, 6, 20, 9)
+    indexed = agent.gather_sensed(pool_ids, pool_positions, pool_velocities, rows, mask)
+    padded = agent.gather_sensed_padded(pool_ids, pool_positions, pool_velocities, rows, mask)
+    assert np.array_equal(padded.positions, pool_positions[rows]) and np.array_equal(padded.ids, pool_ids[rows])
+    some = np.array([4, 1])
+    taken, taken_padded = agent.take_rows(indexed, some).padded(), agent.take_rows(padded, some)
+    for field in ("ids", "positions", "velocities", "mask"):
+        assert np.array_equal(getattr(taken, field), getattr(taken_padded, field))
+    stacked = agent.concatenate_rows([agent.take_rows(indexed, [k]) for k in range(6)])
+    assert stacked.rows is None and np.array_equal(stacked.positions, padded.positions)
+
+
+@pytest.mark.parametrize(("scenario", "n", "steps"), [("evade", 60, 8), ("forage", 27, 5), ("chase", 1, 3)])
+def test_decide_batch_equals_ros_style_single_agents(scenario: str, n: int, steps: int) -> None:
+    """The reference engine's batch (indexed sensed rows) equals one decide per agent with the padded sensed
+    UAVs a UAV node builds (only its sensed UAVs, mask all True), bit for bit."""
+    config = load_config(scenario, overrides={"swarm": {"n": n}, "mission": {"seed": 5}})
+    engine = ReferenceEngine(config, "kinematic")
+    params: SwarmParams = config.swarm
+    for _ in range(steps):
+        ids = engine.alive_ids
+        positions, velocities = engine.positions[ids], engine.velocities[ids]
+        view = world.perceive(ids, positions, params)
+        noise = world.draw_fleet_noise(world.sensor_generators(9, n), ids, engine.has_attacker)
+        attacker = engine.attacker.position.copy() if engine.has_attacker else None
+        observation = agent.make_observation(positions, velocities, view.degrees, engine.target, attacker, noise,
+                                             params)
+        payloads = agent.adapt_phase(engine.memory, observation, params)
+        neighbors = agent.gather_payloads(payloads, view.neighbor_rows)
+        sensed = agent.gather_sensed(ids, positions, velocities, view.sensed_rows, view.sensed_mask)
+        memory, commands = agent.decide_phase(engine.memory, observation, payloads, neighbors, view.neighbor_mask,
+                                              sensed, params)
+        for row in range(len(ids)):
+            mine = view.sensed_rows[row][view.sensed_mask[row]]
+            single = agent.SensedUAVs(ids=ids[mine][None, :], positions=positions[mine][None],
+                                      velocities=velocities[mine][None], mask=np.ones((1, mine.size), bool))
+            r = [row]
+            memory_1, command_1 = agent.decide_phase(
+                agent.take_rows(engine.memory, r), agent.take_rows(observation, r), agent.take_rows(payloads, r),
+                agent.take_rows(neighbors, r), view.neighbor_mask[r], single, params)
+            assert np.array_equal(command_1, commands[r])
+            for field in ("w_food", "w_attacker", "v_global", "v_attacker", "zone"):
+                assert np.array_equal(getattr(memory_1, field), getattr(memory, field)[r]), field
+        engine.step()
+
+
 @pytest.mark.parametrize("with_attacker", [False, True])
 def test_fleet_noise_keeps_the_streams(with_attacker: bool) -> None:
     fast, slow = world.sensor_generators(5, 30), world.sensor_generators(5, 30)
@@ -96,7 +277,19 @@ ORACLES = [(graph, "within_range", graph.within_range_dense), (graph, "diffusion
            (metrics, "min_pairwise_separation", metrics.min_pairwise_separation_dense),
            (metrics, "median_neighbor_distance", metrics.median_neighbor_distance_dense),
            (edges, "reunion_velocity", edges.reunion_velocity_dense),
-           (combination, "separation_guard", combination.separation_guard_dense)]
+           (combination, "separation_guard", combination.separation_guard_dense),
+           (graph, "diffusion_links", lambda p, r, k: tuple(
+               np.nonzero(np.triu(graph.diffusion_graph_dense(p, r, k), k=1)))),
+           (graph, "link_rows", lambda n, first, second: graph.padded_rows_loop(
+               graph.symmetric_adjacency(n, first, second))),
+           (graph, "upper_links", lambda a: tuple(x[np.nonzero(a)[0] < np.nonzero(a)[1]] for x in np.nonzero(a))),
+           (graph, "laplacian_csc", graph.laplacian_csc_coo),
+           (graph, "algebraic_connectivity", graph.algebraic_connectivity_dense),
+           (agent, "gather_sensed", agent.gather_sensed_padded),
+           (edges, "reunion_velocity_rows", lambda position, local, pool_positions, pool_ids, rows, mask, r, r_s:
+               edges.reunion_velocity_dense(position, local, pool_positions[rows], pool_ids[rows], mask, r, r_s)),
+           (combination, "separation_guard_rows", lambda v, x, own, pool_x, pool_v, rows, mask, *gains:
+               combination.separation_guard_dense(v, x, own, pool_x[rows], pool_v[rows], mask, *gains))]
 
 
 def run(scenario: str, seed: int, n: int, vehicle: str, steps: int) -> list:
@@ -122,3 +315,5 @@ def test_engine_fast_equals_oracle_path(monkeypatch: pytest.MonkeyPatch, scenari
             assert np.array_equal(getattr(a, field), getattr(b, field)), (a.step, field)
         for key in ("min_separation", "median_neighbor_distance", "mean_speed"):
             assert np.array_equal(a.metrics[key], b.metrics[key], equal_nan=True), (a.step, key)
+        assert a.metrics["algebraic_connectivity"] == pytest.approx(b.metrics["algebraic_connectivity"], rel=1e-9,
+                                                                    abs=1e-9)

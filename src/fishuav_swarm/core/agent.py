@@ -288,4 +288,6 @@ def gather_sensed(ids: np.ndarray, positions: np.ndarray, velocities: np.ndarray
 def gather_sensed_padded(ids: np.ndarray, positions: np.ndarray, velocities: np.ndarray,
                          sensed_indices: np.ndarray, sensed_mask: np.ndarray) -> SensedUAVs:
     """:func:`gather_sensed` in the padded form: (N, M, ·) copies of the sensed rows (the oracle)."""
-    return gather_sensed(ids, positions, velocities, sensed_indices, sensed_mask).padded()
+    return SensedUAVs(ids=np.asarray(ids), positions=np.asarray(positions, dtype=float),
+                      velocities=np.asarray(velocities, dtype=float), mask=np.asarray(sensed_mask, dtype=bool),
+                      rows=np.asarray(sensed_indices, dtype=np.int64)).padded()
