@@ -89,11 +89,10 @@ def reunion_velocity_rows(position: np.ndarray, frame: np.ndarray, pool_position
 @numba.njit(cache=True)
 def _reunion_kernel(position: np.ndarray, frame: np.ndarray, pool_positions: np.ndarray, pool_ids: np.ndarray,
                     rows: np.ndarray, mask: np.ndarray, comm_range: float, sensing_range: float) -> np.ndarray:
+    """Pass 1: edge flags over the slots within R (stops once k is on no edge: C_k = ∅, v^b = 0); pass 2 (only
+    on an edge): the closest candidate beyond R, offsets recomputed with the same operations."""
     batch, slots = mask.shape
     result = np.zeros((batch, 3))
-    local = np.empty((slots, 2))
-    world = np.empty((slots, 3))
-    distance = np.empty(slots)
     for b in range(batch):
         front = left = right = True
         for m in range(slots):
@@ -103,34 +102,44 @@ def _reunion_kernel(position: np.ndarray, frame: np.ndarray, pool_positions: np.
             ox = pool_positions[row, 0] - position[b, 0]
             oy = pool_positions[row, 1] - position[b, 1]
             oz = pool_positions[row, 2] - position[b, 2]
-            world[m, 0], world[m, 1], world[m, 2] = ox, oy, oz
-            distance[m] = np.sqrt(ox * ox + oy * oy + oz * oz)
-            # x^k_l = Wᵀ(x_l − x_k), components 1 and 2, summed in einsum's order
-            local[m, 0] = frame[b, 0, 0] * ox + frame[b, 1, 0] * oy + frame[b, 2, 0] * oz
-            local[m, 1] = frame[b, 0, 1] * ox + frame[b, 1, 1] * oy + frame[b, 2, 1] * oz
-            if distance[m] <= comm_range:
-                if local[m, 0] > 0.0:
+            if np.sqrt(ox * ox + oy * oy + oz * oz) <= comm_range:
+                # x^k_l = Wᵀ(x_l − x_k), components 1 and 2, summed in einsum's order
+                ahead = frame[b, 0, 0] * ox + frame[b, 1, 0] * oy + frame[b, 2, 0] * oz
+                side = frame[b, 0, 1] * ox + frame[b, 1, 1] * oy + frame[b, 2, 1] * oz
+                if ahead > 0.0:
                     front = False
-                if local[m, 1] > 0.0:
+                if side > 0.0:
                     left = False
-                if local[m, 1] < 0.0:
+                if side < 0.0:
                     right = False
+                if not (front or left or right):
+                    break
+        if not (front or left or right):
+            continue
         best = -1
+        best_distance = 0.0
+        best_x = best_y = best_z = 0.0
         for m in range(slots):
             if not mask[b, m]:
                 continue
-            d = distance[m]
+            row = rows[b, m]
+            ox = pool_positions[row, 0] - position[b, 0]
+            oy = pool_positions[row, 1] - position[b, 1]
+            oz = pool_positions[row, 2] - position[b, 2]
+            d = np.sqrt(ox * ox + oy * oy + oz * oz)
             if not (d > comm_range and d <= sensing_range):
                 continue
-            if not ((front and local[m, 0] > 0.0) or (left and local[m, 1] > 0.0)
-                    or (right and local[m, 1] < 0.0)):
+            ahead = frame[b, 0, 0] * ox + frame[b, 1, 0] * oy + frame[b, 2, 0] * oz
+            side = frame[b, 0, 1] * ox + frame[b, 1, 1] * oy + frame[b, 2, 1] * oz
+            if not ((front and ahead > 0.0) or (left and side > 0.0) or (right and side < 0.0)):
                 continue
-            if best < 0 or d < distance[best] or (d == distance[best]
-                                                  and pool_ids[rows[b, m]] < pool_ids[rows[b, best]]):
-                best = m
+            if best < 0 or d < best_distance or (d == best_distance and pool_ids[row] < pool_ids[rows[b, best]]):
+                best, best_distance = m, d
+                best_x, best_y, best_z = ox, oy, oz
         if best >= 0:
-            for c in range(3):
-                result[b, c] = world[best, c] / distance[best]
+            result[b, 0] = best_x / best_distance
+            result[b, 1] = best_y / best_distance
+            result[b, 2] = best_z / best_distance
     return result
 
 

@@ -206,7 +206,8 @@ def diffusion_links(positions: np.ndarray, comm_range: float, max_neighbors: int
     """The links (i, j), i < j, of :func:`diffusion_graph` (SPEC §3.5) in the order they are taken."""
     positions = _as_positions(positions)
     first, second, pair_distance = range_pairs(positions, comm_range)
-    order = np.lexsort((second, first, pair_distance))
+    # range_pairs is already in (i, j) order, so a stable sort by distance is np.lexsort((second, first, distance))
+    order = np.argsort(pair_distance, kind="stable")
     first, second = first[order], second[order]
     taken = _greedy_links(first, second, positions.shape[0], int(max_neighbors))
     return first[taken], second[taken]
@@ -343,6 +344,10 @@ def padded_rows_loop(adjacency: np.ndarray, width: int | None = None) -> tuple[n
 DENSE_EIGEN_LIMIT = 150  # above this many nodes λ₂ comes from a sparse shift-invert solve
 EIGEN_SHIFT = -1e-2  # σ of the shift-invert solve: L − σI is positive definite, λ₂ = σ + 1/θ_max
 START_SEED = 0  # the fixed pseudo-random Lanczos start vector (projected off the constant vector)
+# ARPACK stops at a residual ‖r‖ <= tol·θ; for a symmetric operator some eigenvalue lies within ‖r‖ of θ, so
+# |Δλ₂| = |Δθ|/θ² <= tol·(λ₂ − σ): relative error <= tol·(1 + |σ|/λ₂) <= 1e-9 for λ₂ >= 1.2e-3, and
+# absolute error <= 1.2e-12 below
+EIGEN_TOL = 1e-10
 
 
 def algebraic_connectivity(adjacency: np.ndarray) -> float:
@@ -404,7 +409,7 @@ def algebraic_connectivity_deflated(laplacian: object) -> float:
 
     start = np.random.default_rng(START_SEED).standard_normal(n)
     operator = LinearOperator((n, n), matvec=projected_inverse, dtype=float)
-    theta = eigsh(operator, k=1, which="LA", v0=start - start.mean(), return_eigenvectors=False)[0]
+    theta = eigsh(operator, k=1, which="LA", v0=start - start.mean(), tol=EIGEN_TOL, return_eigenvectors=False)[0]
     return float(max(EIGEN_SHIFT + 1.0 / theta, 0.0))
 
 
