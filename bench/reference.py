@@ -6,7 +6,8 @@ Cases (sim time = steps x Δt = 0.2 s):
   (b) scenario evade, N = 1000, vehicle "kinematic" (thesis 4.8):                   goal >= 10x
 
 Before any timing a warm-up compiles (or loads from the numba cache) both vehicle kernels and flies a
-throw-away engine a few steps, so JIT time is excluded. Each timed run is a fresh engine (same seed, so
+throw-away engine a few steps (and, for N above the dense-eigensolver limit, runs the sparse λ₂ path once:
+its scipy import and kernels), so JIT and import time are excluded. Each timed run is a fresh engine (same seed, so
 rounds fly the same trajectory); the best round by wall time is reported, with CPU time
 (``time.process_time``, all threads of the process) next to wall time because the machine may be shared.
 
@@ -45,7 +46,7 @@ import numpy as np
 from fishuav_attacker.core import chase
 from fishuav_dynamics import KinematicBatch, VehicleBatch
 from fishuav_swarm.config import load_config
-from fishuav_swarm.core import agent, graph, world
+from fishuav_swarm.core import agent, graph, lattice, world
 from fishuav_swarm.engine.reference import ReferenceEngine
 
 REPO = Path(__file__).resolve().parents[1]
@@ -98,6 +99,11 @@ def warm_up(case: Case) -> float:
         batch.hold(np.zeros((n, 3)), engine.config.swarm.dt)
     for _ in range(WARMUP_STEPS):
         engine.step()
+    if case.n > graph.DENSE_EIGEN_LIMIT:  # the large-fleet λ₂ path (scipy.sparse.linalg import, its kernels)
+        size = graph.DENSE_EIGEN_LIMIT + 1
+        positions = lattice.initial_positions(size, engine.config.swarm.ideal_distance, 0.3, SEED)
+        graph.algebraic_connectivity(graph.diffusion_graph(positions, engine.config.swarm.comm_range,
+                                                           engine.config.swarm.max_neighbors))
     return time.perf_counter() - t0
 
 
