@@ -86,6 +86,10 @@ def _separation_push_kernel(position: np.ndarray, own_velocity: np.ndarray, pool
     """Σ_l (r_safe/d̂ − 1)(x̂_k − x̂_l) over the close sensed slots, (B, 3); the terms left out are exact zeros."""
     batch, slots = mask.shape
     total = np.zeros((batch, 3))
+    predicted = np.empty(pool_positions.shape)  # x̂_l = x_l + τ v_l, once per pool row
+    for row in range(pool_positions.shape[0]):
+        for c in range(3):
+            predicted[row, c] = pool_positions[row, c] + horizon * pool_velocities[row, c]
     for b in range(batch):
         sx = position[b, 0] + horizon * own_velocity[b, 0]
         sy = position[b, 1] + horizon * own_velocity[b, 1]
@@ -94,9 +98,9 @@ def _separation_push_kernel(position: np.ndarray, own_velocity: np.ndarray, pool
             if not mask[b, m]:
                 continue
             row = rows[b, m]
-            ax = sx - (pool_positions[row, 0] + horizon * pool_velocities[row, 0])
-            ay = sy - (pool_positions[row, 1] + horizon * pool_velocities[row, 1])
-            az = sz - (pool_positions[row, 2] + horizon * pool_velocities[row, 2])
+            ax = sx - predicted[row, 0]
+            ay = sy - predicted[row, 1]
+            az = sz - predicted[row, 2]
             distance = np.sqrt(ax * ax + ay * ay + az * az)
             if distance < MIN_PREDICTED_DISTANCE:
                 distance = MIN_PREDICTED_DISTANCE

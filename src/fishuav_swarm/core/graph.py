@@ -74,9 +74,10 @@ def _pairs_kernel(positions: np.ndarray, radius: float) -> tuple[np.ndarray, np.
     for i in range(n):
         _distance_row(xs, ys, zs, i, i + 1, row)
         found = 0
-        for j in range(i + 1, n):
-            hits[found] = j
-            found += row[j] <= radius
+        for j in range(i + 1, n):  # few hits within R: a branch predicts well
+            if row[j] <= radius:
+                hits[found] = j
+                found += 1
         if count + found > capacity:
             capacity = max(2 * capacity, count + found)
             first = np.concatenate((first[:count], np.empty(capacity - count, dtype=np.int64)))
@@ -251,16 +252,12 @@ def _upper_links_kernel(adjacency: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             count += adjacency[i, j]
     first = np.empty(count, dtype=np.int64)
     second = np.empty(count, dtype=np.int64)
-    hits = np.empty(n + 1, dtype=np.int64)
     p = 0
     for i in range(n):
-        found = 0
-        for j in range(i + 1, n):
-            hits[found] = j
-            found += adjacency[i, j]
-        for h in range(found):
-            first[p], second[p] = i, hits[h]
-            p += 1
+        for j in range(i + 1, n):  # sparse rows: a branch predicts well
+            if adjacency[i, j]:
+                first[p], second[p] = i, j
+                p += 1
     return first, second
 
 
@@ -460,21 +457,16 @@ def _laplacian_kernel(adjacency: np.ndarray) -> tuple[np.ndarray, np.ndarray, np
     indices = np.empty(indptr[n], dtype=np.int64)
     data = np.empty(indptr[n])
     fill = indptr[:n].copy()
-    hits = np.empty(n + 1, dtype=np.int64)
     for i in range(n):  # column j receives its rows in ascending i
         if degrees[i] > 0:  # the diagonal entry sits between column i's rows < i and > i
             indices[fill[i]] = i
             data[fill[i]] = float(degrees[i])
             fill[i] += 1
-        found = 0
         for j in range(n):
-            hits[found] = j
-            found += adjacency[i, j]
-        for h in range(found):
-            j = hits[h]
-            indices[fill[j]] = i
-            data[fill[j]] = -1.0
-            fill[j] += 1
+            if adjacency[i, j]:
+                indices[fill[j]] = i
+                data[fill[j]] = -1.0
+                fill[j] += 1
     return indptr, indices, data
 
 
