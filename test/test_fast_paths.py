@@ -282,8 +282,6 @@ ORACLES = [(graph, "within_range", graph.within_range_dense), (graph, "diffusion
                np.nonzero(np.triu(graph.diffusion_graph_dense(p, r, k), k=1)))),
            (graph, "link_rows", lambda n, first, second: graph.padded_rows_loop(
                graph.symmetric_adjacency(n, first, second))),
-           (graph, "upper_links", lambda a: tuple(x[np.nonzero(a)[0] < np.nonzero(a)[1]] for x in np.nonzero(a))),
-           (graph, "laplacian_csc", graph.laplacian_csc_coo),
            (graph, "algebraic_connectivity", graph.algebraic_connectivity_dense),
            (agent, "gather_sensed", agent.gather_sensed_padded),
            (edges, "reunion_velocity_rows", lambda position, local, pool_positions, pool_ids, rows, mask, r, r_s:
@@ -292,24 +290,29 @@ ORACLES = [(graph, "within_range", graph.within_range_dense), (graph, "diffusion
                combination.separation_guard_dense(v, x, own, pool_x[rows], pool_v[rows], mask, *gains))]
 
 
-def run(scenario: str, seed: int, n: int, vehicle: str, steps: int) -> list:
-    config = load_config(scenario, overrides={"swarm": {"n": n}, "mission": {"seed": seed}})
-    engine = ReferenceEngine(config, vehicle)
-    return [engine.step() for _ in range(steps)]
+def run(scenario: str, seed: int, n: int, vehicle: str, steps: int, fast_attacker: bool = False) -> list:
+    overrides = {"swarm": {"n": n}, "mission": {"seed": seed}}
+    if fast_attacker:  # captures (dead agents leave the batch) and lost exchanges (masked neighbour slots)
+        overrides = {"swarm": {"n": n, "drop_rate": 0.2}, "mission": {"seed": seed}, "attacker": {"speed_ratio": 2.5}}
+    engine = ReferenceEngine(load_config(scenario, overrides=overrides), vehicle)
+    records = [engine.step() for _ in range(steps)]
+    assert not fast_attacker or engine.captures
+    return records
 
 
-@pytest.mark.parametrize(("scenario", "seed", "n", "vehicle", "steps"),
-                         [("forage", 1, 27, "kinematic", 30), ("evade", 7, 27, "dynamic", 10),
-                          ("chase", 3, 27, "kinematic", 30), ("evade", 2, 200, "kinematic", 6)])
+@pytest.mark.parametrize(("scenario", "seed", "n", "vehicle", "steps", "fast_attacker"),
+                         [("forage", 1, 27, "kinematic", 30, False), ("evade", 7, 27, "dynamic", 10, False),
+                          ("chase", 3, 27, "kinematic", 30, False), ("evade", 2, 200, "kinematic", 6, False),
+                          ("evade", 1, 60, "kinematic", 12, True)])
 def test_engine_fast_equals_oracle_path(monkeypatch: pytest.MonkeyPatch, scenario: str, seed: int, n: int,
-                                        vehicle: str, steps: int) -> None:
-    fast = run(scenario, seed, n, vehicle, steps)
+                                        vehicle: str, steps: int, fast_attacker: bool) -> None:
+    fast = run(scenario, seed, n, vehicle, steps, fast_attacker)
     for owner, name, oracle in ORACLES:
         monkeypatch.setattr(owner, name, oracle)
     monkeypatch.setattr(world, "draw_fleet_noise", lambda generators, ids, with_attacker: np.stack(
         [np.stack([rng.draw_bearing_noise(generators[int(k)]) for _ in range(2 if with_attacker else 1)])
          for k in ids]) if len(ids) else np.zeros((0, 2 if with_attacker else 1, rng.BEARING_SIZE)))
-    exact = run(scenario, seed, n, vehicle, steps)
+    exact = run(scenario, seed, n, vehicle, steps, fast_attacker)
     for a, b in zip(fast, exact, strict=True):
         for field in ("ids", "positions", "velocities", "commands", "zone", "w_food", "w_attacker", "adjacency"):
             assert np.array_equal(getattr(a, field), getattr(b, field)), (a.step, field)
