@@ -7,7 +7,9 @@ Row order = the caller's order, which is also the tie-break order.
 The fleet-wide searches run compiled pair loops (:func:`range_pairs`, :func:`range_rows`,
 :func:`min_distance`) instead of building (N, N) float temporaries; each distance is computed with the
 same operations as :func:`pairwise_distances`, so the results are identical to the exact dense versions
-kept here as ``*_dense`` / ``padded_rows_loop`` (compared in test/test_graph_fast.py).
+kept here as ``*_dense`` / ``padded_rows_loop`` (compared in test/test_fast_paths.py). The diffusion graph's
+neighbour rows come from its link list (:func:`diffusion_links`, :func:`link_rows`), not from a scan of
+the (N, N) matrix. λ₂ (:func:`algebraic_connectivity`) is checked against the dense ``eigvalsh`` oracle.
 """
 
 from __future__ import annotations
