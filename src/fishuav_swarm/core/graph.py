@@ -7,7 +7,9 @@ Row order = the caller's order, which is also the tie-break order.
 The fleet-wide searches run compiled pair loops (:func:`range_pairs`, :func:`range_rows`,
 :func:`min_distance`) instead of building (N, N) float temporaries; each distance is computed with the
 same operations as :func:`pairwise_distances`, so the results are identical to the exact dense versions
-kept here as ``*_dense`` / ``padded_rows_loop`` (compared in test/test_graph_fast.py).
+kept here as ``*_dense`` / ``padded_rows_loop`` (compared in test/test_fast_paths.py). The diffusion graph's
+neighbour rows come from its link list (:func:`diffusion_links`, :func:`link_rows`), not from a scan of
+the (N, N) matrix. λ₂ (:func:`algebraic_connectivity`) is checked against the dense ``eigvalsh`` oracle.
 """
 
 from __future__ import annotations
@@ -38,48 +40,87 @@ def _distance(positions: np.ndarray, i: int, j: int) -> float:
 
 
 @numba.njit(cache=True)
-def _pairs_kernel(positions: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _columns(positions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """x, y, z as three contiguous columns (the row loops below then vectorise)."""
     n = positions.shape[0]
+    xs, ys, zs = np.empty(n), np.empty(n), np.empty(n)
+    for i in range(n):
+        xs[i], ys[i], zs[i] = positions[i, 0], positions[i, 1], positions[i, 2]
+    return xs, ys, zs
+
+
+@numba.njit(cache=True)
+def _distance_row(xs: np.ndarray, ys: np.ndarray, zs: np.ndarray, i: int, start: int, out: np.ndarray) -> None:
+    """out[j] = ‖x_i − x_j‖ for j >= start, with :func:`_distance`'s operations (for j < i the differences
+    change sign, their squares do not, so the distance is bit-identical to ‖x_j − x_i‖)."""
+    xi, yi, zi = xs[i], ys[i], zs[i]
+    for j in range(start, xs.size):
+        dx = xi - xs[j]
+        dy = yi - ys[j]
+        dz = zi - zs[j]
+        out[j] = np.sqrt(dx * dx + dy * dy + dz * dz)
+
+
+@numba.njit(cache=True)
+def _pairs_kernel(positions: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pairs i < j within ``radius`` in (i, j) order: one distance row per i, compacted without branches."""
+    n = positions.shape[0]
+    xs, ys, zs = _columns(positions)
+    row = np.empty(n)
+    hits = np.empty(n + 1, dtype=np.int64)
+    capacity = max(16, 8 * n)
+    first = np.empty(capacity, dtype=np.int64)
+    second = np.empty(capacity, dtype=np.int64)
+    distance = np.empty(capacity)
     count = 0
     for i in range(n):
-        for j in range(i + 1, n):
-            if _distance(positions, i, j) <= radius:
-                count += 1
-    first = np.empty(count, dtype=np.int64)
-    second = np.empty(count, dtype=np.int64)
-    distance = np.empty(count)
-    p = 0
-    for i in range(n):
-        for j in range(i + 1, n):
-            d = _distance(positions, i, j)
-            if d <= radius:
-                first[p], second[p], distance[p] = i, j, d
-                p += 1
-    return first, second, distance
+        _distance_row(xs, ys, zs, i, i + 1, row)
+        found = 0
+        for j in range(i + 1, n):  # few hits within R: a branch predicts well
+            if row[j] <= radius:
+                hits[found] = j
+                found += 1
+        if count + found > capacity:
+            capacity = max(2 * capacity, count + found)
+            first = np.concatenate((first[:count], np.empty(capacity - count, dtype=np.int64)))
+            second = np.concatenate((second[:count], np.empty(capacity - count, dtype=np.int64)))
+            distance = np.concatenate((distance[:count], np.empty(capacity - count)))
+        for h in range(found):
+            j = hits[h]
+            first[count], second[count], distance[count] = i, j, row[j]
+            count += 1
+    return first[:count].copy(), second[:count].copy(), distance[:count].copy()
 
 
 @numba.njit(cache=True)
 def _rows_kernel(positions: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """Padded range rows: an (N, N) within-radius table from full distance rows, then each row compacted."""
     n = positions.shape[0]
+    xs, ys, zs = _columns(positions)
+    inside = np.empty((n, n), dtype=np.bool_)
+    row = np.empty(n)
     counts = np.zeros(n, dtype=np.int64)
     for i in range(n):
-        for j in range(i + 1, n):
-            if _distance(positions, i, j) <= radius:
-                counts[i] += 1
-                counts[j] += 1
+        _distance_row(xs, ys, zs, i, 0, row)
+        count = 0
+        for j in range(n):
+            inside[i, j] = row[j] <= radius
+            count += inside[i, j]
+        if inside[i, i]:
+            inside[i, i] = False
+            count -= 1
+        counts[i] = count
     width = max(counts.max(), 1) if n else 1
     indices = np.zeros((n, width), dtype=np.int64)
     mask = np.zeros((n, width), dtype=np.bool_)
-    fill = np.zeros(n, dtype=np.int64)
-    for i in range(n):  # row r receives its i < r first (outer loop), then its j > r: ascending
-        for j in range(i + 1, n):
-            if _distance(positions, i, j) <= radius:
-                indices[i, fill[i]] = j
-                mask[i, fill[i]] = True
-                fill[i] += 1
-                indices[j, fill[j]] = i
-                mask[j, fill[j]] = True
-                fill[j] += 1
+    hits = np.empty(n + 1, dtype=np.int64)
+    for i in range(n):  # ascending j
+        found = 0
+        for j in range(n):
+            hits[found] = j
+            found += inside[i, j]
+        indices[i, :found] = hits[:found]
+        mask[i, :found] = True
     return indices, mask
 
 
@@ -118,7 +159,8 @@ def min_distance(positions: np.ndarray) -> float:
     return float(_min_distance_kernel(_as_positions(positions)))
 
 
-def _symmetric(n: int, first: np.ndarray, second: np.ndarray) -> np.ndarray:
+def symmetric_adjacency(n: int, first: np.ndarray, second: np.ndarray) -> np.ndarray:
+    """Symmetric (n, n) bool adjacency with the links (first, second) set both ways."""
     adjacency = np.zeros((n, n), dtype=bool)
     adjacency[first, second] = True
     adjacency[second, first] = True
@@ -129,7 +171,7 @@ def within_range(positions: np.ndarray, radius: float) -> np.ndarray:
     """Range set {l ≠ k : ‖x_l − x_k‖ ≤ radius} as a symmetric (N, N) bool matrix, SPEC §3.5 (N_k^R)."""
     positions = _as_positions(positions)
     first, second, _ = range_pairs(positions, radius)
-    return _symmetric(positions.shape[0], first, second)
+    return symmetric_adjacency(positions.shape[0], first, second)
 
 
 def within_range_dense(positions: np.ndarray, radius: float) -> np.ndarray:
@@ -157,15 +199,76 @@ def diffusion_graph(positions: np.ndarray, comm_range: float, max_neighbors: int
     """Greedy degree-bounded symmetric graph within R, SPEC §3.5; (N, N) bool adjacency without self-loops.
 
     Pairs within ``comm_range`` are taken by increasing distance (exact ties by (i, j), i < j) and linked
-    when both endpoints still have fewer than ``max_neighbors`` links.
+    when both endpoints still have fewer than ``max_neighbors`` links (:func:`diffusion_links`).
     """
     positions = _as_positions(positions)
-    n = positions.shape[0]
+    return symmetric_adjacency(positions.shape[0], *diffusion_links(positions, comm_range, max_neighbors))
+
+
+def diffusion_links(positions: np.ndarray, comm_range: float, max_neighbors: int) -> tuple[np.ndarray, np.ndarray]:
+    """The links (i, j), i < j, of :func:`diffusion_graph` (SPEC §3.5) in the order they are taken."""
+    positions = _as_positions(positions)
     first, second, pair_distance = range_pairs(positions, comm_range)
-    order = np.lexsort((second, first, pair_distance))
+    # range_pairs is already in (i, j) order, so a stable sort by distance is np.lexsort((second, first, distance))
+    order = np.argsort(pair_distance, kind="stable")
     first, second = first[order], second[order]
-    taken = _greedy_links(first, second, n, int(max_neighbors))
-    return _symmetric(n, first[taken], second[taken])
+    taken = _greedy_links(first, second, positions.shape[0], int(max_neighbors))
+    return first[taken], second[taken]
+
+
+@numba.njit(cache=True)
+def _link_rows_kernel(n: int, first: np.ndarray, second: np.ndarray, width: int) -> tuple[np.ndarray, np.ndarray]:
+    indices = np.zeros((n, width), dtype=np.int64)
+    mask = np.zeros((n, width), dtype=np.bool_)
+    counts = np.zeros(n, dtype=np.int64)
+    for p in range(first.size):
+        for a, b in ((first[p], second[p]), (second[p], first[p])):
+            slot = counts[a]  # insertion into the ascending row
+            while slot > 0 and indices[a, slot - 1] > b:
+                indices[a, slot] = indices[a, slot - 1]
+                slot -= 1
+            indices[a, slot] = b
+            counts[a] += 1
+    for k in range(n):
+        mask[k, :counts[k]] = True
+    return indices, mask
+
+
+def link_rows(n: int, first: np.ndarray, second: np.ndarray, width: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`padded_rows` of the symmetric graph with links (first, second), i ≠ j, each once, without the
+    (N, N) matrix: ``(indices (N, K), mask (N, K))``, rows ascending, padding index 0 / mask False."""
+    first, second = np.asarray(first, dtype=np.int64), np.asarray(second, dtype=np.int64)
+    counts = np.bincount(first, minlength=n) + np.bincount(second, minlength=n) if first.size else np.zeros(n, int)
+    width = max(int(counts.max(initial=0)), 1) if width is None else width
+    if counts.size and counts.max() > width:
+        raise ValueError(f"a row has {counts.max()} neighbours, more than width {width}")
+    return _link_rows_kernel(int(n), first, second, int(width))
+
+
+@numba.njit(cache=True)
+def _upper_links_kernel(adjacency: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    n = adjacency.shape[0]
+    count = 0
+    for i in range(n):
+        for j in range(i + 1, n):
+            count += adjacency[i, j]
+    first = np.empty(count, dtype=np.int64)
+    second = np.empty(count, dtype=np.int64)
+    p = 0
+    for i in range(n):
+        for j in range(i + 1, n):  # sparse rows: a branch predicts well
+            if adjacency[i, j]:
+                first[p], second[p] = i, j
+                p += 1
+    return first, second
+
+
+def upper_links(adjacency: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Entries (i, j) with i < j of a bool matrix in row-major order: ``np.nonzero`` filtered to i < j."""
+    adjacency = np.ascontiguousarray(adjacency, dtype=bool)
+    if adjacency.ndim != 2 or adjacency.shape[0] != adjacency.shape[1]:
+        raise ValueError(f"adjacency must be square, got shape {adjacency.shape}")
+    return _upper_links_kernel(adjacency)
 
 
 def diffusion_graph_dense(positions: np.ndarray, comm_range: float, max_neighbors: int) -> np.ndarray:
@@ -238,31 +341,157 @@ def padded_rows_loop(adjacency: np.ndarray, width: int | None = None) -> tuple[n
 
 
 DENSE_EIGEN_LIMIT = 150  # above this many nodes λ₂ comes from a sparse shift-invert solve
-def algebraic_connectivity(adjacency: np.ndarray) -> float:
-    """λ₂ of the graph Laplacian L = D − A (0 for a disconnected graph or a single node).
+EIGEN_SHIFT = -1e-2  # σ of the shift-invert solve: L − σI is positive definite, λ₂ = σ + 1/θ_max
+START_SEED = 0  # the fixed pseudo-random Lanczos start vector (projected off the constant vector)
+# ARPACK stops at a residual ‖r‖ <= tol·θ; for a symmetric operator some eigenvalue lies within ‖r‖ of θ, so
+# |Δλ₂| = |Δθ|/θ² <= tol·(λ₂ − σ): relative error <= tol·(1 + |σ|/λ₂) <= 1e-9 for λ₂ >= 1.2e-3, and
+# absolute error <= 1.2e-12 below
+EIGEN_TOL = 1e-10
 
-    Dense ``eigvalsh`` for small fleets; for large ones (the graph has degree ≤ N_max, so L is sparse) the
-    two smallest eigenvalues by shift-invert Lanczos around a small negative shift, O(N) instead of O(N³).
+
+def algebraic_connectivity(adjacency: np.ndarray) -> float:
+    """λ₂ of the graph Laplacian L = D − A (0 for a disconnected graph or a single node), SPEC §6.
+
+    Dense ``eigvalsh`` for small fleets (:func:`algebraic_connectivity_dense`). Large boolean graphs (degree
+    ≤ N_max, so L is sparse): a disconnected graph has λ₂ = 0 exactly (components counted on L's pattern, no
+    eigen-solve); a connected one has L's null space spanned by the constant vector 1, so λ₂ is the largest
+    eigenvalue θ of (L − σI)⁻¹ on 1⊥, one Lanczos (ARPACK) value with the constant vector projected out
+    (:func:`algebraic_connectivity_deflated`). Agrees with the dense solver to ~1e-12 (test/test_graph_metrics.py).
     """
     adjacency = np.asarray(adjacency)
     n = adjacency.shape[0]
     if n < 2:
         return 0.0
     if n <= DENSE_EIGEN_LIMIT:
-        adjacency = adjacency.astype(float)
-        return float(max(np.linalg.eigvalsh(np.diag(adjacency.sum(axis=1)) - adjacency)[1], 0.0))
+        return algebraic_connectivity_dense(adjacency)
+    if adjacency.dtype != bool:  # weighted: no component shortcut
+        return algebraic_connectivity_shift_invert(adjacency)
+    laplacian = laplacian_csc(adjacency)
+    if component_count(laplacian.indptr, laplacian.indices) > 1:
+        return 0.0
+    return algebraic_connectivity_deflated(laplacian)
+
+
+def algebraic_connectivity_dense(adjacency: np.ndarray) -> float:
+    """λ₂ of L = D − A from the dense ``numpy.linalg.eigvalsh`` (the oracle; O(N³))."""
+    adjacency = np.asarray(adjacency)
+    if adjacency.shape[0] < 2:
+        return 0.0
+    adjacency = adjacency.astype(float)
+    return float(max(np.linalg.eigvalsh(np.diag(adjacency.sum(axis=1)) - adjacency)[1], 0.0))
+
+
+def algebraic_connectivity_shift_invert(adjacency: np.ndarray) -> float:
+    """λ₂ as the second of the two smallest eigenvalues of L by shift-invert Lanczos around σ (k = 2)."""
     from scipy.sparse.linalg import eigsh  # noqa: PLC0415 (only large fleets pay the import)
 
-    values = eigsh(laplacian_csc(adjacency), k=2, sigma=-1e-2, which="LM", return_eigenvectors=False)
+    values = eigsh(laplacian_csc(adjacency), k=2, sigma=EIGEN_SHIFT, which="LM", return_eigenvectors=False)
     return float(max(np.sort(values)[1], 0.0))
+
+
+def algebraic_connectivity_deflated(laplacian: object) -> float:
+    """λ₂ of a connected graph's Laplacian (scipy sparse, N > 2): σ + 1/θ, θ the largest eigenvalue of
+    P (L − σI)⁻¹ P with P = I − 11ᵀ/N (1 is an eigenvector of (L − σI)⁻¹, so P commutes with it and the
+    eigenvalues on 1⊥ are 1/(λ_i − σ), i ≥ 2). L − σI is positive definite: LU without pivoting, minimum
+    degree ordering on its symmetric pattern.
+    """
+    from scipy import sparse  # noqa: PLC0415 (only large fleets pay the import)
+    from scipy.sparse.linalg import LinearOperator, eigsh, splu  # noqa: PLC0415
+
+    n = laplacian.shape[0]
+    shifted = (laplacian - EIGEN_SHIFT * sparse.identity(n, format="csc")).tocsc()
+    factor = splu(shifted, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+
+    def projected_inverse(x: np.ndarray) -> np.ndarray:
+        y = factor.solve(x - x.mean())
+        return y - y.mean()
+
+    start = np.random.default_rng(START_SEED).standard_normal(n)
+    operator = LinearOperator((n, n), matvec=projected_inverse, dtype=float)
+    theta = eigsh(operator, k=1, which="LA", v0=start - start.mean(), tol=EIGEN_TOL, return_eigenvectors=False)[0]
+    return float(max(EIGEN_SHIFT + 1.0 / theta, 0.0))
+
+
+@numba.njit(cache=True)
+def _component_count_kernel(indptr: np.ndarray, indices: np.ndarray) -> int:
+    n = indptr.size - 1
+    seen = np.zeros(n, dtype=np.bool_)
+    stack = np.empty(n, dtype=np.int64)
+    components = 0
+    for root in range(n):
+        if seen[root]:
+            continue
+        components += 1
+        seen[root] = True
+        stack[0] = root
+        top = 1
+        while top:
+            top -= 1
+            node = stack[top]
+            for p in range(indptr[node], indptr[node + 1]):
+                other = indices[p]
+                if not seen[other]:
+                    seen[other] = True
+                    stack[top] = other
+                    top += 1
+    return components
+
+
+def component_count(indptr: np.ndarray, indices: np.ndarray) -> int:
+    """Number of connected components of the symmetric sparsity pattern (CSR/CSC ``indptr``, ``indices``)."""
+    return int(_component_count_kernel(np.asarray(indptr, dtype=np.int64), np.asarray(indices, dtype=np.int64)))
+
+
+@numba.njit(cache=True)
+def _laplacian_kernel(adjacency: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """CSC arrays of D − A for a bool adjacency without self-loops (row-major scan; rows ascend per column)."""
+    n = adjacency.shape[0]
+    degrees = np.zeros(n, dtype=np.int64)
+    column_counts = np.zeros(n, dtype=np.int64)
+    for i in range(n):
+        for j in range(n):
+            if adjacency[i, j]:
+                degrees[i] += 1
+                column_counts[j] += 1
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    for j in range(n):
+        indptr[j + 1] = indptr[j] + column_counts[j] + (1 if degrees[j] > 0 else 0)
+    indices = np.empty(indptr[n], dtype=np.int64)
+    data = np.empty(indptr[n])
+    fill = indptr[:n].copy()
+    for i in range(n):  # column j receives its rows in ascending i
+        if degrees[i] > 0:  # the diagonal entry sits between column i's rows < i and > i
+            indices[fill[i]] = i
+            data[fill[i]] = float(degrees[i])
+            fill[i] += 1
+        for j in range(n):
+            if adjacency[i, j]:
+                indices[fill[j]] = i
+                data[fill[j]] = -1.0
+                fill[j] += 1
+    return indptr, indices, data
 
 
 def laplacian_csc(adjacency: np.ndarray) -> object:
     """L = D − A as a scipy CSC matrix built from the edge list (no dense float copy of A).
 
     The same matrix (structure, values, sorted indices, no stored zeros) as
-    ``(sparse.diags(degrees) - sparse.csr_matrix(adjacency)).tocsc()``.
+    ``(sparse.diags(degrees) - sparse.csr_matrix(adjacency)).tocsc()`` (:func:`laplacian_csc_coo` builds it
+    through scipy); a bool adjacency without self-loops goes through one compiled scan.
     """
+    from scipy import sparse  # noqa: PLC0415 (only large fleets pay the import)
+
+    adjacency = np.asarray(adjacency)
+    if adjacency.dtype != bool or np.diagonal(adjacency).any():
+        return laplacian_csc_coo(adjacency)
+    n = adjacency.shape[0]
+    indptr, indices, data = _laplacian_kernel(np.ascontiguousarray(adjacency))
+    index_type = np.int32 if indices.size < np.iinfo(np.int32).max else np.int64
+    return sparse.csc_matrix((data, indices.astype(index_type), indptr.astype(index_type)), shape=(n, n))
+
+
+def laplacian_csc_coo(adjacency: np.ndarray) -> object:
+    """:func:`laplacian_csc` through scipy's COO -> CSC conversion (the oracle)."""
     from scipy import sparse  # noqa: PLC0415 (only large fleets pay the import)
 
     if np.asarray(adjacency).dtype != bool:  # weighted: the general expression
