@@ -29,10 +29,13 @@ import os
 import platform
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+
+from fishuav_swarm import launcher
 
 DT = 0.2  # s, simulated time per tick (Table 5.2)
 WARMUP_TICKS = 10
@@ -45,7 +48,7 @@ def topology(n: int) -> tuple[list[list[int]], dict[str, list]]:
     from fishuav_swarm.core import world
     from fishuav_swarm.engine.reference import ReferenceEngine
 
-    config = load_config("evade", overrides={"swarm": {"n_agents": n}})
+    config = load_config("evade", overrides={"swarm": {"n": n}})
     engine = ReferenceEngine(config, vehicle="kinematic")
     ids = engine.alive_ids
     view = world.perceive(ids, engine.positions[ids], config.swarm)
@@ -85,9 +88,54 @@ class Counter:
         return table[key]
 
 
+class FloorAgent:
+    """One agent's trigger chain with count-only callbacks (see the module docstring)."""
+
+    def __init__(self, k: int, neighbours: list[int], payload: dict, counter: Counter, odometry, command,
+                 odom_pub, cmd_pub, exchange_pub, estimate_pub) -> None:
+        self.k, self.neighbours, self.payload, self.counter = k, neighbours, payload, counter
+        self.odometry, self.command = odometry, command
+        self.odom_pub, self.cmd_pub = odom_pub, cmd_pub
+        self.exchange_pub, self.estimate_pub = exchange_pub, estimate_pub
+        self.status = self.sensing = self.sent = self.decided = 0
+        self.exchanges: dict[int, int] = {}
+
+    def on_status(self, _msg) -> None:
+        self.counter.received += 1
+        self.status += 1
+        self._maybe_exchange()
+
+    def on_sensing(self, _msg) -> None:
+        self.counter.received += 1
+        self.sensing += 1
+        self._maybe_exchange()
+
+    def on_exchange(self, _msg, sender: int) -> None:
+        self.counter.bump(self.exchanges, sender)
+        self._maybe_decide()
+
+    def on_cmd(self, _msg) -> None:
+        self.counter.received += 1
+        self.odom_pub.publish(self.odometry)
+
+    def _maybe_exchange(self) -> None:
+        if self.status > self.sent and self.sensing > self.sent:
+            self.sent += 1
+            self.exchange_pub.publish(self.payload["exchange"][self.k])
+            self._maybe_decide()
+
+    def _maybe_decide(self) -> None:
+        step = self.decided
+        if self.sent > step and all(self.exchanges.get(j, 0) > step for j in self.neighbours):
+            self.decided += 1
+            self.cmd_pub.publish(self.command)
+            self.estimate_pub.publish(self.payload["estimate"][self.k])
+
+
 def build_agents(node_factory, agents: list[int], neighbours: list[list[int]], payload: dict, counter: Counter,
-                 with_attacker: bool, n: int) -> list:
-    """The UAV, diffusion (and attacker) nodes of one process: the real topics and QoS, count-only callbacks."""
+                 with_attacker: bool, n: int, roles: tuple[str, ...] = ("uav", "diffusion")) -> list:
+    """The UAV and/or diffusion nodes (``roles``) of ``agents`` and maybe the attacker, for one process: the
+    real topics and QoS, count-only callbacks."""
     from geometry_msgs.msg import TwistStamped
     from nav_msgs.msg import Odometry
     from std_msgs.msg import Float64MultiArray
@@ -99,48 +147,24 @@ def build_agents(node_factory, agents: list[int], neighbours: list[list[int]], p
     odometry.header.frame_id = names.WORLD_FRAME
     command = TwistStamped()
     for k in agents:
-        uav = node_factory("uav", names.uav_namespace(k))
-        dif = node_factory("diffusion", names.uav_namespace(k))
-        nodes += [uav, dif]
-        odom_pub = uav.create_publisher(Odometry, names.odom_topic(k), qos.ODOM_QOS)
-        cmd_pub = dif.create_publisher(TwistStamped, names.cmd_vel_topic(k), qos.COMMAND_QOS)
-        exchange_pub = dif.create_publisher(Float64MultiArray, names.diffusion_topic(k), qos.EXCHANGE_QOS)
-        estimate_pub = dif.create_publisher(Float64MultiArray, names.estimate_topic(k), qos.READER_QOS)
-        state = {"status": 0, "sensing": 0, "exchanges": {}, "sent": 0, "needed": len(neighbours[k])}
-
-        def maybe_exchange(state=state, exchange_pub=exchange_pub, k=k, cmd_pub=cmd_pub,
-                           estimate_pub=estimate_pub) -> None:
-            step = state["sent"]
-            if state["status"] > step and state["sensing"] > step:
-                state["sent"] += 1
-                exchange_pub.publish(payload["exchange"][k])
-                maybe_decide()
-
-        def maybe_decide(state=state, cmd_pub=cmd_pub, estimate_pub=estimate_pub, k=k) -> None:
-            step = state.get("decided", 0)
-            if state["sent"] > step and all(state["exchanges"].get(j, 0) > step for j in neighbours[k]):
-                state["decided"] = step + 1
-                cmd_pub.publish(command)
-                estimate_pub.publish(payload["estimate"][k])
-
-        def on_status(_msg, state=state) -> None:
-            counter.received += 1
-            state["status"] += 1
-            maybe_exchange(state)
-
-        def on_sensing(_msg, state=state) -> None:
-            counter.received += 1
-            state["sensing"] += 1
-            maybe_exchange(state)
-
-        def on_exchange(_msg, j, state=state) -> None:
-            counter.bump(state["exchanges"], j)
-            maybe_decide(state)
-
-        def on_cmd(_msg, odom_pub=odom_pub) -> None:
-            counter.received += 1
-            odom_pub.publish(odometry)
-
+        uav = node_factory("uav", names.uav_namespace(k)) if "uav" in roles else None
+        dif = node_factory("diffusion", names.uav_namespace(k)) if "diffusion" in roles else None
+        nodes += [node for node in (uav, dif) if node is not None]
+        odom_pub = uav.create_publisher(Odometry, names.odom_topic(k), qos.ODOM_QOS) if uav else None
+        cmd_pub = exchange_pub = estimate_pub = None
+        if dif:
+            cmd_pub = dif.create_publisher(TwistStamped, names.cmd_vel_topic(k), qos.COMMAND_QOS)
+            exchange_pub = dif.create_publisher(Float64MultiArray, names.diffusion_topic(k), qos.EXCHANGE_QOS)
+            estimate_pub = dif.create_publisher(Float64MultiArray, names.estimate_topic(k), qos.READER_QOS)
+        agent = FloorAgent(k, neighbours[k], payload, counter, odometry, command, odom_pub, cmd_pub,
+                           exchange_pub, estimate_pub)
+        if uav:
+            uav.create_subscription(TwistStamped, names.cmd_vel_topic(k), agent.on_cmd, qos.READER_QOS)
+            uav.create_subscription(Float64MultiArray, names.STATUS, lambda _m: setattr(counter, "received",
+                                    counter.received + 1), qos.STATUS_READER_QOS)
+        if not dif:
+            continue
+        on_status, on_sensing, on_exchange = agent.on_status, agent.on_sensing, agent.on_exchange
         dif.create_subscription(Float64MultiArray, names.STATUS, on_status, qos.STATUS_READER_QOS)
         dif.create_subscription(Float64MultiArray, names.sensing_topic(k), on_sensing, qos.READER_QOS)
         dif.create_subscription(Odometry, names.odom_topic(k), lambda _m: setattr(counter, "received",
@@ -148,9 +172,6 @@ def build_agents(node_factory, agents: list[int], neighbours: list[list[int]], p
         for j in neighbours[k]:
             dif.create_subscription(Float64MultiArray, names.diffusion_topic(j),
                                     lambda m, j=j, on=on_exchange: on(m, j), qos.EXCHANGE_READER_QOS)
-        uav.create_subscription(TwistStamped, names.cmd_vel_topic(k), on_cmd, qos.READER_QOS)
-        uav.create_subscription(Float64MultiArray, names.STATUS, lambda _m: setattr(counter, "received",
-                                counter.received + 1), qos.STATUS_READER_QOS)
     if with_attacker:
         attacker = node_factory("attacker", names.ATTACKER_NAMESPACE)
         nodes.append(attacker)
@@ -172,29 +193,39 @@ def build_agents(node_factory, agents: list[int], neighbours: list[list[int]], p
     return nodes
 
 
+def make_executor(kind: str):
+    """The executor every process of the floor graph spins."""
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.experimental import EventsExecutor
+    return EventsExecutor() if kind == "events" else SingleThreadedExecutor()
+
+
 def make_factory(rclpy_module):
     return lambda name, namespace: rclpy_module.create_node(name, namespace=namespace)
 
 
 def worker_main(args: argparse.Namespace) -> int:
     import rclpy
-    from rclpy.experimental import EventsExecutor
 
     from fishuav_msgs_py import names
     neighbours, payload = topology(args.n)
     agents = [int(a) for a in args.agents.split(",") if a]
     rclpy.init()
     counter = Counter()
-    nodes = build_agents(make_factory(rclpy), agents, neighbours, payload, counter, args.with_attacker, args.n)
-    executor = EventsExecutor()
+    nodes = build_agents(make_factory(rclpy), agents, neighbours, payload, counter, args.with_attacker, args.n,
+                         tuple(r for r in args.roles.split(",") if r))
+    executor = make_executor(args.executor)
     for node in nodes:
         executor.add_node(node)
     world_seen = False
-    deadline = time.monotonic() + args.timeout
-    while time.monotonic() < deadline:
+    started = time.monotonic()
+    last_check = 0.0
+    while world_seen or time.monotonic() - started < args.timeout:
         executor.spin_once(timeout_sec=0.05)
-        alive = nodes[0].count_publishers(names.STATUS) > 0
-        if alive:
+        if time.monotonic() - last_check < 0.5:
+            continue
+        last_check = time.monotonic()
+        if nodes[0].count_publishers(names.STATUS) > 0:
             world_seen = True
         elif world_seen:
             break  # the world left: done
@@ -203,11 +234,25 @@ def worker_main(args: argparse.Namespace) -> int:
     return 0
 
 
-def run_layout(layout: str, n: int, ticks: int, workers: int, timeout: float) -> dict:
+def worker_groups(layout: str, n: int, workers: int) -> list[tuple[list[int], tuple[str, ...], bool]]:
+    """(agents, node roles, has the attacker) per worker process, as the runner lays them out."""
+    both = ("uav", "diffusion")
+    if layout == "single":
+        return []
+    if layout == "node":
+        return ([([k], ("uav",), False) for k in range(n)] + [([k], ("diffusion",), False) for k in range(n)]
+                + [([], (), True)])
+    if layout == "agent":
+        return [([k], both, False) for k in range(n)] + [([], (), True)]
+    groups = [[k for k in range(n) if k % workers == w] for w in range(workers)]
+    return [(group, both, w == len(groups) - 1) for w, group in enumerate(groups)]
+
+
+def run_layout(layout: str, n: int, ticks: int, workers: int, timeout: float, executor_kind: str,
+               default_profile: bool = False) -> dict:
     """Run the floor graph once: the world here, the agents in ``workers`` processes (0: in this process)."""
     import rclpy
     from nav_msgs.msg import Odometry
-    from rclpy.experimental import EventsExecutor
     from rosgraph_msgs.msg import Clock
     from std_msgs.msg import Float64MultiArray
 
@@ -216,12 +261,17 @@ def run_layout(layout: str, n: int, ticks: int, workers: int, timeout: float) ->
     neighbours, payload = topology(n)
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                ROS_DOMAIN_ID=os.environ.get("ROS_DOMAIN_ID", "61"))
+    processes = 1 + len(worker_groups(layout, n, workers))
+    if not default_profile:  # the runner's own Fast DDS profile (shared-memory segment sized to the fleet)
+        profile = Path(tempfile.mkdtemp(prefix="graph_floor_")) / "fastdds_profile.xml"
+        profile.write_text(launcher.fastdds_profile(processes, multi_host=False, shared_memory=True, fleet=n))
+        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = env["FASTDDS_DEFAULT_PROFILES_FILE"] = str(profile)
     os.environ.update(env)
-    groups = [[k for k in range(n) if k % workers == w] for w in range(workers)] if workers else []
     procs = [subprocess.Popen([sys.executable, __file__, "--worker", "--n", str(n), "--agents",
-                               ",".join(map(str, group)), "--timeout", str(timeout)]
-                              + (["--with-attacker"] if w == len(groups) - 1 else []), env=env)
-             for w, group in enumerate(groups)]
+                               ",".join(map(str, agents)), "--roles", ",".join(roles), "--timeout", str(timeout),
+                               "--executor", executor_kind]
+                              + (["--with-attacker"] if attacker else []), env=env)
+             for agents, roles, attacker in worker_groups(layout, n, workers)]
     rclpy.init()
     counter = Counter()
     world = rclpy.create_node("world")
@@ -242,7 +292,7 @@ def run_layout(layout: str, n: int, ticks: int, workers: int, timeout: float) ->
                                   qos.ODOM_READER_QOS)
         world.create_subscription(Float64MultiArray, names.estimate_topic(k),
                                   lambda _m, k=k: counter.bump(estimates, k), qos.READER_QOS)
-    executor = EventsExecutor()
+    executor = make_executor(executor_kind)
     for node in nodes:
         executor.add_node(node)
     # start when every writer sees its readers (the real runner's rule): exchanges their neighbours, the rest
@@ -278,12 +328,17 @@ def run_layout(layout: str, n: int, ticks: int, workers: int, timeout: float) ->
     tick()
     start = None
     step = 0
+    last_progress = time.monotonic()
     while step < ticks:
         executor.spin_once(timeout_sec=1.0)
-        if time.monotonic() > deadline + ticks:
-            raise SystemExit(f"{layout}: stalled at tick {step}")
+        if time.monotonic() - last_progress > timeout:
+            late_odom = sorted(k for k in range(n) if odom.get(k, 0) <= step)
+            late_estimates = sorted(k for k in range(n) if estimates.get(k, 0) <= step)
+            raise SystemExit(f"{layout}: stalled at tick {step} (nothing for {timeout} s): odometry missing from "
+                             f"{late_odom}, estimates from {late_estimates}, attacker {attacker['count']}")
         while tick_complete(step):
             step += 1
+            last_progress = time.monotonic()
             if step == WARMUP_TICKS:
                 start, cpu_start, received_start = time.perf_counter(), _tree_cpu(os.getpid()), counter.received
             if step < ticks:
@@ -297,7 +352,7 @@ def run_layout(layout: str, n: int, ticks: int, workers: int, timeout: float) ->
     for proc in procs:
         proc.wait(timeout=30)
     measured = ticks - WARMUP_TICKS
-    per_tick_published = 3 * n + 2 + n + 1  # world: clock, status, sensing; agents: exchange, cmd, estimate, odom
+    per_tick_published = 2 + n + 4 * n + 1  # world: clock, status, n sensing; agents: exchange, cmd, estimate, odom
     return {"layout": layout, "n": n, "processes": 1 + len(procs), "ticks": measured,
             "wall_per_tick_ms": 1e3 * wall / measured, "rtf": measured * DT / wall,
             "cpu_per_tick_ms": 1e3 * cpu / measured, "published_per_tick": per_tick_published,
@@ -323,25 +378,31 @@ def _tree_cpu(pid: int) -> float:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--n", type=int, default=27)
-    parser.add_argument("--layouts", default="packed,single", help="comma list of packed, single, agent")
+    parser.add_argument("--layouts", default="packed,single", help="comma list of packed, single, agent, node")
     parser.add_argument("--ticks", type=int, default=150, help=f"ticks per run (the first {WARMUP_TICKS} unmeasured)")
     parser.add_argument("--timeout", type=float, default=120.0)
     parser.add_argument("--json", type=Path)
     parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--agents", default="", help=argparse.SUPPRESS)
     parser.add_argument("--with-attacker", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--roles", default="uav,diffusion", help=argparse.SUPPRESS)
+    parser.add_argument("--fastdds-defaults", action="store_true",
+                        help="no Fast DDS profile (default 512 KiB shared-memory segment) instead of the runner's")
+    parser.add_argument("--executor", choices=("events", "single-threaded"), default="events",
+                        help="rclpy.experimental.EventsExecutor (what the graph uses) or SingleThreadedExecutor")
     args = parser.parse_args()
     if args.worker:
         return worker_main(args)
     cores = os.cpu_count() or 1
-    workers = {"packed": min(cores, args.n), "single": 0, "agent": args.n}
+    workers = {"packed": min(cores, args.n), "single": 0, "agent": args.n, "node": 2 * args.n}
     rows = []
     print(f"machine: {platform.machine()}, {cores} cores, Python {platform.python_version()}, "
           f"load average {os.getloadavg()[0]:.2f}; evade N={args.n}, {args.ticks} ticks ({WARMUP_TICKS} warm-up)")
     for layout in args.layouts.split(","):
         if layout not in workers:
             parser.error(f"--layouts: unknown layout {layout!r}")
-        rows.append(run_layout(layout, args.n, args.ticks, workers[layout], args.timeout))
+        rows.append(run_layout(layout, args.n, args.ticks, workers[layout], args.timeout, args.executor,
+                               args.fastdds_defaults))
     print("\n| layout | N | processes | floor RTF | wall ms/tick | CPU ms/tick (all processes) | published/tick |")
     print("|---|---:|---:|---:|---:|---:|---:|")
     for r in rows:

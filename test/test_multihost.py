@@ -113,3 +113,26 @@ def test_parts_split_the_agents_into_contiguous_blocks_and_the_attacker_goes_wit
     assert "attacker" in labels[0] and all("attacker" not in lab for lab in labels[1:])
     assert sorted(lab for labs in labels for lab in labs if lab.startswith("uav:")) == sorted(
         f"uav:{k}" for k in range(10))
+
+
+def test_every_run_gets_a_fast_dds_profile_with_a_fleet_sized_shared_memory_segment(tmp_path):
+    """The default 512 KiB segment drops samples of a big tick's burst (bench/graph_floor.py): always sized."""
+    import xml.etree.ElementTree as ET
+
+    from fishuav_swarm import launcher
+
+    assert launcher.shm_segment_size(1) == 1024 * 1024  # floor
+    assert launcher.shm_segment_size(243) == 243 * 64 * 1024
+    assert launcher.shm_segment_size(10_000) == 32 * 1024 * 1024  # cap
+    namespace = {"dds": "http://www.eprosima.com"}
+    for processes, part, fleet in ((3, None, 27), (56, None, 27), (3, launcher.Part(1, 3), 243)):
+        env = launcher.ros_environment(30, processes, tmp_path, part, fleet=fleet)
+        root = ET.fromstring(Path(env["FASTDDS_DEFAULT_PROFILES_FILE"]).read_text())
+        shm = [d for d in root.iterfind(".//dds:transport_descriptor", namespace)
+               if d.findtext("dds:type", namespaces=namespace) == "SHM"]
+        assert len(shm) == 1
+        assert int(shm[0].findtext("dds:segment_size", namespaces=namespace)) == launcher.shm_segment_size(fleet)
+        udp = root.find(".//dds:transport_descriptor[dds:type='UDPv4']", namespace)
+        assert int(udp.findtext("dds:maxInitialPeersRange", namespaces=namespace)) >= 2 * processes
+        used = [t.text for t in root.iterfind(".//dds:userTransports/dds:transport_id", namespace)]
+        assert used == ["fishuav_shm", "fishuav_udp"]

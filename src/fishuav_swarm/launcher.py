@@ -8,10 +8,11 @@ Layouts (``--layout``):
 - ``node``: one process per node.
 
 The world node always runs in the runner. Children get the run's ``ROS_DOMAIN_ID``, localhost-only discovery
-and, past 32 processes, a Fast DDS profile that widens the localhost port range probed for peers
-(``maxInitialPeersRange``). They die with the runner (``PR_SET_PDEATHSIG``); on the way out the runner
-signals them, waits, then kills what is left and removes the Fast DDS shared-memory files of its own
-processes.
+and a Fast DDS profile: a shared-memory segment sized to the fleet (the default 512 KiB drops samples of a
+tick's burst from N ~ 81 on, each then waiting for a reliability repair) and a localhost port range probed for
+peers (``maxInitialPeersRange``) wide enough for more than 32 processes. They die with the runner
+(``PR_SET_PDEATHSIG``); on the way out the runner signals them, waits, then kills what is left and removes the
+Fast DDS shared-memory files of its own processes.
 
 Across hosts (``--part I/N``): N machines in one ROS domain each run ``python -m fishuav_swarm.run --part
 I/N`` with the same configuration; part I starts the workers of the I-th contiguous block of agent ids and
@@ -49,7 +50,6 @@ from fishuav_swarm.graph import NodeSpec, agent_specs, make_world, run_single
 from fishuav_swarm.outputs import write_summary
 
 LAYOUTS = ("packed", "agent", "node", "single")
-PROFILE_THRESHOLD = 32  # processes beyond which localhost discovery needs a wider peer range
 FASTDDS_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
 <dds xmlns="http://www.eprosima.com">
   <profiles>
@@ -75,7 +75,18 @@ SHM_DESCRIPTOR = """
       <transport_descriptor>
         <transport_id>fishuav_shm</transport_id>
         <type>SHM</type>
+        <segment_size>{segment}</segment_size>
+        <port_queue_capacity>{port_queue}</port_queue_capacity>
       </transport_descriptor>"""
+# Fast DDS's shared-memory segment (one per participant, 512 KiB by default) holds the samples a process has
+# written until every reader took them. One tick's burst of sensing records (each lists the UAVs within R_s)
+# outgrows 512 KiB near N = 81; a sample that finds no room is dropped and waits for reliability's repair
+# (heartbeat), so the lockstep stalls: bench/graph_floor.py (packed, N = 243, no work) ran 4664 ms per tick with
+# the default and 354 ms with 16 MiB. The segment is sized to the fleet (64 KiB per agent, 1..32 MiB); only
+# pages written are backed by memory.
+SHM_SEGMENT_PER_AGENT = 64 * 1024  # bytes
+SHM_SEGMENT_RANGE = (1024 * 1024, 32 * 1024 * 1024)  # bytes
+SHM_PORT_QUEUE = 2048  # sample descriptors queued per receiving port (Fast DDS default 512)
 # Across hosts a peer whose link is gone (ARP unresolved) makes the kernel hold every datagram for it, up to
 # unres_qlen_bytes (208 KiB by default), against the sending socket's buffer. Fast DDS sends to every peer
 # through one socket, so with the default 208 KiB buffer one dead host fills it and stalls (or, non-blocking,
@@ -86,12 +97,19 @@ MULTI_HOST_UDP = ("\n        <non_blocking_send>true</non_blocking_send>"
                   f"\n        <sendBufferSize>{MULTI_HOST_SEND_BUFFER}</sendBufferSize>")
 
 
-def fastdds_profile(processes: int, *, multi_host: bool, shared_memory: bool) -> str:
-    """The Fast DDS XML profile of a run (UDPv4 and, unless disabled, shared memory)."""
+def shm_segment_size(fleet: int) -> int:
+    """Bytes of each participant's shared-memory segment for a fleet of ``fleet`` UAVs (see SHM_DESCRIPTOR)."""
+    low, high = SHM_SEGMENT_RANGE
+    return int(min(max(fleet * SHM_SEGMENT_PER_AGENT, low), high))
+
+
+def fastdds_profile(processes: int, *, multi_host: bool, shared_memory: bool, fleet: int = 0) -> str:
+    """The Fast DDS XML profile of a run (UDPv4 and, unless disabled, shared memory sized to the fleet)."""
     shm_id = "\n          <transport_id>fishuav_shm</transport_id>"
+    shm = SHM_DESCRIPTOR.format(segment=shm_segment_size(fleet), port_queue=SHM_PORT_QUEUE)
     return FASTDDS_PROFILE.format(peers=max(100, 2 * processes + 10),
                                   udp_extra=MULTI_HOST_UDP if multi_host else "",
-                                  shm_descriptor=SHM_DESCRIPTOR if shared_memory else "",
+                                  shm_descriptor=shm if shared_memory else "",
                                   shm_id=shm_id if shared_memory else "")
 
 
@@ -154,10 +172,12 @@ def partition(config: RunConfig, layout: str, workers: int | None = None,
     raise ValueError(f"layout must be one of {LAYOUTS}, got {layout!r}")
 
 
-def ros_environment(domain_id: int, processes: int, scratch: Path, part: Part | None = None) -> dict[str, str]:
+def ros_environment(domain_id: int, processes: int, scratch: Path, part: Part | None = None,
+                    fleet: int = 0) -> dict[str, str]:
     """The environment every process of the run shares (domain, discovery range, Fast DDS profile).
 
-    One host: localhost-only discovery. A multi-host part: the subnet (multicast), or with static peers
+    The profile sizes the shared-memory segment to the ``fleet`` and, past 32 processes, widens the localhost
+    peer range. One host: localhost-only discovery. A multi-host part: the subnet (multicast), or with static peers
     localhost plus exactly those peers (``ROS_STATIC_PEERS``), nothing else; its profile makes UDP sends
     non-blocking. ``FASTDDS_BUILTIN_TRANSPORTS=UDPv4`` in the environment keeps shared memory out of the
     profile too (all traffic on UDP, e.g. network namespaces sharing one ``/dev/shm``).
@@ -167,12 +187,12 @@ def ros_environment(domain_id: int, processes: int, scratch: Path, part: Part | 
            "RMW_IMPLEMENTATION": "rmw_fastrtps_cpp"}
     if part is not None and part.peers:
         env["ROS_STATIC_PEERS"] = ";".join(part.peers)
-    if processes > PROFILE_THRESHOLD or part is not None:
-        profile = scratch / "fastdds_profile.xml"
-        udp_only = os.environ.get("FASTDDS_BUILTIN_TRANSPORTS", "").upper() == "UDPV4"
-        profile.write_text(fastdds_profile(processes, multi_host=part is not None, shared_memory=not udp_only))
-        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(profile)
-        env["FASTDDS_DEFAULT_PROFILES_FILE"] = str(profile)
+    profile = scratch / "fastdds_profile.xml"
+    udp_only = os.environ.get("FASTDDS_BUILTIN_TRANSPORTS", "").upper() == "UDPV4"
+    profile.write_text(fastdds_profile(processes, multi_host=part is not None, shared_memory=not udp_only,
+                                       fleet=fleet))
+    env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(profile)
+    env["FASTDDS_DEFAULT_PROFILES_FILE"] = str(profile)
     return env
 
 
@@ -386,7 +406,7 @@ def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packe
     groups = [] if layout == "single" else partition(config, layout, workers, part)
     with tempfile.TemporaryDirectory(prefix="fishuav-") as scratch_dir:
         scratch = Path(scratch_dir)
-        env = ros_environment(domain, len(groups) + 1, scratch, part)
+        env = ros_environment(domain, len(groups) + 1, scratch, part, fleet=config.swarm.n)
         os.environ.update(env)  # this process (the world) joins the same domain
         if layout == "single":
             summary, _, _ = run_single(config, vehicle=vehicle, duration=duration, out_dir=out_dir,
@@ -461,7 +481,7 @@ def run_remote_part(config: RunConfig, part: Part, *, vehicle: str, layout: str,
     groups = partition(config, layout, workers, part)
     with tempfile.TemporaryDirectory(prefix="fishuav-") as scratch_dir:
         scratch = Path(scratch_dir)
-        env = ros_environment(domain, len(groups) + 1, scratch, part)
+        env = ros_environment(domain, len(groups) + 1, scratch, part, fleet=config.swarm.n)
         os.environ.update(env)
         config_file = scratch / "config.yaml"
         config_file.write_text(config.to_ros_params_yaml())

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -21,6 +22,10 @@ from fishuav_dynamics.core.params import QuadrotorParams
 # time, pool 98x (vehicle hold 1.75 -> 0.82 ms per step). On a loaded machine an earlier kernel measured
 # the pool slower (24x vs 50x): the pool only pays with a free core.
 PARALLEL_MIN_VEHICLES = 16
+# numba's OpenMP layer (the one this install picks) would otherwise keep its threads spinning between steps,
+# a second core burnt for nothing while the engine runs Python (CPU 2.0x wall -> 1.4x, wall unchanged); a
+# user's own setting wins. libgomp reads it when the first parallel kernel loads it, i.e. after this import.
+os.environ.setdefault("OMP_WAIT_POLICY", "passive")
 VectorOrFunction = Callable[[float], Sequence[float]] | Sequence[float] | np.ndarray
 
 
