@@ -22,7 +22,7 @@ from std_msgs.msg import Float64MultiArray
 
 from fishuav_msgs_py import codecs, diagnostics, names, qos, records
 from fishuav_swarm.config import load_config
-from fishuav_swarm.engine.reference import ReferenceEngine
+from fishuav_swarm.engine.reference import ReferenceEngine, run_reference
 from fishuav_swarm.graph import NodeSpec, agent_specs, make_node, run_single
 from fishuav_swarm.launcher import shm_files
 
@@ -71,17 +71,22 @@ def test_single_layout_with_quadrotor_dynamics_equals_reference(ros_context):
     assert assert_equal_to_reference(config, "dynamic", world) == 20
 
 
-def test_captures_remove_agents_in_the_graph_as_in_the_engine(ros_context):
+def test_captures_remove_agents_in_the_graph_as_in_the_engine(ros_context, tmp_path):
     config = load_config("evade", overrides={"swarm": {"n": 8}, "attacker": {"speed_ratio": 1.5},
                                              "mission": {"seed": 3}})
     summary, world, _ = run_single(config, vehicle="kinematic", duration=40.0, context=ros_context,
-                                   barrier_timeout=20.0)
+                                   barrier_timeout=20.0, out_dir=tmp_path / "ros", record=False)
     engine = ReferenceEngine(config, "kinematic")
     assert_equal_to_reference(config, "kinematic", world)
     for _ in world.records:
         engine.step()
     assert summary["captured"] == [c["agent"] for c in engine.captures]
     assert summary["captured"], "a fast attacker should catch someone in 40 s"
+    # the files too, captured_total included (a step's row counts the captures over that step, as the engine's)
+    run_reference(config, vehicle="kinematic", duration=40.0, out_dir=tmp_path / "ref", show_progress=False,
+                  record=False)
+    for name in ("metrics.csv", "trajectories.csv"):
+        assert (tmp_path / "ros" / name).read_text() == (tmp_path / "ref" / name).read_text(), name
 
 
 def test_diffusion_nodes_only_ever_use_their_current_neighbours_exchange(ros_context):

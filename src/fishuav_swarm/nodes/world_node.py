@@ -291,26 +291,29 @@ class WorldNode(Node):
         odoms = self.odom_inbox.pop(i, {})
         attacker_now, attacker_velocity = (self.attacker_inbox.pop(i, (None, None)) if self.has_attacker
                                            else (None, None))
-        if self.previous is not None:
+        previous = self.previous
+        if previous is not None:
             ids = np.flatnonzero(self.alive)
-            self._record_previous(i, ids, np.array([odoms[k][0] for k in ids]).reshape(-1, 3), attacker_now)
+            self._capture(i, previous, ids, np.array([odoms[k][0] for k in ids]).reshape(-1, 3), attacker_now)
         ids = np.flatnonzero(self.alive)
         positions = np.array([odoms[k][0] for k in ids]).reshape(-1, 3)
         velocities = np.array([odoms[k][1] for k in ids]).reshape(-1, 3)
-        if self.previous is not None and world.mission_reached(
-                self.config.mission.scenario, positions, self.target, swarm.arrival_radius, swarm.attacker_radius):
-            self.reach_time = i * self.dt
+        reached = previous is not None and world.mission_reached(
+            self.config.mission.scenario, positions, self.target, swarm.arrival_radius, swarm.attacker_radius)
+        if reached or i >= self.last_step or len(ids) == 0:
+            if previous is not None:
+                self._record_previous(i, previous)
+            if reached:
+                self.reach_time = i * self.dt
             self.finish(sim_time=i * self.dt)
             return
-        if i >= self.last_step or len(ids) == 0:
-            self.finish(sim_time=i * self.dt)
-            return
+        # tick i first, so the agents work on it while this process records step i-1 (metrics, CSV, markers)
         self._tick(i, ids, positions, velocities, attacker_now, attacker_velocity)
+        if previous is not None:
+            self._record_previous(i, previous)
 
-    def _record_previous(self, i: int, ids_now: np.ndarray, positions_now: np.ndarray,
-                         attacker_now: np.ndarray | None) -> None:
-        """Metrics and CSV rows of step i-1 (as the reference engine records them), then its captures."""
-        prev, attacker = self.previous, self.config.attacker
+    def _record_previous(self, i: int, prev: dict) -> None:
+        """Metrics, CSV rows and the scene of step i-1 (``prev``, as the reference engine records them)."""
         estimates = self.estimate_inbox.pop(i - 1, {})
         present = np.array([k in estimates for k in prev["ids"]], dtype=bool)
         ids = prev["ids"][present]
@@ -341,7 +344,11 @@ class WorldNode(Node):
         if self.progress:
             self.progress.update(i * self.dt, {z: int(row[f"zone_{z}"]) for z in (1, 2, 3, 4)}, len(self.captures),
                                  int(self.alive.sum()))
-        # SPEC §4.7 step 8: captures over the step i-1 -> i
+
+    def _capture(self, i: int, prev: dict, ids_now: np.ndarray, positions_now: np.ndarray,
+                 attacker_now: np.ndarray | None) -> None:
+        """SPEC §4.7 step 8: captures over the step i-1 -> i (``prev`` is step i-1's state)."""
+        attacker = self.config.attacker
         if prev["attacker"] is not None and attacker_now is not None and len(ids_now):
             start = {int(k): p for k, p in zip(prev["ids"], prev["positions"], strict=True)}
             moved = np.array([k in start for k in ids_now])
