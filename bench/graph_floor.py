@@ -310,7 +310,6 @@ def run_layout(layout: str, n: int, ticks: int, workers: int, timeout: float, ex
     else:
         raise SystemExit(f"{layout}: discovery did not complete within {timeout} s")
     time.sleep(1.0)
-    published = {"count": 0}
     clock = Clock()
 
     def tick() -> None:
@@ -318,7 +317,6 @@ def run_layout(layout: str, n: int, ticks: int, workers: int, timeout: float, ex
         status_pub.publish(payload["status"])
         for pub, msg in zip(sensing_pubs, payload["sensing"], strict=True):
             pub.publish(msg)
-        published["count"] += 2 + n
 
     def tick_complete(step: int) -> bool:
         return (attacker["count"] > step and len(odom) == n and min(odom.values()) > step
