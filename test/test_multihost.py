@@ -132,6 +132,7 @@ def test_every_run_gets_a_fast_dds_profile_with_a_fleet_sized_shared_memory_segm
                if d.findtext("dds:type", namespaces=namespace) == "SHM"]
         assert len(shm) == 1
         assert int(shm[0].findtext("dds:segment_size", namespaces=namespace)) == launcher.shm_segment_size(fleet)
+        assert int(shm[0].findtext("dds:port_queue_capacity", namespaces=namespace)) == max(512, 8 * fleet)
         udp = root.find(".//dds:transport_descriptor[dds:type='UDPv4']", namespace)
         assert int(udp.findtext("dds:maxInitialPeersRange", namespaces=namespace)) >= 2 * processes
         used = [t.text for t in root.iterfind(".//dds:userTransports/dds:transport_id", namespace)]

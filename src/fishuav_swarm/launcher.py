@@ -86,7 +86,12 @@ SHM_DESCRIPTOR = """
 # pages written are backed by memory.
 SHM_SEGMENT_PER_AGENT = 64 * 1024  # bytes
 SHM_SEGMENT_RANGE = (1024 * 1024, 32 * 1024 * 1024)  # bytes
-SHM_PORT_QUEUE = 2048  # sample descriptors queued per receiving port (Fast DDS default 512)
+# Each receiving participant's port queues descriptors of samples not yet taken (512 by default); at N = 243 a
+# tick overflows it too (ceiling 2088 ms per tick with the large segment alone, 343 ms with 2048). Sized to the
+# fleet, small fleets keep the default: a SIGKILLed process's port goes on pinning queued samples until its
+# participant's lease expires.
+SHM_PORT_QUEUE_PER_AGENT = 8  # descriptors
+SHM_PORT_QUEUE_RANGE = (512, 4096)  # descriptors
 # Across hosts a peer whose link is gone (ARP unresolved) makes the kernel hold every datagram for it, up to
 # unres_qlen_bytes (208 KiB by default), against the sending socket's buffer. Fast DDS sends to every peer
 # through one socket, so with the default 208 KiB buffer one dead host fills it and stalls (or, non-blocking,
@@ -106,7 +111,9 @@ def shm_segment_size(fleet: int) -> int:
 def fastdds_profile(processes: int, *, multi_host: bool, shared_memory: bool, fleet: int = 0) -> str:
     """The Fast DDS XML profile of a run (UDPv4 and, unless disabled, shared memory sized to the fleet)."""
     shm_id = "\n          <transport_id>fishuav_shm</transport_id>"
-    shm = SHM_DESCRIPTOR.format(segment=shm_segment_size(fleet), port_queue=SHM_PORT_QUEUE)
+    low, high = SHM_PORT_QUEUE_RANGE
+    port_queue = int(min(max(fleet * SHM_PORT_QUEUE_PER_AGENT, low), high))
+    shm = SHM_DESCRIPTOR.format(segment=shm_segment_size(fleet), port_queue=port_queue)
     return FASTDDS_PROFILE.format(peers=max(100, 2 * processes + 10),
                                   udp_extra=MULTI_HOST_UDP if multi_host else "",
                                   shm_descriptor=shm if shared_memory else "",
