@@ -206,6 +206,7 @@ def make_factory(rclpy_module):
 
 def worker_main(args: argparse.Namespace) -> int:
     import rclpy
+    from rclpy.executors import ExternalShutdownException
 
     from fishuav_msgs_py import names
     neighbours, payload = topology(args.n)
@@ -220,15 +221,18 @@ def worker_main(args: argparse.Namespace) -> int:
     world_seen = False
     started = time.monotonic()
     last_check = 0.0
-    while world_seen or time.monotonic() - started < args.timeout:
-        executor.spin_once(timeout_sec=0.05)
-        if time.monotonic() - last_check < 0.5:
-            continue
-        last_check = time.monotonic()
-        if nodes[0].count_publishers(names.STATUS) > 0:
-            world_seen = True
-        elif world_seen:
-            break  # the world left: done
+    try:
+        while world_seen or time.monotonic() - started < args.timeout:
+            executor.spin_once(timeout_sec=0.05)
+            if time.monotonic() - last_check < 0.5:
+                continue
+            last_check = time.monotonic()
+            if nodes[0].count_publishers(names.STATUS) > 0:
+                world_seen = True
+            elif world_seen:
+                break  # the world left: done
+    except (ExternalShutdownException, KeyboardInterrupt):
+        return 0  # the runner's SIGTERM once it has measured: rclpy shut the context down
     executor.shutdown()
     rclpy.shutdown()
     return 0
@@ -262,11 +266,12 @@ def run_layout(layout: str, n: int, ticks: int, workers: int, timeout: float, ex
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                ROS_DOMAIN_ID=os.environ.get("ROS_DOMAIN_ID", "61"))
     processes = 1 + len(worker_groups(layout, n, workers))
-    if not default_profile:  # the runner's own Fast DDS profile (shared-memory segment sized to the fleet)
+    if not default_profile and launcher.needs_profile(processes, n, None):  # the runner's own Fast DDS profile
         profile = Path(tempfile.mkdtemp(prefix="graph_floor_")) / "fastdds_profile.xml"
         profile.write_text(launcher.fastdds_profile(processes, multi_host=False, shared_memory=True, fleet=n))
         env["FASTRTPS_DEFAULT_PROFILES_FILE"] = env["FASTDDS_DEFAULT_PROFILES_FILE"] = str(profile)
     os.environ.update(env)
+    shm_before = launcher.shm_files()
     procs = [subprocess.Popen([sys.executable, __file__, "--worker", "--n", str(n), "--agents",
                                ",".join(map(str, agents)), "--roles", ",".join(roles), "--timeout", str(timeout),
                                "--executor", executor_kind]
@@ -347,8 +352,15 @@ def run_layout(layout: str, n: int, ticks: int, workers: int, timeout: float, ex
     executor.shutdown()
     world.destroy_node()
     rclpy.shutdown()
+    for proc in procs:  # measured: the workers may go (they would also leave once the world's node is gone)
+        proc.terminate()
     for proc in procs:
-        proc.wait(timeout=30)
+        try:
+            proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    launcher.remove_orphaned_shm(shm_before)  # Fast DDS segments of this run's processes that nobody maps
     measured = ticks - WARMUP_TICKS
     per_tick_published = 2 + n + 4 * n + 1  # world: clock, status, n sensing; agents: exchange, cmd, estimate, odom
     return {"layout": layout, "n": n, "processes": 1 + len(procs), "ticks": measured,

@@ -115,24 +115,32 @@ def test_parts_split_the_agents_into_contiguous_blocks_and_the_attacker_goes_wit
         f"uav:{k}" for k in range(10))
 
 
-def test_every_run_gets_a_fast_dds_profile_with_a_fleet_sized_shared_memory_segment(tmp_path):
-    """The default 512 KiB segment drops samples of a big tick's burst (bench/graph_floor.py): always sized."""
+def test_big_fleets_get_a_fast_dds_profile_with_a_fleet_sized_shared_memory_transport(tmp_path):
+    """The default 512 KiB segment and 512-sample port queue drop samples of a big tick's burst
+    (bench/graph_floor.py): sized above 32 UAVs; small runs keep Fast DDS's builtin transports untouched."""
     import xml.etree.ElementTree as ET
 
     from fishuav_swarm import launcher
 
-    assert launcher.shm_segment_size(1) == 1024 * 1024  # floor
-    assert launcher.shm_segment_size(243) == 243 * 64 * 1024
-    assert launcher.shm_segment_size(10_000) == 32 * 1024 * 1024  # cap
+    assert launcher.shm_sizing(27) is None and launcher.shm_sizing(32) is None
+    assert launcher.shm_sizing(33) == (33 * 64 * 1024, 512)  # queue floor
+    assert launcher.shm_sizing(243) == (243 * 64 * 1024, 243 * 8)
+    assert launcher.shm_sizing(10_000) == (32 * 1024 * 1024, 4096)  # caps
+    assert "FASTDDS_DEFAULT_PROFILES_FILE" not in launcher.ros_environment(30, 11, tmp_path, None, fleet=9)
     namespace = {"dds": "http://www.eprosima.com"}
-    for processes, part, fleet in ((3, None, 27), (56, None, 27), (3, launcher.Part(1, 3), 243)):
+    for processes, part, fleet in ((3, None, 243), (56, None, 27), (3, launcher.Part(1, 3), 81)):
         env = launcher.ros_environment(30, processes, tmp_path, part, fleet=fleet)
         root = ET.fromstring(Path(env["FASTDDS_DEFAULT_PROFILES_FILE"]).read_text())
         shm = [d for d in root.iterfind(".//dds:transport_descriptor", namespace)
                if d.findtext("dds:type", namespaces=namespace) == "SHM"]
         assert len(shm) == 1
-        assert int(shm[0].findtext("dds:segment_size", namespaces=namespace)) == launcher.shm_segment_size(fleet)
-        assert int(shm[0].findtext("dds:port_queue_capacity", namespaces=namespace)) == max(512, 8 * fleet)
+        sizing = launcher.shm_sizing(fleet)
+        segment = shm[0].findtext("dds:segment_size", namespaces=namespace)
+        queue = shm[0].findtext("dds:port_queue_capacity", namespaces=namespace)
+        if sizing is None:
+            assert segment is None and queue is None  # Fast DDS's defaults
+        else:
+            assert (int(segment), int(queue)) == sizing
         udp = root.find(".//dds:transport_descriptor[dds:type='UDPv4']", namespace)
         assert int(udp.findtext("dds:maxInitialPeersRange", namespaces=namespace)) >= 2 * processes
         used = [t.text for t in root.iterfind(".//dds:userTransports/dds:transport_id", namespace)]

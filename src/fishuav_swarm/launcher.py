@@ -8,11 +8,11 @@ Layouts (``--layout``):
 - ``node``: one process per node.
 
 The world node always runs in the runner. Children get the run's ``ROS_DOMAIN_ID``, localhost-only discovery
-and a Fast DDS profile: a shared-memory segment sized to the fleet (the default 512 KiB drops samples of a
-tick's burst from N ~ 81 on, each then waiting for a reliability repair) and a localhost port range probed for
-peers (``maxInitialPeersRange``) wide enough for more than 32 processes. They die with the runner
-(``PR_SET_PDEATHSIG``); on the way out the runner signals them, waits, then kills what is left and removes the
-Fast DDS shared-memory files of its own processes.
+and, where needed, a Fast DDS profile: above 32 UAVs a shared-memory segment and port queue sized to the fleet
+(the defaults drop samples of a tick's burst from N ~ 81 on, each then waiting for a reliability repair), past 32
+processes a localhost port range probed for peers (``maxInitialPeersRange``) wide enough for them. They die
+with the runner (``PR_SET_PDEATHSIG``); on the way out the runner signals them, waits, then kills what is left
+and removes the Fast DDS shared-memory files of its own processes.
 
 Across hosts (``--part I/N``): N machines in one ROS domain each run ``python -m fishuav_swarm.run --part
 I/N`` with the same configuration; part I starts the workers of the I-th contiguous block of agent ids and
@@ -50,6 +50,7 @@ from fishuav_swarm.graph import NodeSpec, agent_specs, make_world, run_single
 from fishuav_swarm.outputs import write_summary
 
 LAYOUTS = ("packed", "agent", "node", "single")
+PROFILE_THRESHOLD = 32  # processes beyond which localhost discovery needs a wider peer range
 FASTDDS_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
 <dds xmlns="http://www.eprosima.com">
   <profiles>
@@ -74,22 +75,24 @@ FASTDDS_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
 SHM_DESCRIPTOR = """
       <transport_descriptor>
         <transport_id>fishuav_shm</transport_id>
-        <type>SHM</type>
-        <segment_size>{segment}</segment_size>
-        <port_queue_capacity>{port_queue}</port_queue_capacity>
+        <type>SHM</type>{sizing}
       </transport_descriptor>"""
+SHM_SIZING = """
+        <segment_size>{segment}</segment_size>
+        <port_queue_capacity>{port_queue}</port_queue_capacity>"""
 # Fast DDS's shared-memory segment (one per participant, 512 KiB by default) holds the samples a process has
 # written until every reader took them. One tick's burst of sensing records (each lists the UAVs within R_s)
 # outgrows 512 KiB near N = 81; a sample that finds no room is dropped and waits for reliability's repair
 # (heartbeat), so the lockstep stalls: bench/graph_floor.py (packed, N = 243, no work) ran 4664 ms per tick with
-# the default and 354 ms with 16 MiB. The segment is sized to the fleet (64 KiB per agent, 1..32 MiB); only
-# pages written are backed by memory.
+# the default and 354 ms with 16 MiB. Each receiving participant's port also queues descriptors of samples not
+# yet taken (512 by default); at N = 243 a tick overflows it too (2088 ms per tick with the large segment alone,
+# 343 ms with a 2048 queue). Fleets above SHM_DEFAULTS_MAX_FLEET get both sized to the fleet (64 KiB and 8
+# descriptors per agent, within the ranges; only pages written are backed by memory). Smaller fleets keep Fast
+# DDS's defaults: with a 1 MiB segment for N = 9, two full-suite CI runs of four lost a live agent beside the
+# three SIGKILLed ones in the kill test (the cause was not isolated), which never happened with the defaults.
+SHM_DEFAULTS_MAX_FLEET = 32
 SHM_SEGMENT_PER_AGENT = 64 * 1024  # bytes
 SHM_SEGMENT_RANGE = (1024 * 1024, 32 * 1024 * 1024)  # bytes
-# Each receiving participant's port queues descriptors of samples not yet taken (512 by default); at N = 243 a
-# tick overflows it too (ceiling 2088 ms per tick with the large segment alone, 343 ms with 2048). Sized to the
-# fleet, small fleets keep the default: a SIGKILLed process's port goes on pinning queued samples until its
-# participant's lease expires.
 SHM_PORT_QUEUE_PER_AGENT = 8  # descriptors
 SHM_PORT_QUEUE_RANGE = (512, 4096)  # descriptors
 # Across hosts a peer whose link is gone (ARP unresolved) makes the kernel hold every datagram for it, up to
@@ -102,18 +105,28 @@ MULTI_HOST_UDP = ("\n        <non_blocking_send>true</non_blocking_send>"
                   f"\n        <sendBufferSize>{MULTI_HOST_SEND_BUFFER}</sendBufferSize>")
 
 
-def shm_segment_size(fleet: int) -> int:
-    """Bytes of each participant's shared-memory segment for a fleet of ``fleet`` UAVs (see SHM_DESCRIPTOR)."""
-    low, high = SHM_SEGMENT_RANGE
-    return int(min(max(fleet * SHM_SEGMENT_PER_AGENT, low), high))
+def shm_sizing(fleet: int) -> tuple[int, int] | None:
+    """(segment bytes, port queue descriptors) of the shared-memory transport for a fleet of ``fleet`` UAVs,
+    or None: Fast DDS's defaults (fleets up to SHM_DEFAULTS_MAX_FLEET)."""
+    if fleet <= SHM_DEFAULTS_MAX_FLEET:
+        return None
+    (seg_low, seg_high), (queue_low, queue_high) = SHM_SEGMENT_RANGE, SHM_PORT_QUEUE_RANGE
+    return (int(min(max(fleet * SHM_SEGMENT_PER_AGENT, seg_low), seg_high)),
+            int(min(max(fleet * SHM_PORT_QUEUE_PER_AGENT, queue_low), queue_high)))
+
+
+def needs_profile(processes: int, fleet: int, part: Part | None) -> bool:
+    """Whether a run needs the XML profile: > 32 processes, a multi-host part, or a fleet whose bursts outgrow
+    the shared-memory defaults. Otherwise Fast DDS's builtin transports, as they are."""
+    return processes > PROFILE_THRESHOLD or part is not None or shm_sizing(fleet) is not None
 
 
 def fastdds_profile(processes: int, *, multi_host: bool, shared_memory: bool, fleet: int = 0) -> str:
     """The Fast DDS XML profile of a run (UDPv4 and, unless disabled, shared memory sized to the fleet)."""
     shm_id = "\n          <transport_id>fishuav_shm</transport_id>"
-    low, high = SHM_PORT_QUEUE_RANGE
-    port_queue = int(min(max(fleet * SHM_PORT_QUEUE_PER_AGENT, low), high))
-    shm = SHM_DESCRIPTOR.format(segment=shm_segment_size(fleet), port_queue=port_queue)
+    sizing = shm_sizing(fleet)
+    shm = SHM_DESCRIPTOR.format(sizing="" if sizing is None else SHM_SIZING.format(segment=sizing[0],
+                                                                                     port_queue=sizing[1]))
     return FASTDDS_PROFILE.format(peers=max(100, 2 * processes + 10),
                                   udp_extra=MULTI_HOST_UDP if multi_host else "",
                                   shm_descriptor=shm if shared_memory else "",
@@ -183,23 +196,25 @@ def ros_environment(domain_id: int, processes: int, scratch: Path, part: Part | 
                     fleet: int = 0) -> dict[str, str]:
     """The environment every process of the run shares (domain, discovery range, Fast DDS profile).
 
-    The profile sizes the shared-memory segment to the ``fleet`` and, past 32 processes, widens the localhost
-    peer range. One host: localhost-only discovery. A multi-host part: the subnet (multicast), or with static peers
-    localhost plus exactly those peers (``ROS_STATIC_PEERS``), nothing else; its profile makes UDP sends
-    non-blocking. ``FASTDDS_BUILTIN_TRANSPORTS=UDPv4`` in the environment keeps shared memory out of the
-    profile too (all traffic on UDP, e.g. network namespaces sharing one ``/dev/shm``).
+    A profile (see :func:`needs_profile`) sizes the shared-memory transport to a ``fleet`` above 32 and, past 32
+    processes, widens the localhost peer range. One host: localhost-only discovery. A multi-host part: the
+    subnet (multicast), or with static peers localhost plus exactly those peers (``ROS_STATIC_PEERS``), nothing
+    else; its profile makes UDP sends non-blocking. ``FASTDDS_BUILTIN_TRANSPORTS=UDPv4`` in the environment
+    keeps shared memory out of the profile too (all traffic on UDP, e.g. network namespaces sharing one
+    ``/dev/shm``).
     """
     discovery = "LOCALHOST" if part is None or part.peers else "SUBNET"
     env = {"ROS_DOMAIN_ID": str(domain_id), "ROS_AUTOMATIC_DISCOVERY_RANGE": discovery,
            "RMW_IMPLEMENTATION": "rmw_fastrtps_cpp"}
     if part is not None and part.peers:
         env["ROS_STATIC_PEERS"] = ";".join(part.peers)
-    profile = scratch / "fastdds_profile.xml"
-    udp_only = os.environ.get("FASTDDS_BUILTIN_TRANSPORTS", "").upper() == "UDPV4"
-    profile.write_text(fastdds_profile(processes, multi_host=part is not None, shared_memory=not udp_only,
-                                       fleet=fleet))
-    env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(profile)
-    env["FASTDDS_DEFAULT_PROFILES_FILE"] = str(profile)
+    if needs_profile(processes, fleet, part):
+        profile = scratch / "fastdds_profile.xml"
+        udp_only = os.environ.get("FASTDDS_BUILTIN_TRANSPORTS", "").upper() == "UDPV4"
+        profile.write_text(fastdds_profile(processes, multi_host=part is not None, shared_memory=not udp_only,
+                                           fleet=fleet))
+        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(profile)
+        env["FASTDDS_DEFAULT_PROFILES_FILE"] = str(profile)
     return env
 
 
