@@ -33,6 +33,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import graph as bench_graph  # bench/graph.py: the /proc process-tree helpers
 import numpy as np
 
 from fishuav_swarm import launcher
@@ -82,6 +83,10 @@ class Counter:
     def __init__(self) -> None:
         self.received = 0
 
+    def tally(self, _msg: object = None) -> None:
+        """A callback that only counts."""
+        self.received += 1
+
     def bump(self, table: dict, key: object) -> int:
         self.received += 1
         table[key] = table.get(key, 0) + 1
@@ -101,12 +106,12 @@ class FloorAgent:
         self.exchanges: dict[int, int] = {}
 
     def on_status(self, _msg) -> None:
-        self.counter.received += 1
+        self.counter.tally()
         self.status += 1
         self._maybe_exchange()
 
     def on_sensing(self, _msg) -> None:
-        self.counter.received += 1
+        self.counter.tally()
         self.sensing += 1
         self._maybe_exchange()
 
@@ -115,7 +120,7 @@ class FloorAgent:
         self._maybe_decide()
 
     def on_cmd(self, _msg) -> None:
-        self.counter.received += 1
+        self.counter.tally()
         self.odom_pub.publish(self.odometry)
 
     def _maybe_exchange(self) -> None:
@@ -160,15 +165,14 @@ def build_agents(node_factory, agents: list[int], neighbours: list[list[int]], p
                            exchange_pub, estimate_pub)
         if uav:
             uav.create_subscription(TwistStamped, names.cmd_vel_topic(k), agent.on_cmd, qos.READER_QOS)
-            uav.create_subscription(Float64MultiArray, names.STATUS, lambda _m: setattr(counter, "received",
-                                    counter.received + 1), qos.STATUS_READER_QOS)
+            uav.create_subscription(Float64MultiArray, names.STATUS, counter.tally,
+                                    qos.STATUS_READER_QOS)
         if not dif:
             continue
         on_status, on_sensing, on_exchange = agent.on_status, agent.on_sensing, agent.on_exchange
         dif.create_subscription(Float64MultiArray, names.STATUS, on_status, qos.STATUS_READER_QOS)
         dif.create_subscription(Float64MultiArray, names.sensing_topic(k), on_sensing, qos.READER_QOS)
-        dif.create_subscription(Odometry, names.odom_topic(k), lambda _m: setattr(counter, "received",
-                                counter.received + 1), qos.ODOM_READER_QOS)
+        dif.create_subscription(Odometry, names.odom_topic(k), counter.tally, qos.ODOM_READER_QOS)
         for j in neighbours[k]:
             dif.create_subscription(Float64MultiArray, names.diffusion_topic(j),
                                     lambda m, j=j, on=on_exchange: on(m, j), qos.EXCHANGE_READER_QOS)
@@ -188,8 +192,8 @@ def build_agents(node_factory, agents: list[int], neighbours: list[list[int]], p
         for k in range(n):
             attacker.create_subscription(Odometry, names.odom_topic(k), lambda m, k=k: on_odom(m, k),
                                          qos.ODOM_READER_QOS)
-        attacker.create_subscription(Float64MultiArray, names.STATUS, lambda _m: setattr(
-            counter, "received", counter.received + 1), qos.STATUS_READER_QOS)
+        attacker.create_subscription(Float64MultiArray, names.STATUS, counter.tally,
+                                     qos.STATUS_READER_QOS)
     return nodes
 
 
@@ -370,19 +374,15 @@ def run_layout(layout: str, n: int, ticks: int, workers: int, timeout: float, ex
 
 
 def _tree_cpu(pid: int) -> float:
-    """CPU seconds (user + system) of ``pid`` and its live children, from /proc (Linux)."""
-    total = 0.0
-    tick = os.sysconf("SC_CLK_TCK")
-    for entry in os.listdir("/proc"):
-        if not entry.isdigit():
-            continue
+    """CPU seconds (user + system) of ``pid`` and every live process below it, from /proc (Linux)."""
+    total = 0
+    for member in bench_graph.descendants(pid):
         try:
-            fields = Path(f"/proc/{entry}/stat").read_text().rsplit(")", 1)[1].split()
+            fields = Path(f"/proc/{member}/stat").read_text().rsplit(")", 1)[1].split()
         except OSError:
             continue
-        if int(entry) == pid or int(fields[1]) == pid:
-            total += (int(fields[11]) + int(fields[12])) / tick
-    return total
+        total += int(fields[11]) + int(fields[12])
+    return total / bench_graph.CLK_TCK
 
 
 def main() -> int:

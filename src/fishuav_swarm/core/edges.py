@@ -86,6 +86,19 @@ def reunion_velocity_rows(position: np.ndarray, frame: np.ndarray, pool_position
                            float(comm_range), float(sensing_range))
 
 
+@numba.njit(cache=True, inline="always")
+def _slot_offset(position: np.ndarray, frame: np.ndarray, pool_positions: np.ndarray, b: int,
+                 row: int) -> tuple[float, float, float, float, float, float]:
+    """Offset x_l − x_k of pool row ``row`` from agent b, its length, and x^k_l = Wᵀ(x_l − x_k) components 1
+    and 2 (ahead, side), summed in einsum's order."""
+    ox = pool_positions[row, 0] - position[b, 0]
+    oy = pool_positions[row, 1] - position[b, 1]
+    oz = pool_positions[row, 2] - position[b, 2]
+    ahead = frame[b, 0, 0] * ox + frame[b, 1, 0] * oy + frame[b, 2, 0] * oz
+    side = frame[b, 0, 1] * ox + frame[b, 1, 1] * oy + frame[b, 2, 1] * oz
+    return ox, oy, oz, np.sqrt(ox * ox + oy * oy + oz * oz), ahead, side
+
+
 @numba.njit(cache=True)
 def _reunion_kernel(position: np.ndarray, frame: np.ndarray, pool_positions: np.ndarray, pool_ids: np.ndarray,
                     rows: np.ndarray, mask: np.ndarray, comm_range: float, sensing_range: float) -> np.ndarray:
@@ -98,14 +111,8 @@ def _reunion_kernel(position: np.ndarray, frame: np.ndarray, pool_positions: np.
         for m in range(slots):
             if not mask[b, m]:
                 continue
-            row = rows[b, m]
-            ox = pool_positions[row, 0] - position[b, 0]
-            oy = pool_positions[row, 1] - position[b, 1]
-            oz = pool_positions[row, 2] - position[b, 2]
-            if np.sqrt(ox * ox + oy * oy + oz * oz) <= comm_range:
-                # x^k_l = Wᵀ(x_l − x_k), components 1 and 2, summed in einsum's order
-                ahead = frame[b, 0, 0] * ox + frame[b, 1, 0] * oy + frame[b, 2, 0] * oz
-                side = frame[b, 0, 1] * ox + frame[b, 1, 1] * oy + frame[b, 2, 1] * oz
+            ox, oy, oz, d, ahead, side = _slot_offset(position, frame, pool_positions, b, rows[b, m])
+            if d <= comm_range:
                 if ahead > 0.0:
                     front = False
                 if side > 0.0:
@@ -123,14 +130,9 @@ def _reunion_kernel(position: np.ndarray, frame: np.ndarray, pool_positions: np.
             if not mask[b, m]:
                 continue
             row = rows[b, m]
-            ox = pool_positions[row, 0] - position[b, 0]
-            oy = pool_positions[row, 1] - position[b, 1]
-            oz = pool_positions[row, 2] - position[b, 2]
-            d = np.sqrt(ox * ox + oy * oy + oz * oz)
+            ox, oy, oz, d, ahead, side = _slot_offset(position, frame, pool_positions, b, row)
             if not (d > comm_range and d <= sensing_range):
                 continue
-            ahead = frame[b, 0, 0] * ox + frame[b, 1, 0] * oy + frame[b, 2, 0] * oz
-            side = frame[b, 0, 1] * ox + frame[b, 1, 1] * oy + frame[b, 2, 1] * oz
             if not ((front and ahead > 0.0) or (left and side > 0.0) or (right and side < 0.0)):
                 continue
             if best < 0 or d < best_distance or (d == best_distance and pool_ids[row] < pool_ids[rows[b, best]]):
