@@ -161,6 +161,7 @@ def _reap(procs: list, events: list, ended: dict[int, float], started: float) ->
                 proc.wait(timeout=15)
             except subprocess.TimeoutExpired:
                 proc.kill()
+                proc.wait()  # reaped: the report shows -9, not None
         log.close()
     return {"events": events, "exit_codes": [proc.returncode for proc, _ in procs],
             "ended_after_s": [ended.get(i) for i in range(1, len(procs) + 1)],

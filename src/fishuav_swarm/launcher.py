@@ -43,11 +43,13 @@ import rclpy
 from rclpy.context import Context
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
+from std_msgs.msg import Float64MultiArray
 
-from fishuav_msgs_py import names
+from fishuav_msgs_py import names, qos
 from fishuav_swarm.config import RunConfig
 from fishuav_swarm.graph import NodeSpec, agent_specs, make_world, run_single
 from fishuav_swarm.outputs import write_summary
+from fishuav_swarm.worker import TEARDOWN_GRACE, WORLD_TIMEOUT, WorldWatchdog, run_is_over
 
 LAYOUTS = ("packed", "agent", "node", "single")
 PROFILE_THRESHOLD = 32  # processes beyond which localhost discovery needs a wider peer range
@@ -497,8 +499,11 @@ def run_remote_part(config: RunConfig, part: Part, *, vehicle: str, layout: str,
     """Fly part ``I/N`` (I > 1) of a multi-host run: start this host's workers and wait until they leave.
 
     Workers leave on the world's done status, or when the world's status publisher has been gone for the
-    worker's watchdog timeout (world crashed, link cut: the DDS lease expires first). If no world shows up
-    within ``startup_timeout`` the part gives up (LaunchError). Returns a short part summary.
+    worker's watchdog timeout (world crashed, link cut: the DDS lease expires first). The runner watches the
+    world too, so a worker that never leaves (a teardown stuck on dead peers) cannot hold it: on the done status,
+    or once the world has been gone for the workers' watchdog and teardown grace and more, it stops them
+    (``stop_workers``). If no world shows up within ``startup_timeout`` the part gives up (LaunchError). Returns
+    a short part summary (``part_summary_line``).
     """
     groups = partition(config, layout, workers, part)
     with tempfile.TemporaryDirectory(prefix="fishuav-") as scratch_dir:
@@ -512,6 +517,11 @@ def run_remote_part(config: RunConfig, part: Part, *, vehicle: str, layout: str,
         rclpy.init(context=context)
         watcher = Node(f"part_{part.index}_of_{part.count}", context=context, enable_rosout=False,
                        start_parameter_services=False)
+        world_done: list[bool] = []
+        watcher.create_subscription(Float64MultiArray, names.STATUS,
+                                    lambda msg: world_done.append(True) if run_is_over(msg) else None,
+                                    qos.STATUS_READER_QOS)
+        world_watchdog = WorldWatchdog(watcher, WORLD_TIMEOUT + TEARDOWN_GRACE + PART_SLACK)
         executor = EventsExecutor(context=context)
         executor.add_node(watcher)
         procs, zygote = start_workers(groups, config_file, vehicle, barrier_timeout, dict(os.environ, **env), spawn)
@@ -519,7 +529,7 @@ def run_remote_part(config: RunConfig, part: Part, *, vehicle: str, layout: str,
         world_seen_s: float | None = None
         interrupted = False
         try:
-            while any(p.poll() is None for p in procs):
+            while any(p.poll() is None for p in procs) and not world_done and not world_watchdog.world_gone():
                 executor.spin_once(timeout_sec=0.2)
                 if world_seen_s is None:
                     if watcher.count_publishers(names.STATUS) > 0:
@@ -532,13 +542,40 @@ def run_remote_part(config: RunConfig, part: Part, *, vehicle: str, layout: str,
         except KeyboardInterrupt:
             interrupted = True
         finally:
-            stop_workers(procs, own_exit=0.0 if interrupted else 10.0)
+            killed = stop_workers(procs, own_exit=0.0 if interrupted else 10.0)
             if zygote is not None:
                 zygote.close()
+            summary = {"part": part.label(), "hosts": part.count, "agents": part.agents(config.swarm.n),
+                       "processes": len(procs), "worker_exit_codes": [p.returncode for p in procs],
+                       "killed_workers": len(killed), "world_seen_s": world_seen_s,
+                       "world_done": bool(world_done), "wall_time_s": time.monotonic() - started,
+                       "interrupted": interrupted}
+            guard = threading.Timer(TEARDOWN_GRACE, _abandon_part_teardown, args=(summary, shm_before))
+            guard.daemon = True
+            guard.start()
             executor.shutdown()
             watcher.destroy_node()
             rclpy.try_shutdown(context=context)
+            guard.cancel()
             remove_orphaned_shm(shm_before)
-        return {"part": part.label(), "hosts": part.count, "agents": part.agents(config.swarm.n),
-                "processes": len(procs), "worker_exit_codes": [p.returncode for p in procs],
-                "world_seen_s": world_seen_s, "wall_time_s": time.monotonic() - started, "interrupted": interrupted}
+        return summary
+
+
+PART_SLACK = 5.0  # s (wall): beyond the workers' own watchdog and teardown grace before the runner stops them
+
+
+def part_summary_line(summary: dict) -> str:
+    """One line on what a remote part did (its host has no outputs: part 1's host has them)."""
+    agents, seen = summary["agents"], summary["world_seen_s"]
+    killed = f", {summary['killed_workers']} killed" if summary.get("killed_workers") else ""
+    return (f"part {summary['part']}: agents {agents[0]}-{agents[-1]} in {summary['processes']} worker(s), "
+            f"world found after {'-' if seen is None else f'{seen:.1f}'} s, left after "
+            f"{summary['wall_time_s']:.1f} s (worker exit codes {summary['worker_exit_codes']}{killed}); "
+            f"outputs are on part 1's host")
+
+
+def _abandon_part_teardown(summary: dict, shm_before: set[str]) -> None:
+    """The runner's own DDS teardown hung (dead peers): report the part and leave without it."""
+    print(f"{part_summary_line(summary)}; DDS teardown abandoned after {TEARDOWN_GRACE} s", flush=True)
+    remove_orphaned_shm(shm_before)
+    os._exit(130 if summary["interrupted"] else 0)

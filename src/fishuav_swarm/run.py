@@ -160,11 +160,9 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(signal.SIGTERM, previous)
         signal.signal(signal.SIGINT, previous_int)
     if "scenario" not in summary:  # a remote part of a multi-host run: the world's host has the outputs
-        agents, seen = summary["agents"], summary["world_seen_s"]
-        print(f"part {summary['part']}: agents {agents[0]}-{agents[-1]} in {summary['processes']} worker(s), "
-              f"world found after {'-' if seen is None else f'{seen:.1f}'} s, left after "
-              f"{summary['wall_time_s']:.1f} s "
-              f"(worker exit codes {summary['worker_exit_codes']}); outputs are on part 1's host")
+        from fishuav_swarm.launcher import part_summary_line  # noqa: PLC0415
+
+        print(part_summary_line(summary))
         return 130 if summary["interrupted"] else 0
     print(summary_table(summary))
     print(f"  run directory          {out_dir}")

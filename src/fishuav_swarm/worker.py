@@ -64,11 +64,18 @@ class WorldWatchdog:
         return time.monotonic() - self.missing_since > self.timeout
 
 
-TEARDOWN_GRACE = 3.0  # s: after a stop signal, a teardown that hangs (dead DDS peers) is cut short
+TEARDOWN_GRACE = 5.0  # s: a teardown that hangs (dead DDS peers) is cut short
+
+
+def _abandon_teardown(code: int) -> None:
+    print(f"worker {os.getpid()}: teardown still running after {TEARDOWN_GRACE} s (unreachable DDS peers); "
+          f"leaving without it (exit {code})", file=sys.stderr, flush=True)
+    os._exit(code)
 
 
 def _hard_exit_later(code: int = 1) -> None:
-    timer = threading.Timer(TEARDOWN_GRACE, os._exit, args=(code,))
+    """Arm a daemon timer that ends the process with ``code`` if it is still here ``TEARDOWN_GRACE`` s later."""
+    timer = threading.Timer(TEARDOWN_GRACE, _abandon_teardown, args=(code,))
     timer.daemon = True
     timer.start()
 
@@ -119,14 +126,14 @@ def main(argv: list[str] | None = None) -> int:
         watchdog = WorldWatchdog(nodes[0], args.world_timeout)
         while not done and context.ok() and not watchdog.world_gone():
             executor.spin_once(timeout_sec=0.1)
-        if not done:
-            _hard_exit_later()  # the world is gone: its peers may never answer our teardown
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        # a signal landing inside rclpy's C++ teardown aborts the process: tear down undisturbed
+        # a signal landing inside rclpy's C++ teardown aborts the process: tear down undisturbed, and
+        # bounded: with the stop signals ignored, a teardown stuck on dead peers would hold the runner forever
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        _hard_exit_later(0 if done else 1)
         for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown(context=context)
