@@ -45,6 +45,8 @@ from typing import Any, TextIO
 import numpy as np
 import yaml
 
+from fishuav_msgs_py.interrupt import DeferredSignals
+
 DEFAULT_TRUNCATE_LENGTH = 128  # ros2 topic echo --truncate-length default
 DEFAULT_WINDOW = 10000  # ros2 topic hz --window default
 DEFAULT_SPIN_TIME = 3.5  # s of discovery before list / info answer: a Fast DDS participant announces itself
@@ -248,11 +250,12 @@ def spin_for(node: Any, seconds: float, until: Callable[[], bool] | None = None)
     """Spin the node's executor for ``seconds`` (or until ``until()`` is true), in short spin_once steps."""
     executor = _executor_for(node)
     deadline = time.monotonic() + seconds
-    while until is None or not until():
-        remaining = deadline - time.monotonic()
-        if remaining <= 0:
-            return
-        executor.spin_once(timeout_sec=min(0.05, remaining))
+    with DeferredSignals() as signals:
+        while until is None or not until():
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return
+            signals.spin_once(executor, timeout_sec=min(0.05, remaining))
 
 
 def wait_for_publishers(node: Any, topic: str, timeout: float) -> list:
@@ -357,13 +360,14 @@ def echo(node: Any, topic: str, *, once: bool = False, no_arr: bool = False, ful
     executor = _executor_for(node)
     start = time.monotonic()
     try:
-        while not (once and printed):
-            elapsed = time.monotonic() - start
-            if duration is not None and elapsed >= duration:
-                break
-            if once and elapsed >= timeout:
-                raise TopicError(f"no message on topic '{topic}' within {timeout:g} s")
-            executor.spin_once(timeout_sec=0.05)
+        with DeferredSignals() as signals:
+            while not (once and printed):
+                elapsed = time.monotonic() - start
+                if duration is not None and elapsed >= duration:
+                    break
+                if once and elapsed >= timeout:
+                    raise TopicError(f"no message on topic '{topic}' within {timeout:g} s")
+                signals.spin_once(executor, timeout_sec=0.05)
     finally:
         node.destroy_subscription(subscription)
     return printed
@@ -459,11 +463,12 @@ def hz(node: Any, topic: str, *, window: int = DEFAULT_WINDOW, duration: float |
     executor = _executor_for(node)
     start = time.monotonic()
     try:
-        while duration is None or time.monotonic() - start < duration:
-            executor.spin_once(timeout_sec=0.02)
-            stats = meter.report()
-            if stats is not None:
-                emit(stats)
+        with DeferredSignals() as signals:
+            while duration is None or time.monotonic() - start < duration:
+                signals.spin_once(executor, timeout_sec=0.02)
+                stats = meter.report()
+                if stats is not None:
+                    emit(stats)
     finally:
         node.destroy_subscription(subscription)
     if not reports:

@@ -20,6 +20,7 @@ from rclpy.parameter import Parameter
 
 from fishuav_attacker.nodes.attacker_node import AttackerNode
 from fishuav_dynamics.nodes.uav_node import UavNode
+from fishuav_msgs_py.interrupt import DeferredSignals
 from fishuav_msgs_py.parameters import coerce
 from fishuav_swarm.config import RunConfig
 from fishuav_swarm.core import lattice
@@ -149,8 +150,16 @@ def make_world(config: RunConfig, vehicle: str, context: Context, *, duration: f
 
 def spin_until(executor: EventsExecutor, done, timeout_sec: float = 0.05) -> None:
     """Spin with ``spin_once`` until ``done()`` (EventsExecutor.spin() starves timers in these wheels)."""
-    while not done():
-        executor.spin_once(timeout_sec=timeout_sec)
+    with DeferredSignals() as signals:  # Ctrl-C between callbacks, never inside one
+        while not done():
+            signals.spin_once(executor, timeout_sec=timeout_sec)
+
+
+def spin_count(executor: EventsExecutor, count: int, timeout_sec: float) -> None:
+    """``count`` spins (at most ``timeout_sec`` each), e.g. to let a final status reach every node."""
+    with DeferredSignals() as signals:
+        for _ in range(count):
+            signals.spin_once(executor, timeout_sec=timeout_sec)
 
 
 def run_single(config: RunConfig, *, vehicle: str = "dynamic", duration: float | None = None, out_dir=None,
@@ -181,8 +190,7 @@ def run_single(config: RunConfig, *, vehicle: str = "dynamic", duration: float |
             spin_until(executor, lambda: world.done)
         except (KeyboardInterrupt, ExternalShutdownException):
             world.finish(interrupted=True)
-        for _ in range(20):  # the done status and the last markers reach the recorder
-            executor.spin_once(timeout_sec=0.01)
+        spin_count(executor, 20, timeout_sec=0.01)  # the done status and the last markers reach the recorder
         executor.shutdown()
         return world.summary, world, nodes
     finally:

@@ -46,8 +46,9 @@ from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
 from fishuav_msgs_py import names, qos
+from fishuav_msgs_py.interrupt import DeferredSignals
 from fishuav_swarm.config import RunConfig
-from fishuav_swarm.graph import NodeSpec, agent_specs, make_world, run_single
+from fishuav_swarm.graph import NodeSpec, agent_specs, make_world, run_single, spin_count
 from fishuav_swarm.outputs import write_summary
 from fishuav_swarm.worker import TEARDOWN_GRACE, WORLD_TIMEOUT, WorldWatchdog, run_is_over
 
@@ -459,13 +460,14 @@ def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packe
             if recording is not None:
                 executor.add_node(recording.node)
             try:
-                while not world.done:
-                    executor.spin_once(timeout_sec=0.05)
-                    if world.step == 0:
-                        raise_if_a_worker_died(procs)
-                        if time.monotonic() - started > startup_timeout:
-                            raise LaunchError(f"graph not discovered within {startup_timeout} s"
-                                              + (" (are the other parts running?)" if part else ""))
+                with DeferredSignals() as signals:
+                    while not world.done:
+                        signals.spin_once(executor, timeout_sec=0.05)
+                        if world.step == 0:
+                            raise_if_a_worker_died(procs)
+                            if time.monotonic() - started > startup_timeout:
+                                raise LaunchError(f"graph not discovered within {startup_timeout} s"
+                                                  + (" (are the other parts running?)" if part else ""))
             except KeyboardInterrupt:
                 world.finish(interrupted=True)
             summary = dict(world.summary, layout=layout, processes=len(procs) + 1, startup_s=world.startup_s)
@@ -473,8 +475,7 @@ def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packe
                 summary.update(part=part.label(), hosts=part.count)
             if out_dir is not None:
                 write_summary(Path(out_dir), summary)
-            for _ in range(20):  # let the done status reach everyone
-                executor.spin_once(timeout_sec=0.01)
+            spin_count(executor, 20, timeout_sec=0.01)  # let the done status reach everyone
             executor.shutdown()
             return summary
         finally:
@@ -529,16 +530,17 @@ def run_remote_part(config: RunConfig, part: Part, *, vehicle: str, layout: str,
         world_seen_s: float | None = None
         interrupted = False
         try:
-            while any(p.poll() is None for p in procs) and not world_done and not world_watchdog.world_gone():
-                executor.spin_once(timeout_sec=0.2)
-                if world_seen_s is None:
-                    if watcher.count_publishers(names.STATUS) > 0:
-                        world_seen_s = time.monotonic() - started
-                        continue
-                    raise_if_a_worker_died(procs)
-                    if time.monotonic() - started > startup_timeout:
-                        raise LaunchError(f"part {part.label()}: no world (part 1) discovered within "
-                                          f"{startup_timeout} s")
+            with DeferredSignals() as signals:
+                while any(p.poll() is None for p in procs) and not world_done and not world_watchdog.world_gone():
+                    signals.spin_once(executor, timeout_sec=0.2)
+                    if world_seen_s is None:
+                        if watcher.count_publishers(names.STATUS) > 0:
+                            world_seen_s = time.monotonic() - started
+                            continue
+                        raise_if_a_worker_died(procs)
+                        if time.monotonic() - started > startup_timeout:
+                            raise LaunchError(f"part {part.label()}: no world (part 1) discovered within "
+                                              f"{startup_timeout} s")
         except KeyboardInterrupt:
             interrupted = True
         finally:

@@ -23,6 +23,7 @@ from std_msgs.msg import Float64MultiArray
 
 from fishuav_dynamics import ConfigError
 from fishuav_msgs_py import names, qos, records
+from fishuav_msgs_py.interrupt import DeferredSignals
 from fishuav_swarm.config import load_config
 from fishuav_swarm.graph import NodeSpec, make_node
 
@@ -124,8 +125,9 @@ def main(argv: list[str] | None = None) -> int:
                                      lambda msg: done.append(True) if run_is_over(msg) else None,
                                      qos.STATUS_READER_QOS)
         watchdog = WorldWatchdog(nodes[0], args.world_timeout)
-        while not done and context.ok() and not watchdog.world_gone():
-            executor.spin_once(timeout_sec=0.1)
+        with DeferredSignals() as signals:  # SIGINT / SIGTERM between callbacks, never inside one
+            while not done and context.ok() and not watchdog.world_gone():
+                signals.spin_once(executor, timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

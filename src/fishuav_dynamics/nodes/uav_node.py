@@ -45,6 +45,7 @@ from fishuav_dynamics import ConfigError, KinematicBatch, QuadrotorParams, Vehic
 from fishuav_dynamics.core.paramspec import deep_merge, read_ros_params_yaml
 from fishuav_msgs_py import codecs, names, qos, records
 from fishuav_msgs_py.diagnostics import RejectionDiagnostics
+from fishuav_msgs_py.interrupt import DeferredSignals
 from fishuav_msgs_py.parameters import ParameterSpec, dataclass_parameter_specs, double_range, overrides_from_tree
 
 VEHICLE_PREFIX = "vehicle"
@@ -360,8 +361,9 @@ def main(args: list[str] | None = None) -> int:
         executor.add_node(node)
         # EventsExecutor.spin() of rclpy 7.1.6 holds the GIL in a busy loop and services no timers;
         # spin_once does, and returns to Python so Ctrl-C is seen
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.5)
+        with DeferredSignals() as signals:  # Ctrl-C between callbacks, never inside one
+            while rclpy.ok():
+                signals.spin_once(executor, timeout_sec=0.5)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ConfigError as exc:

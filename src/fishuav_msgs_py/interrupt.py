@@ -1,0 +1,67 @@
+"""Ctrl-C and SIGTERM between spins, never inside a ROS callback.
+
+A stop signal whose handler raises (``KeyboardInterrupt``) while rclpy's EventsExecutor is calling into Python
+does not arrive as that exception: pybind11 turns it into ``RuntimeError: Unable to convert call argument '0'
+to Python object`` in the spinning thread, or the executor logs it as a FATAL callback exception (seen in CI: an
+interrupted runner exited with 1 instead of 130). Inside ``with DeferredSignals() as signals:``,
+``signals.spin_once(executor, t)`` holds SIGINT and SIGTERM while the executor runs and hands them to the handlers
+that were in place as soon as it returns; outside a spin they act at once. Every program keeps its own meaning of
+a signal, delivered at a safe point.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import threading
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+class DeferredSignals:
+    """A context manager: stop signals that land during :meth:`spin_once` wait for it to return."""
+
+    def __init__(self) -> None:
+        self._previous: dict[int, object] = {}
+        self._held: list[int] = []
+        self._spinning = False
+
+    def __enter__(self) -> DeferredSignals:
+        if threading.current_thread() is threading.main_thread():  # elsewhere Python delivers no signals
+            for num in STOP_SIGNALS:
+                # a handler set outside Python (getsignal() is None) could not be put back: leave it alone
+                if signal.getsignal(num) is not None:
+                    self._previous[num] = signal.signal(num, self._on_signal)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for num, handler in self._previous.items():
+            signal.signal(num, handler)
+        self._previous = {}
+
+    def _on_signal(self, signum: int, frame: object) -> None:
+        if self._spinning:
+            self._held.append(signum)
+        else:
+            _deliver(signum, self._previous.get(signum, signal.SIG_DFL))
+
+    def spin_once(self, executor, timeout_sec: float) -> None:
+        """``executor.spin_once(timeout_sec=...)``, then whatever stop signal arrived meanwhile."""
+        self._spinning = True
+        try:
+            executor.spin_once(timeout_sec=timeout_sec)
+        finally:
+            self._spinning = False
+        if self._held:
+            held, self._held = dict.fromkeys(self._held), []
+            for num in held:
+                _deliver(num, self._previous.get(num, signal.SIG_DFL))
+
+
+def _deliver(signum: int, handler: object) -> None:
+    """Do what ``handler`` would have done on ``signum``."""
+    if callable(handler):
+        handler(signum, None)
+    elif handler == signal.SIG_DFL:
+        signal.signal(signum, signal.SIG_DFL)
+        os.kill(os.getpid(), signum)
