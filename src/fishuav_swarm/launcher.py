@@ -494,6 +494,9 @@ def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packe
             remove_orphaned_shm(shm_before)
 
 
+PART_SLACK = 5.0  # s (wall): beyond the workers' own watchdog and teardown grace before the runner stops them
+
+
 def run_remote_part(config: RunConfig, part: Part, *, vehicle: str, layout: str, domain: int,
                     barrier_timeout: float, startup_timeout: float, workers: int | None = None,
                     spawn: str = "fork") -> dict:
@@ -561,9 +564,6 @@ def run_remote_part(config: RunConfig, part: Part, *, vehicle: str, layout: str,
             guard.cancel()
             remove_orphaned_shm(shm_before)
         return summary
-
-
-PART_SLACK = 5.0  # s (wall): beyond the workers' own watchdog and teardown grace before the runner stops them
 
 
 def part_summary_line(summary: dict) -> str:
