@@ -27,6 +27,7 @@ PART_RUNNER = textwrap.dedent("""
     from fishuav_swarm.config import load_config
 
     launcher.WORLD_TIMEOUT = launcher.TEARDOWN_GRACE = launcher.PART_SLACK = 0.5  # world gone after ~1.5 s
+    launcher.SILENCE_MIN_S = {silence}  # s without a status (the barrier timeout below is shorter)
     real_stop = launcher.stop_workers
     launcher.stop_workers = lambda procs, own_exit=10.0: real_stop(procs, grace=1.0, own_exit=min(own_exit, 1.0))
     launcher.start_workers = lambda groups, *args, **kwargs: (
@@ -34,7 +35,7 @@ PART_RUNNER = textwrap.dedent("""
          for _ in groups], None)
     summary = launcher.run_remote_part(load_config("forage"), launcher.Part(2, 2, ("127.0.0.1",)),
                                        vehicle="kinematic", layout="packed", domain={domain},
-                                       barrier_timeout=2.0, startup_timeout=60.0, workers=2)
+                                       barrier_timeout=0.1, startup_timeout=60.0, workers=2)
     print(json.dumps(summary))
 """)
 
@@ -43,11 +44,14 @@ def _status(step: int, done: int) -> Float64MultiArray:
     return records.encode(records.STATUS, {"step": step, "alive": list(range(27)), "done": done})
 
 
-@pytest.mark.parametrize("ending", ["done status", "world gone"])
+@pytest.mark.parametrize("ending", ["done status", "world gone", "world silent"])
 def test_a_remote_part_stops_workers_that_never_leave(ros_context, ending):
+    """Each way the world can end reaches the runner on its own: the done status, its status publisher leaving
+    the graph, and no status at all for long (a done status lost on the way) while the publisher stays."""
     from rclpy.node import Node
 
-    script = PART_RUNNER.format(stubborn=STUBBORN_WORKER, domain=os.environ["ROS_DOMAIN_ID"])
+    script = PART_RUNNER.format(stubborn=STUBBORN_WORKER, domain=os.environ["ROS_DOMAIN_ID"],
+                                silence=1.0 if ending == "world silent" else 60.0)
     runner = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                               text=True)
     # publishing needs no spinning (and a node in an executor keeps a destroyed publisher in the graph)
@@ -64,7 +68,7 @@ def test_a_remote_part_stops_workers_that_never_leave(ros_context, ending):
         ended_at = time.monotonic()
         if ending == "done status":
             status.publish(_status(20, 1))
-        else:
+        elif ending == "world gone":
             world.destroy_publisher(status)
         out, err = runner.communicate(timeout=60)
         left_after = time.monotonic() - ended_at
@@ -76,6 +80,7 @@ def test_a_remote_part_stops_workers_that_never_leave(ros_context, ending):
     assert runner.returncode == 0, err[-3000:]
     summary = json.loads(out.strip().splitlines()[-1])
     assert summary["world_seen_s"] is not None and summary["world_done"] is (ending == "done status")
+    assert summary["ended_by"].startswith(ending)
     assert summary["killed_workers"] == 2 and summary["worker_exit_codes"] == [-9, -9]
     assert left_after < 15, f"the part left {left_after:.1f} s after the world ended"  # ~2-5 s measured
 

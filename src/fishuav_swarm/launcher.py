@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import faulthandler
 import glob
 import json
 import os
@@ -41,6 +42,7 @@ from typing import IO
 import numpy as np
 import rclpy
 from rclpy.context import Context
+from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
@@ -50,7 +52,7 @@ from fishuav_msgs_py.interrupt import DeferredSignals
 from fishuav_swarm.config import RunConfig
 from fishuav_swarm.graph import NodeSpec, agent_specs, make_world, run_single, spin_count
 from fishuav_swarm.outputs import write_summary
-from fishuav_swarm.worker import TEARDOWN_GRACE, WORLD_TIMEOUT, WorldWatchdog, run_is_over
+from fishuav_swarm.worker import TEARDOWN_GRACE, WORLD_TIMEOUT, WorldWatchdog, status_done
 
 LAYOUTS = ("packed", "agent", "node", "single")
 PROFILE_THRESHOLD = 32  # processes beyond which localhost discovery needs a wider peer range
@@ -495,6 +497,63 @@ def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packe
 
 
 PART_SLACK = 5.0  # s (wall): beyond the workers' own watchdog and teardown grace before the runner stops them
+SILENCE_MIN_S, SILENCE_BARRIERS = 30.0, 3  # s, x barrier timeout: a world that said nothing this long is over
+STALL_DUMP_S = 60.0  # s (wall): a part runner's own loop that has not come round for this long dumps its stacks
+
+
+class PartWatcher:
+    """A remote part's view of the world (seen, done, gone), kept up by a thread that spins the watcher node.
+
+    The runner's own thread then only ever waits in Python: it notices its workers leaving and stop signals even
+    if a DDS call (a spin, a graph query) never returns.
+    """
+
+    def __init__(self, node: Node, executor: EventsExecutor, gone_after: float) -> None:
+        self.node, self.executor = node, executor
+        self.started = time.monotonic()
+        self.seen_s: float | None = None
+        self.last_status: float | None = None  # time.monotonic() of the latest status of the world
+        self.done = threading.Event()
+        self.gone = threading.Event()
+        self._stop = threading.Event()
+        self._watchdog = WorldWatchdog(node, gone_after)
+        node.create_subscription(Float64MultiArray, names.STATUS, self._on_status, qos.STATUS_READER_QOS)
+        self._thread = threading.Thread(target=self._spin, name="part-watcher", daemon=True)
+
+    def start(self) -> None:
+        self.started = time.monotonic()
+        self._thread.start()
+
+    def silent_for(self) -> float:
+        """Seconds since the world's latest status (0 before the first one: start-up has its own bound)."""
+        return 0.0 if self.last_status is None else time.monotonic() - self.last_status
+
+    def _on_status(self, msg: Float64MultiArray) -> None:
+        done = status_done(msg)
+        if done is None:
+            return  # a malformed status tells nothing about the world
+        self.last_status = time.monotonic()
+        if done:
+            self.done.set()
+
+    def stop(self, timeout: float = 2.0) -> bool:
+        """Stop spinning; False if the spinning thread did not come back within ``timeout`` s."""
+        self._stop.set()
+        self._thread.join(timeout)
+        return not self._thread.is_alive()
+
+    def _spin(self) -> None:
+        try:
+            while not self._stop.is_set():
+                self.executor.spin_once(timeout_sec=0.2)
+                if self.seen_s is None and self.node.count_publishers(names.STATUS) > 0:
+                    self.seen_s = time.monotonic() - self.started
+                if self._watchdog.world_gone():
+                    self.gone.set()
+        except ExternalShutdownException:  # a stop signal shut the context down: the runner is leaving
+            pass
+        except Exception as exc:  # noqa: BLE001 (the runner goes on without the watch: its workers still end it)
+            print(f"fishuav: the part's world watch ended: {exc!r}", file=sys.stderr)
 
 
 def run_remote_part(config: RunConfig, part: Part, *, vehicle: str, layout: str, domain: int,
@@ -504,10 +563,11 @@ def run_remote_part(config: RunConfig, part: Part, *, vehicle: str, layout: str,
 
     Workers leave on the world's done status, or when the world's status publisher has been gone for the
     worker's watchdog timeout (world crashed, link cut: the DDS lease expires first). The runner watches the
-    world too, so a worker that never leaves (a teardown stuck on dead peers) cannot hold it: on the done status,
-    or once the world has been gone for the workers' watchdog and teardown grace and more, it stops them
-    (``stop_workers``). If no world shows up within ``startup_timeout`` the part gives up (LaunchError). Returns
-    a short part summary (``part_summary_line``).
+    world too (:class:`PartWatcher`), so a worker that never leaves (a teardown stuck on dead peers) cannot hold
+    it: on the done status, once the world has been gone for the workers' watchdog and teardown grace and more,
+    or once the world has sent no status for three barrier timeouts (30 s at least: a missed done status), it
+    stops them (``stop_workers``). If no world shows up within ``startup_timeout`` the part gives up
+    (LaunchError). Returns a short part summary (``part_summary_line``).
     """
     groups = partition(config, layout, workers, part)
     with tempfile.TemporaryDirectory(prefix="fishuav-") as scratch_dir:
@@ -519,50 +579,56 @@ def run_remote_part(config: RunConfig, part: Part, *, vehicle: str, layout: str,
         shm_before = shm_files()
         context = Context()
         rclpy.init(context=context)
-        watcher = Node(f"part_{part.index}_of_{part.count}", context=context, enable_rosout=False,
-                       start_parameter_services=False)
-        world_done: list[bool] = []
-        watcher.create_subscription(Float64MultiArray, names.STATUS,
-                                    lambda msg: world_done.append(True) if run_is_over(msg) else None,
-                                    qos.STATUS_READER_QOS)
-        world_watchdog = WorldWatchdog(watcher, WORLD_TIMEOUT + TEARDOWN_GRACE + PART_SLACK)
+        node = Node(f"part_{part.index}_of_{part.count}", context=context, enable_rosout=False,
+                    start_parameter_services=False)
         executor = EventsExecutor(context=context)
-        executor.add_node(watcher)
+        executor.add_node(node)
+        watcher = PartWatcher(node, executor, WORLD_TIMEOUT + TEARDOWN_GRACE + PART_SLACK)
+        silence_limit = max(SILENCE_MIN_S, SILENCE_BARRIERS * barrier_timeout)
         procs, zygote = start_workers(groups, config_file, vehicle, barrier_timeout, dict(os.environ, **env), spawn)
-        started = time.monotonic()
-        world_seen_s: float | None = None
+        watcher.start()
+        started = watcher.started
         interrupted = False
+        ended_by = "workers left"
         try:
-            with DeferredSignals() as signals:
-                while any(p.poll() is None for p in procs) and not world_done and not world_watchdog.world_gone():
-                    signals.spin_once(executor, timeout_sec=0.2)
-                    if world_seen_s is None:
-                        if watcher.count_publishers(names.STATUS) > 0:
-                            world_seen_s = time.monotonic() - started
-                            continue
-                        raise_if_a_worker_died(procs)
-                        if time.monotonic() - started > startup_timeout:
-                            raise LaunchError(f"part {part.label()}: no world (part 1) discovered within "
-                                              f"{startup_timeout} s")
+            while any(p.poll() is None for p in procs):
+                faulthandler.dump_traceback_later(STALL_DUMP_S)  # re-armed each round: only a stall prints
+                time.sleep(0.2)
+                if watcher.done.is_set() or watcher.gone.is_set() or watcher.silent_for() > silence_limit:
+                    ended_by = ("done status" if watcher.done.is_set() else "world gone" if watcher.gone.is_set()
+                                else f"world silent for {watcher.silent_for():.0f} s")
+                    break
+                if watcher.seen_s is None:
+                    raise_if_a_worker_died(procs)
+                    if time.monotonic() - started > startup_timeout:
+                        raise LaunchError(f"part {part.label()}: no world (part 1) discovered within "
+                                          f"{startup_timeout} s")
         except KeyboardInterrupt:
             interrupted = True
         finally:
+            faulthandler.cancel_dump_traceback_later()
             killed = stop_workers(procs, own_exit=0.0 if interrupted else 10.0)
             if zygote is not None:
                 zygote.close()
             summary = {"part": part.label(), "hosts": part.count, "agents": part.agents(config.swarm.n),
                        "processes": len(procs), "worker_exit_codes": [p.returncode for p in procs],
-                       "killed_workers": len(killed), "world_seen_s": world_seen_s,
-                       "world_done": bool(world_done), "wall_time_s": time.monotonic() - started,
+                       "killed_workers": len(killed), "world_seen_s": watcher.seen_s,
+                       "world_done": watcher.done.is_set(), "ended_by": ended_by,
+                       "wall_time_s": time.monotonic() - started,
                        "interrupted": interrupted}
             guard = threading.Timer(TEARDOWN_GRACE, _abandon_part_teardown, args=(summary, shm_before))
             guard.daemon = True
             guard.start()
-            executor.shutdown()
-            watcher.destroy_node()
-            rclpy.try_shutdown(context=context)
-            guard.cancel()
-            remove_orphaned_shm(shm_before)
+            if watcher.stop():
+                executor.shutdown()
+                node.destroy_node()
+                rclpy.try_shutdown(context=context)
+                guard.cancel()
+                remove_orphaned_shm(shm_before)
+            else:  # its spin never returned: tearing DDS down under it could hang or crash
+                guard.cancel()
+                print(f"fishuav: part {part.label()}: the watcher's spin did not return", file=sys.stderr)
+                _abandon_part_teardown(summary, shm_before)
         return summary
 
 
@@ -572,8 +638,8 @@ def part_summary_line(summary: dict) -> str:
     killed = f", {summary['killed_workers']} killed" if summary.get("killed_workers") else ""
     return (f"part {summary['part']}: agents {agents[0]}-{agents[-1]} in {summary['processes']} worker(s), "
             f"world found after {'-' if seen is None else f'{seen:.1f}'} s, left after "
-            f"{summary['wall_time_s']:.1f} s (worker exit codes {summary['worker_exit_codes']}{killed}); "
-            f"outputs are on part 1's host")
+            f"{summary['wall_time_s']:.1f} s on {summary.get('ended_by', '-')} (worker exit codes "
+            f"{summary['worker_exit_codes']}{killed}); outputs are on part 1's host")
 
 
 def _abandon_part_teardown(summary: dict, shm_before: set[str]) -> None:

@@ -81,12 +81,17 @@ def _hard_exit_later(code: int = 1) -> None:
     timer.start()
 
 
+def status_done(msg: Float64MultiArray) -> bool | None:
+    """Whether a world status is the final one; None for a malformed status (it tells nothing)."""
+    try:
+        return bool(records.decode(records.STATUS, msg)["done"][0] > 0)
+    except records.RecordError:
+        return None
+
+
 def run_is_over(msg: Float64MultiArray) -> bool:
     """The world's final status (a malformed status never ends a worker)."""
-    try:
-        return records.decode(records.STATUS, msg)["done"][0] > 0
-    except records.RecordError:
-        return False
+    return status_done(msg) is True
 
 
 def _interrupt(signum: int, frame: object) -> None:
