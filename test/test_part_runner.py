@@ -1,8 +1,9 @@
 """A remote part's runner (``--part I/N``, I > 1) and its workers always leave, even when a worker never does.
 
-CI once saw a part whose runner was still there 300 s after the world had finished: it waited for its workers
-with no bound, and a worker ignores stop signals during its DDS teardown. These tests put the runner next to a
-stand-in world (a status publisher in this process) and give it workers that ignore SIGINT and never leave.
+CI saw a part whose runner was still there 300 s after the world had finished: it waited for its workers with no
+bound, and a worker ignores stop signals during its DDS teardown. These tests put the runner next to a stand-in
+world (a status publisher in this process) and give it workers that ignore SIGINT and never leave; the runner must
+end them on each way the world can end (done status, publisher gone, silence).
 """
 
 from __future__ import annotations
