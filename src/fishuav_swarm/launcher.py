@@ -524,9 +524,15 @@ class PartWatcher:
         self.started = time.monotonic()
         self._thread.start()
 
-    def silent_for(self) -> float:
-        """Seconds since the world's latest status (0 before the first one: start-up has its own bound)."""
-        return 0.0 if self.last_status is None else time.monotonic() - self.last_status
+    def ending(self, silence_limit: float) -> str | None:
+        """How the world ended, as far as this part can tell: "done status", "world gone", "world silent for N s"
+        (no status for more than ``silence_limit`` s since the latest one), or None while it goes on."""
+        if self.done.is_set():
+            return "done status"
+        if self.gone.is_set():
+            return "world gone"
+        silent = 0.0 if self.last_status is None else time.monotonic() - self.last_status  # start-up has its own bound
+        return f"world silent for {silent:.0f} s" if silent > silence_limit else None
 
     def _on_status(self, msg: Float64MultiArray) -> None:
         done = status_done(msg)
@@ -594,9 +600,9 @@ def run_remote_part(config: RunConfig, part: Part, *, vehicle: str, layout: str,
             while any(p.poll() is None for p in procs):
                 faulthandler.dump_traceback_later(STALL_DUMP_S)  # re-armed each round: only a stall prints
                 time.sleep(0.2)
-                if watcher.done.is_set() or watcher.gone.is_set() or watcher.silent_for() > silence_limit:
-                    ended_by = ("done status" if watcher.done.is_set() else "world gone" if watcher.gone.is_set()
-                                else f"world silent for {watcher.silent_for():.0f} s")
+                ending = watcher.ending(silence_limit)
+                if ending is not None:
+                    ended_by = ending
                     break
                 if watcher.seen_s is None:
                     raise_if_a_worker_died(procs)

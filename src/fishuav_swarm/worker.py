@@ -95,8 +95,7 @@ def run_is_over(msg: Float64MultiArray) -> bool:
 
 
 def _interrupt(signum: int, frame: object) -> None:
-    _hard_exit_later()
-    raise KeyboardInterrupt
+    raise KeyboardInterrupt  # main's teardown is bounded by _hard_exit_later
 
 
 def main(argv: list[str] | None = None) -> int:
