@@ -22,7 +22,13 @@
       pid_kd: 0.3               # N m s / rad
       vertical_accel_limit: 4.905  # m/s^2, |u~3| <= 0.5 g (SPEC §2.1)
       azimuth_deadband: 0.05    # m/s^2, below it psi_d is held (SPEC §2.2)
-      mode: reduced             # reduced (thesis 3.13, roll = 0) | full (6-DOF 3.12)
+      mode: reduced             # reduced (thesis 3.13, roll = 0) | full (exact rigid body, SPEC §1 Mode B) | thesis_full (printed 3.12)
+      controller: thesis        # thesis (SPEC §2) | thesis_pi (+ velocity integral) | geometric (SO(3), full only) (SPEC §8.5)
+      velocity_integral_gain: [2.0, 2.0, 2.0]  # 1/s^2, K_i of thesis_pi and geometric (NED axes)
+      attitude_bandwidth: 12.0  # rad/s, omega_n of the geometric attitude loop (k_R = omega_n^2 J)
+      attitude_damping: 1.0     # 1, zeta of the geometric attitude loop (k_Omega = 2 zeta omega_n J)
+      linear_drag: 0.0          # N s/m, k_D: drag -k_D (v - wind) (SPEC §8.4; 0 = thesis, no drag)
+      motor_time_constant: 0.0  # s, tau_m of first-order motors (SPEC §8.4; 0 = instant rotors)
       integrator_step: 0.001    # s, RK4 step h, controllers every h (SPEC §1)
     swarm:
       n: 27                     # number of UAVs (Table 5.2)
@@ -60,6 +66,13 @@
       step_size: 0.5            # nu (SPEC §4.6)
       capture_radius: 1.0       # m, r_cap (SPEC §4.6)
       capture_by_segment: false # also test closest approach of the step's two segments (SPEC §4.6)
+    world:
+      wind:                     # SPEC §8.4; all zero = still air (thesis). Acts through vehicle.linear_drag
+        mean: [0.0, 0.0, 0.0]   # m/s, mean wind, world ENU
+        gust_std: 0.0           # m/s, sigma of the fleet-wide Gauss-Markov gusts, each axis
+        gust_time_constant: 2.0 # s, correlation time T of the gusts
+        turbulence_std: 0.0     # m/s, sigma of each vehicle's own turbulence (0 = none)
+        turbulence_time_constant: 0.5  # s, its correlation time
     mission:
       scenario: evade
       target: [50.0, 50.0, 50.0]  # m, food w^f (Table 5.2)

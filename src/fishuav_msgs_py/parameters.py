@@ -86,7 +86,7 @@ def declare_blocks(node: Node, blocks: dict[str, type]) -> dict[str, Any]:
     out = {}
     for prefix, cls in blocks.items():
         values = declare_specs(node, dataclass_parameter_specs(cls, prefix))
-        out[prefix] = from_mapping(cls, {name.split(".", 1)[1]: value for name, value in values.items()}, prefix)
+        out[prefix] = from_mapping(cls, {name[len(prefix) + 1:]: value for name, value in values.items()}, prefix)
     return out
 
 

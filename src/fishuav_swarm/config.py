@@ -17,10 +17,29 @@ import yaml
 
 from fishuav_dynamics import ConfigError, QuadrotorParams
 from fishuav_dynamics.core.paramspec import deep_merge, read_ros_params_yaml
+from fishuav_dynamics.core.wind import WindParams
 from fishuav_swarm.core.params import AttackerParams, MissionParams, SwarmParams
 
 SCENARIOS = ("forage", "evade", "chase")
-BLOCKS = {"vehicle": QuadrotorParams, "swarm": SwarmParams, "attacker": AttackerParams, "mission": MissionParams}
+# block path -> parameter class; a dotted path is a nested block (``world.wind`` = ``world: wind: ...``)
+BLOCKS = {"vehicle": QuadrotorParams, "swarm": SwarmParams, "attacker": AttackerParams, "mission": MissionParams,
+          "world.wind": WindParams}
+FIELDS = {"world.wind": "wind"}  # RunConfig attribute of a nested block (the others: the block's name)
+
+
+def block_attribute(block: str) -> str:
+    """The :class:`RunConfig` attribute that holds ``block``."""
+    return FIELDS.get(block, block)
+
+
+def nested_get(tree: dict[str, Any], path: str) -> Any:
+    """``tree["a"]["b"]`` for ``path = "a.b"``; None where a level is missing."""
+    node: Any = tree
+    for part in path.split("."):
+        if not isinstance(node, dict):
+            return None
+        node = node.get(part)
+    return node
 
 
 def config_dir() -> Path:
@@ -37,12 +56,26 @@ class RunConfig:
     swarm: SwarmParams
     attacker: AttackerParams
     mission: MissionParams
+    wind: WindParams = dataclasses.field(default_factory=WindParams)  # world.wind (SPEC §8.4)
 
     def as_dict(self) -> dict[str, dict[str, Any]]:
-        out = {}
+        """The configuration as a nested {block: {key: value}} tree (nested blocks nested)."""
+        out: dict[str, Any] = {}
         for block in BLOCKS:
-            values = dataclasses.asdict(getattr(self, block))
-            out[block] = {k: list(v) if isinstance(v, tuple) else v for k, v in values.items()}
+            values = dataclasses.asdict(getattr(self, block_attribute(block)))
+            *parents, leaf = block.split(".")
+            node = out
+            for part in parents:
+                node = node.setdefault(part, {})
+            node[leaf] = {k: list(v) if isinstance(v, tuple) else v for k, v in values.items()}
+        return out
+
+    def flat_items(self) -> list[tuple[str, Any]]:
+        """Every ``block.key`` (``world.wind.mean``, ...) with its value, as ROS parameter names."""
+        out = []
+        for block in BLOCKS:
+            values = dataclasses.asdict(getattr(self, block_attribute(block)))
+            out.extend((f"{block}.{k}", list(v) if isinstance(v, tuple) else v) for k, v in values.items())
         return out
 
     def to_ros_params_yaml(self) -> str:
@@ -52,21 +85,33 @@ class RunConfig:
 
 def build_config(values: dict[str, Any]) -> RunConfig:
     """Validate a nested mapping {block: {key: value}} into a :class:`RunConfig`."""
-    unknown = sorted(set(values) - set(BLOCKS))
-    if unknown:
-        raise ConfigError(unknown[0], f"unknown block (known: {', '.join(BLOCKS)})")
+    _check_known(values, "")
     parts = {}
     for block, cls in BLOCKS.items():
-        body = values.get(block) or {}
+        body = nested_get(values, block) or {}
         if not isinstance(body, dict):
             raise ConfigError(block, "expected a mapping of parameters")
-        parts[block] = cls.from_mapping(body, block)
+        parts[block_attribute(block)] = cls.from_mapping(body, block)
     config = RunConfig(**parts)
     if config.swarm.liar >= config.swarm.n:
         raise ConfigError("swarm.liar", f"{config.swarm.liar} is not an agent id (0..{config.swarm.n - 1}, or -1)")
     if config.swarm.sensing_range <= 2 * config.swarm.attacker_radius:
         raise ConfigError("swarm.sensing_range", "must exceed 2 * attacker_radius (SPEC §3.5)")
     return config
+
+
+def _check_known(values: dict[str, Any], prefix: str) -> None:
+    """Unknown blocks fail, naming the first; a group of nested blocks (``world``) is checked one level down."""
+    here = {b[len(prefix):].split(".")[0] for b in BLOCKS if b.startswith(prefix)}
+    unknown = sorted(set(values) - here)
+    if unknown:
+        known = sorted(b for b in BLOCKS if b.startswith(prefix))
+        raise ConfigError(f"{prefix}{unknown[0]}", f"unknown block (known: {', '.join(known)})")
+    for key, body in values.items():
+        if f"{prefix}{key}" not in BLOCKS:  # a group: its members are blocks
+            if not isinstance(body, dict):
+                raise ConfigError(f"{prefix}{key}", "expected a mapping of blocks")
+            _check_known(body, f"{prefix}{key}.")
 
 
 def load_config(scenario: str | None = None, config_file: str | Path | None = None,

@@ -22,7 +22,7 @@ from fishuav_attacker.nodes.attacker_node import AttackerNode
 from fishuav_dynamics.nodes.uav_node import UavNode
 from fishuav_msgs_py.interrupt import DeferredSignals
 from fishuav_msgs_py.parameters import coerce
-from fishuav_swarm.config import RunConfig
+from fishuav_swarm.config import BLOCKS, RunConfig
 from fishuav_swarm.core import lattice
 from fishuav_swarm.nodes.common import block_specs
 from fishuav_swarm.nodes.diffusion_node import DiffusionNode
@@ -31,13 +31,8 @@ from fishuav_swarm.nodes.world_node import WorldNode
 
 def config_overrides(config: RunConfig) -> list[Parameter]:
     """Every ``block.key`` of the configuration as a typed parameter override."""
-    kinds = {s.name: s.descriptor.type for s in block_specs("vehicle", "swarm", "attacker", "mission")}
-    out = []
-    for block, values in config.as_dict().items():
-        for key, value in values.items():
-            name = f"{block}.{key}"
-            out.append(Parameter(name, value=coerce(value, kinds[name])))
-    return out
+    kinds = {s.name: s.descriptor.type for s in block_specs(*BLOCKS)}
+    return [Parameter(name, value=coerce(value, kinds[name])) for name, value in config.flat_items()]
 
 
 @dataclasses.dataclass(frozen=True)

@@ -93,13 +93,42 @@ def quaternion_from_euler(euler: np.ndarray) -> np.ndarray:
     ], axis=-1)
 
 
-def world_state(plant: np.ndarray) -> dict[str, np.ndarray]:
-    """Plant state(s) (..., 12) NED/FRD -> ENU position, velocity, FLU Euler and FLU body rates."""
+def rotation_from_quaternion(quaternion_wxyz: np.ndarray) -> np.ndarray:
+    """Rotation matrix (..., 3, 3) of unit quaternion(s) (w, x, y, z), body to world."""
+    q = np.asarray(quaternion_wxyz, dtype=float)
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=-1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=-1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=-1),
+    ], axis=-2)
+
+
+def quaternion_wxyz_from_euler(euler: np.ndarray) -> np.ndarray:
+    """ZYX Euler (roll, pitch, yaw) -> unit quaternion (w, x, y, z), the order the rigid-body state keeps."""
+    xyzw = quaternion_from_euler(euler)
+    return np.concatenate([xyzw[..., 3:4], xyzw[..., 0:3]], axis=-1)
+
+
+RIGID_BODY_MODE = "full"  # the mode whose plant state holds a quaternion and body rates (kernels)
+
+
+def world_state(plant: np.ndarray, mode: str = "reduced") -> dict[str, np.ndarray]:
+    """Plant state(s) (..., 13) NED/FRD -> ENU position, velocity, FLU Euler and FLU body rates.
+
+    ``mode`` picks the layout (kernels): Euler angles and rates (reduced, thesis_full) or quaternion and
+    body rates (full).
+    """
     x = np.asarray(plant, dtype=float)
-    euler_ned = x[..., 6:9]
+    if mode == RIGID_BODY_MODE:
+        r_world = T_WORLD_TO_NED @ rotation_from_quaternion(x[..., 6:10]) @ F_FRD_TO_FLU
+        euler, rates_frd = euler_zyx(r_world), x[..., 10:13]
+    else:
+        euler_ned = x[..., 6:9]
+        euler, rates_frd = attitude_ned_to_enu(euler_ned), body_rates_frd(euler_ned, x[..., 9:12])
     return {
         "position": ned_to_enu(x[..., 0:3]),
         "velocity": ned_to_enu(x[..., 3:6]),
-        "euler": attitude_ned_to_enu(euler_ned),
-        "body_rates": frd_to_flu(body_rates_frd(euler_ned, x[..., 9:12])),
+        "euler": euler,
+        "body_rates": frd_to_flu(rates_frd),
     }

@@ -1,20 +1,35 @@
-"""Compiled vehicle kernels: plant, cascade controller and mixer, one SPEC equation per function.
+"""Compiled vehicle kernels: plant, velocity controllers and mixer, one SPEC equation per function.
 
 All math here is in the thesis's vehicle frame, NED world / FRD body (SPEC §1). Nothing here knows
 about ENU: :mod:`fishuav_dynamics.core.frames` is the one conversion point.
 
-State layouts (float64 vectors, so a batch is a 2-D array):
+Modes (``QuadrotorParams.mode``):
 
-- plant ``x`` (12): p_ned[0:3], v_ned[3:6], euler (phi, theta, psi)[6:9], euler rates[9:12]
-- controller ``c`` (8): PID integrals (roll, pitch, yaw)[0:3], previous errors[3:6], held psi_d[6],
-  has-previous-error flag[7]
-- applied rotor speeds ``w`` (4), rad/s
+- ``reduced`` (MODE_REDUCED, default): thesis (3.13), roll ≡ 0, Euler-angle state.
+- ``full`` (MODE_FULL): the exact rigid body of SPEC §1 Mode B: body rates Ω, J Ω̇ = −Ω×JΩ +
+  I_R q (Ω×e3) + M, attitude a unit quaternion (renormalised every step; no singularity at θ = ±90°).
+- ``thesis_full`` (MODE_THESIS_FULL): the thesis's printed (3.12), Euler-angle accelerations taken as
+  body torque over inertia (exact only for rotation about one axis from level), gyroscopic sign corrected.
+  Kept to reproduce the thesis's 6-DOF figures; never the rigid body.
+
+State layouts (float64 vectors, so a batch is a 2-D array; PLANT_SIZE = 13):
+
+- ``reduced`` / ``thesis_full``: p_ned[0:3], v_ned[3:6], euler (phi, theta, psi)[6:9], euler rates[9:12],
+  [12] unused (0)
+- ``full``: p_ned[0:3], v_ned[3:6], quaternion (w, x, y, z) of FRD in NED[6:10], body rates (p, q, r)
+  FRD[10:13]
+- controller ``c`` (CONTROL_SIZE = 11): PID integrals (roll, pitch, yaw)[0:3], previous errors[3:6], held
+  psi_d[6], has-previous-error flag[7], velocity-error integral (NED)[8:11] (thesis_pi, geometric)
+- rotor speeds ``w`` (4), rad/s: the applied speeds, or with a motor lag the motors' state
 
 Rotor geometry (FRD body; thesis Fig 3.1, fixed by (3.10)/(3.11)): rotor 1 at (+L, 0, 0) front,
 rotor 2 at (0, -L, 0) left, rotor 3 at (-L, 0, 0) rear, rotor 4 at (0, +L, 0) right; rotors 1 and 3
 spin counter-clockwise seen from above, 2 and 4 clockwise. Then u2 = b(w2^2 - w4^2) rolls right,
 u3 = b(w1^2 - w3^2) pitches nose up and u4 = d(w1^2 + w3^2 - w2^2 - w4^2) yaws clockwise seen from
-above (positive psi in NED).
+above (positive psi in NED). The rotors' angular momentum is h_R = -I_R q e3 (FRD), q = w1 - w2 + w3 - w4.
+
+Inputs of one RK4 step are a (3, 5) array ``U``: rows = the inputs at the step's start, middle and end
+(u1, u2, u3, u4, q); without a motor lag the three rows are equal (zero-order hold).
 """
 
 from __future__ import annotations
@@ -28,9 +43,13 @@ import numpy as np
 P_MASS, P_ARM, P_IX, P_IY, P_IZ, P_IR, P_B, P_D, P_G = 0, 1, 2, 3, 4, 5, 6, 7, 8
 P_WMIN, P_WMAX, P_TILT, P_K1, P_K2, P_K3 = 9, 10, 11, 12, 13, 14
 P_KP, P_KI, P_KD, P_UZMAX, P_DEADBAND, P_H = 15, 16, 17, 18, 19, 20
+P_CONTROLLER, P_KI1, P_KI2, P_KI3, P_WN, P_ZETA, P_DRAG, P_TAU_M = 21, 22, 23, 24, 25, 26, 27, 28
+PARAM_SIZE = 29
 
-MODE_REDUCED, MODE_FULL = 0, 1
-PLANT_SIZE, CONTROL_SIZE = 12, 8
+MODE_REDUCED, MODE_FULL, MODE_THESIS_FULL = 0, 1, 2
+CONTROLLER_THESIS, CONTROLLER_THESIS_PI, CONTROLLER_GEOMETRIC = 0, 1, 2
+PLANT_SIZE, CONTROL_SIZE = 13, 11
+INPUT_ROWS, INPUT_SIZE = 3, 5
 
 jit = numba.njit(cache=True, fastmath=False, nogil=True)
 # small per-step helpers are inlined at numba IR level: no call, no array reference counting per call
@@ -60,6 +79,36 @@ def velocity_loop(v_des, v, tan_tilt, p):
     if norm_h > limit:
         a1 *= limit / norm_h
         a2 *= limit / norm_h
+    return a1, a2, a3, fz
+
+
+@jit_inline
+def velocity_loop_integral(v_des, v, tan_tilt, c, p):
+    """SPEC §8.5 thesis_pi / geometric outer loop: ũ = K e + K_i ∫e, the §2.1 saturations, anti-windup.
+
+    The integral (``c[8:11]``, NED) is used, then advanced by e h only on the axes whose limit is not
+    active (conditional integration: horizontal while the tilt limit clips, vertical while |ũ3| is
+    clipped). Returns (u~1, u~2, u~3, f_z) as :func:`velocity_loop`.
+    """
+    h = p[P_H]
+    e1, e2, e3 = v_des[0] - v[0], v_des[1] - v[1], v_des[2] - v[2]
+    a1 = p[P_K1] * e1 + p[P_KI1] * c[8]
+    a2 = p[P_K2] * e2 + p[P_KI2] * c[9]
+    a3 = p[P_K3] * e3 + p[P_KI3] * c[10]
+    vertical_clipped = abs(a3) > p[P_UZMAX]
+    a3 = min(max(a3, -p[P_UZMAX]), p[P_UZMAX])
+    fz = p[P_G] - a3
+    limit = fz * tan_tilt
+    norm_h = math.hypot(a1, a2)
+    horizontal_clipped = norm_h > limit
+    if horizontal_clipped:
+        a1 *= limit / norm_h
+        a2 *= limit / norm_h
+    else:
+        c[8] += e1 * h
+        c[9] += e2 * h
+    if not vertical_clipped:
+        c[10] += e3 * h
     return a1, a2, a3, fz
 
 
@@ -155,22 +204,72 @@ def mix(u1, u2, u3, u4, w_sq_out, p):
     return saturated
 
 
-@jit
-def plant_derivative(x, u1, u2, u3, u4, q, mode, p, dx):
-    """Rigid-body derivative: full 6-DOF (3.12) or, in the reduced mode, (3.13) with phi = 0.
-
-    ``q`` = w1 - w2 + w3 - w4 feeds the gyroscopic terms (3.9) (full mode only).
-    """
-    plant_derivative_trig(x, math.sin(x[6]), math.cos(x[6]), math.sin(x[7]), math.cos(x[7]),
-                          math.sin(x[8]), math.cos(x[8]), u1, u2, u3, u4, q, mode, p, dx)
+@jit_inline
+def set_inputs(U, row, w, p):
+    """Row ``row`` of the step inputs ``U`` from rotor speeds ``w``: (3.10)/(3.11) and q of (3.9)."""
+    b, d = p[P_B], p[P_D]
+    s0, s1, s2, s3 = w[0] * w[0], w[1] * w[1], w[2] * w[2], w[3] * w[3]
+    U[row, 0] = b * (s0 + s1 + s2 + s3)
+    U[row, 1] = b * (s1 - s3)
+    U[row, 2] = b * (s0 - s2)
+    U[row, 3] = d * (s0 + s2 - s1 - s3)
+    U[row, 4] = w[0] - w[1] + w[2] - w[3]
 
 
 @jit_inline
-def plant_derivative_trig(x, sf, cf, st, ct, sp, cp, u1, u2, u3, u4, q, mode, p, dx):
-    """(3.12)/(3.13) as :func:`plant_derivative`, given sin/cos of the Euler angles of ``x``."""
+def motor_lag(w, w_cmd, tau, h, U, p, w_mid):
+    """SPEC §8.4 first-order motors ω̇ = (ω_cmd − ω)/τ_m, solved exactly over one step with ω_cmd held.
+
+    Writes the inputs at the step's start, middle and end into ``U`` and leaves the end speeds in ``w``.
+    """
+    set_inputs(U, 0, w, p)
+    decay_mid, decay_end = math.exp(-0.5 * h / tau), math.exp(-h / tau)
+    for i in range(4):
+        w_mid[i] = w_cmd[i] + (w[i] - w_cmd[i]) * decay_mid
+        w[i] = w_cmd[i] + (w[i] - w_cmd[i]) * decay_end
+    set_inputs(U, 1, w_mid, p)
+    set_inputs(U, 2, w, p)
+
+
+@jit
+def plant_derivative(x, u1, u2, u3, u4, q, mode, p, dx):
+    """The plant's derivative for one constant input (no wind): see :func:`plant_derivative_inputs`."""
+    U = np.empty((1, INPUT_SIZE))
+    U[0, 0], U[0, 1], U[0, 2], U[0, 3], U[0, 4] = u1, u2, u3, u4, q
+    plant_derivative_inputs(x, U, 0, np.zeros(3), mode, p, dx)
+
+
+@jit
+def plant_derivative_inputs(x, U, row, wind, mode, p, dx):
+    """Derivative of any mode's state with inputs ``U[row]`` and NED wind ``wind`` (SPEC §1, §8.4)."""
+    if mode == MODE_FULL:
+        rigid_body_derivative(x, U, row, wind, p, dx)
+    else:
+        euler_derivative(x, math.sin(x[6]), math.cos(x[6]), math.sin(x[7]), math.cos(x[7]),
+                         math.sin(x[8]), math.cos(x[8]), U, row, wind, mode, p, dx)
+
+
+@jit_inline
+def add_drag(x, wind, p, dx):
+    """SPEC §8.4 linear drag −k_D (v − w)/m on the translational acceleration (NED)."""
+    k = p[P_DRAG] / p[P_MASS]
+    dx[3] -= k * (x[3] - wind[0])
+    dx[4] -= k * (x[4] - wind[1])
+    dx[5] -= k * (x[5] - wind[2])
+
+
+@jit_inline
+def euler_derivative(x, sf, cf, st, ct, sp, cp, U, row, wind, mode, p, dx):
+    """(3.13) (reduced, phi = 0) or the printed (3.12) (thesis_full), given sin/cos of the Euler angles.
+
+    thesis_full's gyroscopic term has the sign that the declared spin directions require (SPEC §1 (3.9)):
+    the body feels +I_R q (Ω×e3), Ω taken as the Euler rates as (3.12) does.
+    """
+    u1, u2, u3, u4, q = U[row, 0], U[row, 1], U[row, 2], U[row, 3], U[row, 4]
     m, L = p[P_MASS], p[P_ARM]
     Ix, Iy, Iz, IR = p[P_IX], p[P_IY], p[P_IZ], p[P_IR]
     dx[0], dx[1], dx[2] = x[3], x[4], x[5]
+    dx[12] = 0.0
     if mode == MODE_REDUCED:
         dx[3] = -st * cp * u1 / m
         dx[4] = -st * sp * u1 / m
@@ -181,15 +280,49 @@ def plant_derivative_trig(x, sf, cf, st, ct, sp, cp, u1, u2, u3, u4, q, mode, p,
         dx[9] = 0.0
         dx[10] = L / Iy * u3
         dx[11] = u4 / Iz
-        return
-    dphi, dtheta, dpsi = x[9], x[10], x[11]
-    dx[3] = -(cf * st * cp + sf * sp) * u1 / m
-    dx[4] = -(cf * st * sp - sf * cp) * u1 / m
-    dx[5] = p[P_G] - cf * ct * u1 / m
-    dx[6], dx[7], dx[8] = dphi, dtheta, dpsi
-    dx[9] = dtheta * dpsi * (Iy - Iz) / Ix - IR / Ix * dtheta * q + L / Ix * u2
-    dx[10] = dphi * dpsi * (Iz - Ix) / Iy + IR / Iy * dphi * q + L / Iy * u3
-    dx[11] = dphi * dtheta * (Ix - Iy) / Iz + u4 / Iz
+    else:
+        dphi, dtheta, dpsi = x[9], x[10], x[11]
+        dx[3] = -(cf * st * cp + sf * sp) * u1 / m
+        dx[4] = -(cf * st * sp - sf * cp) * u1 / m
+        dx[5] = p[P_G] - cf * ct * u1 / m
+        dx[6], dx[7], dx[8] = dphi, dtheta, dpsi
+        dx[9] = dtheta * dpsi * (Iy - Iz) / Ix + IR / Ix * dtheta * q + L / Ix * u2
+        dx[10] = dphi * dpsi * (Iz - Ix) / Iy - IR / Iy * dphi * q + L / Iy * u3
+        dx[11] = dphi * dtheta * (Ix - Iy) / Iz + u4 / Iz
+    if p[P_DRAG] > 0.0:
+        add_drag(x, wind, p, dx)
+
+
+@jit_inline
+def rigid_body_derivative(x, U, row, wind, p, dx):
+    """SPEC §1 Mode B, the exact rigid body (NED/FRD, quaternion attitude, body rates).
+
+    m v̇ = m g e3 − u1 R e3 (− k_D (v − w)); q̇ = ½ q ⊗ (0, Ω);
+    J Ω̇ = −Ω×(JΩ) + I_R q (Ω×e3) + (L u2, L u3, u4).
+    """
+    u1, u2, u3, u4, q = U[row, 0], U[row, 1], U[row, 2], U[row, 3], U[row, 4]
+    m, L = p[P_MASS], p[P_ARM]
+    Ix, Iy, Iz, IR = p[P_IX], p[P_IY], p[P_IZ], p[P_IR]
+    qw, qx, qy, qz = x[6], x[7], x[8], x[9]
+    wx, wy, wz = x[10], x[11], x[12]
+    dx[0], dx[1], dx[2] = x[3], x[4], x[5]
+    # R e3: the body's down axis in NED
+    r13 = 2.0 * (qx * qz + qw * qy)
+    r23 = 2.0 * (qy * qz - qw * qx)
+    r33 = 1.0 - 2.0 * (qx * qx + qy * qy)
+    dx[3] = -r13 * u1 / m
+    dx[4] = -r23 * u1 / m
+    dx[5] = p[P_G] - r33 * u1 / m
+    dx[6] = -0.5 * (qx * wx + qy * wy + qz * wz)
+    dx[7] = 0.5 * (qw * wx + qy * wz - qz * wy)
+    dx[8] = 0.5 * (qw * wy + qz * wx - qx * wz)
+    dx[9] = 0.5 * (qw * wz + qx * wy - qy * wx)
+    # Ω×e3 = (wy, -wx, 0)
+    dx[10] = ((Iy - Iz) * wy * wz + IR * q * wy + L * u2) / Ix
+    dx[11] = ((Iz - Ix) * wz * wx - IR * q * wx + L * u3) / Iy
+    dx[12] = ((Ix - Iy) * wx * wy + u4) / Iz
+    if p[P_DRAG] > 0.0:
+        add_drag(x, wind, p, dx)
 
 
 SHIFT_SERIES_MAX = 0.03  # rad: below this the angle-addition series is exact to < 1e-19
@@ -214,32 +347,35 @@ def shifted_sin_cos(angle, s, c, delta):
 
 
 @jit
-def rk4_step(x, u1, u2, u3, u4, q, mode, p, k1, k2, k3, k4, tmp):
-    """One classical RK4 step of length h with inputs held (zero-order hold), in place on ``x``."""
-    rk4_step_trig(x, math.sin(x[6]), math.cos(x[6]), math.sin(x[7]), math.cos(x[7]),
-                  math.sin(x[8]), math.cos(x[8]), u1, u2, u3, u4, q, mode, p, k1, k2, k3, k4, tmp)
+def rk4_step(x, U, wind, mode, p, k1, k2, k3, k4, tmp):
+    """One classical RK4 step of length h, in place on ``x``; inputs ``U`` (3, 5), NED ``wind`` (3)."""
+    if mode == MODE_FULL:
+        rk4_step_rigid(x, U, wind, p, k1, k2, k3, k4, tmp)
+    else:
+        rk4_step_trig(x, math.sin(x[6]), math.cos(x[6]), math.sin(x[7]), math.cos(x[7]),
+                      math.sin(x[8]), math.cos(x[8]), U, wind, mode, p, k1, k2, k3, k4, tmp)
 
 
 @jit_inline
-def _stage(x, sf, cf, st, ct, sp, cp, k, scale, u1, u2, u3, u4, q, mode, p, tmp, out):
+def _stage(x, sf, cf, st, ct, sp, cp, k, scale, U, row, wind, mode, p, tmp, out):
     """RK4 stage: derivative at x + scale * k, its Euler-angle trig by :func:`shifted_sin_cos`."""
     for i in range(x.shape[0]):
         tmp[i] = x[i] + scale * k[i]
     sf2, cf2 = (0.0, 1.0) if mode == MODE_REDUCED else shifted_sin_cos(x[6], sf, cf, scale * k[6])
     st2, ct2 = shifted_sin_cos(x[7], st, ct, scale * k[7])
     sp2, cp2 = shifted_sin_cos(x[8], sp, cp, scale * k[8])
-    plant_derivative_trig(tmp, sf2, cf2, st2, ct2, sp2, cp2, u1, u2, u3, u4, q, mode, p, out)
+    euler_derivative(tmp, sf2, cf2, st2, ct2, sp2, cp2, U, row, wind, mode, p, out)
 
 
 @jit_inline
-def rk4_step_trig(x, sf, cf, st, ct, sp, cp, u1, u2, u3, u4, q, mode, p, k1, k2, k3, k4, tmp):
-    """:func:`rk4_step` given sin/cos of the Euler angles of ``x`` (e.g. shared with the controller)."""
+def rk4_step_trig(x, sf, cf, st, ct, sp, cp, U, wind, mode, p, k1, k2, k3, k4, tmp):
+    """RK4 of the Euler-angle modes given sin/cos of the Euler angles of ``x`` (shared with the controller)."""
     h = p[P_H]
     n = x.shape[0]
-    plant_derivative_trig(x, sf, cf, st, ct, sp, cp, u1, u2, u3, u4, q, mode, p, k1)
-    _stage(x, sf, cf, st, ct, sp, cp, k1, 0.5 * h, u1, u2, u3, u4, q, mode, p, tmp, k2)
-    _stage(x, sf, cf, st, ct, sp, cp, k2, 0.5 * h, u1, u2, u3, u4, q, mode, p, tmp, k3)
-    _stage(x, sf, cf, st, ct, sp, cp, k3, h, u1, u2, u3, u4, q, mode, p, tmp, k4)
+    euler_derivative(x, sf, cf, st, ct, sp, cp, U, 0, wind, mode, p, k1)
+    _stage(x, sf, cf, st, ct, sp, cp, k1, 0.5 * h, U, 1, wind, mode, p, tmp, k2)
+    _stage(x, sf, cf, st, ct, sp, cp, k2, 0.5 * h, U, 1, wind, mode, p, tmp, k3)
+    _stage(x, sf, cf, st, ct, sp, cp, k3, h, U, 2, wind, mode, p, tmp, k4)
     for i in range(n):
         x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
     if mode == MODE_REDUCED:
@@ -248,15 +384,49 @@ def rk4_step_trig(x, sf, cf, st, ct, sp, cp, u1, u2, u3, u4, q, mode, p, k1, k2,
 
 
 @jit_inline
-def cascade_step(x, c, v_des, mode, p, w_sq, sin_psi, cos_psi, tan_tilt):
-    """Controller at one instant: velocity loop, inversion, PID, mixer (SPEC §2).
+def rk4_step_rigid(x, U, wind, p, k1, k2, k3, k4, tmp):
+    """RK4 of the rigid body (SPEC §1 Mode B), then the quaternion renormalised."""
+    h = p[P_H]
+    n = x.shape[0]
+    rigid_body_derivative(x, U, 0, wind, p, k1)
+    for i in range(n):
+        tmp[i] = x[i] + 0.5 * h * k1[i]
+    rigid_body_derivative(tmp, U, 1, wind, p, k2)
+    for i in range(n):
+        tmp[i] = x[i] + 0.5 * h * k2[i]
+    rigid_body_derivative(tmp, U, 1, wind, p, k3)
+    for i in range(n):
+        tmp[i] = x[i] + h * k3[i]
+    rigid_body_derivative(tmp, U, 2, wind, p, k4)
+    for i in range(n):
+        x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    norm = math.sqrt(x[6] * x[6] + x[7] * x[7] + x[8] * x[8] + x[9] * x[9])
+    for i in range(6, 10):
+        x[i] /= norm
 
-    ``sin_psi``/``cos_psi`` of the heading x[8] and ``tan_tilt`` = tan(theta_max) are passed in so the
-    step computes each once. Updates the controller state ``c`` and writes applied squared rotor
-    speeds to ``w_sq``. Returns True when the rotors saturated.
+
+@jit_inline
+def euler_from_quaternion(qw, qx, qy, qz):
+    """ZYX Euler angles (phi, theta, psi) of R = Rz(psi) Ry(theta) Rx(phi) from a unit quaternion."""
+    phi = math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
+    theta = math.asin(min(max(2.0 * (qw * qy - qz * qx), -1.0), 1.0))
+    psi = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+    return phi, theta, psi
+
+
+@jit_inline
+def cascade_step(x, c, v_des, phi, theta, psi, mode, p, w_sq, sin_psi, cos_psi, tan_tilt):
+    """Controller ``thesis`` / ``thesis_pi`` at one instant: velocity loop, inversion, PID, mixer (SPEC §2).
+
+    ``phi, theta, psi`` are the vehicle's ZYX Euler angles (NED/FRD), ``sin_psi``/``cos_psi`` of its heading
+    and ``tan_tilt`` = tan(theta_max), passed in so the step computes each once. Mode reduced uses the
+    SPEC §2.2 Mode A inversion, the 6-DOF modes Mode B. Updates the controller state ``c`` and writes
+    applied squared rotor speeds to ``w_sq``. Returns True when the rotors saturated.
     """
-    a1, a2, a3, fz = velocity_loop(v_des, x[3:6], tan_tilt, p)
-    phi, theta, psi = x[6], x[7], x[8]
+    if p[P_CONTROLLER] == CONTROLLER_THESIS_PI:
+        a1, a2, a3, fz = velocity_loop_integral(v_des, x[3:6], tan_tilt, c, p)
+    else:
+        a1, a2, a3, fz = velocity_loop(v_des, x[3:6], tan_tilt, p)
     has_prev = c[7] > 0.5
     if mode == MODE_REDUCED:
         u1, theta_d, psi_d = invert_reduced(a1, a2, fz, psi, sin_psi, cos_psi, c[6], p)
@@ -280,38 +450,122 @@ def cascade_step(x, c, v_des, mode, p, w_sq, sin_psi, cos_psi, tan_tilt):
     return mix(u1, u2, u3, u4, w_sq, p)
 
 
+@jit_inline
+def geometric_step(x, c, v_des, p, w_sq, tan_tilt):
+    """SPEC §8.5 ``geometric``: Lee, Leok & McClamroch (CDC 2010) attitude control on SO(3), full mode.
+
+    ũ from :func:`velocity_loop_integral` (thesis gains, tilt-limited); thrust direction b3_d = −(ũ − g e3)/‖·‖
+    (NED, body z down), b1_c = (cos ψ_d, sin ψ_d, 0) with ψ_d held, b2_d = unit(b3_d × b1_c),
+    R_d = [b2_d × b3_d, b2_d, b3_d]; u1 = −m (ũ − g e3)·R e3; e_R = ½ vee(R_dᵀR − RᵀR_d), e_Ω = Ω;
+    M = −k_R e_R − k_Ω e_Ω + Ω×JΩ with k_R = ω_n² J, k_Ω = 2 ζ ω_n J; then the §2.4 mixer.
+    """
+    a1, a2, a3, fz = velocity_loop_integral(v_des, x[3:6], tan_tilt, c, p)
+    qw, qx, qy, qz = x[6], x[7], x[8], x[9]
+    wx, wy, wz = x[10], x[11], x[12]
+    r11 = 1.0 - 2.0 * (qy * qy + qz * qz)
+    r12 = 2.0 * (qx * qy - qw * qz)
+    r13 = 2.0 * (qx * qz + qw * qy)
+    r21 = 2.0 * (qx * qy + qw * qz)
+    r22 = 1.0 - 2.0 * (qx * qx + qz * qz)
+    r23 = 2.0 * (qy * qz - qw * qx)
+    r31 = 2.0 * (qx * qz - qw * qy)
+    r32 = 2.0 * (qy * qz + qw * qx)
+    r33 = 1.0 - 2.0 * (qx * qx + qy * qy)
+    norm = math.sqrt(a1 * a1 + a2 * a2 + fz * fz)
+    b31, b32, b33 = -a1 / norm, -a2 / norm, fz / norm
+    c1, c2 = math.cos(c[6]), math.sin(c[6])
+    # b2_d = unit(b3_d x b1_c), b1_c = (c1, c2, 0)
+    y1, y2, y3 = -b33 * c2, b33 * c1, b31 * c2 - b32 * c1
+    ny = math.sqrt(y1 * y1 + y2 * y2 + y3 * y3)
+    y1, y2, y3 = y1 / ny, y2 / ny, y3 / ny
+    # b1_d = b2_d x b3_d
+    x1, x2, x3 = y2 * b33 - y3 * b32, y3 * b31 - y1 * b33, y1 * b32 - y2 * b31
+    u1 = max(p[P_MASS] * (-a1 * r13 - a2 * r23 + fz * r33), 0.0)
+    # E = R_dᵀR: e_R = ½ vee(E − Eᵀ)
+    e12 = x1 * r12 + x2 * r22 + x3 * r32
+    e21 = y1 * r11 + y2 * r21 + y3 * r31
+    e13 = x1 * r13 + x2 * r23 + x3 * r33
+    e31 = b31 * r11 + b32 * r21 + b33 * r31
+    e23 = y1 * r13 + y2 * r23 + y3 * r33
+    e32 = b31 * r12 + b32 * r22 + b33 * r32
+    er1, er2, er3 = 0.5 * (e32 - e23), 0.5 * (e13 - e31), 0.5 * (e21 - e12)
+    Ix, Iy, Iz = p[P_IX], p[P_IY], p[P_IZ]
+    kr, kw = p[P_WN] * p[P_WN], 2.0 * p[P_ZETA] * p[P_WN]
+    m1 = Ix * (-kr * er1 - kw * wx) + (Iz - Iy) * wy * wz
+    m2 = Iy * (-kr * er2 - kw * wy) + (Ix - Iz) * wz * wx
+    m3 = Iz * (-kr * er3 - kw * wz) + (Iy - Ix) * wx * wy
+    c[7] = 1.0
+    return mix(u1, m1 / p[P_ARM], m2 / p[P_ARM], m3, w_sq, p)
+
+
+@jit_inline
+def control_step(x, c, v_des, mode, p, w_sq, tan_tilt):
+    """One controller evaluation for any mode and controller; returns (saturated, sin/cos of the Euler
+    angles of ``x`` for the Euler-angle modes' RK4: sf, cf, st, ct, sp, cp)."""
+    if mode == MODE_FULL:
+        if p[P_CONTROLLER] == CONTROLLER_GEOMETRIC:
+            return geometric_step(x, c, v_des, p, w_sq, tan_tilt), 0.0, 1.0, 0.0, 1.0, 0.0, 1.0
+        phi, theta, psi = euler_from_quaternion(x[6], x[7], x[8], x[9])
+        sat = cascade_step(x, c, v_des, phi, theta, psi, mode, p, w_sq, math.sin(psi), math.cos(psi), tan_tilt)
+        return sat, 0.0, 1.0, 0.0, 1.0, 0.0, 1.0
+    # the Euler angles' sin/cos, once per step: shared by the controller and RK4's first stage
+    sf, cf = math.sin(x[6]), math.cos(x[6])
+    st, ct = math.sin(x[7]), math.cos(x[7])
+    sp, cp = math.sin(x[8]), math.cos(x[8])
+    sat = cascade_step(x, c, v_des, x[6], x[7], x[8], mode, p, w_sq, sp, cp, tan_tilt)
+    return sat, sf, cf, st, ct, sp, cp
+
+
 @jit
-def advance(x, c, w, v_des_seq, mode, p):
+def advance(x, c, w, v_des_seq, wind_seq, mode, p):
     """Fly ``len(v_des_seq)`` steps of h, closed loop: controller then RK4 each step (reference).
 
-    ``v_des_seq`` is (n, 3) NED velocity commands, one per step. Returns the number of saturated steps.
+    ``v_des_seq`` is (n, 3) NED velocity commands, one per step; ``wind_seq`` (n, 3) NED wind per step, or
+    (0, 3) for still air. Returns the number of saturated steps.
     """
     k1, k2, k3, k4, tmp = (np.empty(PLANT_SIZE), np.empty(PLANT_SIZE), np.empty(PLANT_SIZE),
                            np.empty(PLANT_SIZE), np.empty(PLANT_SIZE))
-    w_sq = np.empty(4)
+    w_sq, w_cmd, w_mid = np.empty(4), np.empty(4), np.empty(4)
+    U = np.empty((INPUT_ROWS, INPUT_SIZE))
+    still = np.zeros(3)
+    has_wind = wind_seq.shape[0] > 0
+    tau, h = p[P_TAU_M], p[P_H]
     saturated = 0
     tan_tilt = math.tan(p[P_TILT])
     for step in range(v_des_seq.shape[0]):
-        # the Euler angles' sin/cos, once per step: shared by the controller and RK4's first stage
-        sf, cf = math.sin(x[6]), math.cos(x[6])
-        st, ct = math.sin(x[7]), math.cos(x[7])
-        sp, cp = math.sin(x[8]), math.cos(x[8])
-        if cascade_step(x, c, v_des_seq[step], mode, p, w_sq, sp, cp, tan_tilt):
+        hit, sf, cf, st, ct, sp, cp = control_step(x, c, v_des_seq[step], mode, p, w_sq, tan_tilt)
+        if hit:
             saturated += 1
-        for i in range(4):
-            w[i] = math.sqrt(w_sq[i])
-        u1, u2, u3, u4 = rotor_inputs(w_sq, p)
-        rk4_step_trig(x, sf, cf, st, ct, sp, cp, u1, u2, u3, u4, w[0] - w[1] + w[2] - w[3], mode, p,
-                      k1, k2, k3, k4, tmp)
+        if tau > 0.0:
+            for i in range(4):
+                w_cmd[i] = math.sqrt(w_sq[i])
+            motor_lag(w, w_cmd, tau, h, U, p, w_mid)
+        else:
+            for i in range(4):
+                w[i] = math.sqrt(w_sq[i])
+            u1, u2, u3, u4 = rotor_inputs(w_sq, p)
+            q = w[0] - w[1] + w[2] - w[3]
+            for row in range(INPUT_ROWS):
+                U[row, 0], U[row, 1], U[row, 2], U[row, 3], U[row, 4] = u1, u2, u3, u4, q
+        wind = wind_seq[step] if has_wind else still
+        if mode == MODE_FULL:
+            rk4_step_rigid(x, U, wind, p, k1, k2, k3, k4, tmp)
+        else:
+            rk4_step_trig(x, sf, cf, st, ct, sp, cp, U, wind, mode, p, k1, k2, k3, k4, tmp)
     return saturated
 
 
 @jit
-def advance_open_loop(x, w, w_seq, mode, p):
-    """Fly ``len(w_seq)`` steps of h with given rotor speeds (clipped to the limits). Returns clips."""
+def advance_open_loop(x, w, w_seq, wind_seq, mode, p):
+    """Fly ``len(w_seq)`` steps of h with given rotor speed commands (clipped to the limits; through the
+    motor lag when it is on). ``wind_seq`` as in :func:`advance`. Returns the number of clipped steps."""
     k1, k2, k3, k4, tmp = (np.empty(PLANT_SIZE), np.empty(PLANT_SIZE), np.empty(PLANT_SIZE),
                            np.empty(PLANT_SIZE), np.empty(PLANT_SIZE))
-    w_sq = np.empty(4)
+    w_cmd, w_mid = np.empty(4), np.empty(4)
+    U = np.empty((INPUT_ROWS, INPUT_SIZE))
+    still = np.zeros(3)
+    has_wind = wind_seq.shape[0] > 0
+    tau, h = p[P_TAU_M], p[P_H]
     clipped = 0
     for step in range(w_seq.shape[0]):
         hit = False
@@ -319,33 +573,39 @@ def advance_open_loop(x, w, w_seq, mode, p):
             wi = w_seq[step, i]
             if wi < p[P_WMIN] or wi > p[P_WMAX]:
                 hit = True
-            w[i] = min(max(wi, p[P_WMIN]), p[P_WMAX])
-            w_sq[i] = w[i] * w[i]
+            w_cmd[i] = min(max(wi, p[P_WMIN]), p[P_WMAX])
         clipped += hit
-        u1, u2, u3, u4 = rotor_inputs(w_sq, p)
-        rk4_step(x, u1, u2, u3, u4, w[0] - w[1] + w[2] - w[3], mode, p, k1, k2, k3, k4, tmp)
+        if tau > 0.0:
+            motor_lag(w, w_cmd, tau, h, U, p, w_mid)
+        else:
+            for i in range(4):
+                w[i] = w_cmd[i]
+            for row in range(INPUT_ROWS):
+                set_inputs(U, row, w, p)
+        rk4_step(x, U, wind_seq[step] if has_wind else still, mode, p, k1, k2, k3, k4, tmp)
     return clipped
 
 
 @jit
-def advance_hold_batch(X, C, W, v_des_ned, n_steps, mode, p, saturated_steps):
+def advance_hold_batch(X, C, W, v_des_ned, wind_ned, n_steps, mode, p, saturated_steps):
     """Hold each vehicle's command for ``n_steps`` (one network step Δt), batch over vehicles.
 
-    X (N, 12), C (N, 8), W (N, 4), v_des_ned (N, 3); adds each vehicle's saturated-step count to
-    ``saturated_steps`` (N). The node calls this with N = 1, the reference engine with the fleet.
+    X (N, 13), C (N, 11), W (N, 4), v_des_ned (N, 3), wind_ned (N, n_steps, 3) or (N, 0, 3) for still
+    air; adds each vehicle's saturated-step count to ``saturated_steps`` (N). The node calls this with
+    N = 1, the reference engine with the fleet.
     """
     seq = np.empty((n_steps, 3))
     for k in range(X.shape[0]):
         for s in range(n_steps):
             seq[s, 0], seq[s, 1], seq[s, 2] = v_des_ned[k, 0], v_des_ned[k, 1], v_des_ned[k, 2]
-        saturated_steps[k] += advance(X[k], C[k], W[k], seq, mode, p)
+        saturated_steps[k] += advance(X[k], C[k], W[k], seq, wind_ned[k], mode, p)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)
-def advance_hold_batch_parallel(X, C, W, v_des_ned, n_steps, mode, p, saturated_steps):
+def advance_hold_batch_parallel(X, C, W, v_des_ned, wind_ned, n_steps, mode, p, saturated_steps):
     """:func:`advance_hold_batch` with vehicles spread over the cores; results are bit-identical."""
     for k in numba.prange(X.shape[0]):
         seq = np.empty((n_steps, 3))
         for s in range(n_steps):
             seq[s, 0], seq[s, 1], seq[s, 2] = v_des_ned[k, 0], v_des_ned[k, 1], v_des_ned[k, 2]
-        saturated_steps[k] += advance(X[k], C[k], W[k], seq, mode, p)
+        saturated_steps[k] += advance(X[k], C[k], W[k], seq, wind_ned[k], mode, p)

@@ -11,7 +11,8 @@ import numpy as np
 
 from fishuav_dynamics.core.paramspec import ConfigBlock, ConfigError, param
 
-MODES = ("reduced", "full")
+MODES = ("reduced", "full", "thesis_full")
+CONTROLLERS = ("thesis", "thesis_pi", "geometric")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -41,7 +42,21 @@ class QuadrotorParams(ConfigBlock):
     vertical_accel_limit: float = param(0.5 * 9.81, unit="m/s^2", doc="|u~3| bound (SPEC §2.1), < g",
                                         low=0.0, low_open=True)
     azimuth_deadband: float = param(0.05, unit="m/s^2", doc="below this |u~_h| psi_d is held", low=0.0)
-    mode: str = param("reduced", doc="reduced (3.13, roll = 0) or full (6-DOF 3.12)", choices=MODES)
+    mode: str = param("reduced", doc="reduced (3.13, roll = 0), full (exact rigid body, SPEC §1 Mode B) or "
+                      "thesis_full (the printed 3.12, to reproduce the thesis)", choices=MODES)
+    controller: str = param("thesis", doc="velocity controller (SPEC §8.5): thesis (§2), thesis_pi (§2 + integral "
+                            "on the velocity error, anti-windup) or geometric (SO(3), full mode only)",
+                            choices=CONTROLLERS)
+    velocity_integral_gain: tuple[float, float, float] = param(
+        (2.0, 2.0, 2.0), unit="1/s^2", doc="K_i of thesis_pi and geometric (SPEC §8.5), NED axes", low=0.0, length=3)
+    attitude_bandwidth: float = param(12.0, unit="rad/s", doc="omega_n of the geometric attitude loop: "
+                                      "k_R = omega_n^2 J, k_Omega = 2 zeta omega_n J", low=0.0, high=200.0,
+                                      low_open=True)
+    attitude_damping: float = param(1.0, doc="zeta of the geometric attitude loop", low=0.0, high=5.0, low_open=True)
+    linear_drag: float = param(0.0, unit="N s/m", doc="k_D, drag force -k_D (v - wind) (SPEC §8.4; 0 = thesis)",
+                               low=0.0, high=10.0)
+    motor_time_constant: float = param(0.0, unit="s", doc="tau_m of first-order motors (SPEC §8.4; 0 = thesis, "
+                                       "instant rotors)", low=0.0, high=1.0)
     integrator_step: float = param(1e-3, unit="s", doc="RK4 step h; controllers run every h",
                                    low=0.0, high=0.01, low_open=True)
 
@@ -50,6 +65,9 @@ class QuadrotorParams(ConfigBlock):
             raise ConfigError("vehicle.rotor_speed_min", "must be below rotor_speed_max")
         if self.vertical_accel_limit >= self.gravity:
             raise ConfigError("vehicle.vertical_accel_limit", "must be below gravity so thrust points up")
+        if self.controller == "geometric" and self.mode != "full":
+            raise ConfigError("vehicle.controller", f"geometric needs vehicle.mode full (the rigid body's rotation "
+                              f"matrix and body rates), not {self.mode!r}")
 
     @property
     def hover_rotor_speed(self) -> float:
@@ -69,7 +87,8 @@ class QuadrotorParams(ConfigBlock):
             self.rotor_inertia, self.thrust_factor, self.drag_factor, self.gravity,
             self.rotor_speed_min, self.rotor_speed_max, self.tilt_max, k1, k2, k3,
             self.pid_kp, self.pid_ki, self.pid_kd, self.vertical_accel_limit, self.azimuth_deadband,
-            self.integrator_step,
+            self.integrator_step, float(CONTROLLERS.index(self.controller)), *self.velocity_integral_gain,
+            self.attitude_bandwidth, self.attitude_damping, self.linear_drag, self.motor_time_constant,
         ], dtype=np.float64)
 
     @property

@@ -34,8 +34,8 @@ class VehicleBatch:
     """States of N vehicles (NED/FRD inside; read them through :meth:`world`)."""
 
     params: QuadrotorParams
-    plant: np.ndarray  # (N, 12), layout in kernels
-    control: np.ndarray  # (N, 8)
+    plant: np.ndarray  # (N, 13), layout per mode in kernels
+    control: np.ndarray  # (N, 11)
     rotor_speeds: np.ndarray  # (N, 4) applied, rad/s
     saturated_steps: np.ndarray  # (N,) count of integrator steps with clipped rotors
     steps: int = 0  # integrator steps flown so far
@@ -50,7 +50,10 @@ class VehicleBatch:
         plant[:, 0:3] = frames.enu_to_ned(positions_enu)
         euler_ned = frames.attitude_enu_to_ned(
             np.stack([np.zeros(n), np.zeros(n), np.broadcast_to(yaw_enu, (n,))], axis=-1))
-        plant[:, 6:9] = euler_ned
+        if params.mode == frames.RIGID_BODY_MODE:
+            plant[:, 6:10] = frames.quaternion_wxyz_from_euler(euler_ned)
+        else:
+            plant[:, 6:9] = euler_ned
         control = np.zeros((n, kernels.CONTROL_SIZE))
         control[:, 6] = euler_ned[:, 2]  # held psi_d = current heading
         rotors = np.full((n, 4), params.hover_rotor_speed)
@@ -66,20 +69,30 @@ class VehicleBatch:
             raise ValueError(f"duration {duration} s is not a whole number of h = {self.params.integrator_step}")
         return int(round(n))
 
-    def hold(self, v_cmd_world: np.ndarray, duration: float) -> None:
-        """Fly each vehicle's ENU velocity command (N, 3) for ``duration`` s (e.g. Δt = 0.2 s)."""
+    def hold(self, v_cmd_world: np.ndarray, duration: float, wind_world: np.ndarray | None = None) -> None:
+        """Fly each vehicle's ENU velocity command (N, 3) for ``duration`` s (e.g. Δt = 0.2 s).
+
+        ``wind_world``: the ENU wind (N, n_steps, 3) each vehicle meets at each integrator step (SPEC §8.4,
+        e.g. from :class:`~fishuav_dynamics.core.wind.WindModel`); None = still air.
+        """
         v_ned = np.ascontiguousarray(frames.enu_to_ned(np.atleast_2d(v_cmd_world)))
         n_steps = self.steps_for(duration)
+        if wind_world is None:
+            wind_ned = np.zeros((len(self), 0, 3))
+        else:
+            wind_ned = np.ascontiguousarray(frames.enu_to_ned(np.asarray(wind_world, dtype=float)))
+            if wind_ned.shape != (len(self), n_steps, 3):
+                raise ValueError(f"wind must be ({len(self)}, {n_steps}, 3), got {wind_ned.shape}")
         # vehicles are independent: spread a fleet over the cores (bit-identical to the serial loop)
         parallel = len(self) >= PARALLEL_MIN_VEHICLES
         kernel = kernels.advance_hold_batch_parallel if parallel else kernels.advance_hold_batch
-        kernel(self.plant, self.control, self.rotor_speeds, v_ned, n_steps,
+        kernel(self.plant, self.control, self.rotor_speeds, v_ned, wind_ned, n_steps,
                self.params.mode_index, self.params.as_array(), self.saturated_steps)
         self.steps += n_steps
 
     def world(self) -> dict[str, np.ndarray]:
         """ENU position/velocity, FLU Euler (roll, pitch, yaw) and FLU body rates, each (N, 3)."""
-        return frames.world_state(self.plant)
+        return frames.world_state(self.plant, self.params.mode)
 
     def copy(self) -> VehicleBatch:
         return dataclasses.replace(self, plant=self.plant.copy(), control=self.control.copy(),
@@ -118,8 +131,11 @@ class KinematicBatch:
     def steps_for(self, duration: float) -> int:
         return VehicleBatch.steps_for(self, duration)  # same whole-number-of-h rule
 
-    def hold(self, v_cmd_world: np.ndarray, duration: float) -> None:
-        """(4.8): move every vehicle by ``duration`` times its ENU command (N, 3)."""
+    def hold(self, v_cmd_world: np.ndarray, duration: float, wind_world: np.ndarray | None = None) -> None:
+        """(4.8): move every vehicle by ``duration`` times its ENU command (N, 3); a point model has no
+        drag, so ``wind_world`` must be None (configuration refuses wind with kinematic vehicles)."""
+        if wind_world is not None:
+            raise ValueError("kinematic vehicles fly no wind (SPEC §8.4 acts through drag on the dynamic model)")
         v = np.atleast_2d(np.asarray(v_cmd_world, dtype=float))
         self.positions = self.positions + duration * v
         self.velocities = v.copy()
@@ -160,16 +176,20 @@ def _as_function(value: VectorOrFunction, size: int, name: str) -> Callable[[flo
 
 
 def simulate(params: QuadrotorParams, *, v_cmd: VectorOrFunction | None = None,
-             rotor_speeds: VectorOrFunction | None = None, duration: float, mode: str = "reduced",
-             state0: VehicleBatch | None = None, sample_dt: float = 0.01) -> Trajectory:
+             rotor_speeds: VectorOrFunction | None = None, duration: float, mode: str | None = None,
+             state0: VehicleBatch | None = None, sample_dt: float = 0.01,
+             wind: VectorOrFunction | None = None) -> Trajectory:
     """Fly one vehicle closed loop (``v_cmd``: t -> ENU velocity) or open loop (``rotor_speeds``).
 
     RK4 at h with the controller every h (SPEC §1). Commands are evaluated at the start of every step.
-    ``state0`` defaults to hover at the origin facing north; it is not modified.
+    ``mode`` overrides ``params.mode`` (None keeps it). ``wind`` (ENU m/s, constant or t -> vector, held
+    over each step; acts through ``params.linear_drag``) defaults to still air. ``state0`` defaults to hover
+    at the origin facing north; it is not modified.
     """
     if (v_cmd is None) == (rotor_speeds is None):
         raise ValueError("give exactly one of v_cmd or rotor_speeds")
-    params = dataclasses.replace(params, mode=mode)
+    if mode is not None:
+        params = dataclasses.replace(params, mode=mode)
     vehicle = (state0.copy() if state0 is not None else VehicleBatch.hover(params, np.zeros((1, 3))))
     vehicle = dataclasses.replace(vehicle, params=params)
     if len(vehicle) != 1:
@@ -181,19 +201,22 @@ def simulate(params: QuadrotorParams, *, v_cmd: VectorOrFunction | None = None,
     closed_loop = v_cmd is not None
     command = _as_function(v_cmd if closed_loop else rotor_speeds, 3 if closed_loop else 4,
                            "v_cmd" if closed_loop else "rotor_speeds")
+    wind_at = _as_function(wind, 3, "wind") if wind is not None else None
     records = {"plant": [vehicle.plant[0].copy()], "rotors": [vehicle.rotor_speeds[0].copy()], "sat": [False]}
     x, c, w = vehicle.plant[0], vehicle.control[0], vehicle.rotor_speeds[0]
     for sample in range(n_samples):
         t0 = sample * sample_dt
         inputs = np.array([command(t0 + j * h) for j in range(per_sample)])
+        air = (np.zeros((0, 3)) if wind_at is None else
+               np.ascontiguousarray(frames.enu_to_ned(np.array([wind_at(t0 + j * h) for j in range(per_sample)]))))
         if closed_loop:
-            hits = kernels.advance(x, c, w, np.ascontiguousarray(frames.enu_to_ned(inputs)), mode_index, p)
+            hits = kernels.advance(x, c, w, np.ascontiguousarray(frames.enu_to_ned(inputs)), air, mode_index, p)
         else:
-            hits = kernels.advance_open_loop(x, w, np.ascontiguousarray(inputs), mode_index, p)
+            hits = kernels.advance_open_loop(x, w, np.ascontiguousarray(inputs), air, mode_index, p)
         records["plant"].append(x.copy())
         records["rotors"].append(w.copy())
         records["sat"].append(hits > 0)
-    world = frames.world_state(np.array(records["plant"]))
+    world = frames.world_state(np.array(records["plant"]), params.mode)
     return Trajectory(t=np.arange(n_samples + 1) * sample_dt, position=world["position"],
                       velocity=world["velocity"], euler=world["euler"], body_rates=world["body_rates"],
                       rotor_speeds=np.array(records["rotors"]), saturated=np.array(records["sat"]))

@@ -11,13 +11,14 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from fishuav_dynamics import QuadrotorParams
+from fishuav_dynamics.core.wind import WindParams
 from fishuav_msgs_py import codecs
 from fishuav_msgs_py.diagnostics import RejectionDiagnostics
 from fishuav_msgs_py.parameters import ParameterSpec, dataclass_parameter_specs, declare_blocks, declare_specs
 from fishuav_swarm.core.params import AttackerParams, MissionParams, SwarmParams
 
 BLOCK_CLASSES = {"vehicle": QuadrotorParams, "swarm": SwarmParams, "attacker": AttackerParams,
-                 "mission": MissionParams}
+                 "mission": MissionParams, "world.wind": WindParams}
 USE_SIM_TIME = Parameter("use_sim_time", value=True)
 
 

@@ -30,7 +30,7 @@ from visualization_msgs.msg import MarkerArray
 from fishuav_attacker.core import chase
 from fishuav_msgs_py import codecs, markers, names, qos, records
 from fishuav_msgs_py.parameters import ParameterSpec
-from fishuav_swarm.config import RunConfig
+from fishuav_swarm.config import BLOCKS, RunConfig, block_attribute
 from fishuav_swarm.core import agent, lattice, world
 from fishuav_swarm.engine.reference import summarize
 from fishuav_swarm.nodes.common import USE_SIM_TIME, RejectionCounter, declare, decode_odometry
@@ -65,9 +65,8 @@ class WorldNode(Node):
         super().__init__(NODE_NAME, context=context, parameter_overrides=[USE_SIM_TIME, *(parameter_overrides or [])],
                          automatically_declare_parameters_from_overrides=False, enable_rosout=False,
                          start_parameter_services=False)
-        params, extra = declare(self, ("vehicle", "swarm", "attacker", "mission"),
-                                node_specs(vehicle, barrier_timeout, rtf))
-        self.config = RunConfig(**params)
+        params, extra = declare(self, tuple(BLOCKS), node_specs(vehicle, barrier_timeout, rtf))
+        self.config = RunConfig(**{block_attribute(block): value for block, value in params.items()})
         swarm, mission = self.config.swarm, self.config.mission
         self.vehicle_kind = extra["vehicle_kind"]
         self.barrier_timeout = float(extra["barrier_timeout"])
