@@ -19,10 +19,13 @@ def test_hover_rotor_speed_and_zero_acceleration():
     assert PARAMS.hover_rotor_speed == pytest.approx(648.03, abs=0.01)
     w_sq = np.full(4, PARAMS.hover_rotor_speed ** 2)
     u1, u2, u3, u4 = kernels.rotor_inputs(w_sq, P)
-    x = np.zeros(12)
-    dx = np.zeros(12)
-    kernels.plant_derivative(x, u1, u2, u3, u4, 0.0, kernels.MODE_FULL, P, dx)
-    assert np.abs(dx).max() < 1e-12
+    for mode in (kernels.MODE_REDUCED, kernels.MODE_FULL, kernels.MODE_THESIS_FULL):
+        x = np.zeros(kernels.PLANT_SIZE)
+        if mode == kernels.MODE_FULL:
+            x[6] = 1.0  # identity quaternion
+        dx = np.zeros(kernels.PLANT_SIZE)
+        kernels.plant_derivative(x, u1, u2, u3, u4, 0.0, mode, P, dx)
+        assert np.abs(dx).max() < 1e-12
     traj = simulate(PARAMS, v_cmd=(0.0, 0.0, 0.0), duration=2.0)
     assert np.abs(traj.position).max() < 1e-9
     assert np.allclose(traj.rotor_speeds, PARAMS.hover_rotor_speed, atol=1e-6)
@@ -64,7 +67,7 @@ def test_heading_error_of_350_degrees_wraps_to_minus_10():
     assert kernels.wrap_angle(-math.pi) == pytest.approx(math.pi)
 
 
-@pytest.mark.parametrize("mode", ["reduced", "full"])
+@pytest.mark.parametrize("mode", ["reduced", "full", "thesis_full"])
 def test_thesis_step_response_to_0_4_on_every_axis(mode):
     traj = simulate(PARAMS, v_cmd=(0.4, 0.4, 0.4), duration=20.0, mode=mode)
     after2, after10 = traj.t >= 2.0, traj.t >= 10.0
@@ -77,7 +80,7 @@ def test_thesis_step_response_to_0_4_on_every_axis(mode):
 
 
 @pytest.mark.parametrize("direction", [(2, 0, 0), (0, -2, 0), (-1.4, 1.4, 0), (0, 0, -2), (1.2, -1.6, 0)])
-@pytest.mark.parametrize("mode", ["reduced", "full"])
+@pytest.mark.parametrize("mode", ["reduced", "full", "thesis_full"])
 def test_two_metre_per_second_step_in_any_direction_settles(mode, direction):
     # SPEC §2.2 N: within 10 % in about 1 s; the slow PID pole leaves a few-percent tail for ~4 s
     traj = simulate(PARAMS, v_cmd=direction, duration=10.0, mode=mode, sample_dt=0.05)
@@ -86,23 +89,40 @@ def test_two_metre_per_second_step_in_any_direction_settles(mode, direction):
     assert error[-1] < 0.03
 
 
-@pytest.mark.parametrize("mode", ["reduced", "full"])
-def test_compiled_cascade_matches_plain_python_oracle(mode):
+ORACLE_CASES = [("reduced", "thesis", {}), ("full", "thesis", {}), ("thesis_full", "thesis", {}),
+                ("reduced", "thesis_pi", {}), ("full", "thesis_pi", {}), ("full", "geometric", {}),
+                ("reduced", "thesis", {"linear_drag": 0.1, "motor_time_constant": 0.02}),
+                ("full", "geometric", {"linear_drag": 0.1, "motor_time_constant": 0.02}),
+                ("thesis_full", "thesis_pi", {"linear_drag": 0.3})]
+
+
+@pytest.mark.parametrize(("mode", "controller", "extras"), ORACLE_CASES)
+def test_compiled_cascade_matches_plain_python_oracle(mode, controller, extras):
     rng = np.random.default_rng(7)
-    params = QuadrotorParams(mode=mode)
-    for trial in range(6):
+    params = QuadrotorParams(mode=mode, controller=controller, **extras)
+    windy = bool(extras)
+    for trial in range(4):
         batch = VehicleBatch.hover(params, rng.normal(size=(1, 3)), yaw_enu=rng.uniform(-math.pi, math.pi))
         batch.plant[0, 3:6] = rng.normal(scale=0.5, size=3)
+        tilt = rng.normal(scale=0.05, size=3)
         if mode == "full":
-            batch.plant[0, 6] = rng.normal(scale=0.05)
-        batch.plant[0, 7] = rng.normal(scale=0.05)
-        oracle = OracleVehicle(params, mode, batch.plant[0], batch.control[0])
+            euler_ned = np.array([tilt[0], tilt[1], rng.uniform(-3.0, 3.0)])
+            batch.plant[0, 6:10] = frames.quaternion_wxyz_from_euler(euler_ned)
+            batch.plant[0, 10:13] = rng.normal(scale=0.2, size=3)
+        else:
+            if mode == "thesis_full":
+                batch.plant[0, 6] = tilt[0]
+            batch.plant[0, 7] = tilt[1]
+        oracle = OracleVehicle(params, mode, batch.plant[0], batch.control[0], batch.rotor_speeds[0])
         commands = rng.uniform(-2, 2, size=(4, 3))
         for v_world in commands:
-            batch.hold(v_world[None, :], 0.05)
-            for _ in range(50):
-                oracle.step(frames.enu_to_ned(v_world))
+            wind = rng.normal(scale=2.0, size=(1, 50, 3)) if windy else None
+            batch.hold(v_world[None, :], 0.05, wind)
+            for j in range(50):
+                oracle.step(frames.enu_to_ned(v_world), None if wind is None else frames.enu_to_ned(wind[0, j]))
         assert np.abs(batch.plant[0] - oracle.x).max() < 1e-9, f"trial {trial}"
+        assert np.abs(batch.rotor_speeds[0] - oracle.w).max() < 1e-7
+        assert np.abs(batch.control[0, 8:11] - oracle.v_integral).max() < 1e-9
         assert batch.saturated_steps[0] == oracle.saturated_steps
 
 
@@ -116,6 +136,34 @@ def test_batch_of_vehicles_equals_each_vehicle_flown_alone():
         alone = VehicleBatch.hover(PARAMS, positions[k:k + 1])
         alone.hold(commands[k:k + 1], 0.2)
         assert np.array_equal(alone.plant[0], fleet.plant[k])
+
+
+@pytest.mark.parametrize("mode", ["reduced", "full", "thesis_full"])
+def test_every_mode_and_controller_in_a_fleet_equals_each_vehicle_flown_alone(mode):
+    rng = np.random.default_rng(4)
+    positions = rng.normal(scale=5, size=(20, 3))  # above PARALLEL_MIN_VEHICLES: the thread pool
+    commands = rng.uniform(-2, 2, size=(20, 3))
+    for controller in ("thesis", "thesis_pi", "geometric"):
+        if controller == "geometric" and mode != "full":
+            continue
+        params = QuadrotorParams(mode=mode, controller=controller, linear_drag=0.1, motor_time_constant=0.02)
+        wind = rng.normal(size=(20, 200, 3))
+        fleet = VehicleBatch.hover(params, positions)
+        fleet.hold(commands, 0.2, wind)
+        for k in (0, 7, 19):
+            alone = VehicleBatch.hover(params, positions[k:k + 1])
+            alone.hold(commands[k:k + 1], 0.2, wind[k:k + 1])
+            assert np.array_equal(alone.plant[0], fleet.plant[k])
+            assert np.array_equal(alone.rotor_speeds[0], fleet.rotor_speeds[k])
+
+
+def test_geometric_controller_needs_the_rigid_body():
+    from fishuav_dynamics import ConfigError
+
+    with pytest.raises(ConfigError, match="vehicle.controller"):
+        QuadrotorParams(mode="reduced", controller="geometric")
+    with pytest.raises(ConfigError, match="vehicle.controller"):
+        QuadrotorParams.from_mapping({"controller": "pid"})
 
 
 def test_reduced_and_full_modes_agree_when_roll_stays_zero():
@@ -196,17 +244,18 @@ def test_shifted_sin_cos_equals_sin_cos_of_the_sum_on_both_branches():
 def test_rk4_stage_trig_shortcut_matches_textbook_rk4():
     """rk4_step (stage sin/cos by angle addition) vs textbook RK4 with sin/cos of every stage state."""
     rng = np.random.default_rng(6)
-    scratch = [np.empty(12) for _ in range(5)]
+    scratch = [np.empty(kernels.PLANT_SIZE) for _ in range(5)]
     h = PARAMS.integrator_step
 
     def f(x, u, mode):
-        dx = np.empty(12)
+        dx = np.empty(kernels.PLANT_SIZE)
         kernels.plant_derivative(x, *u, 10.0, mode, P, dx)
         return dx
 
-    for mode in (kernels.MODE_REDUCED, kernels.MODE_FULL):
+    for mode in (kernels.MODE_REDUCED, kernels.MODE_THESIS_FULL):
         for _ in range(100):
-            x = rng.normal(0.0, 1.0, 12)
+            x = rng.normal(0.0, 1.0, kernels.PLANT_SIZE)
+            x[12] = 0.0
             x[9:12] *= 20.0  # Euler rates up to ~60 rad/s: stages on the direct branch too
             if mode == kernels.MODE_REDUCED:
                 x[6] = x[9] = 0.0
@@ -217,5 +266,6 @@ def test_rk4_stage_trig_shortcut_matches_textbook_rk4():
             k4 = f(x + h * k3, u, mode)
             expected = x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
             got = x.copy()
-            kernels.rk4_step(got, *u, 10.0, mode, P, *scratch)
+            inputs = np.tile(np.array([*u, 10.0]), (kernels.INPUT_ROWS, 1))
+            kernels.rk4_step(got, inputs, np.zeros(3), mode, P, *scratch)
             assert np.abs(got - expected).max() < 1e-13
