@@ -71,6 +71,26 @@ def test_single_layout_with_quadrotor_dynamics_equals_reference(ros_context):
     assert assert_equal_to_reference(config, "dynamic", world) == 20
 
 
+WINDY = {"world": {"wind": {"mean": [3.0, -2.0, 0.5], "gust_std": 1.0, "turbulence_std": 0.4}}}
+
+
+@pytest.mark.parametrize(("mode", "controller"), [("reduced", "thesis_pi"), ("full", "thesis"),
+                                                  ("full", "geometric"), ("thesis_full", "thesis_pi")])
+def test_graph_equals_reference_with_wind_drag_motor_lag_and_every_controller(mode, controller, ros_context):
+    vehicle = {"mode": mode, "controller": controller, "linear_drag": 0.1, "motor_time_constant": 0.02}
+    config = load_config("evade", overrides={"swarm": {"n": 4}, "mission": {"seed": 5}, "vehicle": vehicle,
+                                             **WINDY})
+    summary, world, _ = run_single(config, vehicle="dynamic", duration=3.0, context=ros_context,
+                                   barrier_timeout=20.0)
+    assert assert_equal_to_reference(config, "dynamic", world) == 15
+    engine = ReferenceEngine(config, "dynamic")
+    rows = [engine.step().metrics for _ in range(15)]
+    for ours, theirs in zip(world.metrics_rows, rows, strict=True):  # the wind columns and the tracking error too
+        for key in ("wind_x", "wind_y", "wind_z", "velocity_tracking_rms", "min_separation"):
+            assert ours[key] == theirs[key] or (np.isnan(ours[key]) and np.isnan(theirs[key])), key
+    assert summary["wind"]["mean_m_s"][0] == pytest.approx(3.0, abs=1.5)
+
+
 def test_captures_remove_agents_in_the_graph_as_in_the_engine(ros_context, tmp_path):
     config = load_config("evade", overrides={"swarm": {"n": 8}, "attacker": {"speed_ratio": 1.5},
                                              "mission": {"seed": 3}})

@@ -97,7 +97,17 @@ def build_config(values: dict[str, Any]) -> RunConfig:
         raise ConfigError("swarm.liar", f"{config.swarm.liar} is not an agent id (0..{config.swarm.n - 1}, or -1)")
     if config.swarm.sensing_range <= 2 * config.swarm.attacker_radius:
         raise ConfigError("swarm.sensing_range", "must exceed 2 * attacker_radius (SPEC §3.5)")
+    if config.wind.enabled and config.vehicle.linear_drag <= 0.0:
+        raise ConfigError("vehicle.linear_drag", "world.wind acts on the vehicles through drag -k_D (v - w) "
+                          "(SPEC §8.4): set vehicle.linear_drag > 0 (e.g. 0.1 N s/m) or remove the wind")
     return config
+
+
+def check_vehicle_kind(config: RunConfig, vehicle_kind: str) -> None:
+    """Refuse what a vehicle kind cannot fly: a kinematic point (4.8) has no drag, so no wind (SPEC §8.4)."""
+    if vehicle_kind == "kinematic" and config.wind.enabled:
+        raise ConfigError("world.wind", "wind needs dynamic vehicles (--vehicle dynamic); the kinematic model "
+                          "(4.8) flies its command exactly")
 
 
 def _check_known(values: dict[str, Any], prefix: str) -> None:

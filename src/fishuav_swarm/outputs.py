@@ -18,7 +18,8 @@ TRAJECTORY_COLUMNS = ["t", "agent", "role", "x", "y", "z", "vx", "vy", "vz", "zo
 METRIC_COLUMNS = ["t", "alive", "captured_total", "min_separation", "median_neighbor_distance",
                   "zone_1", "zone_2", "zone_3", "zone_4", "msd_target_diffusion", "msd_target_noncooperative",
                   "msd_attacker_diffusion", "msd_attacker_noncooperative", "algebraic_connectivity",
-                  "saturation_fraction", "mean_speed", "centroid_to_target"]
+                  "saturation_fraction", "mean_speed", "centroid_to_target", "velocity_tracking_rms",
+                  "wind_x", "wind_y", "wind_z"]
 ATTACKER_AGENT_ID = -1  # the attacker's row id in trajectories.csv
 
 
@@ -103,6 +104,14 @@ def summary_table(summary: dict[str, Any]) -> str:
         ("MSD attacker diff / nc", _pair(msd.get("attacker"), "m^2")),
         ("rotor saturation", "-" if summary.get("saturation_fraction") is None
          else f"{100 * summary['saturation_fraction']:.2f} %"),
+        ("velocity tracking RMS", "-" if summary.get("velocity_tracking_rms_m_s") is None
+         else f"{summary['velocity_tracking_rms_m_s']:.3f} m/s"),
+    ]
+    wind = summary.get("wind")
+    if wind:
+        mean = ", ".join("-" if v is None else f"{v:.2f}" for v in wind["mean_m_s"])
+        rows.append(("mean wind (ENU)", f"({mean}) m/s, gusts {wind['gust_std_m_s']} m/s"))
+    rows += [
         ("lost agents", f"{summary.get('lost_agents', [])}"),
         ("interrupted", f"{summary.get('interrupted', False)}"),
     ]

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from fishuav_dynamics import ConfigError
-from fishuav_swarm.config import SCENARIOS, RunConfig, load_config
+from fishuav_swarm.config import SCENARIOS, RunConfig, check_vehicle_kind, load_config
 from fishuav_swarm.outputs import default_run_dir, summary_table
 
 LAYOUTS = ("packed", "agent", "node", "single")  # fishuav_swarm.launcher.LAYOUTS (imported lazily)
@@ -116,6 +116,7 @@ def resolve(args: argparse.Namespace) -> RunConfig:
         except ValueError as exc:
             raise ConfigError("--part", str(exc)) from None
     config = load_config(args.scenario, args.config, overrides)
+    check_vehicle_kind(config, args.vehicle)
     if args.part is not None and config.swarm.n < args.part.count:
         raise ConfigError("--part", f"N = {args.part.count} parts need at least N agents, got n = {config.swarm.n}")
     return config

@@ -43,12 +43,15 @@ from std_msgs.msg import Float64MultiArray, UInt64
 
 from fishuav_dynamics import ConfigError, KinematicBatch, QuadrotorParams, VehicleBatch
 from fishuav_dynamics.core.paramspec import deep_merge, read_ros_params_yaml
+from fishuav_dynamics.core.wind import WindModel, WindParams
 from fishuav_msgs_py import codecs, names, qos, records
 from fishuav_msgs_py.diagnostics import RejectionDiagnostics
 from fishuav_msgs_py.interrupt import DeferredSignals
 from fishuav_msgs_py.parameters import ParameterSpec, dataclass_parameter_specs, double_range, overrides_from_tree
 
 VEHICLE_PREFIX = "vehicle"
+WIND_PREFIX = "world.wind"
+SEED_PARAMETER = "mission.seed"
 VEHICLE_KINDS = ("dynamic", "kinematic")
 ANNOUNCE_PERIOD = 0.2  # s (wall), lockstep start-up: initial odometry repeated until the first tick
 MAX_AGENT_ID = 2**31 - 1
@@ -58,6 +61,15 @@ BURST_LOG_PERIOD = 5.0  # s (wall), reminder period while a burst of bad command
 def vehicle_parameter_specs() -> list[ParameterSpec]:
     """``vehicle.<field>`` for every :class:`QuadrotorParams` field."""
     return dataclass_parameter_specs(QuadrotorParams, VEHICLE_PREFIX)
+
+
+def wind_parameter_specs() -> list[ParameterSpec]:
+    """``world.wind.<field>`` (SPEC §8.4) and ``mission.seed``, the seed of the wind streams."""
+    return dataclass_parameter_specs(WindParams, WIND_PREFIX) + [
+        ParameterSpec(SEED_PARAMETER, 0, ParameterDescriptor(
+            type=ParameterType.PARAMETER_INTEGER, description="seed of the run's random streams (here: the "
+            "wind's, fishuav_dynamics.core.wind) [1]", read_only=True,
+            integer_range=[IntegerRange(from_value=0, to_value=2**63 - 1, step=1)]))]
 
 
 def node_parameter_specs(agent_id: int = 0, initial_position: Sequence[float] = (0.0, 0.0, 0.0),
@@ -104,7 +116,8 @@ def parameter_overrides_from_yaml(*paths: str | Path) -> list[Parameter]:
     for path in paths:
         deep_merge(merged, read_ros_params_yaml(path))
     QuadrotorParams.from_mapping(merged.get(VEHICLE_PREFIX, {}) or {})
-    return overrides_from_tree(merged, vehicle_parameter_specs() + node_parameter_specs())
+    WindParams.from_mapping((merged.get("world") or {}).get("wind") or {})
+    return overrides_from_tree(merged, vehicle_parameter_specs() + wind_parameter_specs() + node_parameter_specs())
 
 
 def _ns_to_msg(t_ns: int) -> TimeMsg:
@@ -144,7 +157,7 @@ class UavNode(Node):
             raise
 
     def _configure(self, node_specs: list[ParameterSpec]) -> None:
-        specs = vehicle_parameter_specs() + node_specs
+        specs = vehicle_parameter_specs() + wind_parameter_specs() + node_specs
         for spec in specs:
             try:
                 self.declare_parameter(spec.name, spec.default, spec.descriptor)
@@ -154,6 +167,8 @@ class UavNode(Node):
 
         self.params = QuadrotorParams.from_mapping(
             {name.split(".", 1)[1]: v for name, v in value.items() if name.startswith(VEHICLE_PREFIX + ".")})
+        wind_params = WindParams.from_mapping({name[len(WIND_PREFIX) + 1:]: v for name, v in value.items()
+                                               if name.startswith(WIND_PREFIX + ".")}, WIND_PREFIX)
         self.agent_id = int(value["agent_id"])
         self.v_max = float(value["v_max"])
         self.hold_interval = float(value["hold_interval"])
@@ -170,6 +185,13 @@ class UavNode(Node):
             raise ConfigError("initial_position", f"expected 3 finite values, got {value['initial_position']!r}")
         if self.v_max <= 0.0:
             raise ConfigError("v_max", f"must be positive, got {self.v_max}")
+        if wind_params.enabled and self.vehicle_kind != "dynamic":
+            raise ConfigError(WIND_PREFIX, "wind needs vehicle_kind dynamic (the kinematic model has no drag)")
+        if wind_params.enabled and self.params.linear_drag <= 0.0:
+            raise ConfigError("vehicle.linear_drag", "world.wind acts through drag: set it > 0 or remove the wind")
+        # SPEC §8.4: this vehicle's air, interval by interval, the same numbers as the reference engine's
+        self.wind = (WindModel(wind_params, int(value[SEED_PARAMETER]), self.params.integrator_step,
+                               float(value["hold_interval"])) if wind_params.enabled else None)
         vehicle_class = VehicleBatch if self.vehicle_kind == "dynamic" else KinematicBatch
         self.vehicle = vehicle_class.hover(self.params, position[None, :])
         try:
@@ -234,7 +256,11 @@ class UavNode(Node):
         t_ns = self.sim_time_ns + self.hold_ns if sim_time is None else _time_ns(sim_time)
         if t_ns < self.sim_time_ns:
             raise ValueError(f"sim_time {t_ns * 1e-9} s is before the current {self.sim_time} s")
-        self.vehicle.hold(self.command_world[None, :], self.hold_interval)
+        if self.wind is not None:
+            interval = self.wind.interval(self.sim_time_ns // self.hold_ns, np.array([self.agent_id]))
+            self.vehicle.hold(self.command_world[None, :], self.hold_interval, interval)
+        else:
+            self.vehicle.hold(self.command_world[None, :], self.hold_interval)
         self.sim_time_ns = t_ns
         msg = self.odometry()
         self._odom_pub.publish(msg)

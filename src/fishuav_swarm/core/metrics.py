@@ -57,3 +57,16 @@ def mean_speed(velocities: np.ndarray) -> float:
     if velocities.shape[0] == 0:
         return float("nan")
     return float(np.mean(np.linalg.norm(velocities, axis=-1)))
+
+
+def velocity_tracking_rms(velocities: np.ndarray, commands_flown: np.ndarray) -> float:
+    """RMS over the agents of ‖v_k(t_i) − u_k,i−1‖, the command each flew over the last Δt, m/s (SPEC §8.4).
+
+    Rows of ``commands_flown`` that are NaN (an agent with no command yet) are left out; nan for none.
+    """
+    velocities = np.asarray(velocities, dtype=float).reshape(-1, 3)
+    commands = np.asarray(commands_flown, dtype=float).reshape(-1, 3)
+    known = np.all(np.isfinite(commands), axis=1)
+    if not known.any():
+        return float("nan")
+    return float(np.sqrt(np.mean(np.sum((velocities[known] - commands[known]) ** 2, axis=1))))

@@ -79,6 +79,16 @@ def draw_fleet_noise(generators: list[np.random.Generator], ids: np.ndarray, wit
     return noise
 
 
+def commands_by_id(ids: np.ndarray, previous_ids: np.ndarray, previous_commands: np.ndarray) -> np.ndarray:
+    """(B, 3) the previous step's command of each of ``ids`` (NaN where an agent had none)."""
+    out = np.full((len(ids), 3), np.nan)
+    where = {int(k): row for row, k in enumerate(np.asarray(previous_ids).tolist())}
+    for row, k in enumerate(np.asarray(ids).tolist()):
+        if k in where:
+            out[row] = previous_commands[where[k]]
+    return out
+
+
 def centroid(positions: np.ndarray) -> np.ndarray:
     return np.mean(np.asarray(positions, dtype=float), axis=0)
 
@@ -103,8 +113,13 @@ def mission_reached(scenario: str, positions: np.ndarray, target: np.ndarray, ar
 def step_metrics(positions: np.ndarray, velocities: np.ndarray, adjacency: np.ndarray, zone: np.ndarray,
                  w_food: np.ndarray, w_food_noncoop: np.ndarray, w_attacker: np.ndarray | None,
                  w_attacker_noncoop: np.ndarray | None, target: np.ndarray,
-                 attacker_position: np.ndarray | None) -> dict[str, float]:
-    """The per-step metrics row (SPEC §6 quantities) of the alive fleet."""
+                 attacker_position: np.ndarray | None, commands_flown: np.ndarray | None = None,
+                 wind: np.ndarray | None = None) -> dict[str, float]:
+    """The per-step metrics row (SPEC §6 quantities) of the alive fleet.
+
+    ``commands_flown`` (B, 3): each agent's command over the Δt that ended at this step (NaN rows: none yet),
+    for the velocity tracking error; ``wind`` (3,): the fleet's mean wind over the coming Δt (SPEC §8.4).
+    """
     counts = metrics.zone_counts(zone)
     row = {
         "alive": float(len(positions)),
@@ -117,6 +132,10 @@ def step_metrics(positions: np.ndarray, velocities: np.ndarray, adjacency: np.nd
         "mean_speed": metrics.mean_speed(velocities),
         "centroid_to_target": float(np.linalg.norm(centroid(positions) - np.asarray(target, dtype=float))),
     }
+    if commands_flown is not None:
+        row["velocity_tracking_rms"] = metrics.velocity_tracking_rms(velocities, commands_flown)
+    if wind is not None:
+        row["wind_x"], row["wind_y"], row["wind_z"] = (float(v) for v in wind)
     if attacker_position is not None and w_attacker is not None:
         row["msd_attacker_diffusion"] = metrics.mean_square_deviation(w_attacker, attacker_position)
         row["msd_attacker_noncooperative"] = metrics.mean_square_deviation(w_attacker_noncoop, attacker_position)

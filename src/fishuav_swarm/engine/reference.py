@@ -17,8 +17,9 @@ import numpy as np
 
 from fishuav_attacker.core import chase
 from fishuav_dynamics import KinematicBatch, VehicleBatch
+from fishuav_dynamics.core.wind import WindModel
 from fishuav_msgs_py.codecs import odometry_velocity
-from fishuav_swarm.config import RunConfig
+from fishuav_swarm.config import RunConfig, check_vehicle_kind
 from fishuav_swarm.core import agent, lattice, rng, world
 from fishuav_swarm.outputs import RunWriter
 from fishuav_swarm.progress import Progress
@@ -51,6 +52,7 @@ class ReferenceEngine:
     def __init__(self, config: RunConfig, vehicle: str = "dynamic") -> None:
         if vehicle not in VEHICLE_KINDS:
             raise ValueError(f"vehicle must be one of {VEHICLE_KINDS}, got {vehicle!r}")
+        check_vehicle_kind(config, vehicle)
         self.config = config
         self.vehicle_kind = vehicle
         swarm, mission = config.swarm, config.mission
@@ -71,6 +73,10 @@ class ReferenceEngine:
         self.step_index = 0
         self.captures: list[dict[str, float]] = []
         self.integrator_steps = 0
+        # SPEC §8.4: the air of every hold interval, the same function of (seed, id, interval) as in the UAV nodes
+        self.wind = (WindModel(config.wind, mission.seed, config.vehicle.integrator_step, swarm.dt)
+                     if config.wind.enabled else None)
+        self.last_commands = np.full((swarm.n, 3), np.nan)  # each agent's command over the last Δt (by id)
 
     @property
     def t(self) -> float:
@@ -104,7 +110,8 @@ class ReferenceEngine:
         row = world.step_metrics(positions, velocities, view.adjacency, memory.zone, memory.w_food,
                                  memory.w_food_noncoop, memory.w_attacker if self.has_attacker else None,
                                  memory.w_attacker_noncoop if self.has_attacker else None, self.target,
-                                 attacker_now)
+                                 attacker_now, commands_flown=self.last_commands[ids],
+                                 wind=self.fleet_wind(self.step_index))
         record = StepRecord(step=self.step_index, t=self.t, ids=ids, positions=positions.copy(),
                             velocities=velocities.copy(), commands=commands.copy(), zone=memory.zone.copy(),
                             w_food=memory.w_food.copy(), w_attacker=memory.w_attacker.copy(),
@@ -132,12 +139,20 @@ class ReferenceEngine:
     def _move(self, ids: np.ndarray, commands: np.ndarray) -> None:
         """SPEC §4.7 step 7 with the vehicles' own stepping function; velocities as odometry reports them."""
         sub = self.vehicles.take(ids)
-        sub.hold(commands, self.config.swarm.dt)
+        if self.wind is not None:
+            sub.hold(commands, self.config.swarm.dt, self.wind.interval(self.step_index, ids))
+        else:
+            sub.hold(commands, self.config.swarm.dt)
+        self.last_commands[ids] = commands
         self.vehicles.put(ids, sub)
         self.integrator_steps += len(ids) * sub.steps_for(self.config.swarm.dt)
         state = sub.world()
         self.positions[ids] = state["position"]
         self.velocities[ids] = odometry_velocity(state["velocity"], state["euler"])
+
+    def fleet_wind(self, step: int) -> np.ndarray | None:
+        """The fleet-wide wind (mean + gusts, ENU) averaged over hold interval ``step``; None in still air."""
+        return None if self.wind is None else self.wind.fleet_interval(step).mean(axis=0)
 
     def saturation_fraction(self) -> float:
         if not isinstance(self.vehicles, VehicleBatch) or self.integrator_steps == 0:
@@ -152,6 +167,18 @@ def _finite_or_none(value: float) -> float | None:
 def time_mean(rows: list[dict[str, float]], key: str) -> float | None:
     values = [m[key] for m in rows if key in m and math.isfinite(m[key])]
     return float(np.mean(values)) if values else None
+
+
+def wind_summary(config: RunConfig, metrics_rows: list[dict[str, float]]) -> dict[str, Any] | None:
+    """summary.json ``wind``: the configured field and the fleet wind's time mean (None in still air)."""
+    if not config.wind.enabled:
+        return None
+    mean = [time_mean(metrics_rows, f"wind_{axis}") for axis in "xyz"]
+    speed = (float(np.mean([math.hypot(m["wind_x"], m["wind_y"], m["wind_z"]) for m in metrics_rows
+                            if "wind_x" in m])) if any("wind_x" in m for m in metrics_rows) else None)
+    return {"mean_m_s": mean, "mean_speed_m_s": speed, "configured_mean_m_s": list(config.wind.mean),
+            "gust_std_m_s": config.wind.gust_std, "turbulence_std_m_s": config.wind.turbulence_std,
+            "linear_drag_n_s_m": config.vehicle.linear_drag}
 
 
 def summarize(config: RunConfig, *, engine_name: str, vehicle: str, metrics_rows: list[dict[str, float]],
@@ -176,6 +203,8 @@ def summarize(config: RunConfig, *, engine_name: str, vehicle: str, metrics_rows
                 "attacker": msd_attacker},
         "saturation_fraction": saturation_fraction,
         "mean_speed_m_s": time_mean(metrics_rows, "mean_speed"),
+        "velocity_tracking_rms_m_s": time_mean(metrics_rows, "velocity_tracking_rms"),
+        "wind": wind_summary(config, metrics_rows),
         "lost_agents": lost_agents or [], "interrupted": interrupted, "steps": steps, "survivors": survivors,
     }
 

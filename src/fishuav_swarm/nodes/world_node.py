@@ -28,6 +28,7 @@ from std_msgs.msg import Float64MultiArray
 from visualization_msgs.msg import MarkerArray
 
 from fishuav_attacker.core import chase
+from fishuav_dynamics.core.wind import WindModel
 from fishuav_msgs_py import codecs, markers, names, qos, records
 from fishuav_msgs_py.parameters import ParameterSpec
 from fishuav_swarm.config import BLOCKS, RunConfig, block_attribute
@@ -81,6 +82,9 @@ class WorldNode(Node):
         self.initial_positions = lattice.initial_positions(self.n, swarm.ideal_distance, swarm.lattice_jitter,
                                                            mission.seed)
         self.alive = np.ones(self.n, dtype=bool)
+        # the fleet-wide wind (SPEC §8.4) for the metrics; the UAV nodes fly the same field from the same stream
+        self.wind = (WindModel(self.config.wind, mission.seed, self.config.vehicle.integrator_step, self.dt)
+                     if self.config.wind.enabled else None)
         self._needed: tuple[int, int, int] | None = None  # (step, alive, estimates due): the barrier's counts
         self.step = 0  # the state index the barrier waits for
         self.odom_inbox: dict[int, dict[int, tuple[np.ndarray, np.ndarray]]] = {}
@@ -325,10 +329,14 @@ class WorldNode(Node):
         zone = column("zone")[:, 0].astype(np.int64) if len(ids) else np.zeros(0, dtype=np.int64)
         w_food, w_attacker = column("w_food"), column("w_attacker")
         adjacency = prev["adjacency"][np.ix_(present, present)]
+        last = self.records[-1] if self.records and self.records[-1]["step"] == i - 2 else None
+        flown = (world.commands_by_id(ids, last["ids"], last["commands"]) if last is not None
+                 else np.full((len(ids), 3), np.nan))
+        wind = None if self.wind is None else self.wind.fleet_interval(i - 1).mean(axis=0)
         row = world.step_metrics(prev["positions"][present], prev["velocities"][present], adjacency, zone, w_food,
                                  column("w_food_noncoop"), w_attacker if prev["attacker"] is not None else None,
                                  column("w_attacker_noncoop") if prev["attacker"] is not None else None,
-                                 self.target, prev["attacker"])
+                                 self.target, prev["attacker"], commands_flown=flown, wind=wind)
         self.metrics_rows.append(row)
         self.records.append({"step": i - 1, "ids": ids, "positions": prev["positions"][present],
                              "commands": column("command"), "graph_ids": prev["ids"],
