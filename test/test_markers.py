@@ -213,3 +213,19 @@ def test_invalid_inputs_raise(overrides):
 def test_no_attacker_ignores_its_radius():
     array = build(attacker_position=None, attacker_radius=float("nan"))
     assert not [m for m in array.markers if m.ns == "attacker"]
+
+
+def test_wind_arrow_points_along_the_wind_from_above_the_fleet_and_goes_away_in_still_air():
+    wind = np.array([4.0, -1.0, 0.5])
+    arrow = by_key(build(wind=wind))[(markers.NS_WIND, 0)]
+    assert arrow.type == Marker.ARROW and arrow.action == Marker.ADD
+    tail, head = (np.array([p.x, p.y, p.z]) for p in arrow.points)
+    assert tail == pytest.approx(POSITIONS.mean(axis=0) + [0.0, 0.0, markers.WIND_ARROW_LIFT])
+    assert head - tail == pytest.approx(markers.WIND_ARROW_SCALE * wind)
+    assert (markers.NS_WIND, 0) not in by_key(build())
+    scene = SceneMarkers()
+    scene.update(STAMP, IDS, POSITIONS, ZONES, TARGET, ATTACKER, R_P, EDGES, wind=wind)
+    calm = scene.update(STAMP + 0.2, IDS, POSITIONS, ZONES, TARGET, ATTACKER, R_P, EDGES)
+    assert [(m.ns, m.action) for m in calm.markers if m.ns == markers.NS_WIND] == [(markers.NS_WIND, Marker.DELETE)]
+    with pytest.raises(ValueError, match="wind"):
+        build(wind=np.array([np.nan, 0.0, 0.0]))

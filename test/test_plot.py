@@ -165,3 +165,20 @@ def test_half_written_run_still_plots(runs, tmp_path):
     data = plot.load_run(tmp_path)
     assert len(data.times) < 60 and np.isnan(data.attacker[-1]).all()
     assert_real_image(plot.plot_snapshots(data, tmp_path / "snapshots.png"))
+
+
+def test_a_windy_run_shows_its_wind_in_the_timeseries_and_the_report(tmp_path):
+    overrides = {"swarm": {"n": 4}, "vehicle": {"linear_drag": 0.1},
+                 "world": {"wind": {"mean": [3.0, 1.0, 0.0], "gust_std": 0.5}}}
+    out = tmp_path / "windy"
+    summary = run_reference(load_config("forage", overrides=overrides), vehicle="dynamic", duration=6.0,
+                            out_dir=out, show_progress=False, record=False)
+    assert summary["wind"]["mean_m_s"][0] == pytest.approx(3.0, abs=1.0)
+    data = plot.load_run(out)
+    assert np.isfinite(data.metrics["wind_x"]).all() and np.isfinite(data.metrics["velocity_tracking_rms"][1:]).all()
+    written = plot.plot_run(out, animation=False)
+    calm = plot.plot_run(make_run(tmp_path, "forage", n=4, duration=6.0)[0], animation=False)
+    windy_png, calm_png = (next(p for p in w if p.name == "timeseries.png") for w in (written, calm))
+    assert mpimg.imread(windy_png).shape[0] > mpimg.imread(calm_png).shape[0]  # one panel more
+    report = (out / "figures" / "report.md").read_text()
+    assert "| mean wind (ENU) | (" in report and "gusts σ 0.5 m/s" in report and "| velocity tracking RMS |" in report

@@ -14,6 +14,9 @@ namespace / id                    type        what
 ``edges`` / 0                     LINE_LIST   the communication graph, 2 points per edge
 ``food_estimates`` / 0            POINTS      every UAV's estimate w^f of the target (blue)
 ``attacker_estimates`` / 0        POINTS      every UAV's estimate w^p of the attacker (magenta)
+``wind`` / 0                      ARROW       the fleet's wind (SPEC §8.4), from :data:`WIND_ARROW_LIFT` above
+                                              the fleet's centroid, :data:`WIND_ARROW_SCALE` m per m/s (cyan;
+                                              only in a run with wind)
 ================================  ==========  ============================================================
 
 Every marker is stamped with the simulated time, in ``frame_id`` (``world``), lifetime 0 (it persists
@@ -62,6 +65,7 @@ TARGET_COLOR: RGBA = (0.00, 0.60, 0.00, 1.0)  # the green x
 EDGE_COLOR: RGBA = (0.50, 0.50, 0.50, 0.60)
 FOOD_ESTIMATE_COLOR: RGBA = (0.10, 0.30, 1.00, 1.0)  # blue
 ATTACKER_ESTIMATE_COLOR: RGBA = (1.00, 0.00, 1.00, 1.0)  # magenta
+WIND_COLOR: RGBA = (0.00, 0.80, 0.90, 1.0)  # cyan arrow
 
 UAV_DIAMETER = 0.6  # m
 ATTACKER_SIZE = 1.0  # m, cube edge
@@ -69,6 +73,9 @@ TARGET_ARM = 3.0  # m, length of each stroke of the x
 TARGET_LINE_WIDTH = 0.25  # m
 EDGE_LINE_WIDTH = 0.05  # m
 ESTIMATE_POINT_SIZE = 0.3  # m
+WIND_ARROW_SCALE = 2.0  # m of arrow per m/s of wind
+WIND_ARROW_LIFT = 8.0  # m above the fleet's centroid
+WIND_ARROW_SHAFT = 0.4  # m, shaft diameter (head: 2x wide, 3x long)
 
 NS_UAV = "uav"
 NS_ATTACKER = "attacker"
@@ -76,6 +83,7 @@ NS_TARGET = "target"
 NS_EDGES = "edges"
 NS_FOOD_ESTIMATES = "food_estimates"
 NS_ATTACKER_ESTIMATES = "attacker_estimates"
+NS_WIND = "wind"
 ATTACKER_BODY_ID = 0
 ATTACKER_DANGER_ID = 1  # radius r_p
 ATTACKER_WARNING_ID = 2  # radius 2 r_p
@@ -98,12 +106,13 @@ class Scene:
     edges: np.ndarray  # (E, 2) row indices into uav_positions
     food_estimates: np.ndarray | None  # (N, 3), non-finite rows = no estimate
     attacker_estimates: np.ndarray | None  # (N, 3), non-finite rows = no estimate
+    wind: np.ndarray | None = None  # (3,) m/s, world ENU; None in still air
 
 
 def scene(stamp_s: float, uav_ids: Sequence[int], uav_positions: np.ndarray, zones: np.ndarray,
           target: np.ndarray, attacker_position: np.ndarray | None, attacker_radius: float,
           edges: Iterable[tuple[int, int]], food_estimates: np.ndarray | None = None,
-          attacker_estimates: np.ndarray | None = None) -> Scene:
+          attacker_estimates: np.ndarray | None = None, wind: np.ndarray | None = None) -> Scene:
     """Check and normalise the inputs of :func:`scene_markers` (shared with the Foxglove view).
 
     Raises ValueError on a shape mismatch, a non-finite position / target / attacker, a duplicate or
@@ -141,23 +150,25 @@ def scene(stamp_s: float, uav_ids: Sequence[int], uav_positions: np.ndarray, zon
     return Scene(stamp_s=stamp_s, uav_ids=ids, uav_positions=positions, zones=zone.astype(np.int64),
                  target=target_arr, attacker_position=attacker_arr, attacker_radius=radius, edges=edge_arr,
                  food_estimates=_estimates(food_estimates, n, "food_estimates"),
-                 attacker_estimates=_estimates(attacker_estimates, n, "attacker_estimates"))
+                 attacker_estimates=_estimates(attacker_estimates, n, "attacker_estimates"),
+                 wind=None if wind is None else _finite_array(wind, (3,), "wind"))
 
 
 def scene_markers(stamp_s: float, uav_ids: Sequence[int], uav_positions: np.ndarray, zones: np.ndarray,
                   target: np.ndarray, attacker_position: np.ndarray | None, attacker_radius: float,
                   edges: Iterable[tuple[int, int]], food_estimates: np.ndarray | None = None,
                   attacker_estimates: np.ndarray | None = None, frame_id: str = WORLD_FRAME, *,
-                  previous_ids: Iterable[MarkerKey] = ()) -> MarkerArray:
+                  previous_ids: Iterable[MarkerKey] = (), wind: np.ndarray | None = None) -> MarkerArray:
     """The scene at simulated time ``stamp_s`` as a MarkerArray (see the module docstring for its markers).
 
     ``uav_ids[i]`` is the agent id of row ``i`` of ``uav_positions`` (N, 3), ``zones`` (N,) and the
     estimates (N, 3); ``edges`` are pairs of those rows. ``attacker_position`` None draws no attacker,
-    estimates None draw no estimate points. ``previous_ids`` are the (namespace, id) keys shown before
+    estimates None draw no estimate points, ``wind`` None (still air) no wind arrow.
+    ``previous_ids`` are the (namespace, id) keys shown before
     (:func:`shown_ids` of the previous array): those not drawn now come first, as DELETE markers.
     """
     s = scene(stamp_s, uav_ids, uav_positions, zones, target, attacker_position, attacker_radius, edges,
-              food_estimates, attacker_estimates)
+              food_estimates, attacker_estimates, wind)
     stamp = stamp_from_seconds(s.stamp_s)
     added: list[Marker] = []
 
@@ -189,6 +200,9 @@ def scene_markers(stamp_s: float, uav_ids: Sequence[int], uav_positions: np.ndar
         if estimates is not None:
             add(ns, SINGLE_ID, Marker.POINTS, color, (ESTIMATE_POINT_SIZE, ESTIMATE_POINT_SIZE, 0.0),
                 points=estimates[np.all(np.isfinite(estimates), axis=1)])
+    if s.wind is not None and len(s.uav_ids):
+        head = (WIND_ARROW_SHAFT, 2 * WIND_ARROW_SHAFT, 3 * WIND_ARROW_SHAFT)
+        add(NS_WIND, SINGLE_ID, Marker.ARROW, WIND_COLOR, head, points=wind_arrow(s.uav_positions, s.wind))
 
     shown = {(m.ns, m.id) for m in added}
     gone = sorted(set(previous_ids) - shown)
@@ -201,6 +215,12 @@ def target_cross(target: np.ndarray, arm: float = TARGET_ARM) -> np.ndarray:
     h = 0.5 * arm / math.sqrt(2.0)
     offsets = np.array([[-h, -h, 0.0], [h, h, 0.0], [-h, h, 0.0], [h, -h, 0.0]])
     return np.asarray(target, dtype=float) + offsets
+
+
+def wind_arrow(uav_positions: np.ndarray, wind: np.ndarray) -> np.ndarray:
+    """The 2 ARROW points of the wind marker: tail above the fleet's centroid, WIND_ARROW_SCALE m per m/s."""
+    tail = np.mean(uav_positions, axis=0) + np.array([0.0, 0.0, WIND_ARROW_LIFT])
+    return np.stack([tail, tail + WIND_ARROW_SCALE * np.asarray(wind, dtype=float)])
 
 
 def shown_ids(markers: MarkerArray) -> frozenset[MarkerKey]:
@@ -218,11 +238,11 @@ class SceneMarkers:
     def update(self, stamp_s: float, uav_ids: Sequence[int], uav_positions: np.ndarray, zones: np.ndarray,
                target: np.ndarray, attacker_position: np.ndarray | None, attacker_radius: float,
                edges: Iterable[tuple[int, int]], food_estimates: np.ndarray | None = None,
-               attacker_estimates: np.ndarray | None = None) -> MarkerArray:
+               attacker_estimates: np.ndarray | None = None, wind: np.ndarray | None = None) -> MarkerArray:
         """The MarkerArray of this instant, with DELETE markers for what the last call showed and this one not."""
         markers = scene_markers(stamp_s, uav_ids, uav_positions, zones, target, attacker_position,
                                 attacker_radius, edges, food_estimates, attacker_estimates, self.frame_id,
-                                previous_ids=self.shown)
+                                previous_ids=self.shown, wind=wind)
         self.shown = shown_ids(markers)
         return markers
 

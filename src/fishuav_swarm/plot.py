@@ -476,8 +476,10 @@ def plot_timeseries(data: RunData, path: Path) -> Path:
     if _has(data, "msd_attacker_diffusion"):
         panels.append("msd_attacker")
     panels += ["speed", "distance"]
+    if _has(data, "wind_x"):
+        panels.append("wind")
     heights = {"zones": 1.25, "separation": 1.0, "msd_target": 1.0, "msd_attacker": 1.0, "speed": 0.8,
-               "distance": 0.8}
+               "distance": 0.8, "wind": 1.0}
     fig = _figure(11, 1.95 * sum(heights[p] for p in panels) + 1.0)
     axes = fig.subplots(len(panels), 1, sharex=True, gridspec_kw={"height_ratios": [heights[p] for p in panels]})
     axes = np.atleast_1d(axes)
@@ -531,6 +533,16 @@ def plot_timeseries(data: RunData, path: Path) -> Path:
             ax.set_ylabel("to target (m)")
             handles, _ = ax.get_legend_handles_labels()
             ax.legend(handles=handles + event_handles, loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=8)
+        elif panel == "wind":  # SPEC §8.4: the fleet's wind and how well the UAVs fly their commands in it
+            for axis, color in zip("xyz", ("#d62728", "#2ca02c", "#1f77b4"), strict=True):
+                ax.plot(t, m[f"wind_{axis}"], color=color, lw=1.0, label=f"wind {axis} (ENU)")
+            ax.plot(t, np.sqrt(m["wind_x"] ** 2 + m["wind_y"] ** 2 + m["wind_z"] ** 2), color="#17becf", lw=1.4,
+                    label="wind speed")
+            if _has(data, "velocity_tracking_rms"):
+                ax.plot(t, m["velocity_tracking_rms"], color="black", ls="--", lw=1.1,
+                        label="velocity tracking RMS")
+            ax.set_ylabel("wind (m/s)")
+            ax.legend(loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=8)
     top_margin = 0.55 / fig.get_figheight()
     axes[-1].set_xlabel("time t (s)")
     if len(t):
@@ -582,6 +594,14 @@ def _msd_pair(block: Any) -> str:
     return text
 
 
+def _wind_text(wind: dict | None) -> str:
+    """summary.json ``wind`` as one table cell."""
+    if not wind:
+        return "still air"
+    mean = ", ".join(_num(v, ".2f") for v in wind["mean_m_s"])
+    return f"({mean}) m/s, gusts σ {wind['gust_std_m_s']:g} m/s, turbulence σ {wind['turbulence_std_m_s']:g} m/s"
+
+
 def write_report(data: RunData, path: Path, images: Sequence[Path]) -> Path:
     s = data.summary
     msd = s.get("msd") or {}
@@ -608,6 +628,8 @@ def write_report(data: RunData, path: Path, images: Sequence[Path]) -> Path:
         ("MSD target, diffusion / non-coop", _msd_pair(msd.get("target"))),
         ("MSD attacker, diffusion / non-coop", _msd_pair(msd.get("attacker"))),
         ("mean speed", _num(s.get("mean_speed_m_s"), ".2f", "m/s")),
+        ("velocity tracking RMS", _num(s.get("velocity_tracking_rms_m_s"), ".3f", "m/s")),
+        ("mean wind (ENU)", _wind_text(s.get("wind"))),
         ("rotor saturation", "–" if s.get("saturation_fraction") is None
          else f"{100 * s['saturation_fraction']:.2f} %"),
         ("lost agents", ", ".join(map(str, s.get("lost_agents") or [])) or "none"),
@@ -624,7 +646,8 @@ def write_report(data: RunData, path: Path, images: Sequence[Path]) -> Path:
                           + "), as thesis Figs 5.3–5.22."),
         "trajectories_3d.png": ("Trajectories", "Every UAV's path, start and end, the attacker's path and the target."),
         "timeseries.png": ("Metrics over time", "Zone counts, separation, estimation MSD (ATC diffusion vs "
-                                                "non-cooperative, log scale), speed and distance to the target."),
+                                                "non-cooperative, log scale), speed, distance to the target and, "
+                                                "with wind, the wind and the velocity tracking error."),
         "flight.gif": ("Animation", "The whole flight."),
     }
     for image in images:

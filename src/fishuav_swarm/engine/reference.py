@@ -248,7 +248,8 @@ def run_reference(config: RunConfig, *, vehicle: str = "dynamic", duration: floa
             if bag:
                 bag.write_decisions(record_.t, record_.ids, record_.commands, record_.positions, record_.zone,
                                     record_.adjacency, record_.w_food,
-                                    record_.w_attacker if engine.has_attacker else None, record_.attacker_position)
+                                    record_.w_attacker if engine.has_attacker else None, record_.attacker_position,
+                                    engine.fleet_wind(record_.step))
                 _bag_state(engine, bag, engine.attacker.velocity)
             if progress:
                 progress.update(engine.t, {z: int(record_.metrics[f"zone_{z}"]) for z in (1, 2, 3, 4)},

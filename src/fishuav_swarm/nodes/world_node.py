@@ -347,7 +347,7 @@ class WorldNode(Node):
                                    zone, w_food, w_attacker, attacker_row,
                                    dict(row, captured_total=len(self.captures)))
         self._publish_scene((i - 1) * self.dt, ids, prev["positions"][present], zone, adjacency, w_food,
-                            w_attacker if prev["attacker"] is not None else None, prev["attacker"])
+                            w_attacker if prev["attacker"] is not None else None, prev["attacker"], wind)
         if self.progress:
             self.progress.update(i * self.dt, {z: int(row[f"zone_{z}"]) for z in (1, 2, 3, 4)}, len(self.captures),
                                  int(self.alive.sum()))
@@ -370,12 +370,13 @@ class WorldNode(Node):
 
     def _publish_scene(self, t: float, ids: np.ndarray, positions: np.ndarray, zone: np.ndarray,
                        adjacency: np.ndarray, w_food: np.ndarray, w_attacker: np.ndarray | None,
-                       attacker: np.ndarray | None) -> None:
-        """/swarm/markers (and the live Foxglove view): UAVs by zone, attacker, target, radio edges, estimates."""
+                       attacker: np.ndarray | None, wind: np.ndarray | None = None) -> None:
+        """/swarm/markers (and the live Foxglove view): UAVs by zone, attacker, target, radio edges, estimates,
+        the wind arrow."""
         edges = [(int(a), int(b)) for a, b in zip(*np.nonzero(np.triu(adjacency, k=1)), strict=True)]
         scene = (t, ids, positions, zone, self.target, attacker, self.config.swarm.attacker_radius, edges, w_food,
                  w_attacker)
-        self._markers_pub.publish(self._scene.update(*scene))
+        self._markers_pub.publish(self._scene.update(*scene, wind=wind))
         if self.foxglove is not None:
             self.foxglove.publish(*scene)
 
