@@ -1,10 +1,12 @@
 """Vehicle throughput: simulated vehicle-seconds per wall-second, ours versus RotorPy, same run.
 
 Ours: the closed-loop cascade of SPEC §2 at reference accuracy (RK4, h = 1 ms, controllers every h),
-held 0.2 s at a time: one vehicle, a batch of 27 flown in sequence (the serial kernel), and the same
-27 through ``VehicleBatch.hold``, which spreads a fleet over the cores. Each row is measured in
-interleaved rounds and the best round is reported, with wall- and CPU-time throughput, because the
-machine may be shared (CPU time shows what the thread pool costs).
+held 0.2 s at a time, per plant mode (reduced, full, thesis_full) and velocity controller (thesis and
+thesis_pi for every mode, geometric for full): one vehicle through the serial kernel, and 27 through
+``VehicleBatch.hold``, which spreads a fleet over the cores. Each row is measured in interleaved rounds
+and the best round is reported, with wall- and CPU-time throughput, because the machine may be shared
+(CPU time shows what the thread pool costs). Then each mode's cost relative to reduced (time per
+vehicle-second, same controller and N) and each row's throughput relative to RotorPy.
 
 RotorPy (``pip install rotorpy==3.0.0``, a bench-only extra): ``Multirotor`` (Crazyflie parameters,
 aerodynamics and motor lag on, scipy ``solve_ivp`` RK45 per step) with ``SE3Control`` at 100 Hz,
@@ -62,19 +64,21 @@ class Meter:
                 "per_wall_s": vehicle_seconds / wall, "per_cpu_s": vehicle_seconds / cpu, **extra}
 
 
-def bench_ours(n_vehicles: int, seconds: float, serial: bool = False) -> dict[str, float]:
+def bench_ours(n_vehicles: int, seconds: float, mode: str = "reduced", controller: str = "thesis",
+               serial: bool = False) -> dict[str, float]:
     """``VehicleBatch.hold`` (a fleet is spread over the cores), or with ``serial`` the one-by-one kernel."""
-    params = QuadrotorParams()
+    params = QuadrotorParams(mode=mode, controller=controller)
     positions = np.column_stack([np.arange(n_vehicles) * 6.0, np.zeros(n_vehicles), np.full(n_vehicles, 10.0)])
     batch = VehicleBatch.hover(params, positions)
     commands = command_sequence(n_vehicles)
     if serial:
-        p, mode, n_steps = params.as_array(), params.mode_index, batch.steps_for(HOLD)
+        p, mode_index, n_steps = params.as_array(), params.mode_index, batch.steps_for(HOLD)
+        still_air = np.zeros((n_vehicles, 0, 3))
 
         def hold(v_world: np.ndarray) -> None:  # VehicleBatch.hold without the thread pool
             kernels.advance_hold_batch(batch.plant, batch.control, batch.rotor_speeds,
-                                       np.ascontiguousarray(frames.enu_to_ned(v_world)), n_steps, mode, p,
-                                       batch.saturated_steps)
+                                       np.ascontiguousarray(frames.enu_to_ned(v_world)), still_air, n_steps,
+                                       mode_index, p, batch.saturated_steps)
     else:
         def hold(v_world: np.ndarray) -> None:
             batch.hold(v_world, HOLD)
@@ -120,6 +124,12 @@ def best_of(rounds: list[dict[str, float]]) -> dict[str, float]:
     return max(rounds, key=lambda r: r["per_wall_s"])
 
 
+MODES_CONTROLLERS = [("reduced", "thesis"), ("reduced", "thesis_pi"), ("full", "thesis"), ("full", "thesis_pi"),
+                     ("full", "geometric"), ("thesis_full", "thesis"), ("thesis_full", "thesis_pi")]
+FLEET = 27
+ROTORPY = "RotorPy Multirotor+SE3Control, 100 Hz"
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seconds", type=float, default=3.0, help="wall time per row, split over rounds [s]")
@@ -128,37 +138,49 @@ def main() -> int:
     per_round = args.seconds / args.rounds
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
           f"load average {os.getloadavg()[0]:.2f}; {args.rounds} interleaved rounds of {per_round:.2f} s per row")
-    cases: list[tuple[str, int, Callable[[], dict[str, float]]]] = [
-        ("fishuav cascade, RK4 1 ms, ctrl 1 kHz", 1, lambda: bench_ours(1, per_round, serial=True)),
-        ("fishuav cascade, 27 in sequence", 27, lambda: bench_ours(27, per_round, serial=True)),
-        ("fishuav cascade, 27 via VehicleBatch.hold", 27, lambda: bench_ours(27, per_round)),
-    ]
+    # (simulator, mode, controller, N, run)
+    cases: list[tuple[str, str, str, int, Callable[[], dict[str, float]]]] = []
+    for mode, controller in MODES_CONTROLLERS:
+        cases.append(("fishuav, RK4 1 ms, ctrl 1 kHz, serial", mode, controller, 1,
+                      lambda m=mode, c=controller: bench_ours(1, per_round, m, c, serial=True)))
+        cases.append(("fishuav, VehicleBatch.hold", mode, controller, FLEET,
+                      lambda m=mode, c=controller: bench_ours(FLEET, per_round, m, c)))
     try:
         import rotorpy  # noqa: F401
 
-        cases.append(("RotorPy Multirotor+SE3Control, 100 Hz", 1, lambda: bench_rotorpy(per_round)))
+        cases.append((ROTORPY, "-", "SE3Control", 1, lambda: bench_rotorpy(per_round)))
     except Exception as exc:  # noqa: BLE001 - any import failure of the optional extra
         print(f"RotorPy not measured: {type(exc).__name__}: {exc}")
     rounds: list[list[dict[str, float]]] = [[] for _ in cases]
     for _ in range(args.rounds):
-        for i, (_name, _n, run) in enumerate(cases):
+        for i, case in enumerate(cases):
             try:
-                rounds[i].append(run())
+                rounds[i].append(case[-1]())
             except Exception as exc:  # noqa: BLE001 - report and go on with the other rows
-                print(f"{cases[i][0]} failed: {type(exc).__name__}: {exc}")
-    rows = [(name, n, best_of(r)) for (name, n, _), r in zip(cases, rounds, strict=True) if r]
+                print(f"{case[0]} {case[1]}/{case[2]} N={case[3]} failed: {type(exc).__name__}: {exc}")
+    rows = [(name, mode, ctrl, n, best_of(r)) for (name, mode, ctrl, n, _), r in zip(cases, rounds, strict=True) if r]
     print()
-    print(f"{'simulator':<40} {'N':>3} {'veh-s':>8} {'wall s':>7} {'veh-s/wall-s':>13} {'veh-s/CPU-s':>12}")
-    for name, n, r in rows:
-        print(f"{name:<40} {n:>3} {r['vehicle_s']:>8.1f} {r['wall_s']:>7.2f} {r['per_wall_s']:>13.1f} "
-              f"{r['per_cpu_s']:>12.1f}")
-    theirs = next((r for name, _, r in rows if name.startswith("RotorPy")), None)
+    print(f"{'simulator':<38} {'mode':<12} {'controller':<10} {'N':>3} {'veh-s':>8} {'wall s':>7} "
+          f"{'veh-s/wall-s':>13} {'veh-s/CPU-s':>12}")
+    for name, mode, ctrl, n, r in rows:
+        print(f"{name:<38} {mode:<12} {ctrl:<10} {n:>3} {r['vehicle_s']:>8.1f} {r['wall_s']:>7.2f} "
+              f"{r['per_wall_s']:>13.1f} {r['per_cpu_s']:>12.1f}")
+    ours = {(mode, ctrl, n): r for name, mode, ctrl, n, r in rows if name != ROTORPY}
+    print()
+    print("cost per vehicle-second relative to reduced, same controller and N (time ratio; target full <= 1.5x):")
+    for (mode, ctrl, n), r in ours.items():
+        base = ours.get(("reduced", "thesis" if ctrl == "geometric" else ctrl, n))
+        if mode != "reduced" and base is not None:
+            print(f"  {mode + '/' + ctrl:<22} N={n:<3} {base['per_wall_s'] / r['per_wall_s']:5.2f}x per wall-s, "
+                  f"{base['per_cpu_s'] / r['per_cpu_s']:5.2f}x per CPU-s"
+                  + ("  (vs reduced/thesis)" if ctrl == "geometric" else ""))
+    theirs = next((r for name, _, _, _, r in rows if name == ROTORPY), None)
     if theirs is not None:
         print()
-        for name, _n, ours in rows:
-            if not name.startswith("RotorPy"):
-                print(f"ratio {name + ' / RotorPy':<50} {ours['per_wall_s'] / theirs['per_wall_s']:7.1f}x "
-                      f"per wall-s, {ours['per_cpu_s'] / theirs['per_cpu_s']:7.1f}x per CPU-s")
+        print("throughput relative to RotorPy (target >= 100x):")
+        for (mode, ctrl, n), r in ours.items():
+            print(f"  {mode + '/' + ctrl:<22} N={n:<3} {r['per_wall_s'] / theirs['per_wall_s']:8.1f}x per wall-s, "
+                  f"{r['per_cpu_s'] / theirs['per_cpu_s']:8.1f}x per CPU-s")
         print(f"RotorPy position tracking error at the end of its best round: {theirs['tracking_error_m']:.3f} m")
     return 0
 
