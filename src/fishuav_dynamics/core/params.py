@@ -48,11 +48,11 @@ class QuadrotorParams(ConfigBlock):
                             "on the velocity error, anti-windup) or geometric (SO(3), full mode only)",
                             choices=CONTROLLERS)
     velocity_integral_gain: tuple[float, float, float] = param(
-        (2.0, 2.0, 2.0), unit="1/s^2", doc="K_i of thesis_pi and geometric (SPEC §8.5), NED axes", low=0.0, length=3)
-    attitude_bandwidth: float = param(12.0, unit="rad/s", doc="omega_n of the geometric attitude loop: "
+        (1.0, 1.0, 1.0), unit="1/s^2", doc="K_i of thesis_pi and geometric (SPEC §8.5), NED axes", low=0.0, length=3)
+    attitude_bandwidth: float = param(14.0, unit="rad/s", doc="omega_n of the geometric attitude loop: "
                                       "k_R = omega_n^2 J, k_Omega = 2 zeta omega_n J", low=0.0, high=200.0,
                                       low_open=True)
-    attitude_damping: float = param(1.0, doc="zeta of the geometric attitude loop", low=0.0, high=5.0, low_open=True)
+    attitude_damping: float = param(0.7, doc="zeta of the geometric attitude loop", low=0.0, high=5.0, low_open=True)
     linear_drag: float = param(0.0, unit="N s/m", doc="k_D, drag force -k_D (v - wind) (SPEC §8.4; 0 = thesis)",
                                low=0.0, high=10.0)
     motor_time_constant: float = param(0.0, unit="s", doc="tau_m of first-order motors (SPEC §8.4; 0 = thesis, "
