@@ -332,8 +332,12 @@ def test_workers_exit_when_the_world_process_dies(tmp_path):
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and not (tmp_path / "run" / "metrics.csv").exists():
         time.sleep(0.2)
-    time.sleep(1.0)
+    # the world (and metrics.csv) starts in the runner before the zygote has forked every worker (~2 s later)
     workers = worker_pids(tmp_path.name)
+    while time.monotonic() < deadline and len(workers) < 4:
+        time.sleep(0.2)
+        workers = worker_pids(tmp_path.name)
+    time.sleep(1.0)
     assert len(workers) == 4
     proc.kill()  # SIGKILL: no clean-up code of the runner runs
     proc.wait()

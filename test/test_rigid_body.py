@@ -210,3 +210,22 @@ def test_drag_gives_the_terminal_velocity_in_a_steady_wind():
     h = params.hover_rotor_speed
     traj = simulate(params, rotor_speeds=(h, h, h, h), duration=60.0, wind=(3.0, -1.0, 0.0), sample_dt=1.0)
     assert traj.velocity[-1] == pytest.approx([3.0, -1.0, 0.0], abs=1e-6)  # carried along at the wind's speed
+
+
+def test_gust_recursion_equals_its_textbook_loop_and_has_the_stationary_spread():
+    from fishuav_dynamics.core import wind
+
+    rng = np.random.default_rng(3)
+    noise = rng.standard_normal((5000, 3))
+    state = np.array([0.3, -0.2, 0.1])
+    expected, value = np.empty_like(noise), state.copy()
+    decay = math.exp(-1e-3 / 0.05)
+    for j in range(noise.shape[0]):  # the SPEC §8.4 recursion written out
+        value = decay * value + 0.8 * math.sqrt(1 - decay ** 2) * noise[j]
+        expected[j] = value
+    got = wind.gauss_markov_sequence(state, noise, 1e-3, 0.05, 0.8)
+    assert np.abs(got - expected).max() < 1e-12 and np.array_equal(state, got[-1])
+    model = wind.WindModel(wind.WindParams(gust_std=0.8, gust_time_constant=0.05), 4, 1e-3, 0.2)
+    samples = np.concatenate([model.fleet_interval(i) for i in range(500)])  # 100 s = 2000 correlation times
+    assert samples.std(axis=0) == pytest.approx([0.8, 0.8, 0.8], rel=0.08)
+    assert np.abs(samples.mean(axis=0)).max() < 0.1

@@ -27,8 +27,8 @@ import dataclasses
 import math
 from typing import ClassVar
 
+import numba
 import numpy as np
-from scipy import signal
 
 from fishuav_dynamics.core.paramspec import ConfigBlock, param
 
@@ -70,10 +70,18 @@ def gauss_markov_sequence(state: np.ndarray, noise: np.ndarray, h: float, time_c
     Returns the (n, 3) values, one per integrator step; ``state`` (3,) is updated in place to the last.
     """
     decay = math.exp(-h / time_constant)
-    scale = sigma * math.sqrt(1.0 - decay * decay)
-    # the recursion as a first-order IIR filter over the rows: y_j = decay y_{j-1} + scale n_j, y_{-1} = state
-    out, _ = signal.lfilter([scale], [1.0, -decay], noise, axis=0, zi=(decay * state)[None, :])
-    state[:] = out[-1]
+    return _gauss_markov(state, np.ascontiguousarray(noise, dtype=np.float64), decay,
+                         sigma * math.sqrt(1.0 - decay * decay))
+
+
+@numba.njit(cache=True, nogil=True)
+def _gauss_markov(state, noise, decay, scale):
+    """The recursion of :func:`gauss_markov_sequence`, compiled (200 x 3 steps per hold interval and stream)."""
+    out = np.empty_like(noise)
+    for j in range(noise.shape[0]):
+        for axis in range(3):
+            state[axis] = decay * state[axis] + scale * noise[j, axis]
+            out[j, axis] = state[axis]
     return out
 
 
