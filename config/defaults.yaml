@@ -74,7 +74,8 @@
         turbulence_std: 0.0     # m/s, sigma of each vehicle's own turbulence (0 = none)
         turbulence_time_constant: 0.5  # s, its correlation time
     mission:
-      scenario: evade
+      scenario: evade           # the scenario file config/<scenario>.yaml
+      end_test: evade           # forage (centroid within r_arr, all within 1.5 r_p) | evade (centroid within 1.5 r_p)
       target: [50.0, 50.0, 50.0]  # m, food w^f (Table 5.2)
       max_time: 300.0           # s, T_max (SPEC §5)
       seed: 7                   # default seed of every run

@@ -5,3 +5,4 @@
       enabled: false
     mission:
       scenario: forage
+      end_test: forage

@@ -16,12 +16,12 @@ import math
 import statistics
 from pathlib import Path
 
-from fishuav_swarm.config import load_config
+from fishuav_swarm.config import THESIS_SCENARIOS, load_config
 from fishuav_swarm.engine.reference import run_reference
 
 PAIRS = (("reduced", "thesis"), ("reduced", "thesis_pi"), ("full", "thesis"), ("full", "thesis_pi"),
          ("full", "geometric"))
-SCENARIOS = ("forage", "evade", "chase")
+SCENARIOS = THESIS_SCENARIOS
 
 
 def fly(scenario: str, mode: str, controller: str, seed: int, wind: list[float] | None, gust: float,

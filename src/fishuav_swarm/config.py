@@ -20,7 +20,8 @@ from fishuav_dynamics.core.paramspec import deep_merge, read_ros_params_yaml
 from fishuav_dynamics.core.wind import WindParams
 from fishuav_swarm.core.params import AttackerParams, MissionParams, SwarmParams
 
-SCENARIOS = ("forage", "evade", "chase")
+THESIS_SCENARIOS = SCENARIOS = ("forage", "evade", "chase")
+NOT_SCENARIOS = ("defaults",)  # config/*.yaml files that are not scenarios
 # block path -> parameter class; a dotted path is a nested block (``world.wind`` = ``world: wind: ...``)
 BLOCKS = {"vehicle": QuadrotorParams, "swarm": SwarmParams, "attacker": AttackerParams, "mission": MissionParams,
           "world.wind": WindParams}
@@ -46,6 +47,12 @@ def config_dir() -> Path:
     """The ``config/`` folder: ``$FISHUAV_CONFIG_DIR`` or the one at the repository root."""
     env = os.environ.get("FISHUAV_CONFIG_DIR")
     return Path(env) if env else Path(__file__).resolve().parents[2] / "config"
+
+
+def scenario_names() -> tuple[str, ...]:
+    """Every scenario ``--scenario`` accepts: the ``config/<name>.yaml`` files (the thesis's three first)."""
+    found = {p.stem for p in config_dir().glob("*.yaml")} - set(NOT_SCENARIOS)
+    return tuple(name for name in THESIS_SCENARIOS if name in found) + tuple(sorted(found - set(THESIS_SCENARIOS)))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -130,8 +137,9 @@ def load_config(scenario: str | None = None, config_file: str | Path | None = No
     merged = read_ros_params_yaml(config_dir() / "defaults.yaml")
     user = read_ros_params_yaml(config_file) if config_file else {}
     chosen = scenario or (user.get("mission") or {}).get("scenario") or merged["mission"]["scenario"]
-    if chosen not in SCENARIOS:
-        raise ConfigError("mission.scenario", f"{chosen!r} is not one of {', '.join(SCENARIOS)}")
+    names = scenario_names()
+    if chosen not in names:
+        raise ConfigError("mission.scenario", f"{chosen!r} is not one of {', '.join(names)}")
     deep_merge(merged, read_ros_params_yaml(config_dir() / f"{chosen}.yaml"))
     deep_merge(merged, user)
     deep_merge(merged, overrides or {})

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from fishuav_dynamics import ConfigError
-from fishuav_swarm.config import SCENARIOS, RunConfig, check_vehicle_kind, load_config
+from fishuav_swarm.config import RunConfig, check_vehicle_kind, load_config, scenario_names
 from fishuav_swarm.outputs import default_run_dir, summary_table
 
 LAYOUTS = ("packed", "agent", "node", "single")  # fishuav_swarm.launcher.LAYOUTS (imported lazily)
@@ -30,9 +30,10 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     parser.add_argument("--engine", choices=ENGINES, default=DEFAULT_ENGINE,
                         help="reference: in-process synchronous oracle; ros: the ROS 2 node graph")
-    parser.add_argument("--scenario", choices=SCENARIOS, default=None,
-                        help="forage (no attacker), evade (attacker at (5,5,5)) or chase (attacker at "
-                             "(-20,-20,-20)); default: the config file's, else evade")
+    parser.add_argument("--scenario", choices=scenario_names(), default=None, metavar="NAME",
+                        help="a scenario file config/NAME.yaml: " + ", ".join(scenario_names()) + " (forage: no "
+                             "attacker; evade: attacker at (5,5,5); chase: at (-20,-20,-20)); default: the config "
+                             "file's, else evade")
     parser.add_argument("--n", type=int, default=None, help="number of UAVs (default 27 from config)")
     parser.add_argument("--seed", type=int, default=None, help="random seed (default 7 from config)")
     parser.add_argument("--drop-rate", type=float, default=None,

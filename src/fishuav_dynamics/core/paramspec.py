@@ -22,6 +22,11 @@ class ConfigError(ValueError):
     def __init__(self, field: str, message: str) -> None:
         super().__init__(f"config field '{field}': {message}")
         self.field = field
+        self.message = message
+
+    def __reduce__(self) -> tuple[type, tuple[str, str]]:
+        """Picklable (a run in a worker process reports its bad configuration to the parent)."""
+        return (type(self), (self.field, self.message))
 
 
 def param(default: Any, *, unit: str = "", doc: str = "", low: float | None = None,

@@ -13,7 +13,8 @@ from typing import ClassVar
 from fishuav_dynamics.core.paramspec import ConfigBlock, ConfigError, param
 
 COMBINATION_RULES = ("metropolis", "uniform", "relative_degree")
-SCENARIOS = ("forage", "evade", "chase")
+SCENARIOS = ("forage", "evade", "chase")  # the thesis's three; config/*.yaml holds every scenario
+END_TESTS = ("forage", "evade")
 
 
 
@@ -99,7 +100,10 @@ class MissionParams(ConfigBlock):
 
     BLOCK: ClassVar[str] = "mission"
 
-    scenario: str = param("evade", doc="forage (S1), evade (S2) or chase (S3)", choices=SCENARIOS)
+    scenario: str = param("evade", doc="scenario name: the file config/<name>.yaml merged over the defaults "
+                          "(forage = S1, evade = S2, chase = S3, and the extensions)")
+    end_test: str = param("evade", doc="end test (SPEC §5): forage (centroid within r_arr and all within 1.5 r_p of "
+                          "the target) or evade (the survivors' centroid within 1.5 r_p)", choices=END_TESTS)
     target: tuple[float, float, float] = param((50.0, 50.0, 50.0), unit="m", doc="food w^f, world ENU",
                                                length=3)
     max_time: float = param(300.0, unit="s", doc="T_max (SPEC §5)", low=0.0, low_open=True)

@@ -93,7 +93,7 @@ def centroid(positions: np.ndarray) -> np.ndarray:
     return np.mean(np.asarray(positions, dtype=float), axis=0)
 
 
-def mission_reached(scenario: str, positions: np.ndarray, target: np.ndarray, arrival_radius: float,
+def mission_reached(end_test: str, positions: np.ndarray, target: np.ndarray, arrival_radius: float,
                     attacker_radius: float) -> bool:
     """End test of SPEC §5 on the survivors' true positions.
 
@@ -104,7 +104,7 @@ def mission_reached(scenario: str, positions: np.ndarray, target: np.ndarray, ar
         return False
     target = np.asarray(target, dtype=float)
     to_centroid = float(np.linalg.norm(centroid(positions) - target))
-    if scenario == "forage":
+    if end_test == "forage":
         farthest = float(np.max(np.linalg.norm(positions - target, axis=1)))
         return to_centroid <= arrival_radius and farthest <= ALL_WITHIN_FACTOR * attacker_radius
     return to_centroid <= ALL_WITHIN_FACTOR * attacker_radius

@@ -88,7 +88,7 @@ class ReferenceEngine:
 
     def reached(self) -> bool:
         ids = self.alive_ids
-        return world.mission_reached(self.config.mission.scenario, self.positions[ids], self.target,
+        return world.mission_reached(self.config.mission.end_test, self.positions[ids], self.target,
                                      self.config.swarm.arrival_radius, self.config.swarm.attacker_radius)
 
     def step(self) -> StepRecord:

@@ -302,7 +302,7 @@ class WorldNode(Node):
         positions = np.array([odoms[k][0] for k in ids]).reshape(-1, 3)
         velocities = np.array([odoms[k][1] for k in ids]).reshape(-1, 3)
         reached = previous is not None and world.mission_reached(
-            self.config.mission.scenario, positions, self.target, swarm.arrival_radius, swarm.attacker_radius)
+            self.config.mission.end_test, positions, self.target, swarm.arrival_radius, swarm.attacker_radius)
         if reached or i >= self.last_step or len(ids) == 0:
             if previous is not None:
                 self._record_previous(i, previous)
