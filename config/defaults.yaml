@@ -59,6 +59,9 @@
       liar: -1                  # agent broadcasting false estimates (-1: none)
       liar_offset: [40.0, -40.0, 0.0]  # m, added to the liar's broadcast psi^f and psi^p
       drop_rate: 0.0            # 1, probability that one ATC exchange l -> k is lost per step (radio model)
+      target_estimator: position  # position (thesis) | constant_velocity (alpha-beta diffusion filter, SPEC §8.1)
+      target_velocity_gain: 0.05  # 1, kappa of constant_velocity (stable: 4 - 2 mu - kappa > 0)
+      target_feedforward: true  # constant_velocity: pursuit adds u^f / alpha in Zone I
     attacker:
       enabled: true
       start: [5.0, 5.0, 5.0]    # m, world ENU (Table 5.2)
@@ -67,6 +70,18 @@
       capture_radius: 1.0       # m, r_cap (SPEC §4.6)
       capture_by_segment: false # also test closest approach of the step's two segments (SPEC §4.6)
     world:
+      body_radius: 0.3          # m, r_b against obstacles (SPEC §8.2)
+      obstacle_range: 10.0      # m, R_o: obstacles within this clearance are sensed
+      obstacle_influence: 4.0   # m, d_o: repulsion below this predicted clearance
+      obstacle_gain: 1.5        # 1/s, k_o
+      obstacle_horizon: 1.0     # s, tau_o: predicted position x + tau_o v
+      obstacle_standoff: 1.0    # m, c_min: the clearance the avoidance keeps (velocity floor)
+      obstacle_margin: 1.0      # m, starts and target must clear obstacles by r_b + this
+      occlusion: false          # line of sight: links, proximity and measurements through obstacles are lost
+      obstacles:                # SPEC §8.2; named entries (parameter files hold no lists of maps), e.g.
+        names: []               #   names: [pillar_a]  and  pillar_a: {shape: cylinder, center: [20, 25],
+                                #   radius: 1.5, z_min: -100, z_max: 100}; sphere: center [x, y, z], radius;
+                                #   box: min [x, y, z], max [x, y, z]  (config/forest.yaml has a stand)
       wind:                     # SPEC §8.4; all zero = still air (thesis). Acts through vehicle.linear_drag
         mean: [0.0, 0.0, 0.0]   # m/s, mean wind, world ENU
         gust_std: 0.0           # m/s, sigma of the fleet-wide Gauss-Markov gusts, each axis
@@ -79,3 +94,16 @@
       target: [50.0, 50.0, 50.0]  # m, food w^f (Table 5.2)
       max_time: 300.0           # s, T_max (SPEC §5)
       seed: 7                   # default seed of every run
+      target_motion:            # SPEC §8.1; static = the thesis (mission.target stays put)
+        kind: static            # static | linear | circle | figure8 | waypoints | random_walk
+        velocity: [1.0, 0.0, 0.0]  # m/s, ENU (linear)
+        radius: 20.0            # m (circle, centred on mission.target)
+        speed: 1.0              # m/s (circle, waypoints)
+        vertical_amplitude: 0.0 # m (circle: z = c_z + A sin(w t))
+        amplitude: 20.0         # m (figure8)
+        angular_rate: 0.04      # rad/s (figure8)
+        waypoints: [70.0, 50.0, 50.0, 70.0, 70.0, 50.0, 50.0, 70.0, 50.0]  # m, flat x1 y1 z1 x2 ... (waypoints)
+        loop: true              # waypoints: repeat the path
+        sigma: 0.5              # m/s, velocity std (random_walk, Ornstein-Uhlenbeck)
+        time_constant: 10.0     # s (random_walk)
+        speed_max: 1.5          # m/s, speed cap (random_walk)

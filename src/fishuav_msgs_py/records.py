@@ -9,7 +9,8 @@ nodes' rejection counters) on any mismatch. ``ros2 topic echo`` shows the labels
 Records of the graph (sizes in values; K neighbours, M sensed UAVs):
 
 - ``/uav_<k>/diffusion`` :data:`EXCHANGE` — ATC exchange of agent k at step i (SPEC §3.2–§3.4, §4.4):
-  step 1, sender 1, degree 1, position 3, velocity 3, psi_food 3, psi_attacker 3, psi_velocity 3.
+  step 1, sender 1, degree 1, position 3, velocity 3, psi_food 3, psi_attacker 3, psi_velocity 3,
+  psi_food_velocity 0|3 (ψ^u, present exactly when ``swarm.target_estimator`` is constant_velocity, SPEC §8.1).
 - ``/uav_<k>/sensing`` :data:`SENSING` — what the world's sensors and radio give agent k at step i:
   step 1, agent 1, food_direction 3, food_distance 1, attacker_direction 0|3, attacker_distance 0|1,
   degree 1, neighbors K, sensed_ids M, sensed_positions 3M, sensed_velocities 3M.
@@ -180,7 +181,7 @@ def integers(values: np.ndarray, label: str, low: int = 0, high: int = 2**31) ->
 
 EXCHANGE = RecordSchema("diffusion", (
     ("step", 1), ("sender", 1), ("degree", 1), ("position", 3), ("velocity", 3),
-    ("psi_food", 3), ("psi_attacker", 3), ("psi_velocity", 3),
+    ("psi_food", 3), ("psi_attacker", 3), ("psi_velocity", 3), ("psi_food_velocity", "optional3"),
 ))
 SENSING = RecordSchema("sensing", (
     ("step", 1), ("agent", 1), ("food_direction", 3), ("food_distance", 1),

@@ -13,19 +13,26 @@ import os
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
 from fishuav_dynamics import ConfigError, QuadrotorParams
 from fishuav_dynamics.core.paramspec import deep_merge, read_ros_params_yaml
 from fishuav_dynamics.core.wind import WindParams
-from fishuav_swarm.core.params import AttackerParams, MissionParams, SwarmParams
+from fishuav_swarm.core import lattice
+from fishuav_swarm.core.obstacles import Obstacles, check_clear_of, obstacles_from_config, obstacles_to_config
+from fishuav_swarm.core.params import AttackerParams, MissionParams, SwarmParams, WorldParams
+from fishuav_swarm.core.target import TargetMotion, TargetMotionParams
 
 THESIS_SCENARIOS = SCENARIOS = ("forage", "evade", "chase")
 NOT_SCENARIOS = ("defaults",)  # config/*.yaml files that are not scenarios
-# block path -> parameter class; a dotted path is a nested block (``world.wind`` = ``world: wind: ...``)
+# block path -> parameter class; a dotted path is a nested block (``world.wind`` = ``world: wind: ...``); parents
+# come before their nested blocks
 BLOCKS = {"vehicle": QuadrotorParams, "swarm": SwarmParams, "attacker": AttackerParams, "mission": MissionParams,
-          "world.wind": WindParams}
-FIELDS = {"world.wind": "wind"}  # RunConfig attribute of a nested block (the others: the block's name)
+          "mission.target_motion": TargetMotionParams, "world": WorldParams, "world.wind": WindParams}
+FIELDS = {"world.wind": "wind", "mission.target_motion": "target_motion"}  # RunConfig attribute of a nested block
+# trees that are not one dataclass (named entries, ROS parameter files hold no lists of maps): path -> attribute
+SUBTREES = {"world.obstacles": "obstacles"}
 
 
 def block_attribute(block: str) -> str:
@@ -64,25 +71,28 @@ class RunConfig:
     attacker: AttackerParams
     mission: MissionParams
     wind: WindParams = dataclasses.field(default_factory=WindParams)  # world.wind (SPEC §8.4)
+    target_motion: TargetMotionParams = dataclasses.field(default_factory=TargetMotionParams)  # SPEC §8.1
+    world: WorldParams = dataclasses.field(default_factory=WorldParams)  # SPEC §8.2 scalars
+    obstacles: Obstacles = dataclasses.field(default_factory=Obstacles.empty)  # world.obstacles (SPEC §8.2)
 
     def as_dict(self) -> dict[str, dict[str, Any]]:
         """The configuration as a nested {block: {key: value}} tree (nested blocks nested)."""
         out: dict[str, Any] = {}
         for block in BLOCKS:
             values = dataclasses.asdict(getattr(self, block_attribute(block)))
-            *parents, leaf = block.split(".")
-            node = out
-            for part in parents:
-                node = node.setdefault(part, {})
-            node[leaf] = {k: list(v) if isinstance(v, tuple) else v for k, v in values.items()}
+            _nested_set(out, block, {k: list(v) if isinstance(v, tuple) else v for k, v in values.items()})
+        _nested_set(out, "world.obstacles", obstacles_to_config(self.obstacles))
         return out
 
     def flat_items(self) -> list[tuple[str, Any]]:
-        """Every ``block.key`` (``world.wind.mean``, ...) with its value, as ROS parameter names."""
+        """Every ``block.key`` (``world.wind.mean``, ``world.obstacles.names``, ...) with its value, as ROS
+        parameter names (an empty obstacle list is left out: an empty array has no ROS type)."""
         out = []
         for block in BLOCKS:
             values = dataclasses.asdict(getattr(self, block_attribute(block)))
             out.extend((f"{block}.{k}", list(v) if isinstance(v, tuple) else v) for k, v in values.items())
+        if len(self.obstacles):
+            out.extend(_flatten(obstacles_to_config(self.obstacles), "world.obstacles."))
         return out
 
     def to_ros_params_yaml(self) -> str:
@@ -90,20 +100,54 @@ class RunConfig:
         return yaml.safe_dump({"/**": {"ros__parameters": self.as_dict()}}, sort_keys=False)
 
 
+def _nested_set(tree: dict[str, Any], path: str, values: dict[str, Any]) -> None:
+    *parents, leaf = path.split(".")
+    node = tree
+    for part in parents:
+        node = node.setdefault(part, {})
+    node.setdefault(leaf, {}).update(values)
+
+
+def _flatten(tree: dict[str, Any], prefix: str) -> list[tuple[str, Any]]:
+    out = []
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            out.extend(_flatten(value, f"{prefix}{key}."))
+        else:
+            out.append((f"{prefix}{key}", list(value) if isinstance(value, tuple) else value))
+    return out
+
+
+def _block_body(values: dict[str, Any], block: str) -> dict[str, Any]:
+    """The keys of ``block`` in ``values`` without its nested blocks and subtrees."""
+    body = nested_get(values, block) or {}
+    if not isinstance(body, dict):
+        raise ConfigError(block, "expected a mapping of parameters")
+    return {k: v for k, v in body.items() if f"{block}.{k}" not in BLOCKS and f"{block}.{k}" not in SUBTREES}
+
+
 def build_config(values: dict[str, Any]) -> RunConfig:
     """Validate a nested mapping {block: {key: value}} into a :class:`RunConfig`."""
     _check_known(values, "")
-    parts = {}
-    for block, cls in BLOCKS.items():
-        body = nested_get(values, block) or {}
-        if not isinstance(body, dict):
-            raise ConfigError(block, "expected a mapping of parameters")
-        parts[block_attribute(block)] = cls.from_mapping(body, block)
+    parts: dict[str, Any] = {block_attribute(block): cls.from_mapping(_block_body(values, block), block)
+                             for block, cls in BLOCKS.items()}
+    parts["obstacles"] = obstacles_from_config(nested_get(values, "world.obstacles"), "world.obstacles")
     config = RunConfig(**parts)
     if config.swarm.liar >= config.swarm.n:
         raise ConfigError("swarm.liar", f"{config.swarm.liar} is not an agent id (0..{config.swarm.n - 1}, or -1)")
     if config.swarm.sensing_range <= 2 * config.swarm.attacker_radius:
         raise ConfigError("swarm.sensing_range", "must exceed 2 * attacker_radius (SPEC §3.5)")
+    if len(config.obstacles):  # SPEC §8.2: every start and the target clear of every obstacle by r_b + margin
+        margin = config.world.body_radius + config.world.obstacle_margin
+        swarm, mission = config.swarm, config.mission
+        starts = lattice.initial_positions(swarm.n, swarm.ideal_distance, swarm.lattice_jitter, mission.seed)
+        check_clear_of(config.obstacles, starts, margin, "the start lattice")
+        start_target = TargetMotion(config.target_motion, np.asarray(mission.target, dtype=float), mission.seed,
+                                    swarm.dt).position(0)
+        check_clear_of(config.obstacles, start_target[None], margin, "the target (mission.target)")
+        if config.attacker.enabled:
+            check_clear_of(config.obstacles, np.asarray(config.attacker.start, dtype=float)[None], margin,
+                           "the attacker's start (attacker.start)")
     if config.wind.enabled and config.vehicle.linear_drag <= 0.0:
         raise ConfigError("vehicle.linear_drag", "world.wind acts on the vehicles through drag -k_D (v - w) "
                           "(SPEC §8.4): set vehicle.linear_drag > 0 (e.g. 0.1 N s/m) or remove the wind")
@@ -118,17 +162,25 @@ def check_vehicle_kind(config: RunConfig, vehicle_kind: str) -> None:
 
 
 def _check_known(values: dict[str, Any], prefix: str) -> None:
-    """Unknown blocks fail, naming the first; a group of nested blocks (``world``) is checked one level down."""
-    here = {b[len(prefix):].split(".")[0] for b in BLOCKS if b.startswith(prefix)}
+    """Unknown blocks fail, naming the first; a group of nested blocks is checked one level down (a block's own
+    keys are checked by its dataclass, a subtree's by its parser)."""
+    paths = (*BLOCKS, *SUBTREES)
+    here = {b[len(prefix):].split(".")[0] for b in paths if b.startswith(prefix)}
     unknown = sorted(set(values) - here)
     if unknown:
-        known = sorted(b for b in BLOCKS if b.startswith(prefix))
+        known = sorted(b for b in paths if b.startswith(prefix))
         raise ConfigError(f"{prefix}{unknown[0]}", f"unknown block (known: {', '.join(known)})")
     for key, body in values.items():
-        if f"{prefix}{key}" not in BLOCKS:  # a group: its members are blocks
-            if not isinstance(body, dict):
-                raise ConfigError(f"{prefix}{key}", "expected a mapping of blocks")
-            _check_known(body, f"{prefix}{key}.")
+        path = f"{prefix}{key}"
+        if path in SUBTREES:
+            continue
+        if not isinstance(body, dict):
+            raise ConfigError(path, "expected a mapping of " + ("parameters" if path in BLOCKS else "blocks"))
+        if path in BLOCKS:
+            _check_known({k: v for k, v in body.items() if f"{path}.{k}" in BLOCKS or f"{path}.{k}" in SUBTREES},
+                         f"{path}.")
+        else:
+            _check_known(body, f"{path}.")
 
 
 def load_config(scenario: str | None = None, config_file: str | Path | None = None,

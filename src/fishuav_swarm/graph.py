@@ -32,7 +32,16 @@ from fishuav_swarm.nodes.world_node import WorldNode
 def config_overrides(config: RunConfig) -> list[Parameter]:
     """Every ``block.key`` of the configuration as a typed parameter override."""
     kinds = {s.name: s.descriptor.type for s in block_specs(*BLOCKS)}
-    return [Parameter(name, value=coerce(value, kinds[name])) for name, value in config.flat_items()]
+    # world.obstacles.* (named entries) carry their own types: strings, string arrays, doubles, double arrays
+    return [Parameter(name, value=coerce(value, kinds[name]) if name in kinds else _obstacle_value(value))
+            for name, value in config.flat_items()]
+
+
+def _obstacle_value(value: Any) -> Any:
+    """An obstacle parameter's value with ints as doubles (a YAML ``radius: 2`` is a double parameter)."""
+    if isinstance(value, list):
+        return [float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else v for v in value]
+    return float(value) if isinstance(value, int) and not isinstance(value, bool) else value
 
 
 @dataclasses.dataclass(frozen=True)

@@ -19,7 +19,8 @@ METRIC_COLUMNS = ["t", "alive", "captured_total", "min_separation", "median_neig
                   "zone_1", "zone_2", "zone_3", "zone_4", "msd_target_diffusion", "msd_target_noncooperative",
                   "msd_attacker_diffusion", "msd_attacker_noncooperative", "algebraic_connectivity",
                   "saturation_fraction", "mean_speed", "centroid_to_target", "velocity_tracking_rms",
-                  "wind_x", "wind_y", "wind_z"]
+                  "wind_x", "wind_y", "wind_z", "target_x", "target_y", "target_z", "tracking_lag",
+                  "min_clearance", "obstacle_collisions"]
 ATTACKER_AGENT_ID = -1  # the attacker's row id in trajectories.csv
 
 

@@ -18,9 +18,12 @@ import dataclasses
 import numpy as np
 
 from fishuav_swarm.core import atc, measurement
-from fishuav_swarm.core.params import AttackerParams, SwarmParams
+from fishuav_swarm.core.agent import avoid_obstacles
+from fishuav_swarm.core.obstacles import Obstacles
+from fishuav_swarm.core.params import AttackerParams, SwarmParams, WorldParams
 
 NO_TARGET = -1
+AVOID_FALLBACK = np.array([[0.0, 0.0, 1.0]])  # tangent hint of the attacker's avoidance when its goal gives none
 
 
 @dataclasses.dataclass(frozen=True)
@@ -85,11 +88,13 @@ def advance_position(position: np.ndarray, velocity: np.ndarray, dt: float) -> n
 
 
 def attacker_step(state: AttackerState, uav_positions: np.ndarray, uav_ids: np.ndarray, noise: np.ndarray,
-                  attacker: AttackerParams, swarm: SwarmParams) -> AttackerState:
+                  attacker: AttackerParams, swarm: SwarmParams, obstacles: Obstacles | None = None,
+                  world: WorldParams | None = None) -> AttackerState:
     """One attacker step i -> i+1 from the UAV positions at i, SPEC §4.6 (4.34)–(4.36).
 
     ``uav_positions`` (N, 3) and ``uav_ids`` (N,) are the UAVs still alive; ``noise`` (4,) is ignored when
-    N = 0 (then the attacker hovers and the caller must not draw).
+    N = 0 (then the attacker hovers and the caller must not draw). With ``obstacles`` the attacker obeys the
+    UAVs' avoidance rule (SPEC §8.2: an obstacle is a refuge), heading for its target estimate.
     """
     row = nearest_uav(state.position, uav_positions, uav_ids)
     if row == NO_TARGET:
@@ -102,6 +107,9 @@ def attacker_step(state: AttackerState, uav_positions: np.ndarray, uav_ids: np.n
     else:
         estimate = target_estimate_update(state.target_estimate, measured, attacker.step_size)
     velocity = chase_velocity(estimate, state.position, attacker.speed_ratio, swarm.v_max)
+    if obstacles is not None and len(obstacles):
+        velocity = avoid_obstacles(velocity[None], state.position[None], estimate[None], AVOID_FALLBACK, obstacles,
+                                   world, attacker.speed_ratio * swarm.v_max)[0]
     return AttackerState(position=advance_position(state.position, velocity, swarm.dt), velocity=velocity,
                          target_estimate=estimate, target_id=int(np.asarray(uav_ids)[row]), step=state.step + 1)
 

@@ -17,7 +17,7 @@ from std_msgs.msg import Float64MultiArray
 from fishuav_attacker.core import chase
 from fishuav_msgs_py import codecs, names, qos, records
 from fishuav_swarm.core import rng
-from fishuav_swarm.nodes.common import USE_SIM_TIME, RejectionCounter, declare, decode_odometry
+from fishuav_swarm.nodes.common import USE_SIM_TIME, RejectionCounter, declare, declare_obstacles, decode_odometry
 
 NODE_NAME = "attacker"
 ANNOUNCE_PERIOD = 0.2  # s (wall)
@@ -31,8 +31,11 @@ class AttackerNode(Node):
                          parameter_overrides=[USE_SIM_TIME, *(parameter_overrides or [])],
                          automatically_declare_parameters_from_overrides=False, enable_rosout=False,
                          start_parameter_services=False)
-        params, _ = declare(self, ("swarm", "attacker", "mission"))
+        params, _ = declare(self, ("swarm", "attacker", "mission", "world"))
         self.swarm, self.params, mission = params["swarm"], params["attacker"], params["mission"]
+        self.world = params["world"]
+        obstacles = declare_obstacles(self)  # the attacker obeys the UAVs' avoidance rule (SPEC §8.2)
+        self.obstacles = obstacles if len(obstacles) else None
         self.dt, self.n = self.swarm.dt, self.swarm.n
         self.state = chase.AttackerState.initial(np.asarray(self.params.start, dtype=float))
         self.generator = rng.agent_generator(mission.seed, rng.ATTACKER_ID, rng.SENSOR)
@@ -103,7 +106,8 @@ class AttackerNode(Node):
                 return
             positions = np.array([seen[int(k)] for k in alive]).reshape(-1, 3)
             noise = rng.draw_bearing_noise(self.generator) if len(alive) else np.zeros(rng.BEARING_SIZE)
-            self.state = chase.attacker_step(self.state, positions, alive, noise, self.params, self.swarm)
+            self.state = chase.attacker_step(self.state, positions, alive, noise, self.params, self.swarm,
+                                             self.obstacles, self.world)
             self._publish(i + 1)
             self.status.pop(i)
             self.inbox.pop(i, None)

@@ -25,8 +25,10 @@ from typing import TypeVar
 
 import numpy as np
 
-from fishuav_swarm.core import atc, cohesion, combination, edges, frame, measurement, weights, zones
-from fishuav_swarm.core.params import SwarmParams
+from fishuav_swarm.core import atc, cohesion, combination, edges, frame, measurement, target, weights, zones
+from fishuav_swarm.core import obstacles as obstacle_rules
+from fishuav_swarm.core.obstacles import Obstacles
+from fishuav_swarm.core.params import SwarmParams, WorldParams
 from fishuav_swarm.core.rng import ATTACKER_ROW, FOOD_ROW
 
 Batch = TypeVar("Batch")
@@ -55,6 +57,7 @@ class ExchangePayload:
     position: np.ndarray  # (B, 3) m, x_{k,i} (for δ)
     velocity: np.ndarray  # (B, 3) m/s, measured velocity (informational)
     degree: np.ndarray  # (B,) int, n_k (for the weights)
+    psi_food_velocity: np.ndarray | None = None  # (B, 3) m/s, ψ^u_{k,i} (constant_velocity estimator only)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -109,6 +112,8 @@ class AgentMemory:
     w_food_noncoop: np.ndarray  # (B, 3) m, non-cooperative baseline of w^f
     w_attacker_noncoop: np.ndarray  # (B, 3) m, non-cooperative baseline of w^p
     zone: np.ndarray  # (B,) int, ZONE_I..ZONE_IV of the last decision
+    u_food: np.ndarray | None = None  # (B, 3) m/s, u^f_{k,i}: target velocity estimate (SPEC §8.1; 0 = position)
+    u_food_noncoop: np.ndarray | None = None  # (B, 3) m/s, its non-cooperative baseline
 
     @classmethod
     def initial(cls, batch: int) -> AgentMemory:
@@ -117,7 +122,7 @@ class AgentMemory:
         return cls(step=np.zeros(batch, dtype=np.int64), w_food=zeros, w_attacker=zeros,
                    w_attacker_prev=zeros, v_global=zeros, v_attacker=zeros, v_command=zeros,
                    w_food_noncoop=zeros, w_attacker_noncoop=zeros,
-                   zone=np.full(batch, zones.ZONE_I, dtype=np.int64))
+                   zone=np.full(batch, zones.ZONE_I, dtype=np.int64), u_food=zeros, u_food_noncoop=zeros)
 
 
 def take_rows(batch: Batch, rows: np.ndarray | Sequence[int] | slice) -> Batch:
@@ -178,24 +183,38 @@ def adapt_phase(memory: AgentMemory, observation: Observation, params: SwarmPara
     """
     first = (memory.step == 0)[:, None]
     s_food, s_attacker = _measured_locations(observation)
-    psi_food = np.where(first, s_food, atc.adapt_step(memory.w_food, s_food, params.step_size))
+    psi_food_velocity = None
+    if params.target_estimator == "constant_velocity":  # SPEC §8.1 predict + adapt (step 0: w_0 = s_0, u_0 = 0)
+        u_food = _velocity_estimate(memory.u_food, memory.w_food)
+        psi_cv, psi_u = target.cv_adapt(target.cv_predict(memory.w_food, u_food, params.dt), u_food, s_food,
+                                        params.step_size, params.target_velocity_gain, params.dt)
+        psi_food = np.where(first, s_food, psi_cv)
+        psi_food_velocity = np.where(first, 0.0, psi_u)
+    else:
+        psi_food = np.where(first, s_food, atc.adapt_step(memory.w_food, s_food, params.step_size))
     psi_attacker = np.where(first, s_attacker, atc.adapt_step(memory.w_attacker, s_attacker, params.step_size))
     psi_velocity = np.where(first, 0.0, atc.global_velocity_adapt(memory.v_global, memory.v_command,
                                                                    params.global_velocity_step))
     return ExchangePayload(psi_food=psi_food, psi_attacker=psi_attacker, psi_velocity=psi_velocity,
                            position=np.array(observation.position, dtype=float),
                            velocity=np.array(observation.velocity, dtype=float),
-                           degree=np.asarray(observation.degree, dtype=np.int64))
+                           degree=np.asarray(observation.degree, dtype=np.int64), psi_food_velocity=psi_food_velocity)
+
+
+def _velocity_estimate(u: np.ndarray | None, like: np.ndarray) -> np.ndarray:
+    """A memory's u^f, zeros where a memory predates the estimator (``None``)."""
+    return np.zeros_like(like) if u is None else u
 
 
 def decide_phase(memory: AgentMemory, observation: Observation, own: ExchangePayload,
                  neighbors: ExchangePayload, neighbor_mask: np.ndarray, sensed: SensedUAVs,
-                 params: SwarmParams) -> tuple[AgentMemory, np.ndarray]:
+                 params: SwarmParams, obstacles: Obstacles | None = None,
+                 world: WorldParams | None = None) -> tuple[AgentMemory, np.ndarray]:
     """Combine and decide, SPEC §4.7 steps 3–5: the new memory and the command v_{k,i+1} (B, 3), world ENU.
 
     ``neighbors`` holds the graph neighbours' payloads padded to (B, K, ·) with ``neighbor_mask`` (B, K);
     ``sensed`` the UAVs within R_s. Own memory and observation give x_k, v_{k,i} and the non-cooperative
-    baseline.
+    baseline. ``obstacles`` (with ``world``'s constants) adds the SPEC §8.2 avoidance after the guard.
     """
     first = memory.step == 0
     first3 = first[:, None]
@@ -222,8 +241,18 @@ def decide_phase(memory: AgentMemory, observation: Observation, own: ExchangePay
     v_attacker = atc.attacker_velocity_estimate(w_attacker, w_attacker_prev, params.dt)
     v_global = np.where(first3, 0.0, atc.combine_step(own.psi_velocity, neighbors.psi_velocity, a, mask))
     s_food, s_attacker = _measured_locations(observation)
-    w_food_noncoop = np.where(first3, s_food,
-                              atc.noncooperative_step(memory.w_food_noncoop, s_food, params.step_size))
+    u_food = u_food_noncoop = memory.u_food
+    if params.target_estimator == "constant_velocity":  # SPEC §8.1: ψ^u combined with ψ^f's weights
+        u_food = np.where(first3, 0.0, atc.combine_step(own.psi_food_velocity, neighbors.psi_food_velocity, a_food,
+                                                          mask_food))
+        w_nc, u_nc = target.cv_noncooperative_step(memory.w_food_noncoop,
+                                                   _velocity_estimate(memory.u_food_noncoop, s_food), s_food,
+                                                   params.step_size, params.target_velocity_gain, params.dt)
+        w_food_noncoop = np.where(first3, s_food, w_nc)
+        u_food_noncoop = np.where(first3, 0.0, u_nc)
+    else:
+        w_food_noncoop = np.where(first3, s_food,
+                                  atc.noncooperative_step(memory.w_food_noncoop, s_food, params.step_size))
     w_attacker_noncoop = np.where(first3, s_attacker,
                                   atc.noncooperative_step(memory.w_attacker_noncoop, s_attacker, params.step_size))
 
@@ -232,6 +261,9 @@ def decide_phase(memory: AgentMemory, observation: Observation, own: ExchangePay
     zone = zones.attacker_zone(position, attacker_estimate, v_attacker, params.attacker_radius)
     v_avoid = zones.avoidance_velocity(zone, position, w_food, attacker_estimate, v_attacker,
                                        params.attacker_radius, params.arrival_radius)
+    if params.target_estimator == "constant_velocity" and params.target_feedforward:  # SPEC §8.1 pursuit
+        pursuit = target.pursuit_velocity(position, w_food, u_food, params.arrival_radius, params.alpha)
+        v_avoid = np.where((zone == zones.ZONE_I)[:, None], pursuit, v_avoid)
     heading = frame.heading_vector(memory.v_command, v_global, position, w_food)
     local = frame.local_frame(heading)
     sensed_ids, sensed_positions, sensed_velocities, sensed_rows, sensed_mask = sensed.pool()
@@ -245,12 +277,26 @@ def decide_phase(memory: AgentMemory, observation: Observation, own: ExchangePay
         velocity = combination.separation_guard_rows(
             velocity, position, observation.velocity, sensed_positions, sensed_velocities, sensed_rows,
             sensed_mask, params.separation_radius, params.separation_gain, params.separation_horizon, params.v_max)
+    if obstacles is not None and len(obstacles):
+        velocity = avoid_obstacles(velocity, position, w_food, local[:, :, 1], obstacles, world, params.v_max)
 
     new_memory = AgentMemory(step=memory.step + 1, w_food=w_food, w_attacker=w_attacker,
                              w_attacker_prev=w_attacker_prev, v_global=v_global, v_attacker=v_attacker,
                              v_command=velocity, w_food_noncoop=w_food_noncoop,
-                             w_attacker_noncoop=w_attacker_noncoop, zone=zone)
+                             w_attacker_noncoop=w_attacker_noncoop, zone=zone, u_food=u_food,
+                             u_food_noncoop=u_food_noncoop)
     return new_memory, velocity
+
+
+def avoid_obstacles(velocity: np.ndarray, position: np.ndarray, goal: np.ndarray, fallback: np.ndarray,
+                    obstacles: Obstacles, world: WorldParams | None, v_max: float) -> np.ndarray:
+    """SPEC §8.2 avoidance (revised, :func:`fishuav_swarm.core.obstacles.avoid_obstacles`) with the
+    ``world`` block's constants: the UAVs' and the attacker's one call."""
+    w = world or WorldParams()
+    return obstacle_rules.avoid_obstacles(velocity, position, goal, fallback, obstacles, sensing_range=w.obstacle_range,
+                                          body_radius=w.body_radius, influence=w.obstacle_influence,
+                                          gain=w.obstacle_gain, horizon=w.obstacle_horizon,
+                                          standoff=w.obstacle_standoff, v_max=v_max)
 
 
 def broadcast_payload(payload: ExchangePayload, agent_ids: np.ndarray, params: SwarmParams) -> ExchangePayload:

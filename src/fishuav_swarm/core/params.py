@@ -61,6 +61,14 @@ class SwarmParams(ConfigBlock):
                                                     doc="what the liar adds to the psi it broadcasts", length=3)
     drop_rate: float = param(0.0, doc="probability that one ATC exchange l -> k is lost in a step (radio model)",
                              low=0.0, high=0.95)
+    target_estimator: str = param("position", doc="target estimator (SPEC §8.1): position (thesis) or "
+                                  "constant_velocity (diffusion alpha-beta filter, psi^u in the exchange, pursuit "
+                                  "feed-forward)", choices=("position", "constant_velocity"))
+    target_velocity_gain: float = param(0.05, doc="kappa of the constant_velocity estimator (SPEC §8.1; measured "
+                                        "best for mu = 0.5, Benedict-Bordner mu^2/(2 - mu) = 1/6 tracks noisier)",
+                                        low=0.0, high=4.0, low_open=True)
+    target_feedforward: bool = param(True, doc="constant_velocity: add u^f / alpha to the Zone-I pursuit "
+                                     "(SPEC §8.1)")
 
     def __post_init__(self) -> None:
         if self.comm_range <= self.ideal_distance:
@@ -71,6 +79,10 @@ class SwarmParams(ConfigBlock):
                               f"{2.0 * self.attacker_radius} m, the gap Zone-IV flight opens (SPEC §3.5)")
         if self.sensing_range < self.comm_range:
             raise ConfigError("swarm.sensing_range", f"must be at least comm_range = {self.comm_range} m")
+        tracking = self.target_estimator == "constant_velocity"
+        if tracking and not 4.0 - 2.0 * self.step_size - self.target_velocity_gain > 0:
+            raise ConfigError("swarm.target_velocity_gain", f"{self.target_velocity_gain} with step_size "
+                              f"{self.step_size} makes the alpha-beta filter unstable (needs 4 - 2 mu - kappa > 0)")
 
 
 
@@ -110,3 +122,26 @@ class MissionParams(ConfigBlock):
     seed: int = param(7, doc="seed of every random stream of the run", low=0)
 
 
+
+
+@dataclasses.dataclass(frozen=True)
+class WorldParams(ConfigBlock):
+    """The environment's scalars (SPEC §8.2); the obstacles themselves are ``world.obstacles``, the wind
+    ``world.wind``."""
+
+    BLOCK: ClassVar[str] = "world"
+
+    body_radius: float = param(0.3, unit="m", doc="r_b, a UAV's radius against obstacles (SPEC §8.2)", low=0.0,
+                               low_open=True, high=10.0)
+    obstacle_range: float = param(10.0, unit="m", doc="R_o, obstacles within this clearance are sensed", low=0.0,
+                                  low_open=True)
+    obstacle_influence: float = param(4.0, unit="m", doc="d_o, repulsion acts below this predicted clearance",
+                                      low=0.0, low_open=True)
+    obstacle_gain: float = param(1.5, unit="1/s", doc="k_o, gain of the obstacle repulsion", low=0.0)
+    obstacle_horizon: float = param(1.0, unit="s", doc="tau_o, prediction horizon x + tau_o v", low=0.0)
+    obstacle_standoff: float = param(1.0, unit="m", doc="c_min, the clearance the avoidance keeps (velocity floor "
+                                     "of the revised SPEC §8.2 rule, fishuav_swarm.core.obstacles)", low=0.0)
+    obstacle_margin: float = param(1.0, unit="m", doc="start positions and the target must clear every obstacle "
+                                   "by body_radius + this (SPEC §8.2 validation)", low=0.0)
+    occlusion: bool = param(False, doc="line of sight: radio links, proximity readings and target/attacker "
+                            "measurements crossing an obstacle are lost (SPEC §8.2)")

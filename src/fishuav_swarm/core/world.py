@@ -12,7 +12,10 @@ import dataclasses
 import numpy as np
 
 from fishuav_swarm.core import graph, metrics, rng
+from fishuav_swarm.core import obstacles as obstacle_rules
+from fishuav_swarm.core.obstacles import Obstacles
 from fishuav_swarm.core.params import SwarmParams
+from fishuav_swarm.core.target import tracking_lag as target_tracking_lag
 
 ALL_WITHIN_FACTOR = 1.5  # forage end: every UAV within 1.5 r_p = 15 m of the target (SPEC §5)
 
@@ -89,6 +92,22 @@ def commands_by_id(ids: np.ndarray, previous_ids: np.ndarray, previous_commands:
     return out
 
 
+def colliding_ids(ids: np.ndarray, positions: np.ndarray, obstacles: Obstacles | None, body_radius: float) -> list[int]:
+    """The UAVs inside some obstacle's r_b, φ_o(x_k) < r_b (SPEC §8.2 collisions), ascending ids."""
+    if obstacles is None or not len(obstacles) or len(ids) == 0:
+        return []
+    hit = obstacle_rules.collisions(positions, obstacles, body_radius)
+    return [int(k) for k in np.asarray(ids)[hit]]
+
+
+def collision_summary(events: list[dict[str, float]], obstacles: Obstacles | None) -> dict | None:
+    """summary.json ``obstacle_collisions``: UAV-steps inside an obstacle, which agents, the first time."""
+    if obstacles is None or not len(obstacles):
+        return None
+    return {"count": len(events), "agents": sorted({int(e["agent"]) for e in events}),
+            "first_time_s": min((e["t"] for e in events), default=None)}
+
+
 def centroid(positions: np.ndarray) -> np.ndarray:
     return np.mean(np.asarray(positions, dtype=float), axis=0)
 
@@ -114,11 +133,15 @@ def step_metrics(positions: np.ndarray, velocities: np.ndarray, adjacency: np.nd
                  w_food: np.ndarray, w_food_noncoop: np.ndarray, w_attacker: np.ndarray | None,
                  w_attacker_noncoop: np.ndarray | None, target: np.ndarray,
                  attacker_position: np.ndarray | None, commands_flown: np.ndarray | None = None,
-                 wind: np.ndarray | None = None) -> dict[str, float]:
+                 wind: np.ndarray | None = None, target_velocity: np.ndarray | None = None,
+                 obstacles: Obstacles | None = None, body_radius: float = 0.3) -> dict[str, float]:
     """The per-step metrics row (SPEC §6 quantities) of the alive fleet.
 
     ``commands_flown`` (B, 3): each agent's command over the Δt that ended at this step (NaN rows: none yet),
-    for the velocity tracking error; ``wind`` (3,): the fleet's mean wind over the coming Δt (SPEC §8.4).
+    for the velocity tracking error; ``wind`` (3,): the fleet's mean wind over the coming Δt (SPEC §8.4);
+    ``target_velocity`` (3,): the true u⁰ of a moving target (SPEC §8.1; ``target`` is then its position now),
+    for the target columns and the tracking lag; ``obstacles``: the minimum clearance φ_o − r_b over the fleet
+    and the number of UAVs inside an obstacle's r_b (SPEC §8.2).
     """
     counts = metrics.zone_counts(zone)
     row = {
@@ -132,6 +155,13 @@ def step_metrics(positions: np.ndarray, velocities: np.ndarray, adjacency: np.nd
         "mean_speed": metrics.mean_speed(velocities),
         "centroid_to_target": float(np.linalg.norm(centroid(positions) - np.asarray(target, dtype=float))),
     }
+    if obstacles is not None and len(obstacles):
+        clear = obstacle_rules.clearance(positions, obstacles, body_radius)
+        row["min_clearance"] = float(clear.min()) if clear.size else float("nan")
+        row["obstacle_collisions"] = float(np.count_nonzero(clear < 0.0))
+    if target_velocity is not None:
+        row["target_x"], row["target_y"], row["target_z"] = (float(v) for v in np.asarray(target, dtype=float))
+        row["tracking_lag"] = target_tracking_lag(w_food, target, target_velocity) if len(w_food) else float("nan")
     if commands_flown is not None:
         row["velocity_tracking_rms"] = metrics.velocity_tracking_rms(velocities, commands_flown)
     if wind is not None:

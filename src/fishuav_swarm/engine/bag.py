@@ -47,12 +47,14 @@ class EngineBag:
 
     def write_decisions(self, t: float, ids: np.ndarray, commands: np.ndarray, positions: np.ndarray,
                         zone: np.ndarray, adjacency: np.ndarray, w_food: np.ndarray, w_attacker: np.ndarray | None,
-                        attacker_position: np.ndarray | None, wind: np.ndarray | None = None) -> None:
+                        attacker_position: np.ndarray | None, wind: np.ndarray | None = None,
+                        target: np.ndarray | None = None) -> None:
         """The commands of step i and the scene markers, as the world node publishes them."""
         for row, k in enumerate(ids):
             self._put(names.cmd_vel_topic(int(k)), TWIST, codecs.twist_stamped(commands[row], t), t, qos.COMMAND_QOS)
         edges = [(int(a), int(b)) for a, b in zip(*np.nonzero(np.triu(adjacency, k=1)), strict=True)]
-        scene = self.scene.update(t, ids, positions, zone, self.target, attacker_position, self.attacker_radius,
+        target = self.target if target is None else target
+        scene = self.scene.update(t, ids, positions, zone, target, attacker_position, self.attacker_radius,
                                   edges, w_food, w_attacker, wind)
         self._put(names.MARKERS, "visualization_msgs/msg/MarkerArray", scene, t, qos.STATE_QOS)
 

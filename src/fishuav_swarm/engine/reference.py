@@ -20,7 +20,7 @@ from fishuav_dynamics import KinematicBatch, VehicleBatch
 from fishuav_dynamics.core.wind import WindModel
 from fishuav_msgs_py.codecs import odometry_velocity
 from fishuav_swarm.config import RunConfig, check_vehicle_kind
-from fishuav_swarm.core import agent, lattice, rng, world
+from fishuav_swarm.core import agent, lattice, rng, target, world
 from fishuav_swarm.outputs import RunWriter
 from fishuav_swarm.progress import Progress
 
@@ -44,6 +44,7 @@ class StepRecord:
     attacker_velocity: np.ndarray | None
     metrics: dict[str, float]
     adjacency: np.ndarray | None = None
+    target: np.ndarray | None = None  # (3,) the food's true position at step i (SPEC §8.1)
 
 
 class ReferenceEngine:
@@ -57,7 +58,9 @@ class ReferenceEngine:
         self.vehicle_kind = vehicle
         swarm, mission = config.swarm, config.mission
         self.n = swarm.n
-        self.target = np.asarray(mission.target, dtype=float)
+        # SPEC §8.1: the food's truth at every step (static: mission.target, the thesis)
+        self.target_motion = target.TargetMotion(config.target_motion, np.asarray(mission.target, dtype=float),
+                                                 mission.seed, swarm.dt)
         self.has_attacker = config.attacker.enabled
         start = lattice.initial_positions(swarm.n, swarm.ideal_distance, swarm.lattice_jitter, mission.seed)
         self.alive = np.ones(swarm.n, dtype=bool)
@@ -77,6 +80,13 @@ class ReferenceEngine:
         self.wind = (WindModel(config.wind, mission.seed, config.vehicle.integrator_step, swarm.dt)
                      if config.wind.enabled else None)
         self.last_commands = np.full((swarm.n, 3), np.nan)  # each agent's command over the last Δt (by id)
+        self.obstacles = config.obstacles if len(config.obstacles) else None  # SPEC §8.2
+        self.collisions: list[dict[str, float]] = []  # UAV-steps inside an obstacle (agent, t)
+
+    @property
+    def target(self) -> np.ndarray:
+        """The food's true position now, w⁰(t_i) (SPEC §8.1)."""
+        return self.target_motion.position(self.step_index)
 
     @property
     def t(self) -> float:
@@ -99,29 +109,35 @@ class ReferenceEngine:
         view = world.drop_exchanges(world.perceive(ids, positions, swarm), self.radio, swarm.drop_rate)
         noise = world.draw_fleet_noise(self.generators, ids, self.has_attacker)
         attacker_now = self.attacker.position.copy() if self.has_attacker else None
-        observation = agent.make_observation(positions, velocities, view.degrees, self.target, attacker_now,
+        target_now, target_velocity = self.target_motion.state(self.step_index)
+        observation = agent.make_observation(positions, velocities, view.degrees, target_now, attacker_now,
                                              noise, swarm)
         payloads = agent.adapt_phase(self.memory, observation, swarm)
         neighbors = agent.gather_payloads(agent.broadcast_payload(payloads, ids, swarm), view.neighbor_rows)
         sensed = agent.gather_sensed(ids, positions, velocities, view.sensed_rows, view.sensed_mask)
         self.memory, commands = agent.decide_phase(self.memory, observation, payloads, neighbors,
-                                                   view.neighbor_mask, sensed, swarm)
+                                                   view.neighbor_mask, sensed, swarm, self.obstacles, self.config.world)
         memory = self.memory
         row = world.step_metrics(positions, velocities, view.adjacency, memory.zone, memory.w_food,
                                  memory.w_food_noncoop, memory.w_attacker if self.has_attacker else None,
-                                 memory.w_attacker_noncoop if self.has_attacker else None, self.target,
+                                 memory.w_attacker_noncoop if self.has_attacker else None, target_now,
                                  attacker_now, commands_flown=self.last_commands[ids],
-                                 wind=self.fleet_wind(self.step_index))
+                                 wind=self.fleet_wind(self.step_index),
+                                 target_velocity=target_velocity if self.config.target_motion.moving else None,
+                                 obstacles=self.obstacles, body_radius=self.config.world.body_radius)
+        self.collisions += [{"agent": k, "t": self.t}
+                            for k in world.colliding_ids(ids, positions, self.obstacles, self.config.world.body_radius)]
         record = StepRecord(step=self.step_index, t=self.t, ids=ids, positions=positions.copy(),
                             velocities=velocities.copy(), commands=commands.copy(), zone=memory.zone.copy(),
                             w_food=memory.w_food.copy(), w_attacker=memory.w_attacker.copy(),
                             attacker_position=attacker_now,
                             attacker_velocity=self.attacker.velocity.copy() if self.has_attacker else None,
-                            metrics=row, adjacency=view.adjacency)
+                            metrics=row, adjacency=view.adjacency, target=target_now)
         # 6. attacker from the state at i
         if self.has_attacker:
             a_noise = rng.draw_bearing_noise(self.attacker_generator) if len(ids) else np.zeros(rng.BEARING_SIZE)
-            self.attacker = chase.attacker_step(self.attacker, positions, ids, a_noise, attacker_params, swarm)
+            self.attacker = chase.attacker_step(self.attacker, positions, ids, a_noise, attacker_params, swarm,
+                                                self.obstacles, self.config.world)
         # 7. move the UAVs
         self._move(ids, commands)
         self.step_index += 1
@@ -184,7 +200,8 @@ def wind_summary(config: RunConfig, metrics_rows: list[dict[str, float]]) -> dic
 def summarize(config: RunConfig, *, engine_name: str, vehicle: str, metrics_rows: list[dict[str, float]],
               sim_time: float, wall: float, reach_time: float | None, captures: list[dict[str, float]],
               survivors: int, steps: int, interrupted: bool, saturation_fraction: float | None,
-              lost_agents: list[dict[str, Any]] | None = None) -> dict:
+              lost_agents: list[dict[str, Any]] | None = None,
+              collisions: list[dict[str, float]] | None = None) -> dict:
     """The summary.json document (keys documented in the README); one function for every engine."""
     msd_attacker = None
     if config.attacker.enabled:
@@ -205,6 +222,13 @@ def summarize(config: RunConfig, *, engine_name: str, vehicle: str, metrics_rows
         "mean_speed_m_s": time_mean(metrics_rows, "mean_speed"),
         "velocity_tracking_rms_m_s": time_mean(metrics_rows, "velocity_tracking_rms"),
         "wind": wind_summary(config, metrics_rows),
+        "obstacle_collisions": world.collision_summary(collisions or [], config.obstacles),
+        "min_clearance_m": _finite_or_none(min((m["min_clearance"] for m in metrics_rows if "min_clearance" in m),
+                                               default=math.nan)),
+        "target_motion": None if not config.target_motion.moving else {
+            "kind": config.target_motion.kind, "estimator": config.swarm.target_estimator,
+            "tracking_lag_m": time_mean(metrics_rows, "tracking_lag"),
+            "mean_centroid_distance_m": time_mean(metrics_rows, "centroid_to_target")},
         "lost_agents": lost_agents or [], "interrupted": interrupted, "steps": steps, "survivors": survivors,
     }
 
@@ -249,7 +273,7 @@ def run_reference(config: RunConfig, *, vehicle: str = "dynamic", duration: floa
                 bag.write_decisions(record_.t, record_.ids, record_.commands, record_.positions, record_.zone,
                                     record_.adjacency, record_.w_food,
                                     record_.w_attacker if engine.has_attacker else None, record_.attacker_position,
-                                    engine.fleet_wind(record_.step))
+                                    engine.fleet_wind(record_.step), record_.target)
                 _bag_state(engine, bag, engine.attacker.velocity)
             if progress:
                 progress.update(engine.t, {z: int(record_.metrics[f"zone_{z}"]) for z in (1, 2, 3, 4)},
@@ -268,7 +292,8 @@ def run_reference(config: RunConfig, *, vehicle: str = "dynamic", duration: floa
         summary = summarize(config, engine_name="reference", vehicle=vehicle, metrics_rows=metrics_rows,
                             sim_time=engine.t, wall=wall, reach_time=reach_time, captures=engine.captures,
                             survivors=int(engine.alive.sum()), steps=engine.step_index, interrupted=interrupted,
-                            saturation_fraction=engine.saturation_fraction() if vehicle == "dynamic" else None)
+                            saturation_fraction=engine.saturation_fraction() if vehicle == "dynamic" else None,
+                            collisions=engine.collisions)
         if writer:
             writer.write_summary(summary)
             writer.close()

@@ -10,15 +10,14 @@ from rcl_interfaces.msg import IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from fishuav_dynamics import QuadrotorParams
-from fishuav_dynamics.core.wind import WindParams
 from fishuav_msgs_py import codecs
 from fishuav_msgs_py.diagnostics import RejectionDiagnostics
 from fishuav_msgs_py.parameters import ParameterSpec, dataclass_parameter_specs, declare_blocks, declare_specs
-from fishuav_swarm.core.params import AttackerParams, MissionParams, SwarmParams
+from fishuav_swarm.config import BLOCKS
+from fishuav_swarm.core import obstacles as obstacle_rules
+from fishuav_swarm.core.obstacles import Obstacles
 
-BLOCK_CLASSES = {"vehicle": QuadrotorParams, "swarm": SwarmParams, "attacker": AttackerParams,
-                 "mission": MissionParams, "world.wind": WindParams}
+BLOCK_CLASSES = BLOCKS  # every parameter block of a run, by its dotted path (fishuav_swarm.config)
 USE_SIM_TIME = Parameter("use_sim_time", value=True)
 
 
@@ -36,6 +35,33 @@ def declare(node: Node, blocks: tuple[str, ...], extra: list[ParameterSpec] = ()
     """Declare the blocks and the extra specs; returns ({block: dataclass}, {extra name: value})."""
     params = declare_blocks(node, {b: BLOCK_CLASSES[b] for b in blocks})
     return params, declare_specs(node, list(extra))
+
+
+def declare_obstacles(node: Node) -> Obstacles:
+    """Declare ``world.obstacles.names`` and every listed entry's ``world.obstacles.<name>.<key>`` (read-only,
+    typed), and build the validated :class:`Obstacles` (SPEC §8.2; none when ``names`` is not given)."""
+    prefix = obstacle_rules.CONFIG_PREFIX
+    described = {"read_only": True}
+    names = node.declare_parameter(f"{prefix}.names", Parameter.Type.STRING_ARRAY, ParameterDescriptor(
+        type=ParameterType.PARAMETER_STRING_ARRAY, description="obstacle entries, SPEC §8.2 [names]",
+        **described)).value
+    if not names:
+        return Obstacles.empty()
+    tree: dict[str, Any] = {"names": list(names)}
+    for name in names:
+        shape = node.declare_parameter(f"{prefix}.{name}.shape", Parameter.Type.STRING, ParameterDescriptor(
+            type=ParameterType.PARAMETER_STRING, description="sphere | cylinder | box", **described)).value
+        entry: dict[str, Any] = {"shape": shape}
+        for key in obstacle_rules.SHAPE_KEYS.get(shape, ()):
+            vector = (shape, key) in obstacle_rules.SHAPE_VECTOR_LENGTH
+            kind = Parameter.Type.DOUBLE_ARRAY if vector else Parameter.Type.DOUBLE
+            entry[key] = node.declare_parameter(f"{prefix}.{name}.{key}", kind, ParameterDescriptor(
+                type=ParameterType.PARAMETER_DOUBLE_ARRAY if vector else ParameterType.PARAMETER_DOUBLE,
+                description=f"{shape} {key} [m]", **described)).value
+            if vector and entry[key] is not None:
+                entry[key] = list(entry[key])
+        tree[name] = entry
+    return obstacle_rules.obstacles_from_config(tree, prefix)
 
 
 STEP_TOLERANCE = 1e-6  # a stamp must be within this many steps of a whole step

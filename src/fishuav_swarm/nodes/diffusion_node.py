@@ -30,7 +30,7 @@ from std_msgs.msg import Float64MultiArray
 from fishuav_msgs_py import codecs, names, qos, records
 from fishuav_msgs_py.parameters import ParameterSpec
 from fishuav_swarm.core import agent
-from fishuav_swarm.nodes.common import RejectionCounter, agent_id_spec, declare, decode_odometry
+from fishuav_swarm.nodes.common import RejectionCounter, agent_id_spec, declare, declare_obstacles, decode_odometry
 
 NODE_NAME = "diffusion"
 STARTUP_GRACE = 2.0  # the first step's neighbour wait, in neighbour timeouts
@@ -55,9 +55,11 @@ class DiffusionNode(Node):
                          parameter_overrides=list(parameter_overrides or []),  # steps, not /clock: no sim time
                          automatically_declare_parameters_from_overrides=False, enable_rosout=False,
                          start_parameter_services=False)
-        params, extra = declare(self, ("swarm", "attacker", "mission"),
+        params, extra = declare(self, ("swarm", "attacker", "mission", "world"),
                                 node_specs(agent_id, neighbor_cache, neighbor_timeout))
-        self.swarm, self.attacker_params = params["swarm"], params["attacker"]
+        self.swarm, self.attacker_params, self.world = params["swarm"], params["attacker"], params["world"]
+        obstacles = declare_obstacles(self)  # the map (SPEC §8.2): each agent computes its own clearances
+        self.obstacles = obstacles if len(obstacles) else None
         self.agent_id = int(extra["agent_id"])
         self.neighbor_cache = int(extra["neighbor_cache"])
         self.neighbor_timeout = float(extra["neighbor_timeout"])
@@ -149,6 +151,9 @@ class DiffusionNode(Node):
             if records.integer(fields["sender"], "sender") != sender:
                 raise records.RecordError("wrong_sender", f"sender {fields['sender'][0]} on /uav_{sender}")
             records.integer(fields["degree"], "degree", low=1)
+            if ("psi_food_velocity" in fields) != (self.swarm.target_estimator == "constant_velocity"):
+                raise records.RecordError("wrong_labels", "psi_food_velocity present/absent against "
+                                          "swarm.target_estimator")
         except records.RecordError as exc:
             self.rejected.reject(exc.reason, str(exc))
             return
@@ -261,10 +266,11 @@ class DiffusionNode(Node):
         degrees = np.ones((1, width), dtype=np.int64)
         for j, row in enumerate(neighbor_rows):
             degrees[0, j] = int(row["degree"][0])
+        tracking = self.swarm.target_estimator == "constant_velocity"
         neighbors = agent.ExchangePayload(
             psi_food=stack("psi_food", 3), psi_attacker=stack("psi_attacker", 3),
             psi_velocity=stack("psi_velocity", 3), position=stack("position", 3), velocity=stack("velocity", 3),
-            degree=degrees)
+            degree=degrees, psi_food_velocity=stack("psi_food_velocity", 3) if tracking else None)
         mask = np.zeros((1, width), dtype=bool)
         mask[0, :len(present)] = True
         ids = sensing["sensed_ids"]
@@ -272,7 +278,7 @@ class DiffusionNode(Node):
                                   velocities=sensing["sensed_velocities"].reshape(1, -1, 3),
                                   mask=np.ones((1, ids.size), dtype=bool))
         self.memory, command = agent.decide_phase(self.memory, observation, self.payload, neighbors, mask, sensed,
-                                                  self.swarm)
+                                                  self.swarm, self.obstacles, self.world)
         self.consumed.extend((i, s) for s in present)
         stamp = i * self.dt
         self._estimate_pub.publish(records.encode(records.ESTIMATE, {
@@ -290,7 +296,8 @@ class DiffusionNode(Node):
         self._exchange_pub.publish(records.encode(records.EXCHANGE, {
             "step": i, "sender": self.agent_id, "degree": payload.degree[0], "position": payload.position[0],
             "velocity": payload.velocity[0], "psi_food": payload.psi_food[0],
-            "psi_attacker": payload.psi_attacker[0], "psi_velocity": payload.psi_velocity[0]}))
+            "psi_attacker": payload.psi_attacker[0], "psi_velocity": payload.psi_velocity[0],
+            **({} if payload.psi_food_velocity is None else {"psi_food_velocity": payload.psi_food_velocity[0]})}))
 
     def _check_timeout(self) -> None:
         # step 0: the exchange subscriptions were just created, so endpoint matching across processes may take a

@@ -32,9 +32,9 @@ from fishuav_dynamics.core.wind import WindModel
 from fishuav_msgs_py import codecs, markers, names, qos, records
 from fishuav_msgs_py.parameters import ParameterSpec
 from fishuav_swarm.config import BLOCKS, RunConfig, block_attribute
-from fishuav_swarm.core import agent, lattice, world
+from fishuav_swarm.core import agent, lattice, target, world
 from fishuav_swarm.engine.reference import summarize
-from fishuav_swarm.nodes.common import USE_SIM_TIME, RejectionCounter, declare, decode_odometry
+from fishuav_swarm.nodes.common import USE_SIM_TIME, RejectionCounter, declare, declare_obstacles, decode_odometry
 from fishuav_swarm.outputs import RunWriter
 from fishuav_swarm.progress import Progress
 
@@ -67,7 +67,10 @@ class WorldNode(Node):
                          automatically_declare_parameters_from_overrides=False, enable_rosout=False,
                          start_parameter_services=False)
         params, extra = declare(self, tuple(BLOCKS), node_specs(vehicle, barrier_timeout, rtf))
-        self.config = RunConfig(**{block_attribute(block): value for block, value in params.items()})
+        self.config = RunConfig(**{block_attribute(block): value for block, value in params.items()},
+                                obstacles=declare_obstacles(self))
+        self.obstacles = self.config.obstacles if len(self.config.obstacles) else None  # SPEC §8.2
+        self.collisions: list[dict[str, float]] = []  # UAV-steps inside an obstacle (agent, t)
         swarm, mission = self.config.swarm, self.config.mission
         self.vehicle_kind = extra["vehicle_kind"]
         self.barrier_timeout = float(extra["barrier_timeout"])
@@ -75,7 +78,9 @@ class WorldNode(Node):
         self.n, self.dt = swarm.n, swarm.dt
         self.duration = mission.max_time if duration is None else min(duration, mission.max_time)
         self.last_step = int(math.ceil(self.duration / self.dt - 1e-9))
-        self.target = np.asarray(mission.target, dtype=float)
+        # SPEC §8.1: the food's truth, step by step (static = mission.target, the thesis)
+        self.target_motion = target.TargetMotion(self.config.target_motion, np.asarray(mission.target, dtype=float),
+                                                 mission.seed, self.dt)
         self.has_attacker = self.config.attacker.enabled
         self.generators = world.sensor_generators(mission.seed, self.n)
         self.radio = world.radio_generators(mission.seed, self.n)
@@ -301,8 +306,9 @@ class WorldNode(Node):
         ids = np.flatnonzero(self.alive)
         positions = np.array([odoms[k][0] for k in ids]).reshape(-1, 3)
         velocities = np.array([odoms[k][1] for k in ids]).reshape(-1, 3)
+        target_now, target_velocity = self.target_motion.state(i)
         reached = previous is not None and world.mission_reached(
-            self.config.mission.end_test, positions, self.target, swarm.arrival_radius, swarm.attacker_radius)
+            self.config.mission.end_test, positions, target_now, swarm.arrival_radius, swarm.attacker_radius)
         if reached or i >= self.last_step or len(ids) == 0:
             if previous is not None:
                 self._record_previous(i, previous)
@@ -311,7 +317,7 @@ class WorldNode(Node):
             self.finish(sim_time=i * self.dt)
             return
         # tick i first, so the agents work on it while this process records step i-1 (metrics, CSV, markers)
-        self._tick(i, ids, positions, velocities, attacker_now, attacker_velocity)
+        self._tick(i, ids, positions, velocities, attacker_now, attacker_velocity, target_now, target_velocity)
         if previous is not None:
             self._record_previous(i, previous)
 
@@ -336,7 +342,11 @@ class WorldNode(Node):
         row = world.step_metrics(prev["positions"][present], prev["velocities"][present], adjacency, zone, w_food,
                                  column("w_food_noncoop"), w_attacker if prev["attacker"] is not None else None,
                                  column("w_attacker_noncoop") if prev["attacker"] is not None else None,
-                                 self.target, prev["attacker"], commands_flown=flown, wind=wind)
+                                 prev["target"], prev["attacker"], commands_flown=flown, wind=wind,
+                                 target_velocity=prev["target_velocity"] if self.config.target_motion.moving else None,
+                                 obstacles=self.obstacles, body_radius=self.config.world.body_radius)
+        self.collisions += [{"agent": k, "t": (i - 1) * self.dt} for k in world.colliding_ids(
+            ids, prev["positions"][present], self.obstacles, self.config.world.body_radius)]
         self.metrics_rows.append(row)
         self.records.append({"step": i - 1, "ids": ids, "positions": prev["positions"][present],
                              "commands": column("command"), "graph_ids": prev["ids"],
@@ -347,7 +357,8 @@ class WorldNode(Node):
                                    zone, w_food, w_attacker, attacker_row,
                                    dict(row, captured_total=len(self.captures)))
         self._publish_scene((i - 1) * self.dt, ids, prev["positions"][present], zone, adjacency, w_food,
-                            w_attacker if prev["attacker"] is not None else None, prev["attacker"], wind)
+                            w_attacker if prev["attacker"] is not None else None, prev["attacker"], wind,
+                            prev["target"])
         if self.progress:
             self.progress.update(i * self.dt, {z: int(row[f"zone_{z}"]) for z in (1, 2, 3, 4)}, len(self.captures),
                                  int(self.alive.sum()))
@@ -370,23 +381,26 @@ class WorldNode(Node):
 
     def _publish_scene(self, t: float, ids: np.ndarray, positions: np.ndarray, zone: np.ndarray,
                        adjacency: np.ndarray, w_food: np.ndarray, w_attacker: np.ndarray | None,
-                       attacker: np.ndarray | None, wind: np.ndarray | None = None) -> None:
+                       attacker: np.ndarray | None, wind: np.ndarray | None = None,
+                       target_now: np.ndarray | None = None) -> None:
         """/swarm/markers (and the live Foxglove view): UAVs by zone, attacker, target, radio edges, estimates,
         the wind arrow."""
         edges = [(int(a), int(b)) for a, b in zip(*np.nonzero(np.triu(adjacency, k=1)), strict=True)]
-        scene = (t, ids, positions, zone, self.target, attacker, self.config.swarm.attacker_radius, edges, w_food,
+        target_now = self.target_motion.start if target_now is None else target_now
+        scene = (t, ids, positions, zone, target_now, attacker, self.config.swarm.attacker_radius, edges, w_food,
                  w_attacker)
         self._markers_pub.publish(self._scene.update(*scene, wind=wind))
         if self.foxglove is not None:
             self.foxglove.publish(*scene)
 
     def _tick(self, i: int, ids: np.ndarray, positions: np.ndarray, velocities: np.ndarray,
-              attacker_now: np.ndarray | None, attacker_velocity: np.ndarray | None) -> None:
+              attacker_now: np.ndarray | None, attacker_velocity: np.ndarray | None, target_now: np.ndarray,
+              target_velocity: np.ndarray) -> None:
         """SPEC §4.7 steps 1–2 for tick i: clock, status, and every alive agent's sensing."""
         swarm = self.config.swarm
         view = world.drop_exchanges(world.perceive(ids, positions, swarm), self.radio, swarm.drop_rate)
         noise = world.draw_fleet_noise(self.generators, ids, self.has_attacker)
-        observation = agent.make_observation(positions, velocities, view.degrees, self.target,
+        observation = agent.make_observation(positions, velocities, view.degrees, target_now,
                                              attacker_now if self.has_attacker else None, noise, swarm)
         t = i * self.dt
         self._clock_pub.publish(ClockMsg(clock=codecs.stamp_from_seconds(t)))
@@ -404,7 +418,8 @@ class WorldNode(Node):
             self._sensing_pubs[k].publish(records.encode(records.SENSING, fields))
         self.previous = {"ids": ids, "positions": positions, "velocities": velocities,
                          "adjacency": view.adjacency, "attacker": attacker_now,
-                         "attacker_velocity": attacker_velocity}
+                         "attacker_velocity": attacker_velocity, "target": target_now,
+                         "target_velocity": target_velocity}
         self.step = i + 1
         self._tick_wall = time.monotonic()
 
@@ -425,7 +440,7 @@ class WorldNode(Node):
                                  metrics_rows=self.metrics_rows, sim_time=sim_time, wall=wall,
                                  reach_time=self.reach_time, captures=self.captures, survivors=len(alive),
                                  steps=steps, interrupted=interrupted, saturation_fraction=None,
-                                 lost_agents=self.lost_agents)
+                                 lost_agents=self.lost_agents, collisions=self.collisions)
         self.summary["rejoined_agents"] = self.rejoined_agents
         if self.writer:
             self.writer.write_summary(self.summary)
