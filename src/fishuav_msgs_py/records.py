@@ -13,7 +13,8 @@ Records of the graph (sizes in values; K neighbours, M sensed UAVs):
   psi_food_velocity 0|3 (ψ^u, present exactly when ``swarm.target_estimator`` is constant_velocity, SPEC §8.1).
 - ``/uav_<k>/sensing`` :data:`SENSING` — what the world's sensors and radio give agent k at step i:
   step 1, agent 1, food_direction 3, food_distance 1, attacker_direction 0|3, attacker_distance 0|1,
-  degree 1, neighbors K, sensed_ids M, sensed_positions 3M, sensed_velocities 3M.
+  degree 1, neighbors K, sensed_ids M, sensed_positions 3M, sensed_velocities 3M, food_visible 0|1,
+  attacker_visible 0|1 (1/0 line of sight, present exactly when ``world.occlusion`` is on, SPEC §8.2).
 - ``/uav_<k>/estimate`` :data:`ESTIMATE` — agent k's estimates after step i (for metrics and the CSV):
   step 1, agent 1, zone 1, w_food 3, w_attacker 3, w_food_noncoop 3, w_attacker_noncoop 3, command 3.
 - ``/swarm/status`` :data:`STATUS` — the world's tick: step 1, alive N_alive, done 1.
@@ -187,7 +188,7 @@ SENSING = RecordSchema("sensing", (
     ("step", 1), ("agent", 1), ("food_direction", 3), ("food_distance", 1),
     ("attacker_direction", "optional3"), ("attacker_distance", "optional1"), ("degree", 1),
     ("neighbors", "list"), ("sensed_ids", "list"), ("sensed_positions", ("times", "sensed_ids", 3)),
-    ("sensed_velocities", ("times", "sensed_ids", 3)),
+    ("sensed_velocities", ("times", "sensed_ids", 3)), ("food_visible", "optional1"), ("attacker_visible", "optional1"),
 ))
 ESTIMATE = RecordSchema("estimate", (
     ("step", 1), ("agent", 1), ("zone", 1), ("w_food", 3), ("w_attacker", 3), ("w_food_noncoop", 3),

@@ -19,7 +19,7 @@ import numpy as np
 
 from fishuav_swarm.core import atc, measurement
 from fishuav_swarm.core.agent import avoid_obstacles
-from fishuav_swarm.core.obstacles import Obstacles
+from fishuav_swarm.core.obstacles import Obstacles, segment_blocked
 from fishuav_swarm.core.params import AttackerParams, SwarmParams, WorldParams
 
 NO_TARGET = -1
@@ -102,10 +102,15 @@ def attacker_step(state: AttackerState, uav_positions: np.ndarray, uav_ids: np.n
     target_position = np.asarray(uav_positions, dtype=float).reshape(-1, 3)[row]
     measured = target_measurement(state.position, target_position, noise, swarm.sigma_direction,
                                   swarm.sigma_range)
+    seen = True  # SPEC §8.2 occlusion: a measurement through an obstacle is lost (the noise is drawn anyway)
+    if world is not None and world.occlusion and obstacles is not None and len(obstacles):
+        seen = not bool(segment_blocked(state.position[None], target_position[None], obstacles)[0])
     if state.step == 0:
         estimate = np.array(measured, copy=True)
-    else:
+    elif seen:
         estimate = target_estimate_update(state.target_estimate, measured, attacker.step_size)
+    else:
+        estimate = state.target_estimate.copy()
     velocity = chase_velocity(estimate, state.position, attacker.speed_ratio, swarm.v_max)
     if obstacles is not None and len(obstacles):
         velocity = avoid_obstacles(velocity[None], state.position[None], estimate[None], AVOID_FALLBACK, obstacles,

@@ -45,6 +45,8 @@ class Observation:
     degree: np.ndarray  # (B,) int, |N_k| in the current diffusion graph, counting k
     attacker_direction: np.ndarray | None = None  # (B, 3) u^p; None: no attacker in the scenario
     attacker_distance: np.ndarray | None = None  # (B,) m, d^p
+    food_visible: np.ndarray | None = None  # (B,) bool, line of sight to the food (None: always; SPEC §8.2)
+    attacker_visible: np.ndarray | None = None  # (B,) bool, line of sight to the attacker (None: always)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -147,10 +149,14 @@ def concatenate_rows(batches: Sequence[Batch]) -> Batch:
 
 
 def make_observation(position: np.ndarray, velocity: np.ndarray, degree: np.ndarray, food: np.ndarray,
-                     attacker: np.ndarray | None, noise: np.ndarray, params: SwarmParams) -> Observation:
+                     attacker: np.ndarray | None, noise: np.ndarray, params: SwarmParams,
+                     food_visible: np.ndarray | None = None,
+                     attacker_visible: np.ndarray | None = None) -> Observation:
     """World side of SPEC §3.1: noisy bearings of the food and (if any) the attacker for B agents.
 
-    ``noise`` is (B, S, 4) from :func:`fishuav_swarm.core.rng.draw_sensor_noise` (row 0 food, row 1 attacker).
+    ``noise`` is (B, S, 4) from :func:`fishuav_swarm.core.rng.draw_sensor_noise` (row 0 food, row 1 attacker),
+    drawn whether or not a bearing is seen (streams never depend on occlusion). ``food_visible`` /
+    ``attacker_visible`` (B,) bool (SPEC §8.2 occlusion; None = seen): an unseen bearing is not used.
     """
     noise = np.asarray(noise, dtype=float)
     food_direction, food_distance = measurement.noisy_bearing(
@@ -163,7 +169,10 @@ def make_observation(position: np.ndarray, velocity: np.ndarray, degree: np.ndar
     return Observation(position=np.asarray(position, dtype=float), velocity=np.asarray(velocity, dtype=float),
                        food_direction=food_direction, food_distance=food_distance,
                        degree=np.asarray(degree, dtype=np.int64), attacker_direction=attacker_direction,
-                       attacker_distance=attacker_distance)
+                       attacker_distance=attacker_distance,
+                       food_visible=None if food_visible is None else np.asarray(food_visible, dtype=bool),
+                       attacker_visible=None if attacker_visible is None or attacker is None
+                       else np.asarray(attacker_visible, dtype=bool))
 
 
 def _measured_locations(observation: Observation) -> tuple[np.ndarray, np.ndarray]:
@@ -180,6 +189,8 @@ def adapt_phase(memory: AgentMemory, observation: Observation, params: SwarmPara
     """Adapt phase of SPEC §4.7 steps 1, 3, 4: this agent's exchange payload (ψ^f, ψ^p, ψ^v, x, v, n_k).
 
     At step 0 ψ^f = s^f, ψ^p = s^p and ψ^v = 0 (the decide phase then sets w_0 = s_0 without combining).
+    A bearing the agent does not see (SPEC §8.2 occlusion) is not adapted to: ψ = w (constant_velocity: the
+    prediction, ψ^f = w̄, ψ^u = u^f); at step 0 every agent uses its first bearing (the mission briefing).
     """
     first = (memory.step == 0)[:, None]
     s_food, s_attacker = _measured_locations(observation)
@@ -188,17 +199,35 @@ def adapt_phase(memory: AgentMemory, observation: Observation, params: SwarmPara
         u_food = _velocity_estimate(memory.u_food, memory.w_food)
         psi_cv, psi_u = target.cv_adapt(target.cv_predict(memory.w_food, u_food, params.dt), u_food, s_food,
                                         params.step_size, params.target_velocity_gain, params.dt)
+        if observation.food_visible is not None:
+            hidden = ~observation.food_visible[:, None]
+            w_bar = target.cv_predict(memory.w_food, u_food, params.dt)
+            psi_cv, psi_u = np.where(hidden, w_bar, psi_cv), np.where(hidden, u_food, psi_u)
         psi_food = np.where(first, s_food, psi_cv)
         psi_food_velocity = np.where(first, 0.0, psi_u)
     else:
-        psi_food = np.where(first, s_food, atc.adapt_step(memory.w_food, s_food, params.step_size))
-    psi_attacker = np.where(first, s_attacker, atc.adapt_step(memory.w_attacker, s_attacker, params.step_size))
+        psi_food = np.where(first, s_food, _adapt_seen(memory.w_food, s_food, observation.food_visible,
+                                                      params.step_size))
+    psi_attacker = np.where(first, s_attacker, _adapt_seen(memory.w_attacker, s_attacker,
+                                                           observation.attacker_visible, params.step_size))
     psi_velocity = np.where(first, 0.0, atc.global_velocity_adapt(memory.v_global, memory.v_command,
                                                                    params.global_velocity_step))
     return ExchangePayload(psi_food=psi_food, psi_attacker=psi_attacker, psi_velocity=psi_velocity,
                            position=np.array(observation.position, dtype=float),
                            velocity=np.array(observation.velocity, dtype=float),
                            degree=np.asarray(observation.degree, dtype=np.int64), psi_food_velocity=psi_food_velocity)
+
+
+def _adapt_seen(w: np.ndarray, s: np.ndarray, visible: np.ndarray | None, step_size: float) -> np.ndarray:
+    """(4.27)/(4.30) adapt where the bearing was seen, ψ = w where it was not (SPEC §8.2 occlusion)."""
+    psi = atc.adapt_step(w, s, step_size)
+    return psi if visible is None else np.where(np.asarray(visible, dtype=bool)[:, None], psi, w)
+
+
+def _noncoop_seen(w: np.ndarray, s: np.ndarray, visible: np.ndarray | None, step_size: float) -> np.ndarray:
+    """The non-cooperative baseline's step where the bearing was seen, held where it was not."""
+    step = atc.noncooperative_step(w, s, step_size)
+    return step if visible is None else np.where(np.asarray(visible, dtype=bool)[:, None], step, w)
 
 
 def _velocity_estimate(u: np.ndarray | None, like: np.ndarray) -> np.ndarray:
@@ -245,16 +274,20 @@ def decide_phase(memory: AgentMemory, observation: Observation, own: ExchangePay
     if params.target_estimator == "constant_velocity":  # SPEC §8.1: ψ^u combined with ψ^f's weights
         u_food = np.where(first3, 0.0, atc.combine_step(own.psi_food_velocity, neighbors.psi_food_velocity, a_food,
                                                           mask_food))
-        w_nc, u_nc = target.cv_noncooperative_step(memory.w_food_noncoop,
-                                                   _velocity_estimate(memory.u_food_noncoop, s_food), s_food,
+        u_prev_nc = _velocity_estimate(memory.u_food_noncoop, s_food)
+        w_nc, u_nc = target.cv_noncooperative_step(memory.w_food_noncoop, u_prev_nc, s_food,
                                                    params.step_size, params.target_velocity_gain, params.dt)
+        if observation.food_visible is not None:
+            hidden = ~observation.food_visible[:, None]
+            w_nc = np.where(hidden, target.cv_predict(memory.w_food_noncoop, u_prev_nc, params.dt), w_nc)
+            u_nc = np.where(hidden, u_prev_nc, u_nc)
         w_food_noncoop = np.where(first3, s_food, w_nc)
         u_food_noncoop = np.where(first3, 0.0, u_nc)
     else:
-        w_food_noncoop = np.where(first3, s_food,
-                                  atc.noncooperative_step(memory.w_food_noncoop, s_food, params.step_size))
-    w_attacker_noncoop = np.where(first3, s_attacker,
-                                  atc.noncooperative_step(memory.w_attacker_noncoop, s_attacker, params.step_size))
+        w_food_noncoop = np.where(first3, s_food, _noncoop_seen(memory.w_food_noncoop, s_food,
+                                                                observation.food_visible, params.step_size))
+    w_attacker_noncoop = np.where(first3, s_attacker, _noncoop_seen(memory.w_attacker_noncoop, s_attacker,
+                                                                    observation.attacker_visible, params.step_size))
 
     # SPEC §4.1–§4.5b: motion rules
     attacker_estimate = w_attacker if has_attacker else None

@@ -14,6 +14,8 @@ the (N, N) matrix. λ₂ (:func:`algebraic_connectivity`) is checked against the
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numba
 import numpy as np
 
@@ -205,10 +207,19 @@ def diffusion_graph(positions: np.ndarray, comm_range: float, max_neighbors: int
     return symmetric_adjacency(positions.shape[0], *diffusion_links(positions, comm_range, max_neighbors))
 
 
-def diffusion_links(positions: np.ndarray, comm_range: float, max_neighbors: int) -> tuple[np.ndarray, np.ndarray]:
-    """The links (i, j), i < j, of :func:`diffusion_graph` (SPEC §3.5) in the order they are taken."""
+def diffusion_links(positions: np.ndarray, comm_range: float, max_neighbors: int,
+                    pair_filter: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """The links (i, j), i < j, of :func:`diffusion_graph` (SPEC §3.5) in the order they are taken.
+
+    ``pair_filter(first, second) -> keep (bool)``, if given, drops candidate pairs before the greedy choice
+    (line of sight, SPEC §8.2 occlusion: a blocked pair is no link, and the next nearest may take its place).
+    """
     positions = _as_positions(positions)
     first, second, pair_distance = range_pairs(positions, comm_range)
+    if pair_filter is not None and first.size:
+        keep = np.asarray(pair_filter(first, second), dtype=bool)
+        first, second, pair_distance = first[keep], second[keep], pair_distance[keep]
     # range_pairs is already in (i, j) order, so a stable sort by distance is np.lexsort((second, first, distance))
     order = np.argsort(pair_distance, kind="stable")
     first, second = first[order], second[order]

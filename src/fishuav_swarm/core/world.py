@@ -33,17 +33,50 @@ class WorldView:
     sensed_mask: np.ndarray  # (B, M) bool
 
 
-def perceive(ids: np.ndarray, positions: np.ndarray, params: SwarmParams) -> WorldView:
-    """Radio graph and sensing sets of the alive agents from their true positions (SPEC §3.5)."""
+def perceive(ids: np.ndarray, positions: np.ndarray, params: SwarmParams,
+             occluders: Obstacles | None = None) -> WorldView:
+    """Radio graph and sensing sets of the alive agents from their true positions (SPEC §3.5).
+
+    ``occluders`` (``world.occlusion`` on, SPEC §8.2): a radio link or a proximity reading whose segment crosses
+    an obstacle is lost; a blocked pair is no candidate link, so the next nearest neighbour may be taken.
+    """
     n = len(positions)
-    first, second = graph.diffusion_links(positions, params.comm_range, params.max_neighbors)
+    blocked = None
+    if occluders is not None and len(occluders):
+        def blocked_pairs(first: np.ndarray, second: np.ndarray) -> np.ndarray:
+            return obstacle_rules.segment_blocked(positions[first], positions[second], occluders)
+        blocked = blocked_pairs
+    first, second = graph.diffusion_links(positions, params.comm_range, params.max_neighbors,
+                                          None if blocked is None else lambda a, b: ~blocked(a, b))
     adjacency = graph.symmetric_adjacency(n, first, second)  # = graph.diffusion_graph
     neighbor_rows, neighbor_mask = graph.link_rows(n, first, second)  # = padded_rows(adjacency)
     sensed_rows, sensed_mask = graph.range_rows(positions, params.sensing_range)  # = padded_rows(within_range)
+    if blocked is not None and sensed_mask.any():
+        sensed_rows, sensed_mask = _visible_rows(sensed_rows, sensed_mask, blocked)
     degrees = 1 + neighbor_mask.sum(axis=1)  # = node_degrees(adjacency)
     return WorldView(ids=np.asarray(ids), adjacency=adjacency, degrees=degrees,
                      neighbor_rows=neighbor_rows, neighbor_mask=neighbor_mask, sensed_rows=sensed_rows,
                      sensed_mask=sensed_mask)
+
+
+def _visible_rows(rows: np.ndarray, mask: np.ndarray, blocked) -> tuple[np.ndarray, np.ndarray]:
+    """The sensed slots without those behind an obstacle, compacted to the front (ascending order kept)."""
+    agent, slot = np.nonzero(mask)
+    keep = ~blocked(agent, rows[agent, slot])
+    out_rows, out_mask = np.zeros_like(rows), np.zeros_like(mask)
+    for k in range(rows.shape[0]):
+        kept = rows[k][mask[k]][keep[agent == k]]
+        out_rows[k, :kept.size], out_mask[k, :kept.size] = kept, True
+    return out_rows, out_mask
+
+
+def line_of_sight(observers: np.ndarray, source: np.ndarray | None, occluders: Obstacles | None) -> np.ndarray | None:
+    """(B,) bool: whether each observer sees ``source`` (SPEC §8.2 occlusion); None without occlusion."""
+    if occluders is None or not len(occluders) or source is None:
+        return None
+    observers = np.asarray(observers, dtype=float).reshape(-1, 3)
+    return ~obstacle_rules.segment_blocked(observers, np.broadcast_to(np.asarray(source, dtype=float),
+                                                                     observers.shape), occluders)
 
 
 def radio_generators(seed: int, n: int) -> list[np.random.Generator]:

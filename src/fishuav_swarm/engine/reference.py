@@ -82,6 +82,7 @@ class ReferenceEngine:
         self.last_commands = np.full((swarm.n, 3), np.nan)  # each agent's command over the last Δt (by id)
         self.obstacles = config.obstacles if len(config.obstacles) else None  # SPEC §8.2
         self.collisions: list[dict[str, float]] = []  # UAV-steps inside an obstacle (agent, t)
+        self.occluders = self.obstacles if config.world.occlusion else None  # line of sight (SPEC §8.2)
 
     @property
     def target(self) -> np.ndarray:
@@ -106,12 +107,14 @@ class ReferenceEngine:
         swarm, attacker_params = self.config.swarm, self.config.attacker
         ids = self.alive_ids
         positions, velocities = self.positions[ids], self.velocities[ids]
-        view = world.drop_exchanges(world.perceive(ids, positions, swarm), self.radio, swarm.drop_rate)
+        view = world.drop_exchanges(world.perceive(ids, positions, swarm, self.occluders), self.radio,
+                                    swarm.drop_rate)
         noise = world.draw_fleet_noise(self.generators, ids, self.has_attacker)
         attacker_now = self.attacker.position.copy() if self.has_attacker else None
         target_now, target_velocity = self.target_motion.state(self.step_index)
         observation = agent.make_observation(positions, velocities, view.degrees, target_now, attacker_now,
-                                             noise, swarm)
+                                             noise, swarm, world.line_of_sight(positions, target_now, self.occluders),
+                                             world.line_of_sight(positions, attacker_now, self.occluders))
         payloads = agent.adapt_phase(self.memory, observation, swarm)
         neighbors = agent.gather_payloads(agent.broadcast_payload(payloads, ids, swarm), view.neighbor_rows)
         sensed = agent.gather_sensed(ids, positions, velocities, view.sensed_rows, view.sensed_mask)

@@ -136,6 +136,13 @@ class DiffusionNode(Node):
                 raise records.RecordError("bad_value", "neighbours must be ascending and exclude the agent")
             if ("attacker_direction" in fields) != self.attacker_params.enabled:
                 raise records.RecordError("wrong_labels", "attacker reading present/absent against the scenario")
+            occlusion = self.world.occlusion and self.obstacles is not None
+            if ("food_visible" in fields) != occlusion or (
+                    ("attacker_visible" in fields) != (occlusion and self.attacker_params.enabled)):
+                raise records.RecordError("wrong_labels", "line-of-sight flags present/absent against world.occlusion")
+            for flag in ("food_visible", "attacker_visible"):
+                if flag in fields and fields[flag][0] not in (0.0, 1.0):
+                    raise records.RecordError("bad_value", f"{flag} must be 0 or 1, got {fields[flag][0]!r}")
         except records.RecordError as exc:
             self.rejected.reject(exc.reason, str(exc))
             return
@@ -224,7 +231,9 @@ class DiffusionNode(Node):
             food_direction=fields["food_direction"][None, :], food_distance=fields["food_distance"].copy(),
             degree=np.array([records.integer(fields["degree"], "degree", low=1)], dtype=np.int64),
             attacker_direction=fields["attacker_direction"][None, :] if has_attacker else None,
-            attacker_distance=fields["attacker_distance"].copy() if has_attacker else None)
+            attacker_distance=fields["attacker_distance"].copy() if has_attacker else None,
+            food_visible=fields["food_visible"] > 0.5 if "food_visible" in fields else None,
+            attacker_visible=fields["attacker_visible"] > 0.5 if "attacker_visible" in fields else None)
 
     def _progress(self, timed_out: bool = False) -> None:
         while self.alive:

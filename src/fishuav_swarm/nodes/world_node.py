@@ -398,10 +398,13 @@ class WorldNode(Node):
               target_velocity: np.ndarray) -> None:
         """SPEC §4.7 steps 1–2 for tick i: clock, status, and every alive agent's sensing."""
         swarm = self.config.swarm
-        view = world.drop_exchanges(world.perceive(ids, positions, swarm), self.radio, swarm.drop_rate)
+        occluders = self.obstacles if self.config.world.occlusion else None  # line of sight (SPEC §8.2)
+        view = world.drop_exchanges(world.perceive(ids, positions, swarm, occluders), self.radio, swarm.drop_rate)
         noise = world.draw_fleet_noise(self.generators, ids, self.has_attacker)
-        observation = agent.make_observation(positions, velocities, view.degrees, target_now,
-                                             attacker_now if self.has_attacker else None, noise, swarm)
+        attacker_seen = attacker_now if self.has_attacker else None
+        observation = agent.make_observation(positions, velocities, view.degrees, target_now, attacker_seen, noise,
+                                             swarm, world.line_of_sight(positions, target_now, occluders),
+                                             world.line_of_sight(positions, attacker_seen, occluders))
         t = i * self.dt
         self._clock_pub.publish(ClockMsg(clock=codecs.stamp_from_seconds(t)))
         self._status_pub.publish(records.encode(records.STATUS, {"step": i, "alive": ids, "done": 0}))
@@ -413,6 +416,10 @@ class WorldNode(Node):
             if observation.attacker_direction is not None:
                 fields["attacker_direction"] = observation.attacker_direction[row]
                 fields["attacker_distance"] = observation.attacker_distance[row:row + 1]
+            if observation.food_visible is not None:
+                fields["food_visible"] = float(observation.food_visible[row])
+            if observation.attacker_visible is not None:
+                fields["attacker_visible"] = float(observation.attacker_visible[row])
             fields.update({"degree": view.degrees[row], "neighbors": neighbors, "sensed_ids": ids[sensed_rows],
                            "sensed_positions": positions[sensed_rows], "sensed_velocities": velocities[sensed_rows]})
             self._sensing_pubs[k].publish(records.encode(records.SENSING, fields))
