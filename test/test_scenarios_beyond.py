@@ -131,3 +131,13 @@ def test_a_circling_target_is_caught_up_with_only_with_the_velocity_estimator(se
         "mission": {"seed": seed}, "swarm": {"target_estimator": "position"}}), vehicle="kinematic",
         show_progress=False, duration=120.0)
     assert plain["target_motion"]["tracking_lag_m"] > 2 * abs(tracked["target_motion"]["tracking_lag_m"])
+
+
+def test_the_configuration_reference_is_generated_and_current():
+    from fishuav_swarm import config_docs
+
+    page = (ROOT / "config" / "README.md").read_text()
+    assert page == config_docs.render(), "run python -m fishuav_swarm.config_docs --out config/README.md"
+    for key in ("`world.wind.gust_std`", "`mission.target_motion.kind`", "`world.obstacle_range`",
+                "`vehicle.controller`", "`swarm.target_estimator`", "| `forest` |"):
+        assert key in page
