@@ -4,6 +4,8 @@ Cases (sim time = steps x Δt = 0.2 s):
 
   (a) scenario evade, N = 27, vehicle "dynamic" (the quadrotor cascade, RK4 h = 1 ms): goal >= 300x
   (b) scenario evade, N = 1000, vehicle "kinematic" (thesis 4.8):                   goal >= 10x
+  (c) as (b) with 50 spherical obstacles (r = 1 m) at lattice-cell centres among the fleet, so every agent
+      senses some and the SPEC §8.2 avoidance runs for real: goal step time <= 1.3x that of (b)
 
 Before any timing a warm-up compiles (or loads from the numba cache) both vehicle kernels and flies a
 throw-away engine a few steps (and, for N above the dense-eigensolver limit, runs the sparse λ₂ path once:
@@ -67,6 +69,7 @@ class Case:
     rounds: int
     profile_steps: int
     profile_budget_s: float
+    obstacles: int = 0  # spheres among the start lattice (case c)
 
 
 MIN_STEPS = 3  # a round always measures at least this many steps
@@ -80,12 +83,35 @@ def cases(quick: bool) -> list[Case]:
         Case("b", "evade N=1000 kinematic", "evade", 1000, "kinematic", 10.0, steps=10 if quick else 100,
              budget_s=10.0 if quick else 45.0, rounds=1, profile_steps=5 if quick else 25,
              profile_budget_s=8.0 if quick else 20.0),
+        Case("c", "evade N=1000 kinematic, 50 obstacles", "evade", 1000, "kinematic", 10.0,
+             steps=10 if quick else 100, budget_s=10.0 if quick else 45.0, rounds=1,
+             profile_steps=5 if quick else 25, profile_budget_s=8.0 if quick else 20.0, obstacles=50),
     ]
+
+
+OBSTACLE_RADIUS = 1.0  # m, spheres at cell centres: ≥ 4.2 m from every start position (spacing 6 m, jitter 0.3)
+
+
+def lattice_obstacles(count: int, spacing: float, n: int) -> dict[str, Any]:
+    """``world.obstacles`` with ``count`` spheres at the centres of the start lattice's cells (deterministic)."""
+    side = max(2, round(n ** (1.0 / 3.0)))
+    target = np.array([50.0, 50.0, 50.0])  # mission.target must stay clear of every obstacle too
+    cells = [(i, j, k) for k in range(side - 1) for j in range(side - 1) for i in range(side - 1)
+             if np.linalg.norm(spacing * (np.array([i, j, k]) + 0.5) - target) > 4.0]
+    chosen = [cells[int(c)] for c in np.linspace(0, len(cells) - 1, count).round()]
+    tree: dict[str, Any] = {"names": [f"ball_{m:02d}" for m in range(count)]}
+    for m, (i, j, k) in enumerate(chosen):
+        tree[f"ball_{m:02d}"] = {"shape": "sphere", "radius": OBSTACLE_RADIUS,
+                                 "center": [spacing * (i + 0.5), spacing * (j + 0.5), spacing * (k + 0.5)]}
+    return tree
 
 
 def make_engine(case: Case, n: int | None = None) -> ReferenceEngine:
     n = case.n if n is None else n
-    config = load_config(case.scenario, overrides={"swarm": {"n": n}, "mission": {"seed": SEED}})
+    overrides: dict[str, Any] = {"swarm": {"n": n}, "mission": {"seed": SEED}}
+    if case.obstacles and n == case.n:
+        overrides["world"] = {"obstacles": lattice_obstacles(case.obstacles, 6.0, n)}
+    config = load_config(case.scenario, overrides=overrides)
     return ReferenceEngine(config, case.vehicle)
 
 
@@ -99,6 +125,8 @@ def warm_up(case: Case) -> float:
         batch.hold(np.zeros((n, 3)), engine.config.swarm.dt)
     for _ in range(WARMUP_STEPS):
         engine.step()
+    if case.obstacles:  # the obstacle kernels (signed distance, avoidance) compile or load here, not in the timing
+        make_engine(case).step()
     if case.n > graph.DENSE_EIGEN_LIMIT:  # the large-fleet λ₂ path (scipy.sparse.linalg import, its kernels)
         size = graph.DENSE_EIGEN_LIMIT + 1
         positions = lattice.initial_positions(size, engine.config.swarm.ideal_distance, 0.3, SEED)
@@ -322,7 +350,7 @@ def main() -> int:
     parser.add_argument("--no-phases", action="store_true", help="time without the per-phase wrappers")
     parser.add_argument("--profile", action="store_true", help="also cProfile each case (top functions)")
     parser.add_argument("--top", type=int, default=15, help="functions listed per cProfile [15]")
-    parser.add_argument("--only", choices=("a", "b"), help="run one case")
+    parser.add_argument("--only", default=None, help="run these cases only, e.g. b,c")
     parser.add_argument("--blas-threads", type=int, metavar="N",
                         help="re-run with OPENBLAS_NUM_THREADS=N (numpy's LAPACK, e.g. eigvalsh; default: unset)")
     args = parser.parse_args()
@@ -335,7 +363,8 @@ def main() -> int:
     print(f"machine: {info['machine']}, {info['cores']} cores, Python {info['python']}, numba "
           f"{info.get('numba', '?')} ({info.get('numba_threads', '?')} threads), "
           f"load average {info['load_average_1min']:.2f}, thread variables {info['thread_env'] or 'unset'}")
-    chosen = [c for c in cases(args.quick) if args.only in (None, c.key)]
+    only = None if args.only is None else set(args.only.split(","))
+    chosen = [c for c in cases(args.quick) if only is None or c.key in only]
     results: list[tuple[Case, dict[str, Any]]] = []
     profiles: list[tuple[Case, dict[str, Any]]] = []
     t_start = time.perf_counter()
@@ -354,6 +383,11 @@ def main() -> int:
     total = time.perf_counter() - t_start
 
     print_summary(results)
+    keyed = {c.key: r for c, r in results}
+    if "b" in keyed and "c" in keyed:
+        ratio = keyed["c"]["best"]["step_ms_median"] / keyed["b"]["best"]["step_ms_median"]
+        print(f"\n(c)/(b) median step time with 50 obstacles: {ratio:.2f}x (goal <= 1.3x: "
+              f"{'met' if ratio <= 1.3 else 'not met'})")
     for case, r in results:
         print_phases(case, r)
     for case, prof in profiles:
