@@ -46,8 +46,11 @@ def perceive(ids: np.ndarray, positions: np.ndarray, params: SwarmParams,
         def blocked_pairs(first: np.ndarray, second: np.ndarray) -> np.ndarray:
             return obstacle_rules.segment_blocked(positions[first], positions[second], occluders)
         blocked = blocked_pairs
-    first, second = graph.diffusion_links(positions, params.comm_range, params.max_neighbors,
-                                          None if blocked is None else lambda a, b: ~blocked(a, b))
+    if blocked is None:
+        first, second = graph.diffusion_links(positions, params.comm_range, params.max_neighbors)
+    else:
+        first, second = graph.diffusion_links(positions, params.comm_range, params.max_neighbors,
+                                              lambda a, b: ~blocked(a, b))
     adjacency = graph.symmetric_adjacency(n, first, second)  # = graph.diffusion_graph
     neighbor_rows, neighbor_mask = graph.link_rows(n, first, second)  # = padded_rows(adjacency)
     sensed_rows, sensed_mask = graph.range_rows(positions, params.sensing_range)  # = padded_rows(within_range)
