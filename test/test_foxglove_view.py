@@ -287,3 +287,39 @@ def test_missing_sdk_gives_an_install_hint(monkeypatch):
     monkeypatch.delitem(sys.modules, "fishuav_swarm.foxglove_view", raising=False)
     with pytest.raises(ImportError, match=r"pip install foxglove-sdk==0\.30\.3"):
         importlib.import_module("fishuav_swarm.foxglove_view")
+
+
+ENTITY_CYLINDERS = 10
+CYLINDER_BOTTOM_SCALE, CYLINDER_TOP_SCALE, CYLINDER_COLOR = 3, 4, 5
+LINE_TYPE = 1  # LinePrimitive.type: LINE_STRIP = 0 (the default, not on the wire), LINE_LIST = 2
+
+
+def test_obstacles_and_the_target_path_are_drawn_and_deleted(view, client, fox):
+    from fishuav_swarm.core import obstacles as obs
+
+    o = obs.combine(obs.cylinder("p1", (25.0, 25.0), 2.0, -100.0, 100.0), obs.sphere("ball", (35.0, 30.0, 30.0), 3.0),
+                    obs.box("slab", (30.0, 40.0, -50.0), (45.0, 41.0, 100.0)))
+    path = np.array([[100.0, 40.0, 10.0], [100.0, 45.0, 10.0], [100.0, 50.0, 10.0]])
+    client.handshake({fox.SCENE_CHANNEL})
+    client.subscribe(1, fox.SCENE_CHANNEL)
+    _, payload = client.next_binary(lambda: view.publish(STAMP, *SCENE, obstacles=o, target_path=path), 1)
+    entities, deleted = decode_scene(payload)
+    assert {"obstacles/0", "obstacles/1", "obstacles/2", "target_path"} <= set(entities) and not deleted
+    markers = sys.modules["fishuav_msgs_py.markers"]
+    (cylinder,) = [fields(c) for c in entities["obstacles/0"][ENTITY_CYLINDERS]]
+    assert vector(cylinder[PRIMITIVE_SIZE][0]) == pytest.approx((4.0, 4.0, 200.0))
+    assert cylinder[CYLINDER_BOTTOM_SCALE] == cylinder[CYLINDER_TOP_SCALE] == [1.0]  # a cylinder, not a cone
+    assert color(cylinder[CYLINDER_COLOR][0]) == pytest.approx(markers.OBSTACLE_COLOR)
+    (ball,) = [fields(c) for c in entities["obstacles/1"][ENTITY_SPHERES]]
+    assert vector(ball[PRIMITIVE_SIZE][0]) == pytest.approx((6.0, 6.0, 6.0))
+    (slab,) = [fields(c) for c in entities["obstacles/2"][ENTITY_CUBES]]
+    assert vector(slab[PRIMITIVE_SIZE][0]) == pytest.approx((15.0, 1.0, 150.0))
+    slab_position = vector(fields(slab[1][0])[1][0])  # pose 1 -> position 1
+    assert slab_position == pytest.approx((37.5, 40.5, 25.0))
+    (line,) = [fields(raw) for raw in entities["target_path"][ENTITY_LINES]]
+    assert line.get(LINE_TYPE, [0]) == [0] and len(line[LINE_POINTS]) == 3  # a line strip through the path
+
+    _, payload = client.next_binary(lambda: view.publish(STAMP + 0.5, *SCENE), 1)
+    entities, deleted = decode_scene(payload)
+    assert deleted == ["obstacles/0", "obstacles/1", "obstacles/2", "target_path"]
+    assert not [e for e in entities if e.startswith("obstacles/") or e == "target_path"]

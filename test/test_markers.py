@@ -229,3 +229,120 @@ def test_wind_arrow_points_along_the_wind_from_above_the_fleet_and_goes_away_in_
     assert [(m.ns, m.action) for m in calm.markers if m.ns == markers.NS_WIND] == [(markers.NS_WIND, Marker.DELETE)]
     with pytest.raises(ValueError, match="wind"):
         build(wind=np.array([np.nan, 0.0, 0.0]))
+
+
+# ----------------------------------------------------------------------------------------------
+# obstacles (SPEC §8.2) and the moving target's path (SPEC §8.1)
+
+def _obstacles():
+    from fishuav_swarm.core import obstacles as obs
+
+    return obs.combine(obs.cylinder("p1", (25.0, 25.0), 2.0, -100.0, 100.0),
+                       obs.sphere("ball", (35.0, 30.0, 30.0), 3.0),
+                       obs.box("slab", (30.0, 40.0, -50.0), (45.0, 41.0, 100.0)))
+
+
+def pose(marker: Marker) -> tuple[float, float, float]:
+    return (marker.pose.position.x, marker.pose.position.y, marker.pose.position.z)
+
+
+def scale(marker: Marker) -> tuple[float, float, float]:
+    return (marker.scale.x, marker.scale.y, marker.scale.z)
+
+
+def test_obstacle_kinds_match_the_core():
+    from fishuav_swarm.core import obstacles as obs
+
+    assert (markers.OBSTACLE_SPHERE, markers.OBSTACLE_CYLINDER, markers.OBSTACLE_BOX) == (obs.SPHERE, obs.CYLINDER,
+                                                                                           obs.BOX)
+
+
+def test_obstacles_are_translucent_cylinder_sphere_and_cube_of_their_real_size():
+    m = by_key(build(obstacles=_obstacles()))
+    cylinder, ball, slab = (m[(markers.NS_OBSTACLES, row)] for row in range(3))
+    assert [cylinder.type, ball.type, slab.type] == [Marker.CYLINDER, Marker.SPHERE, Marker.CUBE]
+    assert pose(cylinder) == pytest.approx((25.0, 25.0, 0.0)) and scale(cylinder) == pytest.approx((4.0, 4.0, 200.0))
+    assert pose(ball) == pytest.approx((35.0, 30.0, 30.0)) and scale(ball) == pytest.approx((6.0, 6.0, 6.0))
+    assert pose(slab) == pytest.approx((37.5, 40.5, 25.0)) and scale(slab) == pytest.approx((15.0, 1.0, 150.0))
+    for marker in (cylinder, ball, slab):
+        assert rgba(marker) == pytest.approx(markers.OBSTACLE_COLOR)
+        assert 0.0 < marker.color.a < 1.0 and marker.color.r == marker.color.g == marker.color.b  # grey
+        assert marker.pose.orientation.w == 1.0 and marker.action == Marker.ADD
+    assert len(build(obstacles=_obstacles()).markers) == len(build().markers) + 3
+    assert deserialize_message(serialize_message(build(obstacles=_obstacles())), MarkerArray) == build(
+        obstacles=_obstacles())
+
+
+def test_obstacles_as_plain_arrays_and_none_or_empty_draw_nothing():
+    o = _obstacles()
+    plain = markers.ObstacleShapes(np.asarray(o.kind), o.center, o.radius, o.lo, o.hi)
+    assert build(obstacles=plain) == build(obstacles=o)
+    empty = markers.ObstacleShapes(np.zeros(0, int), np.zeros((0, 3)), np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)))
+    for nothing in (None, empty):
+        assert not [mk for mk in build(obstacles=nothing).markers if mk.ns == markers.NS_OBSTACLES]
+
+
+@pytest.mark.parametrize("bad", [
+    dict(kind=np.array([3])),
+    dict(radius=np.array([0.0])),
+    dict(center=np.array([[np.nan, 0.0, 0.0]])),
+    dict(lo=np.zeros((2, 3))),
+])
+def test_invalid_obstacles_raise(bad):
+    fields = dict(kind=np.array([0]), center=np.array([[1.0, 2.0, 3.0]]), radius=np.array([1.0]),
+                  lo=np.array([[0.0, 1.0, 2.0]]), hi=np.array([[2.0, 3.0, 4.0]]))
+    fields.update(bad)
+    with pytest.raises(ValueError):
+        build(obstacles=markers.ObstacleShapes(**fields))
+    with pytest.raises(ValueError, match="obstacles"):
+        build(obstacles=object())
+
+
+def test_target_path_is_a_thin_green_line_strip_only_when_given():
+    path = np.array([[100.0, 40.0, 10.0], [100.0, 45.0, 10.0], [100.0, 50.0, 10.0]])
+    line = by_key(build(target_path=path))[(markers.NS_TARGET_PATH, 0)]
+    assert line.type == Marker.LINE_STRIP and line.action == Marker.ADD
+    assert np.array([[p.x, p.y, p.z] for p in line.points]) == pytest.approx(path)
+    assert rgba(line) == pytest.approx(markers.TARGET_PATH_COLOR)
+    assert line.color.g > 0.5 > line.color.r and 0.0 < line.scale.x < markers.TARGET_LINE_WIDTH
+    assert (markers.NS_TARGET_PATH, 0) not in by_key(build())
+    assert (markers.NS_TARGET_PATH, 0) not in by_key(build(target_path=path[:1]))  # one point: no path
+    with pytest.raises(ValueError, match="target_path"):
+        build(target_path=np.zeros((3, 2)))
+
+
+def test_scene_markers_tracks_the_moving_target_and_deletes_obstacles_that_go():
+    view = SceneMarkers(track_target=True, path_spacing=1.0, path_max_points=5)
+    args = (IDS, POSITIONS, ZONES)
+    rest = (ATTACKER, R_P, EDGES)
+    first = view.update(0.0, *args, TARGET, *rest, obstacles=_obstacles())
+    assert (markers.NS_TARGET_PATH, 0) not in shown_ids(first) and view.target_path is None  # not moved yet
+    assert {(markers.NS_OBSTACLES, r) for r in range(3)} <= shown_ids(first)
+    second = view.update(0.1, *args, TARGET + [0.4, 0.0, 0.0], *rest, obstacles=_obstacles())
+    line = by_key(second)[(markers.NS_TARGET_PATH, 0)]
+    assert [p.x for p in line.points] == pytest.approx([100.0, 100.4])  # kept start, latest position
+    for i in range(2, 12):
+        last = view.update(0.1 * i, *args, TARGET + [0.4 * i, 0.0, 0.0], *rest)
+    xs = [p.x for p in by_key(last)[(markers.NS_TARGET_PATH, 0)].points]
+    assert len(xs) == 5 and xs[-1] == pytest.approx(104.4)  # capped, oldest dropped, ends at the target
+    assert np.all(np.diff(xs)[:-1] >= 1.0 - 1e-9)  # kept points are >= spacing apart
+    assert view.target_path[:, 0] == pytest.approx(xs)
+    assert {(mk.ns, mk.id) for mk in last.markers if mk.action == Marker.DELETE} == set()  # deleted at i = 2
+    gone = view.update(2.0, *args, TARGET + [20.0, 0.0, 0.0], *rest, obstacles=None, target_path=np.zeros((2, 3)))
+    given = by_key(gone)[(markers.NS_TARGET_PATH, 0)]
+    assert [p.x for p in given.points] == [0.0, 0.0]  # a given path replaces the tracked one
+
+
+def test_obstacles_not_given_any_more_are_deleted():
+    view = SceneMarkers()
+    view.update(0.0, IDS, POSITIONS, ZONES, TARGET, ATTACKER, R_P, EDGES, obstacles=_obstacles())
+    later = view.update(0.1, IDS, POSITIONS, ZONES, TARGET, ATTACKER, R_P, EDGES)
+    assert {(mk.ns, mk.id) for mk in later.markers if mk.action == Marker.DELETE} == {
+        (markers.NS_OBSTACLES, r) for r in range(3)}
+
+
+def test_a_static_target_never_draws_a_path():
+    view = SceneMarkers(track_target=True)
+    for i in range(5):
+        array = view.update(0.1 * i, IDS, POSITIONS, ZONES, TARGET, ATTACKER, R_P, EDGES)
+    assert not [mk for mk in array.markers if mk.ns == markers.NS_TARGET_PATH] and view.target_path is None

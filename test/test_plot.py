@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import csv
+import json
 import subprocess
 import sys
 
 import numpy as np
 import pytest
+import yaml
 from matplotlib import image as mpimg
 
 from fishuav_swarm import plot
@@ -182,3 +185,157 @@ def test_a_windy_run_shows_its_wind_in_the_timeseries_and_the_report(tmp_path):
     assert mpimg.imread(windy_png).shape[0] > mpimg.imread(calm_png).shape[0]  # one panel more
     report = (out / "figures" / "report.md").read_text()
     assert "| mean wind (ENU) | (" in report and "gusts σ 0.5 m/s" in report and "| velocity tracking RMS |" in report
+
+
+# ---------------------------------------------------------------------------------------------------------
+# obstacles (SPEC §8.2) and a moving target (SPEC §8.1)
+
+OBSTACLES = {"names": ["p1", "ball", "slab"],
+             "p1": {"shape": "cylinder", "center": [3.0, 3.0], "radius": 1.0, "z_min": -100.0, "z_max": 100.0},
+             "ball": {"shape": "sphere", "center": [16.0, 16.0, 14.0], "radius": 2.0},
+             "slab": {"shape": "box", "min": [20.0, 8.0, -50.0], "max": [30.0, 9.0, 100.0]}}
+CIRCLE = {"kind": "circle", "speed": 1.0, "radius": 20.0}
+
+
+@pytest.fixture(scope="module")
+def obstacle_run(tmp_path_factory):
+    overrides = {"swarm": {"n": 5}, "world": {"obstacles": OBSTACLES}, "mission": {"target_motion": CIRCLE}}
+    out = tmp_path_factory.mktemp("obstacles") / "run"
+    summary = run_reference(load_config("forage", overrides=overrides), vehicle="kinematic", duration=12.0,
+                            out_dir=out, show_progress=False, record=False)
+    return out, summary
+
+
+def test_a_run_with_obstacles_and_a_moving_target_loads_both(obstacle_run):
+    run_dir, summary = obstacle_run
+    assert summary["obstacle_collisions"] is not None and summary["target_motion"]["kind"] == "circle"
+    data = plot.load_run(run_dir)
+    assert data.obstacles.names == ("p1", "ball", "slab") and data.obstacles.kind.tolist() == [1, 0, 2]
+    assert data.target_track.shape == (len(data.times), 3) and np.isfinite(data.target_track).all()
+    assert data.target_track[0] == pytest.approx([70.0, 50.0, 50.0])  # circle start: centre + (radius, 0, 0)
+    assert np.linalg.norm(data.target_track[-1] - data.target_track[0]) > 5.0  # it moved
+    assert data.target_path.shape == data.target_track.shape
+    assert data.body_radius == pytest.approx(0.3)
+    panels = plot.timeseries_panels(data)
+    assert panels[-2:] == ["clearance", "tracking"]
+
+
+def test_obstacles_and_moving_target_show_in_every_figure_and_the_report(obstacle_run, runs, tmp_path):
+    run_dir, summary = obstacle_run
+    written = plot.plot_run(run_dir, tmp_path / "fig", animation=False)
+    assert [p.name for p in written] == [*PNGS, "report.md"]
+    for png in PNGS:
+        assert_real_image(tmp_path / "fig" / png)
+    report = assert_report(tmp_path / "fig", "forage")
+    assert "| obstacle collisions | 0 with obstacles (1 sphere, 1 cylinder, 1 box)" in report
+    assert f"| min clearance | {summary['min_clearance_m']:.2f} m (φ_o − r_b, r_b = 0.3 m) |" in report
+    assert "| target motion | circle, estimator position |" in report
+    assert f"| tracking lag | {summary['target_motion']['tracking_lag_m']:.2f} m (mean" in report
+    assert "grey = obstacles" in report and "green line = the target's path" in report
+    # two panels more than the same forage run without them (same N, static target, no obstacles)
+    calm = plot.plot_run(runs["forage"][0], tmp_path / "calm", animation=False)
+    heights = [mpimg.imread(next(p for p in w if p.name == "timeseries.png")).shape[0] for w in (written, calm)]
+    assert heights[0] > heights[1] * 1.25
+
+
+def test_a_run_without_obstacles_or_moving_target_has_no_new_panels_or_rows(runs, tmp_path):
+    for name in ("forage", "evade"):
+        data = plot.load_run(runs[name][0])
+        assert data.obstacles is None and data.target_track is None and data.target_path is None
+        assert "clearance" not in plot.timeseries_panels(data) and "tracking" not in plot.timeseries_panels(data)
+        plot.plot_run(runs[name][0], tmp_path / name, animation=False)
+        report = (tmp_path / name / "report.md").read_text()
+        for row in ("obstacle collisions", "min clearance", "target motion", "tracking lag"):
+            assert f"| {row} |" not in report, (name, row)
+        assert "grey = obstacles" not in report and "target's path" not in report
+
+
+def test_collisions_are_marked_and_reported(obstacle_run, tmp_path):
+    """A copy of the run with two UAV-steps inside an obstacle (the collision fields edited in)."""
+    source, _ = obstacle_run
+    for name in ("trajectories.csv", "config.yaml"):
+        (tmp_path / name).write_bytes((source / name).read_bytes())
+    with open(source / "metrics.csv", newline="") as f:
+        reader = csv.DictReader(f)
+        rows, fields = list(reader), reader.fieldnames
+    rows[20]["obstacle_collisions"], rows[20]["min_clearance"] = "2", "-0.1"
+    with open(tmp_path / "metrics.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=fields)
+        writer.writeheader()
+        writer.writerows(rows)
+    summary = json.loads((source / "summary.json").read_text())
+    summary["obstacle_collisions"] = {"count": 2, "agents": [1, 3], "first_time_s": 4.0}
+    summary["min_clearance_m"] = -0.1
+    (tmp_path / "summary.json").write_text(json.dumps(summary))
+    plot.plot_run(tmp_path, animation=False)
+    report = (tmp_path / "figures" / "report.md").read_text()
+    assert "| obstacle collisions | 2 UAV-steps (agents 1, 3, first at 4.0 s) with obstacles" in report
+    assert "| min clearance | -0.10 m" in report
+    assert_real_image(tmp_path / "figures" / "timeseries.png")
+
+
+def test_older_or_unreadable_configs_still_plot(obstacle_run, tmp_path):
+    source, _ = obstacle_run
+    document = yaml.safe_load((source / "config.yaml").read_text())
+    params = next(iter(document.values()))["ros__parameters"]
+    cases = {}
+    # a key this version does not know: load_config refuses it, the obstacles tree alone still loads
+    cases["unknown_key"] = {**params, "swarm": {**params["swarm"], "no_such_key": 1}}
+    # obstacles that do not parse: plotted without them
+    cases["bad_obstacles"] = {**params, "world": {**params["world"], "obstacles": {"names": ["a"], "a": {}}}}
+    # a run from before the new keys: no world.obstacles, no target columns in metrics.csv
+    cases["old"] = {k: v for k, v in params.items() if k != "world"}
+    new_columns = ("target_x", "target_y", "target_z", "tracking_lag", "min_clearance", "obstacle_collisions")
+    for case, tree in cases.items():
+        run_dir = tmp_path / case
+        run_dir.mkdir()
+        for name in ("trajectories.csv", "metrics.csv", "summary.json"):
+            (run_dir / name).write_bytes((source / name).read_bytes())
+        (run_dir / "config.yaml").write_text(yaml.safe_dump({"/**": {"ros__parameters": tree}}))
+        if case == "old":
+            lines = (source / "metrics.csv").read_text().splitlines()
+            header = lines[0].split(",")
+            keep = [i for i, name in enumerate(header) if name not in new_columns]
+            (run_dir / "metrics.csv").write_text("\n".join(",".join(line.split(",")[i] for i in keep)
+                                                           for line in lines) + "\n")
+            (run_dir / "summary.json").write_text("{}")
+        data = plot.load_run(run_dir)
+        assert (data.obstacles is not None) == (case == "unknown_key"), case
+        assert (data.target_track is None) == (case == "old"), case
+        written = plot.plot_run(run_dir, animation=False)
+        for png in PNGS:
+            assert_real_image(run_dir / "figures" / png)
+        report = (run_dir / "figures" / "report.md").read_text()
+        assert ("| target motion |" in report) == (case != "old"), case
+        assert len(written) == 4
+
+
+def test_obstacle_polygons_are_cut_to_the_scene():
+    from fishuav_swarm.core import obstacles as obs
+
+    limits = np.array([[0.0, 50.0], [0.0, 50.0], [0.0, 60.0]])
+    o = obs.combine(obs.cylinder("p", (10.0, 10.0), 1.0, -100.0, 100.0),  # infinite: cut to z 0..60, no caps
+                    obs.cylinder("short", (20.0, 20.0), 1.0, 5.0, 10.0),  # inside: two caps
+                    obs.box("wall", (40.0, -10.0, -5.0), (45.0, 80.0, 10.0)),  # cut to y 0..50, z 0..10
+                    obs.sphere("far", (100.0, 100.0, 30.0), 2.0),  # outside: left out
+                    obs.sphere("edge", (49.5, 25.0, 30.0), 2.0))  # half out: vertices moved onto x = 50
+    polygons = plot.obstacle_polygons(o, limits)
+    segments = plot.CYLINDER_SEGMENTS
+    quads = plot.SPHERE_SEGMENTS * plot.SPHERE_SEGMENTS // 2
+    assert len(polygons) == segments + (segments + 2) + 6 + quads
+    points = np.concatenate(polygons)
+    assert np.all(points >= limits[:, 0] - 1e-9) and np.all(points <= limits[:, 1] + 1e-9)
+    pillar = np.concatenate(polygons[:segments])
+    assert pillar[:, 2].min() == 0.0 and pillar[:, 2].max() == 60.0
+    wall = np.concatenate(polygons[2 * segments + 2:2 * segments + 8])
+    assert wall.min(axis=0).tolist() == [40.0, 0.0, 0.0] and wall.max(axis=0).tolist() == [45.0, 50.0, 10.0]
+    assert plot.obstacle_polygons(None, limits) == []
+
+
+def test_the_animation_draws_obstacles_and_the_moving_target(obstacle_run, tmp_path):
+    data = plot.load_run(obstacle_run[0])
+    gif = plot.write_animation(data, tmp_path / "a.gif", max_frames=3, dpi=40)
+    from PIL import Image
+
+    with Image.open(gif) as im:
+        assert 2 <= im.n_frames <= 3

@@ -17,17 +17,32 @@ namespace / id                    type        what
 ``wind`` / 0                      ARROW       the fleet's wind (SPEC §8.4), from :data:`WIND_ARROW_LIFT` above
                                               the fleet's centroid, :data:`WIND_ARROW_SCALE` m per m/s (cyan;
                                               only in a run with wind)
+``obstacles`` / row ``o``         CYLINDER    obstacle ``o`` (SPEC §8.2), translucent grey
+                                  SPHERE      (:data:`OBSTACLE_COLOR`), its real size: a vertical cylinder
+                                  CUBE        (scale = diameter, diameter, z_max − z_min; pose at the axis
+                                              middle), a sphere (scale = diameter), a box (pose = centre,
+                                              scale = max − min); only when ``obstacles`` are given
+``target_path`` / 0               LINE_STRIP  the moving target's past positions (SPEC §8.1), thin green
+                                              (:data:`TARGET_PATH_COLOR`); only when a path of ≥ 2 points is
+                                              given (or accumulated by ``SceneMarkers(track_target=True)``)
 ================================  ==========  ============================================================
+
+Obstacles are duck-typed (attributes ``kind`` (O,) 0 sphere / 1 cylinder / 2 box, ``center`` (O, 3),
+``radius`` (O,), ``lo`` / ``hi`` (O, 3), as ``fishuav_swarm.core.obstacles.Obstacles`` or
+:class:`ObstacleShapes`), so this package needs nothing from fishuav_swarm.
 
 Every marker is stamped with the simulated time, in ``frame_id`` (``world``), lifetime 0 (it persists
 until replaced or deleted) and ``frame_locked`` false. Ids are stable (a UAV keeps ``("uav", k)`` for
 its whole life), so a viewer updates markers in place. The builder is pure: the caller passes the keys
 it showed last time (``previous_ids``) and gets DELETE markers for those not drawn any more (a UAV that
 vanished, an attacker or estimates no longer given); :func:`shown_ids` reads the keys a MarkerArray
-leaves on screen, and :class:`SceneMarkers` is the few lines of state that chain the two.
+leaves on screen, and :class:`SceneMarkers` is the few lines of state that chain the two (and, with
+``track_target=True``, collects the target's path: a point whenever the target has moved
+:data:`TARGET_PATH_SPACING` from the last one, at most :data:`TARGET_PATH_MAX_POINTS`, oldest dropped).
 
-RViz sizes a SPHERE / CUBE by its diameter / edge (``scale``), a LINE_LIST by its line width
-(``scale.x``) and POINTS by point width and height (``scale.x``, ``scale.y``).
+RViz sizes a SPHERE / CUBE by its diameter / edge (``scale``), a CYLINDER (along its z axis) by
+diameters and height, a LINE_LIST / LINE_STRIP by its line width (``scale.x``) and POINTS by point width
+and height (``scale.x``, ``scale.y``).
 """
 
 from __future__ import annotations
@@ -35,7 +50,9 @@ from __future__ import annotations
 import dataclasses
 import math
 import numbers
+from collections import deque
 from collections.abc import Iterable, Sequence
+from typing import Any, NamedTuple
 
 import numpy as np
 from builtin_interfaces.msg import Duration, Time
@@ -66,6 +83,8 @@ EDGE_COLOR: RGBA = (0.50, 0.50, 0.50, 0.60)
 FOOD_ESTIMATE_COLOR: RGBA = (0.10, 0.30, 1.00, 1.0)  # blue
 ATTACKER_ESTIMATE_COLOR: RGBA = (1.00, 0.00, 1.00, 1.0)  # magenta
 WIND_COLOR: RGBA = (0.00, 0.80, 0.90, 1.0)  # cyan arrow
+OBSTACLE_COLOR: RGBA = (0.55, 0.55, 0.55, 0.35)  # translucent grey
+TARGET_PATH_COLOR: RGBA = (0.00, 0.70, 0.00, 0.8)  # green line
 
 UAV_DIAMETER = 0.6  # m
 ATTACKER_SIZE = 1.0  # m, cube edge
@@ -76,6 +95,9 @@ ESTIMATE_POINT_SIZE = 0.3  # m
 WIND_ARROW_SCALE = 2.0  # m of arrow per m/s of wind
 WIND_ARROW_LIFT = 8.0  # m above the fleet's centroid
 WIND_ARROW_SHAFT = 0.4  # m, shaft diameter (head: 2x wide, 3x long)
+TARGET_PATH_WIDTH = 0.12  # m
+TARGET_PATH_SPACING = 0.5  # m the target moves before SceneMarkers(track_target=True) keeps another point
+TARGET_PATH_MAX_POINTS = 4000  # points kept of the tracked path (the oldest go first)
 
 NS_UAV = "uav"
 NS_ATTACKER = "attacker"
@@ -84,12 +106,44 @@ NS_EDGES = "edges"
 NS_FOOD_ESTIMATES = "food_estimates"
 NS_ATTACKER_ESTIMATES = "attacker_estimates"
 NS_WIND = "wind"
+NS_OBSTACLES = "obstacles"
+NS_TARGET_PATH = "target_path"
+OBSTACLE_SPHERE, OBSTACLE_CYLINDER, OBSTACLE_BOX = 0, 1, 2  # the kinds of SPEC §8.2 (fishuav_swarm.core.obstacles)
 ATTACKER_BODY_ID = 0
 ATTACKER_DANGER_ID = 1  # radius r_p
 ATTACKER_WARNING_ID = 2  # radius 2 r_p
 SINGLE_ID = 0  # id of the one marker in the target, edges and estimate namespaces
 
 _INT32_MAX = 2**31 - 1
+_MARKER_TYPE = {OBSTACLE_SPHERE: Marker.SPHERE, OBSTACLE_CYLINDER: Marker.CYLINDER, OBSTACLE_BOX: Marker.CUBE}
+
+
+class ObstacleShapes(NamedTuple):
+    """Obstacles as plain arrays (what :func:`scene` makes of any object with these attributes).
+
+    ``kind`` (O,) :data:`OBSTACLE_SPHERE` | :data:`OBSTACLE_CYLINDER` | :data:`OBSTACLE_BOX`; ``center``
+    (O, 3) sphere centre / cylinder axis point / box midpoint; ``radius`` (O,) (0 for a box); ``lo`` / ``hi``
+    (O, 3) axis-aligned bounds (a cylinder's z range is ``lo[:, 2]`` .. ``hi[:, 2]``, a box's min / max).
+    """
+
+    kind: np.ndarray
+    center: np.ndarray
+    radius: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+
+    def poses_and_sizes(self) -> tuple[np.ndarray, np.ndarray]:
+        """(O, 3) centre and (O, 3) extent of every shape, as a marker draws it (diameters / edges / height)."""
+        centers = self.center.copy()
+        sizes = self.hi - self.lo
+        cylinder = self.kind == OBSTACLE_CYLINDER
+        centers[cylinder, 2] = 0.5 * (self.lo[cylinder, 2] + self.hi[cylinder, 2])
+        sizes[cylinder, :2] = 2.0 * self.radius[cylinder, None]
+        sphere = self.kind == OBSTACLE_SPHERE
+        sizes[sphere] = 2.0 * self.radius[sphere, None]
+        box = self.kind == OBSTACLE_BOX
+        centers[box] = 0.5 * (self.lo[box] + self.hi[box])
+        return centers, sizes
 
 
 @dataclasses.dataclass(frozen=True)
@@ -107,17 +161,22 @@ class Scene:
     food_estimates: np.ndarray | None  # (N, 3), non-finite rows = no estimate
     attacker_estimates: np.ndarray | None  # (N, 3), non-finite rows = no estimate
     wind: np.ndarray | None = None  # (3,) m/s, world ENU; None in still air
+    obstacles: ObstacleShapes | None = None  # None: no obstacles (an empty set is None too)
+    target_path: np.ndarray | None = None  # (P >= 2, 3) m, past target positions; None: not drawn
 
 
 def scene(stamp_s: float, uav_ids: Sequence[int], uav_positions: np.ndarray, zones: np.ndarray,
           target: np.ndarray, attacker_position: np.ndarray | None, attacker_radius: float,
           edges: Iterable[tuple[int, int]], food_estimates: np.ndarray | None = None,
-          attacker_estimates: np.ndarray | None = None, wind: np.ndarray | None = None) -> Scene:
+          attacker_estimates: np.ndarray | None = None, wind: np.ndarray | None = None, *,
+          obstacles: Any = None, target_path: np.ndarray | None = None) -> Scene:
     """Check and normalise the inputs of :func:`scene_markers` (shared with the Foxglove view).
 
-    Raises ValueError on a shape mismatch, a non-finite position / target / attacker, a duplicate or
-    negative agent id, a zone outside 1..4, an edge row outside 0..N-1 or a non-positive r_p (with an
-    attacker). Non-finite estimate rows are allowed: that UAV has no estimate yet and is not drawn.
+    Raises ValueError on a shape mismatch, a non-finite position / target / attacker / obstacle / path
+    point, a duplicate or negative agent id, a zone outside 1..4, an edge row outside 0..N-1, a
+    non-positive r_p (with an attacker), an unknown obstacle kind or an obstacle of no size. Non-finite
+    estimate rows are allowed: that UAV has no estimate yet and is not drawn. A target path of fewer
+    than 2 points is no path (None).
     """
     stamp_s = float(stamp_s)
     if not math.isfinite(stamp_s) or stamp_s < 0.0:
@@ -151,29 +210,62 @@ def scene(stamp_s: float, uav_ids: Sequence[int], uav_positions: np.ndarray, zon
                  target=target_arr, attacker_position=attacker_arr, attacker_radius=radius, edges=edge_arr,
                  food_estimates=_estimates(food_estimates, n, "food_estimates"),
                  attacker_estimates=_estimates(attacker_estimates, n, "attacker_estimates"),
-                 wind=None if wind is None else _finite_array(wind, (3,), "wind"))
+                 wind=None if wind is None else _finite_array(wind, (3,), "wind"),
+                 obstacles=obstacle_shapes(obstacles), target_path=_path(target_path))
+
+
+def obstacle_shapes(obstacles: Any) -> ObstacleShapes | None:
+    """Validated float copies of duck-typed obstacles (``kind, center, radius, lo, hi``); None if none."""
+    if obstacles is None:
+        return None
+    try:
+        kind = np.array(obstacles.kind).reshape(-1)
+        count = len(kind)
+        arrays = [_finite_array(np.asarray(getattr(obstacles, name), dtype=float).reshape(shape), shape, name)
+                  for name, shape in (("center", (count, 3)), ("radius", (count,)), ("lo", (count, 3)),
+                                      ("hi", (count, 3)))]
+    except (AttributeError, TypeError, ValueError) as exc:
+        raise ValueError(f"obstacles need arrays kind (O,), center (O, 3), radius (O,), lo, hi (O, 3): {exc}") from exc
+    if not count:
+        return None
+    if not np.all(np.isin(kind, list(_MARKER_TYPE))):
+        raise ValueError(f"obstacle kinds must be 0 (sphere), 1 (cylinder) or 2 (box), got {kind.tolist()}")
+    shapes = ObstacleShapes(kind.astype(np.int64), *arrays)
+    _, sizes = shapes.poses_and_sizes()
+    if np.any(sizes <= 0.0):
+        raise ValueError(f"every obstacle needs a positive size, got extents {sizes.tolist()}")
+    return shapes
 
 
 def scene_markers(stamp_s: float, uav_ids: Sequence[int], uav_positions: np.ndarray, zones: np.ndarray,
                   target: np.ndarray, attacker_position: np.ndarray | None, attacker_radius: float,
                   edges: Iterable[tuple[int, int]], food_estimates: np.ndarray | None = None,
                   attacker_estimates: np.ndarray | None = None, frame_id: str = WORLD_FRAME, *,
-                  previous_ids: Iterable[MarkerKey] = (), wind: np.ndarray | None = None) -> MarkerArray:
+                  previous_ids: Iterable[MarkerKey] = (), wind: np.ndarray | None = None,
+                  obstacles: Any = None, target_path: np.ndarray | None = None) -> MarkerArray:
     """The scene at simulated time ``stamp_s`` as a MarkerArray (see the module docstring for its markers).
 
     ``uav_ids[i]`` is the agent id of row ``i`` of ``uav_positions`` (N, 3), ``zones`` (N,) and the
     estimates (N, 3); ``edges`` are pairs of those rows. ``attacker_position`` None draws no attacker,
-    estimates None draw no estimate points, ``wind`` None (still air) no wind arrow.
+    estimates None draw no estimate points, ``wind`` None (still air) no wind arrow, ``obstacles`` None
+    (or none) no obstacles, ``target_path`` (P, 3) None (or fewer than 2 points) no target path.
     ``previous_ids`` are the (namespace, id) keys shown before
     (:func:`shown_ids` of the previous array): those not drawn now come first, as DELETE markers.
     """
     s = scene(stamp_s, uav_ids, uav_positions, zones, target, attacker_position, attacker_radius, edges,
-              food_estimates, attacker_estimates, wind)
+              food_estimates, attacker_estimates, wind, obstacles=obstacles, target_path=target_path)
+    path_points = None if s.target_path is None else [_point(p) for p in s.target_path]
+    return _scene_markers(s, frame_id, previous_ids, path_points)
+
+
+def _scene_markers(s: Scene, frame_id: str, previous_ids: Iterable[MarkerKey],
+                   path_points: list[Point] | None) -> MarkerArray:
+    """The markers of the validated scene ``s``; ``path_points`` are the target path's (None: no path)."""
     stamp = stamp_from_seconds(s.stamp_s)
     added: list[Marker] = []
 
     def add(ns: str, marker_id: int, marker_type: int, color: RGBA, scale: tuple[float, float, float],
-            position: np.ndarray | None = None, points: np.ndarray | None = None) -> None:
+            position: np.ndarray | None = None, points: np.ndarray | list[Point] | None = None) -> None:
         marker = _marker(stamp, frame_id, ns, marker_id, Marker.ADD)
         marker.type = marker_type
         marker.color = _color(color)
@@ -181,7 +273,7 @@ def scene_markers(stamp_s: float, uav_ids: Sequence[int], uav_positions: np.ndar
         if position is not None:
             marker.pose.position = _point(position)
         if points is not None:
-            marker.points = [_point(p) for p in points]
+            marker.points = points if isinstance(points, list) else [_point(p) for p in points]
         added.append(marker)
 
     for k, p, z in zip(s.uav_ids, s.uav_positions, s.zones, strict=True):
@@ -203,6 +295,13 @@ def scene_markers(stamp_s: float, uav_ids: Sequence[int], uav_positions: np.ndar
     if s.wind is not None and len(s.uav_ids):
         head = (WIND_ARROW_SHAFT, 2 * WIND_ARROW_SHAFT, 3 * WIND_ARROW_SHAFT)
         add(NS_WIND, SINGLE_ID, Marker.ARROW, WIND_COLOR, head, points=wind_arrow(s.uav_positions, s.wind))
+    if s.obstacles is not None:
+        centers, sizes = s.obstacles.poses_and_sizes()
+        for row, (kind, center, size) in enumerate(zip(s.obstacles.kind, centers, sizes, strict=True)):
+            add(NS_OBSTACLES, row, _MARKER_TYPE[int(kind)], OBSTACLE_COLOR, tuple(size), position=center)
+    if path_points is not None:
+        add(NS_TARGET_PATH, SINGLE_ID, Marker.LINE_STRIP, TARGET_PATH_COLOR, (TARGET_PATH_WIDTH, 0.0, 0.0),
+            points=list(path_points))
 
     shown = {(m.ns, m.id) for m in added}
     gone = sorted(set(previous_ids) - shown)
@@ -228,21 +327,85 @@ def shown_ids(markers: MarkerArray) -> frozenset[MarkerKey]:
     return frozenset((m.ns, m.id) for m in markers.markers if m.action == Marker.ADD)
 
 
-class SceneMarkers:
-    """:func:`scene_markers` with the previous call's keys remembered, so vanished markers get deleted."""
+class TargetPath:
+    """The target's past positions: a point whenever it has moved ``spacing`` m from the last one kept.
 
-    def __init__(self, frame_id: str = WORLD_FRAME) -> None:
+    At most ``max_points`` are kept (the oldest go first); :attr:`points` ends at the latest target given.
+    """
+
+    def __init__(self, spacing: float = TARGET_PATH_SPACING, max_points: int = TARGET_PATH_MAX_POINTS) -> None:
+        if not spacing >= 0.0 or int(max_points) < 2:
+            raise ValueError(f"spacing must be >= 0 and max_points >= 2, got {spacing!r}, {max_points!r}")
+        self.spacing = float(spacing)
+        self._kept: deque[np.ndarray] = deque(maxlen=int(max_points) - 1)
+        self._kept_points: deque[Point] = deque(maxlen=int(max_points) - 1)  # the same, as messages
+        self._latest: np.ndarray | None = None
+
+    def add(self, target: np.ndarray) -> None:
+        """Note the target's position now (a finite (3,) array)."""
+        p = _finite_array(target, (3,), "target")
+        moved = float(np.linalg.norm(p - self._kept[-1])) if self._kept else math.inf
+        if moved > 0.0 and moved >= self.spacing:
+            self._kept.append(p)
+            self._kept_points.append(_point(p))
+        self._latest = p
+
+    def _ends_kept(self) -> bool:
+        return self._latest is None or bool(np.array_equal(self._latest, self._kept[-1]))
+
+    @property
+    def points(self) -> np.ndarray | None:
+        """(P, 3) the path up to the latest target, or None while it has not moved (fewer than 2 points)."""
+        rows = list(self._kept) + ([] if self._ends_kept() else [self._latest])
+        return np.array(rows) if len(rows) >= 2 else None
+
+    def messages(self) -> list[Point] | None:
+        """:attr:`points` as geometry_msgs Points (the kept ones are built once, not per call)."""
+        rows = list(self._kept_points) + ([] if self._ends_kept() else [_point(self._latest)])
+        return rows if len(rows) >= 2 else None
+
+    def clear(self) -> None:
+        self._kept.clear()
+        self._kept_points.clear()
+        self._latest = None
+
+
+class SceneMarkers:
+    """:func:`scene_markers` with the previous call's keys remembered, so vanished markers get deleted.
+
+    With ``track_target`` every :meth:`update` adds its ``target`` to :attr:`path` (a :class:`TargetPath` of
+    ``path_spacing``, ``path_max_points``), drawn as ``target_path`` once the target has moved.
+    """
+
+    def __init__(self, frame_id: str = WORLD_FRAME, *, track_target: bool = False,
+                 path_spacing: float = TARGET_PATH_SPACING, path_max_points: int = TARGET_PATH_MAX_POINTS) -> None:
         self.frame_id = frame_id
         self.shown: frozenset[MarkerKey] = frozenset()
+        self.path: TargetPath | None = TargetPath(path_spacing, path_max_points) if track_target else None
+
+    @property
+    def target_path(self) -> np.ndarray | None:
+        """(P, 3) the tracked target path (None without ``track_target`` or while the target has not moved)."""
+        return None if self.path is None else self.path.points
 
     def update(self, stamp_s: float, uav_ids: Sequence[int], uav_positions: np.ndarray, zones: np.ndarray,
                target: np.ndarray, attacker_position: np.ndarray | None, attacker_radius: float,
                edges: Iterable[tuple[int, int]], food_estimates: np.ndarray | None = None,
-               attacker_estimates: np.ndarray | None = None, wind: np.ndarray | None = None) -> MarkerArray:
-        """The MarkerArray of this instant, with DELETE markers for what the last call showed and this one not."""
-        markers = scene_markers(stamp_s, uav_ids, uav_positions, zones, target, attacker_position,
-                                attacker_radius, edges, food_estimates, attacker_estimates, self.frame_id,
-                                previous_ids=self.shown, wind=wind)
+               attacker_estimates: np.ndarray | None = None, wind: np.ndarray | None = None, *,
+               obstacles: Any = None, target_path: np.ndarray | None = None) -> MarkerArray:
+        """The MarkerArray of this instant, with DELETE markers for what the last call showed and this one not.
+
+        A ``target_path`` given replaces the tracked one in this array.
+        """
+        s = scene(stamp_s, uav_ids, uav_positions, zones, target, attacker_position, attacker_radius, edges,
+                  food_estimates, attacker_estimates, wind, obstacles=obstacles, target_path=target_path)
+        if self.path is not None:
+            self.path.add(s.target)
+        if s.target_path is not None:
+            path_points = [_point(p) for p in s.target_path]
+        else:
+            path_points = None if self.path is None else self.path.messages()
+        markers = _scene_markers(s, self.frame_id, self.shown, path_points)
         self.shown = shown_ids(markers)
         return markers
 
@@ -282,6 +445,15 @@ def _finite_array(value: np.ndarray, shape: tuple[int, ...], name: str) -> np.nd
     if arr.shape != shape or not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} must be finite with shape {shape}, got {arr!r}")
     return arr
+
+
+def _path(value: np.ndarray | None) -> np.ndarray | None:
+    if value is None:
+        return None
+    arr = np.array(value, dtype=float)
+    if arr.ndim != 2 or arr.shape[1] != 3 or not np.all(np.isfinite(arr)):
+        raise ValueError(f"target_path must be finite with shape (P, 3), got {arr.shape}")
+    return arr if len(arr) >= 2 else None
 
 
 def _estimates(value: np.ndarray | None, n: int, name: str) -> np.ndarray | None:

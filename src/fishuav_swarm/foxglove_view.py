@@ -7,7 +7,9 @@ which foxglove-sdk 0.30 speaks; it is the ``foxglove.websocket.v1`` protocol und
   :mod:`fishuav_msgs_py.markers` as scene entities: ``uav/<k>`` (a sphere coloured by zone),
   ``attacker`` (a cube and the translucent spheres of radius r_p and 2 r_p), ``target`` (a green ×),
   ``edges`` (one line list), ``estimates/food`` and ``estimates/attacker`` (small spheres, one per UAV
-  estimate). Entities no longer drawn are deleted by id.
+  estimate), ``obstacles/<row>`` (SPEC §8.2: a translucent grey cylinder, sphere or cube of the obstacle's
+  real size, when ``obstacles`` are given) and ``target_path`` (SPEC §8.1: a thin green line strip through
+  the moving target's past positions, when a path is given). Entities no longer drawn are deleted by id.
 * ``/swarm/poses`` (:data:`POSES_CHANNEL`), ``foxglove.PosesInFrame``: the UAV positions in ``world``, in
   the order of ``uav_ids`` (orientation identity: the view is given positions only).
 
@@ -34,6 +36,7 @@ try:
     from foxglove.messages import (
         Color,
         CubePrimitive,
+        CylinderPrimitive,
         LinePrimitive,
         LinePrimitiveLineType,
         Point3,
@@ -68,6 +71,8 @@ TARGET_ENTITY = "target"
 EDGES_ENTITY = "edges"
 FOOD_ESTIMATES_ENTITY = "estimates/food"
 ATTACKER_ESTIMATES_ENTITY = "estimates/attacker"
+OBSTACLE_ENTITY_PREFIX = "obstacles/"
+TARGET_PATH_ENTITY = "target_path"
 
 
 class FoxgloveView:
@@ -92,14 +97,15 @@ class FoxgloveView:
     def publish(self, stamp_s: float, uav_ids: Sequence[int], uav_positions: np.ndarray, zones: np.ndarray,
                 target: np.ndarray, attacker_position: np.ndarray | None, attacker_radius: float,
                 edges: Iterable[tuple[int, int]], food_estimates: np.ndarray | None = None,
-                attacker_estimates: np.ndarray | None = None) -> None:
+                attacker_estimates: np.ndarray | None = None, *, obstacles: object = None,
+                target_path: np.ndarray | None = None) -> None:
         """Log the scene at simulated time ``stamp_s`` (arguments as :func:`fishuav_msgs_py.markers.scene_markers`).
 
         Inputs are validated as there (ValueError). Does nothing after :meth:`close`, and builds nothing
         while no client subscribes to a channel.
         """
         s = markers.scene(stamp_s, uav_ids, uav_positions, zones, target, attacker_position, attacker_radius,
-                          edges, food_estimates, attacker_estimates)
+                          edges, food_estimates, attacker_estimates, obstacles=obstacles, target_path=target_path)
         if self._closed:
             return
         log_time = int(round(s.stamp_s * 1e9))
@@ -138,6 +144,10 @@ def entity_ids(s: markers.Scene) -> list[str]:
         ids.append(FOOD_ESTIMATES_ENTITY)
     if s.attacker_estimates is not None:
         ids.append(ATTACKER_ESTIMATES_ENTITY)
+    if s.obstacles is not None:
+        ids += [f"{OBSTACLE_ENTITY_PREFIX}{row}" for row in range(len(s.obstacles.kind))]
+    if s.target_path is not None:
+        ids.append(TARGET_PATH_ENTITY)
     return ids
 
 
@@ -167,6 +177,23 @@ def scene_update(s: markers.Scene, stamp: Timestamp, previous: Iterable[str] = (
             finite = estimates[np.all(np.isfinite(estimates), axis=1)]
             entities.append(entity(entity_id,
                                    spheres=[_sphere(p, markers.ESTIMATE_POINT_SIZE, color) for p in finite]))
+    if s.obstacles is not None:
+        centers, sizes = s.obstacles.poses_and_sizes()
+        obstacle_color = _color(markers.OBSTACLE_COLOR)
+        for row, (kind, center, size) in enumerate(zip(s.obstacles.kind, centers, sizes, strict=True)):
+            extent = Vector3(x=float(size[0]), y=float(size[1]), z=float(size[2]))
+            if kind == markers.OBSTACLE_CYLINDER:  # foxglove cylinders stand along z, as RViz's
+                shape = {"cylinders": [CylinderPrimitive(pose=_pose(center), size=extent, bottom_scale=1.0,
+                                                         top_scale=1.0, color=obstacle_color)]}
+            elif kind == markers.OBSTACLE_SPHERE:
+                shape = {"spheres": [SpherePrimitive(pose=_pose(center), size=extent, color=obstacle_color)]}
+            else:
+                shape = {"cubes": [CubePrimitive(pose=_pose(center), size=extent, color=obstacle_color)]}
+            entities.append(entity(f"{OBSTACLE_ENTITY_PREFIX}{row}", **shape))
+    if s.target_path is not None:
+        entities.append(entity(TARGET_PATH_ENTITY, lines=[_line_list(s.target_path, markers.TARGET_PATH_WIDTH,
+                                                                     markers.TARGET_PATH_COLOR,
+                                                                     LinePrimitiveLineType.LineStrip)]))
     shown = set(entity_ids(s))
     deletions = [SceneEntityDeletion(timestamp=stamp, type=SceneEntityDeletionType.MatchingId, id=entity_id)
                  for entity_id in sorted(set(previous) - shown)]
@@ -193,7 +220,8 @@ def _sphere(p: np.ndarray, diameter: float, rgba: markers.RGBA) -> SpherePrimiti
     return SpherePrimitive(pose=_pose(p), size=_size(diameter), color=_color(rgba))
 
 
-def _line_list(points: np.ndarray, width: float, rgba: markers.RGBA) -> LinePrimitive:
-    return LinePrimitive(type=LinePrimitiveLineType.LineList, pose=_pose(np.zeros(3)), thickness=float(width),
+def _line_list(points: np.ndarray, width: float, rgba: markers.RGBA,
+               line_type: LinePrimitiveLineType = LinePrimitiveLineType.LineList) -> LinePrimitive:
+    return LinePrimitive(type=line_type, pose=_pose(np.zeros(3)), thickness=float(width),
                          scale_invariant=False, points=[Point3(x=float(p[0]), y=float(p[1]), z=float(p[2]))
                                                         for p in points], color=_color(rgba))

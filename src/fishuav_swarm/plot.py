@@ -6,9 +6,18 @@ Reads what :mod:`fishuav_swarm.run` writes (``trajectories.csv``, ``metrics.csv`
 * ``snapshots.png``: six 3-D snapshots evenly spaced over the run, like thesis Figs 5.3–5.22
   (circles = UAVs coloured by zone, × = target, □ = attacker with its danger sphere r_p);
 * ``trajectories_3d.png``: every UAV's path (3-D and top view), the attacker's path, the target;
-* ``timeseries.png``: zone counts, separation, estimation MSD (diffusion vs non-cooperative), speed, distance;
+* ``timeseries.png``: zone counts, separation, estimation MSD (diffusion vs non-cooperative), speed, distance
+  (and, when the run has them, wind, the clearance to the obstacles and the tracking of a moving target);
 * ``report.md``: the summary as a table with the images embedded;
 * ``flight.gif``: the whole flight (≤ 150 frames), unless ``--no-animation`` or Pillow is missing.
+
+Obstacles (SPEC §8.2, ``world.obstacles`` of ``config.yaml``) are drawn as translucent grey surfaces in the
+snapshots, the trajectories and the GIF, cut to the scene's box (a ±100 m "infinite" pillar ends at the
+plot's z limits); a moving target (SPEC §8.1, metrics ``target_x/y/z``) is drawn as its path so far (green)
+and a × where it is. ``timeseries.png`` then gains a ``clearance`` panel (minimum φ_o − r_b, the contact
+line at 0, collisions marked) and a ``tracking`` panel (tracking lag, fleet centroid to the target), and
+``report.md`` rows for obstacle collisions, minimum clearance, target motion and tracking lag. A run
+without obstacles or a moving target plots as before.
 
 Only the Agg canvas is used (no pyplot, no global backend switch). Exit codes: 0 written,
 2 not a run directory (or bad flags).
@@ -34,10 +43,13 @@ import yaml
 from matplotlib import colormaps
 from matplotlib.animation import PillowWriter
 from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.collections import PatchCollection
+from matplotlib.colors import to_rgba
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
-from matplotlib.patches import Patch
+from matplotlib.patches import Circle, Patch, Rectangle
 from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
 ZONE_STYLE = {  # zone -> (legend label, colour)
     1: ("I forage", "#2ca02c"),
@@ -49,6 +61,15 @@ ATTACKER_COLOR = "#7b2cbf"
 TARGET_COLOR = "black"
 CAPTURE_COLOR = "#d62728"  # capture-time lines
 GONE_COLOR = "#333333"  # last position of a captured / lost UAV
+OBSTACLE_COLOR = "#8c8c8c"  # translucent grey surfaces (SPEC §8.2)
+OBSTACLE_ALPHA = 0.30
+TARGET_PATH_COLOR = "#1b7837"  # green, as the target_path markers
+COLLISION_COLOR = "#d62728"
+OBSTACLE_KINDS = ("sphere", "cylinder", "box")  # index = kind, as fishuav_swarm.core.obstacles
+SPHERE_KIND, CYLINDER_KIND, BOX_KIND = 0, 1, 2
+CYLINDER_SEGMENTS = 16  # facets around a cylinder
+SPHERE_SEGMENTS = 16  # facets around a sphere (half as many from pole to pole)
+BODY_RADIUS = 0.3  # m, world.body_radius default (SPEC §8.2 r_b)
 SNAPSHOT_COUNT = 6
 MAX_FRAMES = 150
 TRAIL_S = 10.0  # s of path drawn behind each UAV in snapshots and the animation
@@ -74,6 +95,20 @@ class RunData:
     summary: dict[str, Any]
     params: dict[str, dict[str, Any]]  # config.yaml ros__parameters ({} if missing)
     target: np.ndarray | None  # (3,) m, mission.target
+    obstacles: Any = None  # fishuav_swarm.core.obstacles.Obstacles of config.yaml (None: none, or not loadable)
+    target_track: np.ndarray | None = None  # (T, 3) m, a moving target at each step (metrics target_x/y/z)
+
+    @property
+    def body_radius(self) -> float:
+        value = (self.params.get("world") or {}).get("body_radius")
+        return float(BODY_RADIUS if value is None else value)
+
+    @property
+    def target_path(self) -> np.ndarray | None:
+        """(P, 3) m, the moving target's positions over the run (None: a static target)."""
+        if self.target_track is None:
+            return None
+        return self.target_track[np.isfinite(self.target_track[:, 0])]
 
     @property
     def scenario(self) -> str:
@@ -179,7 +214,48 @@ def load_run(run_dir: str | Path) -> RunData:
     target = params.get("mission", {}).get("target")
     return RunData(run_dir=run_dir, times=times, agent_ids=agent_ids, positions=positions, zones=zones,
                    attacker=attacker, metrics=metrics, summary=summary, params=params,
-                   target=None if target is None else np.asarray(target, dtype=float))
+                   target=None if target is None else np.asarray(target, dtype=float),
+                   obstacles=_load_obstacles(run_dir, params), target_track=_target_track(times, metrics))
+
+
+def _load_obstacles(run_dir: Path, params: dict[str, Any]) -> Any:
+    """The run's obstacles (``load_config(config_file=config.yaml).obstacles``); None without any.
+
+    A config.yaml that no longer loads (an older run) falls back to its ``world.obstacles`` tree alone, and
+    if that fails too the run is plotted without obstacles.
+    """
+    world = params.get("world")
+    tree = world.get("obstacles") if isinstance(world, dict) else None
+    if not tree:  # runs made before SPEC §8.2, or without obstacles: no import, no config parsing
+        return None
+    try:
+        from fishuav_swarm.config import load_config  # noqa: PLC0415 (only for runs with obstacles)
+
+        obstacles = load_config(config_file=run_dir / "config.yaml").obstacles
+    except Exception:  # noqa: BLE001 (a config of an older or newer version: try the obstacles alone)
+        try:
+            from fishuav_swarm.core.obstacles import obstacles_from_config  # noqa: PLC0415
+
+            obstacles = obstacles_from_config(tree)
+        except Exception:  # noqa: BLE001 (unreadable: plot without obstacles)
+            return None
+    return obstacles if len(obstacles) else None
+
+
+def _target_track(times: np.ndarray, metrics: dict[str, np.ndarray]) -> np.ndarray | None:
+    """(T, 3) the moving target at each trajectory step (the metrics row of that time), None if it is static."""
+    columns = ("target_x", "target_y", "target_z")
+    if not all(c in metrics for c in columns):
+        return None
+    xyz = np.stack([metrics[c] for c in columns], axis=1)
+    ok = np.isfinite(xyz).all(axis=1)
+    if not ok.any():
+        return None
+    t = np.round(metrics["t"][ok], 6)
+    rows = np.searchsorted(t, times, side="right") - 1  # the last metrics row at or before each step
+    track = xyz[ok][np.clip(rows, 0, None)]
+    track[rows < 0] = np.nan
+    return track
 
 
 # --------------------------------------------------------------------------------------------- drawing helpers
@@ -194,7 +270,9 @@ def _figure(width: float, height: float) -> Figure:
 def _scene_limits(data: RunData) -> np.ndarray:
     """(3, 2) fixed axis limits: bounding box of all UAVs, the target and the attacker (with r_p), padded."""
     points = [data.positions.reshape(-1, 3)]
-    if data.target is not None:
+    if data.target_track is not None:
+        points.append(data.target_path)
+    elif data.target is not None:
         points.append(data.target[None, :])
     if data.attacker is not None:
         r_p = data.swarm_param("attacker_radius")
@@ -224,6 +302,77 @@ def _sphere(center: np.ndarray, radius: float, n: int = 14) -> tuple[np.ndarray,
             center[2] + radius * np.cos(v))
 
 
+def _box_faces(lo: np.ndarray, hi: np.ndarray) -> list[np.ndarray]:
+    corners = np.array([[x, y, z] for z in (lo[2], hi[2]) for y in (lo[1], hi[1]) for x in (lo[0], hi[0])])
+    corners[[2, 3, 6, 7]] = corners[[3, 2, 7, 6]]  # counter-clockwise around each z level
+    return [corners[f] for f in ([0, 1, 2, 3], [4, 5, 6, 7], [0, 1, 5, 4], [1, 2, 6, 5], [2, 3, 7, 6], [3, 0, 4, 7])]
+
+
+def obstacle_polygons(obstacles: Any, limits: np.ndarray) -> list[np.ndarray]:
+    """The facets of every obstacle inside the scene box ``limits`` (3, 2), as (V, 3) polygons.
+
+    Computed once per figure (the animation reuses them). Shapes are cut to the box: a box exactly, a
+    cylinder to its z range inside the box (caps only where the real end is inside), and the vertices of
+    a cylinder or sphere that stick out sideways are moved onto the box's faces. Obstacles entirely
+    outside the box are left out.
+    """
+    if obstacles is None:
+        return []
+    low, high = limits[:, 0], limits[:, 1]
+    polygons: list[np.ndarray] = []
+    for row in range(len(obstacles)):
+        lo, hi = np.maximum(obstacles.lo[row], low), np.minimum(obstacles.hi[row], high)
+        if np.any(lo >= hi):
+            continue
+        kind, c, r = int(obstacles.kind[row]), obstacles.center[row], float(obstacles.radius[row])
+        if kind == BOX_KIND:
+            polygons += _box_faces(lo, hi)
+        elif kind == CYLINDER_KIND:
+            a = np.linspace(0.0, 2.0 * np.pi, CYLINDER_SEGMENTS + 1)
+            ring = np.clip(np.column_stack([c[0] + r * np.cos(a), c[1] + r * np.sin(a)]), low[:2], high[:2])
+            bottom = np.column_stack([ring, np.full(len(a), lo[2])])
+            top = np.column_stack([ring, np.full(len(a), hi[2])])
+            polygons += list(np.stack([bottom[:-1], bottom[1:], top[1:], top[:-1]], axis=1))
+            if obstacles.lo[row, 2] >= low[2]:
+                polygons.append(bottom[:-1])
+            if obstacles.hi[row, 2] <= high[2]:
+                polygons.append(top[:-1])
+        else:
+            grid = np.stack(_sphere(c, r, SPHERE_SEGMENTS + 1), axis=-1)  # (V, U, 3)
+            grid = np.clip(grid, low, high)
+            quads = np.stack([grid[:-1, :-1], grid[:-1, 1:], grid[1:, 1:], grid[1:, :-1]], axis=2)
+            polygons += list(quads.reshape(-1, 4, 3))
+    return polygons
+
+
+def _draw_obstacles(ax: Any, polygons: list[np.ndarray]) -> None:
+    """One translucent, shaded collection of every obstacle facet, under the fleet (drawn first)."""
+    ax.computed_zorder = False  # UAVs, paths and markers stay visible through and in front of the surfaces
+    if polygons:
+        color = to_rgba(OBSTACLE_COLOR, OBSTACLE_ALPHA)  # no visible edges (shade=True needs a colour)
+        ax.add_collection3d(Poly3DCollection(polygons, facecolors=color, edgecolors=color, linewidths=0.0,
+                                             shade=True, zorder=0.5), autolim=False)
+
+
+def _obstacle_patches(obstacles: Any) -> PatchCollection:
+    """The obstacles' footprints for a top view: discs of cylinders and spheres, rectangles of boxes."""
+    patches = []
+    for row in range(len(obstacles)):
+        c, lo, hi = obstacles.center[row], obstacles.lo[row], obstacles.hi[row]
+        if int(obstacles.kind[row]) == BOX_KIND:
+            patches.append(Rectangle((lo[0], lo[1]), hi[0] - lo[0], hi[1] - lo[1]))
+        else:
+            patches.append(Circle((c[0], c[1]), float(obstacles.radius[row])))
+    return PatchCollection(patches, facecolor=to_rgba(OBSTACLE_COLOR, 0.45), edgecolor="0.35", linewidth=0.6,
+                           zorder=0.5)
+
+
+def _obstacle_label(obstacles: Any) -> str:
+    counts = {name: int(np.count_nonzero(obstacles.kind == kind)) for kind, name in enumerate(OBSTACLE_KINDS)}
+    parts = [f"{n} {name}{'s' if n > 1 else ''}" for name, n in counts.items() if n]
+    return f"obstacles ({', '.join(parts)})"
+
+
 def _marker_size(n: int) -> float:
     return float(np.clip(7.5 * (27 / max(n, 1)) ** 0.25, 4.0, 10.0))
 
@@ -242,16 +391,23 @@ def _trail(data: RunData, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 class Scene:
     """The artists of one 3-D snapshot, updatable in place (the animation reuses one Scene)."""
 
-    def __init__(self, ax: Any, data: RunData, limits: np.ndarray, label_size: float = 9, zoom: float = 1.0) -> None:
+    def __init__(self, ax: Any, data: RunData, limits: np.ndarray, label_size: float = 9, zoom: float = 1.0,
+                 polygons: list[np.ndarray] | None = None) -> None:
         self.ax, self.data = ax, data
         self.r_p = data.swarm_param("attacker_radius")
         _setup_3d(ax, limits, label_size, zoom)
+        if data.obstacles is not None:  # ``polygons``: obstacle_polygons(data.obstacles, limits), if made already
+            _draw_obstacles(ax, obstacle_polygons(data.obstacles, limits) if polygons is None else polygons)
         size = _marker_size(len(data.agent_ids))
         (self.trail,) = ax.plot([], [], [], color="0.45", lw=0.7, alpha=0.6)
         self.zone_lines = {z: ax.plot([], [], [], ls="", marker="o", ms=size, mfc=color, mec="black", mew=0.5,
                                       alpha=0.9)[0] for z, (_, color) in ZONE_STYLE.items()}
         (self.gone,) = ax.plot([], [], [], ls="", marker="*", ms=size * 1.1, color=GONE_COLOR, alpha=0.8)
-        if data.target is not None:
+        self.target_path = self.target_now = None
+        if data.target_track is not None:  # a moving target: its path so far and where it is
+            (self.target_path,) = ax.plot([], [], [], color=TARGET_PATH_COLOR, lw=1.4, alpha=0.9)
+            (self.target_now,) = ax.plot([], [], [], ls="", marker="x", ms=12, mew=2.5, color=TARGET_COLOR)
+        elif data.target is not None:
             ax.plot(*data.target[:, None], ls="", marker="x", ms=12, mew=2.5, color=TARGET_COLOR)
         self.attacker_line = None
         self.sphere = None
@@ -270,6 +426,11 @@ class Scene:
         gone = [pos for t, pos, _ in self.gone_info.values() if t < data.times[k]]
         g = np.array(gone).reshape(-1, 3)
         self.gone.set_data_3d(g[:, 0], g[:, 1], g[:, 2])
+        if self.target_path is not None:
+            past = data.target_track[:k + 1]
+            past = past[np.isfinite(past[:, 0])]
+            self.target_path.set_data_3d(past[:, 0], past[:, 1], past[:, 2])
+            self.target_now.set_data_3d(*data.target_track[k][:, None])
         if self.sphere is not None:
             self.sphere.remove()
             self.sphere = None
@@ -288,8 +449,15 @@ class Scene:
 def _scene_legend(data: RunData, with_trail: bool = True) -> list[Any]:
     handles = [Line2D([], [], ls="", marker="o", ms=8, mfc=c, mec="black", mew=0.5, label=f"UAV, zone {lab}")
                for lab, c in ZONE_STYLE.values()]
-    if data.target is not None:
+    if data.target_track is not None:
+        handles.append(Line2D([], [], ls="", marker="x", ms=9, mew=2.5, color=TARGET_COLOR,
+                              label="target (food), now"))
+        handles.append(Line2D([], [], color=TARGET_PATH_COLOR, lw=1.4, label="target path so far"))
+    elif data.target is not None:
         handles.append(Line2D([], [], ls="", marker="x", ms=9, mew=2.5, color=TARGET_COLOR, label="target (food)"))
+    if data.obstacles is not None:
+        handles.append(Patch(facecolor=OBSTACLE_COLOR, alpha=0.45, edgecolor="0.35",
+                             label=_obstacle_label(data.obstacles)))
     if data.attacker is not None:
         handles.append(Line2D([], [], ls="", marker="s", ms=9, mfc="none", mec=ATTACKER_COLOR, mew=2,
                               label="attacker"))
@@ -355,13 +523,15 @@ def plot_snapshots(data: RunData, path: Path) -> Path:
     rows = math.ceil(len(steps) / cols)
     fig = _figure(5.0 * cols, 4.5 * rows + 1.0)
     limits = _scene_limits(data)
+    polygons = obstacle_polygons(data.obstacles, limits)
     for i, k in enumerate(steps):
         ax = fig.add_subplot(rows, cols, i + 1, projection="3d")
-        scene = Scene(ax, data, limits, zoom=1.08)
+        scene = Scene(ax, data, limits, zoom=1.08, polygons=polygons)
         scene.update(int(k))
         ax.set_title(scene.title(int(k)), fontsize=11, pad=-6)
     fig.suptitle(f"Fleet at successive instants — {_run_label(data)}", fontsize=13)
-    fig.legend(handles=_scene_legend(data), loc="lower center", ncol=5, fontsize=9, frameon=False)
+    handles = _scene_legend(data)
+    fig.legend(handles=handles, loc="lower center", ncol=5 if len(handles) <= 10 else 6, fontsize=9, frameon=False)
     fig.subplots_adjust(left=0.0, right=0.98, top=0.93, bottom=0.08, wspace=0.0, hspace=0.1)
     fig.savefig(path, dpi=90)
     return path
@@ -374,6 +544,9 @@ def plot_trajectories(data: RunData, path: Path) -> Path:
     ax3 = fig.add_subplot(grid[0], projection="3d")
     _setup_3d(ax3, limits, 10, zoom=1.1)
     top = fig.add_subplot(grid[1])
+    if data.obstacles is not None:
+        _draw_obstacles(ax3, obstacle_polygons(data.obstacles, limits))
+        top.add_collection(_obstacle_patches(data.obstacles), autolim=False)
     cmap = colormaps["viridis"]
     n = len(data.agent_ids)
     gone = data.gone
@@ -410,10 +583,24 @@ def plot_trajectories(data: RunData, path: Path) -> Path:
                            label="attacker start"),
                     Line2D([], [], ls="", marker="s", ms=8, mfc=ATTACKER_COLOR, mec=ATTACKER_COLOR,
                            label="attacker end")]
-    if data.target is not None:
+    if data.target_track is not None:  # a moving target: its whole path, where it started and ended
+        w = data.target_path
+        ax3.plot(w[:, 0], w[:, 1], w[:, 2], color=TARGET_PATH_COLOR, lw=1.6)
+        top.plot(w[:, 0], w[:, 1], color=TARGET_PATH_COLOR, lw=1.6)
+        for ax, sl in ((ax3, slice(0, 3)), (top, slice(0, 2))):
+            ax.plot(*w[[0], sl].T, ls="", marker="o", ms=7, mfc="none", mec=TARGET_PATH_COLOR, mew=2)
+            ax.plot(*w[[-1], sl].T, ls="", marker="x", ms=13, mew=3, color=TARGET_COLOR)
+        handles += [Line2D([], [], color=TARGET_PATH_COLOR, lw=1.6, label="target path"),
+                    Line2D([], [], ls="", marker="o", ms=7, mfc="none", mec=TARGET_PATH_COLOR, mew=2,
+                           label="target start"),
+                    Line2D([], [], ls="", marker="x", ms=9, mew=2.5, color=TARGET_COLOR, label="target (food), end")]
+    elif data.target is not None:
         ax3.plot(*data.target[:, None], ls="", marker="x", ms=13, mew=3, color=TARGET_COLOR)
         top.plot([data.target[0]], [data.target[1]], ls="", marker="x", ms=13, mew=3, color=TARGET_COLOR)
         handles.append(Line2D([], [], ls="", marker="x", ms=9, mew=2.5, color=TARGET_COLOR, label="target (food)"))
+    if data.obstacles is not None:
+        handles.append(Patch(facecolor=OBSTACLE_COLOR, alpha=0.45, edgecolor="0.35",
+                             label=_obstacle_label(data.obstacles)))
     top.set_xlim(*limits[0])
     top.set_ylim(*limits[1])
     top.set_aspect("equal", adjustable="box")
@@ -469,17 +656,27 @@ def _has(data: RunData, *names: str) -> bool:
     return all(name in data.metrics and np.isfinite(data.metrics[name]).any() for name in names)
 
 
-def plot_timeseries(data: RunData, path: Path) -> Path:
-    m = data.metrics
-    t = m["t"]
+def timeseries_panels(data: RunData) -> list[str]:
+    """The panels of ``timeseries.png``, top to bottom: those of every run, then the ones its metrics fill."""
     panels = ["zones", "separation", "msd_target"]
     if _has(data, "msd_attacker_diffusion"):
         panels.append("msd_attacker")
     panels += ["speed", "distance"]
+    if _has(data, "min_clearance"):  # SPEC §8.2 obstacles
+        panels.append("clearance")
+    if _has(data, "tracking_lag"):  # SPEC §8.1 moving target
+        panels.append("tracking")
     if _has(data, "wind_x"):
         panels.append("wind")
+    return panels
+
+
+def plot_timeseries(data: RunData, path: Path) -> Path:
+    m = data.metrics
+    t = m["t"]
+    panels = timeseries_panels(data)
     heights = {"zones": 1.25, "separation": 1.0, "msd_target": 1.0, "msd_attacker": 1.0, "speed": 0.8,
-               "distance": 0.8, "wind": 1.0}
+               "distance": 0.8, "clearance": 1.0, "tracking": 1.0, "wind": 1.0}
     fig = _figure(11, 1.95 * sum(heights[p] for p in panels) + 1.0)
     axes = fig.subplots(len(panels), 1, sharex=True, gridspec_kw={"height_ratios": [heights[p] for p in panels]})
     axes = np.atleast_1d(axes)
@@ -533,6 +730,34 @@ def plot_timeseries(data: RunData, path: Path) -> Path:
             ax.set_ylabel("to target (m)")
             handles, _ = ax.get_legend_handles_labels()
             ax.legend(handles=handles + event_handles, loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=8)
+        elif panel == "clearance":  # SPEC §8.2: min over the fleet and the obstacles of φ_o − r_b
+            clearance = m["min_clearance"]
+            ax.plot(t, clearance, color="black", lw=1.1, label="minimum clearance φ_o − r_b")
+            ax.axhline(0.0, color=COLLISION_COLOR, ls="--", lw=1,
+                       label=f"contact: φ_o = r_b = {data.body_radius:g} m")
+            hits = np.nan_to_num(m.get("obstacle_collisions", np.zeros_like(t))) > 0
+            if hits.any():
+                count = int(np.nansum(m["obstacle_collisions"]))
+                ax.plot(t[hits], clearance[hits], ls="", marker="x", ms=6, mew=1.5, color=COLLISION_COLOR,
+                        label=f"collision ({count} UAV-step{'s' if count > 1 else ''})")
+            low = float(np.nanmin(clearance))
+            ax.set_ylim(bottom=min(-0.05 * float(np.nanmax(clearance)), 1.1 * low))
+            ax.set_ylabel("clearance (m)")
+            ax.legend(loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=8)
+        elif panel == "tracking":  # SPEC §8.1: how far the estimates trail the moving target, and the fleet
+            ax.plot(t, m["tracking_lag"], color=TARGET_PATH_COLOR, lw=1.1, label="tracking lag (> 0: behind)")
+            ax.axhline(0.0, color="0.5", lw=0.8)
+            ax.set_ylabel("lag (m)")
+            distance = ax.twinx()
+            if "centroid_to_target" in m:
+                distance.plot(t, m["centroid_to_target"], color="#8c564b", ls="--", lw=1.0,
+                              label="centroid → target (right)")
+            distance.set_ylim(bottom=0)
+            distance.set_ylabel("distance (m)", fontsize=8)
+            distance.tick_params(labelsize=8)
+            handles = ax.get_legend_handles_labels()[0] + distance.get_legend_handles_labels()[0]
+            ax.legend(handles=handles, loc="center left", bbox_to_anchor=(1.06, 0.5), fontsize=8,
+                      title="moving target", title_fontsize=8)
         elif panel == "wind":  # SPEC §8.4: the fleet's wind and how well the UAVs fly their commands in it
             for axis, color in zip("xyz", ("#d62728", "#2ca02c", "#1f77b4"), strict=True):
                 ax.plot(t, m[f"wind_{axis}"], color=color, lw=1.0, label=f"wind {axis} (ENU)")
@@ -602,6 +827,50 @@ def _wind_text(wind: dict | None) -> str:
     return f"({mean}) m/s, gusts σ {wind['gust_std_m_s']:g} m/s, turbulence σ {wind['turbulence_std_m_s']:g} m/s"
 
 
+def _collisions_text(collisions: dict | None, data: RunData) -> str:
+    """summary.json ``obstacle_collisions`` as one table cell."""
+    where = f" with {_obstacle_label(data.obstacles)}" if data.obstacles is not None else ""
+    if not collisions:
+        return "–" + where
+    count = int(collisions.get("count") or 0)
+    if not count:
+        return "0" + where
+    agents = ", ".join(map(str, collisions.get("agents") or []))
+    first = collisions.get("first_time_s")
+    return (f"{count} UAV-step{'s' if count > 1 else ''} (agents {agents}"
+            + (f", first at {first:.1f} s" if first is not None else "") + ")" + where)
+
+
+def _obstacle_rows(data: RunData) -> list[tuple[str, Any]]:
+    """Report rows of the obstacles (SPEC §8.2), none for a run without."""
+    s = data.summary
+    if s.get("obstacle_collisions") is None and data.obstacles is None:
+        return []
+    clearance = _num(s.get("min_clearance_m"), ".2f", "m")
+    if clearance != "–":
+        clearance += f" (φ_o − r_b, r_b = {data.body_radius:g} m)"
+    return [("obstacle collisions", _collisions_text(s.get("obstacle_collisions"), data)),
+            ("min clearance", clearance)]
+
+
+def _target_motion_rows(data: RunData) -> list[tuple[str, Any]]:
+    """Report rows of a moving target (SPEC §8.1), none for a static one."""
+    motion = data.summary.get("target_motion")
+    if not motion and data.target_track is None:
+        return []
+    motion = motion or {}
+    kind = motion.get("kind") or (data.params.get("mission", {}).get("target_motion") or {}).get("kind", "moving")
+    text = str(kind) + (f", estimator {motion['estimator']}" if motion.get("estimator") else "")
+    lag = motion.get("tracking_lag_m")
+    if lag is None and _has(data, "tracking_lag"):
+        lag = float(np.nanmean(data.metrics["tracking_lag"]))
+    distance = motion.get("mean_centroid_distance_m")
+    tracking = _num(lag, ".2f", "m") + " (mean, > 0: estimates behind)"
+    if distance is not None:
+        tracking += f"; fleet centroid {_num(distance, '.1f', 'm')} from the target on average"
+    return [("target motion", text), ("tracking lag", tracking)]
+
+
 def write_report(data: RunData, path: Path, images: Sequence[Path]) -> Path:
     s = data.summary
     msd = s.get("msd") or {}
@@ -625,6 +894,8 @@ def write_report(data: RunData, path: Path, images: Sequence[Path]) -> Path:
         ("captured", f"{len(captured)}" + (f" ({captures})" if captures else "")),
         ("survivors", s.get("survivors", int(np.isfinite(data.positions[-1, :, 0]).sum()))),
         ("min separation", _num(s.get("min_separation_m"), ".2f", "m")),
+        *_obstacle_rows(data),
+        *_target_motion_rows(data),
         ("MSD target, diffusion / non-coop", _msd_pair(msd.get("target"))),
         ("MSD attacker, diffusion / non-coop", _msd_pair(msd.get("attacker"))),
         ("mean speed", _num(s.get("mean_speed_m_s"), ".2f", "m/s")),
@@ -639,15 +910,21 @@ def write_report(data: RunData, path: Path, images: Sequence[Path]) -> Path:
              f"Run directory: `{data.run_dir}` — {_run_label(data)}.", "",
              "| quantity | value |", "|---|---|"]
     lines += [f"| {k} | {str(v).replace('|', '/')} |" for k, v in rows]
+    extras = (", grey = obstacles" if data.obstacles is not None else "") + (
+        ", green line = the target's path" if data.target_track is not None else "")
+    timeseries_extras = "".join(text for present, text in (
+        (_has(data, "min_clearance"), ", the minimum clearance to the obstacles (collisions marked)"),
+        (_has(data, "tracking_lag"), ", the tracking lag of the moving target")) if present)
     captions = {
         "snapshots.png": ("Snapshots", "The fleet at successive instants (circles = UAVs coloured by zone, "
                                        "× = target" + (", □ = attacker with its danger sphere r_p"
                                                        if data.attacker is not None else "")
-                          + "), as thesis Figs 5.3–5.22."),
+                          + extras + "), as thesis Figs 5.3–5.22."),
         "trajectories_3d.png": ("Trajectories", "Every UAV's path, start and end, the attacker's path and the target."),
         "timeseries.png": ("Metrics over time", "Zone counts, separation, estimation MSD (ATC diffusion vs "
-                                                "non-cooperative, log scale), speed, distance to the target and, "
-                                                "with wind, the wind and the velocity tracking error."),
+                                                "non-cooperative, log scale), speed, distance to the target"
+                                                + timeseries_extras + " and, with wind, the wind and the "
+                                                "velocity tracking error."),
         "flight.gif": ("Animation", "The whole flight."),
     }
     for image in images:

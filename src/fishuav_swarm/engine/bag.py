@@ -23,9 +23,10 @@ TWIST = "geometry_msgs/msg/TwistStamped"
 class EngineBag:
     """Writes one reference-engine step at a time to ``bag_dir`` through a background writer."""
 
-    def __init__(self, bag_dir: str | Path, attacker_radius: float, target: np.ndarray) -> None:
+    def __init__(self, bag_dir: str | Path, attacker_radius: float, target: np.ndarray, obstacles=None) -> None:
         self.writer = BagWriter(bag_dir)
-        self.scene = markers.SceneMarkers()
+        self.scene = markers.SceneMarkers(track_target=True)  # draws a moving target's path (SPEC §8.1)
+        self.obstacles = obstacles  # SPEC §8.2, drawn in every scene (None: none)
         self.attacker_radius, self.target = attacker_radius, np.asarray(target, dtype=float)
 
     def _put(self, topic: str, type_name: str, msg, t: float, profile) -> None:
@@ -55,7 +56,7 @@ class EngineBag:
         edges = [(int(a), int(b)) for a, b in zip(*np.nonzero(np.triu(adjacency, k=1)), strict=True)]
         target = self.target if target is None else target
         scene = self.scene.update(t, ids, positions, zone, target, attacker_position, self.attacker_radius,
-                                  edges, w_food, w_attacker, wind)
+                                  edges, w_food, w_attacker, wind, obstacles=self.obstacles)
         self._put(names.MARKERS, "visualization_msgs/msg/MarkerArray", scene, t, qos.STATE_QOS)
 
     def close(self) -> dict[str, int]:

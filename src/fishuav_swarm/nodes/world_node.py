@@ -132,7 +132,7 @@ class WorldNode(Node):
         if self.has_attacker:
             self.create_subscription(Odometry, names.ATTACKER_ODOM, self.on_attacker_odom, qos.ODOM_READER_QOS)
         self._markers_pub = self.create_publisher(MarkerArray, names.MARKERS, qos.STATE_QOS)
-        self._scene = markers.SceneMarkers()
+        self._scene = markers.SceneMarkers(track_target=True)  # draws a moving target's path (SPEC §8.1)
         self.foxglove = None
         if foxglove_port is not None:
             from fishuav_swarm.foxglove_view import FoxgloveView  # noqa: PLC0415 (optional dependency)
@@ -384,14 +384,14 @@ class WorldNode(Node):
                        attacker: np.ndarray | None, wind: np.ndarray | None = None,
                        target_now: np.ndarray | None = None) -> None:
         """/swarm/markers (and the live Foxglove view): UAVs by zone, attacker, target, radio edges, estimates,
-        the wind arrow."""
+        the wind arrow, obstacles and the moving target's path."""
         edges = [(int(a), int(b)) for a, b in zip(*np.nonzero(np.triu(adjacency, k=1)), strict=True)]
         target_now = self.target_motion.start if target_now is None else target_now
         scene = (t, ids, positions, zone, target_now, attacker, self.config.swarm.attacker_radius, edges, w_food,
                  w_attacker)
-        self._markers_pub.publish(self._scene.update(*scene, wind=wind))
+        self._markers_pub.publish(self._scene.update(*scene, wind=wind, obstacles=self.obstacles))
         if self.foxglove is not None:
-            self.foxglove.publish(*scene)
+            self.foxglove.publish(*scene, obstacles=self.obstacles, target_path=self._scene.target_path)
 
     def _tick(self, i: int, ids: np.ndarray, positions: np.ndarray, velocities: np.ndarray,
               attacker_now: np.ndarray | None, attacker_velocity: np.ndarray | None, target_now: np.ndarray,
