@@ -24,7 +24,9 @@ FOOD = np.array([50.0, 50.0, 50.0])
 # --- params ----------------------------------------------------------------------------------------------
 
 def _yaml_block(name: str) -> dict:
-    return yaml.safe_load((CONFIG / "defaults.yaml").read_text())["/**"]["ros__parameters"][name]
+    """A block's own keys in defaults.yaml (nested blocks such as mission.target_motion left out)."""
+    block = yaml.safe_load((CONFIG / "defaults.yaml").read_text())["/**"]["ros__parameters"][name]
+    return {key: value for key, value in block.items() if not isinstance(value, dict)}
 
 
 @pytest.mark.parametrize(("cls", "block"), [(SwarmParams, "swarm"), (AttackerParams, "attacker"),
@@ -56,7 +58,7 @@ def test_scenario_files_load():
     (SwarmParams, {"lambda": 0.5}, "swarm.lambda"),
     (AttackerParams, {"start": [1.0, 2.0]}, "attacker.start"),
     (AttackerParams, {"speed_ratio": 0.0}, "attacker.speed_ratio"),
-    (MissionParams, {"scenario": "patrol"}, "mission.scenario"),
+    (MissionParams, {"end_test": "patrol"}, "mission.end_test"),  # scenario names are files: load_config checks
     (MissionParams, {"seed": -1}, "mission.seed"),
 ])
 def test_invalid_config_names_the_field(cls, values, field):

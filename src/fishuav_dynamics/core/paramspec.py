@@ -106,8 +106,13 @@ class ConfigBlock:
     def from_yaml(cls, *paths: str | Path) -> Any:
         """Load this block from one or more ROS parameter files (later files override)."""
         merged: dict[str, Any] = {}
+        fields = {f.name for f in dataclasses.fields(cls)}
         for path in paths:
-            merged.update(read_ros_params_yaml(path).get(cls.BLOCK, {}) or {})
+            node: Any = read_ros_params_yaml(path)
+            for part in cls.BLOCK.split("."):  # a dotted block is nested: world.wind = world: wind: ...
+                node = node.get(part) if isinstance(node, Mapping) else None
+            # a mapping under a key that is no field is a nested block of its own (mission.target_motion)
+            merged.update({k: v for k, v in (node or {}).items() if k in fields or not isinstance(v, Mapping)})
         return cls.from_mapping(merged)
 
 

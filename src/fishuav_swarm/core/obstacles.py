@@ -11,7 +11,7 @@ draft is kept as :func:`avoid_obstacles_draft`). Line of sight: :func:`segment_b
 by ``python -m fishuav_swarm.obstacle_layout``.
 
 The per-(point, obstacle) loops are compiled with numba (``cache=True``); every kernel has a NumPy oracle
-in ``test/test_obstacles.py``. Pure core: no rclpy.
+in ``test/test_obstacles.py``. Pure core: no ROS client library.
 """
 
 from __future__ import annotations
