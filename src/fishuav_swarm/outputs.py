@@ -20,7 +20,7 @@ METRIC_COLUMNS = ["t", "alive", "captured_total", "min_separation", "median_neig
                   "msd_attacker_diffusion", "msd_attacker_noncooperative", "algebraic_connectivity",
                   "saturation_fraction", "mean_speed", "centroid_to_target", "velocity_tracking_rms",
                   "wind_x", "wind_y", "wind_z", "target_x", "target_y", "target_z", "tracking_lag",
-                  "min_clearance", "obstacle_collisions"]
+                  "min_clearance", "obstacle_collisions", "order", "polarisation", "union", "safety"]
 ATTACKER_AGENT_ID = -1  # the attacker's row id in trajectories.csv
 
 

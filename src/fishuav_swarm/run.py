@@ -128,6 +128,30 @@ def _interrupt(signum: int, frame: object) -> None:
     raise KeyboardInterrupt
 
 
+def run_duration(args: argparse.Namespace, config: RunConfig) -> float:
+    """The simulated time the run may take: ``--duration`` capped at ``mission.max_time`` (T_max)."""
+    return min(args.duration, config.mission.max_time) if args.duration else config.mission.max_time
+
+
+def fly(args: argparse.Namespace, config: RunConfig, out_dir: Path | None, duration: float) -> dict:
+    """Fly the resolved configuration with the engine and options of ``args``; the summary.
+
+    The one call into the engines: :func:`main` and every task of ``fishuav_swarm.sweep`` use it.
+    ``fishuav_swarm.launcher.LaunchError`` (ros engine: the graph did not start) passes through.
+    """
+    if args.engine == "reference":
+        from fishuav_swarm.engine.reference import run_reference  # noqa: PLC0415 (keep --help fast)
+
+        return run_reference(config, vehicle=args.vehicle, duration=duration, out_dir=out_dir,
+                             show_progress=not args.quiet, record=not args.no_record)
+    from fishuav_swarm.launcher import run_ros  # noqa: PLC0415
+
+    return run_ros(config, vehicle=args.vehicle, layout=args.layout, duration=duration, out_dir=out_dir,
+                   show_progress=not args.quiet, rtf=args.rtf, domain_id=args.domain_id,
+                   barrier_timeout=args.barrier_timeout, foxglove_port=args.foxglove, record=not args.no_record,
+                   part=args.part, spawn=args.spawn)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
@@ -136,25 +160,18 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     out_dir = args.out or default_run_dir(config.mission.scenario)
-    duration = min(args.duration, config.mission.max_time) if args.duration else config.mission.max_time
+    duration = run_duration(args, config)
     previous = signal.signal(signal.SIGTERM, _interrupt)
     # Ctrl-C too, even when a non-interactive shell started us with SIGINT ignored (`cmd &`)
     previous_int = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         if args.engine == "reference":
-            from fishuav_swarm.engine.reference import run_reference  # noqa: PLC0415 (keep --help fast)
-
-            summary = run_reference(config, vehicle=args.vehicle, duration=duration, out_dir=out_dir,
-                                    show_progress=not args.quiet, record=not args.no_record)
+            summary = fly(args, config, out_dir, duration)
         else:
-            from fishuav_swarm.launcher import LaunchError, run_ros  # noqa: PLC0415
+            from fishuav_swarm.launcher import LaunchError  # noqa: PLC0415
 
             try:
-                summary = run_ros(config, vehicle=args.vehicle, layout=args.layout, duration=duration,
-                                  out_dir=out_dir, show_progress=not args.quiet, rtf=args.rtf,
-                                  domain_id=args.domain_id, barrier_timeout=args.barrier_timeout,
-                                  foxglove_port=args.foxglove, record=not args.no_record, part=args.part,
-                                  spawn=args.spawn)
+                summary = fly(args, config, out_dir, duration)
             except LaunchError as exc:
                 print(f"error: {exc}", file=sys.stderr)
                 return 1

@@ -1,7 +1,9 @@
-"""Fleet metrics of SPEC §6: separation, spacing, estimation error, zones and speed (whole-fleet inputs)."""
+"""Fleet metrics of SPEC §6: separation, spacing, estimation error, zones and speed, and the swarm shape (order,
+polarisation, union, safety) of flocking benchmarks (whole-fleet inputs)."""
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from fishuav_swarm.core import zones
@@ -70,3 +72,113 @@ def velocity_tracking_rms(velocities: np.ndarray, commands_flown: np.ndarray) ->
     if not known.any():
         return float("nan")
     return float(np.sqrt(np.mean(np.sum((velocities[known] - commands[known]) ** 2, axis=1))))
+
+
+# --- swarm shape (the flocking-benchmark set, e.g. swarmlab's): order, union, safety ---------------------------
+
+MOVING_SPEED = 1e-6  # m/s: slower agents have no heading and are left out of order / polarisation
+
+
+@numba.njit(cache=True)
+def _heading_sum(velocities: np.ndarray) -> tuple[np.ndarray, int]:
+    """Σ_k v_k/‖v_k‖ over the agents that move (‖v_k‖ > MOVING_SPEED) and their number M."""
+    total = np.zeros(3)
+    moving = 0
+    for k in range(velocities.shape[0]):
+        speed = np.sqrt(velocities[k, 0] ** 2 + velocities[k, 1] ** 2 + velocities[k, 2] ** 2)
+        if speed > MOVING_SPEED:
+            total += velocities[k] / speed
+            moving += 1
+    return total, moving
+
+
+def _headings(velocities: np.ndarray) -> tuple[np.ndarray, int]:
+    return _heading_sum(np.ascontiguousarray(np.asarray(velocities, dtype=float).reshape(-1, 3)))
+
+
+def _polarisation(total: np.ndarray, m: int) -> float:
+    return float(np.sqrt(total @ total) / m) if m else float("nan")
+
+
+def _order(total: np.ndarray, m: int) -> float:
+    return float((total @ total - m) / (m * (m - 1))) if m >= 2 else float("nan")
+
+
+def polarisation(velocities: np.ndarray) -> float:
+    """Polarisation ‖(1/M) Σ_k v_k/‖v_k‖‖ over the M moving agents: 1 all aligned, about 1/√M disordered
+    (nan when none moves)."""
+    return _polarisation(*_headings(velocities))
+
+
+def order(velocities: np.ndarray) -> float:
+    """swarmlab's order φ_order = 1/(M(M−1)) Σ_{i≠j} cos∠(v_i, v_j) over the M moving agents, in [−1/(M−1), 1]
+    (nan below two). Equals (M P² − 1)/(M − 1) with P the :func:`polarisation` (Σ_{i≠j} û_i·û_j = ‖Σû‖² − M)."""
+    return _order(*_headings(velocities))
+
+
+@numba.njit(cache=True)
+def _component_count(n: int, first: np.ndarray, second: np.ndarray) -> int:
+    """Connected components of n nodes joined by the links (first, second): union-find with path halving."""
+    parent = np.arange(n)
+    components = n
+    for e in range(first.size):
+        a, b = first[e], second[e]
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        while parent[b] != b:
+            parent[b] = parent[parent[b]]
+            b = parent[b]
+        if a != b:
+            parent[a] = b
+            components -= 1
+    return components
+
+
+@numba.njit(cache=True)
+def _pairs_closer_than(xs: np.ndarray, ys: np.ndarray, zs: np.ndarray, radius: float) -> int:
+    """Number of pairs i < j with ‖x_i − x_j‖² < radius² (coordinate columns and a float per-row count: the inner
+    loop vectorises; exact below 2⁵³ pairs)."""
+    n = xs.size
+    limit = radius * radius
+    count = 0
+    for i in range(n):
+        xi, yi, zi = xs[i], ys[i], zs[i]
+        row = 0.0
+        for j in range(i + 1, n):
+            dx, dy, dz = xi - xs[j], yi - ys[j], zi - zs[j]
+            row += 1.0 if dx * dx + dy * dy + dz * dz < limit else 0.0
+        count += int(row)
+    return count
+
+
+def union(adjacency: np.ndarray) -> float:
+    """Union 1 − (C − 1)/(N − 1) of a graph with C connected components on N nodes: 1 connected, 0 all
+    isolated (1 for a single node, nan for none)."""
+    n = np.shape(adjacency)[0]
+    if n == 0:
+        return float("nan")
+    if n == 1:
+        return 1.0
+    first, second = upper_links(np.asarray(adjacency, dtype=bool))
+    return float(1.0 - (_component_count(n, first, second) - 1) / (n - 1))
+
+
+def safety(positions: np.ndarray, capture_radius: float) -> float:
+    """Fraction of the N(N−1)/2 UAV pairs closer than 2 r_cap (‖x_i − x_j‖ < 2 r_cap; 0: every pair clear, nan
+    below two UAVs)."""
+    positions = np.asarray(positions, dtype=float).reshape(-1, 3)
+    n = positions.shape[0]
+    if n < 2:
+        return float("nan")
+    xs, ys, zs = (np.ascontiguousarray(positions[:, axis]) for axis in range(3))
+    return float(_pairs_closer_than(xs, ys, zs, 2.0 * float(capture_radius)) / (n * (n - 1) / 2))
+
+
+def swarm_shape(positions: np.ndarray, velocities: np.ndarray, adjacency: np.ndarray,
+                capture_radius: float) -> dict[str, float]:
+    """The shape columns of a metrics row: ``order``, ``polarisation``, ``union`` (of ``adjacency``, the radio
+    graph) and ``safety`` (pairs closer than 2 r_cap)."""
+    total, m = _headings(velocities)
+    return {"order": _order(total, m), "polarisation": _polarisation(total, m), "union": union(adjacency),
+            "safety": safety(positions, capture_radius)}

@@ -170,14 +170,16 @@ def step_metrics(positions: np.ndarray, velocities: np.ndarray, adjacency: np.nd
                  w_attacker_noncoop: np.ndarray | None, target: np.ndarray,
                  attacker_position: np.ndarray | None, commands_flown: np.ndarray | None = None,
                  wind: np.ndarray | None = None, target_velocity: np.ndarray | None = None,
-                 obstacles: Obstacles | None = None, body_radius: float = 0.3) -> dict[str, float]:
+                 obstacles: Obstacles | None = None, body_radius: float = 0.3,
+                 capture_radius: float = 1.0) -> dict[str, float]:
     """The per-step metrics row (SPEC §6 quantities) of the alive fleet.
 
     ``commands_flown`` (B, 3): each agent's command over the Δt that ended at this step (NaN rows: none yet),
     for the velocity tracking error; ``wind`` (3,): the fleet's mean wind over the coming Δt (SPEC §8.4);
     ``target_velocity`` (3,): the true u⁰ of a moving target (SPEC §8.1; ``target`` is then its position now),
     for the target columns and the tracking lag; ``obstacles``: the minimum clearance φ_o − r_b over the fleet
-    and the number of UAVs inside an obstacle's r_b (SPEC §8.2).
+    and the number of UAVs inside an obstacle's r_b (SPEC §8.2); ``capture_radius`` r_cap: the swarm shape's safety
+    counts the UAV pairs closer than 2 r_cap (:func:`fishuav_swarm.core.metrics.swarm_shape`).
     """
     counts = metrics.zone_counts(zone)
     row = {
@@ -190,6 +192,7 @@ def step_metrics(positions: np.ndarray, velocities: np.ndarray, adjacency: np.nd
         "algebraic_connectivity": graph.algebraic_connectivity(adjacency),
         "mean_speed": metrics.mean_speed(velocities),
         "centroid_to_target": float(np.linalg.norm(centroid(positions) - np.asarray(target, dtype=float))),
+        **metrics.swarm_shape(positions, velocities, adjacency, capture_radius),
     }
     if obstacles is not None and len(obstacles):
         clear = obstacle_rules.clearance(positions, obstacles, body_radius)

@@ -25,6 +25,7 @@ from fishuav_swarm.outputs import RunWriter
 from fishuav_swarm.progress import Progress
 
 VEHICLE_KINDS = ("dynamic", "kinematic")
+SHAPE_KEYS = ("order", "polarisation", "union", "safety")  # summary.json swarm_shape: time means of these columns
 
 
 @dataclasses.dataclass
@@ -127,7 +128,8 @@ class ReferenceEngine:
                                  attacker_now, commands_flown=self.last_commands[ids],
                                  wind=self.fleet_wind(self.step_index),
                                  target_velocity=target_velocity if self.config.target_motion.moving else None,
-                                 obstacles=self.obstacles, body_radius=self.config.world.body_radius)
+                                 obstacles=self.obstacles, body_radius=self.config.world.body_radius,
+                                 capture_radius=self.config.attacker.capture_radius)
         self.collisions += [{"agent": k, "t": self.t}
                             for k in world.colliding_ids(ids, positions, self.obstacles, self.config.world.body_radius)]
         record = StepRecord(step=self.step_index, t=self.t, ids=ids, positions=positions.copy(),
@@ -233,6 +235,7 @@ def summarize(config: RunConfig, *, engine_name: str, vehicle: str, metrics_rows
             "tracking_lag_m": time_mean(metrics_rows, "tracking_lag"),
             "mean_centroid_distance_m": time_mean(metrics_rows, "centroid_to_target")},
         "lost_agents": lost_agents or [], "interrupted": interrupted, "steps": steps, "survivors": survivors,
+        "swarm_shape": {key: time_mean(metrics_rows, key) for key in SHAPE_KEYS},
     }
 
 
