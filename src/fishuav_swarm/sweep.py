@@ -553,9 +553,16 @@ def dask_client(workers: int | None, scheduler: str | None) -> Iterator[Any]:
 
     count = workers or len(os.sched_getaffinity(0))
     # no dashboard, so no use for the workers' statistical profiler (a stack sample every 10 ms): off
-    with dask.config.set({"distributed.worker.profile.enabled": False}), \
-            LocalCluster(n_workers=count, threads_per_worker=1, processes=True, dashboard_address=None,
-                         silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
+    with dask.config.set({"distributed.worker.profile.enabled": False}):
+        # the worker processes inherit an ignored SIGINT: Ctrl-C (sent to the whole terminal's process group)
+        # reaches this process only, which then shuts the cluster down
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        try:
+            cluster = LocalCluster(n_workers=count, threads_per_worker=1, processes=True, dashboard_address=None,
+                                   silence_logs=logging.ERROR)
+        finally:
+            signal.signal(signal.SIGINT, previous)
+    with cluster, Client(cluster) as client:
         yield client
 
 
@@ -801,8 +808,8 @@ def _numeric(values: list[Any]) -> bool:
 
 
 def write_figures(fig_dir: Path, plan: Plan, stats: list[dict[str, Any]]) -> list[Path]:
-    """Each metric against each swept parameter (95 % bands, a line per value of the other parameters), and the
-    success-rate heatmap of a two-parameter sweep."""
+    """Each metric against each swept parameter (95 % bands, a line per value of the other swept parameters), and
+    the success-rate heatmap of a two-parameter sweep (a ``--set`` of one value is no swept parameter)."""
     import matplotlib  # noqa: PLC0415
 
     matplotlib.use("Agg")
@@ -812,7 +819,7 @@ def write_figures(fig_dir: Path, plan: Plan, stats: list[dict[str, Any]]) -> lis
     written = []
     attacker = any(s["msd_ratio_attacker"] is not None for s in stats)
     metrics = [m for m in METRICS if attacker or m != "msd_ratio_attacker"]
-    keys = list(plan.sets)
+    keys = [k for k, v in plan.sets.items() if len(v) > 1]  # swept; a single value is a fixed override
     for param in keys:
         values = plan.sets[param]
         xs = values if _numeric(values) else list(range(len(values)))
