@@ -997,6 +997,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         result = run_plan(plan, specs, sweep_dir, workers=args.workers, scheduler=args.scheduler,
                           retry_failed=args.retry_failed, show_progress=not args.quiet)
+    except OSError as exc:  # TimeoutError too: no scheduler at --scheduler, or the cluster could not start
+        print(f"error: Dask cluster: {exc}", file=sys.stderr)
+        return 1
     finally:
         signal.signal(signal.SIGTERM, previous)
         signal.signal(signal.SIGINT, previous_int)
