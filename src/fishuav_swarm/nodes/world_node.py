@@ -344,7 +344,8 @@ class WorldNode(Node):
                                  column("w_attacker_noncoop") if prev["attacker"] is not None else None,
                                  prev["target"], prev["attacker"], commands_flown=flown, wind=wind,
                                  target_velocity=prev["target_velocity"] if self.config.target_motion.moving else None,
-                                 obstacles=self.obstacles, body_radius=self.config.world.body_radius)
+                                 obstacles=self.obstacles, body_radius=self.config.world.body_radius,
+                                 capture_radius=self.config.attacker.capture_radius)
         self.collisions += [{"agent": k, "t": (i - 1) * self.dt} for k in world.colliding_ids(
             ids, prev["positions"][present], self.obstacles, self.config.world.body_radius)]
         self.metrics_rows.append(row)
