@@ -79,14 +79,15 @@ WINDY = {"world": {"wind": {"mean": [3.0, -2.0, 0.5], "gust_std": 1.0, "turbulen
 def test_graph_equals_reference_with_wind_drag_motor_lag_and_every_controller(mode, controller, ros_context):
     vehicle = {"mode": mode, "controller": controller, "linear_drag": 0.1, "motor_time_constant": 0.02}
     config = load_config("evade", overrides={"swarm": {"n": 4}, "mission": {"seed": 5}, "vehicle": vehicle,
-                                             **WINDY})
+                                             "attacker": {"capture_radius": 4.0}, **WINDY})
     summary, world, _ = run_single(config, vehicle="dynamic", duration=3.0, context=ros_context,
                                    barrier_timeout=20.0)
     assert assert_equal_to_reference(config, "dynamic", world) == 15
     engine = ReferenceEngine(config, "dynamic")
     rows = [engine.step().metrics for _ in range(15)]
     for ours, theirs in zip(world.metrics_rows, rows, strict=True):  # the wind columns and the tracking error too
-        for key in ("wind_x", "wind_y", "wind_z", "velocity_tracking_rms", "min_separation"):
+        for key in ("wind_x", "wind_y", "wind_z", "velocity_tracking_rms", "min_separation", "order", "polarisation",
+                    "union", "safety"):
             assert ours[key] == theirs[key] or (np.isnan(ours[key]) and np.isnan(theirs[key])), key
     assert summary["wind"]["mean_m_s"][0] == pytest.approx(3.0, abs=1.5)
 
