@@ -52,6 +52,7 @@ from fishuav_msgs_py.parameters import ParameterSpec, dataclass_parameter_specs,
 VEHICLE_PREFIX = "vehicle"
 WIND_PREFIX = "world.wind"
 SEED_PARAMETER = "mission.seed"
+FLEET_SIZE_PARAMETER = "swarm.n"
 VEHICLE_KINDS = ("dynamic", "kinematic")
 ANNOUNCE_PERIOD = 0.2  # s (wall), lockstep start-up: initial odometry repeated until the first tick
 MAX_AGENT_ID = 2**31 - 1
@@ -99,6 +100,10 @@ def node_parameter_specs(agent_id: int = 0, initial_position: Sequence[float] = 
         ParameterSpec("lockstep", bool(lockstep), ParameterDescriptor(
             type=ParameterType.PARAMETER_BOOL, description="graph mode: a cmd_vel stamped with the current "
             "simulated time flies one hold interval and publishes odom (one barrier step) [bool]", **read_only)),
+        ParameterSpec(FLEET_SIZE_PARAMETER, 0, ParameterDescriptor(
+            type=ParameterType.PARAMETER_INTEGER, description="fleet size N: a status naming an agent id >= N is "
+            "rejected as malformed (0 = not known, no check) [1]",
+            integer_range=[IntegerRange(from_value=0, to_value=MAX_AGENT_ID, step=1)], **read_only)),
         ParameterSpec("vehicle_kind", str(vehicle_kind), ParameterDescriptor(
             type=ParameterType.PARAMETER_STRING, description="dynamic (quadrotor cascade) or kinematic "
             "(x += dt v, SPEC (4.8))", additional_constraints="one of: dynamic, kinematic", **read_only)),
@@ -175,6 +180,7 @@ class UavNode(Node):
         self.hold_ns = int(round(self.hold_interval * 1e9))  # the lockstep's step in simulated nanoseconds
         self.free_run = bool(value["free_run"])
         self.lockstep = bool(value["lockstep"])
+        self.fleet_size = int(value[FLEET_SIZE_PARAMETER])  # 0: not known
         self.vehicle_kind = str(value["vehicle_kind"])
         if self.vehicle_kind not in VEHICLE_KINDS:
             raise ConfigError("vehicle_kind", f"{self.vehicle_kind!r} is not one of {', '.join(VEHICLE_KINDS)}")
@@ -293,7 +299,7 @@ class UavNode(Node):
         try:
             fields = records.decode(records.STATUS, msg)
             step = records.integer(fields["step"], "step")
-            dropped = self.agent_id not in records.integers(fields["alive"], "alive")
+            dropped = self.agent_id not in records.integers(fields["alive"], "alive", high=self.fleet_size or 2**31)
         except records.RecordError as exc:
             self._log_bad_command(exc.reason, f"status rejected: {exc}")
             return
