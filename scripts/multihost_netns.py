@@ -10,7 +10,7 @@ Every host runs ``python -m fishuav_swarm.run --part I/N`` with Fast DDS on ``FA
 ``--multicast``, ``--peers`` with the other hosts' addresses (``ROS_STATIC_PEERS``). Then it runs the same
 configuration on one host (localhost, ``--layout packed``) and compares ``trajectories.csv`` byte for byte.
 
-``--cut I --cut-at S`` takes host I's link down S wall seconds after the parts started (a partition) and
+``--cut I --cut-at S`` takes host I's link down S wall seconds after the world's first tick (a partition) and
 ``--heal-at S`` brings it back. The script then reports what the world saw (lost agents and when), how each
 host's processes ended and, after a heal, whether the run still equals the single-host one.
 
@@ -132,18 +132,35 @@ def run_hosts(net: Network, args: argparse.Namespace, out: Path) -> dict:
             pending.append((args.heal_at, True))
     ended: dict[int, float] = {}
     deadline = started + args.timeout
+    first_tick: list[float] = []
     try:
-        _supervise(net, args, procs, pending, events, ended, started, deadline)
+        _supervise(net, args, procs, pending, events, ended, started, deadline, out / "host1" / "metrics.csv",
+                   first_tick)
     finally:  # also on Ctrl-C / SIGTERM: no part outlives the script
         result = _reap(procs, events, ended, started)
+    result["world_started_s"] = first_tick[0] if first_tick else None
     return result
 
 
+def _world_ticking(metrics: Path) -> bool:
+    """Whether the world has recorded its first step (a data row in host 1's metrics.csv)."""
+    try:
+        with metrics.open() as f:
+            return len(f.readlines()) >= 2
+    except OSError:
+        return False
+
+
 def _supervise(net: Network, args: argparse.Namespace, procs: list, pending: list, events: list,
-               ended: dict[int, float], started: float, deadline: float) -> None:
+               ended: dict[int, float], started: float, deadline: float, metrics: Path,
+               first_tick: list[float]) -> None:
+    """Cut / heal at their times after the world's first tick (start-up, i.e. discovery across the hosts, takes
+    5-13 s depending on the machine: a cut before the graph is complete would only test discovery)."""
     while len(ended) < len(procs) and time.monotonic() < deadline:
         now = time.monotonic() - started
-        while pending and now >= pending[0][0]:
+        if not first_tick and pending and _world_ticking(metrics):
+            first_tick.append(round(now, 2))
+        while pending and first_tick and now - first_tick[0] >= pending[0][0]:
             _, up = pending.pop(0)
             net.set_link(args.cut, up)
             events.append({"t_wall_s": round(now, 2), "host": args.cut, "link": "up" if up else "down"})
@@ -185,8 +202,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--barrier-timeout", type=float, default=10.0)
     parser.add_argument("--multicast", action="store_true", help="discover by multicast instead of --peers")
     parser.add_argument("--cut", type=int, default=0, metavar="I", help="take host I's link down mid-run")
-    parser.add_argument("--cut-at", type=float, default=8.0, help="wall seconds after the start")
-    parser.add_argument("--heal-at", type=float, default=None, help="wall seconds after the start")
+    parser.add_argument("--cut-at", type=float, default=8.0, help="wall seconds after the world's first tick")
+    parser.add_argument("--heal-at", type=float, default=None, help="wall seconds after the world's first tick")
     parser.add_argument("--timeout", type=float, default=600.0, help="wall seconds before giving up")
     parser.add_argument("--out", type=Path, default=None, help="keep the run directories here")
     parser.add_argument("--figure", type=Path, default=None,

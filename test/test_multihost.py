@@ -59,7 +59,8 @@ def test_a_partitioned_host_is_lost_and_the_other_hosts_go_on(tmp_path):
     assert {a["reason"] for a in world["lost_agents"]} == {"barrier timeout"}
     assert report["exit_codes"] == [0, 0, 0]
     assert "part 3/3: agents 18-26" in (tmp_path / "host3.log").read_text()
-    assert report["ended_after_s"][2] < 8 + 20 + 5 + 15  # cut + lease (20 s) + watchdog (5 s) + slack
+    # first tick + cut + lease (20 s) + watchdog (5 s) + slack
+    assert report["ended_after_s"][2] < report["world_started_s"] + 8 + 20 + 5 + 15
 
 
 @pytest.mark.skipif(REASON is not None, reason=f"network namespaces: {REASON}")
