@@ -176,7 +176,8 @@ def test_parameters_load_from_defaults_yaml_via_params_file(ros_context):
 def test_parameter_overrides_from_yaml_match_the_yaml_loader(ros_context):
     overrides = parameter_overrides_from_yaml(DEFAULTS_YAML)
     assert {p.name for p in overrides} >= {"vehicle.mass", "vehicle.velocity_gain", "vehicle.mode"}
-    assert not any(p.name.startswith("swarm.") for p in overrides)
+    # of the swarm block the node declares only the fleet size (its status check), nothing else
+    assert {p.name for p in overrides if p.name.startswith("swarm.")} == {"swarm.n"}
     node = UavNode(1, context=ros_context, parameter_overrides=overrides + [
         Parameter("initial_position", value=[0.0, 0.0, 10.0]), Parameter("agent_id", value=1)])
     try:
