@@ -197,11 +197,11 @@ def adapt_phase(memory: AgentMemory, observation: Observation, params: SwarmPara
     psi_food_velocity = None
     if params.target_estimator == "constant_velocity":  # SPEC §8.1 predict + adapt (step 0: w_0 = s_0, u_0 = 0)
         u_food = _velocity_estimate(memory.u_food, memory.w_food)
-        psi_cv, psi_u = target.cv_adapt(target.cv_predict(memory.w_food, u_food, params.dt), u_food, s_food,
-                                        params.step_size, params.target_velocity_gain, params.dt)
+        w_bar = target.cv_predict(memory.w_food, u_food, params.dt)
+        psi_cv, psi_u = target.cv_adapt(w_bar, u_food, s_food, params.step_size, params.target_velocity_gain,
+                                        params.dt)
         if observation.food_visible is not None:
             hidden = ~observation.food_visible[:, None]
-            w_bar = target.cv_predict(memory.w_food, u_food, params.dt)
             psi_cv, psi_u = np.where(hidden, w_bar, psi_cv), np.where(hidden, u_food, psi_u)
         psi_food = np.where(first, s_food, psi_cv)
         psi_food_velocity = np.where(first, 0.0, psi_u)

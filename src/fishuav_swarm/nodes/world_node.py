@@ -71,6 +71,7 @@ class WorldNode(Node):
                                 obstacles=declare_obstacles(self))
         self.obstacles = self.config.obstacles if len(self.config.obstacles) else None  # SPEC §8.2
         self.collisions: list[dict[str, float]] = []  # UAV-steps inside an obstacle (agent, t)
+        self.occluders = self.obstacles if self.config.world.occlusion else None  # line of sight (SPEC §8.2)
         swarm, mission = self.config.swarm, self.config.mission
         self.vehicle_kind = extra["vehicle_kind"]
         self.barrier_timeout = float(extra["barrier_timeout"])
@@ -399,7 +400,7 @@ class WorldNode(Node):
               target_velocity: np.ndarray) -> None:
         """SPEC §4.7 steps 1–2 for tick i: clock, status, and every alive agent's sensing."""
         swarm = self.config.swarm
-        occluders = self.obstacles if self.config.world.occlusion else None  # line of sight (SPEC §8.2)
+        occluders = self.occluders
         view = world.drop_exchanges(world.perceive(ids, positions, swarm, occluders), self.radio, swarm.drop_rate)
         noise = world.draw_fleet_noise(self.generators, ids, self.has_attacker)
         attacker_seen = attacker_now if self.has_attacker else None
