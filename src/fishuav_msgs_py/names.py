@@ -10,9 +10,9 @@ from __future__ import annotations
 import numbers
 
 WORLD_FRAME = "world"  # the mission frame W of SPEC §1, ENU, z up
-ATTACKER_NAMESPACE = "attacker"
-ATTACKER_ODOM = "/attacker/odom"  # nav_msgs/Odometry of the attacker (SPEC §4.6)
-ATTACKER_BASE_LINK = "attacker/base_link"  # child frame of the attacker's odometry
+ATTACKER_NAMESPACE = "attacker"  # attacker 0 (the thesis's one); attacker j >= 1: attacker_<j> (SPEC §8.3)
+ATTACKER_ODOM = "/attacker/odom"  # nav_msgs/Odometry of attacker 0 (SPEC §4.6)
+ATTACKER_BASE_LINK = "attacker/base_link"  # child frame of attacker 0's odometry
 CLOCK = "/clock"  # rosgraph_msgs/Clock, simulated time
 MARKERS = "/swarm/markers"  # visualization_msgs/MarkerArray: the scene for RViz / Foxglove (markers.py)
 DIAGNOSTICS = "/diagnostics"  # diagnostic_msgs/DiagnosticArray: every node's rejection counts (diagnostics.py)
@@ -83,3 +83,20 @@ def sensing_topic(k: int) -> str:
 def estimate_topic(k: int) -> str:
     """Agent ``k``'s estimates and zone after each step (records.ESTIMATE), for metrics and recording."""
     return f"/{uav_namespace(k)}/{ESTIMATE}"
+
+
+def attacker_namespace(j: int) -> str:
+    """Namespace of attacker ``j`` (0-based, SPEC §8.3): ``attacker`` for j = 0 (so K = 1 keeps the thesis's
+    names), ``attacker_<j>`` after."""
+    j = _agent(j)
+    return ATTACKER_NAMESPACE if j == 0 else f"{ATTACKER_NAMESPACE}_{j}"
+
+
+def attacker_odom_topic(j: int) -> str:
+    """nav_msgs/Odometry of attacker ``j``: ``/attacker/odom``, ``/attacker_1/odom``, ..."""
+    return f"/{attacker_namespace(j)}/{ODOM}"
+
+
+def attacker_base_link(j: int) -> str:
+    """Child frame of attacker ``j``'s odometry: ``attacker/base_link``, ``attacker_1/base_link``, ..."""
+    return f"{attacker_namespace(j)}/{BASE_LINK}"

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from fishuav_attacker.core.team import AttackerTeam, check_starts_clear, team_from_config, team_to_config
 from fishuav_dynamics import ConfigError, QuadrotorParams
 from fishuav_dynamics.core.paramspec import deep_merge, read_ros_params_yaml
 from fishuav_dynamics.core.wind import WindParams
@@ -32,7 +33,7 @@ BLOCKS = {"vehicle": QuadrotorParams, "swarm": SwarmParams, "attacker": Attacker
           "mission.target_motion": TargetMotionParams, "world": WorldParams, "world.wind": WindParams}
 FIELDS = {"world.wind": "wind", "mission.target_motion": "target_motion"}  # RunConfig attribute of a nested block
 # trees that are not one dataclass (named entries, ROS parameter files hold no lists of maps): path -> attribute
-SUBTREES = {"world.obstacles": "obstacles"}
+SUBTREES = {"world.obstacles": "obstacles", "attackers": "attackers"}
 
 
 def block_attribute(block: str) -> str:
@@ -74,6 +75,17 @@ class RunConfig:
     target_motion: TargetMotionParams = dataclasses.field(default_factory=TargetMotionParams)  # SPEC §8.1
     world: WorldParams = dataclasses.field(default_factory=WorldParams)  # SPEC §8.2 scalars
     obstacles: Obstacles = dataclasses.field(default_factory=Obstacles.empty)  # world.obstacles (SPEC §8.2)
+    attackers: AttackerTeam = dataclasses.field(default_factory=AttackerTeam)  # attackers (SPEC §8.3)
+
+    @property
+    def team(self) -> tuple[AttackerParams, ...]:
+        """The K attackers that fly (SPEC §8.3): () without, (attacker,) for the thesis's one, else the entries."""
+        return self.attackers.resolve(self.attacker)[1]
+
+    @property
+    def attacker_names(self) -> tuple[str, ...]:
+        """The names of :attr:`team` (``attacker`` for the single attacker of the ``attacker:`` block)."""
+        return self.attackers.resolve(self.attacker)[0]
 
     def as_dict(self) -> dict[str, dict[str, Any]]:
         """The configuration as a nested {block: {key: value}} tree (nested blocks nested)."""
@@ -82,6 +94,9 @@ class RunConfig:
             values = dataclasses.asdict(getattr(self, block_attribute(block)))
             _nested_set(out, block, {k: list(v) if isinstance(v, tuple) else v for k, v in values.items()})
         _nested_set(out, "world.obstacles", obstacles_to_config(self.obstacles))
+        team = team_to_config(self.attackers)
+        if team is not None:
+            out["attackers"] = team
         return out
 
     def flat_items(self) -> list[tuple[str, Any]]:
@@ -93,6 +108,9 @@ class RunConfig:
             out.extend((f"{block}.{k}", list(v) if isinstance(v, tuple) else v) for k, v in values.items())
         if len(self.obstacles):
             out.extend(_flatten(obstacles_to_config(self.obstacles), "world.obstacles."))
+        team = team_to_config(self.attackers)
+        if team is not None:
+            out.extend(_flatten(team, "attackers."))
         return out
 
     def to_ros_params_yaml(self) -> str:
@@ -132,7 +150,11 @@ def build_config(values: dict[str, Any]) -> RunConfig:
     parts: dict[str, Any] = {block_attribute(block): cls.from_mapping(_block_body(values, block), block)
                              for block, cls in BLOCKS.items()}
     parts["obstacles"] = obstacles_from_config(nested_get(values, "world.obstacles"), "world.obstacles")
+    parts["attackers"] = team_from_config(values.get("attackers"), parts["attacker"])
     config = RunConfig(**parts)
+    if len(config.attackers) and config.attacker.enabled:  # SPEC §8.3: no entry starts on a UAV
+        check_starts_clear(config.attacker_names, config.team, lattice.initial_positions(
+            config.swarm.n, config.swarm.ideal_distance, config.swarm.lattice_jitter, config.mission.seed))
     if config.swarm.liar >= config.swarm.n:
         raise ConfigError("swarm.liar", f"{config.swarm.liar} is not an agent id (0..{config.swarm.n - 1}, or -1)")
     if config.swarm.sensing_range <= 2 * config.swarm.attacker_radius:
@@ -145,9 +167,10 @@ def build_config(values: dict[str, Any]) -> RunConfig:
         start_target = TargetMotion(config.target_motion, np.asarray(mission.target, dtype=float), mission.seed,
                                     swarm.dt).position(0)
         check_clear_of(config.obstacles, start_target[None], margin, "the target (mission.target)")
-        if config.attacker.enabled:
-            check_clear_of(config.obstacles, np.asarray(config.attacker.start, dtype=float)[None], margin,
-                           "the attacker's start (attacker.start)")
+        for name, member in zip(config.attacker_names, config.team, strict=True):
+            where = "attacker.start" if not len(config.attackers) else f"attackers.{name}.start"
+            check_clear_of(config.obstacles, np.asarray(member.start, dtype=float)[None], margin,
+                           f"the attacker's start ({where})")
     if config.wind.enabled and config.vehicle.linear_drag <= 0.0:
         raise ConfigError("vehicle.linear_drag", "world.wind acts on the vehicles through drag -k_D (v - w) "
                           "(SPEC §8.4): set vehicle.linear_drag > 0 (e.g. 0.1 N s/m) or remove the wind")

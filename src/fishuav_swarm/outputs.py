@@ -21,7 +21,26 @@ METRIC_COLUMNS = ["t", "alive", "captured_total", "min_separation", "median_neig
                   "saturation_fraction", "mean_speed", "centroid_to_target", "velocity_tracking_rms",
                   "wind_x", "wind_y", "wind_z", "target_x", "target_y", "target_z", "tracking_lag",
                   "min_clearance", "obstacle_collisions", "order", "polarisation", "union", "safety"]
-ATTACKER_AGENT_ID = -1  # the attacker's row id in trajectories.csv
+ATTACKER_AGENT_ID = -1  # the attacker's row id in trajectories.csv (attacker j: -1 - j, SPEC §8.3)
+
+
+def attacker_agent_id(index: int) -> int:
+    """trajectories.csv ``agent`` of attacker ``index``: −1 − index (attacker 0 = −1, the thesis's)."""
+    return ATTACKER_AGENT_ID - int(index)
+
+
+def pack_trajectory_columns(attackers: int) -> list[str]:
+    """trajectories.csv columns after ``wp_z`` for K > 1 attackers: each UAV's estimate of attacker j ≥ 1."""
+    return [f"wp{j}_{axis}" for j in range(1, attackers) for axis in "xyz"]
+
+
+def pack_metric_columns(attackers: int) -> list[str]:
+    """metrics.csv columns after the standard ones for K > 1 attackers (SPEC §8.3): cumulative captures and
+    attacker-estimate MSD per attacker."""
+    if attackers <= 1:
+        return []
+    return ([f"captured_by_{j}" for j in range(attackers)]
+            + [f"msd_attacker_{j}_{kind}" for j in range(attackers) for kind in ("diffusion", "noncooperative")])
 
 
 def default_run_dir(scenario: str, root: str | Path = "runs") -> Path:
@@ -43,15 +62,17 @@ def write_summary(out_dir: Path, summary: dict[str, Any]) -> None:
 class RunWriter:
     """Streams per-step rows to CSV files as the run goes (nothing is lost if it is cut short)."""
 
-    def __init__(self, out_dir: Path) -> None:
+    def __init__(self, out_dir: Path, attackers: int = 1) -> None:
         self.out_dir = Path(out_dir)
+        self.attackers = int(attackers)
+        self.metric_columns = METRIC_COLUMNS + pack_metric_columns(self.attackers)
         self.out_dir.mkdir(parents=True, exist_ok=True)
         self._traj_file = open(self.out_dir / "trajectories.csv", "w", newline="")  # noqa: SIM115
         self._metric_file = open(self.out_dir / "metrics.csv", "w", newline="")  # noqa: SIM115
         self._traj = csv.writer(self._traj_file)
         self._metrics = csv.writer(self._metric_file)
-        self._traj.writerow(TRAJECTORY_COLUMNS)
-        self._metrics.writerow(METRIC_COLUMNS)
+        self._traj.writerow(TRAJECTORY_COLUMNS + pack_trajectory_columns(self.attackers))
+        self._metrics.writerow(self.metric_columns)
 
     def write_config(self, yaml_text: str) -> None:
         (self.out_dir / "config.yaml").write_text(yaml_text)
@@ -59,18 +80,28 @@ class RunWriter:
     def write_step(self, t: float, agent_ids: np.ndarray, positions: np.ndarray, velocities: np.ndarray,
                    zones: np.ndarray, w_food: np.ndarray, w_attacker: np.ndarray,
                    attacker: tuple[np.ndarray, np.ndarray] | None, metrics: dict[str, float]) -> None:
-        """One step: a row per UAV (ENU, zone, its estimates), one for the attacker, one metrics row."""
+        """One step: a row per UAV (ENU, zone, its estimates), one per attacker, one metrics row.
+
+        ``w_attacker`` (B, K, 3) (or (B, 3) for one attacker); ``attacker``: (positions, velocities), each (K, 3)
+        or (3,), or None.
+        """
         ts = _fmt(t)
         rows = []
+        w_attacker = np.asarray(w_attacker, dtype=float).reshape(len(agent_ids), -1, 3)
+        extra = self.attackers - 1
         for i, k in enumerate(agent_ids):
-            rows.append([ts, int(k), "uav", *map(_fmt, positions[i]), *map(_fmt, velocities[i]), int(zones[i]),
-                         *map(_fmt, w_food[i]), *map(_fmt, w_attacker[i])])
+            row = [ts, int(k), "uav", *map(_fmt, positions[i]), *map(_fmt, velocities[i]), int(zones[i]),
+                   *map(_fmt, w_food[i]), *map(_fmt, w_attacker[i, 0])]
+            for j in range(1, 1 + extra):
+                row.extend(map(_fmt, w_attacker[i, j]) if j < w_attacker.shape[1] else ("", "", ""))
+            rows.append(row)
         if attacker is not None:
-            pos, vel = attacker
-            rows.append([ts, ATTACKER_AGENT_ID, "attacker", *map(_fmt, pos), *map(_fmt, vel), "",
-                         "", "", "", "", "", ""])
+            pos, vel = (np.asarray(a, dtype=float).reshape(-1, 3) for a in attacker)
+            for j in range(pos.shape[0]):
+                rows.append([ts, attacker_agent_id(j), "attacker", *map(_fmt, pos[j]), *map(_fmt, vel[j]), "",
+                             "", "", "", "", "", ""] + [""] * (3 * extra))
         self._traj.writerows(rows)
-        self._metrics.writerow([ts] + [_fmt(metrics.get(c, math.nan)) for c in METRIC_COLUMNS[1:]])
+        self._metrics.writerow([ts] + [_fmt(metrics.get(c, math.nan)) for c in self.metric_columns[1:]])
 
     def write_summary(self, summary: dict[str, Any]) -> None:
         write_summary(self.out_dir, summary)

@@ -4,13 +4,17 @@ Batched over B agents (B = 1 in a UAV node, B = N in the reference engine); ther
 
 Per step i, for each agent k:
 
-1. (world side) :func:`make_observation`: own position/velocity, noisy bearings of food and attacker
-   (SPEC §3.1), and the degree |N_k| of the current diffusion graph (SPEC §3.5).
+1. (world side) :func:`make_observation`: own position/velocity, noisy bearings of the food and of each of
+   the K attackers (SPEC §3.1, §8.3), and the degree |N_k| of the current diffusion graph (SPEC §3.5).
 2. :func:`adapt_phase`: s = x + d u, ψ^f, ψ^p (SPEC §3.2) and ψ^v (SPEC §3.3) -> :class:`ExchangePayload`,
    sent to the graph neighbours.
 3. :func:`decide_phase`: with the neighbours' payloads and the UAVs sensed within R_s, combine w^f, w^p,
    v^g; v^p (4.31); zone and v^a (§4.1); frame (§4.2); edges and v^b (§4.3); δ (§4.4); v (4.24), v_max clip
    (§4.5), separation guard (§4.5b). Returns the new :class:`AgentMemory` and the command v_{k,i+1}.
+
+Attackers (SPEC §8.3): every attacker quantity carries an attacker axis, (B, K, 3) (K = 1 for the thesis's
+one; without an attacker one slot of zeros). Per attacker j the §3.2 estimate runs on its own; the zones
+follow the nearest estimated attacker, and Zone IV flees every attacker within r_p.
 
 Initial step (memory.step == 0): w_0 = s_0 for every estimate (no combine), v^g_0 = 0 and v^p_0 = 0.
 Which UAV set feeds which rule: graph neighbours N_k (payloads) -> ATC and δ; sensed UAVs within R ->
@@ -43,10 +47,10 @@ class Observation:
     food_direction: np.ndarray  # (B, 3) noisy direction u^f (not unit)
     food_distance: np.ndarray  # (B,) m, noisy range d^f
     degree: np.ndarray  # (B,) int, |N_k| in the current diffusion graph, counting k
-    attacker_direction: np.ndarray | None = None  # (B, 3) u^p; None: no attacker in the scenario
-    attacker_distance: np.ndarray | None = None  # (B,) m, d^p
+    attacker_direction: np.ndarray | None = None  # (B, K, 3) u^p per attacker; None: no attacker in the scenario
+    attacker_distance: np.ndarray | None = None  # (B, K) m, d^p
     food_visible: np.ndarray | None = None  # (B,) bool, line of sight to the food (None: always; SPEC §8.2)
-    attacker_visible: np.ndarray | None = None  # (B,) bool, line of sight to the attacker (None: always)
+    attacker_visible: np.ndarray | None = None  # (B, K) bool, line of sight to each attacker (None: always)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -54,7 +58,7 @@ class ExchangePayload:
     """What agent k sends its graph neighbours in step i; neighbour payloads are padded to (B, K, ·)."""
 
     psi_food: np.ndarray  # (B, 3) m, ψ^f_{k,i}
-    psi_attacker: np.ndarray  # (B, 3) m, ψ^p_{k,i} (zeros without an attacker)
+    psi_attacker: np.ndarray  # (B, K, 3) m, ψ^p_{k,i} per attacker (one slot of zeros without an attacker)
     psi_velocity: np.ndarray  # (B, 3) m/s, ψ^v_{k,i}
     position: np.ndarray  # (B, 3) m, x_{k,i} (for δ)
     velocity: np.ndarray  # (B, 3) m/s, measured velocity (informational)
@@ -106,24 +110,26 @@ class AgentMemory:
 
     step: np.ndarray  # (B,) int, network steps completed
     w_food: np.ndarray  # (B, 3) m, w^f_{k,i}
-    w_attacker: np.ndarray  # (B, 3) m, w^p_{k,i}
-    w_attacker_prev: np.ndarray  # (B, 3) m, w^p_{k,i-1}
+    w_attacker: np.ndarray  # (B, K, 3) m, w^p_{k,i} per attacker
+    w_attacker_prev: np.ndarray  # (B, K, 3) m, w^p_{k,i-1}
     v_global: np.ndarray  # (B, 3) m/s, v^g_{k,i}
-    v_attacker: np.ndarray  # (B, 3) m/s, v^p_{k,i} (4.31)
+    v_attacker: np.ndarray  # (B, K, 3) m/s, v^p_{k,i} (4.31)
     v_command: np.ndarray  # (B, 3) m/s, v_{k,i+1}: the last command (v_{k,0} = 0)
     w_food_noncoop: np.ndarray  # (B, 3) m, non-cooperative baseline of w^f
-    w_attacker_noncoop: np.ndarray  # (B, 3) m, non-cooperative baseline of w^p
+    w_attacker_noncoop: np.ndarray  # (B, K, 3) m, non-cooperative baseline of w^p
     zone: np.ndarray  # (B,) int, ZONE_I..ZONE_IV of the last decision
     u_food: np.ndarray | None = None  # (B, 3) m/s, u^f_{k,i}: target velocity estimate (SPEC §8.1; 0 = position)
     u_food_noncoop: np.ndarray | None = None  # (B, 3) m/s, its non-cooperative baseline
 
     @classmethod
-    def initial(cls, batch: int) -> AgentMemory:
-        """Memory before the first step (v_{k,0} = 0; estimates are set from s_0 at step 0)."""
+    def initial(cls, batch: int, attackers: int = 1) -> AgentMemory:
+        """Memory before the first step (v_{k,0} = 0; estimates are set from s_0 at step 0); ``attackers``:
+        the attacker slots K (at least 1: without an attacker one slot stays zero)."""
         zeros = np.zeros((batch, 3))
-        return cls(step=np.zeros(batch, dtype=np.int64), w_food=zeros, w_attacker=zeros,
-                   w_attacker_prev=zeros, v_global=zeros, v_attacker=zeros, v_command=zeros,
-                   w_food_noncoop=zeros, w_attacker_noncoop=zeros,
+        per_attacker = np.zeros((batch, max(1, int(attackers)), 3))
+        return cls(step=np.zeros(batch, dtype=np.int64), w_food=zeros, w_attacker=per_attacker,
+                   w_attacker_prev=per_attacker, v_global=zeros, v_attacker=per_attacker, v_command=zeros,
+                   w_food_noncoop=zeros, w_attacker_noncoop=per_attacker,
                    zone=np.full(batch, zones.ZONE_I, dtype=np.int64), u_food=zeros, u_food_noncoop=zeros)
 
 
@@ -152,35 +158,40 @@ def make_observation(position: np.ndarray, velocity: np.ndarray, degree: np.ndar
                      attacker: np.ndarray | None, noise: np.ndarray, params: SwarmParams,
                      food_visible: np.ndarray | None = None,
                      attacker_visible: np.ndarray | None = None) -> Observation:
-    """World side of SPEC §3.1: noisy bearings of the food and (if any) the attacker for B agents.
+    """World side of SPEC §3.1 / §8.3: noisy bearings of the food and of every attacker for B agents.
 
-    ``noise`` is (B, S, 4) from :func:`fishuav_swarm.core.rng.draw_sensor_noise` (row 0 food, row 1 attacker),
-    drawn whether or not a bearing is seen (streams never depend on occlusion). ``food_visible`` /
-    ``attacker_visible`` (B,) bool (SPEC §8.2 occlusion; None = seen): an unseen bearing is not used.
+    ``attacker``: None, (3,) (one) or (K, 3) (attacker j = row j). ``noise`` is (B, 1 + K, 4) from
+    :func:`fishuav_swarm.core.rng.draw_sensor_noise` (row 0 food, row 1 + j attacker j), drawn whether or not
+    a bearing is seen (streams never depend on occlusion). ``food_visible`` (B,) / ``attacker_visible`` (B, K)
+    bool (SPEC §8.2 occlusion; None = seen): an unseen bearing is not used.
     """
     noise = np.asarray(noise, dtype=float)
     food_direction, food_distance = measurement.noisy_bearing(
         position, food, noise[:, FOOD_ROW, :3], noise[:, FOOD_ROW, 3], params.sigma_direction, params.sigma_range)
     attacker_direction = attacker_distance = None
     if attacker is not None:
-        attacker_direction, attacker_distance = measurement.noisy_bearing(
-            position, attacker, noise[:, ATTACKER_ROW, :3], noise[:, ATTACKER_ROW, 3],
-            params.sigma_direction, params.sigma_range)
+        attackers = np.asarray(attacker, dtype=float).reshape(-1, 3)
+        bearings = [measurement.noisy_bearing(position, attackers[j], noise[:, ATTACKER_ROW + j, :3],
+                                              noise[:, ATTACKER_ROW + j, 3], params.sigma_direction, params.sigma_range)
+                    for j in range(attackers.shape[0])]
+        attacker_direction = np.stack([direction for direction, _ in bearings], axis=1)
+        attacker_distance = np.stack([distance for _, distance in bearings], axis=1)
     return Observation(position=np.asarray(position, dtype=float), velocity=np.asarray(velocity, dtype=float),
                        food_direction=food_direction, food_distance=food_distance,
                        degree=np.asarray(degree, dtype=np.int64), attacker_direction=attacker_direction,
                        attacker_distance=attacker_distance,
                        food_visible=None if food_visible is None else np.asarray(food_visible, dtype=bool),
                        attacker_visible=None if attacker_visible is None or attacker is None
-                       else np.asarray(attacker_visible, dtype=bool))
+                       else np.asarray(attacker_visible, dtype=bool).reshape(attacker_distance.shape))
 
 
-def _measured_locations(observation: Observation) -> tuple[np.ndarray, np.ndarray]:
+def _measured_locations(observation: Observation, slots: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """s^f (B, 3) and s^p (B, K, 3) (``slots`` zeros without an attacker)."""
     s_food = measurement.measured_location(observation.position, observation.food_direction,
                                            observation.food_distance)
     if observation.attacker_direction is None:
-        return s_food, np.zeros_like(s_food)
-    s_attacker = measurement.measured_location(observation.position, observation.attacker_direction,
+        return s_food, np.zeros((s_food.shape[0], slots, 3))
+    s_attacker = measurement.measured_location(observation.position[:, None, :], observation.attacker_direction,
                                                observation.attacker_distance)
     return s_food, s_attacker
 
@@ -193,7 +204,7 @@ def adapt_phase(memory: AgentMemory, observation: Observation, params: SwarmPara
     prediction, ψ^f = w̄, ψ^u = u^f); at step 0 every agent uses its first bearing (the mission briefing).
     """
     first = (memory.step == 0)[:, None]
-    s_food, s_attacker = _measured_locations(observation)
+    s_food, s_attacker = _measured_locations(observation, memory.w_attacker.shape[1])
     psi_food_velocity = None
     if params.target_estimator == "constant_velocity":  # SPEC §8.1 predict + adapt (step 0: w_0 = s_0, u_0 = 0)
         u_food = _velocity_estimate(memory.u_food, memory.w_food)
@@ -208,8 +219,8 @@ def adapt_phase(memory: AgentMemory, observation: Observation, params: SwarmPara
     else:
         psi_food = np.where(first, s_food, _adapt_seen(memory.w_food, s_food, observation.food_visible,
                                                       params.step_size))
-    psi_attacker = np.where(first, s_attacker, _adapt_seen(memory.w_attacker, s_attacker,
-                                                           observation.attacker_visible, params.step_size))
+    psi_attacker = np.where(first[:, :, None], s_attacker, _adapt_seen(memory.w_attacker, s_attacker,
+                                                                       observation.attacker_visible, params.step_size))
     psi_velocity = np.where(first, 0.0, atc.global_velocity_adapt(memory.v_global, memory.v_command,
                                                                    params.global_velocity_step))
     return ExchangePayload(psi_food=psi_food, psi_attacker=psi_attacker, psi_velocity=psi_velocity,
@@ -219,15 +230,16 @@ def adapt_phase(memory: AgentMemory, observation: Observation, params: SwarmPara
 
 
 def _adapt_seen(w: np.ndarray, s: np.ndarray, visible: np.ndarray | None, step_size: float) -> np.ndarray:
-    """(4.27)/(4.30) adapt where the bearing was seen, ψ = w where it was not (SPEC §8.2 occlusion)."""
+    """(4.27)/(4.30) adapt where the bearing was seen, ψ = w where it was not (SPEC §8.2 occlusion);
+    ``visible`` has the shape of ``w`` without its last axis."""
     psi = atc.adapt_step(w, s, step_size)
-    return psi if visible is None else np.where(np.asarray(visible, dtype=bool)[:, None], psi, w)
+    return psi if visible is None else np.where(np.asarray(visible, dtype=bool)[..., None], psi, w)
 
 
 def _noncoop_seen(w: np.ndarray, s: np.ndarray, visible: np.ndarray | None, step_size: float) -> np.ndarray:
     """The non-cooperative baseline's step where the bearing was seen, held where it was not."""
     step = atc.noncooperative_step(w, s, step_size)
-    return step if visible is None else np.where(np.asarray(visible, dtype=bool)[:, None], step, w)
+    return step if visible is None else np.where(np.asarray(visible, dtype=bool)[..., None], step, w)
 
 
 def _velocity_estimate(u: np.ndarray | None, like: np.ndarray) -> np.ndarray:
@@ -252,24 +264,26 @@ def decide_phase(memory: AgentMemory, observation: Observation, own: ExchangePay
     position = np.asarray(observation.position, dtype=float)
 
     # SPEC §3.2–§3.4: combine the intermediates (step 0: w_0 = s_0, v^g_0 = 0)
+    first_slots = first[:, None, None]  # the (B, K, 3) attacker arrays' step-0 rows
+    slots = own.psi_attacker.shape[1]
     a = weights.combination_weights(params.combination_rule, own.degree, neighbors.degree, mask)
-    a_food = a_attacker = a
-    mask_food = mask_attacker = mask
+    a_food, mask_food = a, mask
+    attacker_weights = [(a, mask)] * slots  # per attacker j: its combine weights and mask
     if params.resilient_combine:
-        mask_food, mask_attacker = (atc.gated_neighbors(own_psi, neighbor_psi, mask, position, params.sigma_direction,
-                                                        params.sigma_range, params.resilience_gate)
-                                    for own_psi, neighbor_psi in ((own.psi_food, neighbors.psi_food),
-                                                                  (own.psi_attacker, neighbors.psi_attacker)))
-        a_food = weights.combination_weights(params.combination_rule, own.degree, neighbors.degree, mask_food)
-        a_attacker = weights.combination_weights(params.combination_rule, own.degree, neighbors.degree,
-                                                 mask_attacker)
+        def gated(own_psi: np.ndarray, neighbor_psi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            kept = atc.gated_neighbors(own_psi, neighbor_psi, mask, position, params.sigma_direction,
+                                       params.sigma_range, params.resilience_gate)
+            return weights.combination_weights(params.combination_rule, own.degree, neighbors.degree, kept), kept
+        a_food, mask_food = gated(own.psi_food, neighbors.psi_food)
+        attacker_weights = [gated(own.psi_attacker[:, j], neighbors.psi_attacker[:, :, j]) for j in range(slots)]
     w_food = np.where(first3, own.psi_food, atc.combine_step(own.psi_food, neighbors.psi_food, a_food, mask_food))
-    w_attacker = np.where(first3, own.psi_attacker,
-                          atc.combine_step(own.psi_attacker, neighbors.psi_attacker, a_attacker, mask_attacker))
-    w_attacker_prev = np.where(first3, w_attacker, memory.w_attacker)
+    combined = np.stack([atc.combine_step(own.psi_attacker[:, j], neighbors.psi_attacker[:, :, j], a_j, mask_j)
+                         for j, (a_j, mask_j) in enumerate(attacker_weights)], axis=1)
+    w_attacker = np.where(first_slots, own.psi_attacker, combined)
+    w_attacker_prev = np.where(first_slots, w_attacker, memory.w_attacker)
     v_attacker = atc.attacker_velocity_estimate(w_attacker, w_attacker_prev, params.dt)
     v_global = np.where(first3, 0.0, atc.combine_step(own.psi_velocity, neighbors.psi_velocity, a, mask))
-    s_food, s_attacker = _measured_locations(observation)
+    s_food, s_attacker = _measured_locations(observation, slots)
     u_food = u_food_noncoop = memory.u_food
     if params.target_estimator == "constant_velocity":  # SPEC §8.1: ψ^u combined with ψ^f's weights
         u_food = np.where(first3, 0.0, atc.combine_step(own.psi_food_velocity, neighbors.psi_food_velocity, a_food,
@@ -286,14 +300,12 @@ def decide_phase(memory: AgentMemory, observation: Observation, own: ExchangePay
     else:
         w_food_noncoop = np.where(first3, s_food, _noncoop_seen(memory.w_food_noncoop, s_food,
                                                                 observation.food_visible, params.step_size))
-    w_attacker_noncoop = np.where(first3, s_attacker, _noncoop_seen(memory.w_attacker_noncoop, s_attacker,
-                                                                    observation.attacker_visible, params.step_size))
+    w_attacker_noncoop = np.where(first_slots, s_attacker, _noncoop_seen(
+        memory.w_attacker_noncoop, s_attacker, observation.attacker_visible, params.step_size))
 
-    # SPEC §4.1–§4.5b: motion rules
-    attacker_estimate = w_attacker if has_attacker else None
-    zone = zones.attacker_zone(position, attacker_estimate, v_attacker, params.attacker_radius)
-    v_avoid = zones.avoidance_velocity(zone, position, w_food, attacker_estimate, v_attacker,
-                                       params.attacker_radius, params.arrival_radius)
+    # SPEC §4.1–§4.5b (§8.3 with several attackers): motion rules
+    zone, v_avoid = zones.pack_avoidance(position, w_food, w_attacker if has_attacker else None, v_attacker,
+                                         params.attacker_radius, params.arrival_radius)
     if params.target_estimator == "constant_velocity" and params.target_feedforward:  # SPEC §8.1 pursuit
         pursuit = target.pursuit_velocity(position, w_food, u_food, params.arrival_radius, params.alpha)
         v_avoid = np.where((zone == zones.ZONE_I)[:, None], pursuit, v_avoid)
@@ -340,7 +352,7 @@ def broadcast_payload(payload: ExchangePayload, agent_ids: np.ndarray, params: S
         return payload
     offset = np.where(lying[:, None], np.asarray(params.liar_offset, dtype=float), 0.0)
     return dataclasses.replace(payload, psi_food=payload.psi_food + offset,
-                               psi_attacker=payload.psi_attacker + offset)
+                               psi_attacker=payload.psi_attacker + offset[:, None, :])
 
 
 def gather_payloads(payloads: ExchangePayload, neighbor_indices: np.ndarray) -> ExchangePayload:

@@ -15,6 +15,7 @@ from fishuav_dynamics.core.paramspec import ConfigBlock, ConfigError, param
 COMBINATION_RULES = ("metropolis", "uniform", "relative_degree")
 SCENARIOS = ("forage", "evade", "chase")  # the thesis's three; config/*.yaml holds every scenario
 END_TESTS = ("forage", "evade")
+ATTACKER_TACTICS = ("nearest", "split", "intercept")  # SPEC §8.3 (fishuav_attacker.core.chase)
 
 
 
@@ -102,6 +103,13 @@ class AttackerParams(ConfigBlock):
     capture_radius: float = param(1.0, unit="m", doc="r_cap, capture distance (SPEC §4.6)", low=0.0,
                                   low_open=True)
     capture_by_segment: bool = param(False, doc="also catch by closest approach within the step (SPEC §4.6)")
+    tactic: str = param("nearest", doc="chasing tactic (SPEC §8.3): nearest (thesis), split (greedy assignment: "
+                        "attackers chase different UAVs) or intercept (aim where the chased UAV will be)",
+                        choices=ATTACKER_TACTICS)
+    prediction_horizon: float = param(5.0, unit="s", doc="intercept: the longest look-ahead tau of the aim point "
+                                      "w^n + tau u^n (tau = distance / own speed, capped here)", low=0.0)
+    velocity_gain: float = param(0.05, doc="intercept: kappa of the alpha-beta track of the chased UAV (u^n), as "
+                                 "swarm.target_velocity_gain (SPEC §8.1)", low=0.0, high=1.0, low_open=True)
 
 
 

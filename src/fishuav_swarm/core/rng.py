@@ -8,7 +8,8 @@ generator from the same three integers, so a distributed run and the reference e
 Streams:
 
 * ``SENSOR = 0``: per-step measurement noise. ``agent_id = k`` for UAV k (0-based fleet index), and
-  ``agent_id = ATTACKER_ID`` for the attacker's measurement of its target UAV.
+  ``agent_id = attacker_stream_id(j) = ATTACKER_ID + j`` for attacker j's measurement of its target UAV
+  (attacker 0 = ``ATTACKER_ID``, the thesis's single attacker; SPEC §8.3).
 * ``LATTICE = 1``: the initial lattice jitter, one generator for the whole fleet with ``agent_id = 0``;
   one call ``standard_normal((n, 3))`` (row k = UAV k's x, y, z), scaled by ``lattice_jitter``.
 * ``RADIO = 2``: message loss of the radio model (``swarm.drop_rate`` > 0 only), ``agent_id = k`` for the
@@ -17,12 +18,14 @@ Streams:
 
 Draw order of one network step (each agent advances only its own generator):
 
-* UAV k, every step while it is alive: target (food) bearing first, then, if an attacker exists, the
-  attacker bearing. One bearing is ``standard_normal(3)`` (direction noise n^u, multiplied by sigma_u)
-  followed by ``standard_normal()`` (range noise n^d, multiplied by sigma_d). So 4 normals per step without
-  an attacker, 8 with one. A captured UAV draws nothing more; the others' streams are unaffected.
-* Attacker, every step while at least one UAV is alive: one bearing (3 + 1 normals, same order) of the
-  UAV it chases, from ``agent_generator(seed, ATTACKER_ID, SENSOR)``. With no UAV left it draws nothing.
+* UAV k, every step while it is alive: target (food) bearing first, then one bearing per attacker in
+  attacker order j = 0..K-1 (SPEC §8.3). One bearing is ``standard_normal(3)`` (direction noise n^u,
+  multiplied by sigma_u) followed by ``standard_normal()`` (range noise n^d, multiplied by sigma_d). So
+  4 (1 + K) normals per step: 4 without an attacker, 8 with one. A captured UAV draws nothing more; the
+  others' streams are unaffected.
+* Attacker j, every step while at least one UAV is alive: one bearing (3 + 1 normals, same order) of the
+  UAV it chases, from ``agent_generator(seed, attacker_stream_id(j), SENSOR)``. With no UAV left it draws
+  nothing.
 
 :func:`draw_sensor_noise` and :func:`draw_bearing_noise` implement that order; use them, never draw by hand.
 """
@@ -34,7 +37,8 @@ import numpy as np
 SENSOR = 0
 LATTICE = 1
 RADIO = 2
-ATTACKER_ID = 1_000_000
+ATTACKER_ID = 1_000_000  # attacker j draws from agent id ATTACKER_ID + j (UAV ids stay below it)
+MAX_ATTACKERS = 1000  # attacker stream ids ATTACKER_ID .. ATTACKER_ID + 999 (the wind's 2e6 is far above)
 FLEET_ID = 0  # agent_id used by fleet-wide streams (LATTICE)
 
 BEARING_SIZE = 4  # direction noise (3) then range noise (1)
@@ -49,6 +53,13 @@ def agent_generator(seed: int, agent_id: int, stream: int) -> np.random.Generato
     return np.random.Generator(np.random.PCG64(np.random.SeedSequence([seed, agent_id, stream])))
 
 
+def attacker_stream_id(index: int) -> int:
+    """The SENSOR stream's agent id of attacker ``index`` (0-based): ATTACKER_ID + index (SPEC §8.3)."""
+    if not 0 <= index < MAX_ATTACKERS:
+        raise ValueError(f"attacker index must be in 0..{MAX_ATTACKERS - 1}, got {index}")
+    return ATTACKER_ID + index
+
+
 def draw_bearing_noise(generator: np.random.Generator) -> np.ndarray:
     """Standard-normal noise of one bearing measurement: (4,) = direction (3) then range (1)."""
     direction = generator.standard_normal(3)
@@ -56,13 +67,15 @@ def draw_bearing_noise(generator: np.random.Generator) -> np.ndarray:
     return np.append(direction, distance)
 
 
-def draw_sensor_noise(generator: np.random.Generator, with_attacker: bool) -> np.ndarray:
-    """One step's standard-normal sensor noise of one UAV: (S, 4), row 0 food, row 1 attacker if present.
+def draw_sensor_noise(generator: np.random.Generator, with_attacker: bool | int) -> np.ndarray:
+    """One step's standard-normal sensor noise of one UAV: (S, 4), row 0 food, rows 1..K the attackers.
+
+    ``with_attacker``: the number of attackers K (a bool: 0 or 1, the thesis).
 
     Columns 0..2 are the direction noise, column 3 the range noise (multiply by sigma_u, sigma_d).
     Stack the rows of B agents to (B, S, 4) for the batched measurement functions.
     """
-    rows = 2 if with_attacker else 1
+    rows = 1 + int(with_attacker)
     return draw_sensor_noise_into(generator, np.empty((rows, BEARING_SIZE)))
 
 

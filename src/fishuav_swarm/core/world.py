@@ -82,6 +82,15 @@ def line_of_sight(observers: np.ndarray, source: np.ndarray | None, occluders: O
                                                                      observers.shape), occluders)
 
 
+def lines_of_sight(observers: np.ndarray, sources: np.ndarray | None, occluders: Obstacles | None) -> np.ndarray | None:
+    """(B, K) bool: whether each observer sees each of the K ``sources`` (K, 3) (SPEC §8.2, §8.3); None without
+    occlusion or sources."""
+    if occluders is None or not len(occluders) or sources is None:
+        return None
+    sources = np.asarray(sources, dtype=float).reshape(-1, 3)
+    return np.stack([line_of_sight(observers, source, occluders) for source in sources], axis=1)
+
+
 def radio_generators(seed: int, n: int) -> list[np.random.Generator]:
     """Each receiver's message-loss generator (stream RADIO), index = agent id."""
     return [rng.agent_generator(seed, k, rng.RADIO) for k in range(n)]
@@ -108,11 +117,13 @@ def sensor_generators(seed: int, n: int) -> list[np.random.Generator]:
     return [rng.agent_generator(seed, k, rng.SENSOR) for k in range(n)]
 
 
-def draw_fleet_noise(generators: list[np.random.Generator], ids: np.ndarray, with_attacker: bool) -> np.ndarray:
-    """One step of sensor noise for the alive agents, in id order: (B, S, 4)."""
+def draw_fleet_noise(generators: list[np.random.Generator], ids: np.ndarray, with_attacker: bool | int) -> np.ndarray:
+    """One step of sensor noise for the alive agents, in id order: (B, 1 + K, 4); ``with_attacker`` is the
+    number of attackers K (a bool: 0 or 1)."""
+    rows = 1 + int(with_attacker)
     if len(ids) == 0:
-        return np.zeros((0, 2 if with_attacker else 1, rng.BEARING_SIZE))
-    noise = np.empty((len(ids), 2 if with_attacker else 1, rng.BEARING_SIZE))
+        return np.zeros((0, rows, rng.BEARING_SIZE))
+    noise = np.empty((len(ids), rows, rng.BEARING_SIZE))
     for row, k in enumerate(np.asarray(ids).tolist()):
         rng.draw_sensor_noise_into(generators[k], noise[row])
     return noise
@@ -206,6 +217,26 @@ def step_metrics(positions: np.ndarray, velocities: np.ndarray, adjacency: np.nd
     if wind is not None:
         row["wind_x"], row["wind_y"], row["wind_z"] = (float(v) for v in wind)
     if attacker_position is not None and w_attacker is not None:
-        row["msd_attacker_diffusion"] = metrics.mean_square_deviation(w_attacker, attacker_position)
-        row["msd_attacker_noncooperative"] = metrics.mean_square_deviation(w_attacker_noncoop, attacker_position)
+        row.update(attacker_msd(w_attacker, w_attacker_noncoop, attacker_position))
     return row
+
+
+def attacker_msd(w_attacker: np.ndarray, w_attacker_noncoop: np.ndarray, attacker_positions: np.ndarray
+                 ) -> dict[str, float]:
+    """Attacker-estimate MSD columns: ``msd_attacker_diffusion`` / ``_noncooperative`` (K = 1: the attacker's;
+    K > 1: the mean over attackers, with ``msd_attacker_<j>_diffusion`` / ``_noncooperative`` per attacker j,
+    SPEC §8.3). ``w_*`` (B, K, 3) (or (B, 3) for one), ``attacker_positions`` (K, 3) (or (3,))."""
+    truth = np.asarray(attacker_positions, dtype=float).reshape(-1, 3)
+    k = truth.shape[0]
+    w = np.asarray(w_attacker, dtype=float).reshape(-1, k, 3)
+    w_nc = np.asarray(w_attacker_noncoop, dtype=float).reshape(-1, k, 3)
+    if k == 1:
+        return {"msd_attacker_diffusion": metrics.mean_square_deviation(w[:, 0], truth[0]),
+                "msd_attacker_noncooperative": metrics.mean_square_deviation(w_nc[:, 0], truth[0])}
+    out: dict[str, float] = {}
+    for j in range(k):
+        out[f"msd_attacker_{j}_diffusion"] = metrics.mean_square_deviation(w[:, j], truth[j])
+        out[f"msd_attacker_{j}_noncooperative"] = metrics.mean_square_deviation(w_nc[:, j], truth[j])
+    for kind in ("diffusion", "noncooperative"):
+        out[f"msd_attacker_{kind}"] = float(np.mean([out[f"msd_attacker_{j}_{kind}"] for j in range(k)]))
+    return out

@@ -1,4 +1,4 @@
-"""Attacker zones I–IV and the avoidance velocity v^a, SPEC §4.1 (4.9)–(4.12).
+"""Attacker zones I–IV and the avoidance velocity v^a, SPEC §4.1 (4.9)–(4.12), for K attackers §8.3.
 
 All from agent k's own estimates: ρ = ‖x_k − w^p_k‖. Boundaries: Zone I is ρ > 2 r_p strictly, Zone IV is
 ρ < r_p strictly, so ρ = 2 r_p and ρ = r_p both fall in the band between (II or III); the Zone-IV velocity
@@ -71,3 +71,47 @@ def avoidance_velocity(zone: np.ndarray, position: np.ndarray, food_estimate: np
         return v_a
     v_a = np.where(zone == ZONE_III, receding_velocity(attacker_velocity), v_a)
     return np.where(zone == ZONE_IV, fleeing_velocity(position, attacker_estimate, attacker_radius), v_a)
+
+
+def nearest_attacker(position: np.ndarray, attacker_estimates: np.ndarray) -> np.ndarray:
+    """j* = argmin_j ρ_j, ρ_j = ‖x_k − w^{p_j}_k‖, SPEC §8.3; (B,) int (exact ties: the lowest j)."""
+    away = np.asarray(position, dtype=float)[:, None, :] - np.asarray(attacker_estimates, dtype=float)
+    return np.argmin(np.linalg.norm(away, axis=-1), axis=1)
+
+
+def pack_fleeing_velocity(position: np.ndarray, attacker_estimates: np.ndarray, attacker_radius: float) -> np.ndarray:
+    """Zone-IV velocity with K attackers v^a = Σ_{j: ρ_j < r_p} (r_p/ρ_j − 1)(x − w^{p_j}), SPEC §8.3; (B, 3)."""
+    estimates = np.asarray(attacker_estimates, dtype=float)
+    position = np.asarray(position, dtype=float)
+    total = np.zeros_like(position)
+    for j in range(estimates.shape[1]):
+        inside = np.linalg.norm(position - estimates[:, j], axis=-1) < attacker_radius
+        total = total + np.where(inside[:, None], fleeing_velocity(position, estimates[:, j], attacker_radius), 0.0)
+    return total
+
+
+def pack_avoidance(position: np.ndarray, food_estimate: np.ndarray, attacker_estimates: np.ndarray | None,
+                   attacker_velocities: np.ndarray, attacker_radius: float,
+                   arrival_radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """Zone and v^a of each agent with K estimated attackers (B, K, 3), SPEC §8.3; ``(zone (B,), v^a (B, 3))``.
+
+    Zones I–III are §4.1's with the nearest estimated attacker j*; Zone IV (some ρ_j < r_p, so ρ_{j*} < r_p)
+    flees every attacker within r_p (:func:`pack_fleeing_velocity`). K = 1 is §4.1 exactly; None: no attacker.
+    """
+    position = np.asarray(position, dtype=float)
+    if attacker_estimates is None:
+        zone = attacker_zone(position, None, None, attacker_radius)
+        return zone, avoidance_velocity(zone, position, food_estimate, None, None, attacker_radius, arrival_radius)
+    estimates = np.asarray(attacker_estimates, dtype=float)
+    velocities = np.asarray(attacker_velocities, dtype=float)
+    if estimates.shape[1] == 1:  # the thesis's one attacker, (4.9)–(4.12) as printed
+        zone = attacker_zone(position, estimates[:, 0], velocities[:, 0], attacker_radius)
+        return zone, avoidance_velocity(zone, position, food_estimate, estimates[:, 0], velocities[:, 0],
+                                        attacker_radius, arrival_radius)
+    rows = np.arange(position.shape[0])
+    nearest = nearest_attacker(position, estimates)
+    estimate, velocity = estimates[rows, nearest], velocities[rows, nearest]
+    zone = attacker_zone(position, estimate, velocity, attacker_radius)
+    v_a = avoidance_velocity(zone, position, food_estimate, estimate, velocity, attacker_radius, arrival_radius)
+    flee = pack_fleeing_velocity(position, estimates, attacker_radius)
+    return zone, np.where((zone == ZONE_IV)[:, None], flee, v_a)

@@ -1,7 +1,7 @@
 """The reference engine's rosbag2 MCAP bag: the topics a ROS run would carry, encoded by the same codecs.
 
 Per step i (stamped t_i): ``/clock``, ``/uav_<k>/odom`` (the state at t_i), ``/uav_<k>/cmd_vel`` (the command
-decided at step i), ``/attacker/odom`` and ``/swarm/markers``; the final state closes the bag. Exchange,
+decided at step i), every attacker's ``/attacker/odom`` (``/attacker_<j>/odom``, SPEC §8.3) and ``/swarm/markers``; the final state closes the bag. Exchange,
 sensing and estimate records exist only in the ROS graph (the engine passes them in memory).
 """
 
@@ -34,7 +34,8 @@ class EngineBag:
 
     def write_state(self, t: float, ids: np.ndarray, state: dict[str, np.ndarray],
                     attacker: tuple[np.ndarray, np.ndarray] | None) -> None:
-        """Odometry of every alive UAV (``state`` from ``vehicles.world()`` rows = ids) and of the attacker."""
+        """Odometry of every alive UAV (``state`` from ``vehicles.world()`` rows = ids) and of each attacker
+        (``attacker``: positions and velocities (K, 3))."""
         self._put(names.CLOCK, "rosgraph_msgs/msg/Clock", Clock(clock=codecs.stamp_from_seconds(t)), t,
                   qos.CLOCK_QOS)
         for row, k in enumerate(ids):
@@ -42,9 +43,11 @@ class EngineBag:
                                              state["body_rates"][row], t, names.base_link(int(k)))
             self._put(names.odom_topic(int(k)), ODOMETRY, msg, t, qos.ODOM_QOS)
         if attacker is not None:
-            msg = codecs.odometry_from_state(attacker[0], attacker[1], np.zeros(3), np.zeros(3), t,
-                                             names.ATTACKER_BASE_LINK)
-            self._put(names.ATTACKER_ODOM, ODOMETRY, msg, t, qos.ODOM_QOS)
+            positions, velocities = (np.asarray(a, dtype=float).reshape(-1, 3) for a in attacker)
+            for j in range(positions.shape[0]):
+                msg = codecs.odometry_from_state(positions[j], velocities[j], np.zeros(3), np.zeros(3), t,
+                                                 names.attacker_base_link(j))
+                self._put(names.attacker_odom_topic(j), ODOMETRY, msg, t, qos.ODOM_QOS)
 
     def write_decisions(self, t: float, ids: np.ndarray, commands: np.ndarray, positions: np.ndarray,
                         zone: np.ndarray, adjacency: np.ndarray, w_food: np.ndarray, w_attacker: np.ndarray | None,

@@ -40,9 +40,9 @@ class StepRecord:
     commands: np.ndarray
     zone: np.ndarray
     w_food: np.ndarray
-    w_attacker: np.ndarray
-    attacker_position: np.ndarray | None
-    attacker_velocity: np.ndarray | None
+    w_attacker: np.ndarray  # (B, K, 3) every UAV's estimate of each attacker
+    attacker_position: np.ndarray | None  # (K, 3) the attackers at step i; None without
+    attacker_velocity: np.ndarray | None  # (K, 3)
     metrics: dict[str, float]
     adjacency: np.ndarray | None = None
     target: np.ndarray | None = None  # (3,) the food's true position at step i (SPEC §8.1)
@@ -62,20 +62,24 @@ class ReferenceEngine:
         # SPEC §8.1: the food's truth at every step (static: mission.target, the thesis)
         self.target_motion = target.TargetMotion(config.target_motion, np.asarray(mission.target, dtype=float),
                                                  mission.seed, swarm.dt)
-        self.has_attacker = config.attacker.enabled
+        self.team = config.team  # SPEC §8.3: the K attackers (K = 1: the thesis's attacker block)
+        self.k = len(self.team)
+        self.has_attacker = self.k > 0
         start = lattice.initial_positions(swarm.n, swarm.ideal_distance, swarm.lattice_jitter, mission.seed)
         self.alive = np.ones(swarm.n, dtype=bool)
         self.positions = start.copy()  # (N, 3) world ENU, truth (rows of dead agents frozen)
         self.velocities = np.zeros((swarm.n, 3))
         vehicle_class = VehicleBatch if vehicle == "dynamic" else KinematicBatch
         self.vehicles = vehicle_class.hover(config.vehicle, start)
-        self.memory = agent.AgentMemory.initial(swarm.n)  # rows = alive agents in id order
+        self.memory = agent.AgentMemory.initial(swarm.n, self.k)  # rows = alive agents in id order
         self.generators = world.sensor_generators(mission.seed, swarm.n)
         self.radio = world.radio_generators(mission.seed, swarm.n)
-        self.attacker = chase.AttackerState.initial(np.asarray(config.attacker.start, dtype=float))
-        self.attacker_generator = rng.agent_generator(mission.seed, rng.ATTACKER_ID, rng.SENSOR)
+        self.attackers = [chase.AttackerState.initial(np.asarray(m.start, dtype=float)) for m in self.team]
+        self.attacker_generators = [rng.agent_generator(mission.seed, rng.attacker_stream_id(j), rng.SENSOR)
+                                    for j in range(self.k)]
         self.step_index = 0
         self.captures: list[dict[str, float]] = []
+        self.capture_attackers: list[int] = []  # which attacker made each capture (SPEC §8.3)
         self.integrator_steps = 0
         # SPEC §8.4: the air of every hold interval, the same function of (seed, id, interval) as in the UAV nodes
         self.wind = (WindModel(config.wind, mission.seed, config.vehicle.integrator_step, swarm.dt)
@@ -84,6 +88,16 @@ class ReferenceEngine:
         self.obstacles = config.obstacles if len(config.obstacles) else None  # SPEC §8.2
         self.collisions: list[dict[str, float]] = []  # UAV-steps inside an obstacle (agent, t)
         self.occluders = self.obstacles if config.world.occlusion else None  # line of sight (SPEC §8.2)
+
+    @property
+    def attacker_positions(self) -> np.ndarray | None:
+        """(K, 3) the attackers now; None without."""
+        return np.array([a.position for a in self.attackers]) if self.k else None
+
+    @property
+    def attacker_velocities(self) -> np.ndarray | None:
+        """(K, 3) the velocities the attackers flew into their positions with; None without."""
+        return np.array([a.velocity for a in self.attackers]) if self.k else None
 
     @property
     def target(self) -> np.ndarray:
@@ -105,17 +119,17 @@ class ReferenceEngine:
 
     def step(self) -> StepRecord:
         """SPEC §4.7: measure, graph, ATC, v^g, motion rules, attacker, move, captures."""
-        swarm, attacker_params = self.config.swarm, self.config.attacker
+        swarm = self.config.swarm
         ids = self.alive_ids
         positions, velocities = self.positions[ids], self.velocities[ids]
         view = world.drop_exchanges(world.perceive(ids, positions, swarm, self.occluders), self.radio,
                                     swarm.drop_rate)
-        noise = world.draw_fleet_noise(self.generators, ids, self.has_attacker)
-        attacker_now = self.attacker.position.copy() if self.has_attacker else None
+        noise = world.draw_fleet_noise(self.generators, ids, self.k)
+        attacker_now = self.attacker_positions
         target_now, target_velocity = self.target_motion.state(self.step_index)
         observation = agent.make_observation(positions, velocities, view.degrees, target_now, attacker_now,
                                              noise, swarm, world.line_of_sight(positions, target_now, self.occluders),
-                                             world.line_of_sight(positions, attacker_now, self.occluders))
+                                             world.lines_of_sight(positions, attacker_now, self.occluders))
         payloads = agent.adapt_phase(self.memory, observation, swarm)
         neighbors = agent.gather_payloads(agent.broadcast_payload(payloads, ids, swarm), view.neighbor_rows)
         sensed = agent.gather_sensed(ids, positions, velocities, view.sensed_rows, view.sensed_mask)
@@ -135,24 +149,26 @@ class ReferenceEngine:
         record = StepRecord(step=self.step_index, t=self.t, ids=ids, positions=positions.copy(),
                             velocities=velocities.copy(), commands=commands.copy(), zone=memory.zone.copy(),
                             w_food=memory.w_food.copy(), w_attacker=memory.w_attacker.copy(),
-                            attacker_position=attacker_now,
-                            attacker_velocity=self.attacker.velocity.copy() if self.has_attacker else None,
+                            attacker_position=attacker_now, attacker_velocity=self.attacker_velocities,
                             metrics=row, adjacency=view.adjacency, target=target_now)
-        # 6. attacker from the state at i
+        # 6. attackers from the state at i (SPEC §8.3: targets by tactic, then §4.6 each)
         if self.has_attacker:
-            a_noise = rng.draw_bearing_noise(self.attacker_generator) if len(ids) else np.zeros(rng.BEARING_SIZE)
-            self.attacker = chase.attacker_step(self.attacker, positions, ids, a_noise, attacker_params, swarm,
-                                                self.obstacles, self.config.world)
+            noises = (np.array([rng.draw_bearing_noise(g) for g in self.attacker_generators]) if len(ids)
+                      else np.zeros((self.k, rng.BEARING_SIZE)))
+            self.attackers = chase.pack_step(self.attackers, positions, ids, noises, self.team, swarm,
+                                             self.obstacles, self.config.world)
         # 7. move the UAVs
         self._move(ids, commands)
         self.step_index += 1
         # 8. captures
         if self.has_attacker and len(ids):
-            caught = chase.captured(positions, self.positions[ids], attacker_now, self.attacker.position,
-                                    attacker_params.capture_radius, attacker_params.capture_by_segment)
+            by = chase.capturing_attacker(positions, self.positions[ids], attacker_now, self.attacker_positions,
+                                          self.team)
+            caught = by >= 0
             if caught.any():
                 for row_index in np.flatnonzero(caught):
                     self.captures.append({"agent": int(ids[row_index]), "t": self.t})
+                    self.capture_attackers.append(int(by[row_index]))
                 self.alive[ids[caught]] = False
                 self.memory = agent.take_rows(self.memory, np.flatnonzero(~caught))
         return record
@@ -206,10 +222,14 @@ def summarize(config: RunConfig, *, engine_name: str, vehicle: str, metrics_rows
               sim_time: float, wall: float, reach_time: float | None, captures: list[dict[str, float]],
               survivors: int, steps: int, interrupted: bool, saturation_fraction: float | None,
               lost_agents: list[dict[str, Any]] | None = None,
-              collisions: list[dict[str, float]] | None = None) -> dict:
-    """The summary.json document (keys documented in the README); one function for every engine."""
+              collisions: list[dict[str, float]] | None = None,
+              capture_attackers: list[int] | None = None) -> dict:
+    """The summary.json document (keys documented in the README); one function for every engine.
+
+    ``capture_attackers``: the attacker of each of ``captures`` (SPEC §8.3; None: attacker 0 made them all).
+    """
     msd_attacker = None
-    if config.attacker.enabled:
+    if config.team:
         msd_attacker = {"diffusion": time_mean(metrics_rows, "msd_attacker_diffusion"),
                         "noncooperative": time_mean(metrics_rows, "msd_attacker_noncooperative")}
     separations = [m["min_separation"] for m in metrics_rows if math.isfinite(m["min_separation"])]
@@ -236,13 +256,33 @@ def summarize(config: RunConfig, *, engine_name: str, vehicle: str, metrics_rows
             "mean_centroid_distance_m": time_mean(metrics_rows, "centroid_to_target")},
         "lost_agents": lost_agents or [], "interrupted": interrupted, "steps": steps, "survivors": survivors,
         "swarm_shape": {key: time_mean(metrics_rows, key) for key in SHAPE_KEYS},
+        "attackers": attacker_summary(config, metrics_rows, captures, capture_attackers),
     }
+
+
+def attacker_summary(config: RunConfig, metrics_rows: list[dict[str, float]], captures: list[dict[str, float]],
+                     capture_attackers: list[int] | None) -> list[dict[str, Any]] | None:
+    """summary.json ``attackers`` (SPEC §8.3): per attacker its name, tactic, speed ratio, captures (count, ids,
+    times) and attacker-estimate MSD time means; None without attackers."""
+    if not config.team:
+        return None
+    by = capture_attackers if capture_attackers is not None else [0] * len(captures)
+    out = []
+    for j, (name, member) in enumerate(zip(config.attacker_names, config.team, strict=True)):
+        mine = [c for c, a in zip(captures, by, strict=True) if a == j]
+        key = "msd_attacker" if len(config.team) == 1 else f"msd_attacker_{j}"
+        out.append({"name": name, "tactic": member.tactic, "speed_ratio": member.speed_ratio,
+                    "start": list(member.start), "captures": len(mine), "captured": [c["agent"] for c in mine],
+                    "capture_times_s": [c["t"] for c in mine],
+                    "msd": {"diffusion": time_mean(metrics_rows, f"{key}_diffusion"),
+                            "noncooperative": time_mean(metrics_rows, f"{key}_noncooperative")}})
+    return out
 
 
 def _bag_state(engine: ReferenceEngine, bag, attacker_velocity: np.ndarray | None) -> None:
     ids = engine.alive_ids
     state = engine.vehicles.take(ids).world()  # the true state, as a UAV node encodes it
-    attacker = (engine.attacker.position, attacker_velocity) if engine.has_attacker else None
+    attacker = (engine.attacker_positions, attacker_velocity) if engine.has_attacker else None
     bag.write_state(engine.t, ids, state, attacker)
 
 
@@ -256,7 +296,7 @@ def run_reference(config: RunConfig, *, vehicle: str = "dynamic", duration: floa
     engine = ReferenceEngine(config, vehicle)
     duration = config.mission.max_time if duration is None else duration
     n_steps = int(math.ceil(duration / config.swarm.dt - 1e-9))
-    writer = RunWriter(Path(out_dir)) if out_dir is not None else None
+    writer = RunWriter(Path(out_dir), attackers=engine.k) if out_dir is not None else None
     if writer:
         writer.write_config(config.to_ros_params_yaml())
     progress = Progress(duration) if show_progress else None
@@ -268,20 +308,20 @@ def run_reference(config: RunConfig, *, vehicle: str = "dynamic", duration: floa
 
         bag = EngineBag(Path(out_dir) / "bag", config.swarm.attacker_radius, config.mission.target,
                         obstacles=engine.obstacles)
-        _bag_state(engine, bag, engine.attacker.velocity)
+        _bag_state(engine, bag, engine.attacker_velocities)
     start = time.perf_counter()
     try:
         for _ in range(n_steps):
             record_ = engine.step()
             metrics_rows.append(record_.metrics)
             if writer:
-                _write_record(writer, record_, len(engine.captures))
+                _write_record(writer, record_, capture_counts(engine.capture_attackers, engine.k))
             if bag:
                 bag.write_decisions(record_.t, record_.ids, record_.commands, record_.positions, record_.zone,
                                     record_.adjacency, record_.w_food,
                                     record_.w_attacker if engine.has_attacker else None, record_.attacker_position,
                                     engine.fleet_wind(record_.step), record_.target)
-                _bag_state(engine, bag, engine.attacker.velocity)
+                _bag_state(engine, bag, engine.attacker_velocities)
             if progress:
                 progress.update(engine.t, {z: int(record_.metrics[f"zone_{z}"]) for z in (1, 2, 3, 4)},
                                 len(engine.captures), int(engine.alive.sum()))
@@ -300,7 +340,7 @@ def run_reference(config: RunConfig, *, vehicle: str = "dynamic", duration: floa
                             sim_time=engine.t, wall=wall, reach_time=reach_time, captures=engine.captures,
                             survivors=int(engine.alive.sum()), steps=engine.step_index, interrupted=interrupted,
                             saturation_fraction=engine.saturation_fraction() if vehicle == "dynamic" else None,
-                            collisions=engine.collisions)
+                            collisions=engine.collisions, capture_attackers=engine.capture_attackers)
         if writer:
             writer.write_summary(summary)
             writer.close()
@@ -309,9 +349,17 @@ def run_reference(config: RunConfig, *, vehicle: str = "dynamic", duration: floa
     return summary
 
 
-def _write_record(writer: RunWriter, record: StepRecord, captured_total: int) -> None:
+def capture_counts(capture_attackers: list[int], attackers: int) -> dict[str, float]:
+    """The metrics row's capture columns: ``captured_total`` and, for K > 1, ``captured_by_<j>`` (SPEC §8.3)."""
+    counts = {"captured_total": float(len(capture_attackers))}
+    if attackers > 1:
+        counts.update({f"captured_by_{j}": float(capture_attackers.count(j)) for j in range(attackers)})
+    return counts
+
+
+def _write_record(writer: RunWriter, record: StepRecord, captures: dict[str, float]) -> None:
     attacker = None
     if record.attacker_position is not None:
         attacker = (record.attacker_position, record.attacker_velocity)
     writer.write_step(record.t, record.ids, record.positions, record.velocities, record.zone, record.w_food,
-                      record.w_attacker, attacker, dict(record.metrics, captured_total=captured_total))
+                      record.w_attacker, attacker, dict(record.metrics, **captures))
