@@ -6,17 +6,20 @@ A :class:`RecordSchema` lists the expected fields; :func:`decode` checks labels,
 total length and finiteness and raises :class:`RecordError` (with a short ``reason`` code used by the
 nodes' rejection counters) on any mismatch. ``ros2 topic echo`` shows the labels next to the numbers.
 
-Records of the graph (sizes in values; K neighbours, M sensed UAVs):
+Records of the graph (sizes in values; L neighbours, M sensed UAVs, A = max(1, K) attacker slots for K
+attackers, SPEC §8.3; attacker j's values are the j-th triple):
 
 - ``/uav_<k>/diffusion`` :data:`EXCHANGE` — ATC exchange of agent k at step i (SPEC §3.2–§3.4, §4.4):
-  step 1, sender 1, degree 1, position 3, velocity 3, psi_food 3, psi_attacker 3, psi_velocity 3,
+  step 1, sender 1, degree 1, position 3, velocity 3, psi_food 3, psi_attacker 3A, psi_velocity 3,
   psi_food_velocity 0|3 (ψ^u, present exactly when ``swarm.target_estimator`` is constant_velocity, SPEC §8.1).
 - ``/uav_<k>/sensing`` :data:`SENSING` — what the world's sensors and radio give agent k at step i:
-  step 1, agent 1, food_direction 3, food_distance 1, attacker_direction 0|3, attacker_distance 0|1,
-  degree 1, neighbors K, sensed_ids M, sensed_positions 3M, sensed_velocities 3M, food_visible 0|1,
-  attacker_visible 0|1 (1/0 line of sight, present exactly when ``world.occlusion`` is on, SPEC §8.2).
+  step 1, agent 1, food_direction 3, food_distance 1, attacker_direction 0|3K, attacker_distance 0|K,
+  degree 1, neighbors L, sensed_ids M, sensed_positions 3M, sensed_velocities 3M, food_visible 0|1,
+  attacker_visible 0|K (1/0 line of sight, present exactly when ``world.occlusion`` is on, SPEC §8.2).
 - ``/uav_<k>/estimate`` :data:`ESTIMATE` — agent k's estimates after step i (for metrics and the CSV):
-  step 1, agent 1, zone 1, w_food 3, w_attacker 3, w_food_noncoop 3, w_attacker_noncoop 3, command 3.
+  step 1, agent 1, zone 1, w_food 3, w_attacker 3A, w_food_noncoop 3, w_attacker_noncoop 3A, command 3.
+
+The schemas admit any multiple of 3 for the attacker fields; a node checks the sizes against its K.
 - ``/swarm/status`` :data:`STATUS` — the world's tick: step 1, alive N_alive, done 1.
 """
 
@@ -93,6 +96,12 @@ def _expected_size(rule: object, label: str, got: int, fields: dict[str, np.ndar
         return got in (0, 3)
     if rule == "optional1":
         return got in (0, 1)
+    if rule == "triples":  # one triple per attacker slot, at least one
+        return got >= 3 and got % 3 == 0
+    if rule == "optional_triples":
+        return got % 3 == 0
+    if rule == "optional_list":
+        return True
     if rule == "list":
         return True
     if isinstance(rule, tuple) and rule[0] == "times":  # ("times", other_label, factor)
@@ -139,7 +148,7 @@ def decode_checked(schema: RecordSchema, msg: Float64MultiArray) -> dict[str, np
         raise RecordError("wrong_layout", f"{schema.name}: data_offset {msg.layout.data_offset} != 0")
     present = [d.label for d in dims]
     expected = [label for label, rule in schema.fields
-                if label in present or rule not in ("optional3", "optional1")]
+                if label in present or rule not in OPTIONAL_RULES]
     if present != expected:
         raise RecordError("wrong_labels", f"{schema.name}: fields {present}, expected {expected}")
     fields: dict[str, np.ndarray] = {}
@@ -180,18 +189,21 @@ def integers(values: np.ndarray, label: str, low: int = 0, high: int = 2**31) ->
     return arr.astype(np.int64)
 
 
+OPTIONAL_RULES = ("optional3", "optional1", "optional_triples", "optional_list")  # fields that may be left out
+
 EXCHANGE = RecordSchema("diffusion", (
     ("step", 1), ("sender", 1), ("degree", 1), ("position", 3), ("velocity", 3),
-    ("psi_food", 3), ("psi_attacker", 3), ("psi_velocity", 3), ("psi_food_velocity", "optional3"),
+    ("psi_food", 3), ("psi_attacker", "triples"), ("psi_velocity", 3), ("psi_food_velocity", "optional3"),
 ))
 SENSING = RecordSchema("sensing", (
     ("step", 1), ("agent", 1), ("food_direction", 3), ("food_distance", 1),
-    ("attacker_direction", "optional3"), ("attacker_distance", "optional1"), ("degree", 1),
+    ("attacker_direction", "optional_triples"), ("attacker_distance", "optional_list"), ("degree", 1),
     ("neighbors", "list"), ("sensed_ids", "list"), ("sensed_positions", ("times", "sensed_ids", 3)),
-    ("sensed_velocities", ("times", "sensed_ids", 3)), ("food_visible", "optional1"), ("attacker_visible", "optional1"),
+    ("sensed_velocities", ("times", "sensed_ids", 3)), ("food_visible", "optional1"),
+    ("attacker_visible", "optional_list"),
 ))
 ESTIMATE = RecordSchema("estimate", (
-    ("step", 1), ("agent", 1), ("zone", 1), ("w_food", 3), ("w_attacker", 3), ("w_food_noncoop", 3),
-    ("w_attacker_noncoop", 3), ("command", 3),
+    ("step", 1), ("agent", 1), ("zone", 1), ("w_food", 3), ("w_attacker", "triples"), ("w_food_noncoop", 3),
+    ("w_attacker_noncoop", "triples"), ("command", 3),
 ))
 STATUS = RecordSchema("status", (("step", 1), ("alive", "list"), ("done", 1)))

@@ -1,7 +1,7 @@
 """The ROS 2 node graph of a run: which nodes exist, their parameters, and the in-process (``single``) layout.
 
-Nodes per run: one ``UavNode`` and one ``DiffusionNode`` per agent, one ``AttackerNode`` (if the scenario has
-one) and the ``WorldNode``. Every node gets its parameters as overrides built from the resolved
+Nodes per run: one ``UavNode`` and one ``DiffusionNode`` per agent, one ``AttackerNode`` per attacker (SPEC
+§8.3; none without) and the ``WorldNode``. Every node gets its parameters as overrides built from the resolved
 :class:`RunConfig` (the same values the reference engine uses), through the descriptors it declares.
 """
 
@@ -24,7 +24,7 @@ from fishuav_msgs_py.interrupt import DeferredSignals
 from fishuav_msgs_py.parameters import coerce
 from fishuav_swarm.config import BLOCKS, RunConfig
 from fishuav_swarm.core import lattice
-from fishuav_swarm.nodes.common import block_specs
+from fishuav_swarm.nodes.common import attacker_entry_specs, block_specs
 from fishuav_swarm.nodes.diffusion_node import DiffusionNode
 from fishuav_swarm.nodes.world_node import WorldNode
 
@@ -32,6 +32,7 @@ from fishuav_swarm.nodes.world_node import WorldNode
 def config_overrides(config: RunConfig) -> list[Parameter]:
     """Every ``block.key`` of the configuration as a typed parameter override."""
     kinds = {s.name: s.descriptor.type for s in block_specs(*BLOCKS)}
+    kinds.update({s.name: s.descriptor.type for name in config.attackers.names for s in attacker_entry_specs(name)})
     # world.obstacles.* (named entries) carry their own types: strings, string arrays, doubles, double arrays
     return [Parameter(name, value=coerce(value, kinds[name]) if name in kinds else _obstacle_value(value))
             for name, value in config.flat_items()]
@@ -46,7 +47,8 @@ def _obstacle_value(value: Any) -> Any:
 
 @dataclasses.dataclass(frozen=True)
 class NodeSpec:
-    """One node of the graph: kind ('uav', 'diffusion', 'attacker', 'world') and agent id."""
+    """One node of the graph: kind ('uav', 'diffusion', 'attacker', 'world') and agent id (an attacker's: its
+    index j; the thesis's single attacker: -1, label ``attacker``)."""
 
     kind: str
     agent: int = -1
@@ -61,10 +63,10 @@ class NodeSpec:
 
 
 def agent_specs(config: RunConfig) -> list[NodeSpec]:
-    """All nodes but the world, agent by agent (UAV then diffusion), then the attacker."""
+    """All nodes but the world, agent by agent (UAV then diffusion), then the attackers (SPEC §8.3)."""
     specs = [NodeSpec(kind, k) for k in range(config.swarm.n) for kind in ("uav", "diffusion")]
-    if config.attacker.enabled:
-        specs.append(NodeSpec("attacker"))
+    k = len(config.team)
+    specs += [NodeSpec("attacker")] if k == 1 else [NodeSpec("attacker", j) for j in range(k)]
     return specs
 
 
@@ -89,7 +91,7 @@ def make_node(spec: NodeSpec, config: RunConfig, vehicle: str, context: Context 
         return DiffusionNode(spec.agent, parameter_overrides=overrides, context=context,
                              neighbor_timeout=NEIGHBOR_TIMEOUT_SHARE * barrier_timeout)
     if spec.kind == "attacker":
-        return AttackerNode(parameter_overrides=overrides, context=context)
+        return AttackerNode(max(0, spec.agent), parameter_overrides=overrides, context=context)
     if spec.kind == "world":
         return WorldNode(parameter_overrides=overrides, context=context, vehicle=vehicle, **(world_options or {}))
     raise ValueError(f"unknown node kind {spec.kind!r}")
@@ -113,8 +115,7 @@ def recorded_topics(config: RunConfig) -> list[tuple[str, type, object]]:
                    (names.sensing_topic(k), Float64MultiArray, qos.STATE_QOS),
                    (names.estimate_topic(k), Float64MultiArray, qos.STATE_QOS),
                    (names.rejected_commands_topic(k), UInt64, qos.COUNTER_QOS)]
-    if config.attacker.enabled:
-        topics.append((names.ATTACKER_ODOM, Odometry, qos.ODOM_QOS))
+    topics += [(names.attacker_odom_topic(j), Odometry, qos.ODOM_QOS) for j in range(len(config.team))]
     topics += [(names.STATUS, Float64MultiArray, qos.STATUS_QOS), (names.MARKERS, MarkerArray, qos.STATE_QOS),
                (names.CLOCK, Clock, qos.CLOCK_QOS)]
     return topics

@@ -180,7 +180,8 @@ def partition(config: RunConfig, layout: str, workers: int | None = None,
     only that host's share (its block of agents; the attacker goes with the world on part 1)."""
     mine = set(part.agents(config.swarm.n)) if part is not None else set(range(config.swarm.n))
     with_attacker = part is None or part.hosts_world
-    specs = [s for s in agent_specs(config) if s.agent in mine or (s.kind == "attacker" and with_attacker)]
+    specs = [s for s in agent_specs(config)
+             if (s.kind == "attacker" and with_attacker) or (s.kind != "attacker" and s.agent in mine)]
     if layout == "node":
         return [[spec] for spec in specs]
     agents = [[s for s in specs if s.agent == k] for k in sorted(mine)]

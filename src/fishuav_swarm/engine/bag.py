@@ -1,8 +1,9 @@
 """The reference engine's rosbag2 MCAP bag: the topics a ROS run would carry, encoded by the same codecs.
 
 Per step i (stamped t_i): ``/clock``, ``/uav_<k>/odom`` (the state at t_i), ``/uav_<k>/cmd_vel`` (the command
-decided at step i), every attacker's ``/attacker/odom`` (``/attacker_<j>/odom``, SPEC §8.3) and ``/swarm/markers``; the final state closes the bag. Exchange,
-sensing and estimate records exist only in the ROS graph (the engine passes them in memory).
+decided at step i), every attacker's ``/attacker/odom`` (``/attacker_<j>/odom``, SPEC §8.3) and
+``/swarm/markers``; the final state closes the bag. Exchange, sensing and estimate records exist only in the
+ROS graph (the engine passes them in memory).
 """
 
 from __future__ import annotations

@@ -10,6 +10,8 @@ from rcl_interfaces.msg import IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from fishuav_attacker.core import team as attacker_team
+from fishuav_attacker.core.team import AttackerTeam
 from fishuav_msgs_py import codecs
 from fishuav_msgs_py.diagnostics import RejectionDiagnostics
 from fishuav_msgs_py.parameters import ParameterSpec, dataclass_parameter_specs, declare_blocks, declare_specs
@@ -62,6 +64,30 @@ def declare_obstacles(node: Node) -> Obstacles:
                 entry[key] = list(entry[key])
         tree[name] = entry
     return obstacle_rules.obstacles_from_config(tree, prefix)
+
+
+def attacker_entry_specs(name: str) -> list[ParameterSpec]:
+    """The typed, read-only ``attackers.<name>.<key>`` specs of one attacker entry (SPEC §8.3)."""
+    prefix = f"{attacker_team.CONFIG_PREFIX}.{name}"
+    return [spec for spec in dataclass_parameter_specs(BLOCK_CLASSES["attacker"], prefix)
+            if spec.name[len(prefix) + 1:] in attacker_team.ENTRY_KEYS]
+
+
+def declare_attackers(node: Node, base) -> AttackerTeam:
+    """Declare ``attackers.names`` and every listed entry's keys, and build the validated team over the
+    ``attacker:`` block ``base`` (SPEC §8.3; no team when ``names`` is not given: K = 1 from ``base``)."""
+    prefix = attacker_team.CONFIG_PREFIX
+    names = node.declare_parameter(f"{prefix}.names", Parameter.Type.STRING_ARRAY, ParameterDescriptor(
+        type=ParameterType.PARAMETER_STRING_ARRAY, description="attacker entries, SPEC §8.3 [names]",
+        read_only=True)).value
+    if not names:
+        return AttackerTeam()
+    tree: dict[str, Any] = {"names": list(names)}
+    for name in names:
+        values = declare_specs(node, attacker_entry_specs(name))
+        tree[name] = {key[len(prefix) + len(name) + 2:]: (v if isinstance(v, (str, bool, int, float)) else tuple(v))
+                      for key, v in values.items()}
+    return attacker_team.team_from_config(tree, base, prefix)
 
 
 STEP_TOLERANCE = 1e-6  # a stamp must be within this many steps of a whole step

@@ -30,7 +30,14 @@ from std_msgs.msg import Float64MultiArray
 from fishuav_msgs_py import codecs, names, qos, records
 from fishuav_msgs_py.parameters import ParameterSpec
 from fishuav_swarm.core import agent
-from fishuav_swarm.nodes.common import RejectionCounter, agent_id_spec, declare, declare_obstacles, decode_odometry
+from fishuav_swarm.nodes.common import (
+    RejectionCounter,
+    agent_id_spec,
+    declare,
+    declare_attackers,
+    declare_obstacles,
+    decode_odometry,
+)
 
 NODE_NAME = "diffusion"
 STARTUP_GRACE = 2.0  # the first step's neighbour wait, in neighbour timeouts
@@ -58,13 +65,15 @@ class DiffusionNode(Node):
         params, extra = declare(self, ("swarm", "attacker", "mission", "world"),
                                 node_specs(agent_id, neighbor_cache, neighbor_timeout))
         self.swarm, self.attacker_params, self.world = params["swarm"], params["attacker"], params["world"]
+        self.attackers = len(declare_attackers(self, self.attacker_params).resolve(self.attacker_params)[1])  # K
+        self.slots = max(1, self.attackers)  # attacker slots of the records (SPEC §8.3)
         obstacles = declare_obstacles(self)  # the map (SPEC §8.2): each agent computes its own clearances
         self.obstacles = obstacles if len(obstacles) else None
         self.agent_id = int(extra["agent_id"])
         self.neighbor_cache = int(extra["neighbor_cache"])
         self.neighbor_timeout = float(extra["neighbor_timeout"])
         self.dt = self.swarm.dt
-        self.memory = agent.AgentMemory.initial(1)
+        self.memory = agent.AgentMemory.initial(1, self.slots)
         self.step = 0  # the step being worked on
         self.alive = True
         self.odom: dict[int, tuple[np.ndarray, np.ndarray]] = {}
@@ -134,15 +143,21 @@ class DiffusionNode(Node):
             fields["sensed_ids"] = records.integers(fields["sensed_ids"], "sensed_ids")
             if self.agent_id in fields["neighbors"] or np.any(np.diff(fields["neighbors"]) <= 0):
                 raise records.RecordError("bad_value", "neighbours must be ascending and exclude the agent")
-            if ("attacker_direction" in fields) != self.attacker_params.enabled:
+            if ("attacker_direction" in fields) != (self.attackers > 0):
                 raise records.RecordError("wrong_labels", "attacker reading present/absent against the scenario")
+            if self.attackers and (fields["attacker_direction"].size != 3 * self.attackers
+                                   or fields["attacker_distance"].size != self.attackers):
+                raise records.RecordError("wrong_length", f"attacker readings for {fields['attacker_distance'].size} "
+                                          f"attackers, the run has {self.attackers}")
             occlusion = self.world.occlusion and self.obstacles is not None
             if ("food_visible" in fields) != occlusion or (
-                    ("attacker_visible" in fields) != (occlusion and self.attacker_params.enabled)):
+                    ("attacker_visible" in fields) != (occlusion and self.attackers > 0)):
                 raise records.RecordError("wrong_labels", "line-of-sight flags present/absent against world.occlusion")
+            if "attacker_visible" in fields and fields["attacker_visible"].size != self.attackers:
+                raise records.RecordError("wrong_length", "one attacker_visible flag per attacker")
             for flag in ("food_visible", "attacker_visible"):
-                if flag in fields and fields[flag][0] not in (0.0, 1.0):
-                    raise records.RecordError("bad_value", f"{flag} must be 0 or 1, got {fields[flag][0]!r}")
+                if flag in fields and not np.all((fields[flag] == 0.0) | (fields[flag] == 1.0)):
+                    raise records.RecordError("bad_value", f"{flag} must be 0 or 1, got {fields[flag]!r}")
         except records.RecordError as exc:
             self.rejected.reject(exc.reason, str(exc))
             return
@@ -158,6 +173,9 @@ class DiffusionNode(Node):
             if records.integer(fields["sender"], "sender") != sender:
                 raise records.RecordError("wrong_sender", f"sender {fields['sender'][0]} on /uav_{sender}")
             records.integer(fields["degree"], "degree", low=1)
+            if fields["psi_attacker"].size != 3 * self.slots:
+                raise records.RecordError("wrong_length", f"psi_attacker of {fields['psi_attacker'].size} values, "
+                                          f"expected {3 * self.slots} ({self.slots} attacker slots)")
             if ("psi_food_velocity" in fields) != (self.swarm.target_estimator == "constant_velocity"):
                 raise records.RecordError("wrong_labels", "psi_food_velocity present/absent against "
                                           "swarm.target_estimator")
@@ -230,10 +248,11 @@ class DiffusionNode(Node):
             position=position[None, :], velocity=velocity[None, :],
             food_direction=fields["food_direction"][None, :], food_distance=fields["food_distance"].copy(),
             degree=np.array([records.integer(fields["degree"], "degree", low=1)], dtype=np.int64),
-            attacker_direction=fields["attacker_direction"][None, :] if has_attacker else None,
-            attacker_distance=fields["attacker_distance"].copy() if has_attacker else None,
+            attacker_direction=fields["attacker_direction"].reshape(1, -1, 3) if has_attacker else None,
+            attacker_distance=fields["attacker_distance"].reshape(1, -1).copy() if has_attacker else None,
             food_visible=fields["food_visible"] > 0.5 if "food_visible" in fields else None,
-            attacker_visible=fields["attacker_visible"] > 0.5 if "attacker_visible" in fields else None)
+            attacker_visible=(fields["attacker_visible"].reshape(1, -1) > 0.5 if "attacker_visible" in fields
+                              else None))
 
     def _progress(self, timed_out: bool = False) -> None:
         while self.alive:
@@ -277,7 +296,8 @@ class DiffusionNode(Node):
             degrees[0, j] = int(row["degree"][0])
         tracking = self.swarm.target_estimator == "constant_velocity"
         neighbors = agent.ExchangePayload(
-            psi_food=stack("psi_food", 3), psi_attacker=stack("psi_attacker", 3),
+            psi_food=stack("psi_food", 3),
+            psi_attacker=stack("psi_attacker", 3 * self.slots).reshape(1, width, self.slots, 3),
             psi_velocity=stack("psi_velocity", 3), position=stack("position", 3), velocity=stack("velocity", 3),
             degree=degrees, psi_food_velocity=stack("psi_food_velocity", 3) if tracking else None)
         mask = np.zeros((1, width), dtype=bool)
@@ -292,8 +312,8 @@ class DiffusionNode(Node):
         stamp = i * self.dt
         self._estimate_pub.publish(records.encode(records.ESTIMATE, {
             "step": i, "agent": self.agent_id, "zone": self.memory.zone[0], "w_food": self.memory.w_food[0],
-            "w_attacker": self.memory.w_attacker[0], "w_food_noncoop": self.memory.w_food_noncoop[0],
-            "w_attacker_noncoop": self.memory.w_attacker_noncoop[0], "command": command[0]}))
+            "w_attacker": self.memory.w_attacker[0].reshape(-1), "w_food_noncoop": self.memory.w_food_noncoop[0],
+            "w_attacker_noncoop": self.memory.w_attacker_noncoop[0].reshape(-1), "command": command[0]}))
         self._cmd_pub.publish(codecs.twist_stamped(command[0], stamp))
         self.sensing.pop(i, None)
         self.odom.pop(i, None)
@@ -305,7 +325,7 @@ class DiffusionNode(Node):
         self._exchange_pub.publish(records.encode(records.EXCHANGE, {
             "step": i, "sender": self.agent_id, "degree": payload.degree[0], "position": payload.position[0],
             "velocity": payload.velocity[0], "psi_food": payload.psi_food[0],
-            "psi_attacker": payload.psi_attacker[0], "psi_velocity": payload.psi_velocity[0],
+            "psi_attacker": payload.psi_attacker[0].reshape(-1), "psi_velocity": payload.psi_velocity[0],
             **({} if payload.psi_food_velocity is None else {"psi_food_velocity": payload.psi_food_velocity[0]})}))
 
     def _check_timeout(self) -> None:

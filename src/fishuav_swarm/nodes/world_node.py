@@ -1,15 +1,17 @@
 """The simulated environment and lockstep clock as a ROS 2 node (SPEC §3.5, §4.7 steps 1, 2, 8).
 
-It owns ground truth from every ``/uav_<k>/odom`` and ``/attacker/odom``; simulates each agent's sensors
-(noisy bearings of the target and the attacker, UAVs within R_s) and the radio (the degree-bounded graph)
+It owns ground truth from every ``/uav_<k>/odom`` and every attacker's ``/attacker/odom`` (attacker j ≥ 1:
+``/attacker_<j>/odom``, SPEC §8.3); simulates each agent's sensors (noisy bearings of the target and of every
+attacker, UAVs within R_s) and the radio (the degree-bounded graph)
 and sends them on ``/uav_<k>/sensing``; detects captures and the end of the mission; and writes the run's
 outputs through the same functions as the reference engine (``fishuav_swarm.core.world``).
 
 Lockstep: tick i publishes ``/clock`` = t_i, ``/swarm/status`` (step i, the alive ids) and the sensing of
-step i. The barrier of tick i+1 is complete when every alive UAV's odometry stamped t_{i+1}, the attacker's
+step i. The barrier of tick i+1 is complete when every alive UAV's odometry stamped t_{i+1}, every attacker's
 odometry stamped t_{i+1} and every agent's estimate of step i have arrived. An agent whose part has not
 arrived ``barrier_timeout`` wall seconds after the tick is declared lost (reported in ``lost_agents``) and
-the run goes on without it.
+the run goes on without it; a silent attacker is lost the same way and stays where it was last seen (its
+bearings keep their place in the records).
 """
 
 from __future__ import annotations
@@ -33,8 +35,15 @@ from fishuav_msgs_py import codecs, markers, names, qos, records
 from fishuav_msgs_py.parameters import ParameterSpec
 from fishuav_swarm.config import BLOCKS, RunConfig, block_attribute
 from fishuav_swarm.core import agent, lattice, target, world
-from fishuav_swarm.engine.reference import summarize
-from fishuav_swarm.nodes.common import USE_SIM_TIME, RejectionCounter, declare, declare_obstacles, decode_odometry
+from fishuav_swarm.engine.reference import capture_counts, summarize
+from fishuav_swarm.nodes.common import (
+    USE_SIM_TIME,
+    RejectionCounter,
+    declare,
+    declare_attackers,
+    declare_obstacles,
+    decode_odometry,
+)
 from fishuav_swarm.outputs import RunWriter
 from fishuav_swarm.progress import Progress
 
@@ -68,7 +77,8 @@ class WorldNode(Node):
                          start_parameter_services=False)
         params, extra = declare(self, tuple(BLOCKS), node_specs(vehicle, barrier_timeout, rtf))
         self.config = RunConfig(**{block_attribute(block): value for block, value in params.items()},
-                                obstacles=declare_obstacles(self))
+                                obstacles=declare_obstacles(self),
+                                attackers=declare_attackers(self, params["attacker"]))
         self.obstacles = self.config.obstacles if len(self.config.obstacles) else None  # SPEC §8.2
         self.collisions: list[dict[str, float]] = []  # UAV-steps inside an obstacle (agent, t)
         self.occluders = self.obstacles if self.config.world.occlusion else None  # line of sight (SPEC §8.2)
@@ -82,7 +92,12 @@ class WorldNode(Node):
         # SPEC §8.1: the food's truth, step by step (static = mission.target, the thesis)
         self.target_motion = target.TargetMotion(self.config.target_motion, np.asarray(mission.target, dtype=float),
                                                  mission.seed, self.dt)
-        self.has_attacker = self.config.attacker.enabled
+        self.team = self.config.team  # SPEC §8.3: the K attackers
+        self.k = len(self.team)
+        self.has_attacker = self.k > 0
+        self.lost_attackers: set[int] = set()  # silent attackers, frozen where last seen
+        self.attacker_last = {j: np.asarray(m.start, dtype=float) for j, m in enumerate(self.team)}
+        self.capture_attackers: list[int] = []  # the attacker of each capture
         self.generators = world.sensor_generators(mission.seed, self.n)
         self.radio = world.radio_generators(mission.seed, self.n)
         self.initial_positions = lattice.initial_positions(self.n, swarm.ideal_distance, swarm.lattice_jitter,
@@ -95,7 +110,7 @@ class WorldNode(Node):
         self.step = 0  # the state index the barrier waits for
         self.odom_inbox: dict[int, dict[int, tuple[np.ndarray, np.ndarray]]] = {}
         self.estimate_inbox: dict[int, dict[int, dict[str, np.ndarray]]] = {}
-        self.attacker_inbox: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self.attacker_inbox: dict[int, dict[int, tuple[np.ndarray, np.ndarray]]] = {}  # step -> attacker -> state
         self.previous: dict | None = None  # what tick i-1 sent, for the records and captures of step i-1
         self.captures: list[dict[str, float]] = []
         self.lost_agents: list[dict[str, object]] = []
@@ -115,7 +130,7 @@ class WorldNode(Node):
         self._recorder = 1 if recorder_subscribes else 0  # a bag recorder also reads every topic
         self._created = time.monotonic()
         self.startup_s: float | None = None  # wall time from creation to the first tick (discovery)
-        self.writer = RunWriter(Path(out_dir)) if out_dir is not None else None
+        self.writer = RunWriter(Path(out_dir), attackers=self.k) if out_dir is not None else None
         if self.writer:
             self.writer.write_config(self.config.to_ros_params_yaml())
         self.show_progress = show_progress
@@ -130,8 +145,9 @@ class WorldNode(Node):
                                      qos.ODOM_READER_QOS)
             self.create_subscription(Float64MultiArray, names.estimate_topic(k),
                                      lambda m, k=k: self.on_estimate(k, m), qos.READER_QOS)
-        if self.has_attacker:
-            self.create_subscription(Odometry, names.ATTACKER_ODOM, self.on_attacker_odom, qos.ODOM_READER_QOS)
+        for j in range(self.k):
+            self.create_subscription(Odometry, names.attacker_odom_topic(j), lambda m, j=j: self.on_attacker_odom(j, m),
+                                     qos.ODOM_READER_QOS)
         self._markers_pub = self.create_publisher(MarkerArray, names.MARKERS, qos.STATE_QOS)
         self._scene = markers.SceneMarkers(track_target=True)  # draws a moving target's path (SPEC §8.1)
         self.foxglove = None
@@ -180,23 +196,30 @@ class WorldNode(Node):
         self.rejoined_agents.append({"agent": k, "t": t})
         self.get_logger().warning(f"agent {k} is back at t={t:.1f} s: re-admitted")
 
-    def on_attacker_odom(self, msg: Odometry) -> None:
+    def on_attacker_odom(self, j: int, msg: Odometry) -> None:
         decoded = decode_odometry(msg, self.dt, self.rejected)
         if decoded is None:
             return
         state, step = decoded
-        if self._step_ok(step, "attacker odometry"):
-            if step in self.attacker_inbox:
-                if not np.array_equal(self.attacker_inbox[step][0], state.position):
-                    self.rejected.reject("duplicate", f"a second, different attacker odometry for step {step}")
+        if j in self.lost_attackers:
+            return
+        if self._step_ok(step, f"odometry of attacker {j}"):
+            inbox = self.attacker_inbox.setdefault(step, {})
+            if j in inbox:
+                if not np.array_equal(inbox[j][0], state.position):
+                    self.rejected.reject("duplicate", f"a second, different odometry of attacker {j} for step {step}")
                 return
-            self.attacker_inbox[step] = (state.position, state.velocity)
+            inbox[j] = (state.position, state.velocity)
             self._try_advance()
 
     def on_estimate(self, k: int, msg: Float64MultiArray) -> None:
         try:
             fields = records.decode(records.ESTIMATE, msg)
             step = records.integer(fields["step"], "step")
+            slots = max(1, self.k)
+            if fields["w_attacker"].size != 3 * slots or fields["w_attacker_noncoop"].size != 3 * slots:
+                raise records.RecordError("wrong_length", f"attacker estimates of {fields['w_attacker'].size} values, "
+                                          f"expected {3 * slots}")
             if records.integer(fields["agent"], "agent") != k:
                 raise records.RecordError("wrong_sender", f"estimate of {fields['agent'][0]} on /uav_{k}")
         except records.RecordError as exc:
@@ -213,22 +236,23 @@ class WorldNode(Node):
             self.rejected.reject("off_step", f"estimate of {k} for step {step}, barrier at {self.step}")
 
     # ------------------------------------------------------------------ barrier
-    def _missing(self) -> tuple[list[int], bool]:
-        """Alive agents whose part of the current barrier is missing, and whether the attacker's is."""
+    def _missing(self) -> tuple[list[int], list[int]]:
+        """Alive agents whose part of the current barrier is missing, and the attackers whose odometry is."""
         i = self.step
         odoms = self.odom_inbox.get(i, {})
         estimates = self.estimate_inbox.get(i - 1, {})
         need_estimate = set(self.previous["ids"].tolist()) if self.previous else set()
         missing = [int(k) for k in np.flatnonzero(self.alive)
                    if k not in odoms or (k in need_estimate and k not in estimates)]
-        attacker_missing = self.has_attacker and i not in self.attacker_inbox
+        attackers = self.attacker_inbox.get(i, {})
+        attacker_missing = [j for j in range(self.k) if j not in attackers and j not in self.lost_attackers]
         return missing, attacker_missing
 
     def graph_ready(self) -> bool:
         """Start-up: every publisher sees its expected subscribers (discovery complete), SPEC-free plumbing."""
         if self._graph_ready:
             return True
-        attacker, rec = (1 if self.has_attacker else 0), self._recorder
+        attacker, rec = self.k, self._recorder
         for k in range(self.n):
             if (self.count_subscribers(names.odom_topic(k)) < 2 + attacker + rec
                     or self.count_subscribers(names.cmd_vel_topic(k)) < 1 + rec
@@ -239,6 +263,11 @@ class WorldNode(Node):
                 return False
         if self.count_subscribers(names.STATUS) < 2 * self.n + attacker + rec:
             return False
+        splitting = [j for j, m in enumerate(self.team) if m.tactic == "split"]
+        for j in range(self.k):  # the world, a recorder and the other split attackers (their assignment) read it
+            peers = len(splitting) - 1 if j in splitting else 0
+            if self.count_subscribers(names.attacker_odom_topic(j)) < 1 + rec + peers:
+                return False
         self._graph_ready = True
         return True
 
@@ -284,10 +313,13 @@ class WorldNode(Node):
                 self._lost_ids.add(k)
                 self.lost_agents.append({"agent": k, "t": t, "reason": "barrier timeout"})
                 self.get_logger().error(f"agent {k} silent for {self.barrier_timeout} s at t={t:.1f} s: lost")
-            if attacker_missing:
-                self.has_attacker = False
-                self.lost_agents.append({"agent": "attacker", "t": t, "reason": "barrier timeout"})
-                self.get_logger().error(f"attacker silent for {self.barrier_timeout} s: lost")
+            for j in attacker_missing:
+                self.lost_attackers.add(j)
+                name = self.config.attacker_names[j]
+                self.lost_agents.append({"agent": "attacker" if self.k == 1 else f"attacker {name}", "t": t,
+                                         "reason": "barrier timeout"})
+                self.get_logger().error(f"attacker {name} silent for {self.barrier_timeout} s: lost, frozen at its "
+                                        "last position")
             self._try_advance()
 
     def _advance(self) -> None:
@@ -298,8 +330,7 @@ class WorldNode(Node):
             self.startup_s = self._start_wall - self._created
             self.progress = Progress(self.duration) if self.show_progress else None
         odoms = self.odom_inbox.pop(i, {})
-        attacker_now, attacker_velocity = (self.attacker_inbox.pop(i, (None, None)) if self.has_attacker
-                                           else (None, None))
+        attacker_now, attacker_velocity = self._attackers_at(self.attacker_inbox.pop(i, {}))
         previous = self.previous
         if previous is not None:
             ids = np.flatnonzero(self.alive)
@@ -322,6 +353,20 @@ class WorldNode(Node):
         if previous is not None:
             self._record_previous(i, previous)
 
+    def _attackers_at(self, inbox: dict[int, tuple[np.ndarray, np.ndarray]]
+                      ) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """(K, 3) positions and velocities of the attackers for this tick (a lost one: frozen, at rest)."""
+        if not self.has_attacker:
+            return None, None
+        positions, velocities = np.zeros((self.k, 3)), np.zeros((self.k, 3))
+        for j in range(self.k):
+            if j in inbox:
+                positions[j], velocities[j] = inbox[j]
+                self.attacker_last[j] = positions[j].copy()
+            else:
+                positions[j] = self.attacker_last[j]
+        return positions, velocities
+
     def _record_previous(self, i: int, prev: dict) -> None:
         """Metrics, CSV rows and the scene of step i-1 (``prev``, as the reference engine records them)."""
         estimates = self.estimate_inbox.pop(i - 1, {})
@@ -330,11 +375,13 @@ class WorldNode(Node):
         est = [estimates[k] for k in ids]
 
         def column(label: str) -> np.ndarray:
-            size = dict(records.ESTIMATE.fields)[label]
-            return np.array([e[label] for e in est], dtype=float).reshape(len(ids), size)
+            return np.array([e[label] for e in est], dtype=float).reshape(len(ids), -1)
 
         zone = column("zone")[:, 0].astype(np.int64) if len(ids) else np.zeros(0, dtype=np.int64)
-        w_food, w_attacker = column("w_food"), column("w_attacker")
+        slots = max(1, self.k)
+        w_food = column("w_food")
+        w_attacker = column("w_attacker").reshape(len(ids), slots, 3)
+        w_attacker_noncoop = column("w_attacker_noncoop").reshape(len(ids), slots, 3)
         adjacency = prev["adjacency"][np.ix_(present, present)]
         last = self.records[-1] if self.records and self.records[-1]["step"] == i - 2 else None
         flown = (world.commands_by_id(ids, last["ids"], last["commands"]) if last is not None
@@ -342,7 +389,7 @@ class WorldNode(Node):
         wind = None if self.wind is None else self.wind.fleet_interval(i - 1).mean(axis=0)
         row = world.step_metrics(prev["positions"][present], prev["velocities"][present], adjacency, zone, w_food,
                                  column("w_food_noncoop"), w_attacker if prev["attacker"] is not None else None,
-                                 column("w_attacker_noncoop") if prev["attacker"] is not None else None,
+                                 w_attacker_noncoop if prev["attacker"] is not None else None,
                                  prev["target"], prev["attacker"], commands_flown=flown, wind=wind,
                                  target_velocity=prev["target_velocity"] if self.config.target_motion.moving else None,
                                  obstacles=self.obstacles, body_radius=self.config.world.body_radius,
@@ -357,7 +404,7 @@ class WorldNode(Node):
             attacker_row = None if prev["attacker"] is None else (prev["attacker"], prev["attacker_velocity"])
             self.writer.write_step((i - 1) * self.dt, ids, prev["positions"][present], prev["velocities"][present],
                                    zone, w_food, w_attacker, attacker_row,
-                                   dict(row, captured_total=len(self.captures)))
+                                   dict(row, **capture_counts(self.capture_attackers, self.k)))
         self._publish_scene((i - 1) * self.dt, ids, prev["positions"][present], zone, adjacency, w_food,
                             w_attacker if prev["attacker"] is not None else None, prev["attacker"], wind,
                             prev["target"])
@@ -367,19 +414,18 @@ class WorldNode(Node):
 
     def _capture(self, i: int, prev: dict, ids_now: np.ndarray, positions_now: np.ndarray,
                  attacker_now: np.ndarray | None) -> None:
-        """SPEC §4.7 step 8: captures over the step i-1 -> i (``prev`` is step i-1's state)."""
-        attacker = self.config.attacker
+        """SPEC §4.7 step 8 (§8.3: by any attacker): captures over the step i-1 -> i (``prev``: step i-1's state)."""
         if prev["attacker"] is not None and attacker_now is not None and len(ids_now):
             start = {int(k): p for k, p in zip(prev["ids"], prev["positions"], strict=True)}
             moved = np.array([k in start for k in ids_now])
             if moved.any():
-                caught = chase.captured(np.array([start[k] for k in ids_now[moved]]), positions_now[moved],
-                                        prev["attacker"], attacker_now, attacker.capture_radius,
-                                        attacker.capture_by_segment)
-                for k in ids_now[moved][caught]:
+                by = chase.capturing_attacker(np.array([start[k] for k in ids_now[moved]]), positions_now[moved],
+                                              prev["attacker"], attacker_now, self.team)
+                for k, j in zip(ids_now[moved][by >= 0], by[by >= 0], strict=True):
                     self.alive[k] = False
                     self._needed = None
                     self.captures.append({"agent": int(k), "t": i * self.dt})
+                    self.capture_attackers.append(int(j))
 
     def _publish_scene(self, t: float, ids: np.ndarray, positions: np.ndarray, zone: np.ndarray,
                        adjacency: np.ndarray, w_food: np.ndarray, w_attacker: np.ndarray | None,
@@ -402,11 +448,11 @@ class WorldNode(Node):
         swarm = self.config.swarm
         occluders = self.occluders
         view = world.drop_exchanges(world.perceive(ids, positions, swarm, occluders), self.radio, swarm.drop_rate)
-        noise = world.draw_fleet_noise(self.generators, ids, self.has_attacker)
+        noise = world.draw_fleet_noise(self.generators, ids, self.k)
         attacker_seen = attacker_now if self.has_attacker else None
         observation = agent.make_observation(positions, velocities, view.degrees, target_now, attacker_seen, noise,
                                              swarm, world.line_of_sight(positions, target_now, occluders),
-                                             world.line_of_sight(positions, attacker_seen, occluders))
+                                             world.lines_of_sight(positions, attacker_seen, occluders))
         t = i * self.dt
         self._clock_pub.publish(ClockMsg(clock=codecs.stamp_from_seconds(t)))
         self._status_pub.publish(records.encode(records.STATUS, {"step": i, "alive": ids, "done": 0}))
@@ -416,12 +462,12 @@ class WorldNode(Node):
             fields = {"step": i, "agent": k, "food_direction": observation.food_direction[row],
                       "food_distance": observation.food_distance[row:row + 1]}
             if observation.attacker_direction is not None:
-                fields["attacker_direction"] = observation.attacker_direction[row]
-                fields["attacker_distance"] = observation.attacker_distance[row:row + 1]
+                fields["attacker_direction"] = observation.attacker_direction[row].reshape(-1)
+                fields["attacker_distance"] = observation.attacker_distance[row]
             if observation.food_visible is not None:
                 fields["food_visible"] = float(observation.food_visible[row])
             if observation.attacker_visible is not None:
-                fields["attacker_visible"] = float(observation.attacker_visible[row])
+                fields["attacker_visible"] = observation.attacker_visible[row].astype(float)
             fields.update({"degree": view.degrees[row], "neighbors": neighbors, "sensed_ids": ids[sensed_rows],
                            "sensed_positions": positions[sensed_rows], "sensed_velocities": velocities[sensed_rows]})
             self._sensing_pubs[k].publish(records.encode(records.SENSING, fields))
@@ -449,7 +495,8 @@ class WorldNode(Node):
                                  metrics_rows=self.metrics_rows, sim_time=sim_time, wall=wall,
                                  reach_time=self.reach_time, captures=self.captures, survivors=len(alive),
                                  steps=steps, interrupted=interrupted, saturation_fraction=None,
-                                 lost_agents=self.lost_agents, collisions=self.collisions)
+                                 lost_agents=self.lost_agents, collisions=self.collisions,
+                                 capture_attackers=self.capture_attackers)
         self.summary["rejoined_agents"] = self.rejoined_agents
         if self.writer:
             self.writer.write_summary(self.summary)

@@ -1,0 +1,17 @@
+# The pack of pack.yaml with the split tactic (SPEC §8.3): a greedy assignment each step (the closest attacker-UAV
+# pair first, then the closest among the rest), so the three attackers chase three different UAVs.
+# End as in evade: the survivors' centroid within 1.5 r_p = 15 m of the target.
+/**:
+  ros__parameters:
+    attacker:
+      enabled: true
+      speed_ratio: 0.8             # c of every entry that sets none [1]
+      tactic: split
+    attackers:
+      names: [west, south, ahead]  # attacker j = the j-th name: /attacker/odom, /attacker_1/odom, /attacker_2/odom
+      west: {start: [-15.0, 6.0, 6.0]}   # m, world ENU
+      south: {start: [6.0, -15.0, 6.0]}  # m
+      ahead: {start: [25.0, 25.0, 6.0]}  # m, between the lattice and the target
+    mission:
+      scenario: pack_split
+      end_test: evade
