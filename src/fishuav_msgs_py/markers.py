@@ -7,13 +7,17 @@ namespace / id                    type        what
 ================================  ==========  ============================================================
 ``uav`` / agent id ``k``          SPHERE      UAV ``k``, :data:`UAV_DIAMETER` wide, coloured by its zone
                                               (:data:`ZONE_COLORS`)
-``attacker`` / 0                  CUBE        the attacker, :data:`ATTACKER_SIZE` wide
-``attacker`` / 1                  SPHERE      translucent danger sphere of radius r_p (Zone IV inside)
-``attacker`` / 2                  SPHERE      translucent sphere of radius 2 r_p (Zone I outside)
+``attacker`` / ``3 j``            CUBE        attacker ``j`` (0..K-1), :data:`ATTACKER_SIZE` wide, in its colour
+                                              ``ATTACKER_COLORS[j]`` (attacker 0: purple)
+``attacker`` / ``3 j + 1``        SPHERE      its translucent danger sphere of radius r_p (Zone IV inside;
+                                              attacker 0: red :data:`DANGER_COLOR`, others: their colour)
+``attacker`` / ``3 j + 2``        SPHERE      its translucent sphere of radius 2 r_p (Zone I outside;
+                                              attacker 0: orange :data:`WARNING_COLOR`, others: their colour)
 ``target`` / 0                    LINE_LIST   a green × (two horizontal strokes) at the target
 ``edges`` / 0                     LINE_LIST   the communication graph, 2 points per edge
 ``food_estimates`` / 0            POINTS      every UAV's estimate w^f of the target (blue)
-``attacker_estimates`` / 0        POINTS      every UAV's estimate w^p of the attacker (magenta)
+``attacker_estimates`` / ``j``    POINTS      every UAV's estimate w^p of attacker ``j``
+                                              (``ATTACKER_ESTIMATE_COLORS[j]``; attacker 0: magenta)
 ``wind`` / 0                      ARROW       the fleet's wind (SPEC §8.4), from :data:`WIND_ARROW_LIFT` above
                                               the fleet's centroid, :data:`WIND_ARROW_SCALE` m per m/s (cyan;
                                               only in a run with wind)
@@ -27,6 +31,12 @@ namespace / id                    type        what
                                               given (or accumulated by ``SceneMarkers(track_target=True)``)
 ================================  ==========  ============================================================
 
+There are K >= 0 attackers: ``attacker_position`` is None (none), (3,) (one) or (K, 3) (row ``j`` =
+attacker ``j``), the attacker estimates None, (N, 3) (of one attacker) or (N, K, 3) (UAV row, attacker);
+a (1, 3) attacker and (N, 1, 3) estimates draw exactly what (3,) and (N, 3) do. Attacker ``j``'s colours
+are entry ``j % len(ATTACKER_COLORS)`` of the palettes (:func:`attacker_colors`); entry 0 is the
+one-attacker scene's, the others are Okabe–Ito hues (colour-blind safe).
+
 Obstacles are duck-typed (attributes ``kind`` (O,) 0 sphere / 1 cylinder / 2 box, ``center`` (O, 3),
 ``radius`` (O,), ``lo`` / ``hi`` (O, 3), as ``fishuav_swarm.core.obstacles.Obstacles`` or
 :class:`ObstacleShapes`), so this package needs nothing from fishuav_swarm.
@@ -35,7 +45,7 @@ Every marker is stamped with the simulated time, in ``frame_id`` (``world``), li
 until replaced or deleted) and ``frame_locked`` false. Ids are stable (a UAV keeps ``("uav", k)`` for
 its whole life), so a viewer updates markers in place. The builder is pure: the caller passes the keys
 it showed last time (``previous_ids``) and gets DELETE markers for those not drawn any more (a UAV that
-vanished, an attacker or estimates no longer given); :func:`shown_ids` reads the keys a MarkerArray
+vanished, an attacker (its three keys) or estimates no longer given); :func:`shown_ids` reads the keys a MarkerArray
 leaves on screen, and :class:`SceneMarkers` is the few lines of state that chain the two (and, with
 ``track_target=True``, collects the target's path: a point whenever the target has moved
 :data:`TARGET_PATH_SPACING` from the last one, at most :data:`TARGET_PATH_MAX_POINTS`, oldest dropped).
@@ -78,10 +88,25 @@ ZONE_COLORS: dict[int, RGBA] = {
 ATTACKER_COLOR: RGBA = (0.48, 0.17, 0.75, 1.0)  # purple cube
 DANGER_COLOR: RGBA = (0.90, 0.05, 0.05, 0.20)  # sphere of radius r_p (translucent red)
 WARNING_COLOR: RGBA = (1.00, 0.50, 0.00, 0.10)  # sphere of radius 2 r_p (translucent orange)
+DANGER_ALPHA = 0.20  # of attacker j >= 1's r_p sphere (its own colour), as DANGER_COLOR's
+WARNING_ALPHA = 0.10  # of attacker j >= 1's 2 r_p sphere, as WARNING_COLOR's
 TARGET_COLOR: RGBA = (0.00, 0.60, 0.00, 1.0)  # the green x
 EDGE_COLOR: RGBA = (0.50, 0.50, 0.50, 0.60)
 FOOD_ESTIMATE_COLOR: RGBA = (0.10, 0.30, 1.00, 1.0)  # blue
 ATTACKER_ESTIMATE_COLOR: RGBA = (1.00, 0.00, 1.00, 1.0)  # magenta
+# attacker j -> colour of its cube (j modulo the length): entry 0 the one-attacker purple, then Okabe-Ito hues
+# (distinct for the common colour-vision deficiencies; not the zone colours' yellow / orange, nor plain blue,
+# which deuteranopes confuse with the purple)
+ATTACKER_COLORS: tuple[RGBA, ...] = (
+    ATTACKER_COLOR,
+    (0.835, 0.369, 0.000, 1.0),  # vermillion #D55E00
+    (0.000, 0.620, 0.451, 1.0),  # bluish green #009E73
+    (0.337, 0.706, 0.914, 1.0),  # sky blue #56B4E9
+    (0.800, 0.475, 0.655, 1.0),  # reddish purple #CC79A7
+    (0.941, 0.894, 0.259, 1.0),  # yellow #F0E442
+)
+# attacker j -> colour of the UAVs' estimates of it: entry 0 the one-attacker magenta, then the attacker's colour
+ATTACKER_ESTIMATE_COLORS: tuple[RGBA, ...] = (ATTACKER_ESTIMATE_COLOR, *ATTACKER_COLORS[1:])
 WIND_COLOR: RGBA = (0.00, 0.80, 0.90, 1.0)  # cyan arrow
 OBSTACLE_COLOR: RGBA = (0.55, 0.55, 0.55, 0.35)  # translucent grey
 TARGET_PATH_COLOR: RGBA = (0.00, 0.70, 0.00, 0.8)  # green line
@@ -112,10 +137,42 @@ OBSTACLE_SPHERE, OBSTACLE_CYLINDER, OBSTACLE_BOX = 0, 1, 2  # the kinds of SPEC 
 ATTACKER_BODY_ID = 0
 ATTACKER_DANGER_ID = 1  # radius r_p
 ATTACKER_WARNING_ID = 2  # radius 2 r_p
-SINGLE_ID = 0  # id of the one marker in the target, edges and estimate namespaces
+ATTACKER_ID_STRIDE = 3  # attacker j's markers are ATTACKER_ID_STRIDE * j + the ids above; its estimates' id is j
+SINGLE_ID = 0  # id of the one marker in the target, edges and food estimate namespaces
 
 _INT32_MAX = 2**31 - 1
 _MARKER_TYPE = {OBSTACLE_SPHERE: Marker.SPHERE, OBSTACLE_CYLINDER: Marker.CYLINDER, OBSTACLE_BOX: Marker.CUBE}
+
+
+class AttackerColors(NamedTuple):
+    """The colours attacker ``j`` is drawn in (:func:`attacker_colors`)."""
+
+    body: RGBA  # its cube
+    danger: RGBA  # its translucent sphere of radius r_p
+    warning: RGBA  # its translucent sphere of radius 2 r_p
+    estimate: RGBA  # the UAVs' estimates of it
+
+
+def attacker_colors(j: int) -> AttackerColors:
+    """The colours of attacker ``j`` (>= 0): attacker 0 those of the one-attacker scene, then the palette's.
+
+    Palette entry ``j % len(ATTACKER_COLORS)``; the danger / warning spheres of an entry other than 0 are
+    its colour at :data:`DANGER_ALPHA` / :data:`WARNING_ALPHA`.
+    """
+    if isinstance(j, bool) or not isinstance(j, numbers.Integral) or j < 0:
+        raise ValueError(f"attacker index must be a non-negative integer, got {j!r}")
+    entry = int(j) % len(ATTACKER_COLORS)
+    if entry == 0:
+        return AttackerColors(ATTACKER_COLOR, DANGER_COLOR, WARNING_COLOR, ATTACKER_ESTIMATE_COLOR)
+    r, g, b, _ = ATTACKER_COLORS[entry]
+    return AttackerColors(ATTACKER_COLORS[entry], (r, g, b, DANGER_ALPHA), (r, g, b, WARNING_ALPHA),
+                          ATTACKER_ESTIMATE_COLORS[entry])
+
+
+def attacker_marker_ids(j: int) -> tuple[int, int, int]:
+    """The ``attacker`` namespace ids of attacker ``j``'s body, danger sphere and warning sphere."""
+    base = ATTACKER_ID_STRIDE * int(j)
+    return base + ATTACKER_BODY_ID, base + ATTACKER_DANGER_ID, base + ATTACKER_WARNING_ID
 
 
 class ObstacleShapes(NamedTuple):
@@ -155,14 +212,19 @@ class Scene:
     uav_positions: np.ndarray  # (N, 3) m, world
     zones: np.ndarray  # (N,) 1..4
     target: np.ndarray  # (3,) m
-    attacker_position: np.ndarray | None  # (3,) m, None without an attacker
+    attacker_positions: np.ndarray  # (K, 3) m, row j = attacker j; (0, 3) without an attacker
     attacker_radius: float  # r_p, m (nan without an attacker)
     edges: np.ndarray  # (E, 2) row indices into uav_positions
     food_estimates: np.ndarray | None  # (N, 3), non-finite rows = no estimate
-    attacker_estimates: np.ndarray | None  # (N, 3), non-finite rows = no estimate
+    attacker_estimates: np.ndarray | None  # (N, K', 3) [UAV row, attacker j], non-finite entries = no estimate
     wind: np.ndarray | None = None  # (3,) m/s, world ENU; None in still air
     obstacles: ObstacleShapes | None = None  # None: no obstacles (an empty set is None too)
     target_path: np.ndarray | None = None  # (P >= 2, 3) m, past target positions; None: not drawn
+
+    @property
+    def attacker_position(self) -> np.ndarray | None:
+        """(3,) m, attacker 0 (the one of a one-attacker scene); None without an attacker."""
+        return self.attacker_positions[0] if len(self.attacker_positions) else None
 
 
 def scene(stamp_s: float, uav_ids: Sequence[int], uav_positions: np.ndarray, zones: np.ndarray,
@@ -177,6 +239,10 @@ def scene(stamp_s: float, uav_ids: Sequence[int], uav_positions: np.ndarray, zon
     non-positive r_p (with an attacker), an unknown obstacle kind or an obstacle of no size. Non-finite
     estimate rows are allowed: that UAV has no estimate yet and is not drawn. A target path of fewer
     than 2 points is no path (None).
+
+    ``attacker_position`` None, (3,) or (K, 3) becomes :attr:`Scene.attacker_positions` (0, 3), (1, 3) or
+    (K, 3); ``attacker_estimates`` (N, 3) or (N, K', 3) becomes (N, 1, 3) or (N, K', 3). K' need not be K:
+    estimates are drawn whether or not their attacker is (as with one attacker).
     """
     stamp_s = float(stamp_s)
     if not math.isfinite(stamp_s) or stamp_s < 0.0:
@@ -194,10 +260,9 @@ def scene(stamp_s: float, uav_ids: Sequence[int], uav_positions: np.ndarray, zon
     if zone.shape != (n,) or not np.all(np.isin(zone, list(ZONE_COLORS))):
         raise ValueError(f"zones must be ({n},) with values in 1..4, got {zone!r}")
     target_arr = _finite_array(target, (3,), "target")
-    if attacker_position is None:
-        attacker_arr, radius = None, math.nan
-    else:
-        attacker_arr = _finite_array(attacker_position, (3,), "attacker_position")
+    attacker_arr = _attackers(attacker_position)
+    radius = math.nan
+    if len(attacker_arr):
         radius = float(attacker_radius)
         if not math.isfinite(radius) or radius <= 0.0:
             raise ValueError(f"attacker_radius must be finite and positive, got {attacker_radius!r}")
@@ -207,9 +272,9 @@ def scene(stamp_s: float, uav_ids: Sequence[int], uav_positions: np.ndarray, zon
     if edge_arr.ndim != 2 or edge_arr.shape[1] != 2 or (edge_arr.size and (edge_arr.min() < 0 or edge_arr.max() >= n)):
         raise ValueError(f"edges must be pairs of rows in 0..{n - 1}, got {edge_arr.tolist()}")
     return Scene(stamp_s=stamp_s, uav_ids=ids, uav_positions=positions, zones=zone.astype(np.int64),
-                 target=target_arr, attacker_position=attacker_arr, attacker_radius=radius, edges=edge_arr,
+                 target=target_arr, attacker_positions=attacker_arr, attacker_radius=radius, edges=edge_arr,
                  food_estimates=_estimates(food_estimates, n, "food_estimates"),
-                 attacker_estimates=_estimates(attacker_estimates, n, "attacker_estimates"),
+                 attacker_estimates=_attacker_estimates(attacker_estimates, n),
                  wind=None if wind is None else _finite_array(wind, (3,), "wind"),
                  obstacles=obstacle_shapes(obstacles), target_path=_path(target_path))
 
@@ -246,10 +311,11 @@ def scene_markers(stamp_s: float, uav_ids: Sequence[int], uav_positions: np.ndar
     """The scene at simulated time ``stamp_s`` as a MarkerArray (see the module docstring for its markers).
 
     ``uav_ids[i]`` is the agent id of row ``i`` of ``uav_positions`` (N, 3), ``zones`` (N,) and the
-    estimates (N, 3); ``edges`` are pairs of those rows. ``attacker_position`` None draws no attacker,
-    estimates None draw no estimate points, ``wind`` None (still air) no wind arrow, ``obstacles`` None
-    (or none) no obstacles, ``target_path`` (P, 3) None (or fewer than 2 points) no target path.
-    ``previous_ids`` are the (namespace, id) keys shown before
+    estimates; ``edges`` are pairs of those rows. ``attacker_position`` None draws no attacker, (3,) one,
+    (K, 3) K (row j = attacker j); ``attacker_estimates`` (N, 3) are of one attacker, (N, K, 3) of each
+    (see the module docstring). Estimates None draw no estimate points, ``wind`` None (still air) no
+    wind arrow, ``obstacles`` None (or none) no obstacles, ``target_path`` (P, 3) None (or fewer than 2
+    points) no target path. ``previous_ids`` are the (namespace, id) keys shown before
     (:func:`shown_ids` of the previous array): those not drawn now come first, as DELETE markers.
     """
     s = scene(stamp_s, uav_ids, uav_positions, zones, target, attacker_position, attacker_radius, edges,
@@ -278,19 +344,25 @@ def _scene_markers(s: Scene, frame_id: str, previous_ids: Iterable[MarkerKey],
 
     for k, p, z in zip(s.uav_ids, s.uav_positions, s.zones, strict=True):
         add(NS_UAV, k, Marker.SPHERE, ZONE_COLORS[int(z)], (UAV_DIAMETER,) * 3, position=p)
-    if s.attacker_position is not None:
-        r = s.attacker_radius
-        add(NS_ATTACKER, ATTACKER_BODY_ID, Marker.CUBE, ATTACKER_COLOR, (ATTACKER_SIZE,) * 3, s.attacker_position)
-        add(NS_ATTACKER, ATTACKER_DANGER_ID, Marker.SPHERE, DANGER_COLOR, (2.0 * r,) * 3, s.attacker_position)
-        add(NS_ATTACKER, ATTACKER_WARNING_ID, Marker.SPHERE, WARNING_COLOR, (4.0 * r,) * 3, s.attacker_position)
+    r = s.attacker_radius
+    for j, a in enumerate(s.attacker_positions):
+        colors = attacker_colors(j)
+        body_id, danger_id, warning_id = attacker_marker_ids(j)
+        add(NS_ATTACKER, body_id, Marker.CUBE, colors.body, (ATTACKER_SIZE,) * 3, a)
+        add(NS_ATTACKER, danger_id, Marker.SPHERE, colors.danger, (2.0 * r,) * 3, a)
+        add(NS_ATTACKER, warning_id, Marker.SPHERE, colors.warning, (4.0 * r,) * 3, a)
     add(NS_TARGET, SINGLE_ID, Marker.LINE_LIST, TARGET_COLOR, (TARGET_LINE_WIDTH, 0.0, 0.0),
         points=target_cross(s.target))
     add(NS_EDGES, SINGLE_ID, Marker.LINE_LIST, EDGE_COLOR, (EDGE_LINE_WIDTH, 0.0, 0.0),
         points=s.uav_positions[s.edges.reshape(-1)])
-    for ns, estimates, color in ((NS_FOOD_ESTIMATES, s.food_estimates, FOOD_ESTIMATE_COLOR),
-                                 (NS_ATTACKER_ESTIMATES, s.attacker_estimates, ATTACKER_ESTIMATE_COLOR)):
-        if estimates is not None:
-            add(ns, SINGLE_ID, Marker.POINTS, color, (ESTIMATE_POINT_SIZE, ESTIMATE_POINT_SIZE, 0.0),
+    point_scale = (ESTIMATE_POINT_SIZE, ESTIMATE_POINT_SIZE, 0.0)
+    if s.food_estimates is not None:
+        add(NS_FOOD_ESTIMATES, SINGLE_ID, Marker.POINTS, FOOD_ESTIMATE_COLOR, point_scale,
+            points=s.food_estimates[np.all(np.isfinite(s.food_estimates), axis=1)])
+    if s.attacker_estimates is not None:
+        for j in range(s.attacker_estimates.shape[1]):
+            estimates = s.attacker_estimates[:, j]
+            add(NS_ATTACKER_ESTIMATES, j, Marker.POINTS, attacker_colors(j).estimate, point_scale,
                 points=estimates[np.all(np.isfinite(estimates), axis=1)])
     if s.wind is not None and len(s.uav_ids):
         head = (WIND_ARROW_SHAFT, 2 * WIND_ARROW_SHAFT, 3 * WIND_ARROW_SHAFT)
@@ -454,6 +526,30 @@ def _path(value: np.ndarray | None) -> np.ndarray | None:
     if arr.ndim != 2 or arr.shape[1] != 3 or not np.all(np.isfinite(arr)):
         raise ValueError(f"target_path must be finite with shape (P, 3), got {arr.shape}")
     return arr if len(arr) >= 2 else None
+
+
+def _attackers(value: np.ndarray | None) -> np.ndarray:
+    """(K, 3) finite attacker positions from None (K = 0), a (3,) position (K = 1) or a (K, 3) array."""
+    if value is None:
+        return np.zeros((0, 3))
+    arr = np.array(value, dtype=float)
+    if arr.ndim == 1:
+        arr = arr.reshape(1, -1)
+    if arr.ndim != 2 or arr.shape[1] != 3 or not np.all(np.isfinite(arr)):
+        raise ValueError(f"attacker_position must be finite with shape (3,) or (K, 3), got {arr!r}")
+    return arr
+
+
+def _attacker_estimates(value: np.ndarray | None, n: int) -> np.ndarray | None:
+    """(N, K, 3) from None (None), (N, 3) estimates of one attacker (K = 1) or (N, K, 3) estimates of K."""
+    if value is None:
+        return None
+    arr = np.array(value, dtype=float)
+    if arr.ndim == 2 and arr.shape == (n, 3):
+        return arr[:, None, :]
+    if arr.ndim == 3 and arr.shape[0] == n and arr.shape[2] == 3:
+        return arr
+    raise ValueError(f"attacker_estimates must have shape ({n}, 3) or ({n}, K, 3), got {arr.shape}")
 
 
 def _estimates(value: np.ndarray | None, n: int, name: str) -> np.ndarray | None:

@@ -7,7 +7,9 @@ which foxglove-sdk 0.30 speaks; it is the ``foxglove.websocket.v1`` protocol und
   :mod:`fishuav_msgs_py.markers` as scene entities: ``uav/<k>`` (a sphere coloured by zone),
   ``attacker`` (a cube and the translucent spheres of radius r_p and 2 r_p), ``target`` (a green ×),
   ``edges`` (one line list), ``estimates/food`` and ``estimates/attacker`` (small spheres, one per UAV
-  estimate), ``obstacles/<row>`` (SPEC §8.2: a translucent grey cylinder, sphere or cube of the obstacle's
+  estimate; with K attackers ``attacker`` and ``estimates/attacker`` are attacker 0's, ``attacker_<j>`` and
+  ``estimates/attacker_<j>`` attacker j's, each in its colours (``fishuav_msgs_py.markers.attacker_colors``)),
+  ``obstacles/<row>`` (SPEC §8.2: a translucent grey cylinder, sphere or cube of the obstacle's
   real size, when ``obstacles`` are given) and ``target_path`` (SPEC §8.1: a thin green line strip through
   the moving target's past positions, when a path is given). Entities no longer drawn are deleted by id.
 * ``/swarm/poses`` (:data:`POSES_CHANNEL`), ``foxglove.PosesInFrame``: the UAV positions in ``world``, in
@@ -134,16 +136,25 @@ class FoxgloveView:
         self.close()
 
 
+def attacker_entity(j: int) -> str:
+    """The entity id of attacker ``j``: ``attacker`` for attacker 0 (as with one attacker), ``attacker_<j>``."""
+    return ATTACKER_ENTITY if j == 0 else f"{ATTACKER_ENTITY}_{j}"
+
+
+def attacker_estimates_entity(j: int) -> str:
+    """The entity id of the estimates of attacker ``j``: ``estimates/attacker``, ``estimates/attacker_<j>``."""
+    return ATTACKER_ESTIMATES_ENTITY if j == 0 else f"{ATTACKER_ESTIMATES_ENTITY}_{j}"
+
+
 def entity_ids(s: markers.Scene) -> list[str]:
     """The ids of the scene entities :func:`scene_update` draws for scene ``s``."""
     ids = [f"{UAV_ENTITY_PREFIX}{k}" for k in s.uav_ids]
-    if s.attacker_position is not None:
-        ids.append(ATTACKER_ENTITY)
+    ids += [attacker_entity(j) for j in range(len(s.attacker_positions))]
     ids += [TARGET_ENTITY, EDGES_ENTITY]
     if s.food_estimates is not None:
         ids.append(FOOD_ESTIMATES_ENTITY)
     if s.attacker_estimates is not None:
-        ids.append(ATTACKER_ESTIMATES_ENTITY)
+        ids += [attacker_estimates_entity(j) for j in range(s.attacker_estimates.shape[1])]
     if s.obstacles is not None:
         ids += [f"{OBSTACLE_ENTITY_PREFIX}{row}" for row in range(len(s.obstacles.kind))]
     if s.target_path is not None:
@@ -160,23 +171,26 @@ def scene_update(s: markers.Scene, stamp: Timestamp, previous: Iterable[str] = (
     entities = [entity(f"{UAV_ENTITY_PREFIX}{k}",
                        spheres=[_sphere(p, markers.UAV_DIAMETER, markers.ZONE_COLORS[int(z)])])
                 for k, p, z in zip(s.uav_ids, s.uav_positions, s.zones, strict=True)]
-    if s.attacker_position is not None:
-        a, r = s.attacker_position, s.attacker_radius
-        body = CubePrimitive(pose=_pose(a), size=_size(markers.ATTACKER_SIZE), color=_color(markers.ATTACKER_COLOR))
+    r = s.attacker_radius
+    for j, a in enumerate(s.attacker_positions):
+        colors = markers.attacker_colors(j)
+        body = CubePrimitive(pose=_pose(a), size=_size(markers.ATTACKER_SIZE), color=_color(colors.body))
         entities.append(entity(
-            ATTACKER_ENTITY, cubes=[body],
-            spheres=[_sphere(a, 2.0 * r, markers.DANGER_COLOR), _sphere(a, 4.0 * r, markers.WARNING_COLOR)]))
+            attacker_entity(j), cubes=[body],
+            spheres=[_sphere(a, 2.0 * r, colors.danger), _sphere(a, 4.0 * r, colors.warning)]))
     entities.append(entity(TARGET_ENTITY, lines=[_line_list(markers.target_cross(s.target), markers.TARGET_LINE_WIDTH,
                                                             markers.TARGET_COLOR)]))
     entities.append(entity(EDGES_ENTITY, lines=[_line_list(s.uav_positions[s.edges.reshape(-1)],
                                                            markers.EDGE_LINE_WIDTH, markers.EDGE_COLOR)]))
-    for entity_id, estimates, color in ((FOOD_ESTIMATES_ENTITY, s.food_estimates, markers.FOOD_ESTIMATE_COLOR),
-                                        (ATTACKER_ESTIMATES_ENTITY, s.attacker_estimates,
-                                         markers.ATTACKER_ESTIMATE_COLOR)):
-        if estimates is not None:
-            finite = estimates[np.all(np.isfinite(estimates), axis=1)]
-            entities.append(entity(entity_id,
-                                   spheres=[_sphere(p, markers.ESTIMATE_POINT_SIZE, color) for p in finite]))
+    estimate_sets = []  # (entity id, (N, 3) estimates, colour)
+    if s.food_estimates is not None:
+        estimate_sets.append((FOOD_ESTIMATES_ENTITY, s.food_estimates, markers.FOOD_ESTIMATE_COLOR))
+    if s.attacker_estimates is not None:
+        estimate_sets += [(attacker_estimates_entity(j), s.attacker_estimates[:, j],
+                           markers.attacker_colors(j).estimate) for j in range(s.attacker_estimates.shape[1])]
+    for entity_id, estimates, color in estimate_sets:
+        finite = estimates[np.all(np.isfinite(estimates), axis=1)]
+        entities.append(entity(entity_id, spheres=[_sphere(p, markers.ESTIMATE_POINT_SIZE, color) for p in finite]))
     if s.obstacles is not None:
         centers, sizes = s.obstacles.poses_and_sizes()
         obstacle_color = _color(markers.OBSTACLE_COLOR)

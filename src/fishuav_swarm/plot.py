@@ -6,8 +6,9 @@ Reads what :mod:`fishuav_swarm.run` writes (``trajectories.csv``, ``metrics.csv`
 * ``snapshots.png``: six 3-D snapshots evenly spaced over the run, like thesis Figs 5.3–5.22
   (circles = UAVs coloured by zone, × = target, □ = attacker with its danger sphere r_p);
 * ``trajectories_3d.png``: every UAV's path (3-D and top view), the attacker's path, the target;
-* ``timeseries.png``: zone counts, separation, estimation MSD (diffusion vs non-cooperative), speed, distance
-  (and, when the run has them, wind, the clearance to the obstacles and the tracking of a moving target);
+* ``timeseries.png``: zone counts, survivors (with an attacker), separation, estimation MSD (diffusion vs
+  non-cooperative), speed, distance (and, when the run has them, wind, the clearance to the obstacles and
+  the tracking of a moving target);
 * ``report.md``: the summary as a table with the images embedded;
 * ``flight.gif``: the whole flight (≤ 150 frames), unless ``--no-animation`` or Pillow is missing.
 
@@ -18,6 +19,15 @@ and a × where it is. ``timeseries.png`` then gains a ``clearance`` panel (minim
 line at 0, collisions marked) and a ``tracking`` panel (tracking lag, fleet centroid to the target), and
 ``report.md`` rows for obstacle collisions, minimum clearance, target motion and tracking lag. A run
 without obstacles or a moving target plots as before.
+
+A run may have K >= 1 attackers: attacker ``j`` has the rows of agent ``-1 - j`` in ``trajectories.csv``
+(role ``attacker``) and is drawn in its own colour (:func:`attacker_color`, the palette of
+:data:`fishuav_msgs_py.markers.ATTACKER_COLORS`; attacker 0 in the one-attacker purple) with its danger
+sphere, and named in the legends by ``summary.json`` ``attackers[j].name`` (else ``attacker <j>``). The
+``survivors`` panel then draws one cumulative-capture line per attacker (metrics ``captured_by_<j>``) and
+the attacker MSD panel one pair of lines per attacker (``msd_attacker_<j>_diffusion`` /
+``_noncooperative``). A one-attacker run draws the snapshots, trajectories and animation it did before
+(pixel for pixel); its ``timeseries.png`` gains the ``survivors`` panel (metrics ``alive``, ``captured_total``).
 
 Only the Agg canvas is used (no pyplot, no global backend switch). Exit codes: 0 written,
 2 not a run directory (or bad flags).
@@ -44,12 +54,14 @@ from matplotlib import colormaps
 from matplotlib.animation import PillowWriter
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import PatchCollection
-from matplotlib.colors import to_rgba
+from matplotlib.colors import to_hex, to_rgba
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Patch, Rectangle
 from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+from fishuav_msgs_py.markers import ATTACKER_COLORS as MARKER_ATTACKER_COLORS
 
 ZONE_STYLE = {  # zone -> (legend label, colour)
     1: ("I forage", "#2ca02c"),
@@ -57,7 +69,8 @@ ZONE_STYLE = {  # zone -> (legend label, colour)
     3: ("III recede", "#ff7f0e"),
     4: ("IV flee", "#d62728"),
 }
-ATTACKER_COLOR = "#7b2cbf"
+ATTACKER_COLOR = "#7b2cbf"  # attacker 0 (the one of a one-attacker run)
+SURVIVOR_COLOR = "black"
 TARGET_COLOR = "black"
 CAPTURE_COLOR = "#d62728"  # capture-time lines
 GONE_COLOR = "#333333"  # last position of a captured / lost UAV
@@ -77,6 +90,12 @@ DEFAULTS = {"attacker_radius": 10.0, "separation_radius": 4.0, "ideal_distance":
 FIGURE_NAMES = ("snapshots.png", "trajectories_3d.png", "timeseries.png")
 
 
+def attacker_color(j: int) -> str:
+    """Matplotlib colour of attacker ``j``: :data:`ATTACKER_COLOR` for 0, then the markers' palette (cycling)."""
+    entry = int(j) % len(MARKER_ATTACKER_COLORS)
+    return ATTACKER_COLOR if entry == 0 else to_hex(MARKER_ATTACKER_COLORS[entry][:3])
+
+
 class NotARunError(ValueError):
     """The directory does not hold the outputs of ``python -m fishuav_swarm.run``."""
 
@@ -90,13 +109,30 @@ class RunData:
     agent_ids: np.ndarray  # (N,) UAV ids, ascending; column j of the arrays below is agent_ids[j]
     positions: np.ndarray  # (T, N, 3) m ENU, NaN where the UAV has no row (captured, lost)
     zones: np.ndarray  # (T, N) zone 1..4, 0 where absent
-    attacker: np.ndarray | None  # (T, 3) m, NaN where absent; None if the run has no attacker rows
+    attacker: np.ndarray | None  # (T, 3) m attacker 0, NaN where absent; None if the run has no attacker rows
     metrics: dict[str, np.ndarray]  # metrics.csv column -> (M,) floats, NaN where empty
     summary: dict[str, Any]
     params: dict[str, dict[str, Any]]  # config.yaml ros__parameters ({} if missing)
     target: np.ndarray | None  # (3,) m, mission.target
     obstacles: Any = None  # fishuav_swarm.core.obstacles.Obstacles of config.yaml (None: none, or not loadable)
     target_track: np.ndarray | None = None  # (T, 3) m, a moving target at each step (metrics target_x/y/z)
+    attackers: np.ndarray | None = None  # (K, T, 3) m, attacker j (agent -1 - j) at each step, NaN where absent
+
+    def __post_init__(self) -> None:
+        if self.attackers is None and self.attacker is not None:
+            self.attackers = self.attacker[None]
+
+    @property
+    def attacker_count(self) -> int:
+        """K, the attackers in ``trajectories.csv`` (0 without an attacker)."""
+        return 0 if self.attackers is None else len(self.attackers)
+
+    def attacker_name(self, j: int) -> str:
+        """Legend name of attacker ``j``: summary.json ``attackers[j].name``, else ``attacker <j>``."""
+        entries = self.summary.get("attackers")
+        if isinstance(entries, list) and j < len(entries) and isinstance(entries[j], dict) and entries[j].get("name"):
+            return str(entries[j]["name"])
+        return f"attacker {j}"
 
     @property
     def body_radius(self) -> float:
@@ -180,10 +216,12 @@ def load_run(run_dir: str | Path) -> RunData:
     positions[step[uav], column] = xyz[uav]
     zones[step[uav], column] = zone[uav]
     is_attacker = role == "attacker"
-    attacker = None
-    if is_attacker.any():
-        attacker = np.full((len(times), 3), np.nan)
-        attacker[step[is_attacker]] = xyz[is_attacker]
+    attacker = attackers = None
+    if is_attacker.any():  # attacker j is agent -1 - j
+        index = np.maximum(-1 - agent[is_attacker], 0)
+        attackers = np.full((int(index.max()) + 1, len(times), 3), np.nan)
+        attackers[index, step[is_attacker]] = xyz[is_attacker]
+        attacker = attackers[0]
 
     with open(metrics_path, newline="") as f:
         reader = csv.DictReader(f)
@@ -215,7 +253,8 @@ def load_run(run_dir: str | Path) -> RunData:
     return RunData(run_dir=run_dir, times=times, agent_ids=agent_ids, positions=positions, zones=zones,
                    attacker=attacker, metrics=metrics, summary=summary, params=params,
                    target=None if target is None else np.asarray(target, dtype=float),
-                   obstacles=_load_obstacles(run_dir, params), target_track=_target_track(times, metrics))
+                   obstacles=_load_obstacles(run_dir, params), target_track=_target_track(times, metrics),
+                   attackers=attackers)
 
 
 def _load_obstacles(run_dir: Path, params: dict[str, Any]) -> Any:
@@ -268,15 +307,16 @@ def _figure(width: float, height: float) -> Figure:
 
 
 def _scene_limits(data: RunData) -> np.ndarray:
-    """(3, 2) fixed axis limits: bounding box of all UAVs, the target and the attacker (with r_p), padded."""
+    """(3, 2) fixed axis limits: bounding box of all UAVs, the target and the attackers (with r_p), padded."""
     points = [data.positions.reshape(-1, 3)]
     if data.target_track is not None:
         points.append(data.target_path)
     elif data.target is not None:
         points.append(data.target[None, :])
-    if data.attacker is not None:
+    if data.attackers is not None:
         r_p = data.swarm_param("attacker_radius")
-        points += [data.attacker - r_p, data.attacker + r_p]
+        every = data.attackers.reshape(-1, 3)
+        points += [every - r_p, every + r_p]
     cloud = np.concatenate(points)
     low, high = np.nanmin(cloud, axis=0), np.nanmax(cloud, axis=0)
     pad = np.maximum(0.04 * (high - low).max(), 2.0)
@@ -409,12 +449,15 @@ class Scene:
             (self.target_now,) = ax.plot([], [], [], ls="", marker="x", ms=12, mew=2.5, color=TARGET_COLOR)
         elif data.target is not None:
             ax.plot(*data.target[:, None], ls="", marker="x", ms=12, mew=2.5, color=TARGET_COLOR)
-        self.attacker_line = None
-        self.sphere = None
-        if data.attacker is not None:
-            (self.attacker_line,) = ax.plot([], [], [], ls="", marker="s", ms=size * 1.3, mfc="none",
-                                            mec=ATTACKER_COLOR, mew=2.0)
+        self.attacker_lines = [ax.plot([], [], [], ls="", marker="s", ms=size * 1.3, mfc="none",
+                                       mec=attacker_color(j), mew=2.0)[0] for j in range(data.attacker_count)]
+        self.spheres: list[Any] = []
         self.gone_info = data.gone
+
+    @property
+    def attacker_line(self) -> Any:
+        """The marker of attacker 0 (None without an attacker)."""
+        return self.attacker_lines[0] if self.attacker_lines else None
 
     def update(self, k: int) -> None:
         data = self.data
@@ -431,15 +474,15 @@ class Scene:
             past = past[np.isfinite(past[:, 0])]
             self.target_path.set_data_3d(past[:, 0], past[:, 1], past[:, 2])
             self.target_now.set_data_3d(*data.target_track[k][:, None])
-        if self.sphere is not None:
-            self.sphere.remove()
-            self.sphere = None
-        if data.attacker is not None:
-            a = data.attacker[k]
-            self.attacker_line.set_data_3d(*a[:, None])  # arrays: Line3D needs them when NaN
+        for sphere in self.spheres:
+            sphere.remove()
+        self.spheres = []
+        for j, line in enumerate(self.attacker_lines):
+            a = data.attackers[j, k]
+            line.set_data_3d(*a[:, None])  # arrays: Line3D needs them when NaN
             if np.isfinite(a).all():
-                self.sphere = self.ax.plot_surface(*_sphere(a, self.r_p), color=ATTACKER_COLOR, alpha=0.10,
-                                                   linewidth=0, shade=False, antialiased=False)
+                self.spheres.append(self.ax.plot_surface(*_sphere(a, self.r_p), color=attacker_color(j), alpha=0.10,
+                                                         linewidth=0, shade=False, antialiased=False))
 
     def title(self, k: int) -> str:
         alive = int(np.isfinite(self.data.positions[k, :, 0]).sum())
@@ -458,11 +501,16 @@ def _scene_legend(data: RunData, with_trail: bool = True) -> list[Any]:
     if data.obstacles is not None:
         handles.append(Patch(facecolor=OBSTACLE_COLOR, alpha=0.45, edgecolor="0.35",
                              label=_obstacle_label(data.obstacles)))
-    if data.attacker is not None:
+    if data.attacker_count == 1:
         handles.append(Line2D([], [], ls="", marker="s", ms=9, mfc="none", mec=ATTACKER_COLOR, mew=2,
                               label="attacker"))
         handles.append(Patch(facecolor=ATTACKER_COLOR, alpha=0.2,
                              label=f"danger zone r_p = {data.swarm_param('attacker_radius'):g} m"))
+    elif data.attacker_count > 1:
+        handles += [Line2D([], [], ls="", marker="s", ms=9, mfc="none", mec=attacker_color(j), mew=2,
+                           label=data.attacker_name(j)) for j in range(data.attacker_count)]
+        handles.append(Patch(facecolor="0.5", alpha=0.2,
+                             label=f"danger zones r_p = {data.swarm_param('attacker_radius'):g} m (attacker's colour)"))
     kinds = {kind for _, _, kind in data.gone.values()}
     if kinds:
         handles.append(Line2D([], [], ls="", marker="*", ms=10, color=GONE_COLOR,
@@ -571,18 +619,27 @@ def plot_trajectories(data: RunData, path: Path) -> Path:
     if gone:
         kinds = " / ".join(sorted({kind for _, _, kind in gone.values()}))
         handles.append(Line2D([], [], ls="", marker="*", ms=11, color=GONE_COLOR, label=f"{kinds} ({len(gone)})"))
-    if data.attacker is not None:
-        a = data.attacker[np.isfinite(data.attacker[:, 0])]
-        ax3.plot(a[:, 0], a[:, 1], a[:, 2], color=ATTACKER_COLOR, lw=1.8, ls="--")
-        top.plot(a[:, 0], a[:, 1], color=ATTACKER_COLOR, lw=1.8, ls="--")
+    for j in range(data.attacker_count):
+        a = data.attackers[j][np.isfinite(data.attackers[j, :, 0])]
+        if not len(a):
+            continue
+        color = attacker_color(j)
+        ax3.plot(a[:, 0], a[:, 1], a[:, 2], color=color, lw=1.8, ls="--")
+        top.plot(a[:, 0], a[:, 1], color=color, lw=1.8, ls="--")
         for ax, sl in ((ax3, slice(0, 3)), (top, slice(0, 2))):
-            ax.plot(*a[[0], sl].T, ls="", marker="s", ms=9, mfc="none", mec=ATTACKER_COLOR, mew=2)
-            ax.plot(*a[[-1], sl].T, ls="", marker="s", ms=9, mfc=ATTACKER_COLOR, mec=ATTACKER_COLOR)
+            ax.plot(*a[[0], sl].T, ls="", marker="s", ms=9, mfc="none", mec=color, mew=2)
+            ax.plot(*a[[-1], sl].T, ls="", marker="s", ms=9, mfc=color, mec=color)
+    if data.attacker_count == 1 and np.isfinite(data.attacker[:, 0]).any():
         handles += [Line2D([], [], color=ATTACKER_COLOR, lw=1.8, ls="--", label="attacker path"),
                     Line2D([], [], ls="", marker="s", ms=8, mfc="none", mec=ATTACKER_COLOR, mew=2,
                            label="attacker start"),
                     Line2D([], [], ls="", marker="s", ms=8, mfc=ATTACKER_COLOR, mec=ATTACKER_COLOR,
                            label="attacker end")]
+    elif data.attacker_count > 1:
+        handles += [Line2D([], [], color=attacker_color(j), lw=1.8, ls="--", label=f"{data.attacker_name(j)} path")
+                    for j in range(data.attacker_count) if np.isfinite(data.attackers[j, :, 0]).any()]
+        handles += [Line2D([], [], ls="", marker="s", ms=8, mfc="none", mec="0.3", mew=2, label="attacker start"),
+                    Line2D([], [], ls="", marker="s", ms=8, mfc="0.3", mec="0.3", label="attacker end")]
     if data.target_track is not None:  # a moving target: its whole path, where it started and ended
         w = data.target_path
         ax3.plot(w[:, 0], w[:, 1], w[:, 2], color=TARGET_PATH_COLOR, lw=1.6)
@@ -656,10 +713,39 @@ def _has(data: RunData, *names: str) -> bool:
     return all(name in data.metrics and np.isfinite(data.metrics[name]).any() for name in names)
 
 
+def _indexed_columns(data: RunData, prefix: str, suffix: str = "") -> list[int]:
+    """The ``j`` of the metrics columns ``<prefix><j><suffix>`` with a value (e.g. ``captured_by_<j>``), ascending."""
+    found = []
+    for name in data.metrics:
+        if name.startswith(prefix) and name.endswith(suffix):
+            index = name[len(prefix):len(name) - len(suffix)]
+            if index.isdigit() and _has(data, name):
+                found.append(int(index))
+    return sorted(found)
+
+
+def _attacker_msd_columns(data: RunData) -> dict[int, tuple[str, str]]:
+    """Attacker j -> its (diffusion, non-cooperative) MSD columns, when the run has per-attacker ones.
+
+    ``msd_attacker_<j>_diffusion`` / ``_noncooperative``; attacker 0 falls back to ``msd_attacker_diffusion``
+    when it has no column of its own. {} for a run with the one-attacker columns only.
+    """
+    found = _indexed_columns(data, "msd_attacker_", "_diffusion")
+    if not found:
+        return {}
+    columns = {j: (f"msd_attacker_{j}_diffusion", f"msd_attacker_{j}_noncooperative") for j in found}
+    if 0 not in columns and _has(data, "msd_attacker_diffusion"):
+        columns[0] = ("msd_attacker_diffusion", "msd_attacker_noncooperative")
+    return dict(sorted(columns.items()))
+
+
 def timeseries_panels(data: RunData) -> list[str]:
     """The panels of ``timeseries.png``, top to bottom: those of every run, then the ones its metrics fill."""
-    panels = ["zones", "separation", "msd_target"]
-    if _has(data, "msd_attacker_diffusion"):
+    panels = ["zones"]
+    if data.attacker_count and _has(data, "alive"):
+        panels.append("survivors")
+    panels += ["separation", "msd_target"]
+    if _has(data, "msd_attacker_diffusion") or _attacker_msd_columns(data):
         panels.append("msd_attacker")
     panels += ["speed", "distance"]
     if _has(data, "min_clearance"):  # SPEC §8.2 obstacles
@@ -675,7 +761,7 @@ def plot_timeseries(data: RunData, path: Path) -> Path:
     m = data.metrics
     t = m["t"]
     panels = timeseries_panels(data)
-    heights = {"zones": 1.25, "separation": 1.0, "msd_target": 1.0, "msd_attacker": 1.0, "speed": 0.8,
+    heights = {"zones": 1.25, "survivors": 0.8, "separation": 1.0, "msd_target": 1.0, "msd_attacker": 1.0, "speed": 0.8,
                "distance": 0.8, "clearance": 1.0, "tracking": 1.0, "wind": 1.0}
     fig = _figure(11, 1.95 * sum(heights[p] for p in panels) + 1.0)
     axes = fig.subplots(len(panels), 1, sharex=True, gridspec_kw={"height_ratios": [heights[p] for p in panels]})
@@ -692,6 +778,33 @@ def plot_timeseries(data: RunData, path: Path) -> Path:
             handles, labels = ax.get_legend_handles_labels()
             ax.legend(handles[::-1], labels[::-1], loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=8,
                       title="zone", title_fontsize=8)
+        elif panel == "survivors":  # UAVs alive, and the captures (per attacker when the run has them)
+            ax.step(t, m["alive"], where="post", color=SURVIVOR_COLOR, lw=1.2, label="survivors (UAVs alive)")
+            by_attacker = _indexed_columns(data, "captured_by_")
+            for j in by_attacker:
+                ax.step(t, m[f"captured_by_{j}"], where="post", color=attacker_color(j), lw=1.1,
+                        label=f"captured by {data.attacker_name(j)}")
+            if not by_attacker and _has(data, "captured_total"):
+                ax.step(t, m["captured_total"], where="post", color=CAPTURE_COLOR, ls="--", lw=1.1,
+                        label="captured (cumulative)")
+            ax.set_ylim(0, max(len(data.agent_ids), float(np.nanmax(m["alive"]))) * 1.05)
+            ax.set_ylabel("UAVs")
+            ax.legend(loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=8)
+        elif panel == "msd_attacker" and _attacker_msd_columns(data):  # one pair of lines per attacker
+            columns = _attacker_msd_columns(data)
+            handles = []
+            for j, (diffusion, noncooperative) in columns.items():
+                color = attacker_color(j)
+                ax.plot(t, _positive(m[diffusion]), color=color, lw=1.1)
+                if noncooperative in m:
+                    ax.plot(t, _positive(m[noncooperative]), color=color, ls="--", lw=1.0)
+                handles.append(Line2D([], [], color=color, lw=1.1, label=data.attacker_name(j)))
+            handles += [Line2D([], [], color="0.3", lw=1.1, label="ATC diffusion"),
+                        Line2D([], [], color="0.3", ls="--", lw=1.0, label="non-cooperative")]
+            _log_axis(ax, [m.get(name) for pair in columns.values() for name in pair])
+            ax.set_ylabel("attacker MSD (m²)")
+            ax.legend(handles=handles, loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=8,
+                      title="attacker estimates", title_fontsize=8)
         elif panel == "separation":
             if "min_separation" in m:
                 ax.plot(t, m["min_separation"], color="black", lw=1.2, label="minimum separation")
@@ -871,6 +984,24 @@ def _target_motion_rows(data: RunData) -> list[tuple[str, Any]]:
     return [("target motion", text), ("tracking lag", tracking)]
 
 
+def _attackers_text(entries: Any) -> str | None:
+    """summary.json ``attackers`` (a list of {name, tactic, speed_ratio, captures, ...}) as one table cell."""
+    if not isinstance(entries, list) or not entries:
+        return None
+    parts = []
+    for j, entry in enumerate(entries):
+        entry = entry if isinstance(entry, dict) else {}
+        details = [str(entry["tactic"])] if entry.get("tactic") else []
+        if entry.get("speed_ratio") is not None:
+            details.append(f"speed ratio {_num(entry['speed_ratio'], 'g')}")
+        if entry.get("captures") is not None:
+            count = int(entry["captures"])
+            details.append(f"{count} capture{'' if count == 1 else 's'}")
+        name = str(entry.get("name") or f"attacker {j}")
+        parts.append(name + (f" ({', '.join(details)})" if details else ""))
+    return "; ".join(parts)
+
+
 def write_report(data: RunData, path: Path, images: Sequence[Path]) -> Path:
     s = data.summary
     msd = s.get("msd") or {}
@@ -880,6 +1011,7 @@ def write_report(data: RunData, path: Path, images: Sequence[Path]) -> Path:
              else ("yes" if reached else ("no" if reached is not None else "–")))
     captures = ", ".join(f"{int(c['agent'])} at {float(c['t']):.1f} s" for c in s.get("captures") or [])
     target = "–" if data.target is None else "(" + ", ".join(f"{c:g}" for c in data.target) + ") m"
+    attackers = _attackers_text(s.get("attackers"))
     rows = [
         ("scenario", data.scenario),
         ("engine", s.get("engine", "–")),
@@ -891,6 +1023,7 @@ def write_report(data: RunData, path: Path, images: Sequence[Path]) -> Path:
         ("wall time", _num(s.get("wall_time_s"), ".2f", "s")),
         ("real-time factor", _num(s.get("real_time_factor"), ".1f", "×")),
         ("reached target", reach),
+        *([("attackers", attackers)] if attackers else []),
         ("captured", f"{len(captured)}" + (f" ({captures})" if captures else "")),
         ("survivors", s.get("survivors", int(np.isfinite(data.positions[-1, :, 0]).sum()))),
         ("min separation", _num(s.get("min_separation_m"), ".2f", "m")),
@@ -912,19 +1045,24 @@ def write_report(data: RunData, path: Path, images: Sequence[Path]) -> Path:
     lines += [f"| {k} | {str(v).replace('|', '/')} |" for k, v in rows]
     extras = (", grey = obstacles" if data.obstacles is not None else "") + (
         ", green line = the target's path" if data.target_track is not None else "")
+    many = data.attacker_count > 1
+    attacker_text = (", □ = attackers (one colour each) with their danger spheres r_p" if many
+                     else ", □ = attacker with its danger sphere r_p" if data.attacker is not None else "")
+    survivors = ", survivors and captures" + (" per attacker" if _indexed_columns(data, "captured_by_") else "")
     timeseries_extras = "".join(text for present, text in (
         (_has(data, "min_clearance"), ", the minimum clearance to the obstacles (collisions marked)"),
         (_has(data, "tracking_lag"), ", the tracking lag of the moving target")) if present)
     captions = {
         "snapshots.png": ("Snapshots", "The fleet at successive instants (circles = UAVs coloured by zone, "
-                                       "× = target" + (", □ = attacker with its danger sphere r_p"
-                                                       if data.attacker is not None else "")
-                          + extras + "), as thesis Figs 5.3–5.22."),
-        "trajectories_3d.png": ("Trajectories", "Every UAV's path, start and end, the attacker's path and the target."),
-        "timeseries.png": ("Metrics over time", "Zone counts, separation, estimation MSD (ATC diffusion vs "
-                                                "non-cooperative, log scale), speed, distance to the target"
-                                                + timeseries_extras + " and, with wind, the wind and the "
-                                                "velocity tracking error."),
+                                       "× = target" + attacker_text + extras + "), as thesis Figs 5.3–5.22."),
+        "trajectories_3d.png": ("Trajectories", "Every UAV's path, start and end, "
+                                + ("the attackers' paths (one colour each)" if many else "the attacker's path")
+                                + " and the target."),
+        "timeseries.png": ("Metrics over time", "Zone counts"
+                           + (survivors if "survivors" in timeseries_panels(data) else "")
+                           + ", separation, estimation MSD (ATC diffusion vs non-cooperative, log scale), "
+                             "speed, distance to the target" + timeseries_extras
+                           + " and, with wind, the wind and the velocity tracking error."),
         "flight.gif": ("Animation", "The whole flight."),
     }
     for image in images:
