@@ -69,6 +69,13 @@
       step_size: 0.5            # nu (SPEC §4.6)
       capture_radius: 1.0       # m, r_cap (SPEC §4.6)
       capture_by_segment: false # also test closest approach of the step's two segments (SPEC §4.6)
+      tactic: nearest           # nearest (thesis) | split (greedy assignment) | intercept (aim ahead), SPEC §8.3
+      prediction_horizon: 5.0   # s, intercept: the longest look-ahead of the aim point
+      velocity_gain: 0.05       # 1, intercept: kappa of the alpha-beta track of the chased UAV
+    # attackers:                # SPEC §8.3, K >= 1 named entries over the attacker: block's values, e.g.
+    #   names: [west, south]    # attacker j = the j-th name: /attacker/odom, /attacker_1/odom, ...
+    #   west: {start: [-15.0, 6.0, 6.0], tactic: split}
+    #   south: {start: [6.0, -15.0, 6.0], speed_ratio: 1.0}
     world:
       body_radius: 0.3          # m, r_b against obstacles (SPEC §8.2)
       obstacle_range: 10.0      # m, R_o: obstacles within this clearance are sensed

@@ -238,8 +238,8 @@ def test_decide_batch_equals_ros_style_single_agents(scenario: str, n: int, step
         ids = engine.alive_ids
         positions, velocities = engine.positions[ids], engine.velocities[ids]
         view = world.perceive(ids, positions, params)
-        noise = world.draw_fleet_noise(world.sensor_generators(9, n), ids, engine.has_attacker)
-        attacker = engine.attacker.position.copy() if engine.has_attacker else None
+        noise = world.draw_fleet_noise(world.sensor_generators(9, n), ids, engine.k)
+        attacker = engine.attacker_positions
         observation = agent.make_observation(positions, velocities, view.degrees, engine.target, attacker, noise,
                                              params)
         payloads = agent.adapt_phase(engine.memory, observation, params)

@@ -191,7 +191,8 @@ def test_first_step_initialises_estimates_from_the_measurement():
     params = SwarmParams()
     observation, payload, memory, command = _fleet_run(params, 1)[0]
     s_food = observation.position + observation.food_distance[:, None] * observation.food_direction
-    s_attacker = observation.position + observation.attacker_distance[:, None] * observation.attacker_direction
+    s_attacker = (observation.position[:, None, :]
+                  + observation.attacker_distance[..., None] * observation.attacker_direction)  # (B, K, 3)
     np.testing.assert_array_equal(memory.w_food, s_food)
     np.testing.assert_array_equal(memory.w_attacker, s_attacker)
     np.testing.assert_array_equal(memory.w_food_noncoop, s_food)

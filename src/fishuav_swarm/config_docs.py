@@ -9,6 +9,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from fishuav_attacker.core import team as attacker_team
 from fishuav_dynamics.core.paramspec import describe
 from fishuav_swarm.config import BLOCKS, config_dir, scenario_names
 from fishuav_swarm.core import obstacles as obstacle_rules
@@ -80,6 +81,22 @@ def obstacles_section() -> list[str]:
             "| shape | keys |", "|---|---|", *rows, ""]
 
 
+def attackers_section() -> list[str]:
+    return ["## `attackers`", "",
+            "K >= 1 attackers (SPEC §8.3) as named entries, in the obstacles' encoding: `names` lists them in "
+            "attacker order (attacker j = the j-th name; its topic is `/attacker/odom` for j = 0, "
+            "`/attacker_<j>/odom` after), each name is a mapping of `attacker.*` keys "
+            f"({', '.join(f'`{k}`' for k in attacker_team.ENTRY_KEYS)}); keys left out take the `attacker:` "
+            "block's values. Without `attackers` the team is the `attacker:` block alone (K = 1, the thesis); "
+            "`attacker.enabled: false` is no attacker. Refused with exit 2, naming the entry: an empty `names` "
+            "with `attacker.enabled`, an entry starting within its `capture_radius` of a UAV's start, two entries "
+            "with the same start, a NaN or out-of-range value.", "",
+            "```yaml", "/**:", "  ros__parameters:", "    attacker: {speed_ratio: 0.8, tactic: split}",
+            "    attackers:", "      names: [west, south, ahead]", "      west: {start: [-15.0, 6.0, 6.0]}",
+            "      south: {start: [6.0, -15.0, 6.0], speed_ratio: 1.0}",
+            "      ahead: {start: [25.0, 25.0, 6.0], tactic: intercept}", "```", ""]
+
+
 def scenarios_section() -> list[str]:
     lines = ["## Scenarios", "", "`--scenario NAME` takes every `config/NAME.yaml`:", "",
              "| scenario | what it is |", "|---|---|"]
@@ -99,6 +116,7 @@ def render() -> str:
     for block in BLOCKS:
         lines += block_table(block)
     lines += obstacles_section()
+    lines += attackers_section()
     return "\n".join(lines).rstrip() + "\n"
 
 
