@@ -69,11 +69,20 @@ def test_the_team_round_trips_through_the_resolved_parameter_file(tmp_path):
     ({"names": ["a0"], "a0": {"start": [-20.0, 0.0, 0.0], "colour": "red"}}, "attackers.a0.colour"),
     ({"names": ["a0"], "a1": {"start": [-20.0, 0.0, 0.0]}}, "attackers.a1"),      # not listed
     ({"names": ["a0", "a0"], "a0": {"start": [1.0, 2.0, 3.0]}}, "attackers.names"),  # listed twice
+    ({**team_tree((-20.0, 0.0, 0.0)), "count": 2}, "attackers.count"),            # more than listed
+    ({**team_tree((-20.0, 0.0, 0.0)), "count": 0}, "attackers.count"),            # K = 0
 ])
 def test_bad_attacker_entries_are_refused_naming_the_entry(tree, field):
     with pytest.raises(ConfigError) as raised:
         load_config("evade", overrides={**SMALL, "attackers": tree})
     assert raised.value.field == field or raised.value.field.startswith(field + "[")
+
+
+def test_count_flies_the_first_k_listed_entries():
+    for k in (1, 2, 3, 4):
+        config = load_config("pack", overrides={**SMALL, "attackers": {"count": k}})
+        assert config.attacker_names == ("west", "south", "ahead", "above")[:k]
+        assert len(config.team) == k == len(ReferenceEngine(config, "kinematic").attackers)
 
 
 def test_a_bad_entry_exits_2_from_the_command_line(tmp_path):

@@ -206,6 +206,15 @@ def _check_known(values: dict[str, Any], prefix: str) -> None:
             _check_known(body, f"{path}.")
 
 
+def merge_layer(merged: dict[str, Any], layer: dict[str, Any]) -> dict[str, Any]:
+    """Merge one configuration layer over the ones below; a layer that lists ``attackers.names`` defines the whole
+    team (the entries of the layers below are dropped: a team is one unit, SPEC §8.3)."""
+    team = layer.get("attackers") if isinstance(layer, dict) else None
+    if isinstance(team, dict) and "names" in team:
+        merged.pop("attackers", None)
+    return deep_merge(merged, layer)
+
+
 def load_config(scenario: str | None = None, config_file: str | Path | None = None,
                 overrides: dict[str, dict[str, Any]] | None = None) -> RunConfig:
     """Merge defaults, the scenario's file, an optional user file and overrides; validate."""
@@ -215,8 +224,7 @@ def load_config(scenario: str | None = None, config_file: str | Path | None = No
     names = scenario_names()
     if chosen not in names:
         raise ConfigError("mission.scenario", f"{chosen!r} is not one of {', '.join(names)}")
-    deep_merge(merged, read_ros_params_yaml(config_dir() / f"{chosen}.yaml"))
-    deep_merge(merged, user)
-    deep_merge(merged, overrides or {})
+    for layer in (read_ros_params_yaml(config_dir() / f"{chosen}.yaml"), user, overrides or {}):
+        merge_layer(merged, layer)
     merged.setdefault("mission", {})["scenario"] = chosen
     return build_config(merged)

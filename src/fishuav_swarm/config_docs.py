@@ -87,7 +87,10 @@ def attackers_section() -> list[str]:
             "attacker order (attacker j = the j-th name; its topic is `/attacker/odom` for j = 0, "
             "`/attacker_<j>/odom` after), each name is a mapping of `attacker.*` keys "
             f"({', '.join(f'`{k}`' for k in attacker_team.ENTRY_KEYS)}); keys left out take the `attacker:` "
-            "block's values. Without `attackers` the team is the `attacker:` block alone (K = 1, the thesis); "
+            "block's values; `count: K` flies only the first K listed entries (a pool for studies of K: "
+            "`--set attackers.count=1,2,3,4`). A layer (scenario, `--config` file) that lists `names` defines the "
+            "whole team: the entries of the layers below are dropped. "
+            "Without `attackers` the team is the `attacker:` block alone (K = 1, the thesis); "
             "`attacker.enabled: false` is no attacker. Refused with exit 2, naming the entry: an empty `names` "
             "with `attacker.enabled`, an entry starting within its `capture_radius` of a UAV's start, two entries "
             "with the same start, a NaN or out-of-range value.", "",

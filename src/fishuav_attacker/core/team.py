@@ -8,7 +8,8 @@ A ROS parameter file holds no list of maps, so the K attackers are named entries
       east: {start: [40.0, 9.0, 6.0]}      # keys left out take the attacker: block's values
 
 Every key of the ``attacker:`` block may be given per entry except ``enabled``; the ``attacker:`` block is
-the team's defaults. Without an ``attackers`` tree the team is the ``attacker:`` block alone (K = 1, the
+the team's defaults. ``count: K`` (optional) flies only the first K listed entries, so one file can hold a
+pool of attackers and a study can sweep K (``--set attackers.count=1,2,3,4``). Without an ``attackers`` tree the team is the ``attacker:`` block alone (K = 1, the
 thesis); ``attacker.enabled: false`` is no attacker at all (K = 0).
 """
 
@@ -28,6 +29,7 @@ from fishuav_swarm.core.params import AttackerParams
 CONFIG_PREFIX = "attackers"
 NAME_PATTERN = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 ENTRY_KEYS = tuple(f.name for f in dataclasses.fields(AttackerParams) if f.name != "enabled")
+RESERVED = ("names", "count")  # keys of the tree that are not entries
 SINGLE_NAME = "attacker"  # the name of the one attacker of an ``attacker:`` block without a team
 
 
@@ -75,15 +77,19 @@ def team_from_config(tree: Mapping[str, Any] | None, base: AttackerParams,
                                              "entry, or set attacker.enabled: false for a run without attackers")
     seen: set[str] = set()
     for name in names:
-        if not isinstance(name, str) or not NAME_PATTERN.match(name) or name == "names":
+        if not isinstance(name, str) or not NAME_PATTERN.match(name) or name in RESERVED:
             raise ConfigError(f"{prefix}.names", f"{name!r} is not a valid attacker name "
-                                                 "(an identifier [A-Za-z][A-Za-z0-9_]*, not 'names')")
+                                                 "(an identifier [A-Za-z][A-Za-z0-9_]*, not 'names' or 'count')")
         if name in seen:
             raise ConfigError(f"{prefix}.names", f"{name!r} is listed twice")
         seen.add(name)
     for key in tree:
-        if key != "names" and key not in seen:
+        if key not in RESERVED and key not in seen:
             raise ConfigError(f"{prefix}.{key}", "this entry is not listed in names")
+    count = tree.get("count")
+    if count is not None and (isinstance(count, bool) or not isinstance(count, int) or not 1 <= count <= len(names)):
+        raise ConfigError(f"{prefix}.count", f"{count!r}: the number of listed entries that fly, an integer in "
+                                             f"1..{len(names)}")
     base_values = {key: getattr(base, key) for key in ENTRY_KEYS}
     members = []
     for name in names:
@@ -103,7 +109,8 @@ def team_from_config(tree: Mapping[str, Any] | None, base: AttackerParams,
             if np.array_equal(starts[later], starts[earlier]):
                 raise ConfigError(f"{prefix}.{names[later]}.start", f"the same start as {names[earlier]} "
                                   f"({', '.join(f'{v:g}' for v in starts[later])}): two attackers would fly as one")
-    return AttackerTeam(names=tuple(names), members=tuple(members))
+    flying = len(names) if count is None else count
+    return AttackerTeam(names=tuple(names[:flying]), members=tuple(members[:flying]))
 
 
 def team_to_config(team: AttackerTeam) -> dict[str, Any] | None:
