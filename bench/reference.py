@@ -6,6 +6,8 @@ Cases (sim time = steps x Δt = 0.2 s):
   (b) scenario evade, N = 1000, vehicle "kinematic" (thesis 4.8):                   goal >= 10x
   (c) as (b) with 50 spherical obstacles (r = 1 m) at lattice-cell centres among the fleet, so every agent
       senses some and the SPEC §8.2 avoidance runs for real: goal step time <= 1.3x that of (b)
+  (d) scenario pack, N = 27, dynamic, K = 1 attacker (attackers.count = 1)
+  (e) as (d) with K = 4 attackers (one ATC estimate per attacker, SPEC §8.3): goal step time <= 1.3x that of (d)
 
 Before any timing a warm-up compiles (or loads from the numba cache) both vehicle kernels and flies a
 throw-away engine a few steps (and, for N above the dense-eigensolver limit, runs the sparse λ₂ path once:
@@ -70,6 +72,7 @@ class Case:
     profile_steps: int
     profile_budget_s: float
     obstacles: int = 0  # spheres among the start lattice (case c)
+    attackers: int = 0  # attackers.count of the scenario's pool (cases d, e); 0: the scenario's own
 
 
 MIN_STEPS = 3  # a round always measures at least this many steps
@@ -86,6 +89,9 @@ def cases(quick: bool) -> list[Case]:
         Case("c", "evade N=1000 kinematic, 50 obstacles", "evade", 1000, "kinematic", 10.0,
              steps=10 if quick else 100, budget_s=10.0 if quick else 45.0, rounds=1,
              profile_steps=5 if quick else 25, profile_budget_s=8.0 if quick else 20.0, obstacles=50),
+        *(Case(key, f"pack N=27 dynamic, K={k}", "pack", 27, "dynamic", 0.0, steps=100 if quick else 300,
+               budget_s=10.0 if quick else 20.0, rounds=2 if quick else 3, profile_steps=100 if quick else 300,
+               profile_budget_s=10.0, attackers=k) for key, k in (("d", 1), ("e", 4))),
     ]
 
 
@@ -111,6 +117,8 @@ def make_engine(case: Case, n: int | None = None) -> ReferenceEngine:
     overrides: dict[str, Any] = {"swarm": {"n": n}, "mission": {"seed": SEED}}
     if case.obstacles and n == case.n:
         overrides["world"] = {"obstacles": lattice_obstacles(case.obstacles, 6.0, n)}
+    if case.attackers:
+        overrides["attackers"] = {"count": case.attackers}
     config = load_config(case.scenario, overrides=overrides)
     return ReferenceEngine(config, case.vehicle)
 
@@ -147,8 +155,8 @@ STEP_PHASES: list[tuple[str, Any, str]] = [
     ("gather payloads/sensed", agent, "gather_sensed"),
     ("decide_phase (combine, v)", agent, "decide_phase"),
     ("step_metrics", world, "step_metrics"),
-    ("attacker_step", chase, "attacker_step"),
-    ("captures", chase, "captured"),
+    ("attackers (pack_step)", chase, "pack_step"),
+    ("captures", chase, "capturing_attacker"),
 ]
 # (parent phase, sub-phase name, owner, attribute): callees inside a phase worth their own row
 SUB_PHASES: list[tuple[str, str, Any, str]] = [
@@ -388,6 +396,11 @@ def main() -> int:
         ratio = keyed["c"]["best"]["step_ms_median"] / keyed["b"]["best"]["step_ms_median"]
         print(f"\n(c)/(b) median step time with 50 obstacles: {ratio:.2f}x (goal <= 1.3x: "
               f"{'met' if ratio <= 1.3 else 'not met'})")
+    if "d" in keyed and "e" in keyed:
+        ratio = keyed["e"]["best"]["step_ms_median"] / keyed["d"]["best"]["step_ms_median"]
+        cpu = keyed["e"]["best"]["cpu_s"] / keyed["d"]["best"]["cpu_s"]  # the same steps: the CPU ratio of a round
+        print(f"\n(e)/(d) median step time with K = 4 attackers vs K = 1: {ratio:.2f}x wall, {cpu:.2f}x CPU "
+              f"(goal <= 1.3x: {'met' if ratio <= 1.3 else 'not met'})")
     for case, r in results:
         print_phases(case, r)
     for case, prof in profiles:
