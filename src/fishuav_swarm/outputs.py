@@ -139,6 +139,9 @@ def summary_table(summary: dict[str, Any]) -> str:
         ("velocity tracking RMS", "-" if summary.get("velocity_tracking_rms_m_s") is None
          else f"{summary['velocity_tracking_rms_m_s']:.3f} m/s"),
     ]
+    pack = summary.get("attackers") or []
+    if len(pack) > 1:  # SPEC §8.3
+        rows.append(("captures by attacker", ", ".join(f"{a['name']} ({a['tactic']}) {a['captures']}" for a in pack)))
     wind = summary.get("wind")
     if wind:
         mean = ", ".join("-" if v is None else f"{v:.2f}" for v in wind["mean_m_s"])
