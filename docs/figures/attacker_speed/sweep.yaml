@@ -9,7 +9,7 @@ layout: packed
 seeds: 0:20
 set:
   attacker.speed_ratio: [0.6, 0.8, 1.0, 1.2, 1.4]
-  swarm.n: [27]
-out: /tmp/sw_study
+  swarm.n: [27, 64]
+out: /work/sweeps/attacker-speed
 keep_runs: false
 domain_ids: 1:102
