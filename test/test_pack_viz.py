@@ -15,7 +15,6 @@ import struct
 import numpy as np
 import pytest
 import yaml
-from rclpy.serialization import serialize_message
 from visualization_msgs.msg import Marker, MarkerArray
 
 from fishuav_msgs_py import markers
@@ -79,7 +78,8 @@ def test_one_attacker_as_a_1_by_3_array_draws_exactly_the_same_markers(estimates
     attacker, est = ATTACKERS[0], ESTIMATES[:, 0] if estimates else None
     flat = build(attacker, est)
     stacked = build(attacker[None, :], None if est is None else est[:, None, :])
-    assert serialize_message(flat) == serialize_message(stacked)
+    # field by field (message ==), not CDR bytes: serialize_message leaves alignment padding uninitialised, so
+    # two equal messages can differ in their bytes (seen here after memory-heavy tests)
     assert flat == stacked
     assert {(m.ns, m.id) for m in flat.markers if m.ns.startswith("attacker")} == (
         {("attacker", 0), ("attacker", 1), ("attacker", 2)} | ({("attacker_estimates", 0)} if estimates else set()))
@@ -91,7 +91,7 @@ def test_one_attacker_as_a_1_by_3_array_draws_exactly_the_same_markers(estimates
                        FOOD, est)
         many = b.update(STAMP + step, IDS, POSITIONS, ZONES, target, attacker[None, :] if present else None, R_P,
                         EDGES, FOOD, None if est is None else est[:, None, :])
-        assert serialize_message(one) == serialize_message(many)
+        assert one == many
 
 
 def test_one_attacker_scene_keeps_its_fields():

@@ -9,8 +9,9 @@ A ROS parameter file holds no list of maps, so the K attackers are named entries
 
 Every key of the ``attacker:`` block may be given per entry except ``enabled``; the ``attacker:`` block is
 the team's defaults. ``count: K`` (optional) flies only the first K listed entries, so one file can hold a
-pool of attackers and a study can sweep K (``--set attackers.count=1,2,3,4``). Without an ``attackers`` tree the team is the ``attacker:`` block alone (K = 1, the
-thesis); ``attacker.enabled: false`` is no attacker at all (K = 0).
+pool of attackers and a study can sweep K (``--set attackers.count=1,2,3,4``). Without an ``attackers`` tree
+the team is the ``attacker:`` block alone (K = 1, the thesis); ``attacker.enabled: false`` is no attacker at
+all (K = 0).
 """
 
 from __future__ import annotations
