@@ -232,8 +232,8 @@ class UavNode(Node):
             self.create_subscription(Float64MultiArray, names.STATUS, self._on_status, qos.STATUS_READER_QOS)
             self._announce = self.create_timer(ANNOUNCE_PERIOD, self._announce_initial_state,
                                                clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self.get_logger().info(f"UAV {self.agent_id} in hover at {position.tolist()} m, mode {self.params.mode}, "
-                               f"hold {self.hold_interval} s, {'free run' if self.free_run else 'lockstep'}")
+        self.get_logger().debug(f"UAV {self.agent_id} in hover at {position.tolist()} m, mode {self.params.mode}, "
+                                f"hold {self.hold_interval} s, {'free run' if self.free_run else 'lockstep'}")
 
     @property
     def rejected_commands(self) -> int:

@@ -328,6 +328,9 @@ class WorldNode(Node):
         if self._start_wall is None:
             self._start_wall = time.monotonic()
             self.startup_s = self._start_wall - self._created
+            self.get_logger().info(f"{self.n} UAVs in hover ({self.vehicle_kind}, mode {self.config.vehicle.mode}), "
+                                   f"{self.k} attacker{'s' if self.k != 1 else ''}: every node discovered after "
+                                   f"{self.startup_s:.1f} s; flying")
             self.progress = Progress(self.duration) if self.show_progress else None
         odoms = self.odom_inbox.pop(i, {})
         attacker_now, attacker_velocity = self._attackers_at(self.attacker_inbox.pop(i, {}))
