@@ -259,3 +259,41 @@ def test_observation_carries_one_bearing_per_attacker():
     assert observation.attacker_direction.shape == (2, 3, 3)
     np.testing.assert_allclose(observation.attacker_distance[0], [10.0, 20.0, 5.0])
     np.testing.assert_allclose(observation.attacker_distance[1], [9.0, np.hypot(1.0, 20.0), np.hypot(1.0, 5.0)])
+
+
+# --------------------------------------------------------------------------- fast paths and their oracles
+def test_one_combine_for_every_attacker_equals_the_per_attacker_combine_bit_for_bit():
+    from fishuav_swarm.core import atc, weights  # noqa: PLC0415
+
+    generator = np.random.default_rng(5)
+    for batch, links, k in ((1, 1, 1), (7, 3, 4), (27, 6, 3), (5, 9, 2)):
+        own = generator.normal(size=(batch, k, 3)) * 30
+        neighbors = generator.normal(size=(batch, links, k, 3)) * 30
+        mask = generator.random((batch, links)) < 0.7
+        degree = generator.integers(1, 6, size=batch)
+        a = weights.combination_weights("metropolis", degree, generator.integers(1, 6, size=(batch, links)), mask)
+        many = atc.combine_many(own, neighbors, a, mask)
+        for j in range(k):
+            assert np.array_equal(many[:, j], atc.combine_step(own[:, j], neighbors[:, :, j], a, mask))
+
+
+def test_batched_bearings_and_nearest_uavs_equal_the_one_at_a_time_oracles():
+    from fishuav_swarm.core import measurement  # noqa: PLC0415
+
+    generator = np.random.default_rng(8)
+    params = SwarmParams()
+    positions = generator.normal(size=(9, 3)) * 20
+    attackers = generator.normal(size=(4, 3)) * 20
+    noise = generator.normal(size=(9, 5, 4))
+    observation = agent.make_observation(positions, np.zeros((9, 3)), np.ones(9, dtype=int), np.zeros(3), attackers,
+                                         noise, params)
+    for j in range(4):
+        direction, distance = measurement.noisy_bearing(positions, attackers[j], noise[:, 1 + j, :3],
+                                                        noise[:, 1 + j, 3], params.sigma_direction, params.sigma_range)
+        assert np.array_equal(observation.attacker_direction[:, j], direction)
+        assert np.array_equal(observation.attacker_distance[:, j], distance)
+    ids = np.arange(9)[::-1].copy()
+    rows = chase.nearest_uavs(attackers, positions, ids)
+    assert rows.tolist() == [chase.nearest_uav(a, positions, ids) for a in attackers]
+    tied = np.array([[1.0, 0, 0], [-1.0, 0, 0]])
+    assert chase.nearest_uavs(np.zeros((1, 3)), tied, np.array([5, 2])).tolist() == [1]

@@ -60,6 +60,21 @@ def nearest_uav(attacker_position: np.ndarray, uav_positions: np.ndarray, uav_id
     return int(tied[np.argmin(np.asarray(uav_ids)[tied])])
 
 
+def nearest_uavs(attacker_positions: np.ndarray, uav_positions: np.ndarray, uav_ids: np.ndarray) -> np.ndarray:
+    """:func:`nearest_uav` of every attacker at once (the same distances); (K,) int, −1 without UAVs."""
+    attackers = np.asarray(attacker_positions, dtype=float).reshape(-1, 3)
+    uavs = np.asarray(uav_positions, dtype=float).reshape(-1, 3)
+    if uavs.shape[0] == 0:
+        return np.full(attackers.shape[0], NO_TARGET, dtype=np.int64)
+    distance = np.linalg.norm(uavs[None, :, :] - attackers[:, None, :], axis=-1)
+    ids = np.asarray(uav_ids)
+    rows = np.empty(attackers.shape[0], dtype=np.int64)
+    for j in range(attackers.shape[0]):
+        tied = np.flatnonzero(distance[j] == distance[j].min())
+        rows[j] = tied[0] if tied.size == 1 else tied[np.argmin(ids[tied])]
+    return rows
+
+
 def assign_targets(attacker_positions: np.ndarray, tactics: tuple[str, ...], uav_positions: np.ndarray,
                    uav_ids: np.ndarray) -> np.ndarray:
     """Row of the UAV each attacker chases this step, SPEC §8.3; (K,) int, −1 where no UAV is left.
@@ -72,7 +87,7 @@ def assign_targets(attacker_positions: np.ndarray, tactics: tuple[str, ...], uav
     attackers = np.asarray(attacker_positions, dtype=float).reshape(-1, 3)
     uavs = np.asarray(uav_positions, dtype=float).reshape(-1, 3)
     ids = np.asarray(uav_ids)
-    rows = np.array([nearest_uav(p, uavs, ids) for p in attackers], dtype=np.int64)
+    rows = nearest_uavs(attackers, uavs, ids)
     splitting = [j for j, tactic in enumerate(tactics) if tactic == "split"]
     if len(splitting) < 2 or uavs.shape[0] == 0:
         return rows

@@ -170,12 +170,11 @@ def make_observation(position: np.ndarray, velocity: np.ndarray, degree: np.ndar
         position, food, noise[:, FOOD_ROW, :3], noise[:, FOOD_ROW, 3], params.sigma_direction, params.sigma_range)
     attacker_direction = attacker_distance = None
     if attacker is not None:
-        attackers = np.asarray(attacker, dtype=float).reshape(-1, 3)
-        bearings = [measurement.noisy_bearing(position, attackers[j], noise[:, ATTACKER_ROW + j, :3],
-                                              noise[:, ATTACKER_ROW + j, 3], params.sigma_direction, params.sigma_range)
-                    for j in range(attackers.shape[0])]
-        attacker_direction = np.stack([direction for direction, _ in bearings], axis=1)
-        attacker_distance = np.stack([distance for _, distance in bearings], axis=1)
+        attackers = np.asarray(attacker, dtype=float).reshape(-1, 3)  # every attacker at once: (B, K, ·), the
+        rows = slice(ATTACKER_ROW, ATTACKER_ROW + attackers.shape[0])  # same arithmetic per (agent, attacker)
+        attacker_direction, attacker_distance = measurement.noisy_bearing(
+            np.asarray(position, dtype=float)[:, None, :], attackers, noise[:, rows, :3], noise[:, rows, 3],
+            params.sigma_direction, params.sigma_range)
     return Observation(position=np.asarray(position, dtype=float), velocity=np.asarray(velocity, dtype=float),
                        food_direction=food_direction, food_distance=food_distance,
                        degree=np.asarray(degree, dtype=np.int64), attacker_direction=attacker_direction,
@@ -277,8 +276,11 @@ def decide_phase(memory: AgentMemory, observation: Observation, own: ExchangePay
         a_food, mask_food = gated(own.psi_food, neighbors.psi_food)
         attacker_weights = [gated(own.psi_attacker[:, j], neighbors.psi_attacker[:, :, j]) for j in range(slots)]
     w_food = np.where(first3, own.psi_food, atc.combine_step(own.psi_food, neighbors.psi_food, a_food, mask_food))
-    combined = np.stack([atc.combine_step(own.psi_attacker[:, j], neighbors.psi_attacker[:, :, j], a_j, mask_j)
-                         for j, (a_j, mask_j) in enumerate(attacker_weights)], axis=1)
+    if params.resilient_combine:  # each attacker's own gated weights
+        combined = np.stack([atc.combine_step(own.psi_attacker[:, j], neighbors.psi_attacker[:, :, j], a_j, mask_j)
+                             for j, (a_j, mask_j) in enumerate(attacker_weights)], axis=1)
+    else:  # one set of weights: every attacker in one call (bit-identical to the per-attacker loop, tested)
+        combined = atc.combine_many(own.psi_attacker, neighbors.psi_attacker, a, mask)
     w_attacker = np.where(first_slots, own.psi_attacker, combined)
     w_attacker_prev = np.where(first_slots, w_attacker, memory.w_attacker)
     v_attacker = atc.attacker_velocity_estimate(w_attacker, w_attacker_prev, params.dt)

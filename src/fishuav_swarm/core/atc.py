@@ -26,6 +26,18 @@ def combine_step(own_intermediate: np.ndarray, neighbor_intermediates: np.ndarra
     return own + (neighbor_weights[..., None] * neighbors).sum(axis=1)
 
 
+def combine_many(own_intermediates: np.ndarray, neighbor_intermediates: np.ndarray, weights: np.ndarray,
+                 neighbor_mask: np.ndarray) -> np.ndarray:
+    """:func:`combine_step` for S quantities sharing one set of weights (the K attackers' ψ^p, SPEC §8.3):
+    own (B, S, 3), neighbours (B, L, S, 3); (B, S, 3), element by element the same sums in the same order."""
+    weights = np.asarray(weights, dtype=float)
+    mask = np.asarray(neighbor_mask, dtype=bool)
+    neighbor_weights = np.where(mask, weights[:, 1:], 0.0)
+    neighbors = np.where(mask[..., None, None], np.asarray(neighbor_intermediates, dtype=float), 0.0)
+    own = weights[:, :1, None] * np.asarray(own_intermediates, dtype=float)
+    return own + (neighbor_weights[..., None, None] * neighbors).sum(axis=1)
+
+
 def initial_estimate(first_measurement: np.ndarray) -> np.ndarray:
     """Initial estimate w_{k,0} = s_{k,0}, SPEC §3.2."""
     return np.array(first_measurement, dtype=float, copy=True)

@@ -234,7 +234,7 @@ def attacker_msd(w_attacker: np.ndarray, w_attacker_noncoop: np.ndarray, attacke
         return {"msd_attacker_diffusion": metrics.mean_square_deviation(w[:, 0], truth[0]),
                 "msd_attacker_noncooperative": metrics.mean_square_deviation(w_nc[:, 0], truth[0])}
     out: dict[str, float] = {}
-    for j in range(k):
+    for j in range(k):  # one contiguous MSD per attacker (a batched mean would round differently)
         out[f"msd_attacker_{j}_diffusion"] = metrics.mean_square_deviation(w[:, j], truth[j])
         out[f"msd_attacker_{j}_noncooperative"] = metrics.mean_square_deviation(w_nc[:, j], truth[j])
     for kind in ("diffusion", "noncooperative"):

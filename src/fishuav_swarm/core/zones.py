@@ -81,13 +81,10 @@ def nearest_attacker(position: np.ndarray, attacker_estimates: np.ndarray) -> np
 
 def pack_fleeing_velocity(position: np.ndarray, attacker_estimates: np.ndarray, attacker_radius: float) -> np.ndarray:
     """Zone-IV velocity with K attackers v^a = Σ_{j: ρ_j < r_p} (r_p/ρ_j − 1)(x − w^{p_j}), SPEC §8.3; (B, 3)."""
-    estimates = np.asarray(attacker_estimates, dtype=float)
-    position = np.asarray(position, dtype=float)
-    total = np.zeros_like(position)
-    for j in range(estimates.shape[1]):
-        inside = np.linalg.norm(position - estimates[:, j], axis=-1) < attacker_radius
-        total = total + np.where(inside[:, None], fleeing_velocity(position, estimates[:, j], attacker_radius), 0.0)
-    return total
+    away = np.asarray(position, dtype=float)[:, None, :] - np.asarray(attacker_estimates, dtype=float)
+    rho = np.linalg.norm(away, axis=-1)
+    gain = np.where((rho > 0.0) & (rho < attacker_radius), attacker_radius / np.where(rho > 0.0, rho, 1.0) - 1.0, 0.0)
+    return (gain[..., None] * away).sum(axis=1)
 
 
 def pack_avoidance(position: np.ndarray, food_estimate: np.ndarray, attacker_estimates: np.ndarray | None,
