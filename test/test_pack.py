@@ -297,3 +297,16 @@ def test_batched_bearings_and_nearest_uavs_equal_the_one_at_a_time_oracles():
     assert rows.tolist() == [chase.nearest_uav(a, positions, ids) for a in attackers]
     tied = np.array([[1.0, 0, 0], [-1.0, 0, 0]])
     assert chase.nearest_uavs(np.zeros((1, 3)), tied, np.array([5, 2])).tolist() == [1]
+
+
+def test_the_per_attacker_msd_equals_one_mean_square_deviation_per_attacker_bit_for_bit():
+    from fishuav_swarm.core import metrics  # noqa: PLC0415
+
+    generator = np.random.default_rng(3)
+    for batch in (1, 7, 8, 9, 27, 64, 513):
+        w, w_nc = generator.normal(size=(2, batch, 4, 3)) * 10
+        truth = generator.normal(size=(4, 3)) * 10
+        row = world.attacker_msd(w, w_nc, truth)
+        for j in range(4):
+            assert row[f"msd_attacker_{j}_diffusion"] == metrics.mean_square_deviation(w[:, j], truth[j])
+            assert row[f"msd_attacker_{j}_noncooperative"] == metrics.mean_square_deviation(w_nc[:, j], truth[j])

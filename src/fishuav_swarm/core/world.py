@@ -234,9 +234,12 @@ def attacker_msd(w_attacker: np.ndarray, w_attacker_noncoop: np.ndarray, attacke
         return {"msd_attacker_diffusion": metrics.mean_square_deviation(w[:, 0], truth[0]),
                 "msd_attacker_noncooperative": metrics.mean_square_deviation(w_nc[:, 0], truth[0])}
     out: dict[str, float] = {}
-    for j in range(k):  # one contiguous MSD per attacker (a batched mean would round differently)
-        out[f"msd_attacker_{j}_diffusion"] = metrics.mean_square_deviation(w[:, j], truth[j])
-        out[f"msd_attacker_{j}_noncooperative"] = metrics.mean_square_deviation(w_nc[:, j], truth[j])
+    for kind, estimate in (("diffusion", w), ("noncooperative", w_nc)):
+        error = estimate - truth[None]
+        # one contiguous row per attacker, reduced along it: the sums of mean_square_deviation(w[:, j], truth[j])
+        per_attacker = np.mean(np.ascontiguousarray(np.sum(error * error, axis=-1).T), axis=1)
+        for j, value in enumerate(per_attacker.tolist()):
+            out[f"msd_attacker_{j}_{kind}"] = value
     for kind in ("diffusion", "noncooperative"):
         out[f"msd_attacker_{kind}"] = float(np.mean([out[f"msd_attacker_{j}_{kind}"] for j in range(k)]))
     return out
