@@ -42,3 +42,14 @@ def test_the_record_tables_list_every_field():
     for schema in (docs.records.SENSING, docs.records.EXCHANGE, docs.records.ESTIMATE, docs.records.STATUS):
         for label, _ in schema.fields:
             assert f"| `{label}` |" in page
+
+
+def test_the_algorithms_page_is_current_and_names_the_main_rules():
+    from fishuav_swarm import algorithms_docs  # noqa: PLC0415
+
+    text = algorithms_docs.render()
+    assert (ROOT / "docs" / "algorithms.md").read_text() == text, \
+        "run: python -m fishuav_swarm.algorithms_docs --out docs/algorithms.md"
+    for function in ("atc.combine_step", "zones.fleeing_velocity", "zones.pack_avoidance", "chase.assign_targets",
+                     "chase.chase_velocity", "obstacles.avoid_obstacles"):
+        assert f".{function}` |" in text, function
