@@ -1,68 +1,310 @@
-"""The reference engine's rosbag2 MCAP bag: the topics a ROS run would carry, encoded by the same codecs.
+"""The reference engine's rosbag2 MCAP bag: the topics a ROS run would carry, with the codecs' field values.
 
 Per step i (stamped t_i): ``/clock``, ``/uav_<k>/odom`` (the state at t_i), ``/uav_<k>/cmd_vel`` (the command
 decided at step i), every attacker's ``/attacker/odom`` (``/attacker_<j>/odom``, SPEC §8.3) and
 ``/swarm/markers``; the final state closes the bag. Exchange, sensing and estimate records exist only in the
 ROS graph (the engine passes them in memory).
+
+The messages are CDR-encoded in bulk from the engine's arrays (:mod:`fishuav_msgs_py.cdr`): odometry, commands
+and clock byte for byte what ``serialize_message`` makes of :func:`~fishuav_msgs_py.codecs.odometry_from_state`,
+:func:`~fishuav_msgs_py.codecs.twist_stamped` and ``Clock`` (except that padding is zero, where rclpy leaves it
+uninitialised), and the scene the MarkerArray :meth:`fishuav_msgs_py.markers.SceneMarkers.update` builds,
+marker for marker (:func:`scene_marker_array`). Building rclpy message objects per agent per step cost three times
+the engine's step; ``encoder="rclpy"`` still does that (the oracle, and a way back if the two ever disagree).
+The first scene of every new kind (namespaces drawn, deletions or not) is checked against ``SceneMarkers``: on
+a mismatch (``markers.py`` grew a marker this encoder does not know) the bag logs a warning and builds the
+markers with ``SceneMarkers`` from then on.
+
+The engine waits for the bag rather than lose messages: ``BagWriter.write`` never blocks and drops what finds
+its queue full, and with N = 1000 a step is ~2000 messages that the MCAP writer thread takes longer to write
+than the engine to make. So before each batch the bag waits while more than ``max_pending`` messages are still
+queued (the writer's queue is made large enough for that plus the topic declarations).
+
+``marker_every`` k writes ``/swarm/markers`` at every k-th step only (steps 0, k, 2k, ...; default 1, every
+step). The target path is tracked at every step all the same, and each array written deletes what the previous
+one *written* showed, so a viewer of the bag shows the scene of the last array written.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import logging
+import time
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
-from rclpy.serialization import serialize_message
-from rosgraph_msgs.msg import Clock
+from rclpy.serialization import deserialize_message, serialize_message
+from visualization_msgs.msg import Marker, MarkerArray
 
-from fishuav_msgs_py import codecs, markers, names, qos
+from fishuav_msgs_py import cdr, codecs, markers, names, qos
+from fishuav_msgs_py.markers import MarkerKey, Scene
 from fishuav_msgs_py.recording import BagWriter
 
-ODOMETRY = "nav_msgs/msg/Odometry"
-TWIST = "geometry_msgs/msg/TwistStamped"
+LOG = logging.getLogger(__name__)
+
+ODOMETRY = cdr.ODOMETRY
+TWIST = cdr.TWIST_STAMPED
+ENCODERS = ("cdr", "rclpy")
+MAX_PENDING = 20_000  # messages (~15 MB of odometry) queued for the writer before a step waits
+QUEUE_SIZE = 1_000_000  # the BagWriter's bound (queue items); never reached while the bag waits at MAX_PENDING
 
 
 class EngineBag:
-    """Writes one reference-engine step at a time to ``bag_dir`` through a background writer."""
+    """Writes one reference-engine step at a time to ``bag_dir`` through a background writer.
 
-    def __init__(self, bag_dir: str | Path, attacker_radius: float, target: np.ndarray, obstacles=None) -> None:
-        self.writer = BagWriter(bag_dir)
+    ``marker_every``: write ``/swarm/markers`` every k-th :meth:`write_decisions` (1: every step, the default).
+    ``encoder``: ``"cdr"`` (bulk CDR from the arrays, the default) or ``"rclpy"`` (a message object per
+    message through ``serialize_message``, as before; the same contents, slower).
+    ``max_pending``: messages queued for the writer thread beyond which a step waits (see the module docstring).
+    """
+
+    def __init__(self, bag_dir: str | Path, attacker_radius: float, target: np.ndarray, obstacles=None, *,
+                 marker_every: int = 1, encoder: str = "cdr", max_pending: int = MAX_PENDING) -> None:
+        if isinstance(marker_every, bool) or not isinstance(marker_every, int | np.integer) or marker_every < 1:
+            raise ValueError(f"marker_every must be an integer >= 1, got {marker_every!r}")
+        if encoder not in ENCODERS:
+            raise ValueError(f"encoder must be one of {ENCODERS}, got {encoder!r}")
+        if max_pending < 1:
+            raise ValueError(f"max_pending must be >= 1, got {max_pending!r}")
+        # the queue bound is a last resort: _wait_for_room keeps the backlog near max_pending messages (plus one
+        # step's batch and the one-off topic declarations, which take queue slots too)
+        self.writer = BagWriter(bag_dir, queue_size=QUEUE_SIZE)
+        self.max_pending = int(max_pending)
+        self._submitted = self._done = 0  # messages given to the writer / known to be written (or dropped)
         self.scene = markers.SceneMarkers(track_target=True)  # draws a moving target's path (SPEC §8.1)
         self.obstacles = obstacles  # SPEC §8.2, drawn in every scene (None: none)
         self.attacker_radius, self.target = attacker_radius, np.asarray(target, dtype=float)
+        self.marker_every, self.encoder = int(marker_every), encoder
+        self.fast_markers = encoder == "cdr"  # False after a failed check (see the module docstring)
+        self._decisions = 0
+        self._checked: set[tuple] = set()
+        self._odom_topics: dict[int, tuple[str, str]] = {}
+        self._cmd_topics: dict[int, str] = {}
 
-    def _put(self, topic: str, type_name: str, msg, t: float, profile) -> None:
-        self.writer.write(topic, type_name, serialize_message(msg), round(t * 1e9), profile)
+    def _wait_for_room(self, count: int) -> None:
+        """Block until the writer thread has at most ``max_pending`` of our messages left (then queue ``count``)."""
+        writer = self.writer
+        while self._submitted - self._done > self.max_pending:  # _done only grows: no need to ask before
+            self._done = writer.message_count + writer.dropped_total  # a sum over the topics
+            pending = self._submitted - self._done
+            if pending <= self.max_pending or writer.closed or writer.error is not None:
+                break
+            time.sleep(min(0.05, max(0.001, (pending - self.max_pending) * 20e-6)))  # ~20 µs per message
+        self._submitted += count
+
+    def _uav(self, k: int) -> tuple[str, str]:
+        entry = self._odom_topics.get(k)
+        if entry is None:
+            entry = self._odom_topics[k] = (names.odom_topic(k), names.base_link(k))
+        return entry
 
     def write_state(self, t: float, ids: np.ndarray, state: dict[str, np.ndarray],
                     attacker: tuple[np.ndarray, np.ndarray] | None) -> None:
         """Odometry of every alive UAV (``state`` from ``vehicles.world()`` rows = ids) and of each attacker
         (``attacker``: positions and velocities (K, 3))."""
-        self._put(names.CLOCK, "rosgraph_msgs/msg/Clock", Clock(clock=codecs.stamp_from_seconds(t)), t,
-                  qos.CLOCK_QOS)
-        for row, k in enumerate(ids):
-            msg = codecs.odometry_from_state(state["position"][row], state["velocity"][row], state["euler"][row],
-                                             state["body_rates"][row], t, names.base_link(int(k)))
-            self._put(names.odom_topic(int(k)), ODOMETRY, msg, t, qos.ODOM_QOS)
+        t_ns = _stamp_ns(t)
+        put = self.writer.write
+        uavs = [self._uav(int(k)) for k in ids]
+        k = 0 if attacker is None else np.asarray(attacker[0]).reshape(-1, 3).shape[0]
+        self._wait_for_room(1 + len(uavs) + k)
+        put(names.CLOCK, cdr.CLOCK, cdr.clock(t), t_ns, qos.CLOCK_QOS)
+        if self.encoder == "rclpy":
+            for row, (topic, frame) in enumerate(uavs):
+                msg = codecs.odometry_from_state(state["position"][row], state["velocity"][row],
+                                                 state["euler"][row], state["body_rates"][row], t, frame)
+                put(topic, ODOMETRY, serialize_message(msg), t_ns, qos.ODOM_QOS)
+        elif uavs:
+            data = cdr.odometry(state["position"][:len(uavs)], state["velocity"][:len(uavs)],
+                                state["euler"][:len(uavs)], state["body_rates"][:len(uavs)], t,
+                                [frame for _, frame in uavs])
+            for (topic, _), message in zip(uavs, data, strict=True):
+                put(topic, ODOMETRY, message, t_ns, qos.ODOM_QOS)
         if attacker is not None:
             positions, velocities = (np.asarray(a, dtype=float).reshape(-1, 3) for a in attacker)
-            for j in range(positions.shape[0]):
-                msg = codecs.odometry_from_state(positions[j], velocities[j], np.zeros(3), np.zeros(3), t,
-                                                 names.attacker_base_link(j))
-                self._put(names.attacker_odom_topic(j), ODOMETRY, msg, t, qos.ODOM_QOS)
+            frames = [names.attacker_base_link(j) for j in range(k)]
+            if self.encoder == "rclpy":
+                data = [serialize_message(codecs.odometry_from_state(positions[j], velocities[j], np.zeros(3),
+                                                                     np.zeros(3), t, frames[j])) for j in range(k)]
+            else:
+                data = cdr.odometry(positions, velocities, np.zeros((k, 3)), np.zeros((k, 3)), t, frames)
+            for j, message in enumerate(data):
+                put(names.attacker_odom_topic(j), ODOMETRY, message, t_ns, qos.ODOM_QOS)
 
     def write_decisions(self, t: float, ids: np.ndarray, commands: np.ndarray, positions: np.ndarray,
                         zone: np.ndarray, adjacency: np.ndarray, w_food: np.ndarray, w_attacker: np.ndarray | None,
                         attacker_position: np.ndarray | None, wind: np.ndarray | None = None,
                         target: np.ndarray | None = None) -> None:
-        """The commands of step i and the scene markers, as the world node publishes them."""
-        for row, k in enumerate(ids):
-            self._put(names.cmd_vel_topic(int(k)), TWIST, codecs.twist_stamped(commands[row], t), t, qos.COMMAND_QOS)
-        edges = [(int(a), int(b)) for a, b in zip(*np.nonzero(np.triu(adjacency, k=1)), strict=True)]
+        """The commands of step i and (every ``marker_every``-th step) the scene markers, as the world node
+        publishes them."""
+        t_ns = _stamp_ns(t)
+        put = self.writer.write
+        topics = [self._cmd_topic(int(k)) for k in ids]
+        due = self._decisions % self.marker_every == 0
+        self._decisions += 1
+        self._wait_for_room(len(topics) + due)
+        if self.encoder == "rclpy":
+            data = [serialize_message(codecs.twist_stamped(commands[row], t)) for row in range(len(topics))]
+        else:
+            data = cdr.twist_stamped(commands[:len(topics)], t) if topics else []
+        for topic, message in zip(topics, data, strict=True):
+            put(topic, TWIST, message, t_ns, qos.COMMAND_QOS)
         target = self.target if target is None else target
-        scene = self.scene.update(t, ids, positions, zone, target, attacker_position, self.attacker_radius,
-                                  edges, w_food, w_attacker, wind, obstacles=self.obstacles)
-        self._put(names.MARKERS, "visualization_msgs/msg/MarkerArray", scene, t, qos.STATE_QOS)
+        edges = _edges(adjacency, len(topics))
+        args = (t, ids, positions, zone, target, attacker_position, self.attacker_radius, edges, w_food,
+                w_attacker, wind)
+        if not self.fast_markers:
+            if due:
+                scene = self.scene.update(*args, obstacles=self.obstacles)
+                put(names.MARKERS, cdr.MARKER_ARRAY, serialize_message(scene), t_ns, qos.STATE_QOS)
+            elif self.scene.path is not None:
+                self.scene.path.add(np.asarray(target, dtype=float))
+            return
+        # markers.scene validates everything; the edges (from the adjacency: rows in 0..N-1 by construction)
+        # go in afterwards, as turning thousands of pairs into its list of tuples costs more than the encoding
+        s = markers.scene(t, np.asarray(ids).tolist(), *args[2:7], None, *args[8:], obstacles=self.obstacles)
+        s = dataclasses.replace(s, edges=edges)
+        if self.scene.path is not None:
+            self.scene.path.add(s.target)
+        if not due:
+            return
+        previous = self.scene.shown
+        data, shown, kind = scene_marker_array(s, self.scene.target_path, previous, self.scene.frame_id)
+        if kind not in self._checked:
+            data = self._check(args, previous, data, kind)
+        if self.fast_markers:
+            self.scene.shown = shown
+        put(names.MARKERS, cdr.MARKER_ARRAY, data, t_ns, qos.STATE_QOS)
+
+    def _cmd_topic(self, k: int) -> str:
+        topic = self._cmd_topics.get(k)
+        if topic is None:
+            topic = self._cmd_topics[k] = names.cmd_vel_topic(k)
+        return topic
+
+    def _check(self, args: tuple, previous: frozenset[MarkerKey], data: bytes, kind: tuple) -> bytes:
+        """Compare the CDR scene with what ``SceneMarkers`` builds; on a mismatch switch to ``SceneMarkers``."""
+        reference = markers.SceneMarkers(self.scene.frame_id)
+        reference.shown = previous
+        built = reference.update(*args, obstacles=self.obstacles, target_path=self.scene.target_path)
+        if deserialize_message(data, MarkerArray) == built:
+            self._checked.add(kind)
+            return data
+        LOG.warning("bag %s: the CDR scene markers differ from SceneMarkers' (markers.py changed?); "
+                    "building them with SceneMarkers from now on", self.writer.path)
+        self.fast_markers = False
+        self.scene.shown = reference.shown
+        return serialize_message(built)
 
     def close(self) -> dict[str, int]:
         self.writer.close()
         return dict(self.writer.counts)
+
+
+def _edges(adjacency: np.ndarray, n: int) -> np.ndarray:
+    """(E, 2) the pairs (a < b) of the (N, N) ``adjacency``, row-major: ``np.nonzero(np.triu(adjacency, 1))``."""
+    adjacency = np.asarray(adjacency)
+    if adjacency.shape != (n, n):
+        raise ValueError(f"adjacency must be ({n}, {n}), got {adjacency.shape}")
+    a, b = np.nonzero(adjacency)
+    upper = a < b
+    return np.stack([a[upper], b[upper]], axis=1).astype(np.int64)
+
+
+def _stamp_ns(t: float) -> int:
+    sec, nanosec = cdr.stamp_parts(t)
+    return sec * 1_000_000_000 + nanosec
+
+
+# ----------------------------------------------------------------------------------------------
+# the scene as CDR
+
+
+def scene_marker_array(s: Scene, target_path: np.ndarray | None, previous_ids: frozenset[MarkerKey],
+                       frame_id: str = names.WORLD_FRAME) -> tuple[bytes, frozenset[MarkerKey], tuple]:
+    """The MarkerArray :func:`fishuav_msgs_py.markers.scene_markers` draws for the validated scene ``s`` (with
+    ``target_path`` (P, 3), None: no path, and the keys ``previous_ids`` shown before), CDR-encoded.
+
+    Returns the bytes, the keys left on screen (:func:`~fishuav_msgs_py.markers.shown_ids` of the array) and
+    the scene's kind: the namespaces drawn and whether there are deletions (what :class:`EngineBag` checks
+    once against ``SceneMarkers``).
+    """
+    m = markers
+    stamp = cdr.stamp_bytes(s.stamp_s)
+    keys: list[MarkerKey] = [(m.NS_UAV, k) for k in s.uav_ids]
+    r = s.attacker_radius
+    for j in range(len(s.attacker_positions)):
+        keys += [(m.NS_ATTACKER, i) for i in m.attacker_marker_ids(j)]
+    keys += [(m.NS_TARGET, m.SINGLE_ID), (m.NS_EDGES, m.SINGLE_ID)]
+    if s.food_estimates is not None:
+        keys.append((m.NS_FOOD_ESTIMATES, m.SINGLE_ID))
+    if s.attacker_estimates is not None:
+        keys += [(m.NS_ATTACKER_ESTIMATES, j) for j in range(s.attacker_estimates.shape[1])]
+    draw_wind = s.wind is not None and len(s.uav_ids) > 0
+    if draw_wind:
+        keys.append((m.NS_WIND, m.SINGLE_ID))
+    if s.obstacles is not None:
+        keys += [(m.NS_OBSTACLES, row) for row in range(len(s.obstacles.kind))]
+    if target_path is not None:
+        keys.append((m.NS_TARGET_PATH, m.SINGLE_ID))
+    shown = frozenset(keys)
+    gone = sorted(previous_ids - shown) if previous_ids else []
+
+    out = cdr.CdrBuffer()
+    out.u32(len(gone) + len(keys))
+    for ns, marker_id in gone:
+        out.marker(stamp, frame_id, ns, marker_id, Marker.ARROW, Marker.DELETE)
+    if s.uav_ids:
+        zone_colors = np.zeros((max(m.ZONE_COLORS) + 1, 4), dtype=np.float32)
+        for zone, color in m.ZONE_COLORS.items():
+            zone_colors[zone] = color
+        out.marker_block(stamp, frame_id, m.NS_UAV, np.array(s.uav_ids), Marker.SPHERE, Marker.ADD, s.uav_positions,
+                         (m.UAV_DIAMETER,) * 3, zone_colors[s.zones])
+    for j, a in enumerate(s.attacker_positions):
+        colors = m.attacker_colors(j)
+        body_id, danger_id, warning_id = m.attacker_marker_ids(j)
+        for marker_id, marker_type, color, size in ((body_id, Marker.CUBE, colors.body, m.ATTACKER_SIZE),
+                                                     (danger_id, Marker.SPHERE, colors.danger, 2.0 * r),
+                                                     (warning_id, Marker.SPHERE, colors.warning, 4.0 * r)):
+            out.marker(stamp, frame_id, m.NS_ATTACKER, marker_id, marker_type, Marker.ADD, a, (size,) * 3,
+                       _f32(color))
+    out.marker(stamp, frame_id, m.NS_TARGET, m.SINGLE_ID, Marker.LINE_LIST, Marker.ADD,
+               scale=(m.TARGET_LINE_WIDTH, 0.0, 0.0), color=_f32(m.TARGET_COLOR), points=m.target_cross(s.target))
+    out.marker(stamp, frame_id, m.NS_EDGES, m.SINGLE_ID, Marker.LINE_LIST, Marker.ADD,
+               scale=(m.EDGE_LINE_WIDTH, 0.0, 0.0), color=_f32(m.EDGE_COLOR),
+               points=s.uav_positions[s.edges.reshape(-1)])
+    point_scale = (m.ESTIMATE_POINT_SIZE, m.ESTIMATE_POINT_SIZE, 0.0)
+    if s.food_estimates is not None:
+        out.marker(stamp, frame_id, m.NS_FOOD_ESTIMATES, m.SINGLE_ID, Marker.POINTS, Marker.ADD, scale=point_scale,
+                   color=_f32(m.FOOD_ESTIMATE_COLOR), points=_finite_rows(s.food_estimates))
+    if s.attacker_estimates is not None:
+        for j in range(s.attacker_estimates.shape[1]):
+            out.marker(stamp, frame_id, m.NS_ATTACKER_ESTIMATES, j, Marker.POINTS, Marker.ADD, scale=point_scale,
+                       color=_f32(m.attacker_colors(j).estimate), points=_finite_rows(s.attacker_estimates[:, j]))
+    if draw_wind:
+        head = (m.WIND_ARROW_SHAFT, 2 * m.WIND_ARROW_SHAFT, 3 * m.WIND_ARROW_SHAFT)
+        out.marker(stamp, frame_id, m.NS_WIND, m.SINGLE_ID, Marker.ARROW, Marker.ADD, scale=head,
+                   color=_f32(m.WIND_COLOR), points=m.wind_arrow(s.uav_positions, s.wind))
+    if s.obstacles is not None:
+        centers, sizes = s.obstacles.poses_and_sizes()
+        types = np.array([_OBSTACLE_TYPES[int(kind)] for kind in s.obstacles.kind])
+        out.marker_block(stamp, frame_id, m.NS_OBSTACLES, np.arange(len(types)), types, Marker.ADD, centers, sizes,
+                         _f32(m.OBSTACLE_COLOR))
+    if target_path is not None:
+        out.marker(stamp, frame_id, m.NS_TARGET_PATH, m.SINGLE_ID, Marker.LINE_STRIP, Marker.ADD,
+                   scale=(m.TARGET_PATH_WIDTH, 0.0, 0.0), color=_f32(m.TARGET_PATH_COLOR), points=target_path)
+    kind = (tuple(sorted({ns for ns, _ in keys})), bool(gone))
+    return out.getvalue(), shown, kind
+
+
+_OBSTACLE_TYPES = {markers.OBSTACLE_SPHERE: Marker.SPHERE, markers.OBSTACLE_CYLINDER: Marker.CYLINDER,
+                   markers.OBSTACLE_BOX: Marker.CUBE}
+
+
+@lru_cache(maxsize=256)
+def _f32(rgba: markers.RGBA) -> tuple[float, float, float, float]:
+    return tuple(float(np.float32(c)) for c in rgba)
+
+
+def _finite_rows(points: np.ndarray) -> np.ndarray:
+    return points[np.all(np.isfinite(points), axis=1)]

@@ -1,0 +1,246 @@
+"""The reference engine's bag: what recording costs, per message and per run (issue 16).
+
+Part 1, per-message encode time, old vs new, on realistic arrays (a start lattice of N UAVs):
+  old = the codecs' rclpy message objects + ``rclpy.serialization.serialize_message`` (one call per message);
+  new = :mod:`fishuav_msgs_py.cdr` in bulk (one call per step; the time is divided by the messages it makes).
+  Odometry, TwistStamped and Clock, and the scene (``/swarm/markers``: ``SceneMarkers.update`` +
+  ``serialize_message`` vs ``markers.scene`` + :func:`fishuav_swarm.engine.bag.scene_marker_array`).
+Part 2, ``BagWriter``: the caller's cost of ``write`` and the writer thread's (MCAP) cost per message.
+Part 3, whole runs of ``run_reference(config, out_dir=..., record=...)``: ``record=False`` (CSV outputs only),
+  ``record=True`` with ``EngineBag(encoder="rclpy")`` (the message objects, as before issue 16) and with the
+  default (bulk CDR). Wall time of the call (the bag's close included), CPU time of the process (all threads)
+  and the bag's message / dropped counts.
+
+Cases: (a) evade N=27 dynamic seed 2 (T_max, ends at the target after ~96 s); (b) forage N=1000 kinematic, 60 s.
+The machine may be shared: compare ratios within one run; CPU time is the steadier figure.
+
+    .venv/bin/python bench/bag.py [--quick] [--parts 1,2,3] [--cases a,b] [--skip-old] [--rounds R] [--json FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import dataclasses
+import json
+import statistics
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from fishuav_msgs_py import cdr, codecs, markers
+from fishuav_msgs_py.recording import BagWriter
+from fishuav_swarm.config import load_config
+from fishuav_swarm.engine import bag as engine_bag
+from fishuav_swarm.engine.reference import run_reference
+
+CASES = {
+    "a": ("evade N=27 dynamic seed 2", "evade", {"swarm": {"n": 27}, "mission": {"seed": 2}}, "dynamic", None),
+    "b": ("forage N=1000 kinematic 60 s", "forage", {"swarm": {"n": 1000}}, "kinematic", 60.0),
+}
+
+
+def best_time(fn: Callable[[], Any], repeat: int, min_s: float = 0.2) -> float:
+    """Best per-call wall time of ``fn`` over ``repeat`` batches (each at least ``min_s``)."""
+    fn()
+    calls, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < min_s / 4:
+        fn()
+        calls += 1
+    calls = max(1, calls * 4)
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        for _ in range(calls):
+            fn()
+        best = min(best, (time.perf_counter() - t0) / calls)
+    return best
+
+
+def lattice_scene(n: int, rng: np.random.Generator) -> tuple:
+    """A scene like the engine's: a jittered cubic lattice, 6 m spacing, radio range 10 m, one attacker."""
+    side = int(np.ceil(n ** (1 / 3)))
+    grid = np.stack(np.meshgrid(*[np.arange(side)] * 3, indexing="ij"), axis=-1).reshape(-1, 3)[:n] * 6.0
+    positions = grid + rng.normal(0.0, 0.3, (n, 3))
+    distance = np.linalg.norm(positions[:, None] - positions[None], axis=-1)
+    adjacency = (distance < 10.0) & ~np.eye(n, dtype=bool)
+    zones = rng.integers(1, 5, n)
+    food = positions + rng.normal(0.0, 2.0, (n, 3))
+    attacker = np.array([[-15.0, 6.0, 6.0]])
+    estimates = attacker + rng.normal(0.0, 2.0, (n, 1, 3))
+    return positions, adjacency, zones, food, attacker, estimates
+
+
+def encode_part(ns: list[int], repeat: int) -> list[dict[str, Any]]:
+    rng = np.random.default_rng(0)
+    return [row for n in ns for row in encode_rows(n, rng, repeat)]
+
+
+def encode_rows(n: int, rng: np.random.Generator, repeat: int) -> list[dict[str, Any]]:
+    from rclpy.serialization import serialize_message
+    from rosgraph_msgs.msg import Clock
+
+    t = 42.2
+    ids = np.arange(n)
+    frames = [f"uav_{k}/base_link" for k in ids]
+    position, adjacency, zones, food, attacker, estimates = lattice_scene(n, rng)
+    velocity, euler, rates = rng.normal(0, 3, (n, 3)), rng.normal(0, 0.2, (n, 3)), rng.normal(0, 0.5, (n, 3))
+    commands = rng.normal(0, 3, (n, 3))
+
+    def odom_old() -> None:
+        for i in range(n):
+            serialize_message(codecs.odometry_from_state(position[i], velocity[i], euler[i], rates[i], t,
+                                                         frames[i]))
+
+    def twist_old() -> None:
+        for i in range(n):
+            serialize_message(codecs.twist_stamped(commands[i], t))
+
+    edges = engine_bag._edges(adjacency, n)
+    args = (t, ids, position, zones, np.array([50.0, 50.0, 50.0]), attacker, 10.0, edges, food, estimates, None)
+    old_scene, new_scene = markers.SceneMarkers(track_target=True), markers.SceneMarkers(track_target=True)
+
+    def scene_old() -> None:
+        serialize_message(old_scene.update(*args))
+
+    def scene_new() -> None:  # what EngineBag.write_decisions does
+        s = markers.scene(t, ids.tolist(), *args[2:7], None, *args[8:])
+        s = dataclasses.replace(s, edges=engine_bag._edges(adjacency, n))
+        new_scene.path.add(s.target)
+        _, new_scene.shown, _ = engine_bag.scene_marker_array(s, new_scene.target_path, new_scene.shown)
+
+    cases = [
+        ("nav_msgs/Odometry", n, odom_old, lambda: cdr.odometry(position, velocity, euler, rates, t, frames)),
+        ("geometry_msgs/TwistStamped", n, twist_old, lambda: cdr.twist_stamped(commands, t)),
+        ("rosgraph_msgs/Clock", 1, lambda: serialize_message(Clock(clock=codecs.stamp_from_seconds(t))),
+         lambda: cdr.clock(t)),
+        (f"MarkerArray ({len(edges)} edges)", 1, scene_old, scene_new),
+    ]
+    rows = []
+    for name, count, old, new in cases:
+        t_old, t_new = best_time(old, repeat) / count, best_time(new, repeat) / count
+        rows.append({"n": n, "message": name, "old_us": t_old * 1e6, "new_us": t_new * 1e6, "speedup": t_old / t_new})
+    return rows
+
+
+def writer_part(messages: int) -> dict[str, Any]:
+    data = bytes(724)
+    topics = [f"/uav_{k}/odom" for k in range(1000)]
+    with tempfile.TemporaryDirectory() as d:
+        writer = BagWriter(Path(d) / "bag", queue_size=messages + 10)
+        t0, c0 = time.perf_counter(), time.thread_time()
+        for i in range(messages):
+            writer.write(topics[i % 1000], "nav_msgs/msg/Odometry", data, i * 1000)
+        t1, c1 = time.perf_counter(), time.thread_time()
+        writer.close()
+        t2 = time.perf_counter()
+    return {"messages": messages, "write_us": (t1 - t0) / messages * 1e6, "write_cpu_us": (c1 - c0) / messages * 1e6,
+            "total_us": (t2 - t0) / messages * 1e6}
+
+
+@contextlib.contextmanager
+def bag_options(**options: Any) -> Iterator[None]:
+    original = engine_bag.EngineBag.__init__
+
+    def init(self, *args, **kwargs):
+        original(self, *args, **{**kwargs, **options})
+
+    engine_bag.EngineBag.__init__ = init
+    try:
+        yield
+    finally:
+        engine_bag.EngineBag.__init__ = original
+
+
+def timed_run(key: str, record: bool, **options: Any) -> dict[str, Any]:
+    _, scenario, overrides, vehicle, duration = CASES[key]
+    config = load_config(scenario, overrides=overrides)
+    with tempfile.TemporaryDirectory() as d, bag_options(**options):
+        t0, c0 = time.perf_counter(), time.process_time()
+        summary = run_reference(config, vehicle=vehicle, duration=duration, out_dir=d, show_progress=False,
+                                record=record)
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        out = {"wall_s": wall, "cpu_s": cpu, "loop_s": summary["wall_time_s"], "sim_s": summary["sim_time_s"]}
+        meta = Path(d) / "bag" / "metadata.yaml"
+        if meta.exists():
+            info = yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"]
+            out["messages"] = info["message_count"]
+            out["dropped"] = int(info["custom_data"]["dropped_messages"])
+            out["bag_mb"] = sum(f.stat().st_size for f in (Path(d) / "bag").iterdir()) / 1e6
+    return out
+
+
+def run_part(keys: list[str], rounds: int, skip_old: bool) -> list[dict[str, Any]]:
+    rows = []
+    for key in keys:
+        title, scenario, overrides, vehicle, _ = CASES[key]
+        config = load_config(scenario, overrides=overrides)
+        with tempfile.TemporaryDirectory() as d:  # warm-up: numba kernels, imports, type support
+            run_reference(config, vehicle=vehicle, duration=1.0, out_dir=d, show_progress=False)
+        variants = [("no bag", False, {}), ("bag, message objects (old)", True, {"encoder": "rclpy"}),
+                    ("bag, bulk CDR (new)", True, {})]
+        if skip_old:
+            variants.pop(1)
+        results: dict[str, list[dict[str, Any]]] = {name: [] for name, _, _ in variants}
+        for _ in range(rounds):  # interleaved, so a load change on the machine hits every variant
+            for name, record, options in variants:
+                r = timed_run(key, record, **options)
+                results[name].append(r)
+                print(f"  {key} {name:28s} wall {r['wall_s']:7.2f} s  cpu {r['cpu_s']:7.2f} s  "
+                      f"dropped {r.get('dropped', '-')}", file=sys.stderr, flush=True)
+        base = min(r["cpu_s"] for r in results["no bag"])
+        base_wall = min(r["wall_s"] for r in results["no bag"])
+        for name, runs in results.items():
+            best = min(runs, key=lambda r: r["cpu_s"])
+            rows.append({"case": key, "title": title, "variant": name, **best,
+                         "wall_median_s": statistics.median(r["wall_s"] for r in runs),
+                         "cpu_vs_no_bag": base / best["cpu_s"], "wall_vs_no_bag": base_wall / min(
+                             r["wall_s"] for r in runs), "rtf_wall": best["sim_s"] / min(r["wall_s"] for r in runs)})
+    return rows
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--quick", action="store_true", help="fewer repeats, case (a) only in part 3")
+    parser.add_argument("--parts", default="1,2,3")
+    parser.add_argument("--cases", default=None, help="part 3 cases, e.g. a,b (default a,b; --quick: a)")
+    parser.add_argument("--skip-old", action="store_true", help="part 3 without the message-object bag (slow)")
+    parser.add_argument("--rounds", type=int, default=None, help="part 3 rounds (default 2; --quick 1)")
+    parser.add_argument("--json", metavar="FILE")
+    args = parser.parse_args()
+    parts = {int(p) for p in args.parts.split(",")}
+    out: dict[str, Any] = {}
+    if 1 in parts:
+        out["encode"] = encode_part([27, 1000], repeat=2 if args.quick else 5)
+        print("\nper-message encode time (best of repeats), old = message objects + serialize_message, new = cdr")
+        print(f"{'N':>5}  {'message':34s} {'old µs':>9} {'new µs':>9} {'speedup':>8}")
+        for r in out["encode"]:
+            print(f"{r['n']:5d}  {r['message']:34s} {r['old_us']:9.2f} {r['new_us']:9.2f} {r['speedup']:7.1f}x")
+    if 2 in parts:
+        out["writer"] = writer_part(20_000 if args.quick else 100_000)
+        w = out["writer"]
+        print(f"\nBagWriter, {w['messages']} Odometry-sized messages on 1000 topics: write() {w['write_us']:.2f} µs "
+              f"(main-thread CPU {w['write_cpu_us']:.2f} µs), until closed {w['total_us']:.2f} µs per message")
+    if 3 in parts:
+        keys = (args.cases or ("a" if args.quick else "a,b")).split(",")
+        out["runs"] = run_part(keys, args.rounds or (1 if args.quick else 2), args.skip_old)
+        print("\nrun_reference (best round by CPU; the wall ratio uses the best wall of each variant)")
+        print(f"{'case':32s} {'variant':28s} {'wall s':>7} {'cpu s':>7} {'cpu ratio':>9} {'wall ratio':>10} "
+              f"{'RTF':>6} {'msgs':>8} {'dropped':>7} {'MB':>6}")
+        for r in out["runs"]:
+            print(f"{r['title']:32s} {r['variant']:28s} {r['wall_s']:7.2f} {r['cpu_s']:7.2f} "
+                  f"{r['cpu_vs_no_bag']:9.2f} {r['wall_vs_no_bag']:10.2f} {r['rtf_wall']:6.1f} "
+                  f"{r.get('messages', '-')!s:>8} {r.get('dropped', '-')!s:>7} {r.get('bag_mb', 0):6.1f}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(out, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

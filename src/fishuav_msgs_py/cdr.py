@@ -1,0 +1,385 @@
+"""Bulk CDR encoding with NumPy: N messages of a fixed layout at once, byte for byte what rclpy serialises.
+
+``rclpy.serialization.serialize_message`` needs one Python message object per message (building it costs more
+than serialising it); for the reference engine's bag (:mod:`fishuav_swarm.engine.bag`) that was three times the
+engine's own step. The functions here take arrays and return the serialised messages (``bytes``, ready for
+:meth:`fishuav_msgs_py.recording.BagWriter.write`):
+
+- :func:`clock` / :func:`clocks` — ``rosgraph_msgs/msg/Clock``;
+- :func:`odometry` — ``nav_msgs/msg/Odometry`` of N vehicle states, the field values of
+  :func:`fishuav_msgs_py.codecs.odometry_from_state` bit for bit (the same IEEE operations in the same order,
+  vectorised over the rows);
+- :func:`twist_stamped` — ``geometry_msgs/msg/TwistStamped`` of N world velocity commands
+  (:func:`fishuav_msgs_py.codecs.twist_stamped`);
+- :class:`CdrBuffer` with :meth:`~CdrBuffer.marker` and :meth:`~CdrBuffer.marker_block` — a
+  ``visualization_msgs/msg/MarkerArray`` written marker by marker, or a block of M markers without points
+  (spheres, cubes) at once.
+
+The encoding is plain little-endian CDR (XCDR1) as Fast-CDR writes it for ROS 2: the 4-byte encapsulation
+header ``00 01 00 00``, then every primitive aligned to its size (at most 8) relative to the byte after the
+header; a string is a ``uint32`` length counting its terminating NUL, then the UTF-8 bytes and the NUL; a sequence
+is a ``uint32`` count then the elements (an empty sequence of structs aligns nothing). Unlike rclpy's serializer,
+which leaves alignment padding uninitialised (two serialisations of one message may differ there), every padding
+byte written here is zero, so equal inputs always give equal bytes.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from collections.abc import Sequence
+from functools import lru_cache
+from typing import Any
+
+import numpy as np
+
+from fishuav_msgs_py.names import WORLD_FRAME
+
+ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR_LE, options 0
+HEADER_SIZE = len(ENCAPSULATION)
+
+CLOCK = "rosgraph_msgs/msg/Clock"
+ODOMETRY = "nav_msgs/msg/Odometry"
+TWIST_STAMPED = "geometry_msgs/msg/TwistStamped"
+MARKER_ARRAY = "visualization_msgs/msg/MarkerArray"
+
+ODOMETRY_DOUBLES = 3 + 4 + 36 + 3 + 3 + 36  # pose (position, orientation), covariance, twist, covariance
+TWIST_DOUBLES = 6
+
+_STAMP = struct.Struct("<iI")
+_U32 = struct.Struct("<I")
+_INT32_MIN, _INT32_MAX, _UINT32_MAX = -(2**31), 2**31 - 1, 2**32 - 1
+
+
+# ----------------------------------------------------------------------------------------------
+# stamps and strings
+
+def stamp_parts(stamp: Any) -> tuple[int, int]:
+    """(sec, nanosec) of a stamp: seconds (as :func:`fishuav_msgs_py.codecs.stamp_from_seconds` rounds them)
+    or anything with ``sec`` / ``nanosec`` (a ``builtin_interfaces/Time``)."""
+    if not isinstance(stamp, float | int | np.floating | np.integer):
+        return int(stamp.sec), int(stamp.nanosec)
+    t = float(stamp)
+    if not math.isfinite(t) or t < 0.0:
+        raise ValueError(f"stamp must be finite and non-negative, got {stamp!r}")
+    total_ns = int(round(t * 1e9))
+    sec, nanosec = total_ns // 1_000_000_000, total_ns % 1_000_000_000
+    if sec > _INT32_MAX:
+        raise ValueError(f"stamp {stamp!r} s does not fit builtin_interfaces/Time (int32 seconds)")
+    return sec, nanosec
+
+
+def stamp_bytes(stamp: Any) -> bytes:
+    """The 8 bytes of a ``builtin_interfaces/Time`` (always at an aligned offset in the messages here)."""
+    return _STAMP.pack(*stamp_parts(stamp))
+
+
+def _pad(offset: int, alignment: int) -> int:
+    return -offset % alignment
+
+
+@lru_cache(maxsize=1 << 16)  # a header per frame id: UAVs by the thousand
+def _strings(offset: int, strings: tuple[str, ...], align_after: int) -> bytes:
+    """CDR of consecutive strings starting at data ``offset``, then padding to ``align_after``."""
+    out = bytearray()
+    for s in strings:
+        raw = s.encode("utf-8")
+        if b"\x00" in raw:
+            raise ValueError(f"a CDR string cannot hold a NUL character: {s!r}")
+        out += bytes(_pad(offset + len(out), 4))
+        out += _U32.pack(len(raw) + 1) + raw + b"\x00"
+    out += bytes(_pad(offset + len(out), align_after))
+    return bytes(out)
+
+
+def _header_prefix(stamp: bytes, strings: tuple[str, ...]) -> bytes:
+    """Encapsulation + stamp + ``strings`` + padding to 8: what precedes the doubles of a stamped message."""
+    return ENCAPSULATION + stamp + _strings(len(stamp), strings, 8)
+
+
+def _row_stamps(stamp: Any, n: int) -> list[bytes]:
+    """One stamp for every row (a scalar / Time) or one per row (a sequence of N)."""
+    if isinstance(stamp, float | int | np.floating | np.integer) or hasattr(stamp, "sec"):
+        return [stamp_bytes(stamp)] * n
+    stamps = list(stamp)
+    if len(stamps) != n:
+        raise ValueError(f"{len(stamps)} stamps for {n} messages")
+    return [stamp_bytes(s) for s in stamps]
+
+
+def _frames(frame_ids: str | Sequence[str], n: int, name: str) -> list[str]:
+    if isinstance(frame_ids, str):
+        return [frame_ids] * n
+    frames = [str(f) for f in frame_ids]
+    if len(frames) != n:
+        raise ValueError(f"{len(frames)} {name} for {n} messages")
+    return frames
+
+
+def _rows(value: Any, n: int | None, name: str) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 1:
+        arr = arr.reshape(1, -1)
+    if arr.ndim != 2 or arr.shape[1] != 3 or (n is not None and arr.shape[0] != n):
+        raise ValueError(f"{name} must have shape (N, 3){'' if n is None else f' with N = {n}'}, got {arr.shape}")
+    return arr
+
+
+# ----------------------------------------------------------------------------------------------
+# Clock, TwistStamped, Odometry
+
+def clock(stamp: Any) -> bytes:
+    """``rosgraph_msgs/msg/Clock`` of one stamp (seconds or a Time)."""
+    return ENCAPSULATION + stamp_bytes(stamp)
+
+
+def clocks(stamps: Sequence[Any]) -> list[bytes]:
+    """``rosgraph_msgs/msg/Clock`` of every stamp."""
+    return [clock(s) for s in stamps]
+
+
+def twist_stamped(v_world: np.ndarray, stamp: Any, frame_id: str = WORLD_FRAME) -> list[bytes]:
+    """N ``geometry_msgs/msg/TwistStamped`` (:func:`fishuav_msgs_py.codecs.twist_stamped`): ``linear`` = row
+    of ``v_world`` (N, 3), ``angular`` = 0, header ``frame_id``; ``stamp`` one for all or (N,)."""
+    v = _rows(v_world, None, "v_world")
+    n = len(v)
+    body = np.zeros((n, TWIST_DOUBLES), dtype="<f8")
+    body[:, :3] = v
+    data = body.tobytes()
+    size = TWIST_DOUBLES * 8
+    stamps = _row_stamps(stamp, n)
+    tail = _strings(8, (frame_id,), 8)
+    return [b"".join((ENCAPSULATION, stamps[i], tail, data[i * size:(i + 1) * size])) for i in range(n)]
+
+
+def odometry_fields(position_enu: np.ndarray, velocity_enu: np.ndarray, euler_flu: np.ndarray,
+                    body_rates_flu: np.ndarray) -> np.ndarray:
+    """(N, 85) the doubles of N Odometry messages after the header strings, in CDR order: position (3),
+    orientation xyzw (4), pose covariance (36, zero), twist linear = the velocity in the body (3), angular =
+    the body rates (3), twist covariance (36, zero).
+
+    The operations of :func:`fishuav_msgs_py.codecs.odometry_from_state`'s one-vector path (``_rotation_rows``,
+    ``_body_from_world_1``, ``_quaternion_from_euler_1``) in the same order, on columns, so every value is the
+    same double.
+    """
+    position = _rows(position_enu, None, "position_enu")
+    n = len(position)
+    velocity, euler, rates = (_rows(a, n, name) for a, name in ((velocity_enu, "velocity_enu"),
+                                                                (euler_flu, "euler_flu"),
+                                                                (body_rates_flu, "body_rates_flu")))
+    out = np.zeros((n, ODOMETRY_DOUBLES), dtype="<f8")
+    out[:, 0:3] = position
+    cos, sin = np.cos(euler), np.sin(euler)
+    cf, ct, cp = cos[:, 0], cos[:, 1], cos[:, 2]
+    sf, st, sp = sin[:, 0], sin[:, 1], sin[:, 2]
+    half = euler / 2
+    hcos, hsin = np.cos(half), np.sin(half)
+    cr, cq, cy = hcos[:, 0], hcos[:, 1], hcos[:, 2]
+    sr, sq, sy = hsin[:, 0], hsin[:, 1], hsin[:, 2]
+    out[:, 3] = sr * cq * cy - cr * sq * sy
+    out[:, 4] = cr * sq * cy + sr * cq * sy
+    out[:, 5] = cr * cq * sy - sr * sq * cy
+    out[:, 6] = cr * cq * cy + sr * sq * sy
+    # rows of frames.rotation_zyx: (a0 a1 a2), (b0 b1 b2), (c0 c1 c2); the body velocity is R^T v
+    a0, a1, a2 = cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf
+    b0, b1, b2 = sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf
+    c0, c1, c2 = -st, ct * sf, ct * cf
+    x, y, z = velocity[:, 0], velocity[:, 1], velocity[:, 2]
+    twist = 3 + 4 + 36
+    out[:, twist + 0] = a0 * x + b0 * y + c0 * z
+    out[:, twist + 1] = a1 * x + b1 * y + c1 * z
+    out[:, twist + 2] = a2 * x + b2 * y + c2 * z
+    out[:, twist + 3:twist + 6] = rates
+    return out
+
+
+def odometry(position_enu: np.ndarray, velocity_enu: np.ndarray, euler_flu: np.ndarray,
+             body_rates_flu: np.ndarray, stamp: Any, child_frame_ids: str | Sequence[str],
+             frame_id: str = WORLD_FRAME) -> list[bytes]:
+    """N ``nav_msgs/msg/Odometry`` of (N, 3) states, as :func:`fishuav_msgs_py.codecs.odometry_from_state`
+    builds them (pose in ``frame_id``, twist in the child frame, covariances zero); ``stamp`` one for all or
+    (N,); ``child_frame_ids`` one for all or one per row."""
+    fields = odometry_fields(position_enu, velocity_enu, euler_flu, body_rates_flu)
+    n = len(fields)
+    stamps = _row_stamps(stamp, n)
+    children = _frames(child_frame_ids, n, "child_frame_ids")
+    data = fields.tobytes()
+    size = ODOMETRY_DOUBLES * 8
+    return [b"".join((ENCAPSULATION, stamps[i], _strings(8, (frame_id, children[i]), 8),
+                      data[i * size:(i + 1) * size])) for i in range(n)]
+
+
+# ----------------------------------------------------------------------------------------------
+# MarkerArray
+
+# visualization_msgs/Marker after ``frame_locked``: points, colors, texture_resource, texture (CompressedImage:
+# header, format, data), uv_coordinates, text, mesh_resource, mesh_file (filename, data),
+# mesh_use_embedded_materials; the 4-byte-aligned part is written by _marker_tail
+_ARROW, _CUBE, _SPHERE = 0, 1, 2
+_IDENTITY = (0.0, 0.0, 0.0, 1.0)
+
+
+@lru_cache(maxsize=64)
+def _marker_tail(offset: int) -> bytes:
+    """From the (empty) ``colors`` sequence to the end of a Marker whose ``colors`` count starts at data
+    ``offset`` (unaligned); every field empty / zero / false."""
+    out = bytearray()
+
+    def u32(value: int) -> None:
+        out.extend(bytes(_pad(offset + len(out), 4)))
+        out.extend(_U32.pack(value))
+
+    def empty_string() -> None:
+        u32(1)
+        out.extend(b"\x00")
+
+    u32(0)  # colors
+    empty_string()  # texture_resource
+    u32(0)  # texture.header.stamp.sec
+    u32(0)  # texture.header.stamp.nanosec
+    empty_string()  # texture.header.frame_id
+    empty_string()  # texture.format
+    u32(0)  # texture.data
+    u32(0)  # uv_coordinates
+    empty_string()  # text
+    empty_string()  # mesh_resource
+    empty_string()  # mesh_file.filename
+    u32(0)  # mesh_file.data
+    out.extend(b"\x00")  # mesh_use_embedded_materials
+    return bytes(out)
+
+
+_MARKER_INTS = struct.Struct("<iii")
+_MARKER_POSE = struct.Struct("<10d")
+_MARKER_COLOR = struct.Struct("<4f")
+_MARKER_LIFETIME_LOCKED = struct.Struct("<iI?")
+
+
+class CdrBuffer:
+    """A CDR message written field by field (offsets relative to the byte after the encapsulation header)."""
+
+    def __init__(self) -> None:
+        self._parts: list[bytes] = [ENCAPSULATION]
+        self.offset = 0  # bytes of data so far
+
+    def raw(self, data: bytes) -> None:
+        self._parts.append(data)
+        self.offset += len(data)
+
+    def align(self, alignment: int) -> None:
+        pad = _pad(self.offset, alignment)
+        if pad:
+            self.raw(bytes(pad))
+
+    def u32(self, value: int) -> None:
+        self.align(4)
+        self.raw(_U32.pack(value))
+
+    def strings(self, *strings: str) -> None:
+        self.raw(_strings(self.offset % 8, strings, 1))
+
+    def getvalue(self) -> bytes:
+        return b"".join(self._parts)
+
+    def marker(self, stamp: bytes, frame_id: str, ns: str, marker_id: int, marker_type: int, action: int,
+               position: Sequence[float] = (0.0, 0.0, 0.0), scale: Sequence[float] = (0.0, 0.0, 0.0),
+               color: Sequence[float] = (0.0, 0.0, 0.0, 0.0), points: np.ndarray | None = None,
+               orientation: Sequence[float] = _IDENTITY) -> None:
+        """One ``visualization_msgs/Marker``: header (``stamp`` from :func:`stamp_bytes`, ``frame_id``), ``ns``,
+        ``id``, ``type``, ``action``, pose (``position``, ``orientation``), ``scale``, ``color`` (written as
+        float32), lifetime 0, not frame-locked, ``points`` (P, 3) (None: none), every other field empty."""
+        self.align(4)
+        self.raw(stamp)
+        self.strings(frame_id, ns)
+        self.align(4)
+        self.raw(_MARKER_INTS.pack(marker_id, marker_type, action))
+        self.align(8)
+        self.raw(_MARKER_POSE.pack(*position, *orientation, *scale))
+        self.raw(_MARKER_COLOR.pack(*color))
+        self.raw(_MARKER_LIFETIME_LOCKED.pack(0, 0, False))
+        count = 0 if points is None else len(points)
+        self.u32(count)
+        if count:
+            self.align(8)
+            self.raw(np.ascontiguousarray(points, dtype="<f8").reshape(count, 3).tobytes())
+        self.raw(_marker_tail(self.offset % 8))
+
+    def marker_block(self, stamp: bytes, frame_id: str, ns: str, ids: np.ndarray, marker_type: int | np.ndarray,
+                     action: int, positions: np.ndarray, scales: np.ndarray, colors: np.ndarray) -> None:
+        """M markers without points (:meth:`marker` each, in row order) at once: ``ids`` (M,), ``marker_type``
+        one or (M,), ``positions`` (M, 3), ``scales`` (3,) or (M, 3), ``colors`` (4,) or (M, 4)."""
+        ids = np.asarray(ids, dtype=np.int64).reshape(-1)
+        m = len(ids)
+        if not m:
+            return
+        if ids.min() < _INT32_MIN or ids.max() > _INT32_MAX:
+            raise ValueError("marker ids must fit int32")
+        ints = np.empty((m, 3), dtype="<i4")
+        ints[:, 0], ints[:, 1], ints[:, 2] = ids, marker_type, action
+        doubles = np.zeros((m, 10), dtype="<f8")  # pose (position, orientation) and scale
+        doubles[:, 0:3] = np.asarray(positions, dtype=float).reshape(m, 3)
+        doubles[:, 6] = 1.0  # orientation w
+        doubles[:, 7:10] = scales
+        rgba = np.empty((m, 4), dtype="<f4")
+        rgba[:] = np.asarray(colors, dtype=np.float32)
+        fields = ((ints.view(np.uint8).reshape(m, 12), 1), (doubles.view(np.uint8).reshape(m, 80), 2),
+                  (rgba.view(np.uint8).reshape(m, 16), 3))
+        # the markers have the same fields, so one's bytes depend on where it starts only modulo 8: a cycle of
+        # start residues (one residue, usually) repeats, and the block is rows of one such cycle each
+        done = 0
+        while done < m:
+            cycle, length = self._residue_cycle(stamp, frame_id, ns)
+            period = len(cycle)
+            if period and m - done >= period:
+                repeats = (m - done) // period
+            else:  # not (yet) periodic, or the tail: one marker
+                cycle, period, repeats = [_block_layout(self.offset % 8, stamp, frame_id, ns)], 1, 1
+                length = len(cycle[0][0])
+            block = np.empty((repeats, length), dtype=np.uint8)
+            column = 0
+            for j, layout in enumerate(cycle):
+                template, at = layout[0], layout[1:]
+                width = len(template)
+                block[:, column:column + width] = np.frombuffer(template, dtype=np.uint8)
+                rows = slice(done + j, done + j + period * repeats, period)
+                for values, which in fields:
+                    start = column + at[which - 1]
+                    block[:, start:start + values.shape[1]] = values[rows]
+                column += width
+            self.raw(block.tobytes())
+            done += period * repeats
+
+    def _residue_cycle(self, stamp: bytes, frame_id: str, ns: str) -> tuple[list[tuple[bytes, int, int, int]], int]:
+        """The layouts of point-less markers from the current offset on, if their start residues cycle back to
+        the current one within 8 markers (with the cycle's byte length); else ([], 0)."""
+        first = self.offset % 8
+        cycle, length = [], 0
+        for _ in range(8):
+            layout = _block_layout((self.offset + length) % 8, stamp, frame_id, ns)
+            cycle.append(layout)
+            length += len(layout[0])
+            if (self.offset + length) % 8 == first:
+                return cycle, length
+        return [], 0
+
+
+@lru_cache(maxsize=256)
+def _block_layout(residue: int, stamp: bytes, frame_id: str, ns: str) -> tuple[bytes, int, int, int]:
+    """A point-less marker starting at data offset ``residue`` (mod 8): its bytes (leading padding included,
+    placeholder id / type / action / pose / scale / colour) and the offsets of the ints, the pose and the
+    colour."""
+    probe = CdrBuffer()
+    probe.offset = residue
+    probe.align(4)
+    probe.raw(stamp)
+    probe.strings(frame_id, ns)
+    probe.align(4)
+    at_ints = probe.offset - residue
+    probe.raw(bytes(12))
+    probe.align(8)
+    at_pose = probe.offset - residue
+    probe.raw(bytes(80 + 16))
+    probe.raw(_MARKER_LIFETIME_LOCKED.pack(0, 0, False))
+    probe.u32(0)
+    probe.raw(_marker_tail(probe.offset % 8))
+    return b"".join(probe._parts[1:]), at_ints, at_pose, at_pose + 80

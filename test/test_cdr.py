@@ -1,0 +1,508 @@
+"""Bulk CDR encoding (fishuav_msgs_py.cdr) and the reference engine's bag built with it (engine/bag.py).
+
+The oracle is ``rclpy.serialization.serialize_message`` of the messages the codecs (and ``SceneMarkers``)
+build. rclpy's serializer leaves the alignment padding uninitialised (the bytes there vary from message to
+message, e.g. ``00 ab 00 81`` after a TwistStamped's frame id), so its output is compared with the padding
+masked: :func:`reference_cdr`, a small generic CDR writer walking the message's fields, gives the bytes with zero
+padding and the mask of the padding bytes. Our encoder must equal that writer exactly (zero padding,
+deterministic) and rclpy's bytes everywhere but the padding; ``deserialize_message`` of ours must give back a
+message equal to the codec's.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import re
+import struct
+from pathlib import Path
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import TwistStamped
+from nav_msgs.msg import Odometry
+from rclpy.serialization import deserialize_message, serialize_message
+from rosgraph_msgs.msg import Clock
+from visualization_msgs.msg import MarkerArray
+
+from fishuav_msgs_py import cdr, codecs, markers, names
+from fishuav_msgs_py.markers import ObstacleShapes, SceneMarkers
+from fishuav_swarm.config import load_config
+from fishuav_swarm.engine import bag as engine_bag
+from fishuav_swarm.engine.bag import EngineBag, scene_marker_array
+from fishuav_swarm.engine.reference import run_reference
+
+# ----------------------------------------------------------------------------------------------
+# the oracle's padding mask: a generic CDR writer over the message's fields
+
+_PRIMITIVES = {"boolean": "?", "octet": "B", "uint8": "B", "int8": "b", "char": "B", "int16": "h", "uint16": "H",
+               "int32": "i", "uint32": "I", "int64": "q", "uint64": "Q", "float": "f", "double": "d"}
+
+
+class _Cdr:
+    def __init__(self) -> None:
+        self.data = bytearray()
+        self.padding: list[int] = []
+
+    def align(self, n: int) -> None:
+        while len(self.data) % n:
+            self.padding.append(len(self.data))
+            self.data.append(0)
+
+    def primitive(self, kind: str, value) -> None:
+        code = _PRIMITIVES[kind]
+        self.align(struct.calcsize(code))
+        self.data += struct.pack("<" + code, value)
+
+    def string(self, value: str) -> None:
+        raw = value.encode()
+        self.primitive("uint32", len(raw) + 1)
+        self.data += raw + b"\x00"
+
+    def field(self, kind: str, value) -> None:
+        if kind in _PRIMITIVES:
+            self.primitive(kind, value)
+        elif kind == "string":
+            self.string(value)
+        elif kind.startswith("sequence<"):
+            inner = kind[len("sequence<"):-1]
+            self.primitive("uint32", len(value))
+            for item in value:
+                self.field(inner, item)
+        elif (fixed := re.fullmatch(r"(\w+)\[(\d+)\]", kind)) is not None:
+            assert len(value) == int(fixed.group(2))
+            for item in value:
+                self.field(fixed.group(1), item)
+        else:  # a nested message
+            self.message(value)
+
+    def message(self, msg) -> None:
+        for name, kind in msg.get_fields_and_field_types().items():
+            self.field(kind, getattr(msg, name))
+
+
+def reference_cdr(msg) -> tuple[bytes, np.ndarray]:
+    """(CDR with zero padding, boolean mask of the padding bytes), both including the 4-byte header."""
+    writer = _Cdr()
+    writer.message(msg)
+    mask = np.zeros(4 + len(writer.data), dtype=bool)
+    mask[4 + np.array(writer.padding, dtype=int)] = True
+    return cdr.ENCAPSULATION + bytes(writer.data), mask
+
+
+def assert_encodes(ours: bytes, msg) -> None:
+    """``ours`` is ``msg`` in CDR: equal to the zero-padded reference, to rclpy's bytes outside the padding, and
+    it deserialises to ``msg``."""
+    expected, padding = reference_cdr(msg)
+    assert ours == expected
+    theirs = np.frombuffer(serialize_message(msg), dtype=np.uint8)
+    assert len(theirs) == len(ours)
+    assert np.array_equal(theirs[~padding], np.frombuffer(ours, dtype=np.uint8)[~padding])
+    assert deserialize_message(ours, type(msg)) == msg
+
+
+def test_reference_writer_is_rclpy_outside_the_padding():
+    """The mask is honest: rclpy's serializer agrees with the generic writer wherever it is not padding."""
+    msg = codecs.odometry_from_state(np.ones(3), np.ones(3), np.full(3, 0.1), np.zeros(3), 1.5, "a")
+    expected, padding = reference_cdr(msg)
+    theirs = np.frombuffer(serialize_message(msg), dtype=np.uint8)
+    assert np.array_equal(theirs[~padding], np.frombuffer(expected, dtype=np.uint8)[~padding])
+    assert padding.sum() > 0 and not np.frombuffer(expected, dtype=np.uint8)[padding].any()
+
+
+# ----------------------------------------------------------------------------------------------
+# Odometry, TwistStamped, Clock
+
+FRAMES = ["", "a", "ab", "abc", "abcd", "uav_0/base_link", "uav_12/base_link", "uav_123/base_link",
+          "attacker/base_link", "attacker_3/base_link", "x" * 31, "ünïcode/frame"]
+
+
+def random_states(rng: np.random.Generator, n: int) -> tuple[np.ndarray, ...]:
+    position = rng.normal(0.0, 200.0, (n, 3))
+    velocity = rng.normal(0.0, 8.0, (n, 3))
+    euler = rng.uniform(-np.pi, np.pi, (n, 3)) * np.array([1.0, 0.5, 1.0])
+    rates = rng.normal(0.0, 2.0, (n, 3))
+    special = min(n, 4)  # exact zeros, a level vehicle, huge and tiny values
+    velocity[:special] = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1e-300, -1e300, 5e-324], [-0.0, 0.0, -0.0]][:special]
+    euler[:special] = [[0.0, 0.0, 0.0], [0.0, 0.0, np.pi], [np.pi, -np.pi / 2, -np.pi], [-0.0, 0.0, 1e-17]][:special]
+    return position, velocity, euler, rates
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_odometry_is_what_serialize_message_makes_of_the_codecs_message(seed):
+    rng = np.random.default_rng(seed)
+    n = 300
+    position, velocity, euler, rates = random_states(rng, n)
+    stamps = rng.uniform(0.0, 4000.0, n).round(rng.integers(0, 10))
+    stamps[:3] = [0.0, 0.2, 2**31 - 1.0]
+    children = [FRAMES[i % len(FRAMES)] if i % 3 else f"uav_{rng.integers(0, 10**6)}/base_link" for i in range(n)]
+    frame = FRAMES[seed * 3 % len(FRAMES)] if seed else names.WORLD_FRAME
+    ours = cdr.odometry(position, velocity, euler, rates, stamps, children, frame_id=frame)
+    assert len(ours) == n
+    for i in range(n):
+        msg = codecs.odometry_from_state(position[i], velocity[i], euler[i], rates[i], stamps[i], children[i], frame)
+        assert_encodes(ours[i], msg)
+    # one stamp for all, one child frame for all
+    shared = cdr.odometry(position[:5], velocity[:5], euler[:5], rates[:5], 12.345, "uav_7/base_link")
+    for i in range(5):
+        assert_encodes(shared[i], codecs.odometry_from_state(position[i], velocity[i], euler[i], rates[i], 12.345,
+                                                             "uav_7/base_link"))
+
+
+def test_odometry_takes_a_time_stamp_and_rejects_bad_input():
+    stamp = codecs.stamp_from_seconds(3.25)
+    (ours,) = cdr.odometry(np.ones((1, 3)), np.ones((1, 3)), np.zeros((1, 3)), np.zeros((1, 3)), stamp, "f")
+    assert_encodes(ours, codecs.odometry_from_state(np.ones(3), np.ones(3), np.zeros(3), np.zeros(3), stamp, "f"))
+    assert cdr.odometry(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)), 1.0, []) == []
+    with pytest.raises(ValueError):
+        cdr.odometry(np.ones((2, 3)), np.ones((3, 3)), np.zeros((2, 3)), np.zeros((2, 3)), 1.0, "f")
+    with pytest.raises(ValueError):
+        cdr.odometry(np.ones((2, 3)), np.ones((2, 3)), np.zeros((2, 3)), np.zeros((2, 3)), 1.0, ["f"])
+    with pytest.raises(ValueError):
+        cdr.odometry(np.ones((1, 3)), np.ones((1, 3)), np.zeros((1, 3)), np.zeros((1, 3)), -1.0, "f")
+    with pytest.raises(ValueError):
+        cdr.odometry(np.ones((1, 3)), np.ones((1, 3)), np.zeros((1, 3)), np.zeros((1, 3)), 1.0, "a\x00b")
+
+
+def test_odometry_fields_match_the_numpy_oracle_of_the_codecs():
+    """The columns are the one-vector path's doubles, which test_msgs_codecs holds to the array oracle."""
+    rng = np.random.default_rng(11)
+    position, velocity, euler, rates = random_states(rng, 200)
+    fields = cdr.odometry_fields(position, velocity, euler, rates)
+    for i in range(0, 200, 7):
+        msg = codecs.odometry_from_state_numpy(position[i], velocity[i], euler[i], rates[i], 1.0, "c")
+        o, lin = msg.pose.pose.orientation, msg.twist.twist.linear
+        assert fields[i, 3:7].tolist() == [o.x, o.y, o.z, o.w]
+        assert fields[i, 43:46].tolist() == [lin.x, lin.y, lin.z]
+    assert not fields[:, 7:43].any() and not fields[:, 49:].any()  # covariances
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_twist_stamped_and_clock_are_what_serialize_message_makes(seed):
+    rng = np.random.default_rng(100 + seed)
+    n = 200
+    v = rng.normal(0.0, 10.0, (n, 3))
+    v[0] = [0.0, -0.0, 5e-324]
+    stamps = rng.uniform(0.0, 1e5, n)
+    for frame in (names.WORLD_FRAME, *FRAMES[:6]):
+        ours = cdr.twist_stamped(v, stamps, frame)
+        for i in range(0, n, 5):
+            assert_encodes(ours[i], codecs.twist_stamped(v[i], stamps[i], frame))
+    shared = cdr.twist_stamped(v[:3], 7.0)
+    assert [deserialize_message(b, TwistStamped) for b in shared] == [codecs.twist_stamped(x, 7.0) for x in v[:3]]
+    for t in [0.0, 0.2, 96.2, 1e-9, 0.5e-9, 1.5e-9, *stamps[:50]]:
+        assert_encodes(cdr.clock(t), Clock(clock=codecs.stamp_from_seconds(t)))
+    assert cdr.clocks([1.0, 2.0]) == [cdr.clock(1.0), cdr.clock(2.0)]
+
+
+def test_encoding_is_deterministic_and_padding_is_zero():
+    rng = np.random.default_rng(5)
+    position, velocity, euler, rates = random_states(rng, 50)
+    first = cdr.odometry(position, velocity, euler, rates, 3.0, [f"uav_{k}/base_link" for k in range(50)])
+    _ = [np.zeros(10**6) for _ in range(5)]  # memory churn between the two
+    again = cdr.odometry(position.copy(), velocity.copy(), euler.copy(), rates.copy(), 3.0,
+                         [f"uav_{k}/base_link" for k in range(50)])
+    assert first == again
+    for data, k in zip(first, range(50), strict=True):
+        msg = deserialize_message(data, Odometry)
+        _, padding = reference_cdr(msg)
+        assert not np.frombuffer(data, dtype=np.uint8)[padding].any(), k
+
+
+# ----------------------------------------------------------------------------------------------
+# the scene: scene_marker_array vs SceneMarkers.update
+
+
+class Shapes:
+    """Duck-typed obstacles: a sphere, a cylinder and a box."""
+
+    kind = np.array([0, 1, 2])
+    center = np.array([[10.0, 10.0, 10.0], [20.0, 5.0, 0.0], [0.0, 0.0, 0.0]])
+    radius = np.array([1.5, 2.0, 0.0])
+    lo = np.array([[8.5, 8.5, 8.5], [18.0, 3.0, -5.0], [-1.0, -2.0, -3.0]])
+    hi = np.array([[11.5, 11.5, 11.5], [22.0, 7.0, 15.0], [1.0, 2.0, 3.0]])
+
+
+def scene_args(rng: np.random.Generator, ids: list[int], k: int, *, wind: bool, estimates: bool, step: int):
+    n = len(ids)
+    positions = rng.normal(0.0, 30.0, (n, 3))
+    zones = rng.integers(1, 5, n)
+    adjacency = rng.random((n, n)) < 0.3
+    adjacency = adjacency | adjacency.T
+    np.fill_diagonal(adjacency, False)
+    edges = [(int(a), int(b)) for a, b in zip(*np.nonzero(np.triu(adjacency, k=1)), strict=True)]
+    target = np.array([50.0 + 0.7 * step, 50.0, 50.0 - 0.3 * step])
+    attackers = None if k == 0 else rng.normal(0.0, 40.0, (k, 3))
+    food = attacker_estimates = None
+    if estimates:
+        food = rng.normal(50.0, 5.0, (n, 3))
+        food[rng.random(n) < 0.2] = np.nan
+        attacker_estimates = rng.normal(0.0, 40.0, (n, max(k, 1), 3))
+        attacker_estimates[rng.random((n, max(k, 1))) < 0.2] = np.nan
+        if k == 1 and step % 2:
+            attacker_estimates = attacker_estimates[:, 0]  # (N, 3): one attacker's
+    return (step * 0.2, ids, positions, zones, target, attackers, 4.5, edges, food, attacker_estimates,
+            rng.normal(0.0, 3.0, 3) if wind else None)
+
+
+@pytest.mark.parametrize(("k", "wind", "obstacles", "estimates"),
+                         [(0, False, False, False), (1, True, False, True), (3, False, True, True),
+                          (4, True, True, True), (1, False, True, False)])
+def test_scene_markers_are_what_serialize_message_makes_of_scene_markers_update(k, wind, obstacles, estimates):
+    rng = np.random.default_rng(k * 10 + wind + 2 * obstacles)
+    built = SceneMarkers(track_target=True)
+    ours = SceneMarkers(track_target=True)
+    ids = list(range(0, 23, 1)) + [100, 1234, 2**31 - 1]
+    for step in range(12):
+        if step == 4:
+            ids = [i for i in ids if i % 5]  # some UAVs vanish: DELETE markers
+        if step == 7:
+            ids = ids[:1]
+        if step == 9:
+            ids = []  # nobody left: no UAV spheres, no wind arrow
+        kk = k if step < 10 else 0  # the attackers go: their three keys are deleted
+        args = scene_args(rng, ids, kk, wind=wind, estimates=estimates and step != 8, step=step)
+        extra = {"obstacles": Shapes() if obstacles else None}
+        msg = built.update(*args, **extra)
+        s = markers.scene(*args, **extra)
+        ours.path.add(s.target)
+        data, shown, _ = scene_marker_array(s, ours.target_path, ours.shown)
+        ours.shown = shown
+        assert shown == built.shown
+        assert_encodes(data, msg)
+
+
+def test_scene_markers_block_alignment_for_every_start_residue():
+    """A block of point-less markers starting at each offset modulo 8 (the frame id's length moves it)."""
+    for frame in FRAMES[:9]:
+        for ns in ("u", "uav", "obstacles"):
+            s = markers.scene(1.0, [3, 1, 2], np.arange(9.0).reshape(3, 3), np.array([1, 2, 4]), np.zeros(3),
+                              None, 1.0, [])
+            data, _, _ = scene_marker_array(s, None, frozenset({(ns, 5), ("zz", 1)}), frame)
+            msg = markers.scene_markers(1.0, [3, 1, 2], np.arange(9.0).reshape(3, 3), np.array([1, 2, 4]),
+                                        np.zeros(3), None, 1.0, [], frame_id=frame,
+                                        previous_ids={(ns, 5), ("zz", 1)})
+            assert_encodes(data, msg)
+
+
+def test_marker_block_is_markers_one_by_one_from_every_offset():
+    """The block writer (templates per start residue, repeated cycles) against :meth:`CdrBuffer.marker`."""
+    rng = np.random.default_rng(3)
+    m = 7
+    ids = rng.integers(-(2**31), 2**31 - 1, m)
+    positions, scales = rng.normal(size=(m, 3)), rng.uniform(0.1, 5.0, (m, 3))
+    colors = rng.uniform(0.0, 1.0, (m, 4)).astype(np.float32)
+    types = rng.integers(0, 12, m)
+    stamp = cdr.stamp_bytes(12.5)
+    periods = set()
+    for frame_length in range(9):
+        for ns_length in range(9):
+            for lead in range(8):
+                block, single = cdr.CdrBuffer(), cdr.CdrBuffer()
+                for buffer in (block, single):
+                    buffer.raw(bytes(lead))
+                frame, ns = "f" * frame_length, "n" * ns_length
+                block.marker_block(stamp, frame, ns, ids, types, 3, positions, scales, colors)
+                for i in range(m):
+                    single.marker(stamp, frame, ns, int(ids[i]), int(types[i]), 3, positions[i], scales[i],
+                                  colors[i].tolist())
+                assert block.getvalue() == single.getvalue(), (frame_length, ns_length, lead)
+                probe = cdr.CdrBuffer()
+                probe.raw(bytes(lead))
+                periods.add(len(probe._residue_cycle(stamp, frame, ns)[0]))
+    assert periods >= {0, 1}  # markers that settle after one, and blocks periodic from the start
+
+
+def test_obstacle_shapes_as_arrays():
+    shapes = ObstacleShapes(Shapes.kind, Shapes.center, Shapes.radius, Shapes.lo, Shapes.hi)
+    s = markers.scene(2.0, [0], np.zeros((1, 3)), np.array([1]), np.ones(3), np.ones(3), 2.0, [],
+                      obstacles=shapes, wind=np.array([1.0, 0.0, 0.0]))
+    data, _, kind = scene_marker_array(s, np.array([[0.0, 0.0, 0.0], [1.0, 1.0, 1.0]]), frozenset())
+    msg = markers.scene_markers(2.0, [0], np.zeros((1, 3)), np.array([1]), np.ones(3), np.ones(3), 2.0, [],
+                                obstacles=shapes, wind=np.array([1.0, 0.0, 0.0]),
+                                target_path=np.array([[0.0, 0.0, 0.0], [1.0, 1.0, 1.0]]))
+    assert_encodes(data, msg)
+    assert "obstacles" in kind[0] and "target_path" in kind[0] and kind[1] is False
+
+
+# ----------------------------------------------------------------------------------------------
+# EngineBag
+
+
+def read_mcap(bag: Path) -> list[tuple[str, str, int, bytes]]:
+    from mcap.reader import make_reader
+
+    with open(next(bag.glob("*.mcap")), "rb") as f:
+        return [(c.topic, s.name, m.log_time, m.data) for s, c, m in make_reader(f).iter_messages()]
+
+
+def fly(tmp_path: Path, name: str, scenario: str, overrides: dict, vehicle: str, duration: float, **bag_options):
+    config = load_config(scenario, overrides=overrides)
+    original = engine_bag.EngineBag.__init__
+
+    def init(self, *args, **kwargs):
+        original(self, *args, **{**kwargs, **bag_options})
+
+    engine_bag.EngineBag.__init__ = init
+    try:
+        run_reference(config, vehicle=vehicle, duration=duration, out_dir=tmp_path / name, show_progress=False)
+    finally:
+        engine_bag.EngineBag.__init__ = original
+    return config, tmp_path / name / "bag"
+
+
+CASES = {
+    "evade_dynamic": ("evade", {"swarm": {"n": 5}, "mission": {"seed": 2}}, "dynamic", 3.0),
+    "pack_k3_kinematic": ("pack", {"swarm": {"n": 6}, "mission": {"seed": 4}, "attackers": {"count": 3}},
+                          "kinematic", 3.0),
+    "moving_target_wind": ("moving_target", {"swarm": {"n": 4}, "mission": {"seed": 5}, "vehicle": {"linear_drag": 0.1},
+                                             "world": {"wind": {"mean": [1.0, -0.5, 0.0]}}}, "dynamic", 5.0),
+    "forest": ("forest", {"swarm": {"n": 5}, "mission": {"seed": 6}}, "kinematic", 2.0),
+}
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_engine_bag_cdr_equals_the_message_objects_bag(tmp_path, case):
+    """Same topics, order, stamps and messages as the bag of rclpy message objects (padding aside)."""
+    scenario, overrides, vehicle, duration = CASES[case]
+    _, fast = fly(tmp_path, "cdr", scenario, overrides, vehicle, duration)
+    _, slow = fly(tmp_path, "rclpy", scenario, overrides, vehicle, duration, encoder="rclpy")
+    ours, theirs = read_mcap(fast), read_mcap(slow)
+    assert [m[:3] for m in ours] == [m[:3] for m in theirs]
+    topics = {m[0] for m in ours}
+    assert {"/clock", "/swarm/markers", "/uav_0/odom", "/uav_0/cmd_vel"} <= topics
+    if case in ("evade_dynamic", "pack_k3_kinematic"):
+        assert "/attacker/odom" in topics
+    if case.startswith("pack"):
+        assert {"/attacker_1/odom", "/attacker_2/odom"} <= topics
+    last_scene = next(deserialize_message(d, MarkerArray) for t, _, _, d in reversed(ours) if t == names.MARKERS)
+    drawn = {m.ns for m in last_scene.markers}
+    assert {"forest": {"obstacles"}, "moving_target_wind": {"target_path", "wind"}}.get(case, set()) <= drawn
+    from fishuav_msgs_py.recording import import_message_class
+
+    for (topic, type_name, _, a), (_, _, _, b) in zip(ours, theirs, strict=True):
+        msg = deserialize_message(b, import_message_class(type_name))
+        assert_encodes(a, msg)
+        if topic.endswith("/odom") and topic.startswith("/attacker"):
+            j = 0 if topic == "/attacker/odom" else int(topic.split("/")[1].split("_")[1])
+            assert msg.child_frame_id == names.attacker_base_link(j)
+
+
+def test_engine_bag_is_read_by_rosbags_and_mcap_ros2(tmp_path):
+    from mcap_ros2.reader import read_ros2_messages
+    from rosbags.highlevel import AnyReader
+
+    config, bag = fly(tmp_path, "run", "pack", {"swarm": {"n": 4}, "mission": {"seed": 1},
+                                                "attackers": {"count": 2}}, "kinematic", 2.0)
+    steps = round(2.0 / config.swarm.dt)
+    counts: dict[str, int] = {}
+    with AnyReader([bag]) as reader:  # no default typestore: the embedded definitions must suffice
+        for connection, timestamp, raw in reader.messages():
+            counts[connection.topic] = counts.get(connection.topic, 0) + 1
+            msg = reader.deserialize(raw, connection.msgtype)
+            if connection.topic == "/clock":
+                assert msg.clock.sec * 10**9 + msg.clock.nanosec == timestamp
+            elif connection.topic == "/swarm/markers":
+                assert all(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec == timestamp for m in msg.markers)
+            else:
+                assert msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec == timestamp
+                assert msg.header.frame_id == names.WORLD_FRAME
+            if connection.topic == "/attacker_1/odom":
+                assert msg.child_frame_id == "attacker_1/base_link"
+    assert counts["/clock"] == counts["/uav_0/odom"] == counts["/attacker_1/odom"] == steps + 1
+    assert counts["/uav_3/cmd_vel"] == counts["/swarm/markers"] == steps
+    decoded = {}
+    for m in read_ros2_messages(str(next(bag.glob("*.mcap")))):
+        decoded[m.channel.topic] = decoded.get(m.channel.topic, 0) + 1
+        if m.channel.topic == "/uav_1/odom":
+            assert m.ros_msg.child_frame_id == "uav_1/base_link"
+    assert decoded == counts
+
+
+def test_marker_every_writes_every_kth_scene_and_deletes_against_the_last_written(tmp_path):
+    config, bag = fly(tmp_path, "every3", "evade", {"swarm": {"n": 4}, "mission": {"seed": 3}}, "kinematic", 2.0,
+                      marker_every=3)
+    steps = round(2.0 / config.swarm.dt)
+    scenes = [(t, deserialize_message(d, MarkerArray)) for topic, _, t, d in read_mcap(bag) if topic == names.MARKERS]
+    dt_ns = round(config.swarm.dt * 1e9)
+    assert [t for t, _ in scenes] == [i * dt_ns for i in range(0, steps, 3)]
+    assert counts_of(read_mcap(bag))["/uav_0/cmd_vel"] == steps
+    with pytest.raises(ValueError):
+        EngineBag(tmp_path / "bad", 1.0, np.zeros(3), marker_every=0)
+    with pytest.raises(ValueError):
+        EngineBag(tmp_path / "bad2", 1.0, np.zeros(3), encoder="fast")
+
+
+def counts_of(messages) -> dict[str, int]:
+    counts: dict[str, int] = {}
+    for topic, *_ in messages:
+        counts[topic] = counts.get(topic, 0) + 1
+    return counts
+
+
+def test_marker_every_keeps_deletions_against_the_last_written_array(tmp_path):
+    bag = EngineBag(tmp_path / "bag", 4.0, np.array([50.0, 50.0, 50.0]), marker_every=2)
+    rng = np.random.default_rng(0)
+    written = []
+    for step, ids in enumerate([[0, 1, 2], [0, 1], [0], [0]]):
+        ids = np.array(ids)
+        n = len(ids)
+        bag.write_decisions(0.2 * step, ids, rng.normal(size=(n, 3)), rng.normal(size=(n, 3)), np.ones(n, int),
+                            np.zeros((n, n), bool), rng.normal(size=(n, 3)), None, None)
+        if step % 2 == 0:
+            written.append(step)
+    bag.close()
+    scenes = [deserialize_message(d, MarkerArray) for topic, _, _, d in read_mcap(tmp_path / "bag")
+              if topic == names.MARKERS]
+    assert len(scenes) == 2
+    deleted = [(m.ns, m.id) for m in scenes[1].markers if m.action == m.DELETE]
+    assert deleted == [("uav", 1), ("uav", 2)]  # gone since the first array written (step 1 was never written)
+
+
+def test_a_scene_the_encoder_gets_wrong_falls_back_to_scene_markers(tmp_path, monkeypatch, caplog):
+    real = engine_bag.scene_marker_array
+
+    def wrong(s, *args, **kwargs):
+        data, shown, kind = real(dataclasses.replace(s, uav_positions=s.uav_positions + 1.0), *args, **kwargs)
+        return data, shown, kind
+
+    monkeypatch.setattr(engine_bag, "scene_marker_array", wrong)
+    with caplog.at_level(logging.WARNING, logger=engine_bag.__name__):
+        _, bag = fly(tmp_path, "wrong", "evade", {"swarm": {"n": 3}, "mission": {"seed": 1}}, "kinematic", 1.0)
+    monkeypatch.setattr(engine_bag, "scene_marker_array", real)
+    _, good = fly(tmp_path, "good", "evade", {"swarm": {"n": 3}, "mission": {"seed": 1}}, "kinematic", 1.0)
+    assert "SceneMarkers" in caplog.text
+    fallback = [deserialize_message(d, MarkerArray) for t, _, _, d in read_mcap(bag) if t == names.MARKERS]
+    right = [deserialize_message(d, MarkerArray) for t, _, _, d in read_mcap(good) if t == names.MARKERS]
+    assert fallback == right and len(right) == 5
+
+
+def test_the_bag_waits_for_a_slow_writer_instead_of_dropping(tmp_path, monkeypatch):
+    """A writer thread slower than the engine: with a queue of 200 and 62 messages a step, BagWriter alone would
+    drop; EngineBag holds the backlog at max_pending and the bag is complete."""
+    import time
+
+    monkeypatch.setattr(engine_bag, "QUEUE_SIZE", 200)  # the 64 topic declarations take slots too
+    bag = EngineBag(tmp_path / "bag", 4.0, np.array([50.0, 50.0, 50.0]), max_pending=40)
+    add_message = bag.writer._mcap.add_message
+
+    def slow(*args, **kwargs):
+        time.sleep(0.0005)
+        return add_message(*args, **kwargs)
+
+    bag.writer._mcap.add_message = slow
+    n, steps = 30, 12
+    ids = np.arange(n)
+    state = {key: np.zeros((n, 3)) for key in ("position", "velocity", "euler", "body_rates")}
+    most = 0
+    for step in range(steps):
+        bag.write_state(0.2 * step, ids, state, (np.ones((1, 3)), np.zeros((1, 3))))
+        most = max(most, bag._submitted - bag.writer.message_count)
+        bag.write_decisions(0.2 * step, ids, np.zeros((n, 3)), state["position"] + np.arange(n)[:, None],
+                            np.ones(n, int), np.zeros((n, n), bool), state["position"], None, None)
+        most = max(most, bag._submitted - bag.writer.message_count)
+    counts = bag.close()
+    assert bag.writer.dropped_total == 0
+    assert counts["/uav_29/odom"] == counts["/uav_29/cmd_vel"] == counts["/attacker/odom"] == steps
+    assert counts[names.MARKERS] == steps
+    assert most <= 40 + n + 2
