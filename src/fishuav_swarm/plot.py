@@ -42,6 +42,7 @@ import importlib.util
 import json
 import math
 import os
+import subprocess
 import sys
 import time
 from collections.abc import Sequence
@@ -51,15 +52,16 @@ from typing import Any
 import numpy as np
 import yaml
 from matplotlib import colormaps
-from matplotlib.animation import PillowWriter
+from matplotlib.artist import Artist
 from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.collections import PatchCollection
+from matplotlib.collections import Collection, LineCollection, PatchCollection
 from matplotlib.colors import to_hex, to_rgba
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Patch, Rectangle
 from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
-from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+from matplotlib.transforms import offset_copy
+from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
 
 from fishuav_msgs_py.markers import ATTACKER_COLORS as MARKER_ATTACKER_COLORS
 
@@ -176,6 +178,37 @@ def _floats(values: Sequence[str]) -> np.ndarray:
     return np.array([float(v) if v not in ("", "nan") else math.nan for v in values], dtype=float)
 
 
+def _fill_blanks(line: str) -> str:
+    """A CSV row with every empty field written ``nan`` (numpy's parser rejects empty fields)."""
+    if ",," in line or line.startswith(",") or line.endswith(","):
+        return ",".join(field or "nan" for field in line.split(","))
+    return line
+
+
+def _read_csv(path: Path, numeric: Sequence[str], text: Sequence[str] = ()) -> tuple[list[str], dict[str, np.ndarray]]:
+    """(header, column -> array) of the named columns of a CSV file, parsed by numpy's C reader.
+
+    ``numeric`` columns become floats (an empty field: NaN), ``text`` columns strings; a named column the
+    header lacks is left out. Rows without exactly the header's field count (a half-written last row of a
+    killed run) are dropped. Raises ValueError on a field that is not a number.
+    """
+    lines = path.read_text().split("\n")  # universal newlines: the csv module's \r\n is \n here
+    header = lines[0].split(",") if lines[0] else []
+    commas = len(header) - 1
+    body = [_fill_blanks(line) for line in lines[1:] if line.count(",") == commas and line]
+    col = {name: i for i, name in enumerate(header)}
+    out: dict[str, np.ndarray] = {name: np.array([]) for name in numeric if name in col}
+    usecols = [col[name] for name in out]
+    if body and usecols:
+        table = np.loadtxt(body, delimiter=",", usecols=usecols, comments=None, dtype=float, ndmin=2)
+        out = {name: table[:, j] for j, name in enumerate(out)}
+    for name in text:
+        if name in col:
+            i = col[name]
+            out[name] = np.array([line.split(",", i + 1)[i] for line in body], dtype=str)
+    return header, out
+
+
 def load_run(run_dir: str | Path) -> RunData:
     """Read a run directory; raises :class:`NotARunError` saying what is missing."""
     run_dir = Path(run_dir)
@@ -186,26 +219,21 @@ def load_run(run_dir: str | Path) -> RunData:
         if not path.is_file():
             raise NotARunError(f"{run_dir} is not a run directory: no {path.name} "
                                "(expected the output of python -m fishuav_swarm.run)")
-    with open(traj_path, newline="") as f:
-        reader = csv.reader(f)
-        header = next(reader, None) or []
-        rows = [r for r in reader if len(r) == len(header)]  # drops a half-written last row of a killed run
-    col = {name: i for i, name in enumerate(header)}
-    missing = [c for c in ("t", "agent", "x", "y", "z") if c not in col]
+    try:
+        header, columns = _read_csv(traj_path, ("t", "agent", "x", "y", "z", "zone"), ("role",))
+    except ValueError as exc:
+        raise NotARunError(f"{traj_path} is not a fishuav trajectories file ({exc})") from exc
+    missing = [c for c in ("t", "agent", "x", "y", "z") if c not in header]
     if missing:
         raise NotARunError(f"{traj_path} has no column {missing[0]!r}: not a fishuav trajectories file")
-    if not rows:
+    count = len(columns["t"])
+    if not count:
         raise NotARunError(f"{traj_path} has no rows (the run stopped before its first step)")
-    try:
-        columns = list(zip(*rows, strict=True))
-        t = _floats(columns[col["t"]])
-        agent = np.array([int(float(a)) for a in columns[col["agent"]]])
-        xyz = np.stack([_floats(columns[col[c]]) for c in ("x", "y", "z")], axis=1)
-        zone = (np.array([int(float(z)) if z else 0 for z in columns[col["zone"]]])
-                if "zone" in col else np.ones(len(rows), dtype=int))
-    except (ValueError, IndexError) as exc:
-        raise NotARunError(f"{traj_path} is not a fishuav trajectories file ({exc})") from exc
-    role = np.array(columns[col["role"]]) if "role" in col else np.where(agent < 0, "attacker", "uav")
+    t = columns["t"]
+    agent = columns["agent"].astype(int)
+    xyz = np.stack([columns[c] for c in ("x", "y", "z")], axis=1)
+    zone = np.nan_to_num(columns["zone"]).astype(int) if "zone" in columns else np.ones(count, dtype=int)
+    role = columns["role"] if "role" in columns else np.where(agent < 0, "attacker", "uav")
     times, step = np.unique(np.round(t, 6), return_inverse=True)
     uav = role == "uav"
     if not uav.any():
@@ -224,13 +252,11 @@ def load_run(run_dir: str | Path) -> RunData:
         attacker = attackers[0]
 
     with open(metrics_path, newline="") as f:
-        reader = csv.DictReader(f)
-        metric_rows = list(reader)
-        names = list(reader.fieldnames or [])
+        names = next(csv.reader(f), [])
     if "t" not in names:
         raise NotARunError(f"{metrics_path} has no column 't': not a fishuav metrics file")
     try:
-        metrics = {name: _floats([r.get(name) or "" for r in metric_rows]) for name in names}
+        _, metrics = _read_csv(metrics_path, names)
     except ValueError as exc:
         raise NotARunError(f"{metrics_path} is not a fishuav metrics file ({exc})") from exc
     summary: dict[str, Any] = {}
@@ -300,10 +326,41 @@ def _target_track(times: np.ndarray, metrics: dict[str, np.ndarray]) -> np.ndarr
 # --------------------------------------------------------------------------------------------- drawing helpers
 
 
-def _figure(width: float, height: float) -> Figure:
-    fig = Figure(figsize=(width, height))
+def _figure(width: float, height: float, dpi: float | None = None) -> Figure:
+    fig = Figure(figsize=(width, height), dpi=dpi)
     FigureCanvasAgg(fig)
     return fig
+
+
+PNG_COMPRESS_LEVEL = 3  # zlib level of the PNG figures: about 2x faster than Pillow's 6, files ~5 % larger
+
+
+def _save(fig: Figure, path: Path, dpi: float) -> None:
+    fig.savefig(path, dpi=dpi, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
+
+
+def _align_ylabels(fig: Figure, axes: Sequence[Any]) -> None:
+    """``fig.align_ylabels(axes)`` for one column of axes, at the cost of one tick layout per axes.
+
+    Matplotlib's alignment lays out the ticks of every sibling for every axes (quadratic in the panels:
+    a third of ``timeseries.png``'s time). Here each axes' tick labels are measured once, and every y label
+    is put where the aligned one would be: ``labelpad`` left of the leftmost tick label (or spine).
+    """
+    renderer = fig.canvas.get_renderer()
+    lefts = []
+    for ax in axes:
+        label = ax.yaxis.label
+        visible = label.get_visible()
+        label.set_visible(False)  # the tight box of the tick labels (and offset text) alone
+        try:
+            ticks = ax.yaxis.get_tightbbox(renderer)
+        finally:
+            label.set_visible(visible)
+        spine = ax.spines["left"].get_window_extent(renderer)
+        lefts.append(min(spine.x0, ticks.x0) if ticks is not None else spine.x0)
+    for ax in axes:
+        x = min(lefts) - ax.yaxis.labelpad * fig.dpi / 72
+        ax.yaxis.set_label_coords((x - ax.bbox.x0) / ax.bbox.width, 0.5)
 
 
 def _scene_limits(data: RunData) -> np.ndarray:
@@ -340,6 +397,12 @@ def _sphere(center: np.ndarray, radius: float, n: int = 14) -> tuple[np.ndarray,
     u, v = np.meshgrid(np.linspace(0, 2 * np.pi, n), np.linspace(0, np.pi, n // 2 + 1))
     return (center[0] + radius * np.cos(u) * np.sin(v), center[1] + radius * np.sin(u) * np.sin(v),
             center[2] + radius * np.cos(v))
+
+
+def _surface_quads(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """(P, 4, 3) the quadrilaterals ``plot_surface`` makes of a grid at stride 1 (as its ``polys``)."""
+    grid = np.stack([x, y, z], axis=-1)
+    return np.stack([grid[:-1, :-1], grid[:-1, 1:], grid[1:, 1:], grid[1:, :-1]], axis=2).reshape(-1, 4, 3)
 
 
 def _box_faces(lo: np.ndarray, hi: np.ndarray) -> list[np.ndarray]:
@@ -429,7 +492,11 @@ def _trail(data: RunData, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 class Scene:
-    """The artists of one 3-D snapshot, updatable in place (the animation reuses one Scene)."""
+    """The artists of one 3-D snapshot, updatable in place (the animation reuses one Scene).
+
+    ``artists`` are the scene's own artists in drawing order of creation (paths, markers, danger spheres), not
+    the axes' decoration or the obstacles: what :meth:`draw` redraws over a saved background (the animation).
+    """
 
     def __init__(self, ax: Any, data: RunData, limits: np.ndarray, label_size: float = 9, zoom: float = 1.0,
                  polygons: list[np.ndarray] | None = None) -> None:
@@ -438,6 +505,7 @@ class Scene:
         _setup_3d(ax, limits, label_size, zoom)
         if data.obstacles is not None:  # ``polygons``: obstacle_polygons(data.obstacles, limits), if made already
             _draw_obstacles(ax, obstacle_polygons(data.obstacles, limits) if polygons is None else polygons)
+        before = set(ax.get_children())
         size = _marker_size(len(data.agent_ids))
         (self.trail,) = ax.plot([], [], [], color="0.45", lw=0.7, alpha=0.6)
         self.zone_lines = {z: ax.plot([], [], [], ls="", marker="o", ms=size, mfc=color, mec="black", mew=0.5,
@@ -451,13 +519,27 @@ class Scene:
             ax.plot(*data.target[:, None], ls="", marker="x", ms=12, mew=2.5, color=TARGET_COLOR)
         self.attacker_lines = [ax.plot([], [], [], ls="", marker="s", ms=size * 1.3, mfc="none",
                                        mec=attacker_color(j), mew=2.0)[0] for j in range(data.attacker_count)]
-        self.spheres: list[Any] = []
+        # one danger sphere per attacker, made once and moved by update (the polygons plot_surface would make)
+        self._unit_sphere = _surface_quads(*_sphere(np.zeros(3), self.r_p))
+        self.attacker_spheres: list[Any] = []
+        for j in range(data.attacker_count):
+            sphere = Poly3DCollection(self._unit_sphere, facecolors=to_rgba(attacker_color(j)), shade=False,
+                                      alpha=0.10, linewidth=0, antialiased=False)
+            sphere.set_visible(False)
+            ax.add_collection3d(sphere, autolim=False)
+            self.attacker_spheres.append(sphere)
         self.gone_info = data.gone
+        self.artists = [child for child in ax.get_children() if child not in before]
 
     @property
     def attacker_line(self) -> Any:
         """The marker of attacker 0 (None without an attacker)."""
         return self.attacker_lines[0] if self.attacker_lines else None
+
+    @property
+    def spheres(self) -> list[Any]:
+        """The danger spheres drawn at the current step (one per attacker present)."""
+        return [sphere for sphere in self.attacker_spheres if sphere.get_visible()]
 
     def update(self, k: int) -> None:
         data = self.data
@@ -474,15 +556,31 @@ class Scene:
             past = past[np.isfinite(past[:, 0])]
             self.target_path.set_data_3d(past[:, 0], past[:, 1], past[:, 2])
             self.target_now.set_data_3d(*data.target_track[k][:, None])
-        for sphere in self.spheres:
-            sphere.remove()
-        self.spheres = []
-        for j, line in enumerate(self.attacker_lines):
+        for j, (line, sphere) in enumerate(zip(self.attacker_lines, self.attacker_spheres, strict=True)):
             a = data.attackers[j, k]
             line.set_data_3d(*a[:, None])  # arrays: Line3D needs them when NaN
-            if np.isfinite(a).all():
-                self.spheres.append(self.ax.plot_surface(*_sphere(a, self.r_p), color=attacker_color(j), alpha=0.10,
-                                                         linewidth=0, shade=False, antialiased=False))
+            present = bool(np.isfinite(a).all())
+            sphere.set_visible(present)
+            if present:
+                sphere.set_verts(self._unit_sphere + a)
+
+    def draw(self, renderer: Any) -> None:
+        """Draw :attr:`artists` (set animated, left out of ``canvas.draw``) over the saved rest of the figure.
+
+        In the order ``Axes3D.draw`` gives them: collections sorted by depth above the grid when the axes
+        compute the z order (no obstacles), else by zorder (the obstacles' surfaces, static, lie below).
+        """
+        shown = [a for a in self.artists if a.get_visible()]
+        collections = [a for a in shown if isinstance(a, Collection)]
+        if self.ax.computed_zorder:
+            offset = max(axis.get_zorder() for axis in (self.ax.xaxis, self.ax.yaxis, self.ax.zaxis)) + 1
+            for rank, a in enumerate(sorted(collections, key=lambda a: a.do_3d_projection(), reverse=True)):
+                a.zorder = offset + rank
+        else:
+            for a in collections:
+                a.do_3d_projection()
+        for a in sorted(shown, key=lambda a: a.zorder):
+            a.draw(renderer)
 
     def title(self, k: int) -> str:
         alive = int(np.isfinite(self.data.positions[k, :, 0]).sum())
@@ -572,17 +670,84 @@ def plot_snapshots(data: RunData, path: Path) -> Path:
     fig = _figure(5.0 * cols, 4.5 * rows + 1.0)
     limits = _scene_limits(data)
     polygons = obstacle_polygons(data.obstacles, limits)
+    axes, titles = [], []
     for i, k in enumerate(steps):
         ax = fig.add_subplot(rows, cols, i + 1, projection="3d")
         scene = Scene(ax, data, limits, zoom=1.08, polygons=polygons)
         scene.update(int(k))
-        ax.set_title(scene.title(int(k)), fontsize=11, pad=-6)
+        axes.append(ax)
+        titles.append(scene.title(int(k)))
     fig.suptitle(f"Fleet at successive instants — {_run_label(data)}", fontsize=13)
     handles = _scene_legend(data)
     fig.legend(handles=handles, loc="lower center", ncol=5 if len(handles) <= 10 else 6, fontsize=9, frameon=False)
     fig.subplots_adjust(left=0.0, right=0.98, top=0.93, bottom=0.08, wspace=0.0, hspace=0.1)
-    fig.savefig(path, dpi=90)
+
+    def decorate(ax: Any) -> None:
+        _setup_3d(ax, limits, zoom=1.08)
+        ax.set_title(titles[0], fontsize=11, pad=-6, alpha=0.0)  # placed as the titles will be, not drawn
+
+    title_y = stamp_decorations(fig, axes, 90, decorate)
+    for ax, title in zip(axes, titles, strict=True):
+        ax.set_title(title, fontsize=11, pad=-6, y=title_y)  # y given: no automatic placement at draw
+        if title_y is not None:
+            ax.title.set_y(title_y)  # Axes3D.set_title scales y by 0.92
+    _save(fig, path, dpi=90)
     return path
+
+
+class _Stamp(Artist):
+    """Pixels composited at a fixed place of the canvas: decorations rendered once for identical axes."""
+
+    def __init__(self, image: np.ndarray, x: int, y: int) -> None:
+        super().__init__()
+        self.image, self.x, self.y = image, x, y
+        self.set_zorder(-math.inf)  # first in the axes: where Axes3D.draw puts panes, grid and axes
+
+    def draw(self, renderer: Any) -> None:
+        if self.get_visible():
+            gc = renderer.new_gc()
+            renderer.draw_image(gc, self.x, self.y, self.image)
+            gc.restore()
+
+
+def stamp_decorations(fig: Figure, axes: Sequence[Any], dpi: float, setup: Any) -> float | None:
+    """Draw the identical decorations of ``axes`` (3-D axes of one size, set up alike) once, not per axes.
+
+    A 3-D axes' panes, grid, ticks, tick labels and axis labels cost most of a snapshot and are the same
+    in every snapshot (same limits, view and size). They are rendered once, by ``setup(ax)`` on a
+    transparent axes at the first one's place, and composited into each axes (``_Stamp``, drawn where
+    ``Axes3D.draw`` draws them: after the background, before everything else); the axes themselves draw
+    theirs no more. The axes are first moved to whole pixels at ``dpi`` (by less than half a pixel), so
+    the copies sit exactly where each axes would draw them. Returns the title height (axes fraction)
+    matplotlib chose for the title ``setup`` gave (give it alpha 0), for ``set_title(..., y=)``: the
+    automatic placement would lay out each axes' ticks again. None (nothing done) for fewer than 2 axes.
+    """
+    if len(axes) < 2:
+        return None
+    width, height = fig.get_figwidth() * dpi, fig.get_figheight() * dpi
+    first = axes[0].get_position(original=True)
+    size = round(first.width * width), round(first.height * height)
+    corners = []
+    for ax in axes:
+        box = ax.get_position(original=True)
+        corners.append((round(box.x0 * width), round(box.y0 * height)))
+        ax.set_position((corners[-1][0] / width, corners[-1][1] / height, size[0] / width, size[1] / height))
+    stamp_fig = _figure(fig.get_figwidth(), fig.get_figheight(), dpi=dpi)
+    stamp_fig.patch.set_visible(False)
+    stamp_ax = stamp_fig.add_axes(axes[0].get_position(original=True), projection="3d")
+    stamp_ax.patch.set_visible(False)
+    setup(stamp_ax)
+    stamp_fig.canvas.draw()
+    pixels = np.asarray(stamp_fig.canvas.buffer_rgba())  # (H, W, 4), top row first, transparent background
+    rows, cols = np.nonzero(pixels[..., 3])
+    if rows.size:
+        top, bottom, left, right = rows.min(), rows.max() + 1, cols.min(), cols.max() + 1
+        image = pixels[top:bottom, left:right][::-1].copy()  # draw_image: bottom row first
+        y = pixels.shape[0] - bottom  # display pixels count up from the bottom
+        for ax, (x0, y0) in zip(axes, corners, strict=True):
+            ax.set_axis_off()  # the stamp draws them
+            ax.add_artist(_Stamp(image, int(left + x0 - corners[0][0]), int(y + y0 - corners[0][1])))
+    return float(stamp_ax.title.get_position()[1])
 
 
 def plot_trajectories(data: RunData, path: Path) -> Path:
@@ -598,21 +763,37 @@ def plot_trajectories(data: RunData, path: Path) -> Path:
     cmap = colormaps["viridis"]
     n = len(data.agent_ids)
     gone = data.gone
+    # every UAV's path in one collection per view, then the start and end markers (one artist each)
+    paths, colors = [], []
+    ends: dict[bool, list[tuple[np.ndarray, Any]]] = {True: [], False: []}  # gone? -> (end, colour)
     for j in range(n):
         p = data.positions[:, j]
         ok = np.isfinite(p[:, 0])
         if not ok.any():
             continue
-        color = cmap(j / max(n - 1, 1))
-        q = p[ok]
-        ax3.plot(q[:, 0], q[:, 1], q[:, 2], color=color, lw=0.7, alpha=0.8)
-        top.plot(q[:, 0], q[:, 1], color=color, lw=0.7, alpha=0.8)
-        end_marker = dict(marker="*", ms=11, color=GONE_COLOR) if j in gone else dict(
-            marker="o", ms=5, mfc=color, mec="black", mew=0.5)
-        for ax, pts in ((ax3, (q[[0], 0], q[[0], 1], q[[0], 2])), (top, (q[[0], 0], q[[0], 1]))):
-            ax.plot(*pts, ls="", marker="o", ms=4, mfc="white", mec="0.3", mew=0.8)
-        for ax, pts in ((ax3, (q[[-1], 0], q[[-1], 1], q[[-1], 2])), (top, (q[[-1], 0], q[[-1], 1]))):
-            ax.plot(*pts, ls="", **end_marker)
+        paths.append(p[ok])
+        colors.append(cmap(j / max(n - 1, 1)))
+        ends[j in gone].append((p[ok][-1], colors[-1]))
+    ax3.computed_zorder = False  # drawn in the order added (as lines are anyway): paths, markers, attackers
+    if paths:
+        ax3.add_collection3d(Line3DCollection(paths, colors=colors, linewidths=0.7, alpha=0.8, zorder=2),
+                             autolim=False)
+        top.add_collection(LineCollection([q[:, :2] for q in paths], colors=colors, linewidths=0.7, alpha=0.8,
+                                          zorder=2), autolim=False)
+        starts = np.array([q[0] for q in paths])
+        ax3.plot(starts[:, 0], starts[:, 1], starts[:, 2], ls="", marker="o", ms=4, mfc="white", mec="0.3", mew=0.8)
+        top.plot(starts[:, 0], starts[:, 1], ls="", marker="o", ms=4, mfc="white", mec="0.3", mew=0.8)
+    if ends[False]:
+        last = np.array([e for e, _ in ends[False]])
+        fill = [c for _, c in ends[False]]
+        ax3.scatter(last[:, 0], last[:, 1], last[:, 2], s=5 ** 2, c=fill, marker="o", edgecolors="black",
+                    linewidths=0.5, depthshade=False, zorder=2)
+        top.scatter(last[:, 0], last[:, 1], s=5 ** 2, c=fill, marker="o", edgecolors="black", linewidths=0.5,
+                    zorder=2)
+    if ends[True]:
+        last = np.array([e for e, _ in ends[True]])
+        ax3.plot(last[:, 0], last[:, 1], last[:, 2], ls="", marker="*", ms=11, color=GONE_COLOR)
+        top.plot(last[:, 0], last[:, 1], ls="", marker="*", ms=11, color=GONE_COLOR)
     handles = [Line2D([], [], color=cmap(0.5), lw=1, label=f"UAV path ({n} UAVs, colour = id)"),
                Line2D([], [], ls="", marker="o", ms=5, mfc="white", mec="0.3", label="start"),
                Line2D([], [], ls="", marker="o", ms=5, mfc=cmap(0.5), mec="black", mew=0.5, label="end")]
@@ -670,7 +851,7 @@ def plot_trajectories(data: RunData, path: Path) -> Path:
     fig.suptitle(f"Trajectories, t = {t0:.0f}–{t1:.1f} s — {_run_label(data)}", fontsize=13)
     fig.legend(handles=handles, loc="lower center", ncol=min(len(handles), 5), fontsize=9, frameon=False)
     fig.subplots_adjust(left=0.0, right=0.97, top=0.9, bottom=0.15, wspace=0.08)
-    fig.savefig(path, dpi=90)
+    _save(fig, path, dpi=90)
     return path
 
 
@@ -889,27 +1070,67 @@ def plot_timeseries(data: RunData, path: Path) -> Path:
     fig.suptitle(f"Metrics over time — {_run_label(data)}", fontsize=12, x=0.02, ha="left")
     fig.subplots_adjust(left=0.08, right=0.76, top=1 - top_margin, bottom=0.5 / fig.get_figheight(),
                         hspace=0.12)
-    fig.align_ylabels(axes)
-    fig.savefig(path, dpi=100)
+    _align_ylabels(fig, axes)
+    _save(fig, path, dpi=100)
     return path
 
 
-def write_animation(data: RunData, path: Path, max_frames: int = MAX_FRAMES, dpi: int = 72) -> Path:
-    frames = np.unique(np.round(np.linspace(0, len(data.times) - 1, min(max_frames, len(data.times)))).astype(int))
-    fps = int(np.clip(round(len(frames) / 12), 4, 15))  # about 12 s of GIF
-    fig = _figure(6.4, 6.0)
+def animation_frames(n_steps: int, max_frames: int = MAX_FRAMES) -> tuple[np.ndarray, int]:
+    """The steps the GIF shows (at most ``max_frames``, evenly spaced) and its frame rate (about 12 s long)."""
+    frames = np.unique(np.round(np.linspace(0, n_steps - 1, min(max_frames, n_steps))).astype(int))
+    return frames, int(np.clip(round(len(frames) / 12), 4, 15))
+
+
+def write_animation(data: RunData, path: str | Path, max_frames: int = MAX_FRAMES, dpi: int = 72) -> Path:
+    """``flight.gif``: the whole flight in at most ``max_frames`` frames.
+
+    Drawn by blitting: the static part of the figure (panes, grid, ticks, labels, legend, obstacles) is
+    rendered once, and each frame redraws only the scene's artists (:meth:`Scene.draw`) and the title over a
+    copy of it; the frames share one palette (from the first, middle and last frames) instead of one
+    quantisation each. The file is written under a temporary name in the same directory and renamed, so a
+    reader never sees half a GIF.
+    """
+    from PIL import Image  # noqa: PLC0415 (Pillow: only for the animation; pillow_available() checks)
+
+    path = Path(path)
+    frames, fps = animation_frames(len(data.times), max_frames)
+    fig = _figure(6.4, 6.0, dpi=dpi)
     ax = fig.add_axes((0.0, 0.1, 1.0, 0.86), projection="3d")
     scene = Scene(ax, data, _scene_limits(data), label_size=8, zoom=1.12)
-    label = _run_label(data)
-    title = fig.suptitle("", fontsize=9, y=0.99)
+    # the title's two lines: the run (static, drawn once) and the time (redrawn), one line height apart
+    fig.suptitle(_run_label(data), fontsize=9, y=0.99)
+    below = offset_copy(fig.transFigure, fig=fig, y=-1.2 * 9, units="points")  # linespacing 1.2 x 9 pt
+    title = fig.text(0.5, 0.99, "", fontsize=9, ha="center", va="top", transform=below)
     fig.legend(handles=_scene_legend(data, with_trail=False), loc="lower center", ncol=4, fontsize=7,
                frameon=False, columnspacing=1.0, handletextpad=0.3)
-    writer = PillowWriter(fps=fps)
-    with writer.saving(fig, str(path), dpi):
-        for k in frames:
-            scene.update(int(k))
-            title.set_text(f"{label}\n{scene.title(int(k))}")
-            writer.grab_frame()
+    for artist in [*scene.artists, title]:
+        artist.set_animated(True)
+    canvas = fig.canvas
+    canvas.draw()  # everything but the animated artists
+    background = canvas.copy_from_bbox(fig.bbox)
+    renderer = canvas.get_renderer()
+
+    def render(k: int) -> Image.Image:
+        scene.update(k)
+        title.set_text(scene.title(k))
+        canvas.restore_region(background)
+        scene.draw(renderer)
+        title.draw(renderer)
+        return Image.fromarray(np.ascontiguousarray(np.asarray(canvas.buffer_rgba())[..., :3]))  # a copy, RGB
+
+    samples = [render(int(frames[i])) for i in sorted({0, len(frames) // 2, len(frames) - 1})]
+    montage = Image.new("RGB", (samples[0].width, samples[0].height * len(samples)))
+    for i, sample in enumerate(samples):
+        montage.paste(sample, (0, i * sample.height))
+    palette = montage.quantize(256, method=Image.Quantize.MEDIANCUT)
+    images = [render(int(k)).quantize(palette=palette, dither=Image.Dither.NONE) for k in frames]
+    temporary = path.with_name(f".{path.name}.{os.getpid()}.part")
+    try:
+        images[0].save(temporary, format="GIF", save_all=True, append_images=images[1:], duration=int(1000 / fps),
+                       loop=0)
+        os.replace(temporary, path)
+    finally:
+        temporary.unlink(missing_ok=True)
     return path
 
 
@@ -1002,7 +1223,8 @@ def _attackers_text(entries: Any) -> str | None:
     return "; ".join(parts)
 
 
-def write_report(data: RunData, path: Path, images: Sequence[Path]) -> Path:
+def write_report(data: RunData, path: Path, images: Sequence[Path], pending: Sequence[Path] = ()) -> Path:
+    """``report.md``: the summary as a table, then each of ``images`` (``pending``: still being rendered)."""
     s = data.summary
     msd = s.get("msd") or {}
     captured = s.get("captured") or []
@@ -1065,8 +1287,11 @@ def write_report(data: RunData, path: Path, images: Sequence[Path]) -> Path:
                            + " and, with wind, the wind and the velocity tracking error."),
         "flight.gif": ("Animation", "The whole flight."),
     }
+    pending_names = {Path(image).name for image in pending}
     for image in images:
         title, caption = captions.get(image.name, (image.stem, ""))
+        if image.name in pending_names:
+            caption += " (Rendered in the background after the run: the file appears when it is complete.)"
         link = Path(os.path.relpath(Path(image).resolve(), path.parent.resolve())).as_posix()
         lines += ["", f"## {title}", "", caption, "", f"![{title}]({link})"]
     path.write_text("\n".join(lines) + "\n")
@@ -1080,26 +1305,77 @@ def pillow_available() -> bool:
     return importlib.util.find_spec("PIL") is not None
 
 
-def plot_run(run_dir: str | Path, out_dir: str | Path | None = None, animation: bool = True,
+ANIMATION_MODES = ("wait", "background", "off")
+
+
+def animation_mode(animation: bool | str) -> str:
+    """``plot_run``'s ``animation``: True = "wait", False = "off", or one of :data:`ANIMATION_MODES`."""
+    if animation is True or animation is False:
+        return "wait" if animation else "off"
+    if animation not in ANIMATION_MODES:
+        raise ValueError(f"animation must be True, False or one of {', '.join(ANIMATION_MODES)}, got {animation!r}")
+    return str(animation)
+
+
+def start_animation(run_dir: str | Path, out_dir: str | Path | None = None) -> subprocess.Popen:
+    """Render ``flight.gif`` of ``run_dir`` in a detached process; the process (``.wait()`` to wait for it).
+
+    ``python -m fishuav_swarm.plot RUN_DIR --out OUT --only-animation`` in a new session (no terminal
+    signals), with no inherited standard streams (a caller reading this process's output is not kept
+    waiting). The GIF is written under a temporary name and renamed, so ``OUT/flight.gif`` appears
+    complete; if the render fails, ``OUT/flight.gif.error`` says why.
+    """
+    out = Path(out_dir) if out_dir is not None else Path(run_dir) / "figures"
+    command = [sys.executable, "-m", "fishuav_swarm.plot", str(Path(run_dir).resolve()), "--out",
+               str(out.resolve()), "--only-animation"]
+    return subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+
+
+def plot_run(run_dir: str | Path, out_dir: str | Path | None = None, animation: bool | str = True,
              log: Any = None) -> list[Path]:
     """Write the figures, report (and GIF) of ``run_dir`` to ``out_dir`` (default ``run_dir/figures``).
 
-    Returns the written paths (report last). Raises :class:`NotARunError` if ``run_dir`` is not a run.
-    ``log(message)`` receives progress and skip messages (default: print to stderr).
+    ``animation``: True or "wait" renders ``flight.gif`` here; "background" starts :func:`start_animation`
+    once the figures and the report (which links the GIF) are written, logs its pid and returns (the GIF
+    is among the returned paths but appears when the process is done; a GIF of an earlier plot is removed
+    first); False or "off": no GIF. Returns the written paths (report last). Raises :class:`NotARunError`
+    if ``run_dir`` is not a run. ``log(message)`` receives progress and skip messages (default: stderr).
     """
+    mode = animation_mode(animation)
     log = log or (lambda message: print(message, file=sys.stderr))
     data = load_run(run_dir)
     out = Path(out_dir) if out_dir is not None else Path(run_dir) / "figures"
     out.mkdir(parents=True, exist_ok=True)
     written = [plot_snapshots(data, out / "snapshots.png"), plot_trajectories(data, out / "trajectories_3d.png"),
                plot_timeseries(data, out / "timeseries.png")]
-    if animation:
-        if pillow_available():
-            written.append(write_animation(data, out / "flight.gif"))
-        else:
-            log("Pillow is not importable: flight.gif skipped (pip install pillow)")
-    written.append(write_report(data, out / "report.md", written))
+    gif = out / "flight.gif"
+    if mode != "off" and not pillow_available():
+        log("Pillow is not importable: flight.gif skipped (pip install pillow)")
+        mode = "off"
+    if mode == "wait":
+        written.append(write_animation(data, gif))
+    elif mode == "background":
+        gif.unlink(missing_ok=True)  # of an earlier plot: what appears is this run's
+        written.append(gif)
+    written.append(write_report(data, out / "report.md", written, pending=[gif] if mode == "background" else ()))
+    if mode == "background":
+        process = start_animation(run_dir, out)
+        log(f"flight.gif is being rendered in the background (pid {process.pid}): {gif}")
     return written
+
+
+def render_animation(run_dir: str | Path, out_dir: str | Path | None = None) -> Path:
+    """``flight.gif`` alone (what :func:`start_animation` runs); a failure is also written to ``flight.gif.error``."""
+    out = Path(out_dir) if out_dir is not None else Path(run_dir) / "figures"
+    out.mkdir(parents=True, exist_ok=True)
+    error = out / "flight.gif.error"
+    error.unlink(missing_ok=True)
+    try:
+        return write_animation(load_run(run_dir), out / "flight.gif")
+    except Exception as exc:
+        error.write_text(f"flight.gif of {run_dir} was not written: {type(exc).__name__}: {exc}\n")
+        raise
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -1109,7 +1385,12 @@ def build_parser() -> argparse.ArgumentParser:
                     "style), trajectories_3d.png, timeseries.png, flight.gif and report.md.")
     parser.add_argument("run_dir", type=Path, help="run directory (trajectories.csv, metrics.csv, summary.json)")
     parser.add_argument("--out", type=Path, default=None, help="output directory (default RUN_DIR/figures)")
-    parser.add_argument("--no-animation", action="store_true", help="skip flight.gif (the slow part)")
+    parser.add_argument("--animation", choices=ANIMATION_MODES, default="wait",
+                        help="flight.gif: render it before exiting (wait), in a detached process that writes it "
+                             "when done (background), or not at all (off)")
+    parser.add_argument("--no-animation", action="store_true", help="skip flight.gif (as --animation off)")
+    parser.add_argument("--only-animation", action="store_true",
+                        help="write flight.gif only (what the background render of --animation background runs)")
     return parser
 
 
@@ -1117,7 +1398,10 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     start = time.perf_counter()
     try:
-        written = plot_run(args.run_dir, args.out, animation=not args.no_animation)
+        if args.only_animation:
+            written = [render_animation(args.run_dir, args.out)]
+        else:
+            written = plot_run(args.run_dir, args.out, animation="off" if args.no_animation else args.animation)
     except NotARunError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

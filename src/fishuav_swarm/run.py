@@ -7,10 +7,14 @@ Exit codes: 0 done (reached or not), 2 invalid configuration or flags (nothing w
 from __future__ import annotations
 
 import argparse
+import atexit
+import contextlib
+import os
 import signal
 import sys
+import threading
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 from fishuav_dynamics import ConfigError
 from fishuav_swarm.config import RunConfig, check_vehicle_kind, load_config, scenario_names
@@ -18,6 +22,7 @@ from fishuav_swarm.outputs import default_run_dir, summary_table
 
 LAYOUTS = ("packed", "agent", "node", "single")  # fishuav_swarm.launcher.LAYOUTS (imported lazily)
 
+ANIMATION_MODES = ("background", "wait", "off")  # fishuav_swarm.plot.ANIMATION_MODES (imported lazily)
 ENGINES = ("ros", "reference")
 DEFAULT_ENGINE = "ros"
 
@@ -79,7 +84,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--no-plot", action="store_true",
                         help="do not write figures and report.md to <out>/figures at the end (python -m "
                              "fishuav_swarm.plot RUN_DIR makes them later)")
-    parser.add_argument("--no-animation", action="store_true", help="figures without the flight.gif animation")
+    parser.add_argument("--animation", choices=ANIMATION_MODES, default="background",
+                        help="flight.gif: rendered by a detached process after summary.json, the PNG figures and "
+                             "report.md are written, so the command returns at once (background; the GIF appears "
+                             "in <out>/figures when complete), before the command returns (wait), or not (off)")
+    parser.add_argument("--no-animation", action="store_true", help="figures without flight.gif (--animation off)")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
     return parser
 
@@ -152,6 +161,13 @@ def fly(args: argparse.Namespace, config: RunConfig, out_dir: Path | None, durat
                    part=args.part, spawn=args.spawn)
 
 
+def _plot_log(message: str) -> None:
+    """plot_run's messages: where the background GIF will appear on stdout (with the summary), others stderr."""
+    background = message.startswith("flight.gif is being rendered")
+    print(f"  {message}" if background else f"warning: {message}", file=sys.stdout if background else sys.stderr,
+          flush=True)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
@@ -188,13 +204,31 @@ def main(argv: list[str] | None = None) -> int:
     if not args.no_plot:
         from fishuav_swarm.plot import plot_run  # noqa: PLC0415 (matplotlib only when plotting)
 
+        animation = "off" if args.no_animation else args.animation
         try:
-            written = plot_run(out_dir, animation=not args.no_animation)
+            written = plot_run(out_dir, animation=animation, log=_plot_log)
             print(f"  figures and report     {written[-1]}")
         except Exception as exc:  # noqa: BLE001 (a figure must never cost the run its outputs)
             print(f"warning: figures not written: {exc}", file=sys.stderr)
     return 130 if summary["interrupted"] else 0
 
 
+def exit_now(code: int) -> NoReturn:
+    """End the process without the interpreter's teardown: measured 0.3 s (CSVs only) to 0.8 s (bag and figures)
+    of freeing numba, the ROS message types and matplotlib, after every output is already closed.
+
+    Only when no other thread is left (else a normal ``sys.exit``, which waits for them); the ``atexit``
+    callbacks still run (the bag writer's safety net, logging, multiprocessing, temporary files) and the
+    standard streams are flushed. ``python -m fishuav_swarm.run`` ends this way; :func:`main` returns normally.
+    """
+    if threading.active_count() > 1:
+        sys.exit(code)
+    atexit._run_exitfuncs()  # CPython's (private) runner of the callbacks; it empties the list
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_now(main())
