@@ -279,7 +279,11 @@ def main(argv: list[str] | None = None) -> int:
         for command in chosen:
             cmd_args = command_args(command, args.quick)
             print(f"{command.name}: {shown(cmd_args)} ...", flush=True)
-            result = run_command(cmd_args, Path(tmp) / command.name, env, args.timeout)
+            try:
+                result = run_command(cmd_args, Path(tmp) / command.name, env, args.timeout)
+            except (RuntimeError, subprocess.TimeoutExpired, OSError) as exc:  # e.g. a flag an older tree lacks
+                print(f"  failed: {exc}", flush=True)
+                continue
             row = {"name": command.name, "command": shown(cmd_args), "note": command.note, **result}
             if not args.no_engine:
                 if command.ros:

@@ -49,6 +49,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import matplotlib
 import numpy as np
 import yaml
 from matplotlib import colormaps
@@ -185,22 +186,30 @@ def _fill_blanks(line: str) -> str:
     return line
 
 
-def _read_csv(path: Path, numeric: Sequence[str], text: Sequence[str] = ()) -> tuple[list[str], dict[str, np.ndarray]]:
+def _read_csv(path: Path, numeric: Sequence[str], text: Sequence[str] = (),
+              blank: dict[str, float] | None = None) -> tuple[list[str], dict[str, np.ndarray]]:
     """(header, column -> array) of the named columns of a CSV file, parsed by numpy's C reader.
 
-    ``numeric`` columns become floats (an empty field: NaN), ``text`` columns strings; a named column the
-    header lacks is left out. Rows without exactly the header's field count (a half-written last row of a
-    killed run) are dropped. Raises ValueError on a field that is not a number.
+    ``numeric`` columns become floats (an empty field: ``blank[name]``, else NaN), ``text`` columns strings;
+    a named column the header lacks is left out. Rows without exactly the header's field count (a
+    half-written last row of a killed run) are dropped. Raises ValueError on a field that is not a number.
     """
     lines = path.read_text().split("\n")  # universal newlines: the csv module's \r\n is \n here
     header = lines[0].split(",") if lines[0] else []
     commas = len(header) - 1
-    body = [_fill_blanks(line) for line in lines[1:] if line.count(",") == commas and line]
+    body = [line for line in lines[1:] if line.count(",") == commas and line]
     col = {name: i for i, name in enumerate(header)}
     out: dict[str, np.ndarray] = {name: np.array([]) for name in numeric if name in col}
     usecols = [col[name] for name in out]
     if body and usecols:
-        table = np.loadtxt(body, delimiter=",", usecols=usecols, comments=None, dtype=float, ndmin=2)
+        blank = {col[name]: value for name, value in (blank or {}).items() if name in out}
+        converters = {i: (lambda field, value=value: float(field) if field else value) for i, value in blank.items()}
+        try:  # fields of the columns not read may be empty
+            table = np.loadtxt(body, delimiter=",", usecols=usecols, comments=None, dtype=float, ndmin=2,
+                               converters=converters or None)
+        except ValueError:  # an empty field (NaN) in one of these, or not a number (raised again here)
+            table = np.loadtxt([_fill_blanks(line) for line in body], delimiter=",", usecols=usecols, comments=None,
+                               dtype=float, ndmin=2, converters=converters or None)
         out = {name: table[:, j] for j, name in enumerate(out)}
     for name in text:
         if name in col:
@@ -220,7 +229,7 @@ def load_run(run_dir: str | Path) -> RunData:
             raise NotARunError(f"{run_dir} is not a run directory: no {path.name} "
                                "(expected the output of python -m fishuav_swarm.run)")
     try:
-        header, columns = _read_csv(traj_path, ("t", "agent", "x", "y", "z", "zone"), ("role",))
+        header, columns = _read_csv(traj_path, ("t", "agent", "x", "y", "z", "zone"), ("role",), blank={"zone": 0.0})
     except ValueError as exc:
         raise NotARunError(f"{traj_path} is not a fishuav trajectories file ({exc})") from exc
     missing = [c for c in ("t", "agent", "x", "y", "z") if c not in header]
@@ -332,11 +341,20 @@ def _figure(width: float, height: float, dpi: float | None = None) -> Figure:
     return fig
 
 
-PNG_COMPRESS_LEVEL = 3  # zlib level of the PNG figures: about 2x faster than Pillow's 6, files ~5 % larger
+PNG_COMPRESS_LEVEL = 3  # zlib level of the PNG figures: faster than Pillow's 6, files a few % larger
 
 
 def _save(fig: Figure, path: Path, dpi: float) -> None:
-    fig.savefig(path, dpi=dpi, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
+    """``fig.savefig(path, dpi=dpi)`` as an RGB PNG: the figures are opaque, so the alpha channel only costs
+    encoding time (about a third of it) and bytes."""
+    from PIL import Image, PngImagePlugin  # noqa: PLC0415 (matplotlib's own PNG writer uses Pillow too)
+
+    fig.set_dpi(dpi)
+    fig.canvas.draw()
+    image = Image.fromarray(np.asarray(fig.canvas.buffer_rgba())[..., :3])
+    info = PngImagePlugin.PngInfo()
+    info.add_text("Software", f"Matplotlib version{matplotlib.__version__}, https://matplotlib.org/")
+    image.save(path, format="PNG", compress_level=PNG_COMPRESS_LEVEL, dpi=(dpi, dpi), pnginfo=info)
 
 
 def _align_ylabels(fig: Figure, axes: Sequence[Any]) -> None:
@@ -1116,7 +1134,8 @@ def write_animation(data: RunData, path: str | Path, max_frames: int = MAX_FRAME
         canvas.restore_region(background)
         scene.draw(renderer)
         title.draw(renderer)
-        return Image.fromarray(np.ascontiguousarray(np.asarray(canvas.buffer_rgba())[..., :3]))  # a copy, RGB
+        return Image.frombuffer("RGBA", canvas.get_width_height(), canvas.buffer_rgba(), "raw", "RGBA", 0,
+                                1).convert("RGB")  # a copy
 
     samples = [render(int(frames[i])) for i in sorted({0, len(frames) // 2, len(frames) - 1})]
     montage = Image.new("RGB", (samples[0].width, samples[0].height * len(samples)))
