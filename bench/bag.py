@@ -8,13 +8,15 @@ Part 1, per-message encode time, old vs new, on realistic arrays (a start lattic
 Part 2, ``BagWriter``: the caller's cost of ``write`` and the writer thread's (MCAP) cost per message.
 Part 3, whole runs of ``run_reference(config, out_dir=..., record=...)``: ``record=False`` (CSV outputs only),
   ``record=True`` with ``EngineBag(encoder="rclpy")`` (the message objects, as before issue 16) and with the
-  default (bulk CDR). Wall time of the call (the bag's close included), CPU time of the process (all threads)
-  and the bag's message / dropped counts.
+  default (bulk CDR), and with ``--marker-every K`` the bulk CDR bag writing every K-th scene. Wall time of
+  the call (the bag's close included), CPU time of the process (all threads) and the bag's message / dropped
+  counts.
 
 Cases: (a) evade N=27 dynamic seed 2 (T_max, ends at the target after ~96 s); (b) forage N=1000 kinematic, 60 s.
 The machine may be shared: compare ratios within one run; CPU time is the steadier figure.
 
-    .venv/bin/python bench/bag.py [--quick] [--parts 1,2,3] [--cases a,b] [--skip-old] [--rounds R] [--json FILE]
+    .venv/bin/python bench/bag.py [--quick] [--parts 1,2,3] [--cases a,b] [--skip-old] [--rounds R]
+                                  [--marker-every K] [--json FILE]
 """
 
 from __future__ import annotations
@@ -176,7 +178,7 @@ def timed_run(key: str, record: bool, **options: Any) -> dict[str, Any]:
     return out
 
 
-def run_part(keys: list[str], rounds: int, skip_old: bool) -> list[dict[str, Any]]:
+def run_part(keys: list[str], rounds: int, skip_old: bool, marker_every: int | None = None) -> list[dict[str, Any]]:
     rows = []
     for key in keys:
         title, scenario, overrides, vehicle, _ = CASES[key]
@@ -187,6 +189,8 @@ def run_part(keys: list[str], rounds: int, skip_old: bool) -> list[dict[str, Any
                     ("bag, bulk CDR (new)", True, {})]
         if skip_old:
             variants.pop(1)
+        if marker_every:
+            variants.append((f"bulk CDR, markers 1/{marker_every}", True, {"marker_every": marker_every}))
         results: dict[str, list[dict[str, Any]]] = {name: [] for name, _, _ in variants}
         for _ in range(rounds):  # interleaved, so a load change on the machine hits every variant
             for name, record, options in variants:
@@ -212,6 +216,8 @@ def main() -> int:
     parser.add_argument("--cases", default=None, help="part 3 cases, e.g. a,b (default a,b; --quick: a)")
     parser.add_argument("--skip-old", action="store_true", help="part 3 without the message-object bag (slow)")
     parser.add_argument("--rounds", type=int, default=None, help="part 3 rounds (default 2; --quick 1)")
+    parser.add_argument("--marker-every", type=int, default=None, metavar="K",
+                        help="part 3 also with EngineBag(marker_every=K)")
     parser.add_argument("--json", metavar="FILE")
     args = parser.parse_args()
     parts = {int(p) for p in args.parts.split(",")}
@@ -229,7 +235,7 @@ def main() -> int:
               f"(main-thread CPU {w['write_cpu_us']:.2f} µs), until closed {w['total_us']:.2f} µs per message")
     if 3 in parts:
         keys = (args.cases or ("a" if args.quick else "a,b")).split(",")
-        out["runs"] = run_part(keys, args.rounds or (1 if args.quick else 2), args.skip_old)
+        out["runs"] = run_part(keys, args.rounds or (1 if args.quick else 2), args.skip_old, args.marker_every)
         print("\nrun_reference (best round by CPU; the wall ratio uses the best wall of each variant)")
         print(f"{'case':32s} {'variant':28s} {'wall s':>7} {'cpu s':>7} {'cpu ratio':>9} {'wall ratio':>10} "
               f"{'RTF':>6} {'msgs':>8} {'dropped':>7} {'MB':>6}")

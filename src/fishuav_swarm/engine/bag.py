@@ -109,27 +109,25 @@ class EngineBag:
         k = 0 if attacker is None else np.asarray(attacker[0]).reshape(-1, 3).shape[0]
         self._wait_for_room(1 + len(uavs) + k)
         put(names.CLOCK, cdr.CLOCK, cdr.clock(t), t_ns, qos.CLOCK_QOS)
-        if self.encoder == "rclpy":
-            for row, (topic, frame) in enumerate(uavs):
-                msg = codecs.odometry_from_state(state["position"][row], state["velocity"][row],
-                                                 state["euler"][row], state["body_rates"][row], t, frame)
-                put(topic, ODOMETRY, serialize_message(msg), t_ns, qos.ODOM_QOS)
-        elif uavs:
-            data = cdr.odometry(state["position"][:len(uavs)], state["velocity"][:len(uavs)],
-                                state["euler"][:len(uavs)], state["body_rates"][:len(uavs)], t,
-                                [frame for _, frame in uavs])
-            for (topic, _), message in zip(uavs, data, strict=True):
-                put(topic, ODOMETRY, message, t_ns, qos.ODOM_QOS)
-        if attacker is not None:
+        n = len(uavs)
+        columns = [state[key][:n] for key in ("position", "velocity", "euler", "body_rates")]
+        frames = [frame for _, frame in uavs]
+        topics = [topic for topic, _ in uavs]
+        if attacker is not None:  # the attackers' rows after the UAVs' (no attitude, no body rates)
             positions, velocities = (np.asarray(a, dtype=float).reshape(-1, 3) for a in attacker)
-            frames = [names.attacker_base_link(j) for j in range(k)]
-            if self.encoder == "rclpy":
-                data = [serialize_message(codecs.odometry_from_state(positions[j], velocities[j], np.zeros(3),
-                                                                     np.zeros(3), t, frames[j])) for j in range(k)]
-            else:
-                data = cdr.odometry(positions, velocities, np.zeros((k, 3)), np.zeros((k, 3)), t, frames)
-            for j, message in enumerate(data):
-                put(names.attacker_odom_topic(j), ODOMETRY, message, t_ns, qos.ODOM_QOS)
+            attacker_rows = (positions, velocities, np.zeros((k, 3)), np.zeros((k, 3)))
+            columns = [np.concatenate([c, a]) for c, a in zip(columns, attacker_rows, strict=True)]
+            frames += [names.attacker_base_link(j) for j in range(k)]
+            topics += [names.attacker_odom_topic(j) for j in range(k)]
+        if not topics:
+            return
+        if self.encoder == "rclpy":
+            data = [serialize_message(codecs.odometry_from_state(*(c[row] for c in columns), t, frames[row]))
+                    for row in range(len(topics))]
+        else:
+            data = cdr.odometry(*columns, t, frames)
+        for topic, message in zip(topics, data, strict=True):
+            put(topic, ODOMETRY, message, t_ns, qos.ODOM_QOS)
 
     def write_decisions(self, t: float, ids: np.ndarray, commands: np.ndarray, positions: np.ndarray,
                         zone: np.ndarray, adjacency: np.ndarray, w_food: np.ndarray, w_attacker: np.ndarray | None,
@@ -260,14 +258,14 @@ def scene_marker_array(s: Scene, target_path: np.ndarray | None, previous_ids: f
             zone_colors[zone] = color
         out.marker_block(stamp, frame_id, m.NS_UAV, np.array(s.uav_ids), Marker.SPHERE, Marker.ADD, s.uav_positions,
                          (m.UAV_DIAMETER,) * 3, zone_colors[s.zones])
-    for j, a in enumerate(s.attacker_positions):
-        colors = m.attacker_colors(j)
-        body_id, danger_id, warning_id = m.attacker_marker_ids(j)
-        for marker_id, marker_type, color, size in ((body_id, Marker.CUBE, colors.body, m.ATTACKER_SIZE),
-                                                     (danger_id, Marker.SPHERE, colors.danger, 2.0 * r),
-                                                     (warning_id, Marker.SPHERE, colors.warning, 4.0 * r)):
-            out.marker(stamp, frame_id, m.NS_ATTACKER, marker_id, marker_type, Marker.ADD, a, (size,) * 3,
-                       _f32(color))
+    k = len(s.attacker_positions)
+    if k:  # body, danger sphere (radius r_p) and warning sphere (2 r_p) of each attacker, as one block
+        palette = [m.attacker_colors(j) for j in range(k)]
+        out.marker_block(stamp, frame_id, m.NS_ATTACKER, np.array([m.attacker_marker_ids(j) for j in range(k)]),
+                         np.tile([Marker.CUBE, Marker.SPHERE, Marker.SPHERE], k), Marker.ADD,
+                         np.repeat(s.attacker_positions, 3, axis=0),
+                         np.repeat(np.tile([[m.ATTACKER_SIZE], [2.0 * r], [4.0 * r]], (k, 1)), 3, axis=1),
+                         np.array([_f32(c) for p in palette for c in (p.body, p.danger, p.warning)]))
     out.marker(stamp, frame_id, m.NS_TARGET, m.SINGLE_ID, Marker.LINE_LIST, Marker.ADD,
                scale=(m.TARGET_LINE_WIDTH, 0.0, 0.0), color=_f32(m.TARGET_COLOR), points=m.target_cross(s.target))
     out.marker(stamp, frame_id, m.NS_EDGES, m.SINGLE_ID, Marker.LINE_LIST, Marker.ADD,
