@@ -6,6 +6,7 @@ Verbs (output shaped like ``ros2 topic``)::
     info TOPIC [-v] [--spin-time S]
     echo TOPIC [--once] [--no-arr] [--full-length] [--timeout S]
     hz TOPIC [--window N] [--duration S] [--timeout S]
+    graph [--out graph.svg] [--group] [--spin-time S]    # the live node graph drawn, rqt_graph style
 
 Run it with the ``ROS_DOMAIN_ID`` (and ``ROS_AUTOMATIC_DISCOVERY_RANGE``) of the graph to inspect, e.g. a
 ``python -m fishuav_swarm.run`` in another shell. It uses its own rclpy context and a hidden node
@@ -40,6 +41,7 @@ import time
 from collections import OrderedDict, deque
 from collections.abc import Callable, Sequence, Sized
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, TextIO
 
 import numpy as np
@@ -513,12 +515,98 @@ def _positive_int(text: str) -> int:
     return value
 
 
+# ---------------------------------------------------------------------------------------------------------------
+# graph (rqt_graph style)
+
+GRAPH_HIDDEN_TOPICS = ("/parameter_events", "/rosout")  # every node has them: noise in a picture
+_AGENT_TOKEN = re.compile(r"(?<=/uav_)\d+|(?<=/attacker_)\d+")
+
+
+@dataclass(frozen=True)
+class GraphPicture:
+    """The live graph: node names, topic names and directed edges (node → topic publishes, topic → node reads)."""
+
+    nodes: tuple[str, ...]
+    topics: tuple[str, ...]
+    edges: tuple[tuple[str, str], ...]
+
+
+def read_graph(node: Any, *, spin_time: float = 0.0, group: bool = False,
+               include_hidden: bool = False) -> GraphPicture:
+    """Nodes, topics and pub/sub edges of the live graph from the ROS graph API (``get_*_by_node``), without this
+    inspector. ``group`` folds the per-agent names (``/uav_3/odom`` → ``/uav_*/odom``, attacker indices too)."""
+    spin_for(node, spin_time)
+    me = node.get_fully_qualified_name()
+
+    def fold(name: str) -> str:
+        return _AGENT_TOKEN.sub("*", name) if group else name
+
+    nodes, topics, edges = set(), set(), set()
+    for name, namespace in node.get_node_names_and_namespaces():
+        full = f"{namespace.rstrip('/')}/{name}"
+        if full == me:
+            continue
+        nodes.add(fold(full))
+        for getter, outgoing in ((node.get_publisher_names_and_types_by_node, True),
+                                 (node.get_subscriber_names_and_types_by_node, False)):
+            try:
+                endpoints = getter(name, namespace)
+            except Exception:  # the node left between the two queries
+                continue
+            for topic, _types in endpoints:
+                if not include_hidden and topic in GRAPH_HIDDEN_TOPICS:
+                    continue
+                topics.add(fold(topic))
+                edges.add((fold(full), fold(topic)) if outgoing else (fold(topic), fold(full)))
+    return GraphPicture(tuple(sorted(nodes)), tuple(sorted(topics)), tuple(sorted(edges)))
+
+
+def draw_graph(picture: GraphPicture, path: str | Path) -> Path:
+    """Draw ``picture`` like rqt_graph (nodes as ellipses on the left, topics as boxes on the right; blue arrows
+    node → topic for publishing, grey arrows topic → node for reading) with matplotlib, in the format of
+    ``path``'s suffix (svg, png, pdf)."""
+    import matplotlib  # noqa: PLC0415
+
+    matplotlib.use("Agg")
+    from matplotlib.figure import Figure  # noqa: PLC0415
+    from matplotlib.patches import FancyArrowPatch  # noqa: PLC0415
+
+    rows = max(len(picture.nodes), len(picture.topics), 1)
+    fig = Figure(figsize=(10.0, max(2.5, 0.38 * rows + 0.6)))
+    ax = fig.add_axes((0, 0, 1, 1))
+    ax.set_xlim(-0.45, 1.45)
+    ax.set_ylim(-1.0, rows)
+    ax.axis("off")
+
+    def spread(names: tuple[str, ...]) -> dict[str, float]:
+        offset = (rows - len(names)) / 2
+        return {name: rows - 1 - (offset + r) for r, name in enumerate(names)}
+
+    node_y, topic_y = spread(picture.nodes), spread(picture.topics)
+    for names_y, x, style, face in ((node_y, 0.0, "round,pad=0.35", "#fff4d6"),
+                                    (topic_y, 1.0, "square,pad=0.3", "#e8f0fe")):
+        for name, y in names_y.items():
+            ax.text(x, y, name, ha="center", va="center", fontsize=8, family="monospace",
+                    bbox={"boxstyle": style, "fc": face, "ec": "#555555", "lw": 0.6})
+    for src, dst in picture.edges:
+        if src in node_y:  # publishes
+            start, end, colour = (0.22, node_y[src]), (0.76, topic_y[dst]), "#3060a0"
+        else:  # reads
+            start, end, colour = (0.76, topic_y[src]), (0.22, node_y[dst]), "#999999"
+        ax.add_patch(FancyArrowPatch(start, end, arrowstyle="-|>", mutation_scale=8, lw=0.6, color=colour,
+                                     connectionstyle="arc3,rad=-0.12"))
+    ax.text(-0.42, -0.7, "blue: publishes   grey: subscribes", fontsize=7, color="#555555")
+    out = Path(path)
+    fig.savefig(out, format=out.suffix.lstrip(".") or "svg")
+    return out
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="python -m fishuav_msgs_py.topic",
         description="Inspect ROS 2 topics like `ros2 topic` (list, info, echo, hz) without ros2cli. Uses "
                     "$ROS_DOMAIN_ID and $ROS_AUTOMATIC_DISCOVERY_RANGE like any ROS 2 process.")
-    verbs = parser.add_subparsers(dest="verb", required=True, metavar="{list,info,echo,hz}")
+    verbs = parser.add_subparsers(dest="verb", required=True, metavar="{list,info,echo,hz,graph}")
 
     p = verbs.add_parser("list", help="print every topic in the graph, sorted")
     p.add_argument("-t", "--show-types", action="store_true", help="append the topic's type(s) [pkg/msg/Type]")
@@ -550,6 +638,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="stop after this many seconds (default: until Ctrl-C)")
     p.add_argument("--timeout", type=_positive_float, default=DEFAULT_TIMEOUT,
                    help="seconds to wait for a publisher (default %(default)s)")
+
+    p = verbs.add_parser("graph", help="draw the live node graph, rqt_graph style (svg, png or pdf)")
+    p.add_argument("--out", type=Path, default=Path("graph.svg"), help="the picture (default %(default)s)")
+    p.add_argument("--group", action="store_true", help="fold per-agent names: /uav_*/odom, /uav_*/uav, ...")
+    p.add_argument("--include-hidden-topics", action="store_true", help="also /rosout and /parameter_events")
+    p.add_argument("--spin-time", type=_non_negative_float, default=2.0,
+                   help="seconds of discovery before drawing (default %(default)s)")
     return parser
 
 
@@ -593,6 +688,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         elif args.verb == "echo":
             echo(node, topic, once=args.once, no_arr=args.no_arr, full_length=args.full_length,
                  timeout=args.timeout)
+        elif args.verb == "graph":
+            picture = read_graph(node, spin_time=args.spin_time, group=args.group,
+                                 include_hidden=args.include_hidden_topics)
+            if not picture.nodes:
+                raise TopicError("no other node in the graph (another ROS_DOMAIN_ID / ROS_AUTOMATIC_DISCOVERY_RANGE?)")
+            print(f"{draw_graph(picture, args.out)}: {len(picture.nodes)} nodes, {len(picture.topics)} topics, "
+                  f"{len(picture.edges)} edges", flush=True)
         else:
             hz(node, topic, window=args.window, duration=args.duration, timeout=args.timeout)
         return 0
