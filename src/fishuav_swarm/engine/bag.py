@@ -21,8 +21,9 @@ than the engine to make. So before each batch the bag waits while more than ``ma
 queued (the writer's queue is made large enough for that plus the topic declarations).
 
 ``marker_every`` k writes ``/swarm/markers`` at every k-th step only (steps 0, k, 2k, ...; default 1, every
-step). The target path is tracked at every step all the same, and each array written deletes what the previous
-one *written* showed, so a viewer of the bag shows the scene of the last array written.
+step): the scenes of the steps in between are not in the bag (odometry, commands and clock still are, every
+step), so a viewer shows each scene for k Δt; ``marker_every=1`` writes them all. The target path is tracked at
+every step all the same, and each array written deletes what the previous one *written* showed.
 """
 
 from __future__ import annotations
