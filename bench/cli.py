@@ -18,8 +18,10 @@ Next to each command, the bare engine for the same configuration:
 The breakdown comes from the modification times of the run directory's files, so the command is not
 instrumented: start (interpreter, imports, configuration, engine set-up: process start to ``config.yaml``),
 loop (the run's own measurement, ``summary.json`` ``wall_time_s``), rest of the run (first-step JIT load,
-closing the CSVs and the bag), figures (to ``report.md``: importing matplotlib, reading the CSVs, the PNGs, the
-report), GIF (``--animation wait``: rendered before ``report.md``) and exit. A GIF rendered in the background
+closing the CSVs and the bag, a ROS graph's shutdown), figures (the time the command prints on its "figures and
+report" line: importing matplotlib, reading the CSVs, the PNGs, the report; older trees: from ``summary.json``
+or the bag's ``metadata.yaml`` to ``report.md``), GIF (``--animation wait``: rendered before ``report.md``) and
+exit. A GIF rendered in the background
 (the default) is waited for before the next command starts (so that it does not slow that one) and reported as
 "GIF +N s": how long after the command returned ``flight.gif`` appeared.
 
@@ -49,6 +51,7 @@ REPO = Path(__file__).resolve().parents[1]
 BENCH = Path(__file__).resolve().parent
 GIF_TIMEOUT_S = 600.0
 BACKGROUND_PID = re.compile(r"flight\.gif is being rendered in the background \(pid (\d+)\)")
+FIGURES_TIME = re.compile(r"figures and report +\S+ \(([\d.]+) s\)")  # run.py's own measurement
 
 
 @dataclasses.dataclass(frozen=True)
@@ -145,31 +148,37 @@ def run_command(args: list[str], out: Path, env: dict[str, str], timeout: float)
              "gif": _mtime(figures / "flight.gif"), "report": _mtime(figures / "report.md")}
     result["marks"] = {k: (None if v is None else v - t0_epoch) for k, v in marks.items()}
     result["end_s"] = end_epoch - t0_epoch
+    timed = FIGURES_TIME.search(proc.stdout)
+    result["figures_s"] = float(timed.group(1)) if timed else None
     result["breakdown"] = breakdown(result["marks"], result["end_s"], result["loop_wall_s"],
-                                    background="gif_pid" in result)
+                                    background="gif_pid" in result, figures=result["figures_s"])
     return result
 
 
-def breakdown(marks: dict[str, float | None], end: float, loop: float, background: bool) -> dict[str, float]:
+def breakdown(marks: dict[str, float | None], end: float, loop: float, background: bool,
+              figures: float | None = None) -> dict[str, float]:
     """Phases (s) from output times (s after the process started): see the module docstring.
 
-    ``marks``: config, summary, bag (metadata.yaml), timeseries, gif, report (None: not written).
+    ``marks``: config, summary, bag (metadata.yaml), timeseries, gif, report (None: not written);
+    ``figures``: the figures' time the command printed (import, reading, PNGs, report; else from the marks).
     """
     phases: dict[str, float] = {}
     if marks.get("config") is None or marks.get("summary") is None:
         return phases
     phases["start"] = marks["config"]
-    run_end = max(m for m in (marks["summary"], marks.get("bag")) if m is not None)
     phases["loop"] = loop
+    run_end = max(m for m in (marks["summary"], marks.get("bag")) if m is not None)
+    report, gif = marks.get("report"), marks.get("gif")
+    if report is not None and figures is not None:
+        run_end = report - figures  # where the figures began (after the engine's shutdown)
     phases["rest of run"] = max(run_end - marks["config"] - loop, 0.0)
     last = run_end
-    report, gif = marks.get("report"), marks.get("gif")
     if report is not None:
-        figures = report - run_end
+        spent = report - run_end
         if gif is not None and not background and gif <= report:  # --animation wait: GIF before the report
             phases["GIF"] = gif - (marks.get("timeseries") or run_end)
-            figures -= phases["GIF"]
-        phases["figures"] = figures
+            spent -= phases["GIF"]
+        phases["figures"] = spent
         last = report
     phases["exit"] = max(end - last, 0.0)
     if background and gif is not None:
@@ -286,10 +295,11 @@ def main(argv: list[str] | None = None) -> int:
                 continue
             row = {"name": command.name, "command": shown(cmd_args), "note": command.note, **result}
             if not args.no_engine:
-                if command.ros:
-                    row["engine"] = ros_floor(cmd_args, args.quick, env)
-                else:
-                    row["engine"] = reference_engine_alone(cmd_args, result["steps"])
+                try:
+                    row["engine"] = (ros_floor(cmd_args, args.quick, env) if command.ros
+                                     else reference_engine_alone(cmd_args, result["steps"]))
+                except (subprocess.SubprocessError, OSError, KeyError, ValueError) as exc:
+                    print(f"  bare engine failed: {exc}", flush=True)
             print(f"  whole {row['wall_s']:.1f} s for {row['sim_s']:.1f} s simulated; "
                   f"{_fmt_breakdown(row['breakdown'])}", flush=True)
             rows.append(row)

@@ -48,6 +48,7 @@ def test_the_gif_renders_in_the_background_and_appears_complete(tmp_path):
     assert found, done.stdout
     pid, gif = int(found.group(1)), Path(found.group(2))
     assert gif == out / "figures" / "flight.gif"
+    assert re.search(r"figures and report +\S+report\.md \([\d.]+ s\)", done.stdout), done.stdout
     figures = out / "figures"
     for name in ("snapshots.png", "trajectories_3d.png", "timeseries.png", "report.md"):
         assert (figures / name).is_file(), name  # written before the command returned
@@ -99,6 +100,9 @@ def test_bench_cli_table_and_breakdown():
     waited = cli.breakdown(marks, end=9.2, loop=3.5, background=False)
     assert waited == pytest.approx({"start": 1.0, "loop": 3.5, "rest of run": 1.0, "GIF": 2.0, "figures": 1.6,
                                     "exit": 0.1})
+    timed = cli.breakdown(marks, end=9.2, loop=3.5, background=False, figures=3.0)  # the figures began at 6.1
+    assert timed == pytest.approx({"start": 1.0, "loop": 3.5, "rest of run": 1.6, "GIF": 2.0, "figures": 1.0,
+                                   "exit": 0.1})
     background = cli.breakdown({**marks, "gif": 12.0}, end=9.2, loop=3.5, background=True)
     assert background["figures"] == pytest.approx(3.6) and background["GIF after return"] == pytest.approx(2.8)
     row = {"command": "python -m fishuav_swarm.run --n 3", "sim_s": 10.0, "wall_s": 5.0, "cpu_s": 4.0,

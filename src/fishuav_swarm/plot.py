@@ -10,7 +10,9 @@ Reads what :mod:`fishuav_swarm.run` writes (``trajectories.csv``, ``metrics.csv`
   non-cooperative), speed, distance (and, when the run has them, wind, the clearance to the obstacles and
   the tracking of a moving target);
 * ``report.md``: the summary as a table with the images embedded;
-* ``flight.gif``: the whole flight (≤ 150 frames), unless ``--no-animation`` or Pillow is missing.
+* ``flight.gif``: the whole flight (≤ 150 frames), unless ``--no-animation`` or Pillow is missing; with
+  ``--animation background`` (what ``python -m fishuav_swarm.run`` does by default) a detached process renders
+  it after the rest is written (:func:`start_animation`), under a temporary name renamed when complete.
 
 Obstacles (SPEC §8.2, ``world.obstacles`` of ``config.yaml``) are drawn as translucent grey surfaces in the
 snapshots, the trajectories and the GIF, cut to the scene's box (a ±100 m "infinite" pillar ends at the
@@ -26,11 +28,14 @@ A run may have K >= 1 attackers: attacker ``j`` has the rows of agent ``-1 - j``
 sphere, and named in the legends by ``summary.json`` ``attackers[j].name`` (else ``attacker <j>``). The
 ``survivors`` panel then draws one cumulative-capture line per attacker (metrics ``captured_by_<j>``) and
 the attacker MSD panel one pair of lines per attacker (``msd_attacker_<j>_diffusion`` /
-``_noncooperative``). A one-attacker run draws the snapshots, trajectories and animation it did before
-(pixel for pixel); its ``timeseries.png`` gains the ``survivors`` panel (metrics ``alive``, ``captured_total``).
+``_noncooperative``). A one-attacker run draws the snapshots, trajectories and animation as before packs of
+attackers existed; its ``timeseries.png`` gains the ``survivors`` panel (metrics ``alive``, ``captured_total``).
 
-Only the Agg canvas is used (no pyplot, no global backend switch). Exit codes: 0 written,
-2 not a run directory (or bad flags).
+Only the Agg canvas is used (no pyplot, no global backend switch). Speed (issue 16): the CSVs are read by numpy's
+C parser; the six snapshots share one rendering of their identical 3-D decorations (:func:`stamp_decorations`);
+the paths of the trajectories figure are one collection per view; the GIF redraws only what moves over a saved
+background (blitting) and quantises every frame to one palette. Exit codes: 0 written, 2 not a run directory
+(or bad flags).
 """
 
 from __future__ import annotations

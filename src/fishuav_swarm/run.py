@@ -13,6 +13,7 @@ import os
 import signal
 import sys
 import threading
+import time
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -202,12 +203,13 @@ def main(argv: list[str] | None = None) -> int:
     print(summary_table(summary))
     print(f"  run directory          {out_dir}")
     if not args.no_plot:
+        start = time.perf_counter()
         from fishuav_swarm.plot import plot_run  # noqa: PLC0415 (matplotlib only when plotting)
 
         animation = "off" if args.no_animation else args.animation
         try:
             written = plot_run(out_dir, animation=animation, log=_plot_log)
-            print(f"  figures and report     {written[-1]}")
+            print(f"  figures and report     {written[-1]} ({time.perf_counter() - start:.1f} s)")
         except Exception as exc:  # noqa: BLE001 (a figure must never cost the run its outputs)
             print(f"warning: figures not written: {exc}", file=sys.stderr)
     return 130 if summary["interrupted"] else 0
