@@ -305,8 +305,8 @@ def _load_obstacles(run_dir: Path, params: dict[str, Any]) -> Any:
     """
     world = params.get("world")
     tree = world.get("obstacles") if isinstance(world, dict) else None
-    if not tree:  # runs made before SPEC §8.2, or without obstacles: no import, no config parsing
-        return None
+    if not tree or (isinstance(tree, dict) and set(tree) <= {"names"} and not tree.get("names")):
+        return None  # runs made before SPEC §8.2, or without obstacles (names: []): no import, no config parsing
     try:
         from fishuav_swarm.config import load_config  # noqa: PLC0415 (only for runs with obstacles)
 
