@@ -8,13 +8,13 @@ this page lists them by section, so it cannot drift from the code (a test keeps 
 
 from __future__ import annotations
 
-import argparse
 import importlib
 import inspect
 import pkgutil
 import re
 import sys
-from pathlib import Path
+
+from fishuav_msgs_py.pages import page_main
 
 CORE_PACKAGES = ("fishuav_swarm.core", "fishuav_dynamics.core", "fishuav_attacker.core")
 PIPE = "\\|"  # a literal | inside a table cell
@@ -65,22 +65,7 @@ def render() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, default=None, help="write here (default: stdout)")
-    parser.add_argument("--check", action="store_true", help="exit 1 if --out differs from the generated page")
-    args = parser.parse_args(argv)
-    text = render()
-    if args.check:
-        if args.out is None or not args.out.exists() or args.out.read_text() != text:
-            print(f"{args.out}: out of date; run python -m fishuav_swarm.algorithms_docs --out {args.out}",
-                  file=sys.stderr)
-            return 1
-        return 0
-    if args.out is None:
-        sys.stdout.write(text)
-    else:
-        args.out.write_text(text)
-    return 0
+    return page_main(render, __doc__.splitlines()[0], "python -m fishuav_swarm.algorithms_docs", argv)
 
 
 if __name__ == "__main__":

@@ -5,12 +5,11 @@ descriptors), so the page cannot drift from the code. ``--check`` exits 1 when t
 
 from __future__ import annotations
 
-import argparse
 import sys
-from pathlib import Path
 
 from fishuav_attacker.core import team as attacker_team
 from fishuav_dynamics.core.paramspec import describe
+from fishuav_msgs_py.pages import page_main
 from fishuav_swarm.config import BLOCKS, config_dir, scenario_names
 from fishuav_swarm.core import obstacles as obstacle_rules
 
@@ -124,22 +123,7 @@ def render() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, default=None, help="write here (default: stdout)")
-    parser.add_argument("--check", action="store_true", help="exit 1 if --out differs from the generated page")
-    args = parser.parse_args(argv)
-    text = render()
-    if args.check:
-        if args.out is None or not args.out.exists() or args.out.read_text() != text:
-            print(f"{args.out}: out of date; run python -m fishuav_swarm.config_docs --out {args.out}",
-                  file=sys.stderr)
-            return 1
-        return 0
-    if args.out is None:
-        sys.stdout.write(text)
-    else:
-        args.out.write_text(text)
-    return 0
+    return page_main(render, __doc__.splitlines()[0], "python -m fishuav_swarm.config_docs", argv)
 
 
 if __name__ == "__main__":

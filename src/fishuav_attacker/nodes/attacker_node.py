@@ -102,39 +102,29 @@ class AttackerNode(Node):
         self._progress()
 
     def on_uav_odom(self, k: int, msg: Odometry) -> None:
-        decoded = decode_odometry(msg, self.dt, self.rejected)
-        if decoded is None:
-            return
-        state, step = decoded
-        if step is not None and step < self.step:
-            return  # the start-up state repeated after tick 0: already used
-        if step is None or step > self.step + 1:
-            self.rejected.reject("off_step", f"odometry of {k} for step {step}, attacker at {self.step}")
-            return
-        inbox = self.inbox.setdefault(step, {})
-        if k in inbox:
-            if not np.array_equal(inbox[k], state.position):
-                self.rejected.reject("duplicate", f"a second, different odometry of {k} for step {step}")
-            return
-        inbox[k] = state.position
-        self._progress()
+        self._file_odometry(self.inbox, k, f"{k}", msg, None)
 
     def on_peer_odom(self, j: int, msg: Odometry) -> None:
-        decoded = decode_odometry(msg, self.dt, self.rejected, names.attacker_base_link(j))
+        self._file_odometry(self.peer_inbox, j, f"attacker {j}", msg, names.attacker_base_link(j))
+
+    def _file_odometry(self, store: dict[int, dict[int, np.ndarray]], key: int, what: str, msg: Odometry,
+                       child_frame_id: str | None) -> None:
+        """Keep the position of ``key``'s odometry for its step (a UAV's or a split peer's); reject the rest."""
+        decoded = decode_odometry(msg, self.dt, self.rejected, child_frame_id)
         if decoded is None:
             return
         state, step = decoded
         if step is not None and step < self.step:
             return  # the start-up state repeated after tick 0: already used
         if step is None or step > self.step + 1:
-            self.rejected.reject("off_step", f"odometry of attacker {j} for step {step}, attacker at {self.step}")
+            self.rejected.reject("off_step", f"odometry of {what} for step {step}, attacker at {self.step}")
             return
-        inbox = self.peer_inbox.setdefault(step, {})
-        if j in inbox:
-            if not np.array_equal(inbox[j], state.position):
-                self.rejected.reject("duplicate", f"a second, different odometry of attacker {j} for step {step}")
+        inbox = store.setdefault(step, {})
+        if key in inbox:
+            if not np.array_equal(inbox[key], state.position):
+                self.rejected.reject("duplicate", f"a second, different odometry of {what} for step {step}")
             return
-        inbox[j] = state.position
+        inbox[key] = state.position
         self._progress()
 
     def _progress(self) -> None:
