@@ -23,7 +23,7 @@ Measured per layout:
 - processes: distinct pids seen in the tree and the most alive at one sample;
 - the mission outcome (reached, captured, lost agents) so a broken run shows, the exit code, and the number of
   "Fatal Python error" aborts in the run's stderr;
-- leftovers: ``pgrep -f fishuav_swarm.worker`` after each run (pids that were already there before the run
+- leftovers: ``pgrep -f fishuav_swarm.launch.worker`` after each run (pids that were already there before the run
   are not counted); a leftover of this run is killed by pid and reported. New /dev/shm/fastrtps_* entries
   (Fast DDS shared memory left by processes that did not shut down cleanly) are counted.
 
@@ -72,7 +72,7 @@ STARTUP_GOAL_S = 10.0
 RSS_GOALS_BYTES = {"agent": 2 * 1024**3}
 SAMPLE_PERIOD_S = 0.2
 DOMAIN_RANGE = range(20, 61)
-WORKER_PATTERN = "fishuav_swarm.worker"
+WORKER_PATTERN = "fishuav_swarm.launch.worker"
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 MIB = 1024**2
 
@@ -149,7 +149,7 @@ def role(args: list[str]) -> str:
     """A short name for a process of the run: runner, or the worker's --nodes list."""
     if "fishuav_swarm.run" in args:
         return "runner"
-    if "fishuav_swarm.zygote" in args:
+    if "fishuav_swarm.launch.zygote" in args:
         return "zygote or a worker forked from it"
     if "--nodes" in args and args.index("--nodes") + 1 < len(args):
         nodes = args[args.index("--nodes") + 1]

@@ -36,7 +36,7 @@ from pathlib import Path
 import graph as bench_graph  # bench/graph.py: the /proc process-tree helpers
 import numpy as np
 
-from fishuav_swarm import launcher
+from fishuav_swarm.launch import launcher
 
 DT = 0.2  # s, simulated time per tick (Table 5.2)
 WARMUP_TICKS = 10

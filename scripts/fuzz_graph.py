@@ -35,7 +35,7 @@ from test_graph import assert_equal_to_reference  # noqa: E402
 
 from fishuav_msgs_py import codecs, diagnostics, names, qos, records  # noqa: E402
 from fishuav_swarm.config import load_config  # noqa: E402
-from fishuav_swarm.graph import NodeSpec, agent_specs, make_node  # noqa: E402
+from fishuav_swarm.launch.graph import NodeSpec, agent_specs, make_node  # noqa: E402
 
 
 class Fuzzer(Node):

@@ -66,7 +66,7 @@ def run(args: argparse.Namespace, out: Path, kill: bool) -> tuple[dict, list[dic
         raise RuntimeError("the run did not finish within --timeout") from None
     if proc.returncode != 0:
         raise RuntimeError(f"run exited with {proc.returncode}: {stderr[-2000:]}")
-    from fishuav_swarm.launcher import remove_orphaned_shm  # noqa: PLC0415
+    from fishuav_swarm.launch.launcher import remove_orphaned_shm  # noqa: PLC0415
 
     remove_orphaned_shm(set())  # SIGKILLed workers leave their Fast DDS segments: clean our own
     return json.loads((out / "summary.json").read_text()), killed
@@ -98,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.figure:
         clean, _ = run(args, out / "clean", kill=False)
         report["clean_reach_time_s"] = clean["reach_time_s"]
-        from fishuav_swarm.plot import plot_fault_runs  # noqa: PLC0415
+        from fishuav_swarm.viz.plot import plot_fault_runs  # noqa: PLC0415
 
         label = f"{args.kill} of {args.n} killed"
         plot_fault_runs({label: out / "killed", "no fault": out / "clean"}, args.figure,

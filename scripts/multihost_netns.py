@@ -241,7 +241,7 @@ def main(argv: list[str] | None = None) -> int:
         runs = {"3 hosts" + (f", host {args.cut} cut" if args.cut else ""): out / "host1" / "metrics.csv"}
         if (out / "single" / "metrics.csv").exists():
             runs["1 host"] = out / "single" / "metrics.csv"
-        from fishuav_swarm.plot import plot_fault_runs  # noqa: PLC0415 (matplotlib only when asked)
+        from fishuav_swarm.viz.plot import plot_fault_runs  # noqa: PLC0415 (matplotlib only when asked)
 
         plot_fault_runs({label: path.parent for label, path in runs.items()}, args.figure)
     print(json.dumps(report, indent=2))

@@ -13,7 +13,8 @@ import pytest
 from conftest import tagged_env, worker_pids
 from PIL import Image
 
-from fishuav_swarm import plot, run
+from fishuav_swarm import run
+from fishuav_swarm.viz import plot
 
 REPO = Path(__file__).resolve().parents[1]
 PLOT_PROCESS = r"fishuav_swarm\.plot"

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from fishuav_msgs_py import docs
 from fishuav_swarm.config import load_config
-from fishuav_swarm.graph import recorded_topics
+from fishuav_swarm.launch.graph import recorded_topics
 
 ROOT = Path(__file__).resolve().parents[1]
 

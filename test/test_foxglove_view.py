@@ -1,4 +1,4 @@
-"""fishuav_swarm.foxglove_view: a live Foxglove WebSocket server on 127.0.0.1, read by a real client.
+"""fishuav_swarm.viz.foxglove_view: a live Foxglove WebSocket server on 127.0.0.1, read by a real client.
 
 The client speaks the Foxglove WebSocket protocol (subprotocol ``foxglove.sdk.v1``, the one foxglove-sdk
 0.30 accepts): JSON ``serverInfo`` / ``advertise`` from the server, a JSON ``subscribe`` from us, then
@@ -45,7 +45,7 @@ LINE_POINTS = 5
 @pytest.fixture
 def fox():
     pytest.importorskip("foxglove", reason="foxglove-sdk is not installed (pip install foxglove-sdk==0.30.3)")
-    return importlib.import_module("fishuav_swarm.foxglove_view")
+    return importlib.import_module("fishuav_swarm.viz.foxglove_view")
 
 
 @pytest.fixture
@@ -284,9 +284,9 @@ def test_port_in_use_raises(view, fox):
 
 def test_missing_sdk_gives_an_install_hint(monkeypatch):
     monkeypatch.setitem(sys.modules, "foxglove", None)  # makes `import foxglove` fail
-    monkeypatch.delitem(sys.modules, "fishuav_swarm.foxglove_view", raising=False)
+    monkeypatch.delitem(sys.modules, "fishuav_swarm.viz.foxglove_view", raising=False)
     with pytest.raises(ImportError, match=r"pip install foxglove-sdk==0\.30\.3"):
-        importlib.import_module("fishuav_swarm.foxglove_view")
+        importlib.import_module("fishuav_swarm.viz.foxglove_view")
 
 
 ENTITY_CYLINDERS = 10

@@ -23,8 +23,8 @@ from std_msgs.msg import Float64MultiArray
 from fishuav_msgs_py import codecs, diagnostics, names, qos, records
 from fishuav_swarm.config import load_config
 from fishuav_swarm.engine.reference import ReferenceEngine, run_reference
-from fishuav_swarm.graph import NodeSpec, agent_specs, make_node, run_single
-from fishuav_swarm.launcher import shm_files
+from fishuav_swarm.launch.graph import NodeSpec, agent_specs, make_node, run_single
+from fishuav_swarm.launch.launcher import shm_files
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -349,7 +349,7 @@ def test_workers_exit_when_the_world_process_dies(tmp_path):
             break
         time.sleep(0.2)
     assert not left, f"workers still alive 15 s after the world died: {left}"
-    from fishuav_swarm.launcher import remove_orphaned_shm
+    from fishuav_swarm.launch.launcher import remove_orphaned_shm
 
     remove_orphaned_shm(set())  # the SIGKILLed runner left its segments: clean our own
 
@@ -382,7 +382,7 @@ def test_killing_three_agent_processes_mid_run_the_survivors_still_forage(tmp_pa
     assert sorted(lost["agent"] for lost in summary["lost_agents"]) == victims
     assert all(lost["t"] > 0 for lost in summary["lost_agents"])
     assert summary["reached"] and summary["survivors"] == 6
-    from fishuav_swarm.launcher import remove_orphaned_shm
+    from fishuav_swarm.launch.launcher import remove_orphaned_shm
 
     remove_orphaned_shm(set())  # SIGKILLed workers leave their Fast DDS segments: clean our own
 

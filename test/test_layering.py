@@ -1,8 +1,10 @@
 """The layering rule, checked on every import statement (module level and inside functions):
 
-cores (``*/core``) ← nodes / engine ← graph, launcher, run, sweep (launch). A core imports no ROS (rclpy, message
-packages, ``fishuav_msgs_py``) and nothing of a higher layer; ``fishuav_attacker.core`` may use
-``fishuav_swarm.core``, never the other way; nodes and the engine never import the launch layer.
+cores (``*/core``) ← nodes / engine ← ``fishuav_swarm.launch`` ← the commands (``run``, ``sweep``). A core
+imports no ROS (rclpy, message packages, ``fishuav_msgs_py``) and nothing of a higher layer;
+``fishuav_attacker.core`` may use ``fishuav_swarm.core``, never the other way; nodes and the engine never import
+the launch layer or the commands. ``fishuav_swarm.viz`` (figures, GIF, Foxglove view, progress bar) sits beside
+the nodes: the world node and the engine may use it, it never imports nodes, engine, launch or the commands.
 """
 
 from __future__ import annotations
@@ -15,8 +17,7 @@ import pytest
 SRC = Path(__file__).resolve().parents[1] / "src"
 ROS_PACKAGES = {"rclpy", "std_msgs", "nav_msgs", "geometry_msgs", "visualization_msgs", "rosgraph_msgs",
                 "diagnostic_msgs", "rcl_interfaces", "builtin_interfaces", "fishuav_msgs_py", "mcap_ros2", "rosbags"}
-LAUNCH = ("fishuav_swarm.graph", "fishuav_swarm.launcher", "fishuav_swarm.run", "fishuav_swarm.sweep",
-          "fishuav_swarm.worker", "fishuav_swarm.zygote")
+LAUNCH = ("fishuav_swarm.launch", "fishuav_swarm.run", "fishuav_swarm.sweep", "fishuav_swarm.plot")
 NODES_AND_ENGINE = ("fishuav_swarm.nodes", "fishuav_swarm.engine", "fishuav_dynamics.nodes", "fishuav_attacker.nodes")
 
 
@@ -84,7 +85,23 @@ def test_nodes_and_the_engine_never_import_the_launch_layer(path):
 def test_the_checker_sees_a_violation(tmp_path):
     fake = tmp_path / "x.py"
     fake.write_text("import numpy as np\n\ndef f():\n    import rclpy.node\n"
-                    "    from fishuav_swarm.graph import run_single\n    from ..nodes import common\n")
+                    "    from fishuav_swarm.launch.graph import run_single\n    from ..nodes import common\n")
     names = imported(fake, "fishuav_swarm.core")
-    assert {"numpy", "rclpy.node", "fishuav_swarm.graph", "fishuav_swarm.nodes"} <= names
+    assert {"numpy", "rclpy.node", "fishuav_swarm.launch.graph", "fishuav_swarm.nodes"} <= names
     assert any(within(n, LAUNCH) for n in names) and any(within(n, NODES_AND_ENGINE) for n in names)
+
+
+@pytest.mark.parametrize("path", modules("fishuav_swarm/viz/*.py"), ids=lambda p: module_name(p))
+def test_viz_never_imports_nodes_engine_or_launch(path):
+    for name in imported(path):
+        assert not within(name, LAUNCH + NODES_AND_ENGINE), f"{module_name(path)} imports {name}"
+
+
+def test_the_package_shows_its_parts():
+    """Every module of fishuav_swarm lives in a part, except the commands and the run's shared formats."""
+    top = {p.stem for p in modules("fishuav_swarm/*.py")} - {"__init__"}
+    assert top == {"run", "sweep", "plot", "config", "outputs", "config_docs", "algorithms_docs", "obstacle_layout"}
+    parts = {p.name for p in (SRC / "fishuav_swarm").iterdir() if p.is_dir() and (p / "__init__.py").exists()}
+    assert parts == {"core", "nodes", "engine", "launch", "viz"}
+    shim = (SRC / "fishuav_swarm" / "plot.py").read_text()
+    assert "fishuav_swarm.viz.plot" in shim and len(shim.splitlines()) < 15

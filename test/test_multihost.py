@@ -115,7 +115,7 @@ def test_part_flags_are_validated(tmp_path):
 
 def test_parts_split_the_agents_into_contiguous_blocks_and_the_attacker_goes_with_the_world():
     from fishuav_swarm.config import load_config
-    from fishuav_swarm.launcher import Part, partition
+    from fishuav_swarm.launch.launcher import Part, partition
 
     config = load_config("evade", overrides={"swarm": {"n": 10}})
     parts = [Part.parse(f"{i}/3", "10.0.0.1;10.0.0.2") for i in (1, 2, 3)]
@@ -132,7 +132,7 @@ def test_big_fleets_get_a_fast_dds_profile_with_a_fleet_sized_shared_memory_tran
     (bench/graph_floor.py): sized above 32 UAVs; small runs keep Fast DDS's builtin transports untouched."""
     import xml.etree.ElementTree as ET
 
-    from fishuav_swarm import launcher
+    from fishuav_swarm.launch import launcher
 
     assert launcher.shm_sizing(27) is None and launcher.shm_sizing(32) is None
     assert launcher.shm_sizing(33) == (33 * 64 * 1024, 512)  # queue floor

@@ -20,7 +20,7 @@ from fishuav_swarm.config import load_config
 from fishuav_swarm.core import agent, rng, world, zones
 from fishuav_swarm.core.params import AttackerParams, SwarmParams
 from fishuav_swarm.engine.reference import ReferenceEngine, run_reference
-from fishuav_swarm.graph import agent_specs, run_single
+from fishuav_swarm.launch.graph import agent_specs, run_single
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = {"swarm": {"n": 8}, "mission": {"seed": 4}}
@@ -213,7 +213,7 @@ def test_graph_with_three_attackers_equals_the_reference_bit_for_bit(scenario, r
 def test_a_psi_with_the_wrong_number_of_attackers_is_rejected_and_counted(ros_context):
     from rclpy.experimental import EventsExecutor  # noqa: PLC0415
 
-    from fishuav_swarm.graph import NodeSpec, make_node  # noqa: PLC0415
+    from fishuav_swarm.launch.graph import NodeSpec, make_node  # noqa: PLC0415
 
     config = load_config("pack", overrides=SMALL)
     node = make_node(NodeSpec("diffusion", 0), config, "kinematic", ros_context)

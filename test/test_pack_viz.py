@@ -19,7 +19,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from fishuav_msgs_py import markers
 from fishuav_msgs_py.markers import SceneMarkers, scene, scene_markers, shown_ids
-from fishuav_swarm import plot
+from fishuav_swarm.viz import plot
 
 STAMP = 7.5
 IDS = [0, 3, 7, 8, 11]
@@ -247,7 +247,7 @@ def _decode(update) -> tuple[dict[str, dict[int, list]], list[str]]:
 
 def test_foxglove_entities_per_attacker():
     pytest.importorskip("foxglove", reason="foxglove-sdk is not installed (pip install foxglove-sdk==0.30.3)")
-    fox = importlib.import_module("fishuav_swarm.foxglove_view")
+    fox = importlib.import_module("fishuav_swarm.viz.foxglove_view")
     from foxglove.messages import Timestamp
 
     stamp = Timestamp(7, 500_000_000)

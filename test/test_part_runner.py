@@ -24,7 +24,7 @@ STUBBORN_WORKER = "import signal, time; signal.signal(signal.SIGINT, signal.SIG_
 
 PART_RUNNER = textwrap.dedent("""
     import json, subprocess, sys
-    from fishuav_swarm import launcher, worker
+    from fishuav_swarm.launch import launcher, worker
     from fishuav_swarm.config import load_config
 
     launcher.WORLD_TIMEOUT = launcher.TEARDOWN_GRACE = launcher.PART_SLACK = 0.5  # world gone after ~1.5 s
@@ -88,7 +88,7 @@ def test_a_remote_part_stops_workers_that_never_leave(ros_context, ending):
 
 def test_a_worker_teardown_that_hangs_is_cut_short_with_the_runs_exit_code():
     """Stop signals are ignored during a worker's teardown; a daemon timer bounds it and says so."""
-    hang = ("import time; from fishuav_swarm import worker; worker.TEARDOWN_GRACE = 0.3; "
+    hang = ("import time; from fishuav_swarm.launch import worker; worker.TEARDOWN_GRACE = 0.3; "
             "worker._hard_exit_later(0); time.sleep(60)")
     started = time.monotonic()
     result = subprocess.run([sys.executable, "-c", hang], capture_output=True, text=True, timeout=60)

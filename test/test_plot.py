@@ -12,10 +12,10 @@ import pytest
 import yaml
 from matplotlib import image as mpimg
 
-from fishuav_swarm import plot
 from fishuav_swarm.config import load_config
 from fishuav_swarm.engine.reference import run_reference
 from fishuav_swarm.outputs import TRAJECTORY_COLUMNS
+from fishuav_swarm.viz import plot
 
 PNGS = ("snapshots.png", "trajectories_3d.png", "timeseries.png")
 

@@ -14,7 +14,7 @@ from test_graph import assert_equal_to_reference
 from fishuav_dynamics import ConfigError
 from fishuav_swarm.config import load_config, scenario_names
 from fishuav_swarm.engine.reference import ReferenceEngine, run_reference
-from fishuav_swarm.graph import run_single
+from fishuav_swarm.launch.graph import run_single
 
 ROOT = Path(__file__).resolve().parents[1]
 NEW_SCENARIOS = ("moving_target", "forest", "wall", "forest_evade")

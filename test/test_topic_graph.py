@@ -10,7 +10,7 @@ from pathlib import Path
 from fishuav_msgs_py import names
 from fishuav_msgs_py import topic as inspector
 from fishuav_swarm.config import load_config
-from fishuav_swarm.graph import agent_specs, make_node
+from fishuav_swarm.launch.graph import agent_specs, make_node
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -43,7 +43,7 @@ def test_the_graph_of_a_small_live_swarm_is_read_and_drawn(ros_context, tmp_path
 
 
 def inspector_spec(kind: str):
-    from fishuav_swarm.graph import NodeSpec  # noqa: PLC0415
+    from fishuav_swarm.launch.graph import NodeSpec  # noqa: PLC0415
 
     return NodeSpec(kind)
 

@@ -2,7 +2,7 @@
 
 The catalogue below names its topics through :mod:`.names` and its profiles through :mod:`.qos`, and the record
 layouts come from :mod:`.records`, so the page follows the code; ``test/test_docs_messages.py`` checks the page is
-current and that the catalogue matches the topics a run records (``fishuav_swarm.graph.recorded_topics``).
+current and that the catalogue matches the topics a run records (``fishuav_swarm.launch.graph.recorded_topics``).
 
     python -m fishuav_msgs_py.docs --out docs/messages.md [--check]
 """

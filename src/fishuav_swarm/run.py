@@ -21,9 +21,9 @@ from fishuav_dynamics import ConfigError
 from fishuav_swarm.config import RunConfig, check_vehicle_kind, load_config, scenario_names
 from fishuav_swarm.outputs import default_run_dir, summary_table
 
-LAYOUTS = ("packed", "agent", "node", "single")  # fishuav_swarm.launcher.LAYOUTS (imported lazily)
+LAYOUTS = ("packed", "agent", "node", "single")  # fishuav_swarm.launch.launcher.LAYOUTS (imported lazily)
 
-ANIMATION_MODES = ("background", "wait", "off")  # fishuav_swarm.plot.ANIMATION_MODES (imported lazily)
+ANIMATION_MODES = ("background", "wait", "off")  # fishuav_swarm.viz.plot.ANIMATION_MODES (imported lazily)
 ENGINES = ("ros", "reference")
 DEFAULT_ENGINE = "ros"
 
@@ -84,7 +84,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="do not record the rosbag2 MCAP bag <out>/bag")
     parser.add_argument("--no-plot", action="store_true",
                         help="do not write figures and report.md to <out>/figures at the end (python -m "
-                             "fishuav_swarm.plot RUN_DIR makes them later)")
+                             "fishuav_swarm.viz.plot RUN_DIR makes them later)")
     parser.add_argument("--animation", choices=ANIMATION_MODES, default="background",
                         help="flight.gif: rendered by a detached process after summary.json, the PNG figures and "
                              "report.md are written, so the command returns at once (background; the GIF appears "
@@ -120,7 +120,7 @@ def resolve(args: argparse.Namespace) -> RunConfig:
     if args.part is not None:
         if args.engine != "ros" or args.layout == "single":
             raise ConfigError("--part", "needs --engine ros and a multi-process layout (packed, agent or node)")
-        from fishuav_swarm.launcher import Part  # noqa: PLC0415
+        from fishuav_swarm.launch.launcher import Part  # noqa: PLC0415
 
         try:
             args.part = Part.parse(args.part, args.peers)
@@ -147,14 +147,14 @@ def fly(args: argparse.Namespace, config: RunConfig, out_dir: Path | None, durat
     """Fly the resolved configuration with the engine and options of ``args``; the summary.
 
     The one call into the engines: :func:`main` and every task of ``fishuav_swarm.sweep`` use it.
-    ``fishuav_swarm.launcher.LaunchError`` (ros engine: the graph did not start) passes through.
+    ``fishuav_swarm.launch.launcher.LaunchError`` (ros engine: the graph did not start) passes through.
     """
     if args.engine == "reference":
         from fishuav_swarm.engine.reference import run_reference  # noqa: PLC0415 (keep --help fast)
 
         return run_reference(config, vehicle=args.vehicle, duration=duration, out_dir=out_dir,
                              show_progress=not args.quiet, record=not args.no_record)
-    from fishuav_swarm.launcher import run_ros  # noqa: PLC0415
+    from fishuav_swarm.launch.launcher import run_ros  # noqa: PLC0415
 
     return run_ros(config, vehicle=args.vehicle, layout=args.layout, duration=duration, out_dir=out_dir,
                    show_progress=not args.quiet, rtf=args.rtf, domain_id=args.domain_id,
@@ -185,7 +185,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.engine == "reference":
             summary = fly(args, config, out_dir, duration)
         else:
-            from fishuav_swarm.launcher import LaunchError  # noqa: PLC0415
+            from fishuav_swarm.launch.launcher import LaunchError  # noqa: PLC0415
 
             try:
                 summary = fly(args, config, out_dir, duration)
@@ -196,7 +196,7 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(signal.SIGTERM, previous)
         signal.signal(signal.SIGINT, previous_int)
     if "scenario" not in summary:  # a remote part of a multi-host run: the world's host has the outputs
-        from fishuav_swarm.launcher import part_summary_line  # noqa: PLC0415
+        from fishuav_swarm.launch.launcher import part_summary_line  # noqa: PLC0415
 
         print(part_summary_line(summary))
         return 130 if summary["interrupted"] else 0
@@ -204,7 +204,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  run directory          {out_dir}")
     if not args.no_plot:
         start = time.perf_counter()
-        from fishuav_swarm.plot import plot_run  # noqa: PLC0415 (matplotlib only when plotting)
+        from fishuav_swarm.viz.plot import plot_run  # noqa: PLC0415 (matplotlib only when plotting)
 
         animation = "off" if args.no_animation else args.animation
         try:

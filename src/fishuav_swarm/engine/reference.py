@@ -22,7 +22,7 @@ from fishuav_msgs_py.codecs import odometry_velocity
 from fishuav_swarm.config import RunConfig, check_vehicle_kind
 from fishuav_swarm.core import agent, lattice, rng, target, world
 from fishuav_swarm.outputs import RunWriter
-from fishuav_swarm.progress import Progress
+from fishuav_swarm.viz.progress import Progress
 
 VEHICLE_KINDS = ("dynamic", "kinematic")
 SHAPE_KEYS = ("order", "polarisation", "union", "safety")  # summary.json swarm_shape: time means of these columns

@@ -45,7 +45,7 @@ from fishuav_swarm.nodes.common import (
     decode_odometry,
 )
 from fishuav_swarm.outputs import RunWriter
-from fishuav_swarm.progress import Progress
+from fishuav_swarm.viz.progress import Progress
 
 NODE_NAME = "world"
 STARTUP_GRACE = 2.0  # the first barrier after tick 0 waits this many barrier timeouts (endpoint matching)
@@ -152,7 +152,7 @@ class WorldNode(Node):
         self._scene = markers.SceneMarkers(track_target=True)  # draws a moving target's path (SPEC §8.1)
         self.foxglove = None
         if foxglove_port is not None:
-            from fishuav_swarm.foxglove_view import FoxgloveView  # noqa: PLC0415 (optional dependency)
+            from fishuav_swarm.viz.foxglove_view import FoxgloveView  # noqa: PLC0415 (optional dependency)
 
             self.foxglove = FoxgloveView(foxglove_port)
             self.get_logger().info(f"live Foxglove view on {self.foxglove.url}")

@@ -1,4 +1,4 @@
-"""A worker process of the ROS engine: ``python -m fishuav_swarm.worker --config FILE --vehicle V --nodes ...``.
+"""A worker process of the ROS engine: ``python -m fishuav_swarm.launch.worker --config FILE --vehicle V --nodes ...``.
 
 It creates the listed nodes (``uav:3,diffusion:3,attacker``) in one rclpy context, spins them on one
 EventsExecutor until SIGINT/SIGTERM or the world's ``done`` status, and exits. It dies with its parent
@@ -25,7 +25,7 @@ from fishuav_dynamics import ConfigError
 from fishuav_msgs_py import names, qos, records
 from fishuav_msgs_py.interrupt import DeferredSignals
 from fishuav_swarm.config import load_config
-from fishuav_swarm.graph import NodeSpec, make_node
+from fishuav_swarm.launch.graph import NodeSpec, make_node
 
 
 def die_with_parent() -> None:
@@ -99,7 +99,7 @@ def _interrupt(signum: int, frame: object) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m fishuav_swarm.worker")
+    parser = argparse.ArgumentParser(prog="python -m fishuav_swarm.launch.worker")
     parser.add_argument("--config", required=True, help="resolved ROS parameter file of the run")
     parser.add_argument("--vehicle", choices=("dynamic", "kinematic"), default="dynamic")
     parser.add_argument("--nodes", required=True, help="comma-separated kind[:agent] list")

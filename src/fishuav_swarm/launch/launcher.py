@@ -50,9 +50,9 @@ from std_msgs.msg import Float64MultiArray
 from fishuav_msgs_py import names, qos
 from fishuav_msgs_py.interrupt import DeferredSignals
 from fishuav_swarm.config import RunConfig
-from fishuav_swarm.graph import NodeSpec, agent_specs, make_world, run_single, spin_count
+from fishuav_swarm.launch.graph import NodeSpec, agent_specs, make_world, run_single, spin_count
+from fishuav_swarm.launch.worker import TEARDOWN_GRACE, WORLD_TIMEOUT, WorldWatchdog, status_done
 from fishuav_swarm.outputs import write_summary
-from fishuav_swarm.worker import TEARDOWN_GRACE, WORLD_TIMEOUT, WorldWatchdog, status_done
 
 LAYOUTS = ("packed", "agent", "node", "single")
 PROFILE_THRESHOLD = 32  # processes beyond which localhost discovery needs a wider peer range
@@ -296,7 +296,7 @@ def stop_workers(procs: list, grace: float = 10.0, own_exit: float = 10.0) -> li
 
 
 def worker_argv(group: list[NodeSpec], config_file: Path, vehicle: str, barrier_timeout: float) -> list[str]:
-    """The ``fishuav_swarm.worker`` arguments of one group of nodes."""
+    """The ``fishuav_swarm.launch.worker`` arguments of one group of nodes."""
     return ["--config", str(config_file), "--vehicle", vehicle, "--barrier-timeout", str(barrier_timeout),
             "--nodes", ",".join(spec.label() for spec in group)]
 
@@ -336,13 +336,13 @@ class ForkedWorker:
 
 
 class Zygote:
-    """The pre-forking starter (``fishuav_swarm.zygote``): one import and JIT warm-up, a fork per worker."""
+    """The pre-forking starter (``fishuav_swarm.launch.zygote``): one import and JIT warm-up, a fork per worker."""
 
     def __init__(self, env: dict[str, str], ready_timeout: float = 120.0) -> None:
         request_read, request_write = os.pipe()
         self._requests: IO[str] | None = os.fdopen(request_write, "w")  # closed by start() or close(), once
         self._reply, reply_write = os.pipe()
-        self.proc = subprocess.Popen([sys.executable, "-m", "fishuav_swarm.zygote", str(request_read),
+        self.proc = subprocess.Popen([sys.executable, "-m", "fishuav_swarm.launch.zygote", str(request_read),
                                       str(reply_write)], env=env, stdin=subprocess.DEVNULL,
                                      pass_fds=(request_read, reply_write))
         os.close(request_read)
@@ -388,7 +388,7 @@ class Zygote:
                 if time.monotonic() > deadline or not self.alive():
                     raise LaunchError(f"the zygote forked {len(self._pids)} of {len(argvs)} workers")
                 self.changed.wait(timeout=0.5)
-        return [ForkedWorker(pid, ["fishuav_swarm.worker", *argv], self) for pid, argv in zip(self._pids, argvs,
+        return [ForkedWorker(pid, ["fishuav_swarm.launch.worker", *argv], self) for pid, argv in zip(self._pids, argvs,
                                                                                              strict=True)]
 
     def close(self, timeout: float = 10.0) -> None:
@@ -405,12 +405,12 @@ class Zygote:
 
 def start_workers(groups: list[list[NodeSpec]], config_file: Path, vehicle: str, barrier_timeout: float,
                   env: dict[str, str], spawn: str = "fork") -> tuple[list, Zygote | None]:
-    """One ``fishuav_swarm.worker`` process per group of nodes: forked from a zygote, or ``exec``-ed afresh."""
+    """One ``fishuav_swarm.launch.worker`` process per group of nodes: forked from a zygote, or ``exec``-ed afresh."""
     argvs = [worker_argv(group, config_file, vehicle, barrier_timeout) for group in groups]
     if spawn == "fork" and argvs:
         zygote = Zygote(env)
         return zygote.start(argvs), zygote
-    return [subprocess.Popen([sys.executable, "-m", "fishuav_swarm.worker", *argv], env=env,
+    return [subprocess.Popen([sys.executable, "-m", "fishuav_swarm.launch.worker", *argv], env=env,
                              stdin=subprocess.DEVNULL) for argv in argvs], None
 
 

@@ -55,7 +55,7 @@ try:
     )
 except ImportError as exc:  # pragma: no cover - exercised only without the optional dependency
     raise ImportError(
-        "fishuav_swarm.foxglove_view needs the optional foxglove-sdk package; install it into this "
+        "fishuav_swarm.viz.foxglove_view needs the optional foxglove-sdk package; install it into this "
         "environment with `pip install foxglove-sdk==0.30.3`") from exc
 
 from fishuav_msgs_py import markers

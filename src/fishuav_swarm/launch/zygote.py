@@ -2,10 +2,10 @@
 
 A worker process is mostly imports: NumPy, SciPy, rclpy, numba with LLVM and the loaded vehicle and swarm
 kernels (about 85 MiB private memory and 3 s per process when each starts from scratch). The launcher starts
-one zygote instead, ``python -m fishuav_swarm.zygote REQUEST_FD REPLY_FD``; it imports the worker, flies a
+one zygote instead, ``python -m fishuav_swarm.launch.zygote REQUEST_FD REPLY_FD``; it imports the worker, flies a
 two-agent reference engine one step (so every kernel a worker calls is compiled or loaded from the numba
 cache), says ``ready`` and then forks one child per request line (a JSON list: the worker's argv). The
-children share the imported pages copy-on-write and run :func:`fishuav_swarm.worker.main`; their command line
+children share the imported pages copy-on-write and run :func:`fishuav_swarm.launch.worker.main`; their command line
 is the zygote's, their name (``ps -o comm``, ``pgrep``) ``fw <first node>`` (``fw uav:3``; ``+`` when it holds
 more than one agent's pair of nodes); rclpy is imported
 but never initialised in the zygote, so each child starts its own DDS participant after the fork.
@@ -53,7 +53,7 @@ def _child(argv: list[str], request_fd: int, reply_fd: int) -> None:
     _set_process_name(process_name(argv))
     signal.signal(signal.SIGINT, signal.default_int_handler)
     signal.signal(signal.SIGCHLD, signal.SIG_DFL)
-    from fishuav_swarm import worker  # noqa: PLC0415 (already imported before the fork)
+    from fishuav_swarm.launch import worker  # noqa: PLC0415 (already imported before the fork)
 
     code = 1
     try:
@@ -65,7 +65,7 @@ def _child(argv: list[str], request_fd: int, reply_fd: int) -> None:
 
 
 def serve(request_fd: int, reply_fd: int) -> int:
-    from fishuav_swarm import worker  # noqa: PLC0415
+    from fishuav_swarm.launch import worker  # noqa: PLC0415
 
     worker.die_with_parent()
     warm_up()
