@@ -102,3 +102,24 @@ def test_help_documents_every_flag():
                             check=True, cwd=Path(__file__).parents[1])
     for flag in ("--engine", "--scenario", "--n", "--seed", "--vehicle", "--config", "--out", "--duration"):
         assert flag in result.stdout
+
+
+@pytest.mark.parametrize("level", ["info", "debug"])
+def test_log_level_reaches_every_worker_process(tmp_path, level):
+    """Start-up says one world line at info; --log-level debug adds each UAV node's hover line from the
+    forked workers, without rcl's or the RMW's debug chatter."""
+    proc = subprocess.run([sys.executable, "-m", "fishuav_swarm.run", "--n", "3", "--duration", "0.4", "--quiet",
+                           "--no-plot", "--no-record", "--log-level", level, "--out", str(tmp_path / "run")],
+                          capture_output=True, text=True, timeout=240)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    output = proc.stdout + proc.stderr
+    hover_lines = [line for line in output.splitlines() if "in hover at" in line]
+    assert len(hover_lines) == (3 if level == "debug" else 0), output[-3000:]
+    assert sum("UAVs in hover" in line for line in output.splitlines()) == 1
+    assert "[rcl]" not in output and "[rmw_fastrtps" not in output
+
+
+def test_log_level_rejects_an_unknown_level(capsys):
+    with pytest.raises(SystemExit) as exc:
+        run.main(["--log-level", "loud"])
+    assert exc.value.code == 2 and "--log-level" in capsys.readouterr().err

@@ -25,6 +25,7 @@ LAYOUTS = ("packed", "agent", "node", "single")  # fishuav_swarm.launch.launcher
 
 ANIMATION_MODES = ("background", "wait", "off")  # fishuav_swarm.viz.plot.ANIMATION_MODES (imported lazily)
 ENGINES = ("ros", "reference")
+LOG_LEVELS = ("debug", "info", "warn", "error")  # fishuav_swarm.launch.graph.LOG_LEVELS (imported lazily)
 DEFAULT_ENGINE = "ros"
 
 
@@ -84,13 +85,16 @@ def build_parser() -> argparse.ArgumentParser:
                         help="do not record the rosbag2 MCAP bag <out>/bag")
     parser.add_argument("--no-plot", action="store_true",
                         help="do not write figures and report.md to <out>/figures at the end (python -m "
-                             "fishuav_swarm.viz.plot RUN_DIR makes them later)")
+                             "fishuav_swarm.plot RUN_DIR makes them later)")
     parser.add_argument("--animation", choices=ANIMATION_MODES, default="background",
                         help="flight.gif: rendered by a detached process after summary.json, the PNG figures and "
                              "report.md are written, so the command returns at once (background; the GIF appears "
                              "in <out>/figures when complete), before the command returns (wait), or not (off)")
     parser.add_argument("--no-animation", action="store_true", help="figures without flight.gif (--animation off)")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
+    parser.add_argument("--log-level", choices=LOG_LEVELS, default="info",
+                        help="ros engine: the nodes' ROS log level in every process (debug: per-node detail such "
+                             "as each UAV's hover line; rcl's and the RMW's own debug output stays at info)")
     return parser
 
 
@@ -154,12 +158,22 @@ def fly(args: argparse.Namespace, config: RunConfig, out_dir: Path | None, durat
 
         return run_reference(config, vehicle=args.vehicle, duration=duration, out_dir=out_dir,
                              show_progress=not args.quiet, record=not args.no_record)
+    from fishuav_swarm.launch.graph import LOG_LEVEL_ENV  # noqa: PLC0415
     from fishuav_swarm.launch.launcher import run_ros  # noqa: PLC0415
 
-    return run_ros(config, vehicle=args.vehicle, layout=args.layout, duration=duration, out_dir=out_dir,
-                   show_progress=not args.quiet, rtf=args.rtf, domain_id=args.domain_id,
-                   barrier_timeout=args.barrier_timeout, foxglove_port=args.foxglove, record=not args.no_record,
-                   part=args.part, spawn=args.spawn)
+    level = getattr(args, "log_level", "info")
+    previous = os.environ.get(LOG_LEVEL_ENV)
+    os.environ[LOG_LEVEL_ENV] = level  # this process and every worker it starts
+    try:
+        return run_ros(config, vehicle=args.vehicle, layout=args.layout, duration=duration, out_dir=out_dir,
+                       show_progress=not args.quiet, rtf=args.rtf, domain_id=args.domain_id,
+                       barrier_timeout=args.barrier_timeout, foxglove_port=args.foxglove,
+                       record=not args.no_record, part=args.part, spawn=args.spawn)
+    finally:
+        if previous is None:
+            os.environ.pop(LOG_LEVEL_ENV, None)
+        else:
+            os.environ[LOG_LEVEL_ENV] = previous
 
 
 def _plot_log(message: str) -> None:

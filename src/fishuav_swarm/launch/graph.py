@@ -8,10 +8,12 @@ Nodes per run: one ``UavNode`` and one ``DiffusionNode`` per agent, one ``Attack
 from __future__ import annotations
 
 import dataclasses
+import os
 from pathlib import Path
 from typing import Any
 
 import rclpy
+import rclpy.logging
 from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
@@ -27,6 +29,27 @@ from fishuav_swarm.core import lattice
 from fishuav_swarm.nodes.common import attacker_entry_specs, block_specs
 from fishuav_swarm.nodes.diffusion_node import DiffusionNode
 from fishuav_swarm.nodes.world_node import WorldNode
+
+LOG_LEVELS = ("debug", "info", "warn", "error")
+LOG_LEVEL_ENV = "FISHUAV_LOG_LEVEL"  # the runner's --log-level, inherited by every worker process
+_MIDDLEWARE_LOGGERS = ("rcl", "rmw_fastrtps_cpp", "rmw_fastrtps_shared_cpp", "rclpy")
+
+
+def apply_log_level(level: str | None = None) -> str:
+    """Set this process's default ROS log level: ``level``, else ``$FISHUAV_LOG_LEVEL``, else ``info``.
+
+    At ``debug`` the nodes' own detail shows (e.g. each UAV's hover line); rcl's and the RMW's debug chatter
+    (dozens of lines per node) stays at info. Returns the level applied.
+    """
+    level = (level or os.environ.get(LOG_LEVEL_ENV) or "info").lower()
+    if level not in LOG_LEVELS:
+        raise ValueError(f"log level must be one of {', '.join(LOG_LEVELS)}, got {level!r}")
+    severity = {"debug": rclpy.logging.LoggingSeverity.DEBUG, "info": rclpy.logging.LoggingSeverity.INFO,
+                "warn": rclpy.logging.LoggingSeverity.WARN, "error": rclpy.logging.LoggingSeverity.ERROR}[level]
+    rclpy.logging.set_logger_level("", severity)
+    for name in _MIDDLEWARE_LOGGERS:
+        rclpy.logging.set_logger_level(name, max(severity, rclpy.logging.LoggingSeverity.INFO))
+    return level
 
 
 def config_overrides(config: RunConfig) -> list[Parameter]:
@@ -179,6 +202,7 @@ def run_single(config: RunConfig, *, vehicle: str = "dynamic", duration: float |
     if own_context:
         context = Context()
         rclpy.init(context=context)
+        apply_log_level()
     nodes: list[Node] = []
     world = None
     recording = None

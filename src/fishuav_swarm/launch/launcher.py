@@ -50,7 +50,7 @@ from std_msgs.msg import Float64MultiArray
 from fishuav_msgs_py import names, qos
 from fishuav_msgs_py.interrupt import DeferredSignals
 from fishuav_swarm.config import RunConfig
-from fishuav_swarm.launch.graph import NodeSpec, agent_specs, make_world, run_single, spin_count
+from fishuav_swarm.launch.graph import NodeSpec, agent_specs, apply_log_level, make_world, run_single, spin_count
 from fishuav_swarm.launch.worker import TEARDOWN_GRACE, WORLD_TIMEOUT, WorldWatchdog, status_done
 from fishuav_swarm.outputs import write_summary
 
@@ -450,6 +450,7 @@ def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packe
         shm_before = shm_files()
         context = Context()
         rclpy.init(context=context)
+        apply_log_level()
         world = None
         recording = None
         started = time.monotonic()
@@ -586,6 +587,7 @@ def run_remote_part(config: RunConfig, part: Part, *, vehicle: str, layout: str,
         shm_before = shm_files()
         context = Context()
         rclpy.init(context=context)
+        apply_log_level()
         node = Node(f"part_{part.index}_of_{part.count}", context=context, enable_rosout=False,
                     start_parameter_services=False)
         executor = EventsExecutor(context=context)

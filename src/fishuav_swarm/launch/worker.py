@@ -25,7 +25,7 @@ from fishuav_dynamics import ConfigError
 from fishuav_msgs_py import names, qos, records
 from fishuav_msgs_py.interrupt import DeferredSignals
 from fishuav_swarm.config import load_config
-from fishuav_swarm.launch.graph import NodeSpec, make_node
+from fishuav_swarm.launch.graph import NodeSpec, apply_log_level, make_node
 
 
 def die_with_parent() -> None:
@@ -117,6 +117,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     context = Context()
     rclpy.init(context=context)
+    apply_log_level()
     nodes = []
     done = []
     try:
