@@ -71,7 +71,8 @@ def obstacles_section() -> list[str]:
             "entries: `names` lists them, each name is a mapping with its `shape` and that shape's keys (m, world "
             "ENU; cylinders are vertical and capped). Every start position, the target and the attacker's start "
             "must clear every obstacle by `world.body_radius + world.obstacle_margin`. "
-            "`python -m fishuav_swarm.obstacle_layout forest|wall ... --out FILE` writes such a file.", "",
+            "`python -m fishuav_swarm.obstacle_layout forest --count 25 --area 16,14,48,46 --out FILE` (or `wall`; "
+            "`--help` lists the options) writes such a file.", "",
             "```yaml", "/**:", "  ros__parameters:", "    world:", "      obstacles:",
             "        names: [pillar_a, ball, wall_left]",
             "        pillar_a: {shape: cylinder, center: [20.0, 25.0], radius: 1.5, z_min: -100.0, z_max: 100.0}",
