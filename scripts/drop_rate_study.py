@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from study_figure import finish_and_save
 
 from fishuav_swarm.config import load_config
 from fishuav_swarm.engine.reference import ReferenceEngine
@@ -51,13 +52,7 @@ def main() -> int:
     ax.set_xlabel("probability an ATC exchange is lost [1]")
     ax.set_ylabel("target MSD, time average [m²]")
     ax.set_title(f"Estimation error vs radio message loss (forage, N=27, seeds {args.seeds})")
-    ax.grid(alpha=0.3)
-    ax.legend()
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
-    fig.savefig(args.out)
-    print(f"wrote {args.out}")
-    return 0
+    return finish_and_save(fig, ax, args.out)
 
 
 if __name__ == "__main__":

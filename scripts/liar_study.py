@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from study_figure import finish_and_save
 
 from fishuav_swarm.config import load_config
 from fishuav_swarm.engine.reference import ReferenceEngine
@@ -49,13 +50,7 @@ def main() -> int:
     ax.set_ylabel("mean honest-agent target error [m]")
     ax.set_title("One spoofing agent among 27 (forage, kinematic)")
     ax.set_yscale("log")
-    ax.grid(alpha=0.3)
-    ax.legend()
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
-    fig.savefig(args.out)
-    print(f"wrote {args.out}")
-    return 0
+    return finish_and_save(fig, ax, args.out)
 
 
 if __name__ == "__main__":

@@ -485,24 +485,24 @@ def hz(node: Any, topic: str, *, window: int = DEFAULT_WINDOW, duration: float |
 # CLI
 
 
-def _positive_float(text: str) -> float:
+def _seconds(text: str, *, allow_zero: bool) -> float:
+    """A finite number of seconds, > 0 (or >= 0 with ``allow_zero``), for argparse."""
     try:
         value = float(text)
     except ValueError:
         value = math.nan
-    if not value > 0 or math.isinf(value):
-        raise argparse.ArgumentTypeError(f"must be a positive number of seconds, got {text!r}")
+    if not (value >= 0 if allow_zero else value > 0) or math.isinf(value):
+        kind = "non-negative" if allow_zero else "positive"
+        raise argparse.ArgumentTypeError(f"must be a {kind} number of seconds, got {text!r}")
     return value
+
+
+def _positive_float(text: str) -> float:
+    return _seconds(text, allow_zero=False)
 
 
 def _non_negative_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not value >= 0 or math.isinf(value):
-        raise argparse.ArgumentTypeError(f"must be a non-negative number of seconds, got {text!r}")
-    return value
+    return _seconds(text, allow_zero=True)
 
 
 def _positive_int(text: str) -> int:
