@@ -213,3 +213,26 @@ def test_every_documented_command_parses_and_its_inputs_resolve(doc, tmp_path, m
             assert len(sweep.expand(sweep.plan_from_args(args))) > 0, command
         elif target.name == "fishuav_swarm.obstacle_layout":
             assert obstacle_layout.main(target.argv) == 0, command
+
+
+LINK = re.compile(r"\]\(([^)\s]+)\)")
+
+
+@pytest.mark.parametrize("doc", [str(p.relative_to(ROOT)) for p in DOC_FILES])
+def test_every_link_is_relative_and_resolves(doc):
+    path = ROOT / doc
+    for target in LINK.findall(re.sub(r"```.*?```", "", path.read_text(), flags=re.S)):
+        if target.startswith(("http://", "https://", "mailto:")):
+            assert "fishuav" not in target, f"{doc}: link into this project by URL: {target}"
+            continue
+        file_part = target.split("#", 1)[0]
+        if file_part:
+            assert not file_part.startswith("/"), f"{doc}: absolute link {target}"
+            assert (path.parent / file_part).exists(), f"{doc}: broken link {target}"
+
+
+def test_the_readme_links_every_docs_page():
+    readme = (ROOT / "README.md").read_text()
+    linked = {Path(t.split("#")[0]).name for t in LINK.findall(readme)}
+    pages = {p.name for p in (ROOT / "docs").glob("*.md")} | {"README.md"}  # config/README.md
+    assert pages <= linked, f"not linked from README.md: {sorted(pages - linked)}"
