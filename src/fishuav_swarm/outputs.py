@@ -5,9 +5,11 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import datetime as _dt
 import json
 import math
+import time
 from pathlib import Path
 from typing import Any
 
@@ -59,8 +61,12 @@ def write_summary(out_dir: Path, summary: dict[str, Any]) -> None:
     tmp.replace(Path(out_dir) / "summary.json")
 
 
-class RunWriter:
-    """Streams per-step rows to CSV files as the run goes (nothing is lost if it is cut short)."""
+class RowWriter:
+    """Streams per-step rows to CSV files through ``csv.writer``, a row and a value at a time.
+
+    The exact oracle of :class:`RunWriter` (which writes the same bytes in blocks of steps): kept for the
+    tests that compare the two.
+    """
 
     def __init__(self, out_dir: Path, attackers: int = 1) -> None:
         self.out_dir = Path(out_dir)
@@ -103,6 +109,11 @@ class RunWriter:
         self._traj.writerows(rows)
         self._metrics.writerow([ts] + [_fmt(metrics.get(c, math.nan)) for c in self.metric_columns[1:]])
 
+    def flush(self) -> None:
+        for f in (self._traj_file, self._metric_file):
+            if not f.closed:
+                f.flush()
+
     def write_summary(self, summary: dict[str, Any]) -> None:
         write_summary(self.out_dir, summary)
 
@@ -110,6 +121,132 @@ class RunWriter:
         for f in (self._traj_file, self._metric_file):
             if not f.closed:
                 f.close()
+
+
+BLOCK_STEPS = 25  # RunWriter: steps formatted and written at once
+BLOCK_SECONDS = 2.0  # ... and at most this long (wall clock) between writes, for a live run
+
+
+@dataclasses.dataclass
+class _Step:
+    """One step held by :class:`RunWriter` until its block is written."""
+
+    ts: str
+    ids: np.ndarray
+    floats: np.ndarray  # (B + K, 12 + 3 (K - 1)) the float cells of the rows, NaN where a cell is empty
+    literal_nan: np.ndarray | None  # (B + K, columns) cells whose NaN the oracle writes as "nan" (None: none)
+    zones: np.ndarray  # (B,)
+    attackers: int  # rows after the UAVs'
+    metrics: list[Any]
+
+
+class RunWriter(RowWriter):
+    """Streams per-step rows to CSV files as the run goes, in blocks: the bytes of :class:`RowWriter`.
+
+    ``write_step`` keeps the step's arrays; every ``block_steps`` steps (or ``block_seconds`` of wall time)
+    the block is formatted at once (``repr`` of every float through one ``map``, the rows joined from an
+    object array) and written. :meth:`flush` and :meth:`close` write what is held, so a run that ends, is
+    interrupted (``KeyboardInterrupt``) or fails loses nothing; only a killed process loses its last block.
+    """
+
+    def __init__(self, out_dir: Path, attackers: int = 1, *, block_steps: int = BLOCK_STEPS,
+                 block_seconds: float | None = BLOCK_SECONDS) -> None:
+        if block_steps < 1:
+            raise ValueError(f"block_steps must be >= 1, got {block_steps!r}")
+        super().__init__(out_dir, attackers)
+        self.block_steps = int(block_steps)
+        self.block_seconds = block_seconds
+        self._held: list[_Step] = []
+        self._last_write = time.monotonic()
+        self._float_columns = 12 + 3 * (self.attackers - 1)
+
+    def write_step(self, t: float, agent_ids: np.ndarray, positions: np.ndarray, velocities: np.ndarray,
+                   zones: np.ndarray, w_food: np.ndarray, w_attacker: np.ndarray,
+                   attacker: tuple[np.ndarray, np.ndarray] | None, metrics: dict[str, float]) -> None:
+        """As :meth:`RowWriter.write_step`; the rows are written with the step's block."""
+        b = len(agent_ids)
+        extra = self.attackers - 1
+        w_attacker = np.asarray(w_attacker, dtype=float).reshape(b, -1, 3)
+        known = min(w_attacker.shape[1], 1 + extra)
+        pos = vel = None
+        k = 0
+        if attacker is not None:
+            pos, vel = (np.asarray(a, dtype=float).reshape(-1, 3) for a in attacker)
+            k = pos.shape[0]
+        floats = np.full((b + k, self._float_columns), np.nan)
+        literal_nan = None
+        for column, values in ((0, positions), (3, velocities), (6, w_food)):
+            values = np.asarray(values)
+            floats[:b, column:column + 3] = values[:b]
+            if values.dtype != np.float64:  # the oracle's _fmt writes the NaN of a non-float64 value as "nan"
+                if literal_nan is None:
+                    literal_nan = np.zeros(floats.shape, dtype=bool)
+                literal_nan[:b, column:column + 3] = np.isnan(floats[:b, column:column + 3])
+        floats[:b, 9:9 + 3 * known] = w_attacker[:, :known].reshape(b, 3 * known)
+        if k:
+            floats[b:, 0:3], floats[b:, 3:6] = pos, vel
+        values = [metrics.get(c, math.nan) for c in self.metric_columns[1:]]
+        self._held.append(_Step(_fmt(t), np.asarray(agent_ids), floats, literal_nan, np.asarray(zones)[:b], k,
+                                values))
+        if len(self._held) >= self.block_steps or (
+                self.block_seconds is not None and time.monotonic() - self._last_write >= self.block_seconds):
+            self.flush()
+
+    def flush(self) -> None:
+        """Format and write the steps held, then flush the files."""
+        if self._held and not self._traj_file.closed:
+            held, self._held = self._held, []
+            self._traj_file.write(self._trajectory_text(held))
+            self._metric_file.write(_metric_text(held))
+        self._last_write = time.monotonic()
+        super().flush()
+
+    def _trajectory_text(self, held: list[_Step]) -> str:
+        """The trajectories.csv rows of ``held``: every step's UAV rows, then its attacker rows."""
+        floats = np.concatenate([s.floats for s in held])
+        rows, f = floats.shape
+        columns = 4 + f
+        cells = np.empty((rows, columns), dtype=object)
+        step_rows = [len(s.floats) for s in held]
+        cells[:, 0] = np.repeat(np.array([s.ts for s in held], dtype=object), step_rows)
+        uav = np.concatenate([np.arange(len(s.floats)) < len(s.ids) for s in held])
+        agent = np.empty(rows, dtype=object)
+        agent[uav] = list(map(str, np.concatenate([s.ids for s in held]).astype(np.int64).tolist()))
+        agent[~uav] = [str(attacker_agent_id(j)) for s in held for j in range(s.attackers)]
+        cells[:, 1] = agent
+        cells[:, 2] = np.where(uav, "uav", "attacker").astype(object)
+        zone = np.full(rows, "", dtype=object)
+        zone[uav] = list(map(str, np.concatenate([s.zones for s in held]).astype(np.int64).tolist()))
+        text = np.array(list(map(repr, floats.ravel().tolist())), dtype=object).reshape(rows, f)
+        empty = np.isnan(floats)
+        if any(s.literal_nan is not None for s in held):
+            empty &= ~np.concatenate([np.zeros(s.floats.shape, dtype=bool) if s.literal_nan is None
+                                      else s.literal_nan for s in held])
+        text[empty] = ""
+        cells[:, 3:9] = text[:, 0:6]
+        cells[:, 9] = zone
+        cells[:, 10:] = text[:, 6:]
+        return "".join(line + "\r\n" for line in map(",".join, cells.tolist()))
+
+    def close(self) -> None:
+        self.flush()
+        super().close()
+
+
+def _metric_text(held: list[_Step]) -> str:
+    """The metrics.csv rows of ``held`` (``_fmt`` of every value, vectorised)."""
+    values = [v for s in held for v in s.metrics]
+    width = len(held[0].metrics)
+    floats = np.array([math.nan if v is None else float(v) for v in values], dtype=float)
+    text = list(map(repr, floats.tolist()))
+    for index in np.flatnonzero(np.isnan(floats)).tolist():
+        value = values[index]
+        if value is None or isinstance(value, float):  # _fmt: "" for None and float NaN, else repr(float(v))
+            text[index] = ""
+    lines = []
+    for row, step in enumerate(held):
+        lines.append(",".join([step.ts, *text[row * width:(row + 1) * width]]) + "\r\n")
+    return "".join(lines)
 
 
 def _pair(block: dict[str, Any] | None, unit: str) -> str:
