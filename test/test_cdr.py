@@ -484,13 +484,18 @@ def test_the_bag_waits_for_a_slow_writer_instead_of_dropping(tmp_path, monkeypat
 
     monkeypatch.setattr(engine_bag, "QUEUE_SIZE", 200)  # the 64 topic declarations take slots too
     bag = EngineBag(tmp_path / "bag", 4.0, np.array([50.0, 50.0, 50.0]), max_pending=40)
-    add_message = bag.writer._mcap.add_message
+    add_message, add_messages = bag.writer._mcap.add_message, bag.writer._mcap.add_messages
 
     def slow(*args, **kwargs):
         time.sleep(0.0005)
         return add_message(*args, **kwargs)
 
+    def slow_batch(channel_ids, *args, **kwargs):
+        time.sleep(0.0005 * len(channel_ids))
+        return add_messages(channel_ids, *args, **kwargs)
+
     bag.writer._mcap.add_message = slow
+    bag.writer._mcap.add_messages = slow_batch
     n, steps = 30, 12
     ids = np.arange(n)
     state = {key: np.zeros((n, 3)) for key in ("position", "velocity", "euler", "body_rates")}
@@ -506,3 +511,29 @@ def test_the_bag_waits_for_a_slow_writer_instead_of_dropping(tmp_path, monkeypat
     assert counts["/uav_29/odom"] == counts["/uav_29/cmd_vel"] == counts["/attacker/odom"] == steps
     assert counts[names.MARKERS] == steps
     assert most <= 40 + n + 2
+
+
+def bag_records(bag: Path) -> tuple[dict, list[tuple]]:
+    """Every channel (topic -> encoding, metadata, schema) and message (topic, times, sequence, bytes) of a bag."""
+    from mcap.reader import make_reader
+
+    with open(next(bag.glob("*.mcap")), "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        channels = {c.topic: (c.message_encoding, dict(c.metadata), summary.schemas[c.schema_id].name,
+                              summary.schemas[c.schema_id].data) for c in summary.channels.values()}
+        messages = [(c.topic, m.log_time, m.publish_time, m.sequence, m.data) for _, c, m in reader.iter_messages()]
+    return channels, messages
+
+
+@pytest.mark.parametrize("case", ["evade_dynamic", "pack_k3_kinematic"])
+def test_engine_bag_batches_hold_the_messages_of_one_write_per_message(tmp_path, case):
+    """write_many per step (the default) and write per message (batch=False, the oracle): the same channels,
+    messages (topic, log / publish time, sequence, CDR bytes) in the same order, and the same metadata.yaml."""
+    scenario, overrides, vehicle, duration = CASES[case]
+    _, batched = fly(tmp_path / "batched", "run", scenario, overrides, vehicle, duration)
+    _, single = fly(tmp_path / "single", "run", scenario, overrides, vehicle, duration, batch=False)
+    ours, theirs = bag_records(batched), bag_records(single)
+    assert ours == theirs
+    assert len(ours[1]) > 100
+    assert (batched / "metadata.yaml").read_text() == (single / "metadata.yaml").read_text()

@@ -414,3 +414,118 @@ def test_rclpy_run_stopped_by_sigterm_leaves_a_readable_bag(tmp_path):
     read = _read_rosbags(bag)["/clock"]
     assert len(read) >= 50 and _metadata(bag)["message_count"] == len(read)
     assert all(t == m.clock.sec * 10**9 for t, m in read)
+
+
+# ----------------------------------------------------------------------------------------------
+# the bulk paths: BulkMcapWriter.add_messages, BagWriter.write_many, dump_bag_information (each with its oracle)
+
+
+def _random_batches(seed: int, channels: int = 7, batches: int = 60):
+    """(channel ids, log time, payloads) batches of random sizes, some empty payloads, times not monotonic."""
+    import random
+
+    rng = random.Random(seed)
+    out = []
+    for b in range(batches):
+        n = rng.choice([0, 1, 2, 5, 17, 40])
+        ids = [rng.randrange(1, channels + 1) for _ in range(n)]
+        payloads = [bytes(rng.randrange(256) for _ in range(rng.choice([0, 3, 8, 100, 700]))) for _ in range(n)]
+        out.append((ids, 1_000 * b + rng.randrange(-3000, 3000) + 10_000, payloads))
+    return out
+
+
+@pytest.mark.parametrize("chunk_size", [1, 1000, 4096, 1024 * 1024])
+@pytest.mark.parametrize("compression", ["none", "zstd"])
+def test_bulk_mcap_writer_writes_the_bytes_of_add_message(tmp_path, chunk_size, compression):
+    import io
+
+    from fishuav_msgs_py.recording import _COMPRESSION, BulkMcapWriter
+
+    files = []
+    for bulk in (False, True):
+        stream = io.BytesIO()
+        writer = BulkMcapWriter(stream, chunk_size=chunk_size, compression=_COMPRESSION[compression])
+        writer.start(profile="ros2", library="test")
+        schema = writer.register_schema("std_msgs/msg/String", "ros2msg", b"string data")
+        for c in range(1, 8):
+            assert writer.register_channel(f"/t{c}", "cdr", schema, {"k": str(c)}) == c
+        sequence = 0
+        for i, (ids, log_time, payloads) in enumerate(_random_batches(chunk_size)):
+            sequences = list(range(sequence, sequence + len(ids)))
+            sequence += len(ids)
+            if i % 9 == 4:  # a single message in between, through add_message on both sides
+                writer.add_message(3, log_time, b"single", log_time + 1, sequence=99)
+            if bulk:
+                writer.add_messages(ids, log_time, payloads, sequences, log_time + 5)
+            else:
+                for c, d, s in zip(ids, payloads, sequences, strict=True):
+                    writer.add_message(c, log_time, d, log_time + 5, sequence=s)
+            if i == 30:
+                writer.flush()
+        writer.finish()
+        files.append(stream.getvalue())
+    assert files[0] == files[1]
+    assert len(files[0]) > 10_000
+    with pytest.raises(ValueError):
+        BulkMcapWriter(io.BytesIO()).add_messages([1, 2], 0, [b""], [0, 1])
+
+
+def _bag_messages(bag: Path) -> list[tuple]:
+    with open(next(bag.glob("*.mcap")), "rb") as f:
+        reader = make_reader(f)
+        channels = {c.topic: (c.message_encoding, dict(c.metadata), reader.get_summary().schemas[c.schema_id].name)
+                    for c in reader.get_summary().channels.values()}
+        messages = [(c.topic, m.log_time, m.publish_time, m.sequence, m.data) for _, c, m in reader.iter_messages()]
+    return [channels, messages]
+
+
+def test_write_many_gives_the_bag_of_write_one_by_one(tmp_path):
+    topics = [f"/uav_{k}/odom" for k in range(40)]
+    bags = {}
+    for mode in ("one", "many"):
+        path = tmp_path / mode / "bag"
+        writer = BagWriter(path, chunk_size=8192)
+        for step in range(12):
+            t_ns = T0_NS + step * DT_NS
+            ids = topics[: 40 - 2 * step]  # a shrinking fleet
+            data = [serialize_message(_odometry(step + k)) for k in range(len(ids))]
+            writer.write("/clock", "rosgraph_msgs/Clock", serialize_message(_clock(step)), t_ns, qos.CLOCK_QOS)
+            if mode == "one":
+                for topic, message in zip(ids, data, strict=True):
+                    writer.write(topic, "nav_msgs/Odometry", message, t_ns, qos.ODOM_QOS)
+            else:
+                assert writer.write_many(ids, "nav_msgs/Odometry", data, t_ns, qos.ODOM_QOS)
+        assert writer.write_many([], "nav_msgs/msg/Odometry", [], T0_NS)
+        with pytest.raises(ValueError):
+            writer.write_many(topics[:2], "nav_msgs/msg/Odometry", [b""], T0_NS)
+        writer.close()
+        assert writer.message_count == sum(writer.counts.values()) == 12 + sum(40 - 2 * s for s in range(12))
+        assert not writer.write_many(topics[:1], "nav_msgs/msg/Odometry", [b"x"], T0_NS)  # closed
+        bags[mode] = path
+    assert _bag_messages(bags["one"]) == _bag_messages(bags["many"])
+    assert (bags["one"] / "metadata.yaml").read_text() == (bags["many"] / "metadata.yaml").read_text()
+    _read_rosbags(bags["many"])  # readable
+
+
+def test_bag_information_yaml_is_pyyamls_of_the_whole_document(tmp_path):
+    from fishuav_msgs_py.recording import _dump_yaml, _qos_list, dump_bag_information
+
+    writer = BagWriter(tmp_path / "bag", custom_data={"run": "x"})
+    for k in range(30):
+        writer.write(f"/uav_{k}/odom", "nav_msgs/Odometry", serialize_message(_odometry(k)), T0_NS + k, qos.ODOM_QOS)
+    writer.write("/clock", "rosgraph_msgs/Clock", serialize_message(_clock(0)), T0_NS, qos.CLOCK_QOS)
+    writer.add_topic("/no_messages", "std_msgs/String", [qos.STATE_QOS, qos.COMMAND_QOS])
+    writer.add_topic("/no_qos", "std_msgs/String", None)
+    writer.close()
+    info = writer._bag_information()
+    info["topics_with_message_count"].append(  # a name PyYAML quotes, and a hash-less odd entry
+        {"topic_metadata": {"name": "/a: b", "type": "std_msgs/msg/String", "serialization_format": "cdr",
+                            "offered_qos_profiles": _qos_list(qos.STATE_QOS), "type_description_hash": ""},
+         "message_count": 3})
+    for key in (None, "rosbag2_bagfile_information"):
+        document = info if key is None else {key: info}
+        assert dump_bag_information(info, key) == _dump_yaml(document)
+    empty = dict(info, topics_with_message_count=[])
+    assert dump_bag_information(empty) == _dump_yaml(empty)
+    text = (tmp_path / "bag" / "metadata.yaml").read_text()
+    assert yaml.safe_load(text)["rosbag2_bagfile_information"]["message_count"] == 31

@@ -52,6 +52,8 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+from mcap.opcode import Opcode
+from mcap.records import MessageIndex
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType
 from mcap.writer import Writer as McapWriter
 
@@ -89,8 +91,10 @@ def type_name_of(msg_class: type) -> str:
     return f"{pkg}/msg/{msg_class.__name__}"
 
 
+@cache
 def normalize_type_name(type_name: str) -> str:
-    """``pkg/Type`` or ``pkg/msg/Type`` -> ``pkg/msg/Type``; raises ValueError on anything else."""
+    """``pkg/Type`` or ``pkg/msg/Type`` -> ``pkg/msg/Type``; raises ValueError on anything else (cached: the
+    writer asks once per message)."""
     parts = type_name.strip("/").split("/")
     if len(parts) == 2:
         parts = [parts[0], "msg", parts[1]]
@@ -252,9 +256,68 @@ def _dump_yaml(data: Any) -> str:
 
 
 def qos_profiles_yaml(qos: Any) -> str:
-    """``offered_qos_profiles`` channel-metadata string (YAML list; ``""`` for no profile)."""
+    """``offered_qos_profiles`` channel-metadata string (YAML list; ``""`` for no profile).
+
+    Cached by the profiles' ``repr``: a bag declares thousands of topics with a handful of distinct profiles, and
+    PyYAML's pure-Python emitter takes about a millisecond a list.
+    """
     profiles = _qos_list(qos)
-    return _dump_yaml(profiles).rstrip("\n") if profiles else ""
+    if not profiles:
+        return ""
+    key = repr(profiles)
+    text = _PROFILES_YAML.get(key)
+    if text is None:
+        text = _PROFILES_YAML[key] = _dump_yaml(profiles).rstrip("\n")
+    return text
+
+
+_PROFILES_YAML: dict[str, str] = {}
+
+_TOPICS_PLACEHOLDER = "fishuav-topics-placeholder"
+_NAME_PLACEHOLDER = "/fishuav-name-placeholder"
+_COUNT_PLACEHOLDER = "fishuav-count-placeholder"
+_PLAIN_TOPIC = re.compile(r"/[A-Za-z0-9_/]*")  # emitted as themselves, a plain scalar
+_ENTRY_TEMPLATES: dict[tuple[str, str], str] = {}
+
+
+def dump_bag_information(info: Mapping[str, Any], key: str | None = None) -> str:
+    """``_dump_yaml(info)`` (``key``: of ``{key: info}``), the bag's metadata document, with the
+    ``topics_with_message_count`` entries filled into templates: the same text, without PyYAML's emitter
+    walking thousands of topics (what :func:`_dump_yaml` of the whole document gives is the oracle).
+
+    A topic entry is dumped once per distinct metadata (type, QoS, hash) with placeholders for the name and the
+    count, then indented to where the list sits; names that are not plain ROS names are dumped one by one.
+    """
+    topics = info["topics_with_message_count"]
+    if not topics:
+        return _dump_yaml(info if key is None else {key: info})
+    skeleton = dict(info, topics_with_message_count=[_TOPICS_PLACEHOLDER])
+    text = _dump_yaml(skeleton if key is None else {key: skeleton})
+    marker = f"- {_TOPICS_PLACEHOLDER}\n"
+    at = text.index(marker)
+    line_start = text.rfind("\n", 0, at) + 1
+    indent = text[line_start:at]
+    entries = "".join(_topic_entry_yaml(entry, indent) for entry in topics)
+    return text[:line_start] + entries + text[at + len(marker):]
+
+
+def _topic_entry_yaml(entry: Mapping[str, Any], indent: str) -> str:
+    meta, count = entry["topic_metadata"], entry["message_count"]
+    name = meta["name"]
+    if (list(entry) != ["topic_metadata", "message_count"] or type(count) is not int
+            or not _PLAIN_TOPIC.fullmatch(name)):
+        return _indent(_dump_yaml([dict(entry)]), indent)
+    template_meta = dict(meta, name=_NAME_PLACEHOLDER)
+    key = (repr(template_meta), indent)
+    template = _ENTRY_TEMPLATES.get(key)
+    if template is None:
+        template = _ENTRY_TEMPLATES[key] = _indent(
+            _dump_yaml([{"topic_metadata": template_meta, "message_count": _COUNT_PLACEHOLDER}]), indent)
+    return template.replace(_NAME_PLACEHOLDER, name, 1).replace(_COUNT_PLACEHOLDER, str(count), 1)
+
+
+def _indent(text: str, prefix: str) -> str:
+    return "".join(prefix + line for line in text.splitlines(keepends=True))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -272,6 +335,82 @@ class _Topic:
     type_hash: str
     channel_id: int = -1
     count: int = 0
+
+
+@dataclasses.dataclass(frozen=True)
+class _Batch:
+    """Messages of one type and one time on several topics (:meth:`BagWriter.write_many`): one queue item."""
+
+    topics: Sequence[str]
+    type_name: str
+    data: Sequence[bytes]
+    log_time: int
+    publish_time: int
+
+
+class BulkMcapWriter(McapWriter):
+    """``mcap.writer.Writer`` with :meth:`add_messages`: a batch of messages written into the chunk at once.
+
+    The file is byte for byte what ``add_message`` called once per message writes (the same records, message
+    indexes, chunk boundaries and statistics): the batch updates the writer's own chunk builder and statistics
+    (``mcap`` 1.x internals) with one ``struct.pack`` and a few list appends per message instead of a
+    ``Message`` object, five packs and two seeks.
+    """
+
+    _MESSAGE_HEADER = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, log / publish time
+
+    def add_messages(self, channel_ids: Sequence[int], log_time: int, data: Sequence[bytes],
+                     sequences: Sequence[int], publish_time: int | None = None) -> None:
+        """Add ``data[i]`` on ``channel_ids[i]`` with ``sequences[i]``, all at ``log_time`` (and
+        ``publish_time``, default ``log_time``), as ``add_message`` in order would."""
+        publish_time = log_time if publish_time is None else publish_time
+        builder = getattr(self, "_Writer__chunk_builder", None)
+        if builder is None or not hasattr(builder, "record_writer"):  # not chunked (or other internals)
+            for channel, message, sequence in zip(channel_ids, data, sequences, strict=True):
+                self.add_message(channel, log_time, message, publish_time, sequence)
+            return
+        n = len(data)
+        if not (len(channel_ids) == len(sequences) == n):
+            raise ValueError("channel_ids, data and sequences must have the same length")
+        if not n:
+            return
+        stats = self._Writer__statistics
+        stats.message_start_time = log_time if stats.message_count == 0 else min(log_time, stats.message_start_time)
+        stats.message_end_time = max(log_time, stats.message_end_time)
+        stats.message_count += n
+        channel_counts = stats.channel_message_counts
+        limit = self._Writer__chunk_size
+        pack = self._MESSAGE_HEADER.pack
+        opcode = int(Opcode.MESSAGE)
+        done = 0
+        while done < n:
+            buffer = builder.record_writer._buffer
+            offset = buffer.tell()
+            if builder.num_messages == 0:
+                builder.message_start_time = log_time
+            else:
+                builder.message_start_time = min(builder.message_start_time, log_time)
+            builder.message_end_time = max(builder.message_end_time, log_time)
+            indices = builder.message_indices
+            parts: list[bytes] = []
+            start = done
+            while done < n:
+                channel, message = channel_ids[done], data[done]
+                index = indices.get(channel)
+                if index is None:
+                    index = indices[channel] = MessageIndex(channel_id=channel, records=[])
+                index.records.append((log_time, offset))
+                channel_counts[channel] += 1
+                parts.append(pack(opcode, 22 + len(message), channel, sequences[done], log_time, publish_time))
+                parts.append(message)
+                offset += 31 + len(message)
+                done += 1
+                if offset > limit:  # add_message finalises the chunk after the message that overfills it
+                    break
+            buffer.write(b"".join(parts))
+            builder.num_messages += done - start
+            if offset > limit:
+                self._Writer__finalize_chunk()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -319,7 +458,7 @@ class BagWriter:
         self.error: BaseException | None = None  # first failure of the writer thread, if any
 
         self._stream = open(self.mcap_path, "wb")  # closed by _finalize
-        self._mcap = McapWriter(self._stream, chunk_size=chunk_size, compression=_COMPRESSION[compression])
+        self._mcap = BulkMcapWriter(self._stream, chunk_size=chunk_size, compression=_COMPRESSION[compression])
         self._mcap.start(profile="ros2", library=f"fishuav_msgs_py.recording; {LIBRARY_IDENTIFIER}")
 
         self._queue: queue.SimpleQueue = queue.SimpleQueue()  # put() is reentrant: safe in signal handlers
@@ -335,6 +474,7 @@ class BagWriter:
         self._finalized = threading.Event()
         self._finalize_lock = threading.Lock()
         self._failed = False
+        self._written = 0  # messages in the bag so far (writer thread)
         self._thread = threading.Thread(target=self._run, name=f"BagWriter[{self.path.name}]", daemon=True)
         self._thread.start()
         atexit.register(self._atexit_close)
@@ -385,6 +525,33 @@ class BagWriter:
         self._queue.put((topic, normalize_type_name(type_name), data, log_time, publish_time))
         return True
 
+    def write_many(self, topics: Sequence[str], type_name: str, data: Sequence[bytes], log_time_ns: int,
+                   qos: Any = None, *, publish_time_ns: int | None = None) -> bool:
+        """Queue messages of one type and one time, ``data[i]`` on ``topics[i]``, as one item; never blocks.
+
+        The bag holds what ``write`` of each message in order would give it (the same records, sequence numbers,
+        counts); the writer thread adds them with :meth:`BulkMcapWriter.add_messages`. A full queue (or a closed
+        or failed writer) drops the whole batch (False; each message counted in :attr:`dropped`).
+        """
+        if len(topics) != len(data):
+            raise ValueError(f"{len(topics)} topics for {len(data)} messages")
+        if self._closing or not topics:
+            return not topics
+        if self._failed or self._queue.qsize() >= self.queue_size:
+            for topic in topics:
+                self._count_drop(topic)
+            return False
+        type_name = normalize_type_name(type_name)
+        known = self._known_topics
+        for topic in topics:
+            if topic not in known:
+                self.add_topic(topic, type_name, qos)
+        log_time = int(log_time_ns)
+        publish_time = log_time if publish_time_ns is None else int(publish_time_ns)
+        data = [d if isinstance(d, bytes) else bytes(d) for d in data]
+        self._queue.put(_Batch(list(topics), type_name, data, log_time, publish_time))
+        return True
+
     def _count_drop(self, topic: str) -> None:
         with self._drop_lock:
             self._dropped[topic] = self._dropped.get(topic, 0) + 1
@@ -404,7 +571,8 @@ class BagWriter:
 
     @property
     def message_count(self) -> int:
-        return sum(self.counts.values())
+        """Messages written to the bag so far (the sum of :attr:`counts`)."""
+        return self._written
 
     @property
     def dropped(self) -> dict[str, int]:
@@ -520,6 +688,8 @@ class BagWriter:
 
     def _handle(self, item: Any) -> bool:
         """Write one queued item; True if a message went into the current chunk."""
+        if isinstance(item, _Batch):
+            return self._handle_batch(item)
         if isinstance(item, _Register):
             if not self._failed:
                 try:
@@ -539,6 +709,32 @@ class BagWriter:
             self._fail(exc)
             self._count_drop(topic)
             return False
+        self._written += 1
+        self._min_time = log_time if self._min_time is None else min(self._min_time, log_time)
+        self._max_time = log_time if self._max_time is None else max(self._max_time, log_time)
+        return True
+
+    def _handle_batch(self, batch: _Batch) -> bool:
+        """Write one :class:`_Batch`; True if it went into the current chunk."""
+        if self._failed:
+            for topic in batch.topics:
+                self._count_drop(topic)
+            return False
+        try:
+            infos = [self._register(topic, batch.type_name, None, None) for topic in batch.topics]
+            sequences = []
+            for info in infos:
+                info.count += 1
+                sequences.append(info.count)
+            self._mcap.add_messages([info.channel_id for info in infos], batch.log_time, batch.data, sequences,
+                                    batch.publish_time)
+        except Exception as exc:
+            self._fail(exc)
+            for topic in batch.topics:
+                self._count_drop(topic)
+            return False
+        self._written += len(infos)
+        log_time = batch.log_time
         self._min_time = log_time if self._min_time is None else min(self._min_time, log_time)
         self._max_time = log_time if self._max_time is None else max(self._max_time, log_time)
         return True
@@ -628,14 +824,14 @@ class BagWriter:
                 info = self._bag_information()
                 if not self._stream.closed:
                     try:
-                        self._mcap.add_metadata("rosbag2", {"serialized_metadata": _dump_yaml(info)})
+                        self._mcap.add_metadata("rosbag2", {"serialized_metadata": dump_bag_information(info)})
                         self._mcap.finish()
                         self._stream.flush()
                         os.fsync(self._stream.fileno())
                     finally:
                         self._stream.close()
                 tmp = self.metadata_path.with_suffix(".yaml.tmp")
-                tmp.write_text(_dump_yaml({"rosbag2_bagfile_information": info}), encoding="utf-8")
+                tmp.write_text(dump_bag_information(info, "rosbag2_bagfile_information"), encoding="utf-8")
                 tmp.replace(self.metadata_path)
                 if self.dropped_total:
                     LOG.warning("bag %s: %d messages dropped %s", self.path, self.dropped_total, self.dropped)

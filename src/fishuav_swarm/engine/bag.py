@@ -58,10 +58,13 @@ class EngineBag:
     ``encoder``: ``"cdr"`` (bulk CDR from the arrays, the default) or ``"rclpy"`` (a message object per
     message through ``serialize_message``, as before; the same contents, slower).
     ``max_pending``: messages queued for the writer thread beyond which a step waits (see the module docstring).
+    ``batch``: hand the writer a step's odometry and commands as one ``write_many`` each (the default) rather
+    than one ``write`` per message (the oracle; the same bag, byte for byte).
     """
 
     def __init__(self, bag_dir: str | Path, attacker_radius: float, target: np.ndarray, obstacles=None, *,
-                 marker_every: int = 1, encoder: str = "cdr", max_pending: int = MAX_PENDING) -> None:
+                 marker_every: int = 1, encoder: str = "cdr", max_pending: int = MAX_PENDING,
+                 batch: bool = True) -> None:
         if isinstance(marker_every, bool) or not isinstance(marker_every, int | np.integer) or marker_every < 1:
             raise ValueError(f"marker_every must be an integer >= 1, got {marker_every!r}")
         if encoder not in ENCODERS:
@@ -72,6 +75,7 @@ class EngineBag:
         # step's batch and the one-off topic declarations, which take queue slots too)
         self.writer = BagWriter(bag_dir, queue_size=QUEUE_SIZE)
         self.max_pending = int(max_pending)
+        self.batch = bool(batch)
         self._submitted = self._done = 0  # messages given to the writer / known to be written (or dropped)
         self.scene = markers.SceneMarkers(track_target=True)  # draws a moving target's path (SPEC §8.1)
         self.obstacles = obstacles  # SPEC §8.2, drawn in every scene (None: none)
@@ -127,8 +131,7 @@ class EngineBag:
                     for row in range(len(topics))]
         else:
             data = cdr.odometry(*columns, t, frames)
-        for topic, message in zip(topics, data, strict=True):
-            put(topic, ODOMETRY, message, t_ns, qos.ODOM_QOS)
+        self._put_many(topics, ODOMETRY, data, t_ns, qos.ODOM_QOS)
 
     def write_decisions(self, t: float, ids: np.ndarray, commands: np.ndarray, positions: np.ndarray,
                         zone: np.ndarray, adjacency: np.ndarray, w_food: np.ndarray, w_attacker: np.ndarray | None,
@@ -146,8 +149,7 @@ class EngineBag:
             data = [serialize_message(codecs.twist_stamped(commands[row], t)) for row in range(len(topics))]
         else:
             data = cdr.twist_stamped(commands[:len(topics)], t) if topics else []
-        for topic, message in zip(topics, data, strict=True):
-            put(topic, TWIST, message, t_ns, qos.COMMAND_QOS)
+        self._put_many(topics, TWIST, data, t_ns, qos.COMMAND_QOS)
         target = self.target if target is None else target
         edges = _edges(adjacency, len(topics))
         args = (t, ids, positions, zone, target, attacker_position, self.attacker_radius, edges, w_food,
@@ -174,6 +176,14 @@ class EngineBag:
         if self.fast_markers:
             self.scene.shown = shown
         put(names.MARKERS, cdr.MARKER_ARRAY, data, t_ns, qos.STATE_QOS)
+
+    def _put_many(self, topics: list[str], type_name: str, data: list[bytes], t_ns: int, profile) -> None:
+        """One step's messages of one type: one ``write_many`` (``batch=False``: ``write`` each, the oracle)."""
+        if self.batch:
+            self.writer.write_many(topics, type_name, data, t_ns, profile)
+            return
+        for topic, message in zip(topics, data, strict=True):
+            self.writer.write(topic, type_name, message, t_ns, profile)
 
     def _cmd_topic(self, k: int) -> str:
         topic = self._cmd_topics.get(k)
