@@ -217,12 +217,12 @@ class RunWriter(RowWriter):
         cells[:, 2] = np.where(uav, "uav", "attacker").astype(object)
         zone = np.full(rows, "", dtype=object)
         zone[uav] = list(map(str, np.concatenate([s.zones for s in held]).astype(np.int64).tolist()))
-        text = np.array(list(map(repr, floats.ravel().tolist())), dtype=object).reshape(rows, f)
         empty = np.isnan(floats)
         if any(s.literal_nan is not None for s in held):
             empty &= ~np.concatenate([np.zeros(s.floats.shape, dtype=bool) if s.literal_nan is None
                                       else s.literal_nan for s in held])
-        text[empty] = ""
+        text = np.full((rows, f), "", dtype=object)
+        text[~empty] = list(map(repr, floats[~empty].tolist()))  # row-major, as the mask's
         cells[:, 3:9] = text[:, 0:6]
         cells[:, 9] = zone
         cells[:, 10:] = text[:, 6:]
