@@ -1,7 +1,7 @@
 """RunWriter (CSV rows formatted in blocks of steps) writes the bytes of RowWriter (a value at a time, the oracle).
 
 Both writers get the same ``write_step`` calls: from real reference-engine runs (evade N=27 dynamic, forage
-with captures, a pack of K=3 attackers with captures) and from synthetic steps with the odd values (NaN, ±inf,
+with captures, forage without an attacker, a pack of K=3 attackers with captures) and from synthetic steps with the odd values (NaN, ±inf,
 −0.0, tiny and huge magnitudes, float32 and integer arrays, fewer attacker estimates than attackers, no
 attacker, metrics given as None / ints / NumPy scalars / missing).
 """
@@ -48,6 +48,7 @@ def assert_same_files(out: Path) -> None:
 
 
 RUNS = {
+    "forage_no_attacker": ("forage", {"swarm": {"n": 30}, "mission": {"seed": 3}}, "kinematic", 4.0, 3),
     "evade_n27_dynamic": ("evade", {"swarm": {"n": 27}, "mission": {"seed": 2}}, "dynamic", 8.0, 25),
     "forage_captures": ("forage", {"swarm": {"n": 12}, "mission": {"seed": 1},
                                    "attacker": {"enabled": True, "speed_ratio": 1.5, "start": [10.0, 10.0, 10.0]}},
@@ -118,8 +119,8 @@ def synthetic_steps(rng: np.random.Generator, attackers: int):
 def test_block_writer_writes_the_oracles_bytes_on_odd_values(tmp_path, attackers, block_steps):
     rng = np.random.default_rng(attackers * 10 + block_steps)
     steps = list(synthetic_steps(rng, attackers))
-    ours = RunWriter(tmp_path, max(attackers, 1), block_steps=block_steps, block_seconds=None)
-    oracle = RowWriter(tmp_path / "oracle", max(attackers, 1))
+    ours = RunWriter(tmp_path, attackers, block_steps=block_steps, block_seconds=None)
+    oracle = RowWriter(tmp_path / "oracle", attackers)
     for step in steps:
         ours.write_step(*step)
         oracle.write_step(*step)

@@ -133,7 +133,7 @@ class _Step:
 
     ts: str
     ids: np.ndarray
-    floats: np.ndarray  # (B + K, 12 + 3 (K - 1)) the float cells of the rows, NaN where a cell is empty
+    floats: np.ndarray  # (B + K, 9 + 3 max(K, 1)) the float cells of the rows, NaN where a cell is empty
     literal_nan: np.ndarray | None  # (B + K, columns) cells whose NaN the oracle writes as "nan" (None: none)
     zones: np.ndarray  # (B,)
     attackers: int  # rows after the UAVs'
@@ -158,16 +158,16 @@ class RunWriter(RowWriter):
         self.block_seconds = block_seconds
         self._held: list[_Step] = []
         self._last_write = time.monotonic()
-        self._float_columns = 12 + 3 * (self.attackers - 1)
+        self._estimates = max(self.attackers, 1)  # attacker-estimate columns per row (wp_*: one even with K = 0)
+        self._float_columns = 9 + 3 * self._estimates
 
     def write_step(self, t: float, agent_ids: np.ndarray, positions: np.ndarray, velocities: np.ndarray,
                    zones: np.ndarray, w_food: np.ndarray, w_attacker: np.ndarray,
                    attacker: tuple[np.ndarray, np.ndarray] | None, metrics: dict[str, float]) -> None:
         """As :meth:`RowWriter.write_step`; the rows are written with the step's block."""
         b = len(agent_ids)
-        extra = self.attackers - 1
         w_attacker = np.asarray(w_attacker, dtype=float).reshape(b, -1, 3)
-        known = min(w_attacker.shape[1], 1 + extra)
+        known = min(w_attacker.shape[1], self._estimates)
         pos = vel = None
         k = 0
         if attacker is not None:
