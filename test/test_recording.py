@@ -435,16 +435,19 @@ def _random_batches(seed: int, channels: int = 7, batches: int = 60):
 
 
 @pytest.mark.parametrize("chunk_size", [1, 1000, 4096, 1024 * 1024])
-@pytest.mark.parametrize("compression", ["none", "zstd"])
+@pytest.mark.parametrize("compression", ["none", "zstd", "lz4"])
 def test_bulk_mcap_writer_writes_the_bytes_of_add_message(tmp_path, chunk_size, compression):
     import io
+
+    from mcap.writer import Writer as McapWriter
 
     from fishuav_msgs_py.recording import _COMPRESSION, BulkMcapWriter
 
     files = []
     for bulk in (False, True):
         stream = io.BytesIO()
-        writer = BulkMcapWriter(stream, chunk_size=chunk_size, compression=_COMPRESSION[compression])
+        writer_class = BulkMcapWriter if bulk else McapWriter  # the oracle: mcap's own writer, message by message
+        writer = writer_class(stream, chunk_size=chunk_size, compression=_COMPRESSION[compression])
         writer.start(profile="ros2", library="test")
         schema = writer.register_schema("std_msgs/msg/String", "ros2msg", b"string data")
         for c in range(1, 8):

@@ -46,6 +46,7 @@ import struct
 import sys
 import threading
 import time
+import zlib
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from functools import cache
 from pathlib import Path
@@ -53,8 +54,8 @@ from typing import Any
 
 import yaml
 from mcap.opcode import Opcode
-from mcap.records import MessageIndex
-from mcap.writer import LIBRARY_IDENTIFIER, CompressionType
+from mcap.records import Chunk, ChunkIndex, MessageIndex
+from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, IndexType
 from mcap.writer import Writer as McapWriter
 
 LOG = logging.getLogger(__name__)
@@ -354,8 +355,67 @@ class BulkMcapWriter(McapWriter):
     The file is byte for byte what ``add_message`` called once per message writes (the same records, message
     indexes, chunk boundaries and statistics): the batch updates the writer's own chunk builder and statistics
     (``mcap`` 1.x internals) with one ``struct.pack`` and a few list appends per message instead of a
-    ``Message`` object, five packs and two seeks.
+    ``Message`` object, five packs and two seeks. A finished chunk's message indexes (one per channel in it:
+    thousands in a bag of a large fleet) are packed one ``struct.pack`` each and written at once.
     """
+
+    _INTERNALS = ("_Writer__chunk_builder", "_Writer__statistics", "_Writer__chunk_size", "_Writer__compression",
+                  "_Writer__enable_crcs", "_Writer__record_builder", "_Writer__stream", "_Writer__index_types",
+                  "_Writer__chunk_indices")
+
+    def _Writer__finalize_chunk(self) -> None:  # noqa: N802 (overrides Writer.__finalize_chunk)
+        """``Writer.__finalize_chunk`` (the chunk record, its chunk index and message indexes), with the message
+        indexes written in one go."""
+        if not all(hasattr(self, name) for name in self._INTERNALS):
+            McapWriter._Writer__finalize_chunk(self)
+            return
+        builder = self._Writer__chunk_builder
+        if not builder or builder.num_messages == 0:
+            return
+        self._Writer__statistics.chunk_count += 1
+        chunk_data = builder.end()
+        compression_type = self._Writer__compression
+        if compression_type == CompressionType.LZ4:
+            import lz4.frame  # noqa: PLC0415
+
+            compression, compressed = "lz4", lz4.frame.compress(chunk_data)
+        elif compression_type == CompressionType.ZSTD:
+            import zstandard  # noqa: PLC0415
+
+            compression, compressed = "zstd", zstandard.compress(chunk_data)
+        else:
+            compression, compressed = "", chunk_data
+        chunk = Chunk(compression=compression, data=compressed, message_start_time=builder.message_start_time,
+                      message_end_time=builder.message_end_time,
+                      uncompressed_crc=zlib.crc32(chunk_data) if self._Writer__enable_crcs else 0,
+                      uncompressed_size=len(chunk_data))
+        records = self._Writer__record_builder
+        stream = self._Writer__stream
+        self._Writer__flush()
+        chunk_start_offset = stream.tell()
+        chunk.write(records)
+        chunk_index = ChunkIndex(message_start_time=chunk.message_start_time,
+                                 message_end_time=chunk.message_end_time, chunk_start_offset=chunk_start_offset,
+                                 chunk_length=records.count, message_index_offsets={}, message_index_length=0,
+                                 compression=chunk.compression, compressed_size=len(compressed),
+                                 uncompressed_size=chunk.uncompressed_size)
+        self._Writer__flush()
+        position = stream.tell()
+        if self._Writer__index_types & IndexType.MESSAGE:
+            offsets = chunk_index.message_index_offsets
+            parts = []
+            opcode = int(Opcode.MESSAGE_INDEX)
+            for channel, index in builder.message_indices.items():
+                flat = [value for record in index.records for value in record]
+                offsets[channel] = position
+                parts.append(struct.pack(f"<BQHI{len(flat)}Q", opcode, 6 + 8 * len(flat), channel, 8 * len(flat),
+                                         *flat))
+                position += 15 + 8 * len(flat)
+            records.write(b"".join(parts))
+        chunk_index.message_index_length = records.count
+        self._Writer__flush()
+        self._Writer__chunk_indices.append(chunk_index)
+        builder.reset()
 
     _MESSAGE_HEADER = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, log / publish time
 
