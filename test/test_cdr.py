@@ -537,3 +537,16 @@ def test_engine_bag_batches_hold_the_messages_of_one_write_per_message(tmp_path,
     assert ours == theirs
     assert len(ours[1]) > 100
     assert (batched / "metadata.yaml").read_text() == (single / "metadata.yaml").read_text()
+
+
+@pytest.mark.parametrize("n", [0, 1, 2, 3, 7, 8, 27, 100, 1001])
+def test_edges_by_words_are_the_nonzero_pairs(n):
+    rng = np.random.default_rng(n)
+    for density in (0.0, 0.05, 0.5, 1.0):
+        adjacency = rng.random((n, n)) < density
+        adjacency |= adjacency.T
+        for matrix in (adjacency, np.asfortranarray(adjacency), adjacency.astype(np.int8)):
+            ours, oracle = engine_bag._edges(matrix, n), engine_bag._edges_oracle(matrix, n)
+            assert ours.dtype == oracle.dtype and np.array_equal(ours, oracle)
+    with pytest.raises(ValueError):
+        engine_bag._edges(np.zeros((3, 4), bool), 3)

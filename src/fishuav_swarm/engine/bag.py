@@ -211,6 +211,25 @@ class EngineBag:
 
 
 def _edges(adjacency: np.ndarray, n: int) -> np.ndarray:
+    """(E, 2) the pairs (a < b) of the (N, N) ``adjacency``, row-major: :func:`_edges_oracle`'s, found by words.
+
+    ``np.nonzero`` of a million booleans costs milliseconds; the graph is sparse, so the matrix is scanned as
+    8-byte words (``flatnonzero`` of 125 000 words) and only the nonzero words are looked into.
+    """
+    adjacency = np.asarray(adjacency)
+    if adjacency.shape != (n, n):
+        raise ValueError(f"adjacency must be ({n}, {n}), got {adjacency.shape}")
+    flat = np.ascontiguousarray(adjacency, dtype=bool).reshape(-1).view(np.uint8)
+    whole = flat.size // 8 * 8
+    words = np.flatnonzero(flat[:whole].view(np.uint64))
+    word, byte = np.nonzero(flat[:whole].reshape(-1, 8)[words])
+    index = np.concatenate([words[word] * 8 + byte, np.flatnonzero(flat[whole:]) + whole])
+    a, b = np.divmod(index, n) if n else (index, index)
+    upper = a < b
+    return np.stack([a[upper], b[upper]], axis=1).astype(np.int64)
+
+
+def _edges_oracle(adjacency: np.ndarray, n: int) -> np.ndarray:
     """(E, 2) the pairs (a < b) of the (N, N) ``adjacency``, row-major: ``np.nonzero(np.triu(adjacency, 1))``."""
     adjacency = np.asarray(adjacency)
     if adjacency.shape != (n, n):
