@@ -52,9 +52,10 @@ from functools import cache
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 from mcap.opcode import Opcode
-from mcap.records import Chunk, ChunkIndex, MessageIndex
+from mcap.records import Chunk, ChunkIndex
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, IndexType
 from mcap.writer import Writer as McapWriter
 
@@ -349,26 +350,113 @@ class _Batch:
     publish_time: int
 
 
-class BulkMcapWriter(McapWriter):
-    """``mcap.writer.Writer`` with :meth:`add_messages`: a batch of messages written into the chunk at once.
+_MESSAGE_HEADER = np.dtype([("opcode", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"),
+                            ("log_time", "<u8"), ("publish_time", "<u8")])  # a Message record before its data
+_INDEX_HEADER = np.dtype([("opcode", "u1"), ("length", "<u8"), ("channel", "<u2"), ("records", "<u4")])
+_INDEX_RECORD = np.dtype([("log_time", "<u8"), ("offset", "<u8")])
 
-    The file is byte for byte what ``add_message`` called once per message writes (the same records, message
-    indexes, chunk boundaries and statistics): the batch updates the writer's own chunk builder and statistics
-    (``mcap`` 1.x internals) with one ``struct.pack`` and a few list appends per message instead of a
-    ``Message`` object, five packs and two seeks. A finished chunk's message indexes (one per channel in it:
-    thousands in a bag of a large fleet) are packed one ``struct.pack`` each and written at once.
+
+_CHUNK_INDEX_OFFSET = np.dtype([("channel", "<u2"), ("offset", "<u8")])
+
+
+class _ChunkIndex(ChunkIndex):
+    """``mcap.records.ChunkIndex`` that writes itself in one piece (the same bytes): in a bag of thousands of
+    topics every chunk index lists thousands of message-index offsets, which ``ChunkIndex.write`` writes two
+    ``struct.pack`` calls each."""
+
+    def write(self, stream: Any) -> None:
+        pairs = np.empty(len(self.message_index_offsets), dtype=_CHUNK_INDEX_OFFSET)
+        pairs["channel"] = list(self.message_index_offsets)
+        pairs["offset"] = list(self.message_index_offsets.values())
+        compression = self.compression.encode()
+        body = b"".join((struct.pack("<QQQQI", self.message_start_time, self.message_end_time,
+                                     self.chunk_start_offset, self.chunk_length, 10 * len(pairs)),
+                         pairs.tobytes(), struct.pack("<QI", self.message_index_length, len(compression)),
+                         compression, struct.pack("<QQ", self.compressed_size, self.uncompressed_size)))
+        stream.write(struct.pack("<BQ", int(Opcode.CHUNK_INDEX), len(body)) + body)
+
+
+class BulkMcapWriter(McapWriter):
+    """``mcap.writer.Writer`` with :meth:`add_messages`: a batch of messages written into the chunk with NumPy.
+
+    The file is byte for byte what ``Writer.add_message`` called once per message writes (the same records,
+    message indexes, chunk boundaries, chunk indexes and statistics; ``mcap``'s own writer is the oracle of the
+    tests). The batch's Message record headers are one structured array, the chunk's message indexes are kept
+    as arrays (channel, log time, offset) and written at the chunk's end as one block, grouped by channel in
+    order of first appearance as ``ChunkBuilder`` groups them; ``add_message`` goes the same way; the chunk
+    indexes of the summary are written in one piece each (:class:`_ChunkIndex`). This uses the
+    ``mcap`` 1.x writer's internals (its chunk builder, statistics and ``__finalize_chunk``); a writer without
+    chunks uses ``Writer.add_message`` as it is.
     """
 
-    _INTERNALS = ("_Writer__chunk_builder", "_Writer__statistics", "_Writer__chunk_size", "_Writer__compression",
-                  "_Writer__enable_crcs", "_Writer__record_builder", "_Writer__stream", "_Writer__index_types",
-                  "_Writer__chunk_indices")
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._index_parts: list[tuple[np.ndarray, int, np.ndarray]] = []  # the chunk's (channels, log time, offsets)
+
+    def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int = 0) -> None:
+        """``Writer.add_message`` (through :meth:`add_messages`, so the chunk's message index stays whole)."""
+        self.add_messages([channel_id], log_time, [data], [sequence], publish_time)
+
+    def add_messages(self, channel_ids: Sequence[int], log_time: int, data: Sequence[bytes],
+                     sequences: Sequence[int], publish_time: int | None = None) -> None:
+        """Add ``data[i]`` on ``channel_ids[i]`` with ``sequences[i]``, all at ``log_time`` (and
+        ``publish_time``, default ``log_time``), as ``Writer.add_message`` in order would."""
+        publish_time = log_time if publish_time is None else publish_time
+        n = len(data)
+        if not (len(channel_ids) == len(sequences) == n):
+            raise ValueError("channel_ids, data and sequences must have the same length")
+        builder = self._Writer__chunk_builder
+        if builder is None:
+            for channel, message, sequence in zip(channel_ids, data, sequences, strict=True):
+                McapWriter.add_message(self, channel, log_time, message, publish_time, sequence)
+            return
+        if not n:
+            return
+        stats = self._Writer__statistics
+        stats.message_start_time = log_time if stats.message_count == 0 else min(log_time, stats.message_start_time)
+        stats.message_end_time = max(log_time, stats.message_end_time)
+        stats.message_count += n
+        counts = stats.channel_message_counts
+        for channel in channel_ids:
+            counts[channel] += 1
+        channels = np.asarray(channel_ids, dtype=np.int64)
+        header = np.empty(n, dtype=_MESSAGE_HEADER)
+        header["opcode"] = int(Opcode.MESSAGE)
+        lengths = np.fromiter(map(len, data), dtype=np.int64, count=n)
+        header["length"] = 22 + lengths
+        header["channel"] = channels
+        header["sequence"] = np.asarray(sequences, dtype=np.int64)
+        header["log_time"] = log_time
+        header["publish_time"] = publish_time
+        raw = header.tobytes()
+        size = _MESSAGE_HEADER.itemsize
+        limit = self._Writer__chunk_size
+        done = 0
+        while done < n:
+            buffer = builder.record_writer._buffer
+            start = buffer.tell()
+            ends = start + np.cumsum(31 + lengths[done:])
+            # Writer.add_message finalises the chunk after the message that overfills it
+            stop = done + min(int(np.searchsorted(ends, limit, side="right")) + 1, n - done)
+            if builder.num_messages == 0:
+                builder.message_start_time = log_time
+            else:
+                builder.message_start_time = min(builder.message_start_time, log_time)
+            builder.message_end_time = max(builder.message_end_time, log_time)
+            parts: list[bytes] = [b""] * (2 * (stop - done))
+            parts[0::2] = [raw[i * size:(i + 1) * size] for i in range(done, stop)]
+            parts[1::2] = data[done:stop]
+            buffer.write(b"".join(parts))
+            offsets = np.concatenate([[start], ends[:stop - done - 1]])
+            self._index_parts.append((channels[done:stop], log_time, offsets))
+            builder.num_messages += stop - done
+            done = stop
+            if buffer.tell() > limit:
+                self._Writer__finalize_chunk()
 
     def _Writer__finalize_chunk(self) -> None:  # noqa: N802 (overrides Writer.__finalize_chunk)
-        """``Writer.__finalize_chunk`` (the chunk record, its chunk index and message indexes), with the message
-        indexes written in one go."""
-        if not all(hasattr(self, name) for name in self._INTERNALS):
-            McapWriter._Writer__finalize_chunk(self)
-            return
+        """``Writer.__finalize_chunk``: the chunk record, then its message indexes (from the arrays, one block),
+        then its chunk index."""
         builder = self._Writer__chunk_builder
         if not builder or builder.num_messages == 0:
             return
@@ -394,83 +482,56 @@ class BulkMcapWriter(McapWriter):
         self._Writer__flush()
         chunk_start_offset = stream.tell()
         chunk.write(records)
-        chunk_index = ChunkIndex(message_start_time=chunk.message_start_time,
-                                 message_end_time=chunk.message_end_time, chunk_start_offset=chunk_start_offset,
-                                 chunk_length=records.count, message_index_offsets={}, message_index_length=0,
-                                 compression=chunk.compression, compressed_size=len(compressed),
-                                 uncompressed_size=chunk.uncompressed_size)
+        chunk_index = _ChunkIndex(message_start_time=chunk.message_start_time,
+                                  message_end_time=chunk.message_end_time, chunk_start_offset=chunk_start_offset,
+                                  chunk_length=records.count, message_index_offsets={}, message_index_length=0,
+                                  compression=chunk.compression, compressed_size=len(compressed),
+                                  uncompressed_size=chunk.uncompressed_size)
         self._Writer__flush()
-        position = stream.tell()
         if self._Writer__index_types & IndexType.MESSAGE:
-            offsets = chunk_index.message_index_offsets
-            parts = []
-            opcode = int(Opcode.MESSAGE_INDEX)
-            for channel, index in builder.message_indices.items():
-                flat = [value for record in index.records for value in record]
-                offsets[channel] = position
-                parts.append(struct.pack(f"<BQHI{len(flat)}Q", opcode, 6 + 8 * len(flat), channel, 8 * len(flat),
-                                         *flat))
-                position += 15 + 8 * len(flat)
-            records.write(b"".join(parts))
+            block, order, starts = _message_indexes(self._index_parts)
+            chunk_index.message_index_offsets = dict(zip(order.tolist(), (stream.tell() + starts).tolist(),
+                                                         strict=True))
+            records.write(block)
+        self._index_parts = []
         chunk_index.message_index_length = records.count
         self._Writer__flush()
         self._Writer__chunk_indices.append(chunk_index)
         builder.reset()
 
-    _MESSAGE_HEADER = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, log / publish time
 
-    def add_messages(self, channel_ids: Sequence[int], log_time: int, data: Sequence[bytes],
-                     sequences: Sequence[int], publish_time: int | None = None) -> None:
-        """Add ``data[i]`` on ``channel_ids[i]`` with ``sequences[i]``, all at ``log_time`` (and
-        ``publish_time``, default ``log_time``), as ``add_message`` in order would."""
-        publish_time = log_time if publish_time is None else publish_time
-        builder = getattr(self, "_Writer__chunk_builder", None)
-        if builder is None or not hasattr(builder, "record_writer"):  # not chunked (or other internals)
-            for channel, message, sequence in zip(channel_ids, data, sequences, strict=True):
-                self.add_message(channel, log_time, message, publish_time, sequence)
-            return
-        n = len(data)
-        if not (len(channel_ids) == len(sequences) == n):
-            raise ValueError("channel_ids, data and sequences must have the same length")
-        if not n:
-            return
-        stats = self._Writer__statistics
-        stats.message_start_time = log_time if stats.message_count == 0 else min(log_time, stats.message_start_time)
-        stats.message_end_time = max(log_time, stats.message_end_time)
-        stats.message_count += n
-        channel_counts = stats.channel_message_counts
-        limit = self._Writer__chunk_size
-        pack = self._MESSAGE_HEADER.pack
-        opcode = int(Opcode.MESSAGE)
-        done = 0
-        while done < n:
-            buffer = builder.record_writer._buffer
-            offset = buffer.tell()
-            if builder.num_messages == 0:
-                builder.message_start_time = log_time
-            else:
-                builder.message_start_time = min(builder.message_start_time, log_time)
-            builder.message_end_time = max(builder.message_end_time, log_time)
-            indices = builder.message_indices
-            parts: list[bytes] = []
-            start = done
-            while done < n:
-                channel, message = channel_ids[done], data[done]
-                index = indices.get(channel)
-                if index is None:
-                    index = indices[channel] = MessageIndex(channel_id=channel, records=[])
-                index.records.append((log_time, offset))
-                channel_counts[channel] += 1
-                parts.append(pack(opcode, 22 + len(message), channel, sequences[done], log_time, publish_time))
-                parts.append(message)
-                offset += 31 + len(message)
-                done += 1
-                if offset > limit:  # add_message finalises the chunk after the message that overfills it
-                    break
-            buffer.write(b"".join(parts))
-            builder.num_messages += done - start
-            if offset > limit:
-                self._Writer__finalize_chunk()
+def _message_indexes(parts: list[tuple[np.ndarray, int, np.ndarray]]) -> tuple[bytes, np.ndarray, np.ndarray]:
+    """A chunk's MessageIndex records as ``ChunkBuilder`` makes them: one per channel, in order of the channel's
+    first message, each with its messages' (log time, offset) in order. Returns the bytes, the channels in
+    order and where each record starts in the bytes."""
+    channels = np.concatenate([c for c, _, _ in parts])
+    times = np.concatenate([np.full(len(c), t, dtype=np.int64) for c, t, _ in parts])
+    offsets = np.concatenate([o for _, _, o in parts])
+    unique, first, inverse, counts = np.unique(channels, return_index=True, return_inverse=True, return_counts=True)
+    by_first = np.argsort(first, kind="stable")
+    order = unique[by_first]  # channels in order of first appearance
+    rank = np.empty(len(unique), dtype=np.int64)
+    rank[by_first] = np.arange(len(unique))
+    message_rank = rank[inverse.reshape(-1)]
+    sorted_messages = np.argsort(message_rank, kind="stable")  # grouped by channel, in order within a channel
+    counts = counts[by_first]
+    sizes = 15 + 16 * counts
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
+    out = np.zeros(int(sizes.sum()), dtype=np.uint8)
+    header = np.empty(len(order), dtype=_INDEX_HEADER)
+    header["opcode"] = int(Opcode.MESSAGE_INDEX)
+    header["length"] = 6 + 16 * counts
+    header["channel"] = order
+    header["records"] = 16 * counts
+    out[(starts[:, None] + np.arange(15)).reshape(-1)] = header.view(np.uint8).reshape(-1)
+    record = np.empty(len(channels), dtype=_INDEX_RECORD)
+    record["log_time"] = times[sorted_messages]
+    record["offset"] = offsets[sorted_messages]
+    group_start = np.repeat(starts + 15, counts)
+    within = np.arange(len(channels)) - np.repeat(np.cumsum(counts) - counts, counts)
+    at = group_start + 16 * within
+    out[(at[:, None] + np.arange(16)).reshape(-1)] = record.view(np.uint8).reshape(-1)
+    return out.tobytes(), order, starts
 
 
 @dataclasses.dataclass(frozen=True)
