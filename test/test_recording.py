@@ -436,7 +436,8 @@ def _random_batches(seed: int, channels: int = 7, batches: int = 60):
 
 @pytest.mark.parametrize("chunk_size", [1, 1000, 4096, 1024 * 1024])
 @pytest.mark.parametrize("compression", ["none", "zstd", "lz4"])
-def test_bulk_mcap_writer_writes_the_bytes_of_add_message(tmp_path, chunk_size, compression):
+@pytest.mark.parametrize("data_crcs", [False, True])
+def test_bulk_mcap_writer_writes_the_bytes_of_add_message(tmp_path, chunk_size, compression, data_crcs):
     import io
 
     from mcap.writer import Writer as McapWriter
@@ -447,7 +448,8 @@ def test_bulk_mcap_writer_writes_the_bytes_of_add_message(tmp_path, chunk_size, 
     for bulk in (False, True):
         stream = io.BytesIO()
         writer_class = BulkMcapWriter if bulk else McapWriter  # the oracle: mcap's own writer, message by message
-        writer = writer_class(stream, chunk_size=chunk_size, compression=_COMPRESSION[compression])
+        writer = writer_class(stream, chunk_size=chunk_size, compression=_COMPRESSION[compression],
+                              enable_data_crcs=data_crcs)
         writer.start(profile="ros2", library="test")
         schema = writer.register_schema("std_msgs/msg/String", "ros2msg", b"string data")
         for c in range(1, 8):

@@ -55,7 +55,7 @@ from typing import Any
 import numpy as np
 import yaml
 from mcap.opcode import Opcode
-from mcap.records import Chunk, ChunkIndex
+from mcap.records import ChunkIndex
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, IndexType
 from mcap.writer import Writer as McapWriter
 
@@ -473,21 +473,25 @@ class BulkMcapWriter(McapWriter):
             compression, compressed = "zstd", zstandard.compress(chunk_data)
         else:
             compression, compressed = "", chunk_data
-        chunk = Chunk(compression=compression, data=compressed, message_start_time=builder.message_start_time,
-                      message_end_time=builder.message_end_time,
-                      uncompressed_crc=zlib.crc32(chunk_data) if self._Writer__enable_crcs else 0,
-                      uncompressed_size=len(chunk_data))
+        crc = zlib.crc32(chunk_data) if self._Writer__enable_crcs else 0
+        name = compression.encode()
+        head = struct.pack(f"<QQQII{len(name)}sQ", builder.message_start_time, builder.message_end_time,
+                           len(chunk_data), crc, len(name), name, len(compressed))
         records = self._Writer__record_builder
         stream = self._Writer__stream
         self._Writer__flush()
         chunk_start_offset = stream.tell()
-        chunk.write(records)
-        chunk_index = _ChunkIndex(message_start_time=chunk.message_start_time,
-                                  message_end_time=chunk.message_end_time, chunk_start_offset=chunk_start_offset,
-                                  chunk_length=records.count, message_index_offsets={}, message_index_length=0,
-                                  compression=chunk.compression, compressed_size=len(compressed),
-                                  uncompressed_size=chunk.uncompressed_size)
-        self._Writer__flush()
+        # Chunk.write's record, straight to the stream (no copy of the data through the record builder)
+        head = struct.pack("<BQ", int(Opcode.CHUNK), len(head) + len(compressed)) + head
+        stream.write(head)
+        stream.write(compressed)
+        if self._Writer__enable_data_crcs:  # what Writer.__flush adds up for the data section
+            self._Writer__data_section_crc = zlib.crc32(compressed, zlib.crc32(head, self._Writer__data_section_crc))
+        chunk_index = _ChunkIndex(message_start_time=builder.message_start_time,
+                                  message_end_time=builder.message_end_time, chunk_start_offset=chunk_start_offset,
+                                  chunk_length=len(head) + len(compressed), message_index_offsets={},
+                                  message_index_length=0, compression=compression, compressed_size=len(compressed),
+                                  uncompressed_size=len(chunk_data))
         if self._Writer__index_types & IndexType.MESSAGE:
             block, order, starts = _message_indexes(self._index_parts)
             chunk_index.message_index_offsets = dict(zip(order.tolist(), (stream.tell() + starts).tolist(),
