@@ -1,9 +1,11 @@
-"""RunWriter (CSV rows formatted in blocks of steps) writes the bytes of RowWriter (a value at a time, the oracle).
+"""RunWriter (CSV rows formatted in blocks of steps, here or in a child process) writes the bytes of RowWriter (a
+value at a time, the oracle).
 
 Both writers get the same ``write_step`` calls: from real reference-engine runs (evade N=27 dynamic, forage
-with captures, forage without an attacker, a pack of K=3 attackers with captures) and from synthetic steps with the odd values (NaN, ±inf,
-−0.0, tiny and huge magnitudes, float32 and integer arrays, fewer attacker estimates than attackers, no
-attacker, metrics given as None / ints / NumPy scalars / missing).
+with captures, forage without an attacker, a pack of K=3 attackers with captures, written here and in a
+process) and from synthetic steps with the odd values (NaN, ±inf, −0.0, tiny and huge magnitudes, float32 and
+integer arrays, fewer attacker estimates than attackers, no attacker, metrics given as None / ints / NumPy
+scalars / missing).
 """
 
 from __future__ import annotations
@@ -26,9 +28,10 @@ class TeeWriter(RunWriter):
     """A RunWriter that also hands every step to a RowWriter in ``<out_dir>/oracle``."""
 
     block_steps_for_test = outputs.BLOCK_STEPS
+    process_for_test = False
 
-    def __init__(self, out_dir: Path, attackers: int = 1) -> None:
-        super().__init__(out_dir, attackers, block_steps=self.block_steps_for_test)
+    def __init__(self, out_dir: Path, attackers: int = 1, **_options) -> None:
+        super().__init__(out_dir, attackers, block_steps=self.block_steps_for_test, process=self.process_for_test)
         self.oracle = RowWriter(Path(out_dir) / "oracle", attackers)
 
     def write_step(self, *args, **kwargs) -> None:
@@ -55,6 +58,8 @@ RUNS = {
                         "kinematic", 12.0, 7),
     "pack_k3_captures": ("pack", {"swarm": {"n": 12}, "mission": {"seed": 4}, "attacker": {"speed_ratio": 1.5}},
                          "kinematic", 10.0, 1),
+    "pack_k3_in_a_process": ("pack", {"swarm": {"n": 12}, "mission": {"seed": 4},
+                                      "attacker": {"speed_ratio": 1.5}}, "kinematic", 10.0, 4),
 }
 
 
@@ -62,11 +67,12 @@ RUNS = {
 def test_block_writer_writes_the_oracles_bytes_on_engine_runs(tmp_path, monkeypatch, case):
     scenario, overrides, vehicle, duration, block = RUNS[case]
     monkeypatch.setattr(TeeWriter, "block_steps_for_test", block)
+    monkeypatch.setattr(TeeWriter, "process_for_test", case.endswith("process"))
     monkeypatch.setattr(reference, "RunWriter", TeeWriter)
     summary = run_reference(load_config(scenario, overrides=overrides), vehicle=vehicle, duration=duration,
                             out_dir=tmp_path, show_progress=False, record=False)
     assert_same_files(tmp_path)
-    if "captures" in case:
+    if "captures" in case or "process" in case:
         assert summary["captured"]
     if case.startswith("pack"):
         assert b",-3,attacker," in (tmp_path / "trajectories.csv").read_bytes()
@@ -114,12 +120,12 @@ def synthetic_steps(rng: np.random.Generator, attackers: int):
         yield (t, ids, positions, velocities, zones, w_food, w_attacker, attacker, metrics)
 
 
-@pytest.mark.parametrize("attackers", [0, 1, 3])
-@pytest.mark.parametrize("block_steps", [1, 2, 4, 100])
-def test_block_writer_writes_the_oracles_bytes_on_odd_values(tmp_path, attackers, block_steps):
+@pytest.mark.parametrize(("attackers", "block_steps", "process"),
+                         [(a, b, False) for a in (0, 1, 3) for b in (1, 2, 4, 100)] + [(0, 2, True), (3, 1, True)])
+def test_block_writer_writes_the_oracles_bytes_on_odd_values(tmp_path, attackers, block_steps, process):
     rng = np.random.default_rng(attackers * 10 + block_steps)
     steps = list(synthetic_steps(rng, attackers))
-    ours = RunWriter(tmp_path, attackers, block_steps=block_steps, block_seconds=None)
+    ours = RunWriter(tmp_path, attackers, block_steps=block_steps, block_seconds=None, process=process)
     oracle = RowWriter(tmp_path / "oracle", attackers)
     for step in steps:
         ours.write_step(*step)

@@ -9,6 +9,7 @@ import dataclasses
 import datetime as _dt
 import json
 import math
+import os
 import time
 from pathlib import Path
 from typing import Any
@@ -147,10 +148,14 @@ class RunWriter(RowWriter):
     the block is formatted at once (``repr`` of every float through one ``map``, the rows joined from an
     object array) and written. :meth:`flush` and :meth:`close` write what is held, so a run that ends, is
     interrupted (``KeyboardInterrupt``) or fails loses nothing; only a killed process loses its last block.
+
+    ``process``: format and write the blocks in a child process (``spawn``; it ignores SIGINT, finishes what
+    it was sent, and quits when this process is gone): ``repr`` of N = 1000 rows of floats costs milliseconds
+    per step, which then run on another core. :meth:`close` waits for it and raises if it failed.
     """
 
     def __init__(self, out_dir: Path, attackers: int = 1, *, block_steps: int = BLOCK_STEPS,
-                 block_seconds: float | None = BLOCK_SECONDS) -> None:
+                 block_seconds: float | None = BLOCK_SECONDS, process: bool = False) -> None:
         if block_steps < 1:
             raise ValueError(f"block_steps must be >= 1, got {block_steps!r}")
         super().__init__(out_dir, attackers)
@@ -160,6 +165,18 @@ class RunWriter(RowWriter):
         self._last_write = time.monotonic()
         self._estimates = max(self.attackers, 1)  # attacker-estimate columns per row (wp_*: one even with K = 0)
         self._float_columns = 9 + 3 * self._estimates
+        self._worker = self._blocks = None
+        if process:
+            import multiprocessing  # noqa: PLC0415
+
+            for f in (self._traj_file, self._metric_file):  # the headers; the child appends the rows
+                f.close()
+            context = multiprocessing.get_context("spawn")
+            self._blocks = context.Queue()
+            self._worker = context.Process(target=_block_worker, name=f"RunWriter[{self.out_dir.name}]",
+                                           args=(self._blocks, str(self._traj_file.name),
+                                                 str(self._metric_file.name), os.getpid()), daemon=True)
+            self._worker.start()
 
     def write_step(self, t: float, agent_ids: np.ndarray, positions: np.ndarray, velocities: np.ndarray,
                    zones: np.ndarray, w_food: np.ndarray, w_attacker: np.ndarray,
@@ -186,51 +203,84 @@ class RunWriter(RowWriter):
         if k:
             floats[b:, 0:3], floats[b:, 3:6] = pos, vel
         values = [metrics.get(c, math.nan) for c in self.metric_columns[1:]]
-        self._held.append(_Step(_fmt(t), np.asarray(agent_ids), floats, literal_nan, np.asarray(zones)[:b], k,
-                                values))
+        self._held.append(_Step(_fmt(t), np.array(agent_ids), floats, literal_nan, np.array(zones)[:b], k, values))
         if len(self._held) >= self.block_steps or (
                 self.block_seconds is not None and time.monotonic() - self._last_write >= self.block_seconds):
             self.flush()
 
     def flush(self) -> None:
-        """Format and write the steps held, then flush the files."""
-        if self._held and not self._traj_file.closed:
+        """Format and write the steps held (or send them to the child process), then flush the files."""
+        if self._held and self._worker is not None:
             held, self._held = self._held, []
-            self._traj_file.write(self._trajectory_text(held))
+            self._blocks.put(held)
+        elif self._held and not self._traj_file.closed:
+            held, self._held = self._held, []
+            self._traj_file.write(_trajectory_text(held))
             self._metric_file.write(_metric_text(held))
         self._last_write = time.monotonic()
         super().flush()
 
-    def _trajectory_text(self, held: list[_Step]) -> str:
-        """The trajectories.csv rows of ``held``: every step's UAV rows, then its attacker rows."""
-        floats = np.concatenate([s.floats for s in held])
-        rows, f = floats.shape
-        columns = 4 + f
-        cells = np.empty((rows, columns), dtype=object)
-        step_rows = [len(s.floats) for s in held]
-        cells[:, 0] = np.repeat(np.array([s.ts for s in held], dtype=object), step_rows)
-        uav = np.concatenate([np.arange(len(s.floats)) < len(s.ids) for s in held])
-        agent = np.empty(rows, dtype=object)
-        agent[uav] = list(map(str, np.concatenate([s.ids for s in held]).astype(np.int64).tolist()))
-        agent[~uav] = [str(attacker_agent_id(j)) for s in held for j in range(s.attackers)]
-        cells[:, 1] = agent
-        cells[:, 2] = np.where(uav, "uav", "attacker").astype(object)
-        zone = np.full(rows, "", dtype=object)
-        zone[uav] = list(map(str, np.concatenate([s.zones for s in held]).astype(np.int64).tolist()))
-        empty = np.isnan(floats)
-        if any(s.literal_nan is not None for s in held):
-            empty &= ~np.concatenate([np.zeros(s.floats.shape, dtype=bool) if s.literal_nan is None
-                                      else s.literal_nan for s in held])
-        text = np.full((rows, f), "", dtype=object)
-        text[~empty] = list(map(repr, floats[~empty].tolist()))  # row-major, as the mask's
-        cells[:, 3:9] = text[:, 0:6]
-        cells[:, 9] = zone
-        cells[:, 10:] = text[:, 6:]
-        return "".join(line + "\r\n" for line in map(",".join, cells.tolist()))
-
     def close(self) -> None:
+        """Write what is held and close the files (with ``process``: wait for the child's last block)."""
         self.flush()
+        worker, self._worker = self._worker, None
+        if worker is not None:
+            self._blocks.put(None)
+            worker.join()
+            self._blocks.close()
+            if worker.exitcode != 0:
+                raise RuntimeError(f"the CSV writer process of {self.out_dir} failed (exit code {worker.exitcode})")
         super().close()
+
+
+def _block_worker(blocks: Any, trajectory_path: str, metric_path: str, parent: int) -> None:
+    """The child of ``RunWriter(process=True)``: append every block it is sent until None (or its parent is gone)."""
+    import queue  # noqa: PLC0415
+    import signal  # noqa: PLC0415
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group: the parent closes us
+    with open(trajectory_path, "a", newline="") as trajectories, open(metric_path, "a", newline="") as metrics:
+        while True:
+            try:
+                held = blocks.get(timeout=1.0)
+            except queue.Empty:
+                if os.getppid() != parent:
+                    return
+                continue
+            if held is None:
+                return
+            trajectories.write(_trajectory_text(held))
+            metrics.write(_metric_text(held))
+            trajectories.flush()
+            metrics.flush()
+
+
+def _trajectory_text(held: list[_Step]) -> str:
+    """The trajectories.csv rows of ``held``: every step's UAV rows, then its attacker rows."""
+    floats = np.concatenate([s.floats for s in held])
+    rows, f = floats.shape
+    columns = 4 + f
+    cells = np.empty((rows, columns), dtype=object)
+    step_rows = [len(s.floats) for s in held]
+    cells[:, 0] = np.repeat(np.array([s.ts for s in held], dtype=object), step_rows)
+    uav = np.concatenate([np.arange(len(s.floats)) < len(s.ids) for s in held])
+    agent = np.empty(rows, dtype=object)
+    agent[uav] = list(map(str, np.concatenate([s.ids for s in held]).astype(np.int64).tolist()))
+    agent[~uav] = [str(attacker_agent_id(j)) for s in held for j in range(s.attackers)]
+    cells[:, 1] = agent
+    cells[:, 2] = np.where(uav, "uav", "attacker").astype(object)
+    zone = np.full(rows, "", dtype=object)
+    zone[uav] = list(map(str, np.concatenate([s.zones for s in held]).astype(np.int64).tolist()))
+    empty = np.isnan(floats)
+    if any(s.literal_nan is not None for s in held):
+        empty &= ~np.concatenate([np.zeros(s.floats.shape, dtype=bool) if s.literal_nan is None
+                                  else s.literal_nan for s in held])
+    text = np.full((rows, f), "", dtype=object)
+    text[~empty] = list(map(repr, floats[~empty].tolist()))  # row-major, as the mask's
+    cells[:, 3:9] = text[:, 0:6]
+    cells[:, 9] = zone
+    cells[:, 10:] = text[:, 6:]
+    return "".join(line + "\r\n" for line in map(",".join, cells.tolist()))
 
 
 def _metric_text(held: list[_Step]) -> str:
