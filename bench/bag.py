@@ -12,11 +12,20 @@ Part 3, whole runs of ``run_reference(config, out_dir=..., record=...)``: ``reco
   the call (the bag's close included), CPU time of the process (all threads) and the bag's message / dropped
   counts.
 
+Part 4, what the default outputs cost next to the engine: the reference loop (``run_reference``) per step, wall
+  (the loop's own clock, ``summary.wall_time_s``) and CPU (the process, all threads, the bag's close included),
+  with no outputs (``out_dir=None``), CSV only (``record=False``), CSV + bag (the defaults), and the same with
+  the per-row CSV writer (``outputs.RowWriter``, the oracle) and one ``BagWriter.write`` per message
+  (``EngineBag(batch=False)``), as before, and CSV formatted in a child process (``RunWriter(process=True)``;
+  its CPU is shown apart, "child ms"); each with its speed as a fraction of the bare engine's (loop wall, and
+  the process's CPU).
+  Short runs: ``--duration-a`` / ``--duration-b`` seconds of simulated time (default 30 / 10).
+
 Cases: (a) evade N=27 dynamic seed 2 (T_max, ends at the target after ~96 s); (b) forage N=1000 kinematic, 60 s.
 The machine may be shared: compare ratios within one run; CPU time is the steadier figure.
 
-    .venv/bin/python bench/bag.py [--quick] [--parts 1,2,3] [--cases a,b] [--skip-old] [--rounds R]
-                                  [--marker-every K] [--json FILE]
+    .venv/bin/python bench/bag.py [--quick] [--parts 1,2,3,4] [--cases a,b] [--skip-old] [--rounds R]
+                                  [--marker-every K] [--duration-a S] [--duration-b S] [--json FILE]
 """
 
 from __future__ import annotations
@@ -24,7 +33,9 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import functools
 import json
+import resource
 import statistics
 import sys
 import tempfile
@@ -38,8 +49,10 @@ import yaml
 
 from fishuav_msgs_py import cdr, codecs, markers
 from fishuav_msgs_py.recording import BagWriter
+from fishuav_swarm import outputs
 from fishuav_swarm.config import load_config
 from fishuav_swarm.engine import bag as engine_bag
+from fishuav_swarm.engine import reference
 from fishuav_swarm.engine.reference import run_reference
 
 CASES = {
@@ -209,6 +222,72 @@ def run_part(keys: list[str], rounds: int, skip_old: bool, marker_every: int | N
     return rows
 
 
+@contextlib.contextmanager
+def csv_writer(writer_class: type) -> Iterator[None]:
+    original = reference.RunWriter
+    reference.RunWriter = writer_class
+    try:
+        yield
+    finally:
+        reference.RunWriter = original
+
+
+OUTPUT_VARIANTS = [  # name, out_dir?, record, CSV writer class, EngineBag options
+    ("no outputs", False, False, outputs.RunWriter, {}),
+    ("CSV", True, False, outputs.RunWriter, {}),
+    ("CSV + bag", True, True, outputs.RunWriter, {}),
+    ("CSV in a process + bag", True, True, functools.partial(outputs.RunWriter, process=True), {}),
+    ("CSV per row (before)", True, False, outputs.RowWriter, {}),
+    ("CSV per row + bag per message (before)", True, True, outputs.RowWriter, {"batch": False}),
+]
+
+
+def outputs_run(key: str, duration: float, out: bool, record: bool, writer_class: type,
+                options: dict[str, Any]) -> dict[str, Any]:
+    _, scenario, overrides, vehicle, _ = CASES[key]
+    config = load_config(scenario, overrides=overrides)
+    with tempfile.TemporaryDirectory() as d, bag_options(**options), csv_writer(writer_class):
+        c0, k0 = time.process_time(), _children_cpu()
+        summary = run_reference(config, vehicle=vehicle, duration=duration, out_dir=d if out else None,
+                                show_progress=False, record=record)
+        cpu, children = time.process_time() - c0, _children_cpu() - k0
+    steps = max(1, summary["steps"])
+    return {"loop_ms": summary["wall_time_s"] / steps * 1e3, "cpu_ms": cpu / steps * 1e3,
+            "child_cpu_ms": children / steps * 1e3, "steps": steps, "rtf": summary["real_time_factor"]}
+
+
+def _children_cpu() -> float:
+    """CPU seconds of the finished child processes (the CSV writer process, once joined)."""
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
+def outputs_part(keys: list[str], rounds: int, durations: dict[str, float]) -> list[dict[str, Any]]:
+    rows = []
+    for key in keys:
+        title, scenario, overrides, vehicle, _ = CASES[key]
+        config = load_config(scenario, overrides=overrides)
+        with tempfile.TemporaryDirectory() as d:  # warm-up: numba kernels, imports, type support
+            run_reference(config, vehicle=vehicle, duration=1.0, out_dir=d, show_progress=False)
+        results: dict[str, list[dict[str, Any]]] = {name: [] for name, *_ in OUTPUT_VARIANTS}
+        for _ in range(rounds):  # interleaved, so a load change on the machine hits every variant
+            for name, out, record, writer_class, options in OUTPUT_VARIANTS:
+                r = outputs_run(key, durations[key], out, record, writer_class, options)
+                results[name].append(r)
+                print(f"  {key} {name:40s} loop {r['loop_ms']:8.2f} ms/step  cpu {r['cpu_ms']:8.2f} ms/step  "
+                      f"child cpu {r['child_cpu_ms']:6.2f} ms/step", file=sys.stderr, flush=True)
+        bare = results["no outputs"]
+        bare_loop, bare_cpu = min(r["loop_ms"] for r in bare), min(r["cpu_ms"] for r in bare)
+        for name, runs in results.items():
+            loop, cpu = min(r["loop_ms"] for r in runs), min(r["cpu_ms"] for r in runs)
+            rows.append({"case": key, "title": title, "variant": name, "loop_ms": loop, "cpu_ms": cpu,
+                         "child_cpu_ms": min(r["child_cpu_ms"] for r in runs),
+                         "loop_median_ms": statistics.median(r["loop_ms"] for r in runs),
+                         "speed_vs_bare_loop": bare_loop / loop, "speed_vs_bare_cpu": bare_cpu / cpu,
+                         "rtf": max(r["rtf"] or 0.0 for r in runs), "steps": runs[0]["steps"]})
+    return rows
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="fewer repeats, case (a) only in part 3")
@@ -218,6 +297,8 @@ def main() -> int:
     parser.add_argument("--rounds", type=int, default=None, help="part 3 rounds (default 2; --quick 1)")
     parser.add_argument("--marker-every", type=int, default=None, metavar="K",
                         help="part 3 also with EngineBag(marker_every=K)")
+    parser.add_argument("--duration-a", type=float, default=30.0, help="part 4: simulated s of case a")
+    parser.add_argument("--duration-b", type=float, default=10.0, help="part 4: simulated s of case b")
     parser.add_argument("--json", metavar="FILE")
     args = parser.parse_args()
     parts = {int(p) for p in args.parts.split(",")}
@@ -243,6 +324,17 @@ def main() -> int:
             print(f"{r['title']:32s} {r['variant']:28s} {r['wall_s']:7.2f} {r['cpu_s']:7.2f} "
                   f"{r['cpu_vs_no_bag']:9.2f} {r['wall_vs_no_bag']:10.2f} {r['rtf_wall']:6.1f} "
                   f"{r.get('messages', '-')!s:>8} {r.get('dropped', '-')!s:>7} {r.get('bag_mb', 0):6.1f}")
+    if 4 in parts:
+        keys = (args.cases or "a,b").split(",")
+        out["outputs"] = outputs_part(keys, args.rounds or (1 if args.quick else 2),
+                                      {"a": args.duration_a, "b": args.duration_b})
+        print("\nrun_reference per step with the default outputs (best round; speed = bare engine / variant)")
+        print(f"{'case':30s} {'variant':40s} {'loop ms':>8} {'cpu ms':>8} {'child ms':>8} {'speed (loop)':>12} "
+              f"{'speed (cpu)':>11} {'RTF':>6}")
+        for r in out["outputs"]:
+            print(f"{r['title']:30s} {r['variant']:40s} {r['loop_ms']:8.2f} {r['cpu_ms']:8.2f} "
+                  f"{r['child_cpu_ms']:8.2f} {r['speed_vs_bare_loop']:12.2f} {r['speed_vs_bare_cpu']:11.2f} "
+                  f"{r['rtf']:6.1f}")
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=2))
     return 0
