@@ -276,7 +276,10 @@ def _trajectory_text(held: list[_Step]) -> str:
         empty &= ~np.concatenate([np.zeros(s.floats.shape, dtype=bool) if s.literal_nan is None
                                   else s.literal_nan for s in held])
     text = np.full((rows, f), "", dtype=object)
-    text[~empty] = list(map(repr, floats[~empty].tolist()))  # row-major, as the mask's
+    zero = floats.view(np.int64) == 0  # +0.0 exactly (the wp_* of a run without attackers, velocities at rest)
+    text[zero] = "0.0"
+    other = ~(empty | zero)
+    text[other] = list(map(repr, floats[other].tolist()))  # row-major, as the mask's
     cells[:, 3:9] = text[:, 0:6]
     cells[:, 9] = zone
     cells[:, 10:] = text[:, 6:]
