@@ -86,6 +86,8 @@ class EngineBag:
         self._checked: set[tuple] = set()
         self._odom_topics: dict[int, tuple[str, str]] = {}
         self._cmd_topics: dict[int, str] = {}
+        self._last_odometry_names: tuple[tuple[bytes, int], tuple[list[str], list[str]]] | None = None
+        self._last_command_topics: tuple[bytes, list[str]] | None = None
 
     def _wait_for_room(self, count: int) -> None:
         """Block until the writer thread has at most ``max_pending`` of our messages left (then queue ``count``)."""
@@ -97,6 +99,27 @@ class EngineBag:
                 break
             time.sleep(min(0.05, max(0.001, (pending - self.max_pending) * 20e-6)))  # ~20 µs per message
         self._submitted += count
+
+    def _odometry_names(self, ids: np.ndarray, attackers: int) -> tuple[list[str], list[str]]:
+        """The odometry topics and child frames of the UAVs ``ids`` then of ``attackers`` attackers (the lists of
+        the last call again while the fleet is the same)."""
+        key = (np.asarray(ids, dtype=np.int64).tobytes(), attackers)
+        if self._last_odometry_names is not None and self._last_odometry_names[0] == key:
+            return self._last_odometry_names[1]
+        uavs = [self._uav(int(k)) for k in ids]
+        topics = [topic for topic, _ in uavs] + [names.attacker_odom_topic(j) for j in range(attackers)]
+        frames = [frame for _, frame in uavs] + [names.attacker_base_link(j) for j in range(attackers)]
+        self._last_odometry_names = (key, (topics, frames))
+        return topics, frames
+
+    def _command_topics(self, ids: np.ndarray) -> list[str]:
+        """The command topics of the UAVs ``ids`` (the last call's list again while the fleet is the same)."""
+        key = np.asarray(ids, dtype=np.int64).tobytes()
+        if self._last_command_topics is not None and self._last_command_topics[0] == key:
+            return self._last_command_topics[1]
+        topics = [self._cmd_topic(int(k)) for k in ids]
+        self._last_command_topics = (key, topics)
+        return topics
 
     def _uav(self, k: int) -> tuple[str, str]:
         entry = self._odom_topics.get(k)
@@ -110,20 +133,16 @@ class EngineBag:
         (``attacker``: positions and velocities (K, 3))."""
         t_ns = _stamp_ns(t)
         put = self.writer.write
-        uavs = [self._uav(int(k)) for k in ids]
         k = 0 if attacker is None else np.asarray(attacker[0]).reshape(-1, 3).shape[0]
-        self._wait_for_room(1 + len(uavs) + k)
+        topics, frames = self._odometry_names(ids, k)
+        n = len(topics) - k
+        self._wait_for_room(1 + len(topics))
         put(names.CLOCK, cdr.CLOCK, cdr.clock(t), t_ns, qos.CLOCK_QOS)
-        n = len(uavs)
         columns = [state[key][:n] for key in ("position", "velocity", "euler", "body_rates")]
-        frames = [frame for _, frame in uavs]
-        topics = [topic for topic, _ in uavs]
         if attacker is not None:  # the attackers' rows after the UAVs' (no attitude, no body rates)
             positions, velocities = (np.asarray(a, dtype=float).reshape(-1, 3) for a in attacker)
             attacker_rows = (positions, velocities, np.zeros((k, 3)), np.zeros((k, 3)))
             columns = [np.concatenate([c, a]) for c, a in zip(columns, attacker_rows, strict=True)]
-            frames += [names.attacker_base_link(j) for j in range(k)]
-            topics += [names.attacker_odom_topic(j) for j in range(k)]
         if not topics:
             return
         if self.encoder == "rclpy":
@@ -141,7 +160,7 @@ class EngineBag:
         publishes them."""
         t_ns = _stamp_ns(t)
         put = self.writer.write
-        topics = [self._cmd_topic(int(k)) for k in ids]
+        topics = self._command_topics(ids)
         due = self._decisions % self.marker_every == 0
         self._decisions += 1
         self._wait_for_room(len(topics) + due)
