@@ -21,10 +21,14 @@ Part 4, what the default outputs cost next to the engine: the reference loop (``
   the process's CPU).
   Short runs: ``--duration-a`` / ``--duration-b`` seconds of simulated time (default 30 / 10).
 
+Part 5, the CSV writers alone on the steps of a real run (the ``write_step`` calls of ``--duration-a`` /
+  ``--duration-b`` seconds recorded, then replayed into each writer, interleaved, best of 3): ``RowWriter`` (per
+  row, the oracle, as before) and ``RunWriter`` (blocks), CPU per step; the files are compared byte for byte.
+
 Cases: (a) evade N=27 dynamic seed 2 (T_max, ends at the target after ~96 s); (b) forage N=1000 kinematic, 60 s.
 The machine may be shared: compare ratios within one run; CPU time is the steadier figure.
 
-    .venv/bin/python bench/bag.py [--quick] [--parts 1,2,3,4] [--cases a,b] [--skip-old] [--rounds R]
+    .venv/bin/python bench/bag.py [--quick] [--parts 1,2,3,4,5] [--cases a,b] [--skip-old] [--rounds R]
                                   [--marker-every K] [--duration-a S] [--duration-b S] [--json FILE]
 """
 
@@ -288,6 +292,49 @@ def outputs_part(keys: list[str], rounds: int, durations: dict[str, float]) -> l
     return rows
 
 
+class _Recorder(outputs.RowWriter):
+    """Keeps every ``write_step`` call (copied) instead of writing it."""
+
+    calls: list[tuple] = []
+
+    def __init__(self, out_dir: Path, attackers: int = 1, **_options: Any) -> None:
+        super().__init__(out_dir, attackers)
+        _Recorder.attackers_seen = attackers
+
+    def write_step(self, *args: Any) -> None:
+        _Recorder.calls.append(tuple(np.array(a) if isinstance(a, np.ndarray) else a for a in args))
+
+
+def csv_part(keys: list[str], durations: dict[str, float]) -> list[dict[str, Any]]:
+    rows = []
+    for key in keys:
+        title, scenario, overrides, vehicle, _ = CASES[key]
+        _Recorder.calls = []
+        with tempfile.TemporaryDirectory() as d, csv_writer(_Recorder):
+            run_reference(load_config(scenario, overrides=overrides), vehicle=vehicle, duration=durations[key],
+                          out_dir=d, show_progress=False, record=False)
+        calls, attackers = _Recorder.calls, _Recorder.attackers_seen
+        best: dict[str, float] = {}
+        for _ in range(3):
+            files = {}
+            for name, make in (("RowWriter (per row, before)", outputs.RowWriter),
+                               ("RunWriter (blocks)", functools.partial(outputs.RunWriter, block_seconds=None))):
+                with tempfile.TemporaryDirectory() as d:
+                    writer = make(Path(d), attackers)
+                    c0 = time.process_time()
+                    for call in calls:
+                        writer.write_step(*call)
+                    writer.close()
+                    best[name] = min(best.get(name, float("inf")), (time.process_time() - c0) / len(calls))
+                    files[name] = [(Path(d) / f).read_bytes() for f in ("trajectories.csv", "metrics.csv")]
+            same = len({tuple(v) for v in files.values()}) == 1
+        old = best["RowWriter (per row, before)"]
+        for name, cpu in best.items():
+            rows.append({"case": key, "title": title, "writer": name, "cpu_ms": cpu * 1e3, "speedup": old / cpu,
+                         "identical": same, "steps": len(calls)})
+    return rows
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="fewer repeats, case (a) only in part 3")
@@ -335,6 +382,13 @@ def main() -> int:
             print(f"{r['title']:30s} {r['variant']:40s} {r['loop_ms']:8.2f} {r['cpu_ms']:8.2f} "
                   f"{r['child_cpu_ms']:8.2f} {r['speed_vs_bare_loop']:12.2f} {r['speed_vs_bare_cpu']:11.2f} "
                   f"{r['rtf']:6.1f}")
+    if 5 in parts:
+        keys = (args.cases or "a,b").split(",")
+        out["csv"] = csv_part(keys, {"a": args.duration_a, "b": args.duration_b})
+        print("\nCSV writers on the recorded steps of a run (CPU per step, best of 3; files compared)")
+        for r in out["csv"]:
+            print(f"{r['title']:30s} {r['writer']:28s} {r['cpu_ms']:8.3f} ms/step  {r['speedup']:5.2f}x  "
+                  f"identical {r['identical']}  ({r['steps']} steps)")
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=2))
     return 0
