@@ -22,6 +22,9 @@ rosidl generates next to the ``.msg`` files (the same value ``rclpy`` reports as
 
 :class:`BagWriter` never blocks its caller on disk: messages go through a bounded queue to one
 writer thread; when the queue is full the message is dropped and counted (``dropped``).
+:meth:`BagWriter.write_many` queues a step's messages of one type as one item, and the thread adds them with
+:meth:`BulkMcapWriter.add_messages` (NumPy record headers and message indexes; the bytes ``mcap``'s writer
+makes one message at a time), so a fleet of a thousand topics costs microseconds, not tens of them, a message.
 :meth:`BagWriter.close` is idempotent, is registered with :mod:`atexit`, and is safe to call from a
 signal handler (it only enqueues a stop marker and joins the writer thread, which finalises the
 file); :meth:`BagWriter.close_on_signals` installs such handlers.
