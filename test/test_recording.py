@@ -487,9 +487,9 @@ def _bag_messages(bag: Path) -> list[tuple]:
 def test_write_many_gives_the_bag_of_write_one_by_one(tmp_path):
     topics = [f"/uav_{k}/odom" for k in range(40)]
     bags = {}
-    for mode in ("one", "many"):
+    for mode in ("one", "many", "many_held"):
         path = tmp_path / mode / "bag"
-        writer = BagWriter(path, chunk_size=8192)
+        writer = BagWriter(path, chunk_size=8192, hold_items=5 if mode == "many_held" else 1)
         for step in range(12):
             t_ns = T0_NS + step * DT_NS
             ids = topics[: 40 - 2 * step]  # a shrinking fleet
@@ -507,9 +507,12 @@ def test_write_many_gives_the_bag_of_write_one_by_one(tmp_path):
         assert writer.message_count == sum(writer.counts.values()) == 12 + sum(40 - 2 * s for s in range(12))
         assert not writer.write_many(topics[:1], "nav_msgs/msg/Odometry", [b"x"], T0_NS)  # closed
         bags[mode] = path
-    assert _bag_messages(bags["one"]) == _bag_messages(bags["many"])
-    assert (bags["one"] / "metadata.yaml").read_text() == (bags["many"] / "metadata.yaml").read_text()
-    _read_rosbags(bags["many"])  # readable
+    for mode in ("many", "many_held"):
+        assert _bag_messages(bags["one"]) == _bag_messages(bags[mode])
+        assert (bags["one"] / "metadata.yaml").read_text() == (bags[mode] / "metadata.yaml").read_text()
+        _read_rosbags(bags[mode])  # readable
+    with pytest.raises(ValueError):
+        BagWriter(tmp_path / "bad", hold_items=0)
 
 
 def test_bag_information_yaml_is_pyyamls_of_the_whole_document(tmp_path):

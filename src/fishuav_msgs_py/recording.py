@@ -542,6 +542,13 @@ def _message_indexes(parts: list[tuple[np.ndarray, int, np.ndarray]]) -> tuple[b
 
 
 @dataclasses.dataclass(frozen=True)
+class _Group:
+    """Queue items held by the caller (``BagWriter(hold_items=K)``), handed over as one."""
+
+    items: list[Any]
+
+
+@dataclasses.dataclass(frozen=True)
 class _Register:
     topic: str
     type_name: str
@@ -558,6 +565,10 @@ class BagWriter:
     may be called from a signal handler. ``flush_interval_s`` bounds how long a written message waits in
     memory before its chunk goes to the file. ``compression`` is the MCAP chunk compression:
     ``"none"`` (rosbag2's default), ``"zstd"`` or ``"lz4"``.
+
+    ``hold_items`` K > 1: the caller keeps its queue items (declarations, messages, batches) and hands them
+    to the thread K at a time (:meth:`hand_over` hands over what is held, :meth:`close` does too): one wake-up
+    of the writer thread, and one hand-over of the GIL, per K items instead of per item. The bag is the same.
     """
 
     def __init__(
@@ -569,9 +580,12 @@ class BagWriter:
         chunk_size: int = 1024 * 1024,
         flush_interval_s: float | None = 1.0,
         custom_data: Mapping[str, str] | None = None,
+        hold_items: int = 1,
     ) -> None:
         if queue_size < 1:
             raise ValueError("queue_size must be >= 1")
+        if hold_items < 1:
+            raise ValueError("hold_items must be >= 1")
         if compression not in _COMPRESSION:
             raise ValueError(f"compression must be one of {sorted(_COMPRESSION)}, got {compression!r}")
         self.path = Path(path)
@@ -590,6 +604,8 @@ class BagWriter:
         self._mcap.start(profile="ros2", library=f"fishuav_msgs_py.recording; {LIBRARY_IDENTIFIER}")
 
         self._queue: queue.SimpleQueue = queue.SimpleQueue()  # put() is reentrant: safe in signal handlers
+        self.hold_items = int(hold_items)
+        self._held: list[Any] = []
         self._known_topics: set[str] = set()  # topics announced to the thread (caller side)
         self._topics: dict[tuple[str, str], _Topic] = {}  # writer-thread side
         self._schemas: dict[str, int] = {}
@@ -619,7 +635,7 @@ class BagWriter:
         if self._closing or topic in self._known_topics:
             return
         self._known_topics.add(topic)
-        self._queue.put(_Register(topic, normalize_type_name(type_name), qos, type_hash))
+        self._put(_Register(topic, normalize_type_name(type_name), qos, type_hash))
 
     def write(
         self,
@@ -650,7 +666,7 @@ class BagWriter:
         log_time = time.time_ns() if log_time_ns is None else int(log_time_ns)
         publish_time = log_time if publish_time_ns is None else int(publish_time_ns)
         data = cdr_bytes if isinstance(cdr_bytes, bytes) else bytes(cdr_bytes)
-        self._queue.put((topic, normalize_type_name(type_name), data, log_time, publish_time))
+        self._put((topic, normalize_type_name(type_name), data, log_time, publish_time))
         return True
 
     def write_many(self, topics: Sequence[str], type_name: str, data: Sequence[bytes], log_time_ns: int,
@@ -677,8 +693,22 @@ class BagWriter:
         log_time = int(log_time_ns)
         publish_time = log_time if publish_time_ns is None else int(publish_time_ns)
         data = [d if isinstance(d, bytes) else bytes(d) for d in data]
-        self._queue.put(_Batch(list(topics), type_name, data, log_time, publish_time))
+        self._put(_Batch(list(topics), type_name, data, log_time, publish_time))
         return True
+
+    def _put(self, item: Any) -> None:
+        if self.hold_items == 1:
+            self._queue.put(item)
+            return
+        self._held.append(item)
+        if len(self._held) >= self.hold_items:
+            self.hand_over()
+
+    def hand_over(self) -> None:
+        """Give the writer thread the items held by ``hold_items`` (nothing to do without)."""
+        held, self._held = self._held, []
+        if held:
+            self._queue.put(_Group(held))
 
     def _count_drop(self, topic: str) -> None:
         with self._drop_lock:
@@ -726,6 +756,7 @@ class BagWriter:
         previous, self._closer = self._closer, me
         try:
             self._closing = True
+            self.hand_over()
             if self._thread.is_alive() and self._thread.ident != me:
                 self._queue.put(_STOP)
                 self._thread.join(timeout)
@@ -818,6 +849,11 @@ class BagWriter:
         """Write one queued item; True if a message went into the current chunk."""
         if isinstance(item, _Batch):
             return self._handle_batch(item)
+        if isinstance(item, _Group):
+            dirty = False
+            for inner in item.items:
+                dirty |= self._handle(inner)
+            return dirty
         if isinstance(item, _Register):
             if not self._failed:
                 try:

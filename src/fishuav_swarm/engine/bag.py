@@ -49,6 +49,7 @@ TWIST = cdr.TWIST_STAMPED
 ENCODERS = ("cdr", "rclpy")
 MAX_PENDING = 20_000  # messages (~15 MB of odometry) queued for the writer before a step waits
 QUEUE_SIZE = 1_000_000  # the BagWriter's bound (queue items); never reached while the bag waits at MAX_PENDING
+HOLD_ITEMS = 16  # BagWriter items (4 a step: clock, odometry, commands, scene) handed to its thread at once
 
 
 class EngineBag:
@@ -58,8 +59,9 @@ class EngineBag:
     ``encoder``: ``"cdr"`` (bulk CDR from the arrays, the default) or ``"rclpy"`` (a message object per
     message through ``serialize_message``, as before; the same contents, slower).
     ``max_pending``: messages queued for the writer thread beyond which a step waits (see the module docstring).
-    ``batch``: hand the writer a step's odometry and commands as one ``write_many`` each (the default) rather
-    than one ``write`` per message (the oracle; the same bag, byte for byte).
+    ``batch``: hand the writer a step's odometry and commands as one ``write_many`` each, and the writer thread
+    its items ``HOLD_ITEMS`` at a time (the default), rather than one ``write`` per message, each handed over
+    at once (the oracle; the same bag, byte for byte).
     """
 
     def __init__(self, bag_dir: str | Path, attacker_radius: float, target: np.ndarray, obstacles=None, *,
@@ -73,7 +75,7 @@ class EngineBag:
             raise ValueError(f"max_pending must be >= 1, got {max_pending!r}")
         # the queue bound is a last resort: _wait_for_room keeps the backlog near max_pending messages (plus one
         # step's batch and the one-off topic declarations, which take queue slots too)
-        self.writer = BagWriter(bag_dir, queue_size=QUEUE_SIZE)
+        self.writer = BagWriter(bag_dir, queue_size=QUEUE_SIZE, hold_items=HOLD_ITEMS if batch else 1)
         self.max_pending = int(max_pending)
         self.batch = bool(batch)
         self._submitted = self._done = 0  # messages given to the writer / known to be written (or dropped)
@@ -92,6 +94,8 @@ class EngineBag:
     def _wait_for_room(self, count: int) -> None:
         """Block until the writer thread has at most ``max_pending`` of our messages left (then queue ``count``)."""
         writer = self.writer
+        if self._submitted - self._done > self.max_pending:
+            writer.hand_over()  # what it holds counts as pending: the thread must have it to catch up
         while self._submitted - self._done > self.max_pending:  # _done only grows: no need to ask before
             self._done = writer.message_count + writer.dropped_total  # a sum over the topics
             pending = self._submitted - self._done
