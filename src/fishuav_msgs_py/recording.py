@@ -22,6 +22,9 @@ rosidl generates next to the ``.msg`` files (the same value ``rclpy`` reports as
 
 :class:`BagWriter` never blocks its caller on disk: messages go through a bounded queue to one
 writer thread; when the queue is full the message is dropped and counted (``dropped``).
+:meth:`BagWriter.write_many` queues a step's messages of one type as one item, and the thread adds them with
+:meth:`BulkMcapWriter.add_messages` (NumPy record headers and message indexes; the bytes ``mcap``'s writer
+makes one message at a time), so a fleet of a thousand topics costs microseconds, not tens of them, a message.
 :meth:`BagWriter.close` is idempotent, is registered with :mod:`atexit`, and is safe to call from a
 signal handler (it only enqueues a stop marker and joins the writer thread, which finalises the
 file); :meth:`BagWriter.close_on_signals` installs such handlers.
@@ -46,13 +49,17 @@ import struct
 import sys
 import threading
 import time
+import zlib
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from functools import cache
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
-from mcap.writer import LIBRARY_IDENTIFIER, CompressionType
+from mcap.opcode import Opcode
+from mcap.records import ChunkIndex
+from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, IndexType
 from mcap.writer import Writer as McapWriter
 
 LOG = logging.getLogger(__name__)
@@ -89,8 +96,10 @@ def type_name_of(msg_class: type) -> str:
     return f"{pkg}/msg/{msg_class.__name__}"
 
 
+@cache
 def normalize_type_name(type_name: str) -> str:
-    """``pkg/Type`` or ``pkg/msg/Type`` -> ``pkg/msg/Type``; raises ValueError on anything else."""
+    """``pkg/Type`` or ``pkg/msg/Type`` -> ``pkg/msg/Type``; raises ValueError on anything else (cached: the
+    writer asks once per message)."""
     parts = type_name.strip("/").split("/")
     if len(parts) == 2:
         parts = [parts[0], "msg", parts[1]]
@@ -252,9 +261,68 @@ def _dump_yaml(data: Any) -> str:
 
 
 def qos_profiles_yaml(qos: Any) -> str:
-    """``offered_qos_profiles`` channel-metadata string (YAML list; ``""`` for no profile)."""
+    """``offered_qos_profiles`` channel-metadata string (YAML list; ``""`` for no profile).
+
+    Cached by the profiles' ``repr``: a bag declares thousands of topics with a handful of distinct profiles, and
+    PyYAML's pure-Python emitter takes about a millisecond a list.
+    """
     profiles = _qos_list(qos)
-    return _dump_yaml(profiles).rstrip("\n") if profiles else ""
+    if not profiles:
+        return ""
+    key = repr(profiles)
+    text = _PROFILES_YAML.get(key)
+    if text is None:
+        text = _PROFILES_YAML[key] = _dump_yaml(profiles).rstrip("\n")
+    return text
+
+
+_PROFILES_YAML: dict[str, str] = {}
+
+_TOPICS_PLACEHOLDER = "fishuav-topics-placeholder"
+_NAME_PLACEHOLDER = "/fishuav-name-placeholder"
+_COUNT_PLACEHOLDER = "fishuav-count-placeholder"
+_PLAIN_TOPIC = re.compile(r"/[A-Za-z0-9_/]*")  # emitted as themselves, a plain scalar
+_ENTRY_TEMPLATES: dict[tuple[str, str], str] = {}
+
+
+def dump_bag_information(info: Mapping[str, Any], key: str | None = None) -> str:
+    """``_dump_yaml(info)`` (``key``: of ``{key: info}``), the bag's metadata document, with the
+    ``topics_with_message_count`` entries filled into templates: the same text, without PyYAML's emitter
+    walking thousands of topics (what :func:`_dump_yaml` of the whole document gives is the oracle).
+
+    A topic entry is dumped once per distinct metadata (type, QoS, hash) with placeholders for the name and the
+    count, then indented to where the list sits; names that are not plain ROS names are dumped one by one.
+    """
+    topics = info["topics_with_message_count"]
+    if not topics:
+        return _dump_yaml(info if key is None else {key: info})
+    skeleton = dict(info, topics_with_message_count=[_TOPICS_PLACEHOLDER])
+    text = _dump_yaml(skeleton if key is None else {key: skeleton})
+    marker = f"- {_TOPICS_PLACEHOLDER}\n"
+    at = text.index(marker)
+    line_start = text.rfind("\n", 0, at) + 1
+    indent = text[line_start:at]
+    entries = "".join(_topic_entry_yaml(entry, indent) for entry in topics)
+    return text[:line_start] + entries + text[at + len(marker):]
+
+
+def _topic_entry_yaml(entry: Mapping[str, Any], indent: str) -> str:
+    meta, count = entry["topic_metadata"], entry["message_count"]
+    name = meta["name"]
+    if (list(entry) != ["topic_metadata", "message_count"] or type(count) is not int
+            or not _PLAIN_TOPIC.fullmatch(name)):
+        return _indent(_dump_yaml([dict(entry)]), indent)
+    template_meta = dict(meta, name=_NAME_PLACEHOLDER)
+    key = (repr(template_meta), indent)
+    template = _ENTRY_TEMPLATES.get(key)
+    if template is None:
+        template = _ENTRY_TEMPLATES[key] = _indent(
+            _dump_yaml([{"topic_metadata": template_meta, "message_count": _COUNT_PLACEHOLDER}]), indent)
+    return template.replace(_NAME_PLACEHOLDER, name, 1).replace(_COUNT_PLACEHOLDER, str(count), 1)
+
+
+def _indent(text: str, prefix: str) -> str:
+    return "".join(prefix + line for line in text.splitlines(keepends=True))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -275,6 +343,212 @@ class _Topic:
 
 
 @dataclasses.dataclass(frozen=True)
+class _Batch:
+    """Messages of one type and one time on several topics (:meth:`BagWriter.write_many`): one queue item."""
+
+    topics: Sequence[str]
+    type_name: str
+    data: Sequence[bytes]
+    log_time: int
+    publish_time: int
+
+
+_MESSAGE_HEADER = np.dtype([("opcode", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"),
+                            ("log_time", "<u8"), ("publish_time", "<u8")])  # a Message record before its data
+_INDEX_HEADER = np.dtype([("opcode", "u1"), ("length", "<u8"), ("channel", "<u2"), ("records", "<u4")])
+_INDEX_RECORD = np.dtype([("log_time", "<u8"), ("offset", "<u8")])
+
+
+_CHUNK_INDEX_OFFSET = np.dtype([("channel", "<u2"), ("offset", "<u8")])
+
+
+class _ChunkIndex(ChunkIndex):
+    """``mcap.records.ChunkIndex`` that writes itself in one piece (the same bytes): in a bag of thousands of
+    topics every chunk index lists thousands of message-index offsets, which ``ChunkIndex.write`` writes two
+    ``struct.pack`` calls each."""
+
+    def write(self, stream: Any) -> None:
+        pairs = np.empty(len(self.message_index_offsets), dtype=_CHUNK_INDEX_OFFSET)
+        pairs["channel"] = list(self.message_index_offsets)
+        pairs["offset"] = list(self.message_index_offsets.values())
+        compression = self.compression.encode()
+        body = b"".join((struct.pack("<QQQQI", self.message_start_time, self.message_end_time,
+                                     self.chunk_start_offset, self.chunk_length, 10 * len(pairs)),
+                         pairs.tobytes(), struct.pack("<QI", self.message_index_length, len(compression)),
+                         compression, struct.pack("<QQ", self.compressed_size, self.uncompressed_size)))
+        stream.write(struct.pack("<BQ", int(Opcode.CHUNK_INDEX), len(body)) + body)
+
+
+class BulkMcapWriter(McapWriter):
+    """``mcap.writer.Writer`` with :meth:`add_messages`: a batch of messages written into the chunk with NumPy.
+
+    The file is byte for byte what ``Writer.add_message`` called once per message writes (the same records,
+    message indexes, chunk boundaries, chunk indexes and statistics; ``mcap``'s own writer is the oracle of the
+    tests). The batch's Message record headers are one structured array, the chunk's message indexes are kept
+    as arrays (channel, log time, offset) and written at the chunk's end as one block, grouped by channel in
+    order of first appearance as ``ChunkBuilder`` groups them; ``add_message`` goes the same way; the chunk
+    indexes of the summary are written in one piece each (:class:`_ChunkIndex`). This uses the
+    ``mcap`` 1.x writer's internals (its chunk builder, statistics and ``__finalize_chunk``); a writer without
+    chunks uses ``Writer.add_message`` as it is.
+    """
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._index_parts: list[tuple[np.ndarray, int, np.ndarray]] = []  # the chunk's (channels, log time, offsets)
+
+    def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int = 0) -> None:
+        """``Writer.add_message`` (through :meth:`add_messages`, so the chunk's message index stays whole)."""
+        self.add_messages([channel_id], log_time, [data], [sequence], publish_time)
+
+    def add_messages(self, channel_ids: Sequence[int], log_time: int, data: Sequence[bytes],
+                     sequences: Sequence[int], publish_time: int | None = None) -> None:
+        """Add ``data[i]`` on ``channel_ids[i]`` with ``sequences[i]``, all at ``log_time`` (and
+        ``publish_time``, default ``log_time``), as ``Writer.add_message`` in order would."""
+        publish_time = log_time if publish_time is None else publish_time
+        n = len(data)
+        if not (len(channel_ids) == len(sequences) == n):
+            raise ValueError("channel_ids, data and sequences must have the same length")
+        builder = self._Writer__chunk_builder
+        if builder is None:
+            for channel, message, sequence in zip(channel_ids, data, sequences, strict=True):
+                McapWriter.add_message(self, channel, log_time, message, publish_time, sequence)
+            return
+        if not n:
+            return
+        stats = self._Writer__statistics
+        stats.message_start_time = log_time if stats.message_count == 0 else min(log_time, stats.message_start_time)
+        stats.message_end_time = max(log_time, stats.message_end_time)
+        stats.message_count += n
+        counts = stats.channel_message_counts
+        for channel in channel_ids:
+            counts[channel] += 1
+        channels = np.asarray(channel_ids, dtype=np.int64)
+        header = np.empty(n, dtype=_MESSAGE_HEADER)
+        header["opcode"] = int(Opcode.MESSAGE)
+        lengths = np.fromiter(map(len, data), dtype=np.int64, count=n)
+        header["length"] = 22 + lengths
+        header["channel"] = channels
+        header["sequence"] = np.asarray(sequences, dtype=np.int64)
+        header["log_time"] = log_time
+        header["publish_time"] = publish_time
+        raw = header.tobytes()
+        size = _MESSAGE_HEADER.itemsize
+        limit = self._Writer__chunk_size
+        done = 0
+        while done < n:
+            buffer = builder.record_writer._buffer
+            start = buffer.tell()
+            ends = start + np.cumsum(31 + lengths[done:])
+            # Writer.add_message finalises the chunk after the message that overfills it
+            stop = done + min(int(np.searchsorted(ends, limit, side="right")) + 1, n - done)
+            if builder.num_messages == 0:
+                builder.message_start_time = log_time
+            else:
+                builder.message_start_time = min(builder.message_start_time, log_time)
+            builder.message_end_time = max(builder.message_end_time, log_time)
+            parts: list[bytes] = [b""] * (2 * (stop - done))
+            parts[0::2] = [raw[i * size:(i + 1) * size] for i in range(done, stop)]
+            parts[1::2] = data[done:stop]
+            buffer.write(b"".join(parts))
+            offsets = np.concatenate([[start], ends[:stop - done - 1]])
+            self._index_parts.append((channels[done:stop], log_time, offsets))
+            builder.num_messages += stop - done
+            done = stop
+            if buffer.tell() > limit:
+                self._Writer__finalize_chunk()
+
+    def _Writer__finalize_chunk(self) -> None:  # noqa: N802 (overrides Writer.__finalize_chunk)
+        """``Writer.__finalize_chunk``: the chunk record, then its message indexes (from the arrays, one block),
+        then its chunk index."""
+        builder = self._Writer__chunk_builder
+        if not builder or builder.num_messages == 0:
+            return
+        self._Writer__statistics.chunk_count += 1
+        chunk_data = builder.end()
+        compression_type = self._Writer__compression
+        if compression_type == CompressionType.LZ4:
+            import lz4.frame  # noqa: PLC0415
+
+            compression, compressed = "lz4", lz4.frame.compress(chunk_data)
+        elif compression_type == CompressionType.ZSTD:
+            import zstandard  # noqa: PLC0415
+
+            compression, compressed = "zstd", zstandard.compress(chunk_data)
+        else:
+            compression, compressed = "", chunk_data
+        crc = zlib.crc32(chunk_data) if self._Writer__enable_crcs else 0
+        name = compression.encode()
+        head = struct.pack(f"<QQQII{len(name)}sQ", builder.message_start_time, builder.message_end_time,
+                           len(chunk_data), crc, len(name), name, len(compressed))
+        records = self._Writer__record_builder
+        stream = self._Writer__stream
+        self._Writer__flush()
+        chunk_start_offset = stream.tell()
+        # Chunk.write's record, straight to the stream (no copy of the data through the record builder)
+        head = struct.pack("<BQ", int(Opcode.CHUNK), len(head) + len(compressed)) + head
+        stream.write(head)
+        stream.write(compressed)
+        if self._Writer__enable_data_crcs:  # what Writer.__flush adds up for the data section
+            self._Writer__data_section_crc = zlib.crc32(compressed, zlib.crc32(head, self._Writer__data_section_crc))
+        chunk_index = _ChunkIndex(message_start_time=builder.message_start_time,
+                                  message_end_time=builder.message_end_time, chunk_start_offset=chunk_start_offset,
+                                  chunk_length=len(head) + len(compressed), message_index_offsets={},
+                                  message_index_length=0, compression=compression, compressed_size=len(compressed),
+                                  uncompressed_size=len(chunk_data))
+        if self._Writer__index_types & IndexType.MESSAGE:
+            block, order, starts = _message_indexes(self._index_parts)
+            chunk_index.message_index_offsets = dict(zip(order.tolist(), (stream.tell() + starts).tolist(),
+                                                         strict=True))
+            records.write(block)
+        self._index_parts = []
+        chunk_index.message_index_length = records.count
+        self._Writer__flush()
+        self._Writer__chunk_indices.append(chunk_index)
+        builder.reset()
+
+
+def _message_indexes(parts: list[tuple[np.ndarray, int, np.ndarray]]) -> tuple[bytes, np.ndarray, np.ndarray]:
+    """A chunk's MessageIndex records as ``ChunkBuilder`` makes them: one per channel, in order of the channel's
+    first message, each with its messages' (log time, offset) in order. Returns the bytes, the channels in
+    order and where each record starts in the bytes."""
+    channels = np.concatenate([c for c, _, _ in parts])
+    times = np.concatenate([np.full(len(c), t, dtype=np.int64) for c, t, _ in parts])
+    offsets = np.concatenate([o for _, _, o in parts])
+    unique, first, inverse, counts = np.unique(channels, return_index=True, return_inverse=True, return_counts=True)
+    by_first = np.argsort(first, kind="stable")
+    order = unique[by_first]  # channels in order of first appearance
+    rank = np.empty(len(unique), dtype=np.int64)
+    rank[by_first] = np.arange(len(unique))
+    message_rank = rank[inverse.reshape(-1)]
+    sorted_messages = np.argsort(message_rank, kind="stable")  # grouped by channel, in order within a channel
+    counts = counts[by_first]
+    sizes = 15 + 16 * counts
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
+    out = np.zeros(int(sizes.sum()), dtype=np.uint8)
+    header = np.empty(len(order), dtype=_INDEX_HEADER)
+    header["opcode"] = int(Opcode.MESSAGE_INDEX)
+    header["length"] = 6 + 16 * counts
+    header["channel"] = order
+    header["records"] = 16 * counts
+    out[(starts[:, None] + np.arange(15)).reshape(-1)] = header.view(np.uint8).reshape(-1)
+    record = np.empty(len(channels), dtype=_INDEX_RECORD)
+    record["log_time"] = times[sorted_messages]
+    record["offset"] = offsets[sorted_messages]
+    group_start = np.repeat(starts + 15, counts)
+    within = np.arange(len(channels)) - np.repeat(np.cumsum(counts) - counts, counts)
+    at = group_start + 16 * within
+    out[(at[:, None] + np.arange(16)).reshape(-1)] = record.view(np.uint8).reshape(-1)
+    return out.tobytes(), order, starts
+
+
+@dataclasses.dataclass(frozen=True)
+class _Group:
+    """Queue items held by the caller (``BagWriter(hold_items=K)``), handed over as one."""
+
+    items: list[Any]
+
+
+@dataclasses.dataclass(frozen=True)
 class _Register:
     topic: str
     type_name: str
@@ -291,6 +565,10 @@ class BagWriter:
     may be called from a signal handler. ``flush_interval_s`` bounds how long a written message waits in
     memory before its chunk goes to the file. ``compression`` is the MCAP chunk compression:
     ``"none"`` (rosbag2's default), ``"zstd"`` or ``"lz4"``.
+
+    ``hold_items`` K > 1: the caller keeps its queue items (declarations, messages, batches) and hands them
+    to the thread K at a time (:meth:`hand_over` hands over what is held, :meth:`close` does too): one wake-up
+    of the writer thread, and one hand-over of the GIL, per K items instead of per item. The bag is the same.
     """
 
     def __init__(
@@ -302,9 +580,12 @@ class BagWriter:
         chunk_size: int = 1024 * 1024,
         flush_interval_s: float | None = 1.0,
         custom_data: Mapping[str, str] | None = None,
+        hold_items: int = 1,
     ) -> None:
         if queue_size < 1:
             raise ValueError("queue_size must be >= 1")
+        if hold_items < 1:
+            raise ValueError("hold_items must be >= 1")
         if compression not in _COMPRESSION:
             raise ValueError(f"compression must be one of {sorted(_COMPRESSION)}, got {compression!r}")
         self.path = Path(path)
@@ -319,10 +600,12 @@ class BagWriter:
         self.error: BaseException | None = None  # first failure of the writer thread, if any
 
         self._stream = open(self.mcap_path, "wb")  # closed by _finalize
-        self._mcap = McapWriter(self._stream, chunk_size=chunk_size, compression=_COMPRESSION[compression])
+        self._mcap = BulkMcapWriter(self._stream, chunk_size=chunk_size, compression=_COMPRESSION[compression])
         self._mcap.start(profile="ros2", library=f"fishuav_msgs_py.recording; {LIBRARY_IDENTIFIER}")
 
         self._queue: queue.SimpleQueue = queue.SimpleQueue()  # put() is reentrant: safe in signal handlers
+        self.hold_items = int(hold_items)
+        self._held: list[Any] = []
         self._known_topics: set[str] = set()  # topics announced to the thread (caller side)
         self._topics: dict[tuple[str, str], _Topic] = {}  # writer-thread side
         self._schemas: dict[str, int] = {}
@@ -335,6 +618,7 @@ class BagWriter:
         self._finalized = threading.Event()
         self._finalize_lock = threading.Lock()
         self._failed = False
+        self._written = 0  # messages in the bag so far (writer thread)
         self._thread = threading.Thread(target=self._run, name=f"BagWriter[{self.path.name}]", daemon=True)
         self._thread.start()
         atexit.register(self._atexit_close)
@@ -351,7 +635,7 @@ class BagWriter:
         if self._closing or topic in self._known_topics:
             return
         self._known_topics.add(topic)
-        self._queue.put(_Register(topic, normalize_type_name(type_name), qos, type_hash))
+        self._put(_Register(topic, normalize_type_name(type_name), qos, type_hash))
 
     def write(
         self,
@@ -382,8 +666,49 @@ class BagWriter:
         log_time = time.time_ns() if log_time_ns is None else int(log_time_ns)
         publish_time = log_time if publish_time_ns is None else int(publish_time_ns)
         data = cdr_bytes if isinstance(cdr_bytes, bytes) else bytes(cdr_bytes)
-        self._queue.put((topic, normalize_type_name(type_name), data, log_time, publish_time))
+        self._put((topic, normalize_type_name(type_name), data, log_time, publish_time))
         return True
+
+    def write_many(self, topics: Sequence[str], type_name: str, data: Sequence[bytes], log_time_ns: int,
+                   qos: Any = None, *, publish_time_ns: int | None = None) -> bool:
+        """Queue messages of one type and one time, ``data[i]`` on ``topics[i]``, as one item; never blocks.
+
+        The bag holds what ``write`` of each message in order would give it (the same records, sequence numbers,
+        counts); the writer thread adds them with :meth:`BulkMcapWriter.add_messages`. A full queue (or a closed
+        or failed writer) drops the whole batch (False; each message counted in :attr:`dropped`).
+        """
+        if len(topics) != len(data):
+            raise ValueError(f"{len(topics)} topics for {len(data)} messages")
+        if self._closing or not topics:
+            return not topics
+        if self._failed or self._queue.qsize() >= self.queue_size:
+            for topic in topics:
+                self._count_drop(topic)
+            return False
+        type_name = normalize_type_name(type_name)
+        known = self._known_topics
+        for topic in topics:
+            if topic not in known:
+                self.add_topic(topic, type_name, qos)
+        log_time = int(log_time_ns)
+        publish_time = log_time if publish_time_ns is None else int(publish_time_ns)
+        data = [d if isinstance(d, bytes) else bytes(d) for d in data]
+        self._put(_Batch(list(topics), type_name, data, log_time, publish_time))
+        return True
+
+    def _put(self, item: Any) -> None:
+        if self.hold_items == 1:
+            self._queue.put(item)
+            return
+        self._held.append(item)
+        if len(self._held) >= self.hold_items:
+            self.hand_over()
+
+    def hand_over(self) -> None:
+        """Give the writer thread the items held by ``hold_items`` (nothing to do without)."""
+        held, self._held = self._held, []
+        if held:
+            self._queue.put(_Group(held))
 
     def _count_drop(self, topic: str) -> None:
         with self._drop_lock:
@@ -404,7 +729,8 @@ class BagWriter:
 
     @property
     def message_count(self) -> int:
-        return sum(self.counts.values())
+        """Messages written to the bag so far (the sum of :attr:`counts`)."""
+        return self._written
 
     @property
     def dropped(self) -> dict[str, int]:
@@ -430,6 +756,7 @@ class BagWriter:
         previous, self._closer = self._closer, me
         try:
             self._closing = True
+            self.hand_over()
             if self._thread.is_alive() and self._thread.ident != me:
                 self._queue.put(_STOP)
                 self._thread.join(timeout)
@@ -520,6 +847,13 @@ class BagWriter:
 
     def _handle(self, item: Any) -> bool:
         """Write one queued item; True if a message went into the current chunk."""
+        if isinstance(item, _Batch):
+            return self._handle_batch(item)
+        if isinstance(item, _Group):
+            dirty = False
+            for inner in item.items:
+                dirty |= self._handle(inner)
+            return dirty
         if isinstance(item, _Register):
             if not self._failed:
                 try:
@@ -539,6 +873,32 @@ class BagWriter:
             self._fail(exc)
             self._count_drop(topic)
             return False
+        self._written += 1
+        self._min_time = log_time if self._min_time is None else min(self._min_time, log_time)
+        self._max_time = log_time if self._max_time is None else max(self._max_time, log_time)
+        return True
+
+    def _handle_batch(self, batch: _Batch) -> bool:
+        """Write one :class:`_Batch`; True if it went into the current chunk."""
+        if self._failed:
+            for topic in batch.topics:
+                self._count_drop(topic)
+            return False
+        try:
+            infos = [self._register(topic, batch.type_name, None, None) for topic in batch.topics]
+            sequences = []
+            for info in infos:
+                info.count += 1
+                sequences.append(info.count)
+            self._mcap.add_messages([info.channel_id for info in infos], batch.log_time, batch.data, sequences,
+                                    batch.publish_time)
+        except Exception as exc:
+            self._fail(exc)
+            for topic in batch.topics:
+                self._count_drop(topic)
+            return False
+        self._written += len(infos)
+        log_time = batch.log_time
         self._min_time = log_time if self._min_time is None else min(self._min_time, log_time)
         self._max_time = log_time if self._max_time is None else max(self._max_time, log_time)
         return True
@@ -628,14 +988,14 @@ class BagWriter:
                 info = self._bag_information()
                 if not self._stream.closed:
                     try:
-                        self._mcap.add_metadata("rosbag2", {"serialized_metadata": _dump_yaml(info)})
+                        self._mcap.add_metadata("rosbag2", {"serialized_metadata": dump_bag_information(info)})
                         self._mcap.finish()
                         self._stream.flush()
                         os.fsync(self._stream.fileno())
                     finally:
                         self._stream.close()
                 tmp = self.metadata_path.with_suffix(".yaml.tmp")
-                tmp.write_text(_dump_yaml({"rosbag2_bagfile_information": info}), encoding="utf-8")
+                tmp.write_text(dump_bag_information(info, "rosbag2_bagfile_information"), encoding="utf-8")
                 tmp.replace(self.metadata_path)
                 if self.dropped_total:
                     LOG.warning("bag %s: %d messages dropped %s", self.path, self.dropped_total, self.dropped)

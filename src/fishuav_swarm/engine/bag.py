@@ -49,6 +49,7 @@ TWIST = cdr.TWIST_STAMPED
 ENCODERS = ("cdr", "rclpy")
 MAX_PENDING = 20_000  # messages (~15 MB of odometry) queued for the writer before a step waits
 QUEUE_SIZE = 1_000_000  # the BagWriter's bound (queue items); never reached while the bag waits at MAX_PENDING
+HOLD_ITEMS = 16  # BagWriter items (4 a step: clock, odometry, commands, scene) handed to its thread at once
 
 
 class EngineBag:
@@ -58,10 +59,14 @@ class EngineBag:
     ``encoder``: ``"cdr"`` (bulk CDR from the arrays, the default) or ``"rclpy"`` (a message object per
     message through ``serialize_message``, as before; the same contents, slower).
     ``max_pending``: messages queued for the writer thread beyond which a step waits (see the module docstring).
+    ``batch``: hand the writer a step's odometry and commands as one ``write_many`` each, and the writer thread
+    its items ``HOLD_ITEMS`` at a time (the default), rather than one ``write`` per message, each handed over
+    at once (the oracle; the same bag, byte for byte).
     """
 
     def __init__(self, bag_dir: str | Path, attacker_radius: float, target: np.ndarray, obstacles=None, *,
-                 marker_every: int = 1, encoder: str = "cdr", max_pending: int = MAX_PENDING) -> None:
+                 marker_every: int = 1, encoder: str = "cdr", max_pending: int = MAX_PENDING,
+                 batch: bool = True) -> None:
         if isinstance(marker_every, bool) or not isinstance(marker_every, int | np.integer) or marker_every < 1:
             raise ValueError(f"marker_every must be an integer >= 1, got {marker_every!r}")
         if encoder not in ENCODERS:
@@ -70,8 +75,9 @@ class EngineBag:
             raise ValueError(f"max_pending must be >= 1, got {max_pending!r}")
         # the queue bound is a last resort: _wait_for_room keeps the backlog near max_pending messages (plus one
         # step's batch and the one-off topic declarations, which take queue slots too)
-        self.writer = BagWriter(bag_dir, queue_size=QUEUE_SIZE)
+        self.writer = BagWriter(bag_dir, queue_size=QUEUE_SIZE, hold_items=HOLD_ITEMS if batch else 1)
         self.max_pending = int(max_pending)
+        self.batch = bool(batch)
         self._submitted = self._done = 0  # messages given to the writer / known to be written (or dropped)
         self.scene = markers.SceneMarkers(track_target=True)  # draws a moving target's path (SPEC §8.1)
         self.obstacles = obstacles  # SPEC §8.2, drawn in every scene (None: none)
@@ -82,10 +88,14 @@ class EngineBag:
         self._checked: set[tuple] = set()
         self._odom_topics: dict[int, tuple[str, str]] = {}
         self._cmd_topics: dict[int, str] = {}
+        self._last_odometry_names: tuple[tuple[bytes, int], tuple[list[str], list[str]]] | None = None
+        self._last_command_topics: tuple[bytes, list[str]] | None = None
 
     def _wait_for_room(self, count: int) -> None:
         """Block until the writer thread has at most ``max_pending`` of our messages left (then queue ``count``)."""
         writer = self.writer
+        if self._submitted - self._done > self.max_pending:
+            writer.hand_over()  # what it holds counts as pending: the thread must have it to catch up
         while self._submitted - self._done > self.max_pending:  # _done only grows: no need to ask before
             self._done = writer.message_count + writer.dropped_total  # a sum over the topics
             pending = self._submitted - self._done
@@ -93,6 +103,27 @@ class EngineBag:
                 break
             time.sleep(min(0.05, max(0.001, (pending - self.max_pending) * 20e-6)))  # ~20 µs per message
         self._submitted += count
+
+    def _odometry_names(self, ids: np.ndarray, attackers: int) -> tuple[list[str], list[str]]:
+        """The odometry topics and child frames of the UAVs ``ids`` then of ``attackers`` attackers (the lists of
+        the last call again while the fleet is the same)."""
+        key = (np.asarray(ids, dtype=np.int64).tobytes(), attackers)
+        if self._last_odometry_names is not None and self._last_odometry_names[0] == key:
+            return self._last_odometry_names[1]
+        uavs = [self._uav(int(k)) for k in ids]
+        topics = [topic for topic, _ in uavs] + [names.attacker_odom_topic(j) for j in range(attackers)]
+        frames = [frame for _, frame in uavs] + [names.attacker_base_link(j) for j in range(attackers)]
+        self._last_odometry_names = (key, (topics, frames))
+        return topics, frames
+
+    def _command_topics(self, ids: np.ndarray) -> list[str]:
+        """The command topics of the UAVs ``ids`` (the last call's list again while the fleet is the same)."""
+        key = np.asarray(ids, dtype=np.int64).tobytes()
+        if self._last_command_topics is not None and self._last_command_topics[0] == key:
+            return self._last_command_topics[1]
+        topics = [self._cmd_topic(int(k)) for k in ids]
+        self._last_command_topics = (key, topics)
+        return topics
 
     def _uav(self, k: int) -> tuple[str, str]:
         entry = self._odom_topics.get(k)
@@ -106,20 +137,16 @@ class EngineBag:
         (``attacker``: positions and velocities (K, 3))."""
         t_ns = _stamp_ns(t)
         put = self.writer.write
-        uavs = [self._uav(int(k)) for k in ids]
         k = 0 if attacker is None else np.asarray(attacker[0]).reshape(-1, 3).shape[0]
-        self._wait_for_room(1 + len(uavs) + k)
+        topics, frames = self._odometry_names(ids, k)
+        n = len(topics) - k
+        self._wait_for_room(1 + len(topics))
         put(names.CLOCK, cdr.CLOCK, cdr.clock(t), t_ns, qos.CLOCK_QOS)
-        n = len(uavs)
         columns = [state[key][:n] for key in ("position", "velocity", "euler", "body_rates")]
-        frames = [frame for _, frame in uavs]
-        topics = [topic for topic, _ in uavs]
         if attacker is not None:  # the attackers' rows after the UAVs' (no attitude, no body rates)
             positions, velocities = (np.asarray(a, dtype=float).reshape(-1, 3) for a in attacker)
             attacker_rows = (positions, velocities, np.zeros((k, 3)), np.zeros((k, 3)))
             columns = [np.concatenate([c, a]) for c, a in zip(columns, attacker_rows, strict=True)]
-            frames += [names.attacker_base_link(j) for j in range(k)]
-            topics += [names.attacker_odom_topic(j) for j in range(k)]
         if not topics:
             return
         if self.encoder == "rclpy":
@@ -127,8 +154,7 @@ class EngineBag:
                     for row in range(len(topics))]
         else:
             data = cdr.odometry(*columns, t, frames)
-        for topic, message in zip(topics, data, strict=True):
-            put(topic, ODOMETRY, message, t_ns, qos.ODOM_QOS)
+        self._put_many(topics, ODOMETRY, data, t_ns, qos.ODOM_QOS)
 
     def write_decisions(self, t: float, ids: np.ndarray, commands: np.ndarray, positions: np.ndarray,
                         zone: np.ndarray, adjacency: np.ndarray, w_food: np.ndarray, w_attacker: np.ndarray | None,
@@ -138,7 +164,7 @@ class EngineBag:
         publishes them."""
         t_ns = _stamp_ns(t)
         put = self.writer.write
-        topics = [self._cmd_topic(int(k)) for k in ids]
+        topics = self._command_topics(ids)
         due = self._decisions % self.marker_every == 0
         self._decisions += 1
         self._wait_for_room(len(topics) + due)
@@ -146,8 +172,7 @@ class EngineBag:
             data = [serialize_message(codecs.twist_stamped(commands[row], t)) for row in range(len(topics))]
         else:
             data = cdr.twist_stamped(commands[:len(topics)], t) if topics else []
-        for topic, message in zip(topics, data, strict=True):
-            put(topic, TWIST, message, t_ns, qos.COMMAND_QOS)
+        self._put_many(topics, TWIST, data, t_ns, qos.COMMAND_QOS)
         target = self.target if target is None else target
         edges = _edges(adjacency, len(topics))
         args = (t, ids, positions, zone, target, attacker_position, self.attacker_radius, edges, w_food,
@@ -175,6 +200,14 @@ class EngineBag:
             self.scene.shown = shown
         put(names.MARKERS, cdr.MARKER_ARRAY, data, t_ns, qos.STATE_QOS)
 
+    def _put_many(self, topics: list[str], type_name: str, data: list[bytes], t_ns: int, profile) -> None:
+        """One step's messages of one type: one ``write_many`` (``batch=False``: ``write`` each, the oracle)."""
+        if self.batch:
+            self.writer.write_many(topics, type_name, data, t_ns, profile)
+            return
+        for topic, message in zip(topics, data, strict=True):
+            self.writer.write(topic, type_name, message, t_ns, profile)
+
     def _cmd_topic(self, k: int) -> str:
         topic = self._cmd_topics.get(k)
         if topic is None:
@@ -201,6 +234,25 @@ class EngineBag:
 
 
 def _edges(adjacency: np.ndarray, n: int) -> np.ndarray:
+    """(E, 2) the pairs (a < b) of the (N, N) ``adjacency``, row-major: :func:`_edges_oracle`'s, found by words.
+
+    ``np.nonzero`` of a million booleans costs milliseconds; the graph is sparse, so the matrix is scanned as
+    8-byte words (``flatnonzero`` of 125 000 words) and only the nonzero words are looked into.
+    """
+    adjacency = np.asarray(adjacency)
+    if adjacency.shape != (n, n):
+        raise ValueError(f"adjacency must be ({n}, {n}), got {adjacency.shape}")
+    flat = np.ascontiguousarray(adjacency, dtype=bool).reshape(-1).view(np.uint8)
+    whole = flat.size // 8 * 8
+    words = np.flatnonzero(flat[:whole].view(np.uint64))
+    word, byte = np.nonzero(flat[:whole].reshape(-1, 8)[words])
+    index = np.concatenate([words[word] * 8 + byte, np.flatnonzero(flat[whole:]) + whole])
+    a, b = np.divmod(index, n) if n else (index, index)
+    upper = a < b
+    return np.stack([a[upper], b[upper]], axis=1).astype(np.int64)
+
+
+def _edges_oracle(adjacency: np.ndarray, n: int) -> np.ndarray:
     """(E, 2) the pairs (a < b) of the (N, N) ``adjacency``, row-major: ``np.nonzero(np.triu(adjacency, 1))``."""
     adjacency = np.asarray(adjacency)
     if adjacency.shape != (n, n):
