@@ -47,9 +47,11 @@ import importlib.util
 import json
 import math
 import os
+import struct
 import subprocess
 import sys
 import time
+import zlib
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -346,44 +348,76 @@ def _figure(width: float, height: float, dpi: float | None = None) -> Figure:
     return fig
 
 
-PNG_COMPRESS_LEVEL = 3  # zlib level of the PNG figures: faster than Pillow's 6, files a few % larger
+PNG_COMPRESS_LEVEL = 1  # zlib level of the PNG figures (unfiltered rows: 3x faster than Pillow's level 3)
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def _png_chunk(kind: bytes, payload: bytes) -> bytes:
+    return struct.pack(">I", len(payload)) + kind + payload + struct.pack(">I", zlib.crc32(kind + payload))
+
+
+def png_bytes(rgb: np.ndarray, dpi: float) -> bytes:
+    """An 8-bit RGB PNG of ``rgb`` (H, W, 3) uint8, rows unfiltered, zlib level :data:`PNG_COMPRESS_LEVEL`.
+
+    What Pillow writes, without its per-row adaptive filter (most of its time; the figures are mostly flat
+    colour, so the files are about as small): the ``pHYs`` resolution of ``dpi`` and the ``Software`` text
+    matplotlib writes.
+    """
+    height, width = rgb.shape[:2]
+    rows = np.zeros((height, 1 + 3 * width), dtype=np.uint8)  # each row: filter type 0 (none), then the pixels
+    rows[:, 1:] = rgb.reshape(height, 3 * width)
+    per_metre = round(dpi / 0.0254)
+    software = f"Matplotlib version{matplotlib.__version__}, https://matplotlib.org/"
+    return b"".join((PNG_SIGNATURE,
+                     _png_chunk(b"IHDR", struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)),
+                     _png_chunk(b"tEXt", b"Software\0" + software.encode("latin-1")),
+                     _png_chunk(b"pHYs", struct.pack(">IIB", per_metre, per_metre, 1)),
+                     _png_chunk(b"IDAT", zlib.compress(rows.tobytes(), PNG_COMPRESS_LEVEL)),
+                     _png_chunk(b"IEND", b"")))
+
+
+def _write_png(fig: Figure, path: Path, dpi: float) -> None:
+    """The canvas of ``fig`` as drawn (at ``dpi``) to an RGB PNG: the figures are opaque, so the alpha channel
+    would only cost encoding time and bytes."""
+    path.write_bytes(png_bytes(np.asarray(fig.canvas.buffer_rgba())[..., :3], dpi))
 
 
 def _save(fig: Figure, path: Path, dpi: float) -> None:
-    """``fig.savefig(path, dpi=dpi)`` as an RGB PNG: the figures are opaque, so the alpha channel only costs
-    encoding time (about a third of it) and bytes."""
-    from PIL import Image, PngImagePlugin  # noqa: PLC0415 (matplotlib's own PNG writer uses Pillow too)
-
+    """``fig.savefig(path, dpi=dpi)`` as an RGB PNG (:func:`_write_png`)."""
     fig.set_dpi(dpi)
     fig.canvas.draw()
-    image = Image.fromarray(np.asarray(fig.canvas.buffer_rgba())[..., :3])
-    info = PngImagePlugin.PngInfo()
-    info.add_text("Software", f"Matplotlib version{matplotlib.__version__}, https://matplotlib.org/")
-    image.save(path, format="PNG", compress_level=PNG_COMPRESS_LEVEL, dpi=(dpi, dpi), pnginfo=info)
+    _write_png(fig, path, dpi)
 
 
-def _align_ylabels(fig: Figure, axes: Sequence[Any]) -> None:
-    """``fig.align_ylabels(axes)`` for one column of axes, at the cost of one tick layout per axes.
+def _draw_with_aligned_ylabels(fig: Figure, axes: Sequence[Any], dpi: float) -> None:
+    """Draw ``fig`` at ``dpi`` with the y labels of ``axes`` (one column) aligned, as ``fig.align_ylabels(axes)``.
 
-    Matplotlib's alignment lays out the ticks of every sibling for every axes (quadratic in the panels:
-    a third of ``timeseries.png``'s time). Here each axes' tick labels are measured once, and every y label
-    is put where the aligned one would be: ``labelpad`` left of the leftmost tick label (or spine).
+    Matplotlib's alignment lays out the ticks of every sibling for every axes (quadratic in the panels), and
+    even a single axis lays out its ticks twice per draw to place its label. Here the figure is drawn with the
+    y labels hidden and fixed (no placement), each axes' drawn tick labels are measured, and every y label is
+    drawn where the aligned one would be: ``labelpad`` left of the leftmost tick label (or spine) of the column.
+    The labels lie in the left margin, over nothing else, so drawing them last gives the same pixels.
+    The x labels of all but the last axes (empty: shared x) are fixed too, for the same reason.
     """
+    for ax in axes:
+        ax.yaxis.label.set_visible(False)
+        ax.yaxis.set_label_coords(0.0, 0.5)  # fixed: no automatic placement while drawing
+    for ax in axes[:-1]:
+        if not ax.xaxis.label.get_text():
+            ax.xaxis.set_label_coords(0.5, 0.0)
+    fig.set_dpi(dpi)
+    fig.canvas.draw()
     renderer = fig.canvas.get_renderer()
     lefts = []
     for ax in axes:
-        label = ax.yaxis.label
-        visible = label.get_visible()
-        label.set_visible(False)  # the tight box of the tick labels (and offset text) alone
-        try:
-            ticks = ax.yaxis.get_tightbbox(renderer)
-        finally:
-            label.set_visible(visible)
+        ticks = ax.yaxis.get_tightbbox(renderer)  # the tick labels (and offset text) as drawn
         spine = ax.spines["left"].get_window_extent(renderer)
         lefts.append(min(spine.x0, ticks.x0) if ticks is not None else spine.x0)
     for ax in axes:
         x = min(lefts) - ax.yaxis.labelpad * fig.dpi / 72
         ax.yaxis.set_label_coords((x - ax.bbox.x0) / ax.bbox.width, 0.5)
+        ax.yaxis.label.set_visible(True)
+        ax.yaxis.label.draw(renderer)
 
 
 def _scene_limits(data: RunData) -> np.ndarray:
@@ -606,8 +640,13 @@ class Scene:
             a.draw(renderer)
 
     def title(self, k: int) -> str:
-        alive = int(np.isfinite(self.data.positions[k, :, 0]).sum())
-        return f"t = {self.data.times[k]:.1f} s   ({alive}/{len(self.data.agent_ids)} UAVs)"
+        return scene_title(self.data, k)
+
+
+def scene_title(data: RunData, k: int) -> str:
+    """The title of a scene at step ``k``: the time and the UAVs alive."""
+    alive = int(np.isfinite(data.positions[k, :, 0]).sum())
+    return f"t = {data.times[k]:.1f} s   ({alive}/{len(data.agent_ids)} UAVs)"
 
 
 def _scene_legend(data: RunData, with_trail: bool = True) -> list[Any]:
@@ -686,44 +725,68 @@ def snapshot_steps(n_steps: int, count: int = SNAPSHOT_COUNT) -> np.ndarray:
     return np.unique(np.round(np.linspace(0, n_steps - 1, count)).astype(int))
 
 
+SNAPSHOT_DPI = 90
+
+
 def plot_snapshots(data: RunData, path: Path) -> Path:
+    """``snapshots.png``: the fleet at the :func:`snapshot_steps`, one 3-D panel each, three panels a row.
+
+    The panels are identical but for the scene (same limits, view and size), so one 3-D axes draws them all:
+    its decorations (panes, grid, ticks, labels) are rendered once and stamped into each panel
+    (:func:`_stamp_decorations`), then for each panel in turn the axes is moved there, its scene updated
+    (:meth:`Scene.update`) and drawn; the figure's title and legend last, the order ``Figure.draw`` gives
+    them over six axes.
+    """
     steps = snapshot_steps(len(data.times))
     cols = 3  # a short run (fewer than 6 steps) keeps the page width: legend and title fit
     rows = math.ceil(len(steps) / cols)
-    fig = _figure(5.0 * cols, 4.5 * rows + 1.0)
-    limits = _scene_limits(data)
-    polygons = obstacle_polygons(data.obstacles, limits)
-    axes, titles = [], []
-    for i, k in enumerate(steps):
-        ax = fig.add_subplot(rows, cols, i + 1, projection="3d")
-        scene = Scene(ax, data, limits, zoom=1.08, polygons=polygons)
-        scene.update(int(k))
-        axes.append(ax)
-        titles.append(scene.title(int(k)))
-    fig.suptitle(f"Fleet at successive instants — {_run_label(data)}", fontsize=13)
-    handles = _scene_legend(data)
-    fig.legend(handles=handles, loc="lower center", ncol=5 if len(handles) <= 10 else 6, fontsize=9, frameon=False)
+    fig = _figure(5.0 * cols, 4.5 * rows + 1.0, dpi=SNAPSHOT_DPI)
     fig.subplots_adjust(left=0.0, right=0.98, top=0.93, bottom=0.08, wspace=0.0, hspace=0.1)
-
-    def decorate(ax: Any) -> None:
-        _setup_3d(ax, limits, zoom=1.08)
-        ax.set_title(titles[0], fontsize=11, pad=-6, alpha=0.0)  # placed as the titles will be, not drawn
-
-    title_y = stamp_decorations(fig, axes, 90, decorate)
-    for ax, title in zip(axes, titles, strict=True):
-        ax.set_title(title, fontsize=11, pad=-6, y=title_y)  # y given: no automatic placement at draw
-        if title_y is not None:
-            ax.title.set_y(title_y)  # Axes3D.set_title scales y by 0.92
-    _save(fig, path, dpi=90)
+    grid = fig.add_gridspec(rows, cols)
+    boxes, corners = _pixel_boxes(fig, [grid[i].get_position(fig) for i in range(len(steps))], SNAPSHOT_DPI)
+    limits = _scene_limits(data)
+    ax = fig.add_axes(boxes[0], projection="3d")
+    _setup_3d(ax, limits, zoom=1.08)
+    ax.set_title(scene_title(data, int(steps[0])), fontsize=11, pad=-6, alpha=0.0)  # placed, not drawn
+    stamp = _stamp_decorations(fig, ax)
+    title_y = float(ax.title.get_position()[1])  # where matplotlib put it: given from now on (no layout per panel)
+    ax.title.set_alpha(None)
+    scene = Scene(ax, data, limits, zoom=1.08, polygons=obstacle_polygons(data.obstacles, limits))
+    title = fig.suptitle(f"Fleet at successive instants — {_run_label(data)}", fontsize=13)
+    handles = _scene_legend(data)
+    legend = fig.legend(handles=handles, loc="lower center", ncol=5 if len(handles) <= 10 else 6, fontsize=9,
+                        frameon=False)
+    on_top = sorted((title, legend), key=lambda artist: artist.get_zorder())
+    for artist in (ax, *on_top):
+        artist.set_visible(False)
+    fig.canvas.draw()  # the figure's background
+    renderer = fig.canvas.get_renderer()
+    ax.set_visible(True)
+    for box, (x0, y0), k in zip(boxes, corners, steps, strict=True):
+        ax.set_position(box)
+        if stamp is not None:
+            stamp.x, stamp.y = stamp.x0 + x0 - corners[0][0], stamp.y0 + y0 - corners[0][1]
+        scene.update(int(k))
+        ax.set_title(scene.title(int(k)), fontsize=11, pad=-6, y=title_y)  # y given: no automatic placement
+        ax.title.set_y(title_y)  # Axes3D.set_title scales y by 0.92
+        ax.draw(renderer)
+    for artist in on_top:
+        artist.set_visible(True)
+        artist.draw(renderer)
+    _write_png(fig, path, SNAPSHOT_DPI)
     return path
 
 
 class _Stamp(Artist):
-    """Pixels composited at a fixed place of the canvas: decorations rendered once for identical axes."""
+    """Pixels composited at a fixed place of the canvas: decorations rendered once for identical axes.
+
+    ``x0, y0``: where they were rendered (display pixels, from the bottom left); ``x, y``: where they are drawn.
+    """
 
     def __init__(self, image: np.ndarray, x: int, y: int) -> None:
         super().__init__()
         self.image, self.x, self.y = image, x, y
+        self.x0, self.y0 = x, y
         self.set_zorder(-math.inf)  # first in the axes: where Axes3D.draw puts panes, grid and axes
 
     def draw(self, renderer: Any) -> None:
@@ -733,44 +796,44 @@ class _Stamp(Artist):
             gc.restore()
 
 
-def stamp_decorations(fig: Figure, axes: Sequence[Any], dpi: float, setup: Any) -> float | None:
-    """Draw the identical decorations of ``axes`` (3-D axes of one size, set up alike) once, not per axes.
+def _pixel_boxes(fig: Figure, boxes: Sequence[Any],
+                 dpi: float) -> tuple[list[tuple[float, ...]], list[tuple[int, int]]]:
+    """``boxes`` (figure fractions) of one size, moved to whole pixels at ``dpi`` (by less than half a pixel):
+    (the boxes as (x0, y0, width, height) fractions, their lower left corners in pixels).
 
-    A 3-D axes' panes, grid, ticks, tick labels and axis labels cost most of a snapshot and are the same
-    in every snapshot (same limits, view and size). They are rendered once, by ``setup(ax)`` on a
-    transparent axes at the first one's place, and composited into each axes (``_Stamp``, drawn where
-    ``Axes3D.draw`` draws them: after the background, before everything else); the axes themselves draw
-    theirs no more. The axes are first moved to whole pixels at ``dpi`` (by less than half a pixel), so
-    the copies sit exactly where each axes would draw them. Returns the title height (axes fraction)
-    matplotlib chose for the title ``setup`` gave (give it alpha 0), for ``set_title(..., y=)``: the
-    automatic placement would lay out each axes' ticks again. None (nothing done) for fewer than 2 axes.
+    Axes of one size at whole-pixel offsets draw the same pixels shifted, so one rendering of their
+    decorations can be copied into each exactly.
     """
-    if len(axes) < 2:
-        return None
     width, height = fig.get_figwidth() * dpi, fig.get_figheight() * dpi
-    first = axes[0].get_position(original=True)
-    size = round(first.width * width), round(first.height * height)
-    corners = []
-    for ax in axes:
-        box = ax.get_position(original=True)
-        corners.append((round(box.x0 * width), round(box.y0 * height)))
-        ax.set_position((corners[-1][0] / width, corners[-1][1] / height, size[0] / width, size[1] / height))
-    stamp_fig = _figure(fig.get_figwidth(), fig.get_figheight(), dpi=dpi)
-    stamp_fig.patch.set_visible(False)
-    stamp_ax = stamp_fig.add_axes(axes[0].get_position(original=True), projection="3d")
-    stamp_ax.patch.set_visible(False)
-    setup(stamp_ax)
-    stamp_fig.canvas.draw()
-    pixels = np.asarray(stamp_fig.canvas.buffer_rgba())  # (H, W, 4), top row first, transparent background
+    size = round(boxes[0].width * width), round(boxes[0].height * height)
+    corners = [(round(box.x0 * width), round(box.y0 * height)) for box in boxes]
+    fractions = [(x / width, y / height, size[0] / width, size[1] / height) for x, y in corners]
+    return fractions, corners
+
+
+def _stamp_decorations(fig: Figure, ax: Any) -> _Stamp | None:
+    """Render the decorations of the 3-D axes ``ax`` (panes, grid, ticks, tick and axis labels) once and give
+    them to it as a :class:`_Stamp`, drawn where ``Axes3D.draw`` draws them (after the background, before
+    everything else); the axes draws them no more (axis off). ``ax`` must hold nothing but its decorations
+    (a title of alpha 0 is placed, not drawn): the figure is drawn once with its own and the axes' background
+    transparent, and the stamp is the drawn pixels. None if nothing was drawn.
+    """
+    backgrounds = (fig.patch, ax.patch)
+    for patch in backgrounds:
+        patch.set_visible(False)
+    fig.canvas.draw()
+    for patch in backgrounds:
+        patch.set_visible(True)
+    pixels = np.asarray(fig.canvas.buffer_rgba())  # (H, W, 4), top row first, transparent background
     rows, cols = np.nonzero(pixels[..., 3])
-    if rows.size:
-        top, bottom, left, right = rows.min(), rows.max() + 1, cols.min(), cols.max() + 1
-        image = pixels[top:bottom, left:right][::-1].copy()  # draw_image: bottom row first
-        y = pixels.shape[0] - bottom  # display pixels count up from the bottom
-        for ax, (x0, y0) in zip(axes, corners, strict=True):
-            ax.set_axis_off()  # the stamp draws them
-            ax.add_artist(_Stamp(image, int(left + x0 - corners[0][0]), int(y + y0 - corners[0][1])))
-    return float(stamp_ax.title.get_position()[1])
+    ax.set_axis_off()  # the stamp draws them
+    if not rows.size:
+        return None
+    top, bottom, left, right = rows.min(), rows.max() + 1, cols.min(), cols.max() + 1
+    image = pixels[top:bottom, left:right][::-1].copy()  # draw_image: bottom row first
+    stamp = _Stamp(image, int(left), int(pixels.shape[0] - bottom))  # display pixels count up from the bottom
+    ax.add_artist(stamp)
+    return stamp
 
 
 def plot_trajectories(data: RunData, path: Path) -> Path:
@@ -868,8 +931,11 @@ def plot_trajectories(data: RunData, path: Path) -> Path:
     top.set_xlabel("x (m)")
     top.set_ylabel("y (m)")
     top.grid(alpha=0.3)
-    top.set_title("top view (x–y)")
-    ax3.set_title("3-D view")
+    # the titles where matplotlib's automatic placement puts them (above axes whose ticks are not on top),
+    # given: that placement lays out every tick of the axes once more
+    top.set_title("top view (x–y)", y=1.0)
+    ax3.set_title("3-D view", y=1.0)
+    ax3.title.set_y(1.0)  # Axes3D.set_title scales y by 0.92
     t0, t1 = data.times[0], data.times[-1]
     fig.suptitle(f"Trajectories, t = {t0:.0f}–{t1:.1f} s — {_run_label(data)}", fontsize=13)
     fig.legend(handles=handles, loc="lower center", ncol=min(len(handles), 5), fontsize=9, frameon=False)
@@ -1093,8 +1159,8 @@ def plot_timeseries(data: RunData, path: Path) -> Path:
     fig.suptitle(f"Metrics over time — {_run_label(data)}", fontsize=12, x=0.02, ha="left")
     fig.subplots_adjust(left=0.08, right=0.76, top=1 - top_margin, bottom=0.5 / fig.get_figheight(),
                         hspace=0.12)
-    _align_ylabels(fig, axes)
-    _save(fig, path, dpi=100)
+    _draw_with_aligned_ylabels(fig, axes, dpi=100)
+    _write_png(fig, path, 100)
     return path
 
 
