@@ -41,12 +41,15 @@ background (blitting) and quantises every frame to one palette. Exit codes: 0 wr
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import dataclasses
 import importlib.util
 import json
 import math
 import os
+import select
+import signal
 import struct
 import subprocess
 import sys
@@ -70,8 +73,6 @@ from matplotlib.patches import Circle, Patch, Rectangle
 from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 from matplotlib.transforms import offset_copy
 from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
-
-from fishuav_msgs_py.markers import ATTACKER_COLORS as MARKER_ATTACKER_COLORS
 
 ZONE_STYLE = {  # zone -> (legend label, colour)
     1: ("I forage", "#2ca02c"),
@@ -98,12 +99,19 @@ MAX_FRAMES = 150
 TRAIL_S = 10.0  # s of path drawn behind each UAV in snapshots and the animation
 DEFAULTS = {"attacker_radius": 10.0, "separation_radius": 4.0, "ideal_distance": 6.0, "v_max": 2.0}
 FIGURE_NAMES = ("snapshots.png", "trajectories_3d.png", "timeseries.png")
+YAML_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml's safe loader when PyYAML has it (7x faster)
 
 
 def attacker_color(j: int) -> str:
-    """Matplotlib colour of attacker ``j``: :data:`ATTACKER_COLOR` for 0, then the markers' palette (cycling)."""
-    entry = int(j) % len(MARKER_ATTACKER_COLORS)
-    return ATTACKER_COLOR if entry == 0 else to_hex(MARKER_ATTACKER_COLORS[entry][:3])
+    """Matplotlib colour of attacker ``j``: :data:`ATTACKER_COLOR` for 0, then the markers' palette (cycling).
+
+    The palette is imported here, not with this module: ``fishuav_msgs_py.markers`` brings the ROS message
+    types and numba (1.5-2 s of ``python -m fishuav_swarm.plot`` today), which a run without attackers never needs.
+    """
+    from fishuav_msgs_py.markers import ATTACKER_COLORS  # noqa: PLC0415 (costly import: only with attackers)
+
+    entry = int(j) % len(ATTACKER_COLORS)
+    return ATTACKER_COLOR if entry == 0 else to_hex(ATTACKER_COLORS[entry][:3])
 
 
 class NotARunError(ValueError):
@@ -284,7 +292,7 @@ def load_run(run_dir: str | Path) -> RunData:
     params: dict[str, dict[str, Any]] = {}
     if (run_dir / "config.yaml").is_file():
         try:
-            document = yaml.safe_load((run_dir / "config.yaml").read_text()) or {}
+            document = yaml.load((run_dir / "config.yaml").read_text(), Loader=YAML_LOADER) or {}
         except yaml.YAMLError as exc:
             raise NotARunError(f"{run_dir / 'config.yaml'} is not valid YAML ({exc})") from exc
         for node in document.values() if isinstance(document, dict) else []:
@@ -1422,6 +1430,103 @@ def start_animation(run_dir: str | Path, out_dir: str | Path | None = None) -> s
                             stderr=subprocess.DEVNULL, start_new_session=True)
 
 
+PROCESSES_VARIABLE = "FISHUAV_PLOT_PROCESSES"  # 1: draw every figure in this process
+CHILD_TIMEOUT_S = 120.0  # a second process that has not drawn its figure by then is ended, the figure drawn here
+
+
+def figure_processes() -> int:
+    """How many processes draw the figures: 2 when this process may use two CPUs and can fork (Linux, macOS),
+    unless ``$FISHUAV_PLOT_PROCESSES`` is 1; else 1."""
+    if os.environ.get(PROCESSES_VARIABLE, "").strip() == "1" or not hasattr(os, "fork"):
+        return 1
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return 2 if cpus >= 2 else 1
+
+
+class _ForkedFigure:
+    """One figure drawn by a forked copy of this process (the data are shared, copy-on-write, not sent).
+
+    The child draws, writes the PNG and leaves by ``os._exit`` (no ``atexit``, no flushing of the parent's
+    buffers); an exception is written to a pipe for :meth:`wait`. The child touches only numpy, matplotlib's Agg
+    canvas and zlib, and a child that does not finish in time is killed, so a lock another thread of the
+    parent held at the fork (a ROS graph's) costs at worst the figure's time once more, drawn in the parent.
+    """
+
+    def __init__(self, draw: Any, data: RunData, path: Path) -> None:
+        self.draw, self.data, self.path = draw, data, path
+        for stream in (sys.stdout, sys.stderr):  # nothing buffered twice
+            stream.flush()
+        self.reader, writer = os.pipe()
+        self.pid = os.fork()
+        if self.pid == 0:  # the child
+            code = 1
+            try:
+                os.close(self.reader)
+                draw(data, path)
+                code = 0
+            except BaseException as exc:  # noqa: BLE001 (reported to the parent, which draws the figure itself)
+                with contextlib.suppress(OSError):
+                    os.write(writer, f"{type(exc).__name__}: {exc}".encode(errors="replace")[:4000])
+            finally:
+                os._exit(code)
+        os.close(writer)
+
+    def wait(self, timeout: float = CHILD_TIMEOUT_S) -> str | None:
+        """Wait for the child: None if it wrote its figure, else why not (it is then ended)."""
+        try:
+            ready, _, _ = select.select([self.reader], [], [], timeout)  # an error message, or EOF at its exit
+            message = os.read(self.reader, 4096).decode(errors="replace") if ready else "timed out"
+        finally:
+            os.close(self.reader)
+        if not ready:
+            self.kill()
+            return message
+        try:
+            _, status = os.waitpid(self.pid, 0)
+        except ChildProcessError:  # reaped elsewhere (SIGCHLD ignored): its message and its file tell
+            return message or (None if self.path.is_file() else "no exit status")
+        code = os.waitstatus_to_exitcode(status)
+        return None if code == 0 and not message else (message or f"exit status {code}")
+
+    def kill(self) -> None:
+        """End the child (if still running) and reap it."""
+        with contextlib.suppress(OSError):
+            os.kill(self.pid, signal.SIGKILL)
+        with contextlib.suppress(ChildProcessError):
+            os.waitpid(self.pid, 0)
+
+
+def write_figures(data: RunData, out: Path, processes: int | None = None, log: Any = None) -> list[Path]:
+    """``snapshots.png``, ``trajectories_3d.png`` and ``timeseries.png`` of ``data`` in ``out``; their paths.
+
+    With 2 ``processes`` (default :func:`figure_processes`) a forked child draws ``timeseries.png`` while this
+    process draws the two 3-D figures (about the same time each); if the child fails, this process draws
+    its figure after all (``log`` says why). The figures are the same either way.
+    """
+    processes = figure_processes() if processes is None else processes
+    paths = {name: out / name for name in FIGURE_NAMES}
+    child = None
+    if processes > 1:
+        try:
+            child = _ForkedFigure(plot_timeseries, data, paths["timeseries.png"])
+        except OSError as exc:  # no fork (resources): one process
+            if log:
+                log(f"figures drawn in one process ({exc})")
+    try:
+        plot_snapshots(data, paths["snapshots.png"])
+        plot_trajectories(data, paths["trajectories_3d.png"])
+        problem = child.wait() if child is not None else "one process"
+    except BaseException:
+        if child is not None:
+            child.kill()
+        raise
+    if problem is not None:
+        if child is not None and log:
+            log(f"timeseries.png: the second process did not draw it ({problem}); drawn here")
+        plot_timeseries(data, paths["timeseries.png"])
+    return list(paths.values())
+
+
 def plot_run(run_dir: str | Path, out_dir: str | Path | None = None, animation: bool | str = True,
              log: Any = None) -> list[Path]:
     """Write the figures, report (and GIF) of ``run_dir`` to ``out_dir`` (default ``run_dir/figures``).
@@ -1437,8 +1542,7 @@ def plot_run(run_dir: str | Path, out_dir: str | Path | None = None, animation: 
     data = load_run(run_dir)
     out = Path(out_dir) if out_dir is not None else Path(run_dir) / "figures"
     out.mkdir(parents=True, exist_ok=True)
-    written = [plot_snapshots(data, out / "snapshots.png"), plot_trajectories(data, out / "trajectories_3d.png"),
-               plot_timeseries(data, out / "timeseries.png")]
+    written = write_figures(data, out, log=log)
     gif = out / "flight.gif"
     if mode != "off" and not pillow_available():
         log("Pillow is not importable: flight.gif skipped (pip install pillow)")
