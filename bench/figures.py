@@ -139,7 +139,8 @@ def main(argv: list[str] | None = None) -> int:
     for round_ in range(args.rounds):
         order = list(sources) if round_ % 2 == 0 else list(sources)[::-1]  # alternate who goes first
         for label in order:
-            results[label].append(run_child(*sources[label], run_dir=run_dir))
+            src, processes = sources[label]
+            results[label].append(run_child(src, run_dir, processes))
     medians = {label: summarise(label, results[label]) for label in sources}
     if "old" in medians:
         old = medians["old"]

@@ -15,6 +15,7 @@ import struct
 import numpy as np
 import pytest
 import yaml
+from matplotlib.colors import to_hex
 from visualization_msgs.msg import Marker, MarkerArray
 
 from fishuav_msgs_py import markers
@@ -383,6 +384,14 @@ def test_three_attackers_plot_every_figure(three, tmp_path):
     assert "survivors and captures per attacker" in report
     gif = plot.write_animation(plot.load_run(three), tmp_path / "flight.gif", max_frames=3, dpi=30)
     assert gif.stat().st_size > 1000
+
+
+def test_the_figures_palette_is_the_markers_one():
+    """plot.py keeps a copy (importing the markers costs the figures the ROS message types and numba)."""
+    assert plot.ATTACKER_PALETTE == markers.ATTACKER_COLORS
+    assert [plot.attacker_color(j) for j in range(8)] == [
+        plot.ATTACKER_COLOR if j % len(markers.ATTACKER_COLORS) == 0 else to_hex(markers.attacker_colors(j).body[:3])
+        for j in range(8)]
 
 
 def test_three_attackers_are_drawn_in_their_colours(three):

@@ -339,3 +339,121 @@ def test_the_animation_draws_obstacles_and_the_moving_target(obstacle_run, tmp_p
 
     with Image.open(gif) as im:
         assert 2 <= im.n_frames <= 3
+
+
+# ---------------------------------------------------------------------------------------------------------
+# speed (issue 16): the PNG writer, the second process, the snapshots drawn by one moving axes
+
+
+def pixels(path):
+    from PIL import Image
+
+    with Image.open(path) as im:
+        return np.asarray(im.convert("RGB"))
+
+
+def test_png_bytes_decode_to_the_canvas(tmp_path):
+    from PIL import Image
+
+    rng = np.random.default_rng(0)
+    rgb = rng.integers(0, 256, size=(37, 53, 3), dtype=np.uint8)
+    rgb[:10] = 255  # flat rows too
+    (tmp_path / "a.png").write_bytes(plot.png_bytes(rgb, dpi=90))
+    with Image.open(tmp_path / "a.png") as im:
+        assert im.format == "PNG" and im.mode == "RGB" and im.size == (53, 37)
+        assert im.info["dpi"] == pytest.approx((90, 90), abs=0.01)
+        assert im.info["Software"].startswith("Matplotlib version")
+        assert np.array_equal(np.asarray(im), rgb)
+
+
+def test_two_processes_draw_the_same_figures_as_one(runs, tmp_path):
+    data = plot.load_run(runs["capture"][0])
+    for processes in (1, 2):
+        (tmp_path / str(processes)).mkdir()
+        written = plot.write_figures(data, tmp_path / str(processes), processes=processes)
+        assert [p.name for p in written] == list(PNGS)
+    for png in PNGS:
+        assert np.array_equal(pixels(tmp_path / "1" / png), pixels(tmp_path / "2" / png)), png
+
+
+def test_a_failing_second_process_leaves_the_figure_to_this_one(runs, tmp_path, monkeypatch):
+    import os
+
+    parent, draw = os.getpid(), plot.plot_timeseries
+
+    def fails_in_the_child(data, path):
+        if os.getpid() != parent:
+            raise RuntimeError("no luck")
+        return draw(data, path)
+
+    monkeypatch.setattr(plot, "plot_timeseries", fails_in_the_child)
+    messages = []
+    written = plot.write_figures(plot.load_run(runs["evade"][0]), tmp_path, processes=2, log=messages.append)
+    assert [p.name for p in written] == list(PNGS)
+    assert_real_image(tmp_path / "timeseries.png")
+    assert len(messages) == 1 and "RuntimeError: no luck" in messages[0] and "drawn here" in messages[0]
+
+
+def test_figures_with_another_thread_running(runs, tmp_path):
+    """As after a ROS run: the fork happens while another thread holds a lock and works."""
+    import threading
+
+    lock, stop = threading.Lock(), threading.Event()
+
+    def busy():
+        while not stop.is_set():
+            with lock:
+                sum(range(1000))
+
+    worker = threading.Thread(target=busy, daemon=True)
+    worker.start()
+    try:
+        written = plot.plot_run(runs["evade"][0], tmp_path, animation=False)
+    finally:
+        stop.set()
+        worker.join()
+    for png in PNGS:
+        assert_real_image(tmp_path / png)
+    assert written[-1].name == "report.md"
+
+
+def test_one_process_when_asked(monkeypatch):
+    monkeypatch.setenv(plot.PROCESSES_VARIABLE, "1")
+    assert plot.figure_processes() == 1
+    monkeypatch.delenv(plot.PROCESSES_VARIABLE)
+    import os
+
+    assert plot.figure_processes() == (2 if len(os.sched_getaffinity(0)) >= 2 else 1)
+
+
+def test_each_snapshot_panel_shows_its_own_instant(runs, tmp_path):
+    """One axes draws the six panels: each panel differs from the others (the fleet moved), and a panel is
+    what a figure of that instant alone shows in the same place (its decorations and scene)."""
+    data = plot.load_run(runs["capture"][0])
+    image = pixels(plot.plot_snapshots(data, tmp_path / "snapshots.png")).astype(int)
+    height, width = image.shape[:2]
+    rows, cols = 2, 3
+    top, bottom = round(height * (1 - 0.93)), round(height * (1 - 0.08))
+    panel_h, panel_w = (bottom - top) // rows, round(width * 0.98) // cols
+    panels = [image[top + r * panel_h + 40: top + (r + 1) * panel_h - 10, c * panel_w + 20: (c + 1) * panel_w - 20]
+              for r in range(rows) for c in range(cols)]
+    for i in range(len(panels)):
+        assert panels[i].std() > 5  # drawn
+        for j in range(i):
+            assert np.abs(panels[i] - panels[j]).max() > 50, (i, j)  # a different scene
+    # the stamped decorations sit where an axes drawing its own would: compare the last panel with a figure of
+    # that instant alone, its axes at the same place
+    k = int(plot.snapshot_steps(len(data.times))[-1])
+    fig = plot._figure(15.0, 10.0, dpi=plot.SNAPSHOT_DPI)
+    fig.subplots_adjust(left=0.0, right=0.98, top=0.93, bottom=0.08, wspace=0.0, hspace=0.1)
+    box = fig.add_gridspec(2, 3)[5].get_position(fig)
+    (position,), _ = plot._pixel_boxes(fig, [box], plot.SNAPSHOT_DPI)
+    ax = fig.add_axes(position, projection="3d")
+    limits = plot._scene_limits(data)
+    scene = plot.Scene(ax, data, limits, zoom=1.08)
+    scene.update(k)
+    fig.canvas.draw()
+    alone = np.asarray(fig.canvas.buffer_rgba())[..., :3].astype(int)
+    region = (slice(top + panel_h + 40, bottom - 10), slice(2 * panel_w + 20, 3 * panel_w - 20))
+    difference = np.abs(image[region] - alone[region]).max(axis=2)
+    assert difference.max() <= 2  # compositing the stamp rounds its translucent pixels; shifted, it would differ

@@ -24,18 +24,20 @@ without obstacles or a moving target plots as before.
 
 A run may have K >= 1 attackers: attacker ``j`` has the rows of agent ``-1 - j`` in ``trajectories.csv``
 (role ``attacker``) and is drawn in its own colour (:func:`attacker_color`, the palette of
-:data:`fishuav_msgs_py.markers.ATTACKER_COLORS`; attacker 0 in the one-attacker purple) with its danger
-sphere, and named in the legends by ``summary.json`` ``attackers[j].name`` (else ``attacker <j>``). The
-``survivors`` panel then draws one cumulative-capture line per attacker (metrics ``captured_by_<j>``) and
-the attacker MSD panel one pair of lines per attacker (``msd_attacker_<j>_diffusion`` /
+:data:`fishuav_msgs_py.markers.ATTACKER_COLORS`, copied as :data:`ATTACKER_PALETTE`; attacker 0 in the
+one-attacker purple) with its danger sphere, and named in the legends by ``summary.json`` ``attackers[j].name``
+(else ``attacker <j>``). The ``survivors`` panel then draws one cumulative-capture line per attacker (metrics
+``captured_by_<j>``) and the attacker MSD panel one pair of lines per attacker (``msd_attacker_<j>_diffusion`` /
 ``_noncooperative``). A one-attacker run draws the snapshots, trajectories and animation as before packs of
 attackers existed; its ``timeseries.png`` gains the ``survivors`` panel (metrics ``alive``, ``captured_total``).
 
 Only the Agg canvas is used (no pyplot, no global backend switch). Speed (issue 16): the CSVs are read by numpy's
-C parser; the six snapshots share one rendering of their identical 3-D decorations (:func:`stamp_decorations`);
-the paths of the trajectories figure are one collection per view; the GIF redraws only what moves over a saved
-background (blitting) and quantises every frame to one palette. Exit codes: 0 written, 2 not a run directory
-(or bad flags).
+C parser; the six snapshots are drawn by one 3-D axes moved from panel to panel, its decorations rendered once
+and stamped into each (:func:`plot_snapshots`); the paths of the trajectories figure are one collection per
+view; titles and y labels are placed without laying out the ticks again; the PNGs are encoded unfiltered at
+zlib level 1 (:func:`png_bytes`); on two CPUs a forked process draws ``timeseries.png`` while this one draws
+the 3-D figures (:func:`write_figures`); the GIF redraws only what moves over a saved background (blitting) and
+quantises every frame to one palette. Exit codes: 0 written, 2 not a run directory (or bad flags).
 """
 
 from __future__ import annotations
@@ -102,16 +104,23 @@ FIGURE_NAMES = ("snapshots.png", "trajectories_3d.png", "timeseries.png")
 YAML_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml's safe loader when PyYAML has it (7x faster)
 
 
+# attacker j -> RGBA of its cube in the ROS markers: fishuav_msgs_py.markers.ATTACKER_COLORS, copied (test_pack_viz
+# checks they are equal) because importing that module brings the ROS message types and numba (0.5-2 s of
+# ``python -m fishuav_swarm.plot`` and of the background GIF), of which the figures need only these six colours
+ATTACKER_PALETTE: tuple[tuple[float, float, float, float], ...] = (
+    (0.48, 0.17, 0.75, 1.0),  # purple (markers.ATTACKER_COLOR)
+    (0.835, 0.369, 0.000, 1.0),  # vermillion #D55E00
+    (0.000, 0.620, 0.451, 1.0),  # bluish green #009E73
+    (0.337, 0.706, 0.914, 1.0),  # sky blue #56B4E9
+    (0.800, 0.475, 0.655, 1.0),  # reddish purple #CC79A7
+    (0.941, 0.894, 0.259, 1.0),  # yellow #F0E442
+)
+
+
 def attacker_color(j: int) -> str:
-    """Matplotlib colour of attacker ``j``: :data:`ATTACKER_COLOR` for 0, then the markers' palette (cycling).
-
-    The palette is imported here, not with this module: ``fishuav_msgs_py.markers`` brings the ROS message
-    types and numba (1.5-2 s of ``python -m fishuav_swarm.plot`` today), which a run without attackers never needs.
-    """
-    from fishuav_msgs_py.markers import ATTACKER_COLORS  # noqa: PLC0415 (costly import: only with attackers)
-
-    entry = int(j) % len(ATTACKER_COLORS)
-    return ATTACKER_COLOR if entry == 0 else to_hex(ATTACKER_COLORS[entry][:3])
+    """Matplotlib colour of attacker ``j``: :data:`ATTACKER_COLOR` for 0, then the markers' palette (cycling)."""
+    entry = int(j) % len(ATTACKER_PALETTE)
+    return ATTACKER_COLOR if entry == 0 else to_hex(ATTACKER_PALETTE[entry][:3])
 
 
 class NotARunError(ValueError):
