@@ -103,14 +103,15 @@ def make_run_dir(n: int, duration: float) -> Path:
 
 
 def summarise(label: str, results: list[dict[str, Any]]) -> dict[str, float]:
-    """Medians of the measurements of one source."""
-    median = {key: statistics.median(r[key] for r in results)
-              for key in ("import_s", "import_cpu_s", "plot_run_s", "plot_run_cpu_s")}
+    """Medians (and the best, ``min_``: least disturbed by other work on a shared machine) of one source."""
+    keys = ("import_s", "import_cpu_s", "plot_run_s", "plot_run_cpu_s")
+    median = {key: statistics.median(r[key] for r in results) for key in keys}
+    median.update({f"min_{key}": min(r[key] for r in results) for key in keys})
     median.update({part: statistics.median(r["parts_cpu_s"][part] for r in results) for part in PARTS})
     parts = ", ".join(f"{part} {median[part]:.2f}" for part in PARTS)
-    print(f"{label:4s} plot_run {median['plot_run_s']:.2f} s wall, {median['plot_run_cpu_s']:.2f} s CPU "
-          f"(min {min(r['plot_run_cpu_s'] for r in results):.2f}); import {median['import_cpu_s']:.2f} s CPU; "
-          f"parts (CPU, warm): {parts}")
+    print(f"{label:4s} plot_run {median['plot_run_s']:.2f} s wall (best {median['min_plot_run_s']:.2f}), "
+          f"{median['plot_run_cpu_s']:.2f} s CPU (best {median['min_plot_run_cpu_s']:.2f}); "
+          f"import {median['import_cpu_s']:.2f} s CPU; parts (CPU, warm): {parts}")
     return median
 
 
@@ -146,8 +147,10 @@ def main(argv: list[str] | None = None) -> int:
         old = medians["old"]
         for label in ("new", "new1"):
             new = medians[label]
-            print(f"old / {label}: plot_run {old['plot_run_s'] / new['plot_run_s']:.2f}x wall, "
-                  f"{old['plot_run_cpu_s'] / new['plot_run_cpu_s']:.2f}x CPU; "
+            print(f"old / {label}: plot_run {old['plot_run_s'] / new['plot_run_s']:.2f}x wall "
+                  f"(best {old['min_plot_run_s'] / new['min_plot_run_s']:.2f}x), "
+                  f"{old['plot_run_cpu_s'] / new['plot_run_cpu_s']:.2f}x CPU "
+                  f"(best {old['min_plot_run_cpu_s'] / new['min_plot_run_cpu_s']:.2f}x); "
                   + ", ".join(f"{part} {old[part] / new[part]:.2f}x" for part in PARTS if new[part] > 0))
     print(f"load {os.getloadavg()[0]:.1f}")
     if args.json:
