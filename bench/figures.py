@@ -7,7 +7,9 @@ background) on one run directory, each measurement in a fresh process (as ``pyth
 * ``import``: importing ``fishuav_swarm.viz.plot`` (matplotlib, ...);
 * ``plot_run``: the call, wall and CPU (this process and any it waits for, ``RUSAGE_CHILDREN``: the forked
   process that draws ``timeseries.png``), as it runs by default (``new``: two processes on two CPUs) and in one
-  process (``new1``, ``FISHUAV_PLOT_PROCESSES=1``);
+  process (``new1``, ``FISHUAV_PLOT_PROCESSES=1``); its "critical path" is what it would take on two idle CPUs,
+  from the CPU times: the load, then the longer of the two processes' shares (on a loaded machine the wall
+  time says little);
 * then, in the same process (warm), each part alone: ``load_run``, ``snapshots.png``, ``trajectories_3d.png``,
   ``timeseries.png``, ``report.md`` (CPU).
 
@@ -54,9 +56,10 @@ def measure(src: Path, run_dir: Path, out: Path) -> dict[str, Any]:
     from fishuav_swarm.viz import plot  # noqa: PLC0415 (the source under test, from ``src``)
 
     result: dict[str, Any] = {"src": str(src), "import_s": time.perf_counter() - wall, "import_cpu_s": cpu_now() - cpu}
-    wall, cpu = time.perf_counter(), cpu_now()
+    wall, cpu, own = time.perf_counter(), cpu_now(), time.process_time()
     plot.plot_run(run_dir, out, animation="off", log=lambda message: None)
     result["plot_run_s"], result["plot_run_cpu_s"] = time.perf_counter() - wall, cpu_now() - cpu
+    result["plot_run_own_cpu_s"] = time.process_time() - own  # the forked process's is the difference
     parts: dict[str, float] = {}
     cpu = cpu_now()
     data = plot.load_run(run_dir)
@@ -70,6 +73,9 @@ def measure(src: Path, run_dir: Path, out: Path) -> dict[str, Any]:
     plot.write_report(data, out / "part-report.md", [out / name for name in plot.FIGURE_NAMES])
     parts["report.md"] = cpu_now() - cpu
     result["parts_cpu_s"] = parts
+    # what the call would take on two idle CPUs: the load, then the longer of the two processes' shares
+    child = result["plot_run_cpu_s"] - result["plot_run_own_cpu_s"]
+    result["critical_cpu_s"] = max(result["plot_run_own_cpu_s"], parts["load_run"] + child)
     result["files"] = {path.name: path.stat().st_size for path in sorted(out.glob("*.png"))
                        if not path.name.startswith("part-")}
     return result
@@ -104,13 +110,14 @@ def make_run_dir(n: int, duration: float) -> Path:
 
 def summarise(label: str, results: list[dict[str, Any]]) -> dict[str, float]:
     """Medians (and the best, ``min_``: least disturbed by other work on a shared machine) of one source."""
-    keys = ("import_s", "import_cpu_s", "plot_run_s", "plot_run_cpu_s")
+    keys = ("import_s", "import_cpu_s", "plot_run_s", "plot_run_cpu_s", "critical_cpu_s")
     median = {key: statistics.median(r[key] for r in results) for key in keys}
     median.update({f"min_{key}": min(r[key] for r in results) for key in keys})
     median.update({part: statistics.median(r["parts_cpu_s"][part] for r in results) for part in PARTS})
     parts = ", ".join(f"{part} {median[part]:.2f}" for part in PARTS)
     print(f"{label:4s} plot_run {median['plot_run_s']:.2f} s wall (best {median['min_plot_run_s']:.2f}), "
-          f"{median['plot_run_cpu_s']:.2f} s CPU (best {median['min_plot_run_cpu_s']:.2f}); "
+          f"{median['plot_run_cpu_s']:.2f} s CPU (best {median['min_plot_run_cpu_s']:.2f}), critical path "
+          f"{median['critical_cpu_s']:.2f} s CPU; "
           f"import {median['import_cpu_s']:.2f} s CPU; parts (CPU, warm): {parts}")
     return median
 
@@ -150,7 +157,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"old / {label}: plot_run {old['plot_run_s'] / new['plot_run_s']:.2f}x wall "
                   f"(best {old['min_plot_run_s'] / new['min_plot_run_s']:.2f}x), "
                   f"{old['plot_run_cpu_s'] / new['plot_run_cpu_s']:.2f}x CPU "
-                  f"(best {old['min_plot_run_cpu_s'] / new['min_plot_run_cpu_s']:.2f}x); "
+                  f"(best {old['min_plot_run_cpu_s'] / new['min_plot_run_cpu_s']:.2f}x), critical path "
+                  f"{old['critical_cpu_s'] / new['critical_cpu_s']:.2f}x; "
                   + ", ".join(f"{part} {old[part] / new[part]:.2f}x" for part in PARTS if new[part] > 0))
     print(f"load {os.getloadavg()[0]:.1f}")
     if args.json:

@@ -457,3 +457,20 @@ def test_each_snapshot_panel_shows_its_own_instant(runs, tmp_path):
     region = (slice(top + panel_h + 40, bottom - 10), slice(2 * panel_w + 20, 3 * panel_w - 20))
     difference = np.abs(image[region] - alone[region]).max(axis=2)
     assert difference.max() <= 2  # compositing the stamp rounds its translucent pixels; shifted, it would differ
+
+
+@pytest.mark.parametrize("span", [(0.2, 30.0), (0.05, 2000.0)])  # 1-2-5 ticks; decades, 10^k labels
+def test_minor_log_ticks_as_one_line_are_the_same_pixels(span):
+    values = np.geomspace(*span, 50)
+    images = []
+    for one_line in (False, True):
+        fig = plot._figure(4, 3)
+        ax = fig.add_subplot()
+        ax.plot(values)
+        plot._log_axis(ax, [values])
+        if one_line:
+            plot._minor_ticks_as_one_line(ax)
+            assert isinstance(ax.yaxis.get_minor_locator(), plot.NullLocator)
+        fig.canvas.draw()
+        images.append(np.asarray(fig.canvas.buffer_rgba()).copy())
+    assert np.array_equal(*images)

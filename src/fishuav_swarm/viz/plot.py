@@ -72,7 +72,7 @@ from matplotlib.colors import to_hex, to_rgba
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Patch, Rectangle
-from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter, NullLocator
 from matplotlib.transforms import offset_copy
 from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
 
@@ -996,6 +996,36 @@ def _log_axis(ax: Any, series: Sequence[np.ndarray | None]) -> None:
         ax.yaxis.set_minor_formatter(NullFormatter())
 
 
+def _minor_ticks_as_one_line(ax: Any) -> None:
+    """Draw the unlabelled minor y ticks of ``ax`` (a log axis: dozens) as one line of tick markers.
+
+    Matplotlib makes each tick an object of three lines and two texts, which costs a log axis' minor ticks
+    a sixth of ``timeseries.png``; the marks (the same marker, size, width and colour as a minor tick's, at
+    the ticks matplotlib would draw: inside the view, not on a major tick) are the same pixels. Call it once
+    the limits are final; left as it is if a minor tick has a label or a grid line.
+    """
+    axis = ax.yaxis
+    locs = np.asarray(axis.get_minorticklocs(), dtype=float)
+    proto = axis.get_minor_ticks(1)[0]
+    if not locs.size or proto.gridline.get_visible() or proto.tick2line.get_visible() or any(
+            axis.get_minor_formatter().format_ticks(list(locs))):
+        return
+    # the ticks Axis._update_ticks draws: within the view, in the axis' transformed coordinates (rtol 1e-10)
+    low, high = axis.get_transform().transform(np.asarray(axis.get_view_interval(), dtype=float))
+    low, high = min(low, high), max(low, high)
+    at = axis.get_transform().transform(locs)
+    slack = 1e-10 * (high - low)
+    locs = locs[(at >= low - slack) & (at <= high + slack)]
+    mark = proto.tick1line
+    if mark.get_visible() and locs.size:
+        ax.add_artist(Line2D(np.zeros(len(locs)), locs, transform=ax.get_yaxis_transform(which="tick1"),
+                             linestyle="none", marker=mark.get_marker(), markersize=mark.get_markersize(),
+                             markeredgewidth=mark.get_markeredgewidth(), color=mark.get_color(),
+                             markeredgecolor=mark.get_markeredgecolor(), markerfacecolor=mark.get_markerfacecolor(),
+                             zorder=axis.get_zorder(), clip_on=False))
+    axis.set_minor_locator(NullLocator())
+
+
 def _has(data: RunData, *names: str) -> bool:
     return all(name in data.metrics and np.isfinite(data.metrics[name]).any() for name in names)
 
@@ -1176,6 +1206,9 @@ def plot_timeseries(data: RunData, path: Path) -> Path:
     fig.suptitle(f"Metrics over time — {_run_label(data)}", fontsize=12, x=0.02, ha="left")
     fig.subplots_adjust(left=0.08, right=0.76, top=1 - top_margin, bottom=0.5 / fig.get_figheight(),
                         hspace=0.12)
+    for ax in axes:
+        if ax.get_yscale() == "log":
+            _minor_ticks_as_one_line(ax)
     _draw_with_aligned_ylabels(fig, axes, dpi=100)
     _write_png(fig, path, 100)
     return path
