@@ -24,32 +24,39 @@ without obstacles or a moving target plots as before.
 
 A run may have K >= 1 attackers: attacker ``j`` has the rows of agent ``-1 - j`` in ``trajectories.csv``
 (role ``attacker``) and is drawn in its own colour (:func:`attacker_color`, the palette of
-:data:`fishuav_msgs_py.markers.ATTACKER_COLORS`; attacker 0 in the one-attacker purple) with its danger
-sphere, and named in the legends by ``summary.json`` ``attackers[j].name`` (else ``attacker <j>``). The
-``survivors`` panel then draws one cumulative-capture line per attacker (metrics ``captured_by_<j>``) and
-the attacker MSD panel one pair of lines per attacker (``msd_attacker_<j>_diffusion`` /
+:data:`fishuav_msgs_py.markers.ATTACKER_COLORS`, copied as :data:`ATTACKER_PALETTE`; attacker 0 in the
+one-attacker purple) with its danger sphere, and named in the legends by ``summary.json`` ``attackers[j].name``
+(else ``attacker <j>``). The ``survivors`` panel then draws one cumulative-capture line per attacker (metrics
+``captured_by_<j>``) and the attacker MSD panel one pair of lines per attacker (``msd_attacker_<j>_diffusion`` /
 ``_noncooperative``). A one-attacker run draws the snapshots, trajectories and animation as before packs of
 attackers existed; its ``timeseries.png`` gains the ``survivors`` panel (metrics ``alive``, ``captured_total``).
 
 Only the Agg canvas is used (no pyplot, no global backend switch). Speed (issue 16): the CSVs are read by numpy's
-C parser; the six snapshots share one rendering of their identical 3-D decorations (:func:`stamp_decorations`);
-the paths of the trajectories figure are one collection per view; the GIF redraws only what moves over a saved
-background (blitting) and quantises every frame to one palette. Exit codes: 0 written, 2 not a run directory
-(or bad flags).
+C parser; the six snapshots are drawn by one 3-D axes moved from panel to panel, its decorations rendered once
+and stamped into each (:func:`plot_snapshots`); the paths of the trajectories figure are one collection per
+view; titles and y labels are placed without laying out the ticks again; the PNGs are encoded unfiltered at
+zlib level 1 (:func:`png_bytes`); on two CPUs a forked process draws ``timeseries.png`` while this one draws
+the 3-D figures (:func:`write_figures`); the GIF redraws only what moves over a saved background (blitting) and
+quantises every frame to one palette. Exit codes: 0 written, 2 not a run directory (or bad flags).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import dataclasses
 import importlib.util
 import json
 import math
 import os
+import select
+import signal
+import struct
 import subprocess
 import sys
 import time
+import zlib
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -65,11 +72,9 @@ from matplotlib.colors import to_hex, to_rgba
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Patch, Rectangle
-from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter, NullLocator
 from matplotlib.transforms import offset_copy
 from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
-
-from fishuav_msgs_py.markers import ATTACKER_COLORS as MARKER_ATTACKER_COLORS
 
 ZONE_STYLE = {  # zone -> (legend label, colour)
     1: ("I forage", "#2ca02c"),
@@ -96,12 +101,26 @@ MAX_FRAMES = 150
 TRAIL_S = 10.0  # s of path drawn behind each UAV in snapshots and the animation
 DEFAULTS = {"attacker_radius": 10.0, "separation_radius": 4.0, "ideal_distance": 6.0, "v_max": 2.0}
 FIGURE_NAMES = ("snapshots.png", "trajectories_3d.png", "timeseries.png")
+YAML_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml's safe loader when PyYAML has it (7x faster)
+
+
+# attacker j -> RGBA of its cube in the ROS markers: fishuav_msgs_py.markers.ATTACKER_COLORS, copied (test_pack_viz
+# checks they are equal) because importing that module brings the ROS message types and numba (0.5-2 s of
+# ``python -m fishuav_swarm.plot`` and of the background GIF), of which the figures need only these six colours
+ATTACKER_PALETTE: tuple[tuple[float, float, float, float], ...] = (
+    (0.48, 0.17, 0.75, 1.0),  # purple (markers.ATTACKER_COLOR)
+    (0.835, 0.369, 0.000, 1.0),  # vermillion #D55E00
+    (0.000, 0.620, 0.451, 1.0),  # bluish green #009E73
+    (0.337, 0.706, 0.914, 1.0),  # sky blue #56B4E9
+    (0.800, 0.475, 0.655, 1.0),  # reddish purple #CC79A7
+    (0.941, 0.894, 0.259, 1.0),  # yellow #F0E442
+)
 
 
 def attacker_color(j: int) -> str:
     """Matplotlib colour of attacker ``j``: :data:`ATTACKER_COLOR` for 0, then the markers' palette (cycling)."""
-    entry = int(j) % len(MARKER_ATTACKER_COLORS)
-    return ATTACKER_COLOR if entry == 0 else to_hex(MARKER_ATTACKER_COLORS[entry][:3])
+    entry = int(j) % len(ATTACKER_PALETTE)
+    return ATTACKER_COLOR if entry == 0 else to_hex(ATTACKER_PALETTE[entry][:3])
 
 
 class NotARunError(ValueError):
@@ -282,7 +301,7 @@ def load_run(run_dir: str | Path) -> RunData:
     params: dict[str, dict[str, Any]] = {}
     if (run_dir / "config.yaml").is_file():
         try:
-            document = yaml.safe_load((run_dir / "config.yaml").read_text()) or {}
+            document = yaml.load((run_dir / "config.yaml").read_text(), Loader=YAML_LOADER) or {}
         except yaml.YAMLError as exc:
             raise NotARunError(f"{run_dir / 'config.yaml'} is not valid YAML ({exc})") from exc
         for node in document.values() if isinstance(document, dict) else []:
@@ -346,44 +365,76 @@ def _figure(width: float, height: float, dpi: float | None = None) -> Figure:
     return fig
 
 
-PNG_COMPRESS_LEVEL = 3  # zlib level of the PNG figures: faster than Pillow's 6, files a few % larger
+PNG_COMPRESS_LEVEL = 1  # zlib level of the PNG figures (unfiltered rows: 3x faster than Pillow's level 3)
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def _png_chunk(kind: bytes, payload: bytes) -> bytes:
+    return struct.pack(">I", len(payload)) + kind + payload + struct.pack(">I", zlib.crc32(kind + payload))
+
+
+def png_bytes(rgb: np.ndarray, dpi: float) -> bytes:
+    """An 8-bit RGB PNG of ``rgb`` (H, W, 3) uint8, rows unfiltered, zlib level :data:`PNG_COMPRESS_LEVEL`.
+
+    What Pillow writes, without its per-row adaptive filter (most of its time; the figures are mostly flat
+    colour, so the files are about as small): the ``pHYs`` resolution of ``dpi`` and the ``Software`` text
+    matplotlib writes.
+    """
+    height, width = rgb.shape[:2]
+    rows = np.zeros((height, 1 + 3 * width), dtype=np.uint8)  # each row: filter type 0 (none), then the pixels
+    rows[:, 1:] = rgb.reshape(height, 3 * width)
+    per_metre = round(dpi / 0.0254)
+    software = f"Matplotlib version{matplotlib.__version__}, https://matplotlib.org/"
+    return b"".join((PNG_SIGNATURE,
+                     _png_chunk(b"IHDR", struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)),
+                     _png_chunk(b"tEXt", b"Software\0" + software.encode("latin-1")),
+                     _png_chunk(b"pHYs", struct.pack(">IIB", per_metre, per_metre, 1)),
+                     _png_chunk(b"IDAT", zlib.compress(rows.tobytes(), PNG_COMPRESS_LEVEL)),
+                     _png_chunk(b"IEND", b"")))
+
+
+def _write_png(fig: Figure, path: Path, dpi: float) -> None:
+    """The canvas of ``fig`` as drawn (at ``dpi``) to an RGB PNG: the figures are opaque, so the alpha channel
+    would only cost encoding time and bytes."""
+    path.write_bytes(png_bytes(np.asarray(fig.canvas.buffer_rgba())[..., :3], dpi))
 
 
 def _save(fig: Figure, path: Path, dpi: float) -> None:
-    """``fig.savefig(path, dpi=dpi)`` as an RGB PNG: the figures are opaque, so the alpha channel only costs
-    encoding time (about a third of it) and bytes."""
-    from PIL import Image, PngImagePlugin  # noqa: PLC0415 (matplotlib's own PNG writer uses Pillow too)
-
+    """``fig.savefig(path, dpi=dpi)`` as an RGB PNG (:func:`_write_png`)."""
     fig.set_dpi(dpi)
     fig.canvas.draw()
-    image = Image.fromarray(np.asarray(fig.canvas.buffer_rgba())[..., :3])
-    info = PngImagePlugin.PngInfo()
-    info.add_text("Software", f"Matplotlib version{matplotlib.__version__}, https://matplotlib.org/")
-    image.save(path, format="PNG", compress_level=PNG_COMPRESS_LEVEL, dpi=(dpi, dpi), pnginfo=info)
+    _write_png(fig, path, dpi)
 
 
-def _align_ylabels(fig: Figure, axes: Sequence[Any]) -> None:
-    """``fig.align_ylabels(axes)`` for one column of axes, at the cost of one tick layout per axes.
+def _draw_with_aligned_ylabels(fig: Figure, axes: Sequence[Any], dpi: float) -> None:
+    """Draw ``fig`` at ``dpi`` with the y labels of ``axes`` (one column) aligned, as ``fig.align_ylabels(axes)``.
 
-    Matplotlib's alignment lays out the ticks of every sibling for every axes (quadratic in the panels:
-    a third of ``timeseries.png``'s time). Here each axes' tick labels are measured once, and every y label
-    is put where the aligned one would be: ``labelpad`` left of the leftmost tick label (or spine).
+    Matplotlib's alignment lays out the ticks of every sibling for every axes (quadratic in the panels), and
+    even a single axis lays out its ticks twice per draw to place its label. Here the figure is drawn with the
+    y labels hidden and fixed (no placement), each axes' drawn tick labels are measured, and every y label is
+    drawn where the aligned one would be: ``labelpad`` left of the leftmost tick label (or spine) of the column.
+    The labels lie in the left margin, over nothing else, so drawing them last gives the same pixels.
+    The x labels of all but the last axes (empty: shared x) are fixed too, for the same reason.
     """
+    for ax in axes:
+        ax.yaxis.label.set_visible(False)
+        ax.yaxis.set_label_coords(0.0, 0.5)  # fixed: no automatic placement while drawing
+    for ax in axes[:-1]:
+        if not ax.xaxis.label.get_text():
+            ax.xaxis.set_label_coords(0.5, 0.0)
+    fig.set_dpi(dpi)
+    fig.canvas.draw()
     renderer = fig.canvas.get_renderer()
     lefts = []
     for ax in axes:
-        label = ax.yaxis.label
-        visible = label.get_visible()
-        label.set_visible(False)  # the tight box of the tick labels (and offset text) alone
-        try:
-            ticks = ax.yaxis.get_tightbbox(renderer)
-        finally:
-            label.set_visible(visible)
+        ticks = ax.yaxis.get_tightbbox(renderer)  # the tick labels (and offset text) as drawn
         spine = ax.spines["left"].get_window_extent(renderer)
         lefts.append(min(spine.x0, ticks.x0) if ticks is not None else spine.x0)
     for ax in axes:
         x = min(lefts) - ax.yaxis.labelpad * fig.dpi / 72
         ax.yaxis.set_label_coords((x - ax.bbox.x0) / ax.bbox.width, 0.5)
+        ax.yaxis.label.set_visible(True)
+        ax.yaxis.label.draw(renderer)
 
 
 def _scene_limits(data: RunData) -> np.ndarray:
@@ -606,8 +657,13 @@ class Scene:
             a.draw(renderer)
 
     def title(self, k: int) -> str:
-        alive = int(np.isfinite(self.data.positions[k, :, 0]).sum())
-        return f"t = {self.data.times[k]:.1f} s   ({alive}/{len(self.data.agent_ids)} UAVs)"
+        return scene_title(self.data, k)
+
+
+def scene_title(data: RunData, k: int) -> str:
+    """The title of a scene at step ``k``: the time and the UAVs alive."""
+    alive = int(np.isfinite(data.positions[k, :, 0]).sum())
+    return f"t = {data.times[k]:.1f} s   ({alive}/{len(data.agent_ids)} UAVs)"
 
 
 def _scene_legend(data: RunData, with_trail: bool = True) -> list[Any]:
@@ -686,44 +742,68 @@ def snapshot_steps(n_steps: int, count: int = SNAPSHOT_COUNT) -> np.ndarray:
     return np.unique(np.round(np.linspace(0, n_steps - 1, count)).astype(int))
 
 
+SNAPSHOT_DPI = 90
+
+
 def plot_snapshots(data: RunData, path: Path) -> Path:
+    """``snapshots.png``: the fleet at the :func:`snapshot_steps`, one 3-D panel each, three panels a row.
+
+    The panels are identical but for the scene (same limits, view and size), so one 3-D axes draws them all:
+    its decorations (panes, grid, ticks, labels) are rendered once and stamped into each panel
+    (:func:`_stamp_decorations`), then for each panel in turn the axes is moved there, its scene updated
+    (:meth:`Scene.update`) and drawn; the figure's title and legend last, the order ``Figure.draw`` gives
+    them over six axes.
+    """
     steps = snapshot_steps(len(data.times))
     cols = 3  # a short run (fewer than 6 steps) keeps the page width: legend and title fit
     rows = math.ceil(len(steps) / cols)
-    fig = _figure(5.0 * cols, 4.5 * rows + 1.0)
-    limits = _scene_limits(data)
-    polygons = obstacle_polygons(data.obstacles, limits)
-    axes, titles = [], []
-    for i, k in enumerate(steps):
-        ax = fig.add_subplot(rows, cols, i + 1, projection="3d")
-        scene = Scene(ax, data, limits, zoom=1.08, polygons=polygons)
-        scene.update(int(k))
-        axes.append(ax)
-        titles.append(scene.title(int(k)))
-    fig.suptitle(f"Fleet at successive instants — {_run_label(data)}", fontsize=13)
-    handles = _scene_legend(data)
-    fig.legend(handles=handles, loc="lower center", ncol=5 if len(handles) <= 10 else 6, fontsize=9, frameon=False)
+    fig = _figure(5.0 * cols, 4.5 * rows + 1.0, dpi=SNAPSHOT_DPI)
     fig.subplots_adjust(left=0.0, right=0.98, top=0.93, bottom=0.08, wspace=0.0, hspace=0.1)
-
-    def decorate(ax: Any) -> None:
-        _setup_3d(ax, limits, zoom=1.08)
-        ax.set_title(titles[0], fontsize=11, pad=-6, alpha=0.0)  # placed as the titles will be, not drawn
-
-    title_y = stamp_decorations(fig, axes, 90, decorate)
-    for ax, title in zip(axes, titles, strict=True):
-        ax.set_title(title, fontsize=11, pad=-6, y=title_y)  # y given: no automatic placement at draw
-        if title_y is not None:
-            ax.title.set_y(title_y)  # Axes3D.set_title scales y by 0.92
-    _save(fig, path, dpi=90)
+    grid = fig.add_gridspec(rows, cols)
+    boxes, corners = _pixel_boxes(fig, [grid[i].get_position(fig) for i in range(len(steps))], SNAPSHOT_DPI)
+    limits = _scene_limits(data)
+    ax = fig.add_axes(boxes[0], projection="3d")
+    _setup_3d(ax, limits, zoom=1.08)
+    ax.set_title(scene_title(data, int(steps[0])), fontsize=11, pad=-6, alpha=0.0)  # placed, not drawn
+    stamp = _stamp_decorations(fig, ax)
+    title_y = float(ax.title.get_position()[1])  # where matplotlib put it: given from now on (no layout per panel)
+    ax.title.set_alpha(None)
+    scene = Scene(ax, data, limits, zoom=1.08, polygons=obstacle_polygons(data.obstacles, limits))
+    title = fig.suptitle(f"Fleet at successive instants — {_run_label(data)}", fontsize=13)
+    handles = _scene_legend(data)
+    legend = fig.legend(handles=handles, loc="lower center", ncol=5 if len(handles) <= 10 else 6, fontsize=9,
+                        frameon=False)
+    on_top = sorted((title, legend), key=lambda artist: artist.get_zorder())
+    for artist in (ax, *on_top):
+        artist.set_visible(False)
+    fig.canvas.draw()  # the figure's background
+    renderer = fig.canvas.get_renderer()
+    ax.set_visible(True)
+    for box, (x0, y0), k in zip(boxes, corners, steps, strict=True):
+        ax.set_position(box)
+        if stamp is not None:
+            stamp.x, stamp.y = stamp.x0 + x0 - corners[0][0], stamp.y0 + y0 - corners[0][1]
+        scene.update(int(k))
+        ax.set_title(scene.title(int(k)), fontsize=11, pad=-6, y=title_y)  # y given: no automatic placement
+        ax.title.set_y(title_y)  # Axes3D.set_title scales y by 0.92
+        ax.draw(renderer)
+    for artist in on_top:
+        artist.set_visible(True)
+        artist.draw(renderer)
+    _write_png(fig, path, SNAPSHOT_DPI)
     return path
 
 
 class _Stamp(Artist):
-    """Pixels composited at a fixed place of the canvas: decorations rendered once for identical axes."""
+    """Pixels composited at a fixed place of the canvas: decorations rendered once for identical axes.
+
+    ``x0, y0``: where they were rendered (display pixels, from the bottom left); ``x, y``: where they are drawn.
+    """
 
     def __init__(self, image: np.ndarray, x: int, y: int) -> None:
         super().__init__()
         self.image, self.x, self.y = image, x, y
+        self.x0, self.y0 = x, y
         self.set_zorder(-math.inf)  # first in the axes: where Axes3D.draw puts panes, grid and axes
 
     def draw(self, renderer: Any) -> None:
@@ -733,44 +813,44 @@ class _Stamp(Artist):
             gc.restore()
 
 
-def stamp_decorations(fig: Figure, axes: Sequence[Any], dpi: float, setup: Any) -> float | None:
-    """Draw the identical decorations of ``axes`` (3-D axes of one size, set up alike) once, not per axes.
+def _pixel_boxes(fig: Figure, boxes: Sequence[Any],
+                 dpi: float) -> tuple[list[tuple[float, ...]], list[tuple[int, int]]]:
+    """``boxes`` (figure fractions) of one size, moved to whole pixels at ``dpi`` (by less than half a pixel):
+    (the boxes as (x0, y0, width, height) fractions, their lower left corners in pixels).
 
-    A 3-D axes' panes, grid, ticks, tick labels and axis labels cost most of a snapshot and are the same
-    in every snapshot (same limits, view and size). They are rendered once, by ``setup(ax)`` on a
-    transparent axes at the first one's place, and composited into each axes (``_Stamp``, drawn where
-    ``Axes3D.draw`` draws them: after the background, before everything else); the axes themselves draw
-    theirs no more. The axes are first moved to whole pixels at ``dpi`` (by less than half a pixel), so
-    the copies sit exactly where each axes would draw them. Returns the title height (axes fraction)
-    matplotlib chose for the title ``setup`` gave (give it alpha 0), for ``set_title(..., y=)``: the
-    automatic placement would lay out each axes' ticks again. None (nothing done) for fewer than 2 axes.
+    Axes of one size at whole-pixel offsets draw the same pixels shifted, so one rendering of their
+    decorations can be copied into each exactly.
     """
-    if len(axes) < 2:
-        return None
     width, height = fig.get_figwidth() * dpi, fig.get_figheight() * dpi
-    first = axes[0].get_position(original=True)
-    size = round(first.width * width), round(first.height * height)
-    corners = []
-    for ax in axes:
-        box = ax.get_position(original=True)
-        corners.append((round(box.x0 * width), round(box.y0 * height)))
-        ax.set_position((corners[-1][0] / width, corners[-1][1] / height, size[0] / width, size[1] / height))
-    stamp_fig = _figure(fig.get_figwidth(), fig.get_figheight(), dpi=dpi)
-    stamp_fig.patch.set_visible(False)
-    stamp_ax = stamp_fig.add_axes(axes[0].get_position(original=True), projection="3d")
-    stamp_ax.patch.set_visible(False)
-    setup(stamp_ax)
-    stamp_fig.canvas.draw()
-    pixels = np.asarray(stamp_fig.canvas.buffer_rgba())  # (H, W, 4), top row first, transparent background
+    size = round(boxes[0].width * width), round(boxes[0].height * height)
+    corners = [(round(box.x0 * width), round(box.y0 * height)) for box in boxes]
+    fractions = [(x / width, y / height, size[0] / width, size[1] / height) for x, y in corners]
+    return fractions, corners
+
+
+def _stamp_decorations(fig: Figure, ax: Any) -> _Stamp | None:
+    """Render the decorations of the 3-D axes ``ax`` (panes, grid, ticks, tick and axis labels) once and give
+    them to it as a :class:`_Stamp`, drawn where ``Axes3D.draw`` draws them (after the background, before
+    everything else); the axes draws them no more (axis off). ``ax`` must hold nothing but its decorations
+    (a title of alpha 0 is placed, not drawn): the figure is drawn once with its own and the axes' background
+    transparent, and the stamp is the drawn pixels. None if nothing was drawn.
+    """
+    backgrounds = (fig.patch, ax.patch)
+    for patch in backgrounds:
+        patch.set_visible(False)
+    fig.canvas.draw()
+    for patch in backgrounds:
+        patch.set_visible(True)
+    pixels = np.asarray(fig.canvas.buffer_rgba())  # (H, W, 4), top row first, transparent background
     rows, cols = np.nonzero(pixels[..., 3])
-    if rows.size:
-        top, bottom, left, right = rows.min(), rows.max() + 1, cols.min(), cols.max() + 1
-        image = pixels[top:bottom, left:right][::-1].copy()  # draw_image: bottom row first
-        y = pixels.shape[0] - bottom  # display pixels count up from the bottom
-        for ax, (x0, y0) in zip(axes, corners, strict=True):
-            ax.set_axis_off()  # the stamp draws them
-            ax.add_artist(_Stamp(image, int(left + x0 - corners[0][0]), int(y + y0 - corners[0][1])))
-    return float(stamp_ax.title.get_position()[1])
+    ax.set_axis_off()  # the stamp draws them
+    if not rows.size:
+        return None
+    top, bottom, left, right = rows.min(), rows.max() + 1, cols.min(), cols.max() + 1
+    image = pixels[top:bottom, left:right][::-1].copy()  # draw_image: bottom row first
+    stamp = _Stamp(image, int(left), int(pixels.shape[0] - bottom))  # display pixels count up from the bottom
+    ax.add_artist(stamp)
+    return stamp
 
 
 def plot_trajectories(data: RunData, path: Path) -> Path:
@@ -868,8 +948,11 @@ def plot_trajectories(data: RunData, path: Path) -> Path:
     top.set_xlabel("x (m)")
     top.set_ylabel("y (m)")
     top.grid(alpha=0.3)
-    top.set_title("top view (x–y)")
-    ax3.set_title("3-D view")
+    # the titles where matplotlib's automatic placement puts them (above axes whose ticks are not on top),
+    # given: that placement lays out every tick of the axes once more
+    top.set_title("top view (x–y)", y=1.0)
+    ax3.set_title("3-D view", y=1.0)
+    ax3.title.set_y(1.0)  # Axes3D.set_title scales y by 0.92
     t0, t1 = data.times[0], data.times[-1]
     fig.suptitle(f"Trajectories, t = {t0:.0f}–{t1:.1f} s — {_run_label(data)}", fontsize=13)
     fig.legend(handles=handles, loc="lower center", ncol=min(len(handles), 5), fontsize=9, frameon=False)
@@ -911,6 +994,36 @@ def _log_axis(ax: Any, series: Sequence[np.ndarray | None]) -> None:
         ax.yaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
         ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
         ax.yaxis.set_minor_formatter(NullFormatter())
+
+
+def _minor_ticks_as_one_line(ax: Any) -> None:
+    """Draw the unlabelled minor y ticks of ``ax`` (a log axis: dozens) as one line of tick markers.
+
+    Matplotlib makes each tick an object of three lines and two texts, which costs a log axis' minor ticks
+    a sixth of ``timeseries.png``; the marks (the same marker, size, width and colour as a minor tick's, at
+    the ticks matplotlib would draw: inside the view, not on a major tick) are the same pixels. Call it once
+    the limits are final; left as it is if a minor tick has a label or a grid line.
+    """
+    axis = ax.yaxis
+    locs = np.asarray(axis.get_minorticklocs(), dtype=float)
+    proto = axis.get_minor_ticks(1)[0]
+    if not locs.size or proto.gridline.get_visible() or proto.tick2line.get_visible() or any(
+            axis.get_minor_formatter().format_ticks(list(locs))):
+        return
+    # the ticks Axis._update_ticks draws: within the view, in the axis' transformed coordinates (rtol 1e-10)
+    low, high = axis.get_transform().transform(np.asarray(axis.get_view_interval(), dtype=float))
+    low, high = min(low, high), max(low, high)
+    at = axis.get_transform().transform(locs)
+    slack = 1e-10 * (high - low)
+    locs = locs[(at >= low - slack) & (at <= high + slack)]
+    mark = proto.tick1line
+    if mark.get_visible() and locs.size:
+        ax.add_artist(Line2D(np.zeros(len(locs)), locs, transform=ax.get_yaxis_transform(which="tick1"),
+                             linestyle="none", marker=mark.get_marker(), markersize=mark.get_markersize(),
+                             markeredgewidth=mark.get_markeredgewidth(), color=mark.get_color(),
+                             markeredgecolor=mark.get_markeredgecolor(), markerfacecolor=mark.get_markerfacecolor(),
+                             zorder=axis.get_zorder(), clip_on=False))
+    axis.set_minor_locator(NullLocator())
 
 
 def _has(data: RunData, *names: str) -> bool:
@@ -1093,8 +1206,11 @@ def plot_timeseries(data: RunData, path: Path) -> Path:
     fig.suptitle(f"Metrics over time — {_run_label(data)}", fontsize=12, x=0.02, ha="left")
     fig.subplots_adjust(left=0.08, right=0.76, top=1 - top_margin, bottom=0.5 / fig.get_figheight(),
                         hspace=0.12)
-    _align_ylabels(fig, axes)
-    _save(fig, path, dpi=100)
+    for ax in axes:
+        if ax.get_yscale() == "log":
+            _minor_ticks_as_one_line(ax)
+    _draw_with_aligned_ylabels(fig, axes, dpi=100)
+    _write_png(fig, path, 100)
     return path
 
 
@@ -1356,6 +1472,103 @@ def start_animation(run_dir: str | Path, out_dir: str | Path | None = None) -> s
                             stderr=subprocess.DEVNULL, start_new_session=True)
 
 
+PROCESSES_VARIABLE = "FISHUAV_PLOT_PROCESSES"  # 1: draw every figure in this process
+CHILD_TIMEOUT_S = 120.0  # a second process that has not drawn its figure by then is ended, the figure drawn here
+
+
+def figure_processes() -> int:
+    """How many processes draw the figures: 2 when this process may use two CPUs and can fork (Linux, macOS),
+    unless ``$FISHUAV_PLOT_PROCESSES`` is 1; else 1."""
+    if os.environ.get(PROCESSES_VARIABLE, "").strip() == "1" or not hasattr(os, "fork"):
+        return 1
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return 2 if cpus >= 2 else 1
+
+
+class _ForkedFigure:
+    """One figure drawn by a forked copy of this process (the data are shared, copy-on-write, not sent).
+
+    The child draws, writes the PNG and leaves by ``os._exit`` (no ``atexit``, no flushing of the parent's
+    buffers); an exception is written to a pipe for :meth:`wait`. The child touches only numpy, matplotlib's Agg
+    canvas and zlib, and a child that does not finish in time is killed, so a lock another thread of the
+    parent held at the fork (a ROS graph's) costs at worst the figure's time once more, drawn in the parent.
+    """
+
+    def __init__(self, draw: Any, data: RunData, path: Path) -> None:
+        self.draw, self.data, self.path = draw, data, path
+        for stream in (sys.stdout, sys.stderr):  # nothing buffered twice
+            stream.flush()
+        self.reader, writer = os.pipe()
+        self.pid = os.fork()
+        if self.pid == 0:  # the child
+            code = 1
+            try:
+                os.close(self.reader)
+                draw(data, path)
+                code = 0
+            except BaseException as exc:  # noqa: BLE001 (reported to the parent, which draws the figure itself)
+                with contextlib.suppress(OSError):
+                    os.write(writer, f"{type(exc).__name__}: {exc}".encode(errors="replace")[:4000])
+            finally:
+                os._exit(code)
+        os.close(writer)
+
+    def wait(self, timeout: float = CHILD_TIMEOUT_S) -> str | None:
+        """Wait for the child: None if it wrote its figure, else why not (it is then ended)."""
+        try:
+            ready, _, _ = select.select([self.reader], [], [], timeout)  # an error message, or EOF at its exit
+            message = os.read(self.reader, 4096).decode(errors="replace") if ready else "timed out"
+        finally:
+            os.close(self.reader)
+        if not ready:
+            self.kill()
+            return message
+        try:
+            _, status = os.waitpid(self.pid, 0)
+        except ChildProcessError:  # reaped elsewhere (SIGCHLD ignored): its message and its file tell
+            return message or (None if self.path.is_file() else "no exit status")
+        code = os.waitstatus_to_exitcode(status)
+        return None if code == 0 and not message else (message or f"exit status {code}")
+
+    def kill(self) -> None:
+        """End the child (if still running) and reap it."""
+        with contextlib.suppress(OSError):
+            os.kill(self.pid, signal.SIGKILL)
+        with contextlib.suppress(ChildProcessError):
+            os.waitpid(self.pid, 0)
+
+
+def write_figures(data: RunData, out: Path, processes: int | None = None, log: Any = None) -> list[Path]:
+    """``snapshots.png``, ``trajectories_3d.png`` and ``timeseries.png`` of ``data`` in ``out``; their paths.
+
+    With 2 ``processes`` (default :func:`figure_processes`) a forked child draws ``timeseries.png`` while this
+    process draws the two 3-D figures (about the same time each); if the child fails, this process draws
+    its figure after all (``log`` says why). The figures are the same either way.
+    """
+    processes = figure_processes() if processes is None else processes
+    paths = {name: out / name for name in FIGURE_NAMES}
+    child = None
+    if processes > 1:
+        try:
+            child = _ForkedFigure(plot_timeseries, data, paths["timeseries.png"])
+        except OSError as exc:  # no fork (resources): one process
+            if log:
+                log(f"figures drawn in one process ({exc})")
+    try:
+        plot_snapshots(data, paths["snapshots.png"])
+        plot_trajectories(data, paths["trajectories_3d.png"])
+        problem = child.wait() if child is not None else "one process"
+    except BaseException:
+        if child is not None:
+            child.kill()
+        raise
+    if problem is not None:
+        if child is not None and log:
+            log(f"timeseries.png: the second process did not draw it ({problem}); drawn here")
+        plot_timeseries(data, paths["timeseries.png"])
+    return list(paths.values())
+
+
 def plot_run(run_dir: str | Path, out_dir: str | Path | None = None, animation: bool | str = True,
              log: Any = None) -> list[Path]:
     """Write the figures, report (and GIF) of ``run_dir`` to ``out_dir`` (default ``run_dir/figures``).
@@ -1371,8 +1584,7 @@ def plot_run(run_dir: str | Path, out_dir: str | Path | None = None, animation: 
     data = load_run(run_dir)
     out = Path(out_dir) if out_dir is not None else Path(run_dir) / "figures"
     out.mkdir(parents=True, exist_ok=True)
-    written = [plot_snapshots(data, out / "snapshots.png"), plot_trajectories(data, out / "trajectories_3d.png"),
-               plot_timeseries(data, out / "timeseries.png")]
+    written = write_figures(data, out, log=log)
     gif = out / "flight.gif"
     if mode != "off" and not pillow_available():
         log("Pillow is not importable: flight.gif skipped (pip install pillow)")
