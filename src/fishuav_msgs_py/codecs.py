@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import struct
 from collections.abc import Sequence
 
 import numpy as np
@@ -20,6 +21,7 @@ from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry
 
 from fishuav_dynamics.core import frames
+from fishuav_msgs_py import cdr
 from fishuav_msgs_py.names import WORLD_FRAME
 
 # reasons returned by decode_cmd_vel / check_command
@@ -240,20 +242,28 @@ def odometry_from_state_numpy(position_enu: np.ndarray, velocity_enu: np.ndarray
                              frame_id)
 
 
-def state_from_odometry(msg: Odometry, expected_frame: str = WORLD_FRAME) -> OdometryState:
-    """nav_msgs/Odometry -> :class:`OdometryState` with the velocity rotated back into the world.
+def state_from_odometry(msg: Odometry | bytes, expected_frame: str = WORLD_FRAME) -> OdometryState:
+    """nav_msgs/Odometry (or its CDR bytes, as a ``raw=True`` subscription takes them) -> :class:`OdometryState`
+    with the velocity rotated back into the world.
 
-    Raises :class:`CodecError` if ``header.frame_id`` is not ``expected_frame`` or a field is
-    not finite. Bit for bit :func:`state_from_odometry_numpy` (the oracle).
+    Raises :class:`CodecError` if ``header.frame_id`` is not ``expected_frame``, a field is not finite or the
+    bytes are not an Odometry. Bit for bit :func:`state_from_odometry_numpy` (the oracle).
     """
-    if msg.header.frame_id != expected_frame:
-        raise CodecError(f"odometry frame_id {msg.header.frame_id!r}, expected {expected_frame!r}")
+    if isinstance(msg, bytes | bytearray | memoryview):
+        return _state_from_values(*_odometry_values_from_cdr(bytes(msg)), expected_frame)
     pose, twist = msg.pose.pose, msg.twist.twist
     p, o, lin, ang = pose.position, pose.orientation, twist.linear, twist.angular
-    position = (p.x, p.y, p.z)
-    quaternion = (o.x, o.y, o.z, o.w)
-    v_body = (lin.x, lin.y, lin.z)
-    rates = (ang.x, ang.y, ang.z)
+    return _state_from_values(msg.header.frame_id, msg.child_frame_id, msg.header.stamp.sec,
+                              msg.header.stamp.nanosec, (p.x, p.y, p.z), (o.x, o.y, o.z, o.w),
+                              (lin.x, lin.y, lin.z), (ang.x, ang.y, ang.z), expected_frame)
+
+
+def _state_from_values(frame_id: str, child_frame_id: str, sec: int, nanosec: int, position: Vec3,
+                       quaternion: tuple[float, float, float, float], v_body: Vec3, rates: Vec3,
+                       expected_frame: str) -> OdometryState:
+    """The checks and the rotation of :func:`state_from_odometry` on an Odometry's values."""
+    if frame_id != expected_frame:
+        raise CodecError(f"odometry frame_id {frame_id!r}, expected {expected_frame!r}")
     values = position + quaternion + v_body + rates
     if not all(math.isfinite(c) for c in values):
         raise CodecError("odometry has a non-finite field")
@@ -263,9 +273,87 @@ def state_from_odometry(msg: Odometry, expected_frame: str = WORLD_FRAME) -> Odo
                          f"|v|, |omega| <= {MAX_RATE:g})")
     euler = _euler_from_quaternion_1(*quaternion)
     return OdometryState(position=np.array(position), velocity=np.array(_world_from_body_1(v_body, euler)),
-                         euler=np.array(euler), body_rates=np.array(rates),
-                         stamp=seconds_from_stamp(msg.header.stamp), frame_id=msg.header.frame_id,
-                         child_frame_id=msg.child_frame_id)
+                         euler=np.array(euler), body_rates=np.array(rates), stamp=sec + nanosec * 1e-9,
+                         frame_id=frame_id, child_frame_id=child_frame_id)
+
+
+# ----------------------------------------------------------------------------------------------
+# CDR bytes of the graph's hot messages (``raw=True`` subscriptions, ``publish(bytes)``)
+#
+# Plain little-endian CDR as Fast DDS writes it for ROS 2 (see :mod:`fishuav_msgs_py.cdr`): building and taking
+# a Python Odometry costs far more than the few numbers it carries (~10 nested message objects and two NumPy
+# covariance arrays). Anything that is not this encapsulation goes through rclpy's own deserialiser.
+
+_STAMP = struct.Struct("<iI")
+_U32 = struct.Struct("<I")
+_POSE = struct.Struct("<7d")  # position, orientation xyzw
+_TWIST = struct.Struct("<6d")  # linear, angular
+_COVARIANCE_BYTES = 36 * 8
+_ZERO_COVARIANCE = bytes(_COVARIANCE_BYTES)
+_ODOMETRY_TAIL_BYTES = _POSE.size + _COVARIANCE_BYTES + _TWIST.size + _COVARIANCE_BYTES
+_odometry_strings: dict[tuple[str, str], bytes] = {}  # (frame_id, child) -> their CDR, padded to 8
+
+
+def read_cdr_string(raw: bytes, offset: int) -> tuple[str, int]:
+    """A CDR string at ``offset`` (aligned to 4 after the encapsulation header): (text, offset after it).
+
+    Raises ``ValueError`` (``UnicodeDecodeError``) or ``struct.error`` for a truncated or unterminated string."""
+    offset += -(offset - cdr.HEADER_SIZE) % 4
+    (length,) = _U32.unpack_from(raw, offset)
+    start, end = offset + 4, offset + 4 + length
+    if length == 0 or end > len(raw) or raw[end - 1] != 0:
+        raise ValueError(f"a CDR string of {length} bytes at {offset} does not fit or is not terminated")
+    return raw[start:end - 1].decode("utf-8"), end
+
+
+def _odometry_values_from_cdr(raw: bytes) -> tuple:
+    """(frame_id, child_frame_id, sec, nanosec, position, quaternion, v_body, rates) of Odometry CDR bytes."""
+    if raw[:cdr.HEADER_SIZE] != cdr.ENCAPSULATION:
+        return _odometry_values_from_message(raw)
+    try:
+        sec, nanosec = _STAMP.unpack_from(raw, cdr.HEADER_SIZE)
+        frame_id, offset = read_cdr_string(raw, cdr.HEADER_SIZE + _STAMP.size)
+        child_frame_id, offset = read_cdr_string(raw, offset)
+        offset += -(offset - cdr.HEADER_SIZE) % 8
+        if offset + _ODOMETRY_TAIL_BYTES > len(raw):
+            raise ValueError(f"{len(raw)} bytes, the doubles need {offset + _ODOMETRY_TAIL_BYTES}")
+        pose = _POSE.unpack_from(raw, offset)
+        twist = _TWIST.unpack_from(raw, offset + _POSE.size + _COVARIANCE_BYTES)
+    except (ValueError, struct.error) as exc:  # UnicodeDecodeError is a ValueError
+        raise CodecError(f"not an Odometry message ({len(raw)} bytes): {exc}") from exc
+    return frame_id, child_frame_id, sec, nanosec, pose[:3], pose[3:], twist[:3], twist[3:]
+
+
+def _odometry_values_from_message(raw: bytes) -> tuple:
+    """Another encapsulation (big-endian, XCDR2): rclpy's deserialiser, then the message's values."""
+    from rclpy.serialization import deserialize_message  # noqa: PLC0415 (rare path)
+
+    try:
+        msg = deserialize_message(raw, Odometry)
+    except Exception as exc:  # noqa: BLE001 (rclpy raises its own error types for bad bytes)
+        raise CodecError(f"not an Odometry message ({len(raw)} bytes): {exc}") from exc
+    pose, twist = msg.pose.pose, msg.twist.twist
+    p, o, lin, ang = pose.position, pose.orientation, twist.linear, twist.angular
+    return (msg.header.frame_id, msg.child_frame_id, msg.header.stamp.sec, msg.header.stamp.nanosec,
+            (p.x, p.y, p.z), (o.x, o.y, o.z, o.w), (lin.x, lin.y, lin.z), (ang.x, ang.y, ang.z))
+
+
+def odometry_cdr(position_enu: np.ndarray, velocity_enu: np.ndarray, euler_flu: np.ndarray,
+                 body_rates_flu: np.ndarray, stamp: Time | float, child_frame_id: str,
+                 frame_id: str = WORLD_FRAME) -> bytes:
+    """:func:`odometry_from_state` as CDR bytes, ready for ``publish`` (no message object): the same doubles,
+    bytes equal to :func:`fishuav_msgs_py.cdr.odometry` (``serialize_message`` with zeroed padding)."""
+    position = np.asarray(position_enu, dtype=float).reshape(3).tolist()
+    euler = tuple(np.asarray(euler_flu, dtype=float).reshape(3).tolist())
+    v_body = _body_from_world_1(np.asarray(velocity_enu, dtype=float).reshape(3).tolist(), euler)
+    rates = np.asarray(body_rates_flu, dtype=float).reshape(3).tolist()
+    strings = _odometry_strings.get((frame_id, child_frame_id))
+    if strings is None:
+        strings = cdr._strings(_STAMP.size, (frame_id, child_frame_id), 8)
+        _odometry_strings[frame_id, child_frame_id] = strings
+    return b"".join((cdr.ENCAPSULATION, _STAMP.pack(*cdr.stamp_parts(stamp)), strings,
+                     _POSE.pack(*position, *_quaternion_from_euler_1(euler)), _ZERO_COVARIANCE,
+                     _TWIST.pack(*v_body, *rates), _ZERO_COVARIANCE))
 
 
 def state_from_odometry_numpy(msg: Odometry, expected_frame: str = WORLD_FRAME) -> OdometryState:
@@ -297,6 +385,19 @@ def twist_stamped(v_world: np.ndarray, stamp: Time | float, frame_id: str = WORL
     msg.header.frame_id = frame_id
     msg.twist.linear.x, msg.twist.linear.y, msg.twist.linear.z = (float(c) for c in v)
     return msg
+
+
+def twist_stamped_cdr(v_world: np.ndarray, stamp: Time | float, frame_id: str = WORLD_FRAME) -> bytes:
+    """:func:`twist_stamped` as CDR bytes (no message object), equal to :func:`fishuav_msgs_py.cdr.twist_stamped`."""
+    strings = _twist_strings.get(frame_id)
+    if strings is None:
+        strings = _twist_strings[frame_id] = cdr._strings(_STAMP.size, (frame_id,), 8)
+    linear = np.asarray(v_world, dtype=float).reshape(3).tolist()
+    return b"".join((cdr.ENCAPSULATION, _STAMP.pack(*cdr.stamp_parts(stamp)), strings,
+                     _TWIST.pack(*linear, 0.0, 0.0, 0.0)))
+
+
+_twist_strings: dict[str, bytes] = {}
 
 
 def decode_cmd_vel(msg: TwistStamped, max_speed: float) -> tuple[np.ndarray | None, str]:

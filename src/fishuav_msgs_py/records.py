@@ -28,10 +28,14 @@ from __future__ import annotations
 import array
 import dataclasses
 import math
+import struct
 from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+from fishuav_msgs_py import cdr
+from fishuav_msgs_py.codecs import read_cdr_string as codecs_read_string
 
 MAX_MAGNITUDE = 1e9  # no field of a record (metres, m/s, ids, steps) is plausibly larger: 1e308 is hostile
 
@@ -63,30 +67,173 @@ _LAYOUT_CACHE_SIZE = 4096  # distinct layouts remembered by encode and decode (s
 _encoded_layouts: dict[tuple, tuple[tuple[str, int, int], ...]] = {}  # (label, size, stride) per dim
 
 
-def encode(schema: RecordSchema, values: Mapping[str, object]) -> Float64MultiArray:
-    """Pack ``values`` (one array-like per field of ``schema``, in schema order) into a record."""
-    msg = Float64MultiArray()
+def _chunks(schema: RecordSchema, values: Mapping[str, object]) -> tuple[list[str], list[np.ndarray]]:
+    """The present fields' labels and values (float64, flat), in schema order."""
     labels, chunks = [], []
     for label, _ in schema.fields:
         if label not in values:
             continue  # optional fields (size rule allows 0) may be left out
         labels.append(label)
         chunks.append(np.asarray(values[label], dtype=np.float64).reshape(-1))
+    return labels, chunks
+
+
+def _layout_dims(schema: RecordSchema, labels: list[str], chunks: list[np.ndarray]) -> tuple[tuple, tuple]:
+    """(cache key, (label, size, stride) per field) of a record's layout; offsets computed once per layout."""
     key = (schema.name, *labels, *(arr.size for arr in chunks))
     dims = _encoded_layouts.get(key)
-    if dims is None:  # a layout's offsets are computed once; every message gets its own dim objects
+    if dims is None:
         offsets = np.cumsum([0] + [arr.size for arr in chunks]).tolist()
         dims = tuple((label, int(arr.size), int(offset)) for label, arr, offset in zip(labels, chunks, offsets,
                                                                                        strict=False))
         if len(_encoded_layouts) >= _LAYOUT_CACHE_SIZE:
             _encoded_layouts.clear()
         _encoded_layouts[key] = dims
+    return key, dims
+
+
+def encode(schema: RecordSchema, values: Mapping[str, object]) -> Float64MultiArray:
+    """Pack ``values`` (one array-like per field of ``schema``, in schema order) into a record."""
+    msg = Float64MultiArray()
+    labels, chunks = _chunks(schema, values)
+    _, dims = _layout_dims(schema, labels, chunks)
     # never shared between messages: a caller that edits one message's layout (a test forging a bad label)
     # must not change the next genuine message of the same layout
     msg.layout.dim = [MultiArrayDimension(label=label, size=size, stride=stride) for label, size, stride in dims]
     msg.layout.data_offset = 0
     msg.data = array.array("d", np.concatenate(chunks).tobytes()) if chunks else []
     return msg
+
+
+# ---------------------------------------------------------------------------------------------- CDR bytes
+#
+# The nodes publish and take records as CDR bytes (``publish(bytes)``, ``raw=True`` subscriptions): building a
+# Float64MultiArray costs a Python object per field label, and rclpy's conversion between message objects and
+# bytes costs more than the record's checks. Plain little-endian CDR as Fast DDS writes it for ROS 2
+# (:mod:`fishuav_msgs_py.cdr`): uint32 count of dims; per dim the label (uint32 length with the NUL, the bytes,
+# the NUL), uint32 size, uint32 stride; uint32 data_offset; uint32 count of data, padding to 8, the doubles.
+
+_U32 = struct.Struct("<I")
+_U32_PAIR = struct.Struct("<II")
+_encoded_prefixes: dict[tuple, bytes] = {}  # layout key -> the bytes before the doubles
+
+
+def _cdr_prefix(dims: tuple[tuple[str, int, int], ...], count: int) -> bytes:
+    """The CDR of a record's layout and data count, padded so that the doubles follow aligned."""
+    out = bytearray(cdr.ENCAPSULATION)
+    out += _U32.pack(len(dims))
+    for label, size, stride in dims:
+        out += cdr._strings(len(out) - cdr.HEADER_SIZE, (label,), 4)
+        out += _U32_PAIR.pack(size, stride)
+    out += _U32_PAIR.pack(0, count)  # data_offset, then the data's count
+    out += bytes(-(len(out) - cdr.HEADER_SIZE) % 8)
+    return bytes(out)
+
+
+def encode_cdr(schema: RecordSchema, values: Mapping[str, object]) -> bytes:
+    """:func:`encode` as CDR bytes, ready for ``publish`` (no message object); ``deserialize_message`` of them
+    equals :func:`encode`'s message."""
+    labels, chunks = _chunks(schema, values)
+    key, dims = _layout_dims(schema, labels, chunks)
+    prefix = _encoded_prefixes.get(key)
+    if prefix is None:
+        if len(_encoded_prefixes) >= _LAYOUT_CACHE_SIZE:
+            _encoded_prefixes.clear()
+        prefix = _encoded_prefixes[key] = _cdr_prefix(dims, sum(size for _, size, _ in dims))
+    return prefix + np.concatenate(chunks).tobytes() if chunks else prefix
+
+
+@dataclasses.dataclass(frozen=True)
+class _Dimension:
+    label: str
+    size: int
+    stride: int
+
+
+@dataclasses.dataclass(frozen=True)
+class _Layout:
+    dim: tuple[_Dimension, ...]
+    data_offset: int
+
+
+@dataclasses.dataclass(frozen=True)
+class ParsedRecord:
+    """A Float64MultiArray read from CDR bytes, with the attributes :func:`decode` reads (``layout.dim``,
+    ``layout.data_offset``, ``data``)."""
+
+    layout: _Layout
+    data: np.ndarray
+    data_start: int  # the byte offset of the first double
+
+
+def parse_cdr(raw: bytes) -> ParsedRecord:
+    """CDR bytes of a Float64MultiArray -> :class:`ParsedRecord`; raises :class:`RecordError` ("malformed")."""
+    if raw[:cdr.HEADER_SIZE] != cdr.ENCAPSULATION:
+        return _parse_other_encapsulation(raw)
+    try:
+        (count,) = _U32.unpack_from(raw, cdr.HEADER_SIZE)
+        offset = cdr.HEADER_SIZE + 4
+        dims = []
+        for _ in range(count):
+            label, offset = codecs_read_string(raw, offset)
+            offset += -(offset - cdr.HEADER_SIZE) % 4
+            size, stride = _U32_PAIR.unpack_from(raw, offset)
+            dims.append(_Dimension(label, size, stride))
+            offset += 8
+        offset += -(offset - cdr.HEADER_SIZE) % 4
+        data_offset, values = _U32_PAIR.unpack_from(raw, offset)
+        offset += 8
+        offset += -(offset - cdr.HEADER_SIZE) % 8 if values else 0
+        if offset + 8 * values > len(raw):
+            raise ValueError(f"{values} doubles at {offset} run past {len(raw)} bytes")
+    except (ValueError, struct.error) as exc:  # UnicodeDecodeError is a ValueError
+        raise RecordError("malformed", f"not a Float64MultiArray ({len(raw)} bytes): {exc}") from exc
+    return ParsedRecord(_Layout(tuple(dims), data_offset), np.frombuffer(raw, np.float64, values, offset), offset)
+
+
+def _parse_other_encapsulation(raw: bytes) -> ParsedRecord:
+    """Big-endian or XCDR2 bytes: rclpy's deserialiser (a rare path)."""
+    from rclpy.serialization import deserialize_message  # noqa: PLC0415
+
+    try:
+        msg = deserialize_message(raw, Float64MultiArray)
+    except Exception as exc:  # noqa: BLE001 (rclpy raises its own error types for bad bytes)
+        raise RecordError("malformed", f"not a Float64MultiArray ({len(raw)} bytes): {exc}") from exc
+    dims = tuple(_Dimension(d.label, d.size, d.stride) for d in msg.layout.dim)
+    return ParsedRecord(_Layout(dims, msg.layout.data_offset), np.asarray(msg.data, dtype=np.float64), -1)
+
+
+_PREFIXES_PER_LENGTH = 8
+_valid_prefixes: dict[tuple[str, int], list[tuple[bytes, int, int, tuple]]] = {}  # (schema, bytes) -> layouts
+
+
+def decode_cdr(schema: RecordSchema, raw: bytes) -> dict[str, np.ndarray]:
+    """:func:`decode` of a record's CDR bytes (what a ``raw=True`` subscription takes); raises RecordError.
+
+    Bytes whose length and every byte before the doubles equal those of a record already decoded valid have
+    that record's layout (the prefix holds every label, size, stride, the data offset and the count): only
+    the data checks run. Anything else is parsed (:func:`parse_cdr`) and goes through :func:`decode`.
+    The fields are read-only views of ``raw``."""
+    raw = bytes(raw)
+    known = _valid_prefixes.get((schema.name, len(raw)))
+    if known:
+        for prefix, start, count, slices in known:
+            if raw.startswith(prefix):
+                data = np.frombuffer(raw, np.float64, count, start)
+                _check_data(schema, data)
+                return {label: data[begin:end] for label, begin, end in slices}
+    parsed = parse_cdr(raw)
+    fields = decode(schema, parsed)
+    if parsed.data_start >= 0:
+        if len(_valid_prefixes) >= _LAYOUT_CACHE_SIZE:
+            _valid_prefixes.clear()
+        entries = _valid_prefixes.setdefault((schema.name, len(raw)), [])
+        if len(entries) >= _PREFIXES_PER_LENGTH:
+            entries.pop(0)
+        entries.append((raw[:parsed.data_start], parsed.data_start, parsed.data.size,
+                        tuple((label, d.stride, d.stride + d.size)
+                              for label, d in zip(fields, parsed.layout.dim, strict=True))))
+    return fields
 
 
 def _expected_size(rule: object, label: str, got: int, fields: dict[str, np.ndarray]) -> bool:
@@ -113,15 +260,22 @@ def _expected_size(rule: object, label: str, got: int, fields: dict[str, np.ndar
 _valid_layouts: dict[tuple, tuple[tuple[str, int, int], ...]] = {}
 
 
-def decode(schema: RecordSchema, msg: Float64MultiArray) -> dict[str, np.ndarray]:
-    """Unpack and validate a record against ``schema``; raises :class:`RecordError`.
+def decode(schema: RecordSchema, msg: Float64MultiArray | ParsedRecord | bytes) -> dict[str, np.ndarray]:
+    """Unpack and validate a record against ``schema``; raises :class:`RecordError`. CDR bytes (a ``raw=True``
+    subscription's message) go through :func:`decode_cdr`.
 
     A layout already seen valid (schema, data length, every dim's label, size and stride) skips the layout
     checks; anything else goes through :func:`decode_checked` (the oracle), which remembers it if valid.
     """
+    if isinstance(msg, bytes | bytearray | memoryview):
+        return decode_cdr(schema, msg)
     raw = msg.data
-    data = (np.frombuffer(raw, dtype=np.float64) if isinstance(raw, array.array) and raw.typecode == "d"
-            else np.asarray(raw, dtype=np.float64))
+    if isinstance(raw, np.ndarray):  # a ParsedRecord's
+        data = raw
+    elif isinstance(raw, array.array) and raw.typecode == "d":
+        data = np.frombuffer(raw, dtype=np.float64)
+    else:
+        data = np.asarray(raw, dtype=np.float64)
     key = (schema.name, msg.layout.data_offset, data.size, *((d.label, d.size, d.stride) for d in msg.layout.dim))
     slices = _valid_layouts.get(key)
     if slices is None:
@@ -131,13 +285,18 @@ def decode(schema: RecordSchema, msg: Float64MultiArray) -> dict[str, np.ndarray
         _valid_layouts[key] = tuple((label, d.stride, d.stride + d.size)
                                     for label, d in zip(fields, msg.layout.dim, strict=True))
         return fields
+    _check_data(schema, data)
+    return {label: data[start:stop] for label, start, stop in slices}
+
+
+def _check_data(schema: RecordSchema, data: np.ndarray) -> None:
+    """The data checks of a record whose layout is known valid: finite, within ±MAX_MAGNITUDE."""
     if data.size:
         largest = np.abs(data).max()
         if not math.isfinite(largest):
             raise RecordError("non_finite", f"{schema.name}: NaN or Inf in the data")
         if largest > MAX_MAGNITUDE:
             raise RecordError("out_of_range", f"{schema.name}: a value beyond ±{MAX_MAGNITUDE:g}")
-    return {label: data[start:stop] for label, start, stop in slices}
 
 
 def decode_checked(schema: RecordSchema, msg: Float64MultiArray) -> dict[str, np.ndarray]:

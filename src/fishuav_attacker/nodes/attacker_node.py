@@ -65,16 +65,16 @@ class AttackerNode(Node):
         self._odom_pub = self.create_publisher(Odometry, names.attacker_odom_topic(index), qos.ODOM_QOS)
         for k in range(self.n):
             self.create_subscription(Odometry, names.odom_topic(k), lambda m, k=k: self.on_uav_odom(k, m),
-                                     qos.ODOM_READER_QOS)
+                                     qos.ODOM_READER_QOS, raw=True)
         for j in self.peers:
             self.create_subscription(Odometry, names.attacker_odom_topic(j), lambda m, j=j: self.on_peer_odom(j, m),
-                                     qos.ODOM_READER_QOS)
-        self.create_subscription(Float64MultiArray, names.STATUS, self.on_status, qos.STATUS_READER_QOS)
+                                     qos.ODOM_READER_QOS, raw=True)
+        self.create_subscription(Float64MultiArray, names.STATUS, self.on_status, qos.STATUS_READER_QOS, raw=True)
         self._announce = self.create_timer(ANNOUNCE_PERIOD, self._announce_initial_state,
                                            clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def _publish(self, step: int) -> None:
-        self._odom_pub.publish(codecs.odometry_from_state(self.state.position, self.state.velocity, np.zeros(3),
+        self._odom_pub.publish(codecs.odometry_cdr(self.state.position, self.state.velocity, np.zeros(3),
                                                           np.zeros(3), step * self.dt,
                                                           names.attacker_base_link(self.index)))
 
@@ -84,7 +84,7 @@ class AttackerNode(Node):
             return
         self._publish(0)
 
-    def on_status(self, msg: Float64MultiArray) -> None:
+    def on_status(self, msg: Float64MultiArray | bytes) -> None:
         try:
             fields = records.decode(records.STATUS, msg)
             step = records.integer(fields["step"], "step")
@@ -101,13 +101,13 @@ class AttackerNode(Node):
         self.status[step] = alive
         self._progress()
 
-    def on_uav_odom(self, k: int, msg: Odometry) -> None:
+    def on_uav_odom(self, k: int, msg: Odometry | bytes) -> None:
         self._file_odometry(self.inbox, k, f"{k}", msg, None)
 
-    def on_peer_odom(self, j: int, msg: Odometry) -> None:
+    def on_peer_odom(self, j: int, msg: Odometry | bytes) -> None:
         self._file_odometry(self.peer_inbox, j, f"attacker {j}", msg, names.attacker_base_link(j))
 
-    def _file_odometry(self, store: dict[int, dict[int, np.ndarray]], key: int, what: str, msg: Odometry,
+    def _file_odometry(self, store: dict[int, dict[int, np.ndarray]], key: int, what: str, msg: Odometry | bytes,
                        child_frame_id: str | None) -> None:
         """Keep the position of ``key``'s odometry for its step (a UAV's or a split peer's); reject the rest."""
         decoded = decode_odometry(msg, self.dt, self.rejected, child_frame_id)

@@ -216,6 +216,7 @@ class UavNode(Node):
         self._burst_reason: str | None = None
         self._burst_length = 0
         self.child_frame_id = names.base_link(self.agent_id)
+        self._agent_ids = np.array([self.agent_id])  # the wind's stream of this vehicle
 
         self._odom_pub = self.create_publisher(Odometry, names.odom_topic(self.agent_id), qos.ODOM_QOS)
         self._rejected_pub = self.create_publisher(UInt64, names.rejected_commands_topic(self.agent_id),
@@ -229,7 +230,8 @@ class UavNode(Node):
         self.world_tick_ns = -1  # lockstep: simulated time of the latest tick the world announced
         self._pending_command: TwistStamped | None = None
         if self.lockstep:
-            self.create_subscription(Float64MultiArray, names.STATUS, self._on_status, qos.STATUS_READER_QOS)
+            self.create_subscription(Float64MultiArray, names.STATUS, self._on_status, qos.STATUS_READER_QOS,
+                                     raw=True)
             self._announce = self.create_timer(ANNOUNCE_PERIOD, self._announce_initial_state,
                                                clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().debug(f"UAV {self.agent_id} in hover at {position.tolist()} m, mode {self.params.mode}, "
@@ -248,9 +250,14 @@ class UavNode(Node):
     def odometry(self) -> Odometry:
         """The current state as Odometry, stamped with :attr:`sim_time` (nothing is flown or published)."""
         state = self.vehicle.world()
-        stamp = TimeMsg(sec=self.sim_time_ns // 1_000_000_000, nanosec=self.sim_time_ns % 1_000_000_000)
         return codecs.odometry_from_state(state["position"][0], state["velocity"][0], state["euler"][0],
-                                          state["body_rates"][0], stamp, self.child_frame_id)
+                                          state["body_rates"][0], _ns_to_msg(self.sim_time_ns), self.child_frame_id)
+
+    def odometry_cdr(self) -> bytes:
+        """:meth:`odometry` as CDR bytes (what the lockstep publishes: no message object is built)."""
+        state = self.vehicle.world()
+        return codecs.odometry_cdr(state["position"][0], state["velocity"][0], state["euler"][0],
+                                   state["body_rates"][0], _ns_to_msg(self.sim_time_ns), self.child_frame_id)
 
     def tick(self, sim_time: float | Time | TimeMsg | None = None) -> Odometry:
         """Fly the last good command for one hold interval, publish and return the odometry.
@@ -260,17 +267,21 @@ class UavNode(Node):
         ``hold_interval``. It may not go backwards.
         """
         t_ns = self.sim_time_ns + self.hold_ns if sim_time is None else _time_ns(sim_time)
+        self._fly_until(t_ns)
+        msg = self.odometry()
+        self._odom_pub.publish(msg)
+        return msg
+
+    def _fly_until(self, t_ns: int) -> None:
+        """Fly the last good command for one hold interval; the state is then stamped ``t_ns``."""
         if t_ns < self.sim_time_ns:
             raise ValueError(f"sim_time {t_ns * 1e-9} s is before the current {self.sim_time} s")
         if self.wind is not None:
-            interval = self.wind.interval(self.sim_time_ns // self.hold_ns, np.array([self.agent_id]))
+            interval = self.wind.interval(self.sim_time_ns // self.hold_ns, self._agent_ids)
             self.vehicle.hold(self.command_world[None, :], self.hold_interval, interval)
         else:
             self.vehicle.hold(self.command_world[None, :], self.hold_interval)
         self.sim_time_ns = t_ns
-        msg = self.odometry()
-        self._odom_pub.publish(msg)
-        return msg
 
     def on_cmd_vel(self, msg: TwistStamped) -> None:
         """Keep a good (or clipped) command for the next tick; reject NaN/Inf and wrong frames.
@@ -292,9 +303,10 @@ class UavNode(Node):
             return
         if self._apply_command(msg):
             self._pending_command = None
-            self.tick(_ns_to_msg(self.sim_time_ns + self.hold_ns))
+            self._fly_until(self.sim_time_ns + self.hold_ns)  # tick() without building an Odometry object
+            self._odom_pub.publish(self.odometry_cdr())
 
-    def _on_status(self, msg: Float64MultiArray) -> None:
+    def _on_status(self, msg: Float64MultiArray | bytes) -> None:
         """The world's tick: a command for step i is flown only once tick i has been announced."""
         try:
             fields = records.decode(records.STATUS, msg)
@@ -313,7 +325,7 @@ class UavNode(Node):
         if not self.started and self.sim_time_ns == 0:
             # the world ticks only once every subscription is matched: repeat the initial state for any reader
             # that matched after the last start-up announcement (duplicates of t_0 are harmless)
-            self._odom_pub.publish(self.odometry())
+            self._odom_pub.publish(self.odometry_cdr())
         self.started = True
         self.world_tick_ns = max(self.world_tick_ns, step * self.hold_ns)
         pending, self._pending_command = self._pending_command, None
@@ -330,14 +342,14 @@ class UavNode(Node):
                                           " holding its state and asking to rejoin")
             self.sim_time_ns = (step + 1) * self.hold_ns
             self._pending_command = None
-            self._odom_pub.publish(self.odometry())
+            self._odom_pub.publish(self.odometry_cdr())
 
     def _announce_initial_state(self) -> None:
         """Lockstep start-up: repeat the initial odometry until the world's first tick is seen."""
         if self.started or self.sim_time_ns != 0:
             self._announce.cancel()
             return
-        self._odom_pub.publish(self.odometry())
+        self._odom_pub.publish(self.odometry_cdr())
 
     def _apply_command(self, msg: TwistStamped) -> bool:
         """Decode and keep a command; False when it was rejected (the last good one stays)."""

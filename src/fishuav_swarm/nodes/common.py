@@ -99,16 +99,17 @@ def step_of(stamp_s: float, dt: float) -> int | None:
     return step if abs(stamp_s / dt - step) < STEP_TOLERANCE and step >= 0 else None
 
 
-def decode_odometry(msg: Odometry, dt: float, rejected: RejectionCounter,
+def decode_odometry(msg: Odometry | bytes, dt: float, rejected: RejectionCounter,
                     child_frame_id: str | None = None) -> tuple[codecs.OdometryState, int | None] | None:
-    """Odometry -> (state, lockstep step or None off the grid); malformed ones are rejected (None)."""
+    """Odometry (a message or its CDR bytes) -> (state, lockstep step or None off the grid); malformed ones are
+    rejected (None)."""
     try:
         state = codecs.state_from_odometry(msg)
     except codecs.CodecError as exc:
         rejected.reject("bad_odometry", str(exc))
         return None
-    if child_frame_id is not None and msg.child_frame_id != child_frame_id:
-        rejected.reject("wrong_frame", f"odometry child frame {msg.child_frame_id!r}")
+    if child_frame_id is not None and state.child_frame_id != child_frame_id:
+        rejected.reject("wrong_frame", f"odometry child frame {state.child_frame_id!r}")
         return None
     return state, step_of(state.stamp, dt)
 

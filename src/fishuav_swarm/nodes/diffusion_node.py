@@ -93,10 +93,12 @@ class DiffusionNode(Node):
         self._cmd_pub = self.create_publisher(TwistStamped, names.cmd_vel_topic(self.agent_id), qos.COMMAND_QOS)
         self._estimate_pub = self.create_publisher(Float64MultiArray, names.estimate_topic(self.agent_id),
                                                    qos.STATE_QOS)
-        self.create_subscription(Odometry, names.odom_topic(self.agent_id), self.on_odom, qos.ODOM_READER_QOS)
+        # raw=True: the callbacks decode the CDR bytes themselves (codecs, records), no message objects
+        self.create_subscription(Odometry, names.odom_topic(self.agent_id), self.on_odom, qos.ODOM_READER_QOS,
+                                 raw=True)
         self.create_subscription(Float64MultiArray, names.sensing_topic(self.agent_id), self.on_sensing,
-                                 qos.READER_QOS)
-        self.create_subscription(Float64MultiArray, names.STATUS, self.on_status, qos.STATUS_READER_QOS)
+                                 qos.READER_QOS, raw=True)
+        self.create_subscription(Float64MultiArray, names.STATUS, self.on_status, qos.STATUS_READER_QOS, raw=True)
         self.create_timer(0.05, self._check_timeout, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     # ------------------------------------------------------------------ inputs
@@ -119,7 +121,7 @@ class DiffusionNode(Node):
             return False
         return True
 
-    def on_odom(self, msg: Odometry) -> None:
+    def on_odom(self, msg: Odometry | bytes) -> None:
         decoded = decode_odometry(msg, self.dt, self.rejected, names.base_link(self.agent_id))
         if decoded is None:
             return
@@ -133,7 +135,7 @@ class DiffusionNode(Node):
             self.odom[step] = (state.position, state.velocity)
             self._progress()
 
-    def on_sensing(self, msg: Float64MultiArray) -> None:
+    def on_sensing(self, msg: Float64MultiArray | bytes) -> None:
         try:
             fields = records.decode(records.SENSING, msg)
             step = records.integer(fields["step"], "step")
@@ -166,7 +168,7 @@ class DiffusionNode(Node):
             self._subscribe_neighbors(fields["neighbors"])
             self._progress()
 
-    def on_exchange(self, sender: int, msg: Float64MultiArray) -> None:
+    def on_exchange(self, sender: int, msg: Float64MultiArray | bytes) -> None:
         try:
             fields = records.decode(records.EXCHANGE, msg)
             step = records.integer(fields["step"], "step")
@@ -189,7 +191,7 @@ class DiffusionNode(Node):
             self.inbox[step][sender] = fields
             self._progress()
 
-    def on_status(self, msg: Float64MultiArray) -> None:
+    def on_status(self, msg: Float64MultiArray | bytes) -> None:
         try:
             fields = records.decode(records.STATUS, msg)
             step = records.integer(fields["step"], "step")
@@ -230,7 +232,7 @@ class DiffusionNode(Node):
                 continue
             self._exchange_subs[sender] = self.create_subscription(
                 Float64MultiArray, names.diffusion_topic(sender),
-                lambda msg, sender=sender: self.on_exchange(sender, msg), qos.EXCHANGE_READER_QOS)
+                lambda msg, sender=sender: self.on_exchange(sender, msg), qos.EXCHANGE_READER_QOS, raw=True)
         current = set(int(x) for x in neighbors)
         former = [s for s in self._exchange_subs if s not in current]
         for sender in former[:max(0, len(former) - self.neighbor_cache)]:
@@ -310,11 +312,11 @@ class DiffusionNode(Node):
                                                   self.swarm, self.obstacles, self.world)
         self.consumed.extend((i, s) for s in present)
         stamp = i * self.dt
-        self._estimate_pub.publish(records.encode(records.ESTIMATE, {
+        self._estimate_pub.publish(records.encode_cdr(records.ESTIMATE, {
             "step": i, "agent": self.agent_id, "zone": self.memory.zone[0], "w_food": self.memory.w_food[0],
             "w_attacker": self.memory.w_attacker[0].reshape(-1), "w_food_noncoop": self.memory.w_food_noncoop[0],
             "w_attacker_noncoop": self.memory.w_attacker_noncoop[0].reshape(-1), "command": command[0]}))
-        self._cmd_pub.publish(codecs.twist_stamped(command[0], stamp))
+        self._cmd_pub.publish(codecs.twist_stamped_cdr(command[0], stamp))
         self.sensing.pop(i, None)
         self.odom.pop(i, None)
         self.inbox.pop(i, None)
@@ -322,7 +324,7 @@ class DiffusionNode(Node):
         self.step = i + 1
 
     def _publish_exchange(self, i: int, payload: agent.ExchangePayload) -> None:
-        self._exchange_pub.publish(records.encode(records.EXCHANGE, {
+        self._exchange_pub.publish(records.encode_cdr(records.EXCHANGE, {
             "step": i, "sender": self.agent_id, "degree": payload.degree[0], "position": payload.position[0],
             "velocity": payload.velocity[0], "psi_food": payload.psi_food[0],
             "psi_attacker": payload.psi_attacker[0].reshape(-1), "psi_velocity": payload.psi_velocity[0],

@@ -31,7 +31,7 @@ from visualization_msgs.msg import MarkerArray
 
 from fishuav_attacker.core import chase
 from fishuav_dynamics.core.wind import WindModel
-from fishuav_msgs_py import codecs, markers, names, qos, records
+from fishuav_msgs_py import cdr, markers, names, qos, records
 from fishuav_msgs_py.parameters import ParameterSpec
 from fishuav_swarm.config import BLOCKS, RunConfig, block_attribute
 from fishuav_swarm.core import agent, lattice, target, world
@@ -142,12 +142,12 @@ class WorldNode(Node):
         self._clock_pub = self.create_publisher(ClockMsg, names.CLOCK, qos.CLOCK_QOS)
         for k in range(self.n):
             self.create_subscription(Odometry, names.odom_topic(k), lambda m, k=k: self.on_uav_odom(k, m),
-                                     qos.ODOM_READER_QOS)
+                                     qos.ODOM_READER_QOS, raw=True)
             self.create_subscription(Float64MultiArray, names.estimate_topic(k),
-                                     lambda m, k=k: self.on_estimate(k, m), qos.READER_QOS)
+                                     lambda m, k=k: self.on_estimate(k, m), qos.READER_QOS, raw=True)
         for j in range(self.k):
             self.create_subscription(Odometry, names.attacker_odom_topic(j), lambda m, j=j: self.on_attacker_odom(j, m),
-                                     qos.ODOM_READER_QOS)
+                                     qos.ODOM_READER_QOS, raw=True)
         self._markers_pub = self.create_publisher(MarkerArray, names.MARKERS, qos.STATE_QOS)
         self._scene = markers.SceneMarkers(track_target=True)  # draws a moving target's path (SPEC §8.1)
         self.foxglove = None
@@ -168,7 +168,7 @@ class WorldNode(Node):
             return False
         return True
 
-    def on_uav_odom(self, k: int, msg: Odometry) -> None:
+    def on_uav_odom(self, k: int, msg: Odometry | bytes) -> None:
         decoded = decode_odometry(msg, self.dt, self.rejected)
         if decoded is None:
             return
@@ -196,7 +196,7 @@ class WorldNode(Node):
         self.rejoined_agents.append({"agent": k, "t": t})
         self.get_logger().warning(f"agent {k} is back at t={t:.1f} s: re-admitted")
 
-    def on_attacker_odom(self, j: int, msg: Odometry) -> None:
+    def on_attacker_odom(self, j: int, msg: Odometry | bytes) -> None:
         decoded = decode_odometry(msg, self.dt, self.rejected)
         if decoded is None:
             return
@@ -212,7 +212,7 @@ class WorldNode(Node):
             inbox[j] = (state.position, state.velocity)
             self._try_advance()
 
-    def on_estimate(self, k: int, msg: Float64MultiArray) -> None:
+    def on_estimate(self, k: int, msg: Float64MultiArray | bytes) -> None:
         try:
             fields = records.decode(records.ESTIMATE, msg)
             step = records.integer(fields["step"], "step")
@@ -440,7 +440,10 @@ class WorldNode(Node):
         target_now = self.target_motion.start if target_now is None else target_now
         scene = (t, ids, positions, zone, target_now, attacker, self.config.swarm.attacker_radius, edges, w_food,
                  w_attacker)
-        self._markers_pub.publish(self._scene.update(*scene, wind=wind, obstacles=self.obstacles))
+        if self._recorder or self.foxglove is not None or self._markers_pub.get_subscription_count():
+            self._markers_pub.publish(self._scene.update(*scene, wind=wind, obstacles=self.obstacles))
+        elif self._scene.path is not None:  # nobody draws this scene: only the target's path goes on
+            self._scene.path.add(target_now)
         if self.foxglove is not None:
             self.foxglove.publish(*scene, obstacles=self.obstacles, target_path=self._scene.target_path)
 
@@ -457,8 +460,8 @@ class WorldNode(Node):
                                              swarm, world.line_of_sight(positions, target_now, occluders),
                                              world.lines_of_sight(positions, attacker_seen, occluders))
         t = i * self.dt
-        self._clock_pub.publish(ClockMsg(clock=codecs.stamp_from_seconds(t)))
-        self._status_pub.publish(records.encode(records.STATUS, {"step": i, "alive": ids, "done": 0}))
+        self._clock_pub.publish(cdr.clock(t))
+        self._status_pub.publish(records.encode_cdr(records.STATUS, {"step": i, "alive": ids, "done": 0}))
         for row, k in enumerate(ids):
             neighbors = ids[view.neighbor_rows[row][view.neighbor_mask[row]]]
             sensed_rows = view.sensed_rows[row][view.sensed_mask[row]]
@@ -473,7 +476,7 @@ class WorldNode(Node):
                 fields["attacker_visible"] = observation.attacker_visible[row].astype(float)
             fields.update({"degree": view.degrees[row], "neighbors": neighbors, "sensed_ids": ids[sensed_rows],
                            "sensed_positions": positions[sensed_rows], "sensed_velocities": velocities[sensed_rows]})
-            self._sensing_pubs[k].publish(records.encode(records.SENSING, fields))
+            self._sensing_pubs[k].publish(records.encode_cdr(records.SENSING, fields))
         self.previous = {"ids": ids, "positions": positions, "velocities": velocities,
                          "adjacency": view.adjacency, "attacker": attacker_now,
                          "attacker_velocity": attacker_velocity, "target": target_now,
@@ -488,7 +491,7 @@ class WorldNode(Node):
             return self.summary
         self.done, self.interrupted = True, interrupted
         alive = np.flatnonzero(self.alive)
-        self._status_pub.publish(records.encode(records.STATUS, {"step": self.step, "alive": alive, "done": 1}))
+        self._status_pub.publish(records.encode_cdr(records.STATUS, {"step": self.step, "alive": alive, "done": 1}))
         wall = time.monotonic() - (self._start_wall or time.monotonic())
         if self.progress:
             self.progress.close()
