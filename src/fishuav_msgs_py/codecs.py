@@ -250,12 +250,29 @@ def state_from_odometry(msg: Odometry | bytes, expected_frame: str = WORLD_FRAME
     bytes are not an Odometry. Bit for bit :func:`state_from_odometry_numpy` (the oracle).
     """
     if isinstance(msg, bytes | bytearray | memoryview):
-        return _state_from_values(*_odometry_values_from_cdr(bytes(msg)), expected_frame)
+        return _state_from_cdr(bytes(msg), expected_frame)
     pose, twist = msg.pose.pose, msg.twist.twist
     p, o, lin, ang = pose.position, pose.orientation, twist.linear, twist.angular
     return _state_from_values(msg.header.frame_id, msg.child_frame_id, msg.header.stamp.sec,
                               msg.header.stamp.nanosec, (p.x, p.y, p.z), (o.x, o.y, o.z, o.w),
                               (lin.x, lin.y, lin.z), (ang.x, ang.y, ang.z), expected_frame)
+
+
+_RECENT_ODOMETRY = 256  # odometry remembered by its bytes (the world, the attacker and the agent read each one)
+_recent_odometry: dict[tuple[bytes, str], OdometryState] = {}
+
+
+def _state_from_cdr(raw: bytes, expected_frame: str) -> OdometryState:
+    """:func:`state_from_odometry` of CDR bytes; the same bytes again get the remembered state (fresh arrays)."""
+    known = _recent_odometry.get((raw, expected_frame))
+    if known is None:
+        known = _state_from_values(*_odometry_values_from_cdr(raw), expected_frame)
+        if len(_recent_odometry) >= _RECENT_ODOMETRY:
+            _recent_odometry.clear()
+        _recent_odometry[raw, expected_frame] = known
+    return OdometryState(position=known.position.copy(), velocity=known.velocity.copy(), euler=known.euler.copy(),
+                         body_rates=known.body_rates.copy(), stamp=known.stamp, frame_id=known.frame_id,
+                         child_frame_id=known.child_frame_id)
 
 
 def _state_from_values(frame_id: str, child_frame_id: str, sec: int, nanosec: int, position: Vec3,

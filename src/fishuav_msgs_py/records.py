@@ -213,8 +213,25 @@ def decode_cdr(schema: RecordSchema, raw: bytes) -> dict[str, np.ndarray]:
     Bytes whose length and every byte before the doubles equal those of a record already decoded valid have
     that record's layout (the prefix holds every label, size, stride, the data offset and the count): only
     the data checks run. Anything else is parsed (:func:`parse_cdr`) and goes through :func:`decode`.
-    The fields are read-only views of ``raw``."""
+    The fields are read-only views of ``raw``. The same bytes again (one status read by every node of a
+    process, one exchange by each neighbour in it) get the remembered fields (a new dict of the same views)."""
     raw = bytes(raw)
+    recent = _recent_records.get((schema.name, raw))
+    if recent is not None:
+        return dict(recent)
+    fields = _decode_cdr(schema, raw)
+    if len(_recent_records) >= _RECENT_RECORDS:
+        _recent_records.clear()
+    _recent_records[schema.name, raw] = fields
+    return dict(fields)
+
+
+_RECENT_RECORDS = 512  # records remembered by their bytes (a tick of N = 27 has ~300 distinct ones)
+_recent_records: dict[tuple[str, bytes], dict[str, np.ndarray]] = {}
+
+
+def _decode_cdr(schema: RecordSchema, raw: bytes) -> dict[str, np.ndarray]:
+    """:func:`decode_cdr` without the memory of recent bytes."""
     known = _valid_prefixes.get((schema.name, len(raw)))
     if known:
         for prefix, start, count, slices in known:
@@ -341,7 +358,22 @@ def integer(value: np.ndarray, label: str, low: int = 0, high: int = 2**31) -> i
 
 
 def integers(values: np.ndarray, label: str, low: int = 0, high: int = 2**31) -> np.ndarray:
-    """A field of whole numbers within [low, high)."""
+    """A field of whole numbers within [low, high) (up to ``SMALL_FIELD`` values checked as Python floats:
+    the same verdicts as :func:`integers_numpy`, its oracle, without five NumPy calls)."""
+    arr = np.asarray(values, dtype=np.float64).reshape(-1)
+    if arr.size > SMALL_FIELD:
+        return integers_numpy(arr, label, low, high)
+    numbers = arr.tolist()
+    if numbers and (not all(x.is_integer() for x in numbers) or min(numbers) < low or max(numbers) >= high):
+        raise RecordError("bad_value", f"{label} holds values that are not integers in [{low}, {high})")
+    return arr.astype(np.int64)
+
+
+SMALL_FIELD = 64
+
+
+def integers_numpy(values: np.ndarray, label: str, low: int = 0, high: int = 2**31) -> np.ndarray:
+    """:func:`integers` with NumPy reductions (its oracle and its path for long fields)."""
     arr = np.asarray(values, dtype=np.float64).reshape(-1)
     if arr.size and (not np.all(arr == np.round(arr)) or arr.min() < low or arr.max() >= high):
         raise RecordError("bad_value", f"{label} holds values that are not integers in [{low}, {high})")
