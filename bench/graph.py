@@ -2,7 +2,7 @@
 
 For each layout (packed, agent, node, single) the CLI flies ``--scenario evade --n 27 --vehicle dynamic`` for
 ``--duration`` simulated seconds (30; ``--quick`` 10) as a subprocess, one layout at a time, each in its own
-ROS domain (20..60) with localhost-only discovery, and a temporary run directory that is removed afterwards.
+ROS domain (20..99) with localhost-only discovery, and a temporary run directory that is removed afterwards.
 
 Measured per layout:
 
@@ -71,7 +71,7 @@ RTF_GOALS = {"packed": 15.0, "agent": 8.0, "node": 3.0}
 STARTUP_GOAL_S = 10.0
 RSS_GOALS_BYTES = {"agent": 2 * 1024**3}
 SAMPLE_PERIOD_S = 0.2
-DOMAIN_RANGE = range(20, 61)
+DOMAIN_RANGE = range(20, 100)
 WORKER_PATTERN = "fishuav_swarm.launch.worker"
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 MIB = 1024**2
@@ -514,7 +514,7 @@ def main() -> int:
     else:
         domains = [args.domain_base + i for i in range(len(cases))]
         if any(d not in DOMAIN_RANGE for d in domains):
-            parser.error(f"--domain-base: domains {domains} leave 20..60")
+            parser.error(f"--domain-base: domains {domains} leave 20..99")
 
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
           f"load average {os.getloadavg()[0]:.2f}; {duration:g} s simulated per layout", flush=True)
