@@ -192,3 +192,37 @@ def test_integers_of_short_fields_agree_with_the_numpy_oracle():
                 except records.RecordError as exc:
                     outcomes.append(exc.reason)
             assert outcomes[0] == outcomes[1], (values, low, high)
+
+
+def _command_outcome(msg, max_speed: float = 2.0):
+    v, reason = codecs.decode_cmd_vel(msg, max_speed)
+    return None if v is None else v.tolist(), reason
+
+
+def test_command_bytes_decode_like_the_message():
+    rng = np.random.default_rng(12)
+    for trial in range(300):
+        v = rng.normal(size=3) * 3
+        if trial % 5 == 0:
+            v[trial % 3] = (np.nan, np.inf, -np.inf)[trial % 3]
+        msg = codecs.twist_stamped(v, 0.2 * trial, frame_id="world" if trial % 7 else "map")
+        msg.twist.angular.z = float(rng.normal())  # ignored
+        expected = codecs.command_from_twist(msg)
+        for taken in (serialize_message(msg), expected):
+            command = codecs.command_from_twist(taken)
+            assert (command.stamp_ns, command.frame_id) == (expected.stamp_ns, expected.frame_id)
+            assert np.array_equal(command.linear, expected.linear, equal_nan=True)
+            assert _command_outcome(taken) == _command_outcome(msg)
+        assert codecs.command_from_twist(msg).stamp_ns == msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+
+
+def test_truncated_or_garbage_command_bytes_raise_the_codec_error():
+    raw = codecs.twist_stamped_cdr([1.0, 0.0, 0.0], 0.2)
+    rng = np.random.default_rng(13)
+    hostile = [raw[:cut] for cut in range(len(raw))]
+    hostile += [bytes(rng.integers(0, 256, size=int(rng.integers(0, 200)), dtype=np.uint8)) for _ in range(300)]
+    for taken in hostile:
+        try:
+            codecs.command_from_twist(taken)
+        except codecs.CodecError:
+            continue

@@ -417,12 +417,51 @@ def twist_stamped_cdr(v_world: np.ndarray, stamp: Time | float, frame_id: str = 
 _twist_strings: dict[str, bytes] = {}
 
 
-def decode_cmd_vel(msg: TwistStamped, max_speed: float) -> tuple[np.ndarray | None, str]:
-    """geometry_msgs/TwistStamped -> (v_world, reason) with the checks of :func:`check_command`.
+@dataclasses.dataclass(frozen=True)
+class Command:
+    """What a geometry_msgs/TwistStamped velocity command carries for a vehicle: its stamp, frame and linear part
+    (the angular part is ignored, SPEC §2.2)."""
+
+    stamp_ns: int  # header.stamp in nanoseconds
+    frame_id: str
+    linear: Vec3  # m/s, in frame_id
+
+
+def command_from_twist(msg: TwistStamped | Command | bytes) -> Command:
+    """A TwistStamped (or its CDR bytes, as a ``raw=True`` subscription takes them) -> :class:`Command` (a Command
+    is returned as it is); bytes that are not a TwistStamped raise :class:`CodecError`."""
+    if isinstance(msg, Command):
+        return msg
+    if not isinstance(msg, bytes | bytearray | memoryview):
+        lin = msg.twist.linear
+        return Command(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec, msg.header.frame_id,
+                       (lin.x, lin.y, lin.z))
+    raw = bytes(msg)
+    if raw[:cdr.HEADER_SIZE] != cdr.ENCAPSULATION:
+        from rclpy.serialization import deserialize_message  # noqa: PLC0415 (rare path)
+
+        try:
+            return command_from_twist(deserialize_message(raw, TwistStamped))
+        except Exception as exc:  # noqa: BLE001 (rclpy raises its own error types for bad bytes)
+            raise CodecError(f"not a TwistStamped message ({len(raw)} bytes): {exc}") from exc
+    try:
+        sec, nanosec = _STAMP.unpack_from(raw, cdr.HEADER_SIZE)
+        frame_id, offset = read_cdr_string(raw, cdr.HEADER_SIZE + _STAMP.size)
+        offset += -(offset - cdr.HEADER_SIZE) % 8
+        twist = _TWIST.unpack_from(raw, offset)
+    except (ValueError, struct.error) as exc:  # UnicodeDecodeError is a ValueError
+        raise CodecError(f"not a TwistStamped message ({len(raw)} bytes): {exc}") from exc
+    return Command(sec * 1_000_000_000 + nanosec, frame_id, twist[:3])
+
+
+def decode_cmd_vel(msg: TwistStamped | Command | bytes, max_speed: float) -> tuple[np.ndarray | None, str]:
+    """geometry_msgs/TwistStamped (a message, its bytes or its :class:`Command`) -> (v_world, reason) with the
+    checks of :func:`check_command`.
 
     Rejected (v is None): ``header.frame_id`` other than ``world`` ("wrong_frame"), a NaN/Inf
     component ("non_finite"). Accepted: "ok", or "clipped" when ‖v‖ > ``max_speed`` (v scaled down,
     direction kept). The angular part is ignored: the vehicle chooses its own heading (SPEC §2.2).
+    Bytes that are not a TwistStamped raise :class:`CodecError`.
     """
-    lin = msg.twist.linear
-    return check_command(np.array([lin.x, lin.y, lin.z], dtype=float), msg.header.frame_id, max_speed)
+    command = command_from_twist(msg)
+    return check_command(np.array(command.linear, dtype=float), command.frame_id, max_speed)

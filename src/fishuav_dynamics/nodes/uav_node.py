@@ -222,13 +222,13 @@ class UavNode(Node):
         self._rejected_pub = self.create_publisher(UInt64, names.rejected_commands_topic(self.agent_id),
                                                    qos.COUNTER_QOS)
         self._cmd_sub = self.create_subscription(TwistStamped, names.cmd_vel_topic(self.agent_id),
-                                                 self.on_cmd_vel, qos.READER_QOS)
+                                                 self.on_cmd_vel, qos.READER_QOS, raw=True)
         self._rejected_pub.publish(UInt64(data=0))
         self.diagnostics = RejectionDiagnostics(self)
         self._timer = self.create_timer(self.hold_interval, self._on_timer) if self.free_run else None
         self.started = False  # lockstep: the world's first status has been seen
         self.world_tick_ns = -1  # lockstep: simulated time of the latest tick the world announced
-        self._pending_command: TwistStamped | None = None
+        self._pending_command: codecs.Command | None = None
         if self.lockstep:
             self.create_subscription(Float64MultiArray, names.STATUS, self._on_status, qos.STATUS_READER_QOS,
                                      raw=True)
@@ -283,25 +283,32 @@ class UavNode(Node):
             self.vehicle.hold(self.command_world[None, :], self.hold_interval)
         self.sim_time_ns = t_ns
 
-    def on_cmd_vel(self, msg: TwistStamped) -> None:
-        """Keep a good (or clipped) command for the next tick; reject NaN/Inf and wrong frames.
+    def on_cmd_vel(self, msg: TwistStamped | codecs.Command | bytes) -> None:
+        """Keep a good (or clipped) command for the next tick; reject NaN/Inf, wrong frames and bytes that are
+        not a TwistStamped (the subscription takes CDR bytes: no message object).
 
         In lockstep mode a command stamped with the current simulated time then flies one hold
         interval (a bad one flies the last good command, so the barrier never stalls); a command with
         any other stamp is rejected without flying.
         """
-        if not self.lockstep:
-            self._apply_command(msg)
+        try:
+            command = codecs.command_from_twist(msg)
+        except codecs.CodecError as exc:
+            self._log_bad_command("malformed", f"rejected ({exc})")
+            self._rejected_pub.publish(UInt64(data=self.rejected_commands))
             return
-        stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        if not self.lockstep:
+            self._apply_command(command)
+            return
+        stamp_ns = command.stamp_ns
         if stamp_ns != self.sim_time_ns:
             self._log_bad_command("off_step", f"stamped {stamp_ns * 1e-9:.3f} s at {self.sim_time:.3f} s; ignored")
             self._rejected_pub.publish(UInt64(data=self.rejected_commands))
             return
         if self.world_tick_ns < self.sim_time_ns:
-            self._pending_command = msg  # its tick has not been announced yet (topics race): fly it then
+            self._pending_command = command  # its tick has not been announced yet (topics race): fly it then
             return
-        if self._apply_command(msg):
+        if self._apply_command(command):
             self._pending_command = None
             self._fly_until(self.sim_time_ns + self.hold_ns)  # tick() without building an Odometry object
             self._odom_pub.publish(self.odometry_cdr())
@@ -351,9 +358,9 @@ class UavNode(Node):
             return
         self._odom_pub.publish(self.odometry_cdr())
 
-    def _apply_command(self, msg: TwistStamped) -> bool:
-        """Decode and keep a command; False when it was rejected (the last good one stays)."""
-        v_world, reason = codecs.decode_cmd_vel(msg, self.v_max)
+    def _apply_command(self, command: codecs.Command) -> bool:
+        """Check and keep a command; False when it was rejected (the last good one stays)."""
+        v_world, reason = codecs.decode_cmd_vel(command, self.v_max)
         if v_world is not None:
             self.command_world = v_world
         if reason == codecs.ACCEPTED:
@@ -363,7 +370,7 @@ class UavNode(Node):
             self.clipped_commands += 1
             detail = f"clipped to {self.v_max} m/s"
         else:
-            detail = (f"rejected ({reason}, frame_id {msg.header.frame_id!r}); keeping "
+            detail = (f"rejected ({reason}, frame_id {command.frame_id!r}); keeping "
                       f"{self.command_world.round(3).tolist()} m/s")
         self._log_bad_command(reason, detail)
         if reason != codecs.CLIPPED:
