@@ -18,7 +18,11 @@ is rclpy + Fast DDS moving the tick's messages (publish, serialise, deliver, tak
 dispatch callbacks) in Python on this machine: the RTF it reaches (simulated 0.2 s per tick) bounds from
 above what the real graph can reach with the same layout, whatever the cores cost.
 
-    .venv/bin/python bench/graph_floor.py [--n 27] [--layouts packed,single] [--ticks 150] [--json FILE]
+With ``--take raw`` every subscription takes CDR bytes (``raw=True``) and every message is published as bytes
+serialised once, as the real graph's nodes do since issue 16: no Python message objects on either side.
+
+    .venv/bin/python bench/graph_floor.py [--n 27] [--layouts packed,single] [--ticks 150] [--take typed|raw]
+        [--json FILE]
 """
 
 from __future__ import annotations
@@ -137,12 +141,23 @@ class FloorAgent:
             self.estimate_pub.publish(self.payload["estimate"][self.k])
 
 
+def as_bytes(payload: dict) -> dict:
+    """The payload's messages serialised once (``--take raw``: published as bytes)."""
+    from rclpy.serialization import serialize_message
+
+    return {key: [serialize_message(m) for m in value] if isinstance(value, list) else serialize_message(value)
+            for key, value in payload.items()}
+
+
 def build_agents(node_factory, agents: list[int], neighbours: list[list[int]], payload: dict, counter: Counter,
-                 with_attacker: bool, n: int, roles: tuple[str, ...] = ("uav", "diffusion")) -> list:
+                 with_attacker: bool, n: int, roles: tuple[str, ...] = ("uav", "diffusion"),
+                 raw: bool = False) -> list:
     """The UAV and/or diffusion nodes (``roles``) of ``agents`` and maybe the attacker, for one process: the
-    real topics and QoS, count-only callbacks."""
+    real topics and QoS, count-only callbacks (``raw``: bytes taken and published, ``payload`` from
+    :func:`as_bytes`)."""
     from geometry_msgs.msg import TwistStamped
     from nav_msgs.msg import Odometry
+    from rclpy.serialization import serialize_message
     from std_msgs.msg import Float64MultiArray
 
     from fishuav_msgs_py import names, qos
@@ -151,6 +166,8 @@ def build_agents(node_factory, agents: list[int], neighbours: list[list[int]], p
     odometry = Odometry()
     odometry.header.frame_id = names.WORLD_FRAME
     command = TwistStamped()
+    if raw:
+        odometry, command = serialize_message(odometry), serialize_message(command)
     for k in agents:
         uav = node_factory("uav", names.uav_namespace(k)) if "uav" in roles else None
         dif = node_factory("diffusion", names.uav_namespace(k)) if "diffusion" in roles else None
@@ -164,18 +181,18 @@ def build_agents(node_factory, agents: list[int], neighbours: list[list[int]], p
         agent = FloorAgent(k, neighbours[k], payload, counter, odometry, command, odom_pub, cmd_pub,
                            exchange_pub, estimate_pub)
         if uav:
-            uav.create_subscription(TwistStamped, names.cmd_vel_topic(k), agent.on_cmd, qos.READER_QOS)
+            uav.create_subscription(TwistStamped, names.cmd_vel_topic(k), agent.on_cmd, qos.READER_QOS, raw=raw)
             uav.create_subscription(Float64MultiArray, names.STATUS, counter.tally,
-                                    qos.STATUS_READER_QOS)
+                                    qos.STATUS_READER_QOS, raw=raw)
         if not dif:
             continue
         on_status, on_sensing, on_exchange = agent.on_status, agent.on_sensing, agent.on_exchange
-        dif.create_subscription(Float64MultiArray, names.STATUS, on_status, qos.STATUS_READER_QOS)
-        dif.create_subscription(Float64MultiArray, names.sensing_topic(k), on_sensing, qos.READER_QOS)
-        dif.create_subscription(Odometry, names.odom_topic(k), counter.tally, qos.ODOM_READER_QOS)
+        dif.create_subscription(Float64MultiArray, names.STATUS, on_status, qos.STATUS_READER_QOS, raw=raw)
+        dif.create_subscription(Float64MultiArray, names.sensing_topic(k), on_sensing, qos.READER_QOS, raw=raw)
+        dif.create_subscription(Odometry, names.odom_topic(k), counter.tally, qos.ODOM_READER_QOS, raw=raw)
         for j in neighbours[k]:
             dif.create_subscription(Float64MultiArray, names.diffusion_topic(j),
-                                    lambda m, j=j, on=on_exchange: on(m, j), qos.EXCHANGE_READER_QOS)
+                                    lambda m, j=j, on=on_exchange: on(m, j), qos.EXCHANGE_READER_QOS, raw=raw)
     if with_attacker:
         attacker = node_factory("attacker", names.ATTACKER_NAMESPACE)
         nodes.append(attacker)
@@ -191,9 +208,9 @@ def build_agents(node_factory, agents: list[int], neighbours: list[list[int]], p
 
         for k in range(n):
             attacker.create_subscription(Odometry, names.odom_topic(k), lambda m, k=k: on_odom(m, k),
-                                         qos.ODOM_READER_QOS)
+                                         qos.ODOM_READER_QOS, raw=raw)
         attacker.create_subscription(Float64MultiArray, names.STATUS, counter.tally,
-                                     qos.STATUS_READER_QOS)
+                                     qos.STATUS_READER_QOS, raw=raw)
     return nodes
 
 
@@ -214,11 +231,14 @@ def worker_main(args: argparse.Namespace) -> int:
 
     from fishuav_msgs_py import names
     neighbours, payload = topology(args.n)
+    raw = args.take == "raw"
+    if raw:
+        payload = as_bytes(payload)
     agents = [int(a) for a in args.agents.split(",") if a]
     rclpy.init()
     counter = Counter()
     nodes = build_agents(make_factory(rclpy), agents, neighbours, payload, counter, args.with_attacker, args.n,
-                         tuple(r for r in args.roles.split(",") if r))
+                         tuple(r for r in args.roles.split(",") if r), raw=raw)
     executor = make_executor(args.executor)
     for node in nodes:
         executor.add_node(node)
@@ -257,7 +277,7 @@ def worker_groups(layout: str, n: int, workers: int) -> list[tuple[list[int], tu
 
 
 def run_layout(layout: str, n: int, ticks: int, workers: int, timeout: float, executor_kind: str,
-               default_profile: bool = False) -> dict:
+               default_profile: bool = False, raw: bool = False) -> dict:
     """Run the floor graph once: the world here, the agents in ``workers`` processes (0: in this process)."""
     import rclpy
     from nav_msgs.msg import Odometry
@@ -267,6 +287,8 @@ def run_layout(layout: str, n: int, ticks: int, workers: int, timeout: float, ex
     from fishuav_msgs_py import names, qos
 
     neighbours, payload = topology(n)
+    if raw:
+        payload = as_bytes(payload)
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                ROS_DOMAIN_ID=os.environ.get("ROS_DOMAIN_ID", "61"))
     processes = 1 + len(worker_groups(layout, n, workers))
@@ -278,7 +300,7 @@ def run_layout(layout: str, n: int, ticks: int, workers: int, timeout: float, ex
     shm_before = launcher.shm_files()
     procs = [subprocess.Popen([sys.executable, __file__, "--worker", "--n", str(n), "--agents",
                                ",".join(map(str, agents)), "--roles", ",".join(roles), "--timeout", str(timeout),
-                               "--executor", executor_kind]
+                               "--executor", executor_kind, "--take", "raw" if raw else "typed"]
                               + (["--with-attacker"] if attacker else []), env=env)
              for agents, roles, attacker in worker_groups(layout, n, workers)]
     rclpy.init()
@@ -286,7 +308,7 @@ def run_layout(layout: str, n: int, ticks: int, workers: int, timeout: float, ex
     world = rclpy.create_node("world")
     nodes = [world]
     if not workers:
-        nodes += build_agents(make_factory(rclpy), list(range(n)), neighbours, payload, counter, True, n)
+        nodes += build_agents(make_factory(rclpy), list(range(n)), neighbours, payload, counter, True, n, raw=raw)
     clock_pub = world.create_publisher(Clock, names.CLOCK, qos.CLOCK_QOS)
     status_pub = world.create_publisher(Float64MultiArray, names.STATUS, qos.STATUS_QOS)
     sensing_pubs = [world.create_publisher(Float64MultiArray, names.sensing_topic(k), qos.READER_QOS)
@@ -295,12 +317,12 @@ def run_layout(layout: str, n: int, ticks: int, workers: int, timeout: float, ex
     estimates: dict[int, int] = {}
     attacker = {"count": 0}
     world.create_subscription(Odometry, names.ATTACKER_ODOM, lambda _m: counter.bump(attacker, "count"),
-                              qos.ODOM_READER_QOS)
+                              qos.ODOM_READER_QOS, raw=raw)
     for k in range(n):
         world.create_subscription(Odometry, names.odom_topic(k), lambda _m, k=k: counter.bump(odom, k),
-                                  qos.ODOM_READER_QOS)
+                                  qos.ODOM_READER_QOS, raw=raw)
         world.create_subscription(Float64MultiArray, names.estimate_topic(k),
-                                  lambda _m, k=k: counter.bump(estimates, k), qos.READER_QOS)
+                                  lambda _m, k=k: counter.bump(estimates, k), qos.READER_QOS, raw=raw)
     executor = make_executor(executor_kind)
     for node in nodes:
         executor.add_node(node)
@@ -320,6 +342,10 @@ def run_layout(layout: str, n: int, ticks: int, workers: int, timeout: float, ex
         raise SystemExit(f"{layout}: discovery did not complete within {timeout} s")
     time.sleep(1.0)
     clock = Clock()
+    if raw:
+        from rclpy.serialization import serialize_message
+
+        clock = serialize_message(clock)
 
     def tick() -> None:
         clock_pub.publish(clock)
@@ -367,7 +393,7 @@ def run_layout(layout: str, n: int, ticks: int, workers: int, timeout: float, ex
     launcher.remove_orphaned_shm(shm_before)  # Fast DDS segments of this run's processes that nobody maps
     measured = ticks - WARMUP_TICKS
     per_tick_published = 2 + n + 4 * n + 1  # world: clock, status, n sensing; agents: exchange, cmd, estimate, odom
-    return {"layout": layout, "n": n, "processes": 1 + len(procs), "ticks": measured,
+    return {"layout": layout, "n": n, "take": "raw" if raw else "typed", "processes": 1 + len(procs), "ticks": measured,
             "wall_per_tick_ms": 1e3 * wall / measured, "rtf": measured * DT / wall,
             "cpu_per_tick_ms": 1e3 * cpu / measured, "published_per_tick": per_tick_published,
             "received_per_tick_here": received / measured, "startup_cpu_s": cpu_start - cpu0}
@@ -400,6 +426,8 @@ def main() -> int:
                         help="no Fast DDS profile (default 512 KiB shared-memory segment) instead of the runner's")
     parser.add_argument("--executor", choices=("events", "single-threaded"), default="events",
                         help="rclpy.experimental.EventsExecutor (what the graph uses) or SingleThreadedExecutor")
+    parser.add_argument("--take", choices=("typed", "raw"), default="typed",
+                        help="typed: Python messages published and taken; raw: CDR bytes both ways (the real nodes')")
     args = parser.parse_args()
     if args.worker:
         return worker_main(args)
@@ -412,12 +440,13 @@ def main() -> int:
         if layout not in workers:
             parser.error(f"--layouts: unknown layout {layout!r}")
         rows.append(run_layout(layout, args.n, args.ticks, workers[layout], args.timeout, args.executor,
-                               args.fastdds_defaults))
-    print("\n| layout | N | processes | floor RTF | wall ms/tick | CPU ms/tick (all processes) | published/tick |")
-    print("|---|---:|---:|---:|---:|---:|---:|")
+                               args.fastdds_defaults, args.take == "raw"))
+    print("\n| layout | N | take | processes | floor RTF | wall ms/tick | CPU ms/tick (all processes) "
+          "| published/tick |")
+    print("|---|---:|---|---:|---:|---:|---:|---:|")
     for r in rows:
-        print(f"| {r['layout']} | {r['n']} | {r['processes']} | {r['rtf']:.1f}x | {r['wall_per_tick_ms']:.1f} | "
-              f"{r['cpu_per_tick_ms']:.1f} | {r['published_per_tick']} |")
+        print(f"| {r['layout']} | {r['n']} | {r['take']} | {r['processes']} | {r['rtf']:.1f}x "
+              f"| {r['wall_per_tick_ms']:.1f} | {r['cpu_per_tick_ms']:.1f} | {r['published_per_tick']} |")
     if args.json:
         args.json.write_text(json.dumps(rows, indent=2))
     return 0

@@ -8,20 +8,23 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 REPO = Path(__file__).resolve().parents[1]
 
 
-def test_graph_floor_runs_the_lockstep_message_pattern_to_the_end(tmp_path):
+@pytest.mark.parametrize("take", ["typed", "raw"])
+def test_graph_floor_runs_the_lockstep_message_pattern_to_the_end(tmp_path, take):
     out = tmp_path / "floor.json"
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     done = subprocess.run([sys.executable, str(REPO / "bench" / "graph_floor.py"), "--n", "4", "--layouts",
-                           "packed,single", "--ticks", "25", "--timeout", "60", "--json", str(out)],
+                           "packed,single", "--ticks", "25", "--timeout", "60", "--take", take, "--json", str(out)],
                           env=env, capture_output=True, text=True, timeout=240)
     assert done.returncode == 0, done.stderr[-2000:]
     rows = {row["layout"]: row for row in json.loads(out.read_text())}
     assert rows["packed"]["processes"] == 3 and rows["single"]["processes"] == 1
     for row in rows.values():
-        assert row["ticks"] == 15 and row["rtf"] > 0
+        assert row["ticks"] == 15 and row["rtf"] > 0 and row["take"] == take
         # world: clock, status, a sensing record per agent; per agent: exchange, cmd, estimate, odom; attacker
         assert row["published_per_tick"] == 2 + 4 + 4 * 4 + 1
     # single layout: this process takes every delivery of the tick, exactly once each
