@@ -351,7 +351,10 @@ def decode_checked(schema: RecordSchema, msg: Float64MultiArray) -> dict[str, np
 
 def integer(value: np.ndarray, label: str, low: int = 0, high: int = 2**31) -> int:
     """A field that must hold one whole number within [low, high)."""
-    number = float(np.asarray(value).reshape(-1)[0])
+    if type(value) is np.ndarray and value.ndim == 1 and value.size:  # a decoded field: no reshape
+        number = float(value[0])
+    else:
+        number = float(np.asarray(value).reshape(-1)[0])
     if not number.is_integer() or not low <= number < high:
         raise RecordError("bad_value", f"{label}={number!r} is not an integer in [{low}, {high})")
     return int(number)

@@ -181,6 +181,8 @@ class DiffusionNode(Node):
             if ("psi_food_velocity" in fields) != (self.swarm.target_estimator == "constant_velocity"):
                 raise records.RecordError("wrong_labels", "psi_food_velocity present/absent against "
                                           "swarm.target_estimator")
+            if "psi_food_velocity" in fields and fields["psi_food_velocity"].size != 3:
+                raise records.RecordError("wrong_length", "psi_food_velocity present but empty")
         except records.RecordError as exc:
             self.rejected.reject(exc.reason, str(exc))
             return
@@ -288,14 +290,13 @@ class DiffusionNode(Node):
         neighbor_rows = [inbox[s] for s in present]
 
         def stack(label: str, size: int) -> np.ndarray:
-            out = np.zeros((1, width, size))
-            for j, row in enumerate(neighbor_rows):
-                out[0, j] = row[label]
-            return out
+            """(1, width, size): the neighbours' ``label`` rows (their sizes were checked on arrival)."""
+            if not neighbor_rows:
+                return np.zeros((1, width, size))
+            return np.array([row[label] for row in neighbor_rows], dtype=float).reshape(1, width, size)
 
-        degrees = np.ones((1, width), dtype=np.int64)
-        for j, row in enumerate(neighbor_rows):
-            degrees[0, j] = int(row["degree"][0])
+        degrees = (np.array([[int(row["degree"][0]) for row in neighbor_rows]], dtype=np.int64) if neighbor_rows
+                   else np.ones((1, width), dtype=np.int64))
         tracking = self.swarm.target_estimator == "constant_velocity"
         neighbors = agent.ExchangePayload(
             psi_food=stack("psi_food", 3),
