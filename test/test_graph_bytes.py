@@ -226,3 +226,18 @@ def test_truncated_or_garbage_command_bytes_raise_the_codec_error():
             codecs.command_from_twist(taken)
         except codecs.CodecError:
             continue
+
+
+@pytest.mark.parametrize("scenario", ["evade", "forest_evade", "moving_target", "pack"])
+def test_the_world_publishes_the_scene_markers_scene_markers_builds(tmp_path, ros_context, monkeypatch, scenario):
+    """Every scene the world publishes as CDR (the reference bag's encoder) equals SceneMarkers' MarkerArray."""
+    from fishuav_swarm.config import load_config
+    from fishuav_swarm.launch.graph import run_single
+    from fishuav_swarm.nodes.world_node import WorldNode
+
+    monkeypatch.setattr(WorldNode, "check_every_scene", True)
+    config = load_config(scenario, overrides={"swarm": {"n": 4}, "mission": {"seed": 3}})
+    summary, world, _ = run_single(config, vehicle="kinematic", duration=3.0, context=ros_context, out_dir=tmp_path,
+                                   barrier_timeout=20.0)
+    assert world.scene_mismatches == 0 and world._fast_markers
+    assert len(world._scene_kinds_checked) >= 1 and summary["sim_time_s"] > 0

@@ -25,6 +25,7 @@ from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64MultiArray
 from visualization_msgs.msg import MarkerArray
@@ -35,6 +36,7 @@ from fishuav_msgs_py import cdr, markers, names, qos, records
 from fishuav_msgs_py.parameters import ParameterSpec
 from fishuav_swarm.config import BLOCKS, RunConfig, block_attribute
 from fishuav_swarm.core import agent, lattice, target, world
+from fishuav_swarm.engine import bag as engine_bag
 from fishuav_swarm.engine.reference import capture_counts, summarize
 from fishuav_swarm.nodes.common import (
     USE_SIM_TIME,
@@ -67,6 +69,8 @@ def node_specs(vehicle: str, barrier_timeout: float, rtf: float) -> list[Paramet
 
 class WorldNode(Node):
     """Ground truth, sensors, radio, captures, metrics and the lockstep barrier."""
+
+    check_every_scene = False  # tests: compare every CDR scene with SceneMarkers' message, not one per kind
 
     def __init__(self, *, parameter_overrides=None, context=None, vehicle: str = "dynamic",
                  duration: float | None = None, out_dir: str | Path | None = None, barrier_timeout: float = 10.0,
@@ -150,6 +154,9 @@ class WorldNode(Node):
                                      qos.ODOM_READER_QOS, raw=True)
         self._markers_pub = self.create_publisher(MarkerArray, names.MARKERS, qos.STATE_QOS)
         self._scene = markers.SceneMarkers(track_target=True)  # draws a moving target's path (SPEC §8.1)
+        self._fast_markers = True  # scenes encoded as CDR (the reference bag's encoder), see _scene_cdr
+        self._scene_kinds_checked: set[tuple] = set()
+        self.scene_mismatches = 0
         self.foxglove = None
         if foxglove_port is not None:
             from fishuav_swarm.viz.foxglove_view import FoxgloveView  # noqa: PLC0415 (optional dependency)
@@ -441,11 +448,39 @@ class WorldNode(Node):
         scene = (t, ids, positions, zone, target_now, attacker, self.config.swarm.attacker_radius, edges, w_food,
                  w_attacker)
         if self._recorder or self.foxglove is not None or self._markers_pub.get_subscription_count():
-            self._markers_pub.publish(self._scene.update(*scene, wind=wind, obstacles=self.obstacles))
+            self._markers_pub.publish(self._scene_cdr(scene, wind))
         elif self._scene.path is not None:  # nobody draws this scene: only the target's path goes on
             self._scene.path.add(target_now)
         if self.foxglove is not None:
             self.foxglove.publish(*scene, obstacles=self.obstacles, target_path=self._scene.target_path)
+
+    def _scene_cdr(self, scene: tuple, wind: np.ndarray | None) -> bytes:
+        """The MarkerArray ``self._scene.update`` builds, CDR-encoded without message objects
+        (:func:`fishuav_swarm.engine.bag.scene_marker_array`, the reference bag's encoder). The first scene of
+        every kind (namespaces drawn, deletions or not; every scene with :attr:`check_every_scene`) is compared
+        with ``SceneMarkers``' message: on a mismatch the node logs it and builds them with ``SceneMarkers``."""
+        if not self._fast_markers:
+            return serialize_message(self._scene.update(*scene, wind=wind, obstacles=self.obstacles))
+        t, ids, positions, zone, target_now, attacker, radius, edges, w_food, w_attacker = scene
+        s = markers.scene(t, np.asarray(ids).tolist(), positions, zone, target_now, attacker, radius, edges, w_food,
+                          w_attacker, wind, obstacles=self.obstacles)
+        if self._scene.path is not None:
+            self._scene.path.add(s.target)
+        previous = self._scene.shown
+        data, shown, kind = engine_bag.scene_marker_array(s, self._scene.target_path, previous, self._scene.frame_id)
+        if self.check_every_scene or kind not in self._scene_kinds_checked:
+            reference = markers.SceneMarkers(self._scene.frame_id)
+            reference.shown = previous
+            built = reference.update(*scene, wind=wind, obstacles=self.obstacles, target_path=self._scene.target_path)
+            if deserialize_message(data, MarkerArray) != built:
+                self.get_logger().warning("the CDR scene markers differ from SceneMarkers' (markers.py changed?): "
+                                          "building them with SceneMarkers from now on")
+                self._fast_markers, self._scene.shown = False, reference.shown
+                self.scene_mismatches += 1
+                return serialize_message(built)
+            self._scene_kinds_checked.add(kind)
+        self._scene.shown = shown
+        return data
 
     def _tick(self, i: int, ids: np.ndarray, positions: np.ndarray, velocities: np.ndarray,
               attacker_now: np.ndarray | None, attacker_velocity: np.ndarray | None, target_now: np.ndarray,
