@@ -25,16 +25,18 @@ from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64MultiArray
 from visualization_msgs.msg import MarkerArray
 
 from fishuav_attacker.core import chase
 from fishuav_dynamics.core.wind import WindModel
-from fishuav_msgs_py import codecs, markers, names, qos, records
+from fishuav_msgs_py import cdr, markers, names, qos, records
 from fishuav_msgs_py.parameters import ParameterSpec
 from fishuav_swarm.config import BLOCKS, RunConfig, block_attribute
 from fishuav_swarm.core import agent, lattice, target, world
+from fishuav_swarm.engine import bag as engine_bag
 from fishuav_swarm.engine.reference import capture_counts, summarize
 from fishuav_swarm.nodes.common import (
     USE_SIM_TIME,
@@ -67,6 +69,8 @@ def node_specs(vehicle: str, barrier_timeout: float, rtf: float) -> list[Paramet
 
 class WorldNode(Node):
     """Ground truth, sensors, radio, captures, metrics and the lockstep barrier."""
+
+    check_every_scene = False  # tests: compare every CDR scene with SceneMarkers' message, not one per kind
 
     def __init__(self, *, parameter_overrides=None, context=None, vehicle: str = "dynamic",
                  duration: float | None = None, out_dir: str | Path | None = None, barrier_timeout: float = 10.0,
@@ -142,14 +146,17 @@ class WorldNode(Node):
         self._clock_pub = self.create_publisher(ClockMsg, names.CLOCK, qos.CLOCK_QOS)
         for k in range(self.n):
             self.create_subscription(Odometry, names.odom_topic(k), lambda m, k=k: self.on_uav_odom(k, m),
-                                     qos.ODOM_READER_QOS)
+                                     qos.ODOM_READER_QOS, raw=True)
             self.create_subscription(Float64MultiArray, names.estimate_topic(k),
-                                     lambda m, k=k: self.on_estimate(k, m), qos.READER_QOS)
+                                     lambda m, k=k: self.on_estimate(k, m), qos.READER_QOS, raw=True)
         for j in range(self.k):
             self.create_subscription(Odometry, names.attacker_odom_topic(j), lambda m, j=j: self.on_attacker_odom(j, m),
-                                     qos.ODOM_READER_QOS)
+                                     qos.ODOM_READER_QOS, raw=True)
         self._markers_pub = self.create_publisher(MarkerArray, names.MARKERS, qos.STATE_QOS)
         self._scene = markers.SceneMarkers(track_target=True)  # draws a moving target's path (SPEC §8.1)
+        self._fast_markers = True  # scenes encoded as CDR (the reference bag's encoder), see _scene_cdr
+        self._scene_kinds_checked: set[tuple] = set()
+        self.scene_mismatches = 0
         self.foxglove = None
         if foxglove_port is not None:
             from fishuav_swarm.viz.foxglove_view import FoxgloveView  # noqa: PLC0415 (optional dependency)
@@ -168,7 +175,7 @@ class WorldNode(Node):
             return False
         return True
 
-    def on_uav_odom(self, k: int, msg: Odometry) -> None:
+    def on_uav_odom(self, k: int, msg: Odometry | bytes) -> None:
         decoded = decode_odometry(msg, self.dt, self.rejected)
         if decoded is None:
             return
@@ -196,7 +203,7 @@ class WorldNode(Node):
         self.rejoined_agents.append({"agent": k, "t": t})
         self.get_logger().warning(f"agent {k} is back at t={t:.1f} s: re-admitted")
 
-    def on_attacker_odom(self, j: int, msg: Odometry) -> None:
+    def on_attacker_odom(self, j: int, msg: Odometry | bytes) -> None:
         decoded = decode_odometry(msg, self.dt, self.rejected)
         if decoded is None:
             return
@@ -212,7 +219,7 @@ class WorldNode(Node):
             inbox[j] = (state.position, state.velocity)
             self._try_advance()
 
-    def on_estimate(self, k: int, msg: Float64MultiArray) -> None:
+    def on_estimate(self, k: int, msg: Float64MultiArray | bytes) -> None:
         try:
             fields = records.decode(records.ESTIMATE, msg)
             step = records.integer(fields["step"], "step")
@@ -440,9 +447,40 @@ class WorldNode(Node):
         target_now = self.target_motion.start if target_now is None else target_now
         scene = (t, ids, positions, zone, target_now, attacker, self.config.swarm.attacker_radius, edges, w_food,
                  w_attacker)
-        self._markers_pub.publish(self._scene.update(*scene, wind=wind, obstacles=self.obstacles))
+        if self._recorder or self.foxglove is not None or self._markers_pub.get_subscription_count():
+            self._markers_pub.publish(self._scene_cdr(scene, wind))
+        elif self._scene.path is not None:  # nobody draws this scene: only the target's path goes on
+            self._scene.path.add(target_now)
         if self.foxglove is not None:
             self.foxglove.publish(*scene, obstacles=self.obstacles, target_path=self._scene.target_path)
+
+    def _scene_cdr(self, scene: tuple, wind: np.ndarray | None) -> bytes:
+        """The MarkerArray ``self._scene.update`` builds, CDR-encoded without message objects
+        (:func:`fishuav_swarm.engine.bag.scene_marker_array`, the reference bag's encoder). The first scene of
+        every kind (namespaces drawn, deletions or not; every scene with :attr:`check_every_scene`) is compared
+        with ``SceneMarkers``' message: on a mismatch the node logs it and builds them with ``SceneMarkers``."""
+        if not self._fast_markers:
+            return serialize_message(self._scene.update(*scene, wind=wind, obstacles=self.obstacles))
+        t, ids, positions, zone, target_now, attacker, radius, edges, w_food, w_attacker = scene
+        s = markers.scene(t, np.asarray(ids).tolist(), positions, zone, target_now, attacker, radius, edges, w_food,
+                          w_attacker, wind, obstacles=self.obstacles)
+        if self._scene.path is not None:
+            self._scene.path.add(s.target)
+        previous = self._scene.shown
+        data, shown, kind = engine_bag.scene_marker_array(s, self._scene.target_path, previous, self._scene.frame_id)
+        if self.check_every_scene or kind not in self._scene_kinds_checked:
+            reference = markers.SceneMarkers(self._scene.frame_id)
+            reference.shown = previous
+            built = reference.update(*scene, wind=wind, obstacles=self.obstacles, target_path=self._scene.target_path)
+            if deserialize_message(data, MarkerArray) != built:
+                self.get_logger().warning("the CDR scene markers differ from SceneMarkers' (markers.py changed?): "
+                                          "building them with SceneMarkers from now on")
+                self._fast_markers, self._scene.shown = False, reference.shown
+                self.scene_mismatches += 1
+                return serialize_message(built)
+            self._scene_kinds_checked.add(kind)
+        self._scene.shown = shown
+        return data
 
     def _tick(self, i: int, ids: np.ndarray, positions: np.ndarray, velocities: np.ndarray,
               attacker_now: np.ndarray | None, attacker_velocity: np.ndarray | None, target_now: np.ndarray,
@@ -457,8 +495,8 @@ class WorldNode(Node):
                                              swarm, world.line_of_sight(positions, target_now, occluders),
                                              world.lines_of_sight(positions, attacker_seen, occluders))
         t = i * self.dt
-        self._clock_pub.publish(ClockMsg(clock=codecs.stamp_from_seconds(t)))
-        self._status_pub.publish(records.encode(records.STATUS, {"step": i, "alive": ids, "done": 0}))
+        self._clock_pub.publish(cdr.clock(t))
+        self._status_pub.publish(records.encode_cdr(records.STATUS, {"step": i, "alive": ids, "done": 0}))
         for row, k in enumerate(ids):
             neighbors = ids[view.neighbor_rows[row][view.neighbor_mask[row]]]
             sensed_rows = view.sensed_rows[row][view.sensed_mask[row]]
@@ -473,7 +511,7 @@ class WorldNode(Node):
                 fields["attacker_visible"] = observation.attacker_visible[row].astype(float)
             fields.update({"degree": view.degrees[row], "neighbors": neighbors, "sensed_ids": ids[sensed_rows],
                            "sensed_positions": positions[sensed_rows], "sensed_velocities": velocities[sensed_rows]})
-            self._sensing_pubs[k].publish(records.encode(records.SENSING, fields))
+            self._sensing_pubs[k].publish(records.encode_cdr(records.SENSING, fields))
         self.previous = {"ids": ids, "positions": positions, "velocities": velocities,
                          "adjacency": view.adjacency, "attacker": attacker_now,
                          "attacker_velocity": attacker_velocity, "target": target_now,
@@ -488,7 +526,7 @@ class WorldNode(Node):
             return self.summary
         self.done, self.interrupted = True, interrupted
         alive = np.flatnonzero(self.alive)
-        self._status_pub.publish(records.encode(records.STATUS, {"step": self.step, "alive": alive, "done": 1}))
+        self._status_pub.publish(records.encode_cdr(records.STATUS, {"step": self.step, "alive": alive, "done": 1}))
         wall = time.monotonic() - (self._start_wall or time.monotonic())
         if self.progress:
             self.progress.close()
