@@ -269,3 +269,50 @@ def test_rk4_stage_trig_shortcut_matches_textbook_rk4():
             inputs = np.tile(np.array([*u, 10.0]), (kernels.INPUT_ROWS, 1))
             kernels.rk4_step(got, inputs, np.zeros(3), mode, P, *scratch)
             assert np.abs(got - expected).max() < 1e-13
+
+
+def _same_bits(a: np.ndarray, b: np.ndarray) -> bool:
+    """Equal values and equal signs of zero (np.array_equal alone takes -0.0 == 0.0)."""
+    return np.array_equal(a, b) and np.array_equal(np.signbit(a), np.signbit(b))
+
+
+@pytest.mark.parametrize("mode", ["reduced", "thesis_full", "full"])
+def test_fleet_hold_kernel_equals_the_per_vehicle_oracle(mode):
+    """kernels.hold_fleet (scalars in registers) flies bit for bit as advance_hold_batch (the per-vehicle oracle)
+    for every controller, with and without motor lag, drag and wind, through many holds and saturations."""
+    rng = np.random.default_rng(11)
+    for controller in ("thesis", "thesis_pi", "geometric"):
+        if controller == "geometric" and mode != "full":
+            continue
+        for lag, drag, windy in ((0.0, 0.0, False), (0.02, 0.0, False), (0.0, 0.1, True), (0.02, 0.1, True)):
+            params = QuadrotorParams(mode=mode, controller=controller, linear_drag=drag, motor_time_constant=lag)
+            n = 5
+            oracle = VehicleBatch.hover(params, rng.normal(scale=5, size=(n, 3)), rng.uniform(-3, 3, n))
+            fleet, pooled = oracle.copy(), oracle.copy()
+            p = params.as_array()
+            for _ in range(12):
+                commands = rng.uniform(-6, 6, size=(n, 3))  # beyond the tilt limit: saturations happen
+                wind = rng.normal(size=(n, 200, 3)) if windy else np.zeros((n, 0, 3))
+                kernels.advance_hold_batch(oracle.plant, oracle.control, oracle.rotor_speeds, commands, wind, 200,
+                                           params.mode_index, p, oracle.saturated_steps)
+                kernels.hold_fleet(fleet.plant, fleet.control, fleet.rotor_speeds, commands, wind, 200,
+                                   params.mode_index, p, fleet.saturated_steps)
+                kernels.hold_fleet_parallel(pooled.plant, pooled.control, pooled.rotor_speeds, commands, wind, 200,
+                                            params.mode_index, p, pooled.saturated_steps)
+            assert oracle.saturated_steps.sum() > 0
+            for batch in (fleet, pooled):
+                assert _same_bits(batch.plant, oracle.plant), (controller, lag, drag, windy)
+                assert _same_bits(batch.control, oracle.control)
+                assert _same_bits(batch.rotor_speeds, oracle.rotor_speeds)
+                assert np.array_equal(batch.saturated_steps, oracle.saturated_steps)
+
+
+def test_scalar_mixer_equals_the_array_mixer():
+    rng = np.random.default_rng(12)
+    p = PARAMS.as_array()
+    hover = PARAMS.mass * PARAMS.gravity
+    for u in rng.normal(scale=[hover, 0.5, 0.5, 0.02], size=(2000, 4)) + [hover, 0, 0, 0]:
+        w_sq = np.empty(4)
+        saturated = kernels.mix(*u, w_sq, p)
+        scalar = kernels.mix_scalar(*u, p)
+        assert scalar[0] == saturated and _same_bits(np.array(scalar[1:]), w_sq)

@@ -609,3 +609,272 @@ def advance_hold_batch_parallel(X, C, W, v_des_ned, wind_ned, n_steps, mode, p, 
         for s in range(n_steps):
             seq[s, 0], seq[s, 1], seq[s, 2] = v_des_ned[k, 0], v_des_ned[k, 1], v_des_ned[k, 2]
         saturated_steps[k] += advance(X[k], C[k], W[k], seq, wind_ned[k], mode, p)
+
+
+# ---------------------------------------------------------------------------------------------- fleet kernel
+# The hold of the whole fleet on scalars: each vehicle's plant, controller and rotor state lives in registers for
+# the hold interval (no per-stage arrays, no views), the same floating-point operations in the same order as
+# :func:`advance` (its oracle; test/test_vehicle.py compares them with np.array_equal for every mode, controller,
+# motor lag, drag and wind). The Euler-angle modes run on scalars; the rigid body keeps :func:`advance`.
+
+
+@jit_inline
+def outer_loop_scalar(vd0, vd1, vd2, v0, v1, v2, i0, i1, i2, with_integral, tan_tilt, p):
+    """SPEC §2.1 (3.21) / §8.5 outer velocity loop on scalars: :func:`velocity_loop` or, ``with_integral``,
+    :func:`velocity_loop_integral` (integrals ``i0..i2``). Returns (u~1, u~2, u~3, f_z, i0, i1, i2)."""
+    h = p[P_H]
+    e1, e2, e3 = vd0 - v0, vd1 - v1, vd2 - v2
+    if with_integral:
+        a1 = p[P_K1] * e1 + p[P_KI1] * i0
+        a2 = p[P_K2] * e2 + p[P_KI2] * i1
+        a3 = p[P_K3] * e3 + p[P_KI3] * i2
+        vertical_clipped = abs(a3) > p[P_UZMAX]
+    else:
+        a1 = p[P_K1] * e1
+        a2 = p[P_K2] * e2
+        a3 = p[P_K3] * e3
+        vertical_clipped = True  # no integral to advance
+    a3 = min(max(a3, -p[P_UZMAX]), p[P_UZMAX])
+    fz = p[P_G] - a3
+    limit = fz * tan_tilt
+    norm_h = math.hypot(a1, a2)
+    if norm_h > limit:
+        a1 *= limit / norm_h
+        a2 *= limit / norm_h
+    elif with_integral:
+        i0 += e1 * h
+        i1 += e2 * h
+    if not vertical_clipped:
+        i2 += e3 * h
+    return a1, a2, a3, fz, i0, i1, i2
+
+
+@jit_inline
+def mix_scalar(u1, u2, u3, u4, p):
+    """SPEC §2.4 mixer on scalars (:func:`mix`): (saturated, applied squared rotor speeds s1..s4)."""
+    b, d = p[P_B], p[P_D]
+    lo, hi = p[P_WMIN] ** 2, p[P_WMAX] ** 2
+    base = u1 / (4.0 * b)
+    c1 = base + u3 / (2.0 * b)
+    c2 = base + u2 / (2.0 * b)
+    c3 = base - u3 / (2.0 * b)
+    c4 = base - u2 / (2.0 * b)
+    y_lo = max(lo - c1, lo - c3, c2 - hi, c4 - hi)
+    y_hi = min(hi - c1, hi - c3, c2 - lo, c4 - lo)
+    y = u4 / (4.0 * d)
+    if y_lo <= y_hi:
+        y = min(max(y, y_lo), y_hi)
+    else:
+        y = 0.5 * (y_lo + y_hi)
+    s1, hit1 = clip_rotor(c1 + y, lo, hi)
+    s2, hit2 = clip_rotor(c2 - y, lo, hi)
+    s3, hit3 = clip_rotor(c3 + y, lo, hi)
+    s4, hit4 = clip_rotor(c4 - y, lo, hi)
+    return hit1 or hit2 or hit3 or hit4, s1, s2, s3, s4
+
+
+@jit_inline
+def clip_rotor(v, lo, hi):
+    """One squared rotor speed into [lo, hi] as :func:`mix` clips it: (clipped value, whether it was clipped)."""
+    if v < lo:
+        return lo, True
+    if v > hi:
+        return hi, True
+    return v, False
+
+
+@jit_inline
+def inputs_from_speeds(w0, w1, w2, w3, p):
+    """(3.10)/(3.11) and q of (3.9) from rotor speeds on scalars (:func:`set_inputs`): (u1, u2, u3, u4, q)."""
+    b, d = p[P_B], p[P_D]
+    s0, s1, s2, s3 = w0 * w0, w1 * w1, w2 * w2, w3 * w3
+    return b * (s0 + s1 + s2 + s3), b * (s1 - s3), b * (s0 - s2), d * (s0 + s2 - s1 - s3), w0 - w1 + w2 - w3
+
+
+@jit_inline
+def euler_rates_scalar(t3, t4, t5, t9, t10, t11, sf, cf, st, ct, sp, cp, u1, u2, u3, u4, q, wind0, wind1, wind2,
+                       mode, p):
+    """(3.13) / printed (3.12) on scalars (:func:`euler_derivative`) at the stage state's velocities ``t3..t5``
+    and Euler rates ``t9..t11``: returns the derivatives of components 3..11 (0..2 are t3..t5, 12 is 0)."""
+    m, L = p[P_MASS], p[P_ARM]
+    Ix, Iy, Iz, IR = p[P_IX], p[P_IY], p[P_IZ], p[P_IR]
+    if mode == MODE_REDUCED:
+        d3 = -st * cp * u1 / m
+        d4 = -st * sp * u1 / m
+        d5 = p[P_G] - ct * u1 / m
+        d6, d7, d8, d9 = 0.0, t10, t11, 0.0
+        d10 = L / Iy * u3
+        d11 = u4 / Iz
+    else:
+        d3 = -(cf * st * cp + sf * sp) * u1 / m
+        d4 = -(cf * st * sp - sf * cp) * u1 / m
+        d5 = p[P_G] - cf * ct * u1 / m
+        d6, d7, d8 = t9, t10, t11
+        d9 = t10 * t11 * (Iy - Iz) / Ix + IR / Ix * t10 * q + L / Ix * u2
+        d10 = t9 * t11 * (Iz - Ix) / Iy - IR / Iy * t9 * q + L / Iy * u3
+        d11 = t9 * t10 * (Ix - Iy) / Iz + u4 / Iz
+    if p[P_DRAG] > 0.0:
+        k = p[P_DRAG] / p[P_MASS]
+        d3 -= k * (t3 - wind0)
+        d4 -= k * (t4 - wind1)
+        d5 -= k * (t5 - wind2)
+    return d3, d4, d5, d6, d7, d8, d9, d10, d11
+
+
+@jit
+def hold_euler_vehicle(x, c, w, v_des, wind_seq, n_steps, mode, p):
+    """One vehicle of an Euler-angle mode (reduced, thesis_full) through ``n_steps`` of h with the NED command
+    ``v_des`` (3) held: :func:`advance` on scalars (bit-identical). Returns the number of saturated steps."""
+    h = p[P_H]
+    h6 = h / 6.0
+    half = 0.5 * h
+    tan_tilt = math.tan(p[P_TILT])
+    reduced = mode == MODE_REDUCED
+    with_integral = p[P_CONTROLLER] == CONTROLLER_THESIS_PI
+    tau = p[P_TAU_M]
+    lag = tau > 0.0
+    decay_mid, decay_end = (math.exp(-0.5 * h / tau), math.exp(-h / tau)) if lag else (0.0, 0.0)
+    has_wind = wind_seq.shape[0] > 0
+    vd0, vd1, vd2 = v_des[0], v_des[1], v_des[2]
+    x0, x1, x2, x3, x4, x5, x6 = x[0], x[1], x[2], x[3], x[4], x[5], x[6]
+    x7, x8, x9, x10, x11, x12 = x[7], x[8], x[9], x[10], x[11], x[12]
+    c0, c1, c2, c3, c4, c5, c6, c7, c8, c9, c10 = c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8], c[9], c[10]
+    w0, w1, w2, w3 = w[0], w[1], w[2], w[3]
+    wind0 = wind1 = wind2 = 0.0
+    saturated = 0
+    for step in range(n_steps):
+        # controller (cascade_step): the Euler angles' sin/cos, shared with RK4's first stage
+        sf, cf = (0.0, 1.0) if reduced else (math.sin(x6), math.cos(x6))
+        st, ct = math.sin(x7), math.cos(x7)
+        sp, cp = math.sin(x8), math.cos(x8)
+        a1, a2, a3, fz, c8, c9, c10 = outer_loop_scalar(vd0, vd1, vd2, x3, x4, x5, c8, c9, c10, with_integral,
+                                                        tan_tilt, p)
+        has_prev = c7 > 0.5
+        if reduced:
+            u1, theta_d, psi_d = invert_reduced(a1, a2, fz, x8, sp, cp, c6, p)
+            phi_d = 0.0
+        else:
+            u1, phi_d, theta_d, psi_d = invert_full(a1, a2, a3, fz, sp, cp, p)
+        c6 = psi_d
+        e_pitch = theta_d - x7
+        u3, c1 = pid_step(e_pitch, c1, c4, has_prev, p)
+        e_yaw = wrap_angle(psi_d - x8)
+        u4, c2 = pid_step(e_yaw, c2, e_yaw - wrap_angle(e_yaw - c5), has_prev, p)
+        if reduced:
+            u2 = 0.0
+            e_roll = 0.0
+        else:
+            e_roll = phi_d - x6
+            u2, c0 = pid_step(e_roll, c0, c3, has_prev, p)
+        c3, c4, c5 = e_roll, e_pitch, e_yaw
+        c7 = 1.0
+        hit, s0, s1, s2, s3 = mix_scalar(u1, u2, u3, u4, p)
+        if hit:
+            saturated += 1
+        # rotors: the inputs at the step's start (a), middle (b) and end (e)
+        if lag:
+            ua1, ua2, ua3, ua4, qa = inputs_from_speeds(w0, w1, w2, w3, p)
+            m0, m1, m2, m3 = math.sqrt(s0), math.sqrt(s1), math.sqrt(s2), math.sqrt(s3)
+            wm0 = m0 + (w0 - m0) * decay_mid
+            wm1 = m1 + (w1 - m1) * decay_mid
+            wm2 = m2 + (w2 - m2) * decay_mid
+            wm3 = m3 + (w3 - m3) * decay_mid
+            w0 = m0 + (w0 - m0) * decay_end
+            w1 = m1 + (w1 - m1) * decay_end
+            w2 = m2 + (w2 - m2) * decay_end
+            w3 = m3 + (w3 - m3) * decay_end
+            ub1, ub2, ub3, ub4, qb = inputs_from_speeds(wm0, wm1, wm2, wm3, p)
+            ue1, ue2, ue3, ue4, qe = inputs_from_speeds(w0, w1, w2, w3, p)
+        else:
+            w0, w1, w2, w3 = math.sqrt(s0), math.sqrt(s1), math.sqrt(s2), math.sqrt(s3)
+            b, d = p[P_B], p[P_D]
+            ua1 = b * (s0 + s1 + s2 + s3)
+            ua2 = b * (s1 - s3)
+            ua3 = b * (s0 - s2)
+            ua4 = d * (s0 + s2 - s1 - s3)
+            qa = w0 - w1 + w2 - w3
+            ub1, ub2, ub3, ub4, qb = ua1, ua2, ua3, ua4, qa
+            ue1, ue2, ue3, ue4, qe = ua1, ua2, ua3, ua4, qa
+        if has_wind:
+            wind0, wind1, wind2 = wind_seq[step, 0], wind_seq[step, 1], wind_seq[step, 2]
+        # RK4 (rk4_step_trig): stage 1 at x
+        k1_3, k1_4, k1_5, k1_6, k1_7, k1_8, k1_9, k1_10, k1_11 = euler_rates_scalar(
+            x3, x4, x5, x9, x10, x11, sf, cf, st, ct, sp, cp, ua1, ua2, ua3, ua4, qa, wind0, wind1, wind2, mode, p)
+        # stage 2 at x + h/2 k1
+        t3, t4, t5 = x3 + half * k1_3, x4 + half * k1_4, x5 + half * k1_5
+        t9, t10, t11 = x9 + half * k1_9, x10 + half * k1_10, x11 + half * k1_11
+        sf2, cf2 = (0.0, 1.0) if reduced else shifted_sin_cos(x6, sf, cf, half * k1_6)
+        st2, ct2 = shifted_sin_cos(x7, st, ct, half * k1_7)
+        sp2, cp2 = shifted_sin_cos(x8, sp, cp, half * k1_8)
+        k2_3, k2_4, k2_5, k2_6, k2_7, k2_8, k2_9, k2_10, k2_11 = euler_rates_scalar(
+            t3, t4, t5, t9, t10, t11, sf2, cf2, st2, ct2, sp2, cp2, ub1, ub2, ub3, ub4, qb, wind0, wind1, wind2,
+            mode, p)
+        k2_0, k2_1, k2_2 = t3, t4, t5
+        # stage 3 at x + h/2 k2
+        t3, t4, t5 = x3 + half * k2_3, x4 + half * k2_4, x5 + half * k2_5
+        t9, t10, t11 = x9 + half * k2_9, x10 + half * k2_10, x11 + half * k2_11
+        sf2, cf2 = (0.0, 1.0) if reduced else shifted_sin_cos(x6, sf, cf, half * k2_6)
+        st2, ct2 = shifted_sin_cos(x7, st, ct, half * k2_7)
+        sp2, cp2 = shifted_sin_cos(x8, sp, cp, half * k2_8)
+        k3_3, k3_4, k3_5, k3_6, k3_7, k3_8, k3_9, k3_10, k3_11 = euler_rates_scalar(
+            t3, t4, t5, t9, t10, t11, sf2, cf2, st2, ct2, sp2, cp2, ub1, ub2, ub3, ub4, qb, wind0, wind1, wind2,
+            mode, p)
+        k3_0, k3_1, k3_2 = t3, t4, t5
+        # stage 4 at x + h k3
+        t3, t4, t5 = x3 + h * k3_3, x4 + h * k3_4, x5 + h * k3_5
+        t9, t10, t11 = x9 + h * k3_9, x10 + h * k3_10, x11 + h * k3_11
+        sf2, cf2 = (0.0, 1.0) if reduced else shifted_sin_cos(x6, sf, cf, h * k3_6)
+        st2, ct2 = shifted_sin_cos(x7, st, ct, h * k3_7)
+        sp2, cp2 = shifted_sin_cos(x8, sp, cp, h * k3_8)
+        k4_3, k4_4, k4_5, k4_6, k4_7, k4_8, k4_9, k4_10, k4_11 = euler_rates_scalar(
+            t3, t4, t5, t9, t10, t11, sf2, cf2, st2, ct2, sp2, cp2, ue1, ue2, ue3, ue4, qe, wind0, wind1, wind2,
+            mode, p)
+        k4_0, k4_1, k4_2 = t3, t4, t5
+        x0 += h6 * (x3 + 2.0 * k2_0 + 2.0 * k3_0 + k4_0)
+        x1 += h6 * (x4 + 2.0 * k2_1 + 2.0 * k3_1 + k4_1)
+        x2 += h6 * (x5 + 2.0 * k2_2 + 2.0 * k3_2 + k4_2)
+        x3 += h6 * (k1_3 + 2.0 * k2_3 + 2.0 * k3_3 + k4_3)
+        x4 += h6 * (k1_4 + 2.0 * k2_4 + 2.0 * k3_4 + k4_4)
+        x5 += h6 * (k1_5 + 2.0 * k2_5 + 2.0 * k3_5 + k4_5)
+        x6 += h6 * (k1_6 + 2.0 * k2_6 + 2.0 * k3_6 + k4_6)
+        x7 += h6 * (k1_7 + 2.0 * k2_7 + 2.0 * k3_7 + k4_7)
+        x8 += h6 * (k1_8 + 2.0 * k2_8 + 2.0 * k3_8 + k4_8)
+        x9 += h6 * (k1_9 + 2.0 * k2_9 + 2.0 * k3_9 + k4_9)
+        x10 += h6 * (k1_10 + 2.0 * k2_10 + 2.0 * k3_10 + k4_10)
+        x11 += h6 * (k1_11 + 2.0 * k2_11 + 2.0 * k3_11 + k4_11)
+        x12 += h6 * (0.0 + 2.0 * 0.0 + 2.0 * 0.0 + 0.0)
+        if reduced:
+            x6 = 0.0
+            x9 = 0.0
+    x[0], x[1], x[2], x[3], x[4], x[5], x[6] = x0, x1, x2, x3, x4, x5, x6
+    x[7], x[8], x[9], x[10], x[11], x[12] = x7, x8, x9, x10, x11, x12
+    c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8], c[9], c[10] = c0, c1, c2, c3, c4, c5, c6, c7, c8, c9, c10
+    w[0], w[1], w[2], w[3] = w0, w1, w2, w3
+    return saturated
+
+
+@jit
+def hold_vehicle(x, c, w, v_des, wind_seq, n_steps, mode, p):
+    """One vehicle of any mode through one hold: :func:`hold_euler_vehicle`, or for the rigid body (SPEC §1
+    Mode B) :func:`advance` with the command repeated. Returns the number of saturated steps."""
+    if mode != MODE_FULL:
+        return hold_euler_vehicle(x, c, w, v_des, wind_seq, n_steps, mode, p)
+    seq = np.empty((n_steps, 3))
+    for s in range(n_steps):
+        seq[s, 0], seq[s, 1], seq[s, 2] = v_des[0], v_des[1], v_des[2]
+    return advance(x, c, w, seq, wind_seq, mode, p)
+
+
+@jit
+def hold_fleet(X, C, W, v_des_ned, wind_ned, n_steps, mode, p, saturated_steps):
+    """SPEC §1–§2 hold of the fleet, one network step Δt: as :func:`advance_hold_batch` (its oracle,
+    bit-identical), each vehicle by :func:`hold_vehicle`. Arguments as there; N = 1 in the UAV node."""
+    for k in range(X.shape[0]):
+        saturated_steps[k] += hold_vehicle(X[k], C[k], W[k], v_des_ned[k], wind_ned[k], n_steps, mode, p)
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def hold_fleet_parallel(X, C, W, v_des_ned, wind_ned, n_steps, mode, p, saturated_steps):
+    """:func:`hold_fleet` with vehicles spread over the cores; results are bit-identical."""
+    for k in numba.prange(X.shape[0]):
+        saturated_steps[k] += hold_vehicle(X[k], C[k], W[k], v_des_ned[k], wind_ned[k], n_steps, mode, p)

@@ -84,8 +84,7 @@ class VehicleBatch:
             if wind_ned.shape != (len(self), n_steps, 3):
                 raise ValueError(f"wind must be ({len(self)}, {n_steps}, 3), got {wind_ned.shape}")
         # vehicles are independent: spread a fleet over the cores (bit-identical to the serial loop)
-        parallel = len(self) >= PARALLEL_MIN_VEHICLES
-        kernel = kernels.advance_hold_batch_parallel if parallel else kernels.advance_hold_batch
+        kernel = kernels.hold_fleet_parallel if len(self) >= PARALLEL_MIN_VEHICLES else kernels.hold_fleet
         kernel(self.plant, self.control, self.rotor_speeds, v_ned, wind_ned, n_steps,
                self.params.mode_index, self.params.as_array(), self.saturated_steps)
         self.steps += n_steps
