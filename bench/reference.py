@@ -24,7 +24,13 @@ each case (top functions by cumulative time; cProfile's overhead inflates Python
 To stay within about two minutes on a slow or shared machine, a round also stops at a wall-time budget
 (at least 3 steps); the table then says how many of the planned steps were measured.
 
+``--against TREE`` compares with another checkout of this repository (e.g. ``git worktree add ../old <commit>``):
+the chosen cases run ``--pairs`` times in each tree, alternating, each run its own process with that tree's
+``src`` and ``config`` (so both see the same machine load); it prints the best of each and the speed-up, then the
+per-phase CPU ms per step of both. On a shared machine only such same-session ratios mean anything.
+
     .venv/bin/python bench/reference.py [--quick] [--profile] [--json FILE] [--blas-threads N]
+    .venv/bin/python bench/reference.py --quick --only a,d --against ../old [--pairs 3]
 """
 
 from __future__ import annotations
@@ -39,7 +45,9 @@ import os
 import platform
 import pstats
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -296,6 +304,56 @@ def short_path(filename: str) -> str:
     return "/".join(path.parts[-3:])
 
 
+# ---------------------------------------------------------------------------------------------- two trees
+
+
+def run_tree(tree: Path, args: list[str]) -> dict[str, Any]:
+    """This benchmark as ``tree`` has it, in its own process with that tree's sources and configuration."""
+    with tempfile.TemporaryDirectory() as scratch:
+        out = Path(scratch) / "result.json"
+        env = dict(os.environ, PYTHONPATH=str(tree / "src"), FISHUAV_CONFIG_DIR=str(tree / "config"))
+        subprocess.run([sys.executable, str(tree / "bench" / "reference.py"), *args, "--json", str(out)],
+                       env=env, cwd=tree, check=True, stdout=subprocess.DEVNULL)
+        return json.loads(out.read_text())
+
+
+def compare_trees(other: Path, pairs: int, args: list[str]) -> int:
+    """Alternate runs of ``other`` and this tree; print the best real-time factors, speed-ups and phases."""
+    trees = {"before": other.resolve(), "after": REPO}
+    best: dict[str, dict[str, dict[str, Any]]] = {"before": {}, "after": {}}
+    for pair in range(pairs):
+        for label, tree in trees.items():
+            print(f"pair {pair + 1}/{pairs}: {label} ({tree}) ...", flush=True)
+            for key, case in run_tree(tree, args)["cases"].items():
+                if key not in best[label] or case["best"]["rtf_wall"] > best[label][key]["best"]["rtf_wall"]:
+                    best[label][key] = case
+    print(f"\nbefore = {trees['before']}, after = {trees['after']}; best of {pairs} alternating runs each\n")
+    print("| case | before RTF wall / CPU | after RTF wall / CPU | speed-up wall / CPU "
+          "| step ms median before / after |")
+    print("|---|---:|---:|---:|---:|")
+    for key, after in best["after"].items():
+        before = best["before"].get(key)
+        if before is None:
+            continue
+        b, a = before["best"], after["best"]
+        print(f"| ({key}) {after['title']} | {b['rtf_wall']:.1f}x / {b['rtf_cpu']:.1f}x | {a['rtf_wall']:.1f}x / "
+              f"{a['rtf_cpu']:.1f}x | {a['rtf_wall'] / b['rtf_wall']:.2f} / {a['rtf_cpu'] / b['rtf_cpu']:.2f} | "
+              f"{b['step_ms_median']:.2f} / {a['step_ms_median']:.2f} |")
+    for key, after in best["after"].items():
+        before = best["before"].get(key)
+        if before is None or "phases" not in after["best"] or "phases" not in before["best"]:
+            continue
+        old = {p["phase"]: p["cpu_ms_per_step"] for p in before["best"]["phases"]}
+        print(f"\n**({key}) {after['title']}: CPU ms per step by phase**\n")
+        print("| phase | before | after |")
+        print("|---|---:|---:|")
+        for p in after["best"]["phases"]:
+            name = p["phase"].replace("  ", "&nbsp;&nbsp;&nbsp;", 1) if p["phase"].startswith("  ") else p["phase"]
+            was = f"{old[p['phase']]:.3f}" if p["phase"] in old else "-"
+            print(f"| {name} | {was} | {p['cpu_ms_per_step']:.3f} |")
+    return 0
+
+
 # ---------------------------------------------------------------------------------------------- report
 
 
@@ -361,7 +419,14 @@ def main() -> int:
     parser.add_argument("--only", default=None, help="run these cases only, e.g. b,c")
     parser.add_argument("--blas-threads", type=int, metavar="N",
                         help="re-run with OPENBLAS_NUM_THREADS=N (numpy's LAPACK, e.g. eigvalsh; default: unset)")
+    parser.add_argument("--against", metavar="TREE", type=Path,
+                        help="compare with this other checkout of the repository (alternating runs, see above)")
+    parser.add_argument("--pairs", type=int, default=3, help="runs per tree with --against [3]")
     args = parser.parse_args()
+    if args.against is not None:
+        forwarded = [*(["--quick"] if args.quick else []), *(["--no-phases"] if args.no_phases else []),
+                     *(["--only", args.only] if args.only else [])]
+        return compare_trees(args.against, args.pairs, forwarded)
     if args.blas_threads is not None and os.environ.get("OPENBLAS_NUM_THREADS") != str(args.blas_threads):
         # OpenBLAS reads its thread count when numpy is first imported, which has happened: start again
         os.environ["OPENBLAS_NUM_THREADS"] = str(args.blas_threads)

@@ -113,22 +113,22 @@ def quaternion_wxyz_from_euler(euler: np.ndarray) -> np.ndarray:
 RIGID_BODY_MODE = "full"  # the mode whose plant state holds a quaternion and body rates (kernels)
 
 
-def world_state(plant: np.ndarray, mode: str = "reduced") -> dict[str, np.ndarray]:
+def world_state(plant: np.ndarray, mode: str = "reduced", body_rates: bool = True) -> dict[str, np.ndarray]:
     """Plant state(s) (..., 13) NED/FRD -> ENU position, velocity, FLU Euler and FLU body rates.
 
     ``mode`` picks the layout (kernels): Euler angles and rates (reduced, thesis_full) or quaternion and
-    body rates (full).
+    body rates (full). ``body_rates=False`` leaves the rates out (a reader that needs only the pose and velocity).
     """
     x = np.asarray(plant, dtype=float)
+    state = {"position": ned_to_enu(x[..., 0:3]), "velocity": ned_to_enu(x[..., 3:6])}
     if mode == RIGID_BODY_MODE:
         r_world = T_WORLD_TO_NED @ rotation_from_quaternion(x[..., 6:10]) @ F_FRD_TO_FLU
-        euler, rates_frd = euler_zyx(r_world), x[..., 10:13]
+        state["euler"] = euler_zyx(r_world)
+        if body_rates:
+            state["body_rates"] = frd_to_flu(x[..., 10:13])
     else:
         euler_ned = x[..., 6:9]
-        euler, rates_frd = attitude_ned_to_enu(euler_ned), body_rates_frd(euler_ned, x[..., 9:12])
-    return {
-        "position": ned_to_enu(x[..., 0:3]),
-        "velocity": ned_to_enu(x[..., 3:6]),
-        "euler": euler,
-        "body_rates": frd_to_flu(rates_frd),
-    }
+        state["euler"] = attitude_ned_to_enu(euler_ned)
+        if body_rates:
+            state["body_rates"] = frd_to_flu(body_rates_frd(euler_ned, x[..., 9:12]))
+    return state

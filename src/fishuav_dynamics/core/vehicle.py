@@ -89,9 +89,9 @@ class VehicleBatch:
                self.params.mode_index, self.params.as_array(), self.saturated_steps)
         self.steps += n_steps
 
-    def world(self) -> dict[str, np.ndarray]:
-        """ENU position/velocity, FLU Euler (roll, pitch, yaw) and FLU body rates, each (N, 3)."""
-        return frames.world_state(self.plant, self.params.mode)
+    def world(self, body_rates: bool = True) -> dict[str, np.ndarray]:
+        """ENU position/velocity, FLU Euler (roll, pitch, yaw) and (``body_rates``) FLU body rates, each (N, 3)."""
+        return frames.world_state(self.plant, self.params.mode, body_rates)
 
     def copy(self) -> VehicleBatch:
         return dataclasses.replace(self, plant=self.plant.copy(), control=self.control.copy(),
@@ -140,10 +140,12 @@ class KinematicBatch:
         self.velocities = v.copy()
         self.steps += self.steps_for(duration)
 
-    def world(self) -> dict[str, np.ndarray]:
+    def world(self, body_rates: bool = True) -> dict[str, np.ndarray]:
         zeros = np.zeros_like(self.positions)
-        return {"position": self.positions.copy(), "velocity": self.velocities.copy(), "euler": zeros,
-                "body_rates": zeros.copy()}
+        state = {"position": self.positions.copy(), "velocity": self.velocities.copy(), "euler": zeros}
+        if body_rates:
+            state["body_rates"] = zeros.copy()
+        return state
 
     def take(self, rows: np.ndarray) -> KinematicBatch:
         return KinematicBatch(self.params, self.positions[rows], self.velocities[rows], self.steps)

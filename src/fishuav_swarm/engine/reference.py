@@ -174,16 +174,21 @@ class ReferenceEngine:
         return record
 
     def _move(self, ids: np.ndarray, commands: np.ndarray) -> None:
-        """SPEC §4.7 step 7 with the vehicles' own stepping function; velocities as odometry reports them."""
-        sub = self.vehicles.take(ids)
+        """SPEC §4.7 step 7 with the vehicles' own stepping function; velocities as odometry reports them.
+
+        While no agent is lost the fleet flies in place; afterwards the alive rows fly as a taken sub-batch.
+        """
+        whole_fleet = len(ids) == self.n  # alive ids are ascending and unique: all of them
+        sub = self.vehicles if whole_fleet else self.vehicles.take(ids)
         if self.wind is not None:
             sub.hold(commands, self.config.swarm.dt, self.wind.interval(self.step_index, ids))
         else:
             sub.hold(commands, self.config.swarm.dt)
         self.last_commands[ids] = commands
-        self.vehicles.put(ids, sub)
+        if not whole_fleet:
+            self.vehicles.put(ids, sub)
         self.integrator_steps += len(ids) * sub.steps_for(self.config.swarm.dt)
-        state = sub.world()
+        state = sub.world(body_rates=False)
         self.positions[ids] = state["position"]
         self.velocities[ids] = odometry_velocity(state["velocity"], state["euler"])
 
