@@ -693,12 +693,12 @@ def inputs_from_speeds(w0, w1, w2, w3, p):
 
 @jit_inline
 def euler_rates_scalar(t3, t4, t5, t9, t10, t11, sf, cf, st, ct, sp, cp, u1, u2, u3, u4, q, wind0, wind1, wind2,
-                       mode, p):
+                       reduced, drag, p):
     """(3.13) / printed (3.12) on scalars (:func:`euler_derivative`) at the stage state's velocities ``t3..t5``
     and Euler rates ``t9..t11``: returns the derivatives of components 3..11 (0..2 are t3..t5, 12 is 0)."""
     m, L = p[P_MASS], p[P_ARM]
     Ix, Iy, Iz, IR = p[P_IX], p[P_IY], p[P_IZ], p[P_IR]
-    if mode == MODE_REDUCED:
+    if reduced:
         d3 = -st * cp * u1 / m
         d4 = -st * sp * u1 / m
         d5 = p[P_G] - ct * u1 / m
@@ -713,7 +713,7 @@ def euler_rates_scalar(t3, t4, t5, t9, t10, t11, sf, cf, st, ct, sp, cp, u1, u2,
         d9 = t10 * t11 * (Iy - Iz) / Ix + IR / Ix * t10 * q + L / Ix * u2
         d10 = t9 * t11 * (Iz - Ix) / Iy - IR / Iy * t9 * q + L / Iy * u3
         d11 = t9 * t10 * (Ix - Iy) / Iz + u4 / Iz
-    if p[P_DRAG] > 0.0:
+    if drag:
         k = p[P_DRAG] / p[P_MASS]
         d3 -= k * (t3 - wind0)
         d4 -= k * (t4 - wind1)
@@ -722,19 +722,25 @@ def euler_rates_scalar(t3, t4, t5, t9, t10, t11, sf, cf, st, ct, sp, cp, u1, u2,
 
 
 @jit
-def hold_euler_vehicle(x, c, w, v_des, wind_seq, n_steps, mode, p):
+def hold_euler_vehicle(x, c, w, v_des, wind_seq, n_steps, mode, p, thesis_vehicle):
     """One vehicle of an Euler-angle mode (reduced, thesis_full) through ``n_steps`` of h with the NED command
-    ``v_des`` (3) held: :func:`advance` on scalars (bit-identical). Returns the number of saturated steps."""
+    ``v_des`` (3) held: :func:`advance` on scalars (bit-identical). Returns the number of saturated steps.
+
+    ``thesis_vehicle`` (a compile-time constant: one machine code per value) promises the thesis's vehicle:
+    mode reduced, controller thesis, no motor lag, no drag, still air; its copy has no other branch.
+    """
+    numba.literally(thesis_vehicle)
     h = p[P_H]
     h6 = h / 6.0
     half = 0.5 * h
     tan_tilt = math.tan(p[P_TILT])
-    reduced = mode == MODE_REDUCED
-    with_integral = p[P_CONTROLLER] == CONTROLLER_THESIS_PI
+    reduced = thesis_vehicle or mode == MODE_REDUCED
+    with_integral = (not thesis_vehicle) and p[P_CONTROLLER] == CONTROLLER_THESIS_PI
     tau = p[P_TAU_M]
-    lag = tau > 0.0
+    lag = (not thesis_vehicle) and tau > 0.0
+    drag = (not thesis_vehicle) and p[P_DRAG] > 0.0
     decay_mid, decay_end = (math.exp(-0.5 * h / tau), math.exp(-h / tau)) if lag else (0.0, 0.0)
-    has_wind = wind_seq.shape[0] > 0
+    has_wind = (not thesis_vehicle) and wind_seq.shape[0] > 0
     vd0, vd1, vd2 = v_des[0], v_des[1], v_des[2]
     x0, x1, x2, x3, x4, x5, x6 = x[0], x[1], x[2], x[3], x[4], x[5], x[6]
     x7, x8, x9, x10, x11, x12 = x[7], x[8], x[9], x[10], x[11], x[12]
@@ -799,7 +805,8 @@ def hold_euler_vehicle(x, c, w, v_des, wind_seq, n_steps, mode, p):
             wind0, wind1, wind2 = wind_seq[step, 0], wind_seq[step, 1], wind_seq[step, 2]
         # RK4 (rk4_step_trig): stage 1 at x
         k1_3, k1_4, k1_5, k1_6, k1_7, k1_8, k1_9, k1_10, k1_11 = euler_rates_scalar(
-            x3, x4, x5, x9, x10, x11, sf, cf, st, ct, sp, cp, ua1, ua2, ua3, ua4, qa, wind0, wind1, wind2, mode, p)
+            x3, x4, x5, x9, x10, x11, sf, cf, st, ct, sp, cp, ua1, ua2, ua3, ua4, qa, wind0, wind1, wind2,
+            reduced, drag, p)
         # stage 2 at x + h/2 k1
         t3, t4, t5 = x3 + half * k1_3, x4 + half * k1_4, x5 + half * k1_5
         t9, t10, t11 = x9 + half * k1_9, x10 + half * k1_10, x11 + half * k1_11
@@ -808,7 +815,7 @@ def hold_euler_vehicle(x, c, w, v_des, wind_seq, n_steps, mode, p):
         sp2, cp2 = shifted_sin_cos(x8, sp, cp, half * k1_8)
         k2_3, k2_4, k2_5, k2_6, k2_7, k2_8, k2_9, k2_10, k2_11 = euler_rates_scalar(
             t3, t4, t5, t9, t10, t11, sf2, cf2, st2, ct2, sp2, cp2, ub1, ub2, ub3, ub4, qb, wind0, wind1, wind2,
-            mode, p)
+            reduced, drag, p)
         k2_0, k2_1, k2_2 = t3, t4, t5
         # stage 3 at x + h/2 k2
         t3, t4, t5 = x3 + half * k2_3, x4 + half * k2_4, x5 + half * k2_5
@@ -818,7 +825,7 @@ def hold_euler_vehicle(x, c, w, v_des, wind_seq, n_steps, mode, p):
         sp2, cp2 = shifted_sin_cos(x8, sp, cp, half * k2_8)
         k3_3, k3_4, k3_5, k3_6, k3_7, k3_8, k3_9, k3_10, k3_11 = euler_rates_scalar(
             t3, t4, t5, t9, t10, t11, sf2, cf2, st2, ct2, sp2, cp2, ub1, ub2, ub3, ub4, qb, wind0, wind1, wind2,
-            mode, p)
+            reduced, drag, p)
         k3_0, k3_1, k3_2 = t3, t4, t5
         # stage 4 at x + h k3
         t3, t4, t5 = x3 + h * k3_3, x4 + h * k3_4, x5 + h * k3_5
@@ -828,7 +835,7 @@ def hold_euler_vehicle(x, c, w, v_des, wind_seq, n_steps, mode, p):
         sp2, cp2 = shifted_sin_cos(x8, sp, cp, h * k3_8)
         k4_3, k4_4, k4_5, k4_6, k4_7, k4_8, k4_9, k4_10, k4_11 = euler_rates_scalar(
             t3, t4, t5, t9, t10, t11, sf2, cf2, st2, ct2, sp2, cp2, ue1, ue2, ue3, ue4, qe, wind0, wind1, wind2,
-            mode, p)
+            reduced, drag, p)
         k4_0, k4_1, k4_2 = t3, t4, t5
         x0 += h6 * (x3 + 2.0 * k2_0 + 2.0 * k3_0 + k4_0)
         x1 += h6 * (x4 + 2.0 * k2_1 + 2.0 * k3_1 + k4_1)
@@ -855,10 +862,14 @@ def hold_euler_vehicle(x, c, w, v_des, wind_seq, n_steps, mode, p):
 
 @jit
 def hold_vehicle(x, c, w, v_des, wind_seq, n_steps, mode, p):
-    """One vehicle of any mode through one hold: :func:`hold_euler_vehicle`, or for the rigid body (SPEC §1
-    Mode B) :func:`advance` with the command repeated. Returns the number of saturated steps."""
+    """One vehicle of any mode through one hold: :func:`hold_euler_vehicle` (its thesis-vehicle copy when the
+    parameters are the thesis's), or for the rigid body (SPEC §1 Mode B) :func:`advance` with the command
+    repeated. Returns the number of saturated steps."""
     if mode != MODE_FULL:
-        return hold_euler_vehicle(x, c, w, v_des, wind_seq, n_steps, mode, p)
+        if (mode == MODE_REDUCED and p[P_CONTROLLER] == CONTROLLER_THESIS and p[P_TAU_M] == 0.0
+                and p[P_DRAG] == 0.0 and wind_seq.shape[0] == 0):
+            return hold_euler_vehicle(x, c, w, v_des, wind_seq, n_steps, mode, p, True)
+        return hold_euler_vehicle(x, c, w, v_des, wind_seq, n_steps, mode, p, False)
     seq = np.empty((n_steps, 3))
     for s in range(n_steps):
         seq[s, 0], seq[s, 1], seq[s, 2] = v_des[0], v_des[1], v_des[2]
