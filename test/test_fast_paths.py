@@ -320,3 +320,22 @@ def test_engine_fast_equals_oracle_path(monkeypatch: pytest.MonkeyPatch, scenari
             assert np.array_equal(a.metrics[key], b.metrics[key], equal_nan=True), (a.step, key)
         assert a.metrics["algebraic_connectivity"] == pytest.approx(b.metrics["algebraic_connectivity"], rel=1e-9,
                                                                     abs=1e-9)
+
+
+@pytest.mark.parametrize("batch", [1, 5, 27])
+def test_local_frame_equals_the_np_cross_oracle(batch: int) -> None:
+    """frame.local_frame (cross products by frame.cross_rows) is bit for bit local_frame_numpy (np.cross), signs of
+    zero included, for general, vertical (the x̂ fallback), axis-aligned and zero-component headings."""
+    generator = np.random.default_rng(batch)
+    special = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, -2.0], [1e-5, 0.0, 1.0], [-0.0, 0.0, 1.0], [1.0, 0.0, 0.0],
+                        [0.0, -1.0, 0.0], [-0.0, -0.0, -1.0], [3.0, -0.0, 0.0]])
+    for trial in range(40):
+        heading = generator.normal(size=(batch, 3)) * generator.choice([1e-4, 1.0, 30.0])
+        if trial % 2:
+            rows = generator.integers(0, batch, size=min(batch, 3))
+            heading[rows] = special[generator.integers(0, len(special), size=len(rows))]
+        fast, oracle = frame.local_frame(heading), frame.local_frame_numpy(heading)
+        assert np.array_equal(fast, oracle) and np.array_equal(np.signbit(fast), np.signbit(oracle))
+    a, b = generator.normal(size=(batch, 3)), generator.normal(size=(batch, 3))
+    assert np.array_equal(frame.cross_rows(a, b), np.cross(a, b))
+    assert np.array_equal(frame.cross_rows(frame.UNIT_Z_ROW, b), np.cross(frame.UNIT_Z, b))

@@ -591,8 +591,8 @@ def advance_hold_batch(X, C, W, v_des_ned, wind_ned, n_steps, mode, p, saturated
     """Hold each vehicle's command for ``n_steps`` (one network step Δt), batch over vehicles.
 
     X (N, 13), C (N, 11), W (N, 4), v_des_ned (N, 3), wind_ned (N, n_steps, 3) or (N, 0, 3) for still
-    air; adds each vehicle's saturated-step count to ``saturated_steps`` (N). The node calls this with
-    N = 1, the reference engine with the fleet.
+    air; adds each vehicle's saturated-step count to ``saturated_steps`` (N). The per-vehicle oracle of
+    :func:`hold_fleet`, which the node (N = 1) and the reference engine (the fleet) call.
     """
     seq = np.empty((n_steps, 3))
     for k in range(X.shape[0]):

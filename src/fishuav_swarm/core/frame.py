@@ -6,6 +6,7 @@ rotation, so ‖x^k_l‖ = ‖x_l − x_k‖ and handedness is kept.
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 MIN_NORM = 1e-3  # below it a heading candidate or a cross product counts as zero
@@ -29,7 +30,26 @@ def heading_vector(own_velocity: np.ndarray, global_velocity: np.ndarray, positi
 
 
 def local_frame(heading: np.ndarray) -> np.ndarray:
-    """W = [e1 e2 e3] (B, 3, 3) with e1 = h/‖h‖, e2 = ẑ×e1/‖ẑ×e1‖ (x̂×e1 if tiny), e3 = e1×e2, SPEC §4.2."""
+    """W = [e1 e2 e3] (B, 3, 3) with e1 = h/‖h‖, e2 = ẑ×e1/‖ẑ×e1‖ (x̂×e1 if tiny), e3 = e1×e2, SPEC §4.2.
+
+    The cross products by :func:`cross_rows` (bit-identical to np.cross, a fraction of its call cost);
+    :func:`local_frame_numpy` is the oracle.
+    """
+    heading = np.asarray(heading, dtype=float)
+    if heading.ndim != 2:
+        return local_frame_numpy(heading)
+    e1 = heading / np.linalg.norm(heading, axis=-1, keepdims=True)
+    left = cross_rows(UNIT_Z_ROW, e1)
+    left_norm = np.linalg.norm(left, axis=-1, keepdims=True)
+    fallback = cross_rows(UNIT_X_ROW, e1)
+    left = np.where(left_norm >= MIN_NORM, left, fallback)
+    e2 = left / np.linalg.norm(left, axis=-1, keepdims=True)
+    e3 = cross_rows(e1, e2)
+    return np.stack([e1, e2, e3], axis=-1)
+
+
+def local_frame_numpy(heading: np.ndarray) -> np.ndarray:
+    """:func:`local_frame` with np.cross (the exact oracle; any leading shape)."""
     heading = np.asarray(heading, dtype=float)
     e1 = heading / np.linalg.norm(heading, axis=-1, keepdims=True)
     left = np.cross(UNIT_Z, e1)
@@ -39,6 +59,29 @@ def local_frame(heading: np.ndarray) -> np.ndarray:
     e2 = left / np.linalg.norm(left, axis=-1, keepdims=True)
     e3 = np.cross(e1, e2)
     return np.stack([e1, e2, e3], axis=-1)
+
+
+UNIT_X_ROW, UNIT_Z_ROW = UNIT_X[None, :], UNIT_Z[None, :]
+
+
+def cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise a × b of (B, 3) or (1, 3) arrays (a (1, 3) row is used for every row): np.cross's products and
+    differences in its order (a1 b2 − a2 b1, a2 b0 − a0 b2, a0 b1 − a1 b0), so bit-identical to it."""
+    return _cross_rows(np.ascontiguousarray(a, dtype=float), np.ascontiguousarray(b, dtype=float))
+
+
+@numba.njit(cache=True)
+def _cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    rows = max(a.shape[0], b.shape[0])
+    out = np.empty((rows, 3))
+    for k in range(rows):
+        i = 0 if a.shape[0] == 1 else k
+        j = 0 if b.shape[0] == 1 else k
+        x0, x1, x2, y0, y1, y2 = a[i, 0], a[i, 1], a[i, 2], b[j, 0], b[j, 1], b[j, 2]
+        out[k, 0] = x1 * y2 - x2 * y1
+        out[k, 1] = x2 * y0 - x0 * y2
+        out[k, 2] = x0 * y1 - x1 * y0
+    return out
 
 
 def local_offsets(frame: np.ndarray, position: np.ndarray, others: np.ndarray) -> np.ndarray:
