@@ -3,8 +3,10 @@
 Ours: the closed-loop cascade of SPEC §2 at reference accuracy (RK4, h = 1 ms, controllers every h),
 held 0.2 s at a time, per plant mode (reduced, full, thesis_full) and velocity controller (thesis and
 thesis_pi for every mode, geometric for full): one vehicle through the serial kernel, and 27 through
-``VehicleBatch.hold``, which spreads a fleet over the cores. Each row is measured in interleaved rounds
-and the best round is reported, with wall- and CPU-time throughput, because the machine may be shared
+``VehicleBatch.hold``, which spreads a fleet over the cores; then 27 through the serial fleet kernel
+(``kernels.hold_fleet``, scalars in registers) and through its per-vehicle oracle (``kernels.advance_hold_batch``,
+the kernel before issue 16), so the same run shows the fleet kernel's speed-up. Each row is measured in
+interleaved rounds and the best round is reported, with wall- and CPU-time throughput, because the machine may be shared
 (CPU time shows what the thread pool costs). Then each mode's cost relative to reduced (time per
 vehicle-second, same controller and N) and each row's throughput relative to RotorPy.
 
@@ -64,9 +66,13 @@ class Meter:
                 "per_wall_s": vehicle_seconds / wall, "per_cpu_s": vehicle_seconds / cpu, **extra}
 
 
+KERNELS = {"fleet": kernels.hold_fleet, "oracle": kernels.advance_hold_batch}
+
+
 def bench_ours(n_vehicles: int, seconds: float, mode: str = "reduced", controller: str = "thesis",
-               serial: bool = False) -> dict[str, float]:
-    """``VehicleBatch.hold`` (a fleet is spread over the cores), or with ``serial`` the one-by-one kernel."""
+               serial: str | None = None) -> dict[str, float]:
+    """``VehicleBatch.hold`` (a fleet is spread over the cores), or with ``serial`` ("fleet": kernels.hold_fleet,
+    "oracle": its per-vehicle oracle kernels.advance_hold_batch) that kernel on one core."""
     params = QuadrotorParams(mode=mode, controller=controller)
     positions = np.column_stack([np.arange(n_vehicles) * 6.0, np.zeros(n_vehicles), np.full(n_vehicles, 10.0)])
     batch = VehicleBatch.hover(params, positions)
@@ -75,10 +81,11 @@ def bench_ours(n_vehicles: int, seconds: float, mode: str = "reduced", controlle
         p, mode_index, n_steps = params.as_array(), params.mode_index, batch.steps_for(HOLD)
         still_air = np.zeros((n_vehicles, 0, 3))
 
+        kernel = KERNELS[serial]
+
         def hold(v_world: np.ndarray) -> None:  # VehicleBatch.hold without the thread pool
-            kernels.advance_hold_batch(batch.plant, batch.control, batch.rotor_speeds,
-                                       np.ascontiguousarray(frames.enu_to_ned(v_world)), still_air, n_steps,
-                                       mode_index, p, batch.saturated_steps)
+            kernel(batch.plant, batch.control, batch.rotor_speeds, np.ascontiguousarray(frames.enu_to_ned(v_world)),
+                   still_air, n_steps, mode_index, p, batch.saturated_steps)
     else:
         def hold(v_world: np.ndarray) -> None:
             batch.hold(v_world, HOLD)
@@ -128,6 +135,8 @@ MODES_CONTROLLERS = [("reduced", "thesis"), ("reduced", "thesis_pi"), ("full", "
                      ("full", "geometric"), ("thesis_full", "thesis"), ("thesis_full", "thesis_pi")]
 FLEET = 27
 ROTORPY = "RotorPy Multirotor+SE3Control, 100 Hz"
+FLEET_SERIAL = "fishuav, hold_fleet, serial"
+ORACLE_SERIAL = "fishuav, advance_hold_batch, serial"
 
 
 def main() -> int:
@@ -142,9 +151,12 @@ def main() -> int:
     cases: list[tuple[str, str, str, int, Callable[[], dict[str, float]]]] = []
     for mode, controller in MODES_CONTROLLERS:
         cases.append(("fishuav, RK4 1 ms, ctrl 1 kHz, serial", mode, controller, 1,
-                      lambda m=mode, c=controller: bench_ours(1, per_round, m, c, serial=True)))
+                      lambda m=mode, c=controller: bench_ours(1, per_round, m, c, serial="fleet")))
         cases.append(("fishuav, VehicleBatch.hold", mode, controller, FLEET,
                       lambda m=mode, c=controller: bench_ours(FLEET, per_round, m, c)))
+        for name, kernel in ((FLEET_SERIAL, "fleet"), (ORACLE_SERIAL, "oracle")):
+            cases.append((name, mode, controller, FLEET,
+                          lambda m=mode, c=controller, k=kernel: bench_ours(FLEET, per_round, m, c, serial=k)))
     try:
         import rotorpy  # noqa: F401
 
@@ -165,7 +177,16 @@ def main() -> int:
     for name, mode, ctrl, n, r in rows:
         print(f"{name:<38} {mode:<12} {ctrl:<10} {n:>3} {r['vehicle_s']:>8.1f} {r['wall_s']:>7.2f} "
               f"{r['per_wall_s']:>13.1f} {r['per_cpu_s']:>12.1f}")
-    ours = {(mode, ctrl, n): r for name, mode, ctrl, n, r in rows if name != ROTORPY}
+    by_kernel = {(name, mode, ctrl): r for name, mode, ctrl, n, r in rows if name in (FLEET_SERIAL, ORACLE_SERIAL)}
+    print()
+    print(f"fleet kernel vs its per-vehicle oracle, N={FLEET} on one core (speed-up, same run):")
+    for mode, ctrl in MODES_CONTROLLERS:
+        fleet, oracle = by_kernel.get((FLEET_SERIAL, mode, ctrl)), by_kernel.get((ORACLE_SERIAL, mode, ctrl))
+        if fleet is not None and oracle is not None:
+            print(f"  {mode + '/' + ctrl:<22} {fleet['per_wall_s'] / oracle['per_wall_s']:5.2f}x per wall-s, "
+                  f"{fleet['per_cpu_s'] / oracle['per_cpu_s']:5.2f}x per CPU-s")
+    ours = {(mode, ctrl, n): r for name, mode, ctrl, n, r in rows
+            if name not in (ROTORPY, FLEET_SERIAL, ORACLE_SERIAL)}
     print()
     print("cost per vehicle-second relative to reduced, same controller and N (time ratio; target full <= 1.5x):")
     for (mode, ctrl, n), r in ours.items():
