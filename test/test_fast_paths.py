@@ -339,3 +339,17 @@ def test_local_frame_equals_the_np_cross_oracle(batch: int) -> None:
     a, b = generator.normal(size=(batch, 3)), generator.normal(size=(batch, 3))
     assert np.array_equal(frame.cross_rows(a, b), np.cross(a, b))
     assert np.array_equal(frame.cross_rows(frame.UNIT_Z_ROW, b), np.cross(frame.UNIT_Z, b))
+
+
+def test_sorted_median_and_link_lengths_equal_numpy() -> None:
+    """metrics.sorted_median is np.median (odd, even, ties, nan) and graph.link_lengths is graph.pair_distances."""
+    generator = np.random.default_rng(5)
+    for size in range(1, 90):
+        values = generator.normal(size=size) * generator.choice([1e-3, 1.0, 1e3])
+        if size % 7 == 0:
+            values[: size // 2] = values[0]  # ties
+        assert metrics.sorted_median(values) == float(np.median(values))
+    assert np.isnan(metrics.sorted_median(np.array([1.0, np.nan, 2.0])))
+    positions = generator.normal(scale=10.0, size=(40, 3))
+    first, second = generator.integers(0, 40, size=(2, 300))
+    assert np.array_equal(graph.link_lengths(positions, first, second), graph.pair_distances(positions, first, second))

@@ -32,6 +32,20 @@ def pair_distances(positions: np.ndarray, first: np.ndarray, second: np.ndarray)
     return np.linalg.norm(positions[first] - positions[second], axis=-1)
 
 
+def link_lengths(positions: np.ndarray, first: np.ndarray, second: np.ndarray) -> np.ndarray:
+    """:func:`pair_distances` (its oracle) from one compiled loop, bit-identical."""
+    return _link_lengths_kernel(_as_positions(positions), np.ascontiguousarray(first, dtype=np.int64),
+                                np.ascontiguousarray(second, dtype=np.int64))
+
+
+@numba.njit(cache=True)
+def _link_lengths_kernel(positions: np.ndarray, first: np.ndarray, second: np.ndarray) -> np.ndarray:
+    out = np.empty(first.shape[0])
+    for k in range(first.shape[0]):
+        out[k] = _distance(positions, first[k], second[k])
+    return out
+
+
 @numba.njit(cache=True)
 def _distance(positions: np.ndarray, i: int, j: int) -> float:
     """‖x_i − x_j‖ with numpy's operation order (squares summed x, y, z; no fused multiply-add)."""

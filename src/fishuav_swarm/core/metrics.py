@@ -7,7 +7,7 @@ import numba
 import numpy as np
 
 from fishuav_swarm.core import zones
-from fishuav_swarm.core.graph import min_distance, pair_distances, pairwise_distances, upper_links
+from fishuav_swarm.core.graph import link_lengths, min_distance, pairwise_distances, upper_links
 
 
 def min_pairwise_separation(positions: np.ndarray) -> float:
@@ -28,7 +28,17 @@ def median_neighbor_distance(positions: np.ndarray, adjacency: np.ndarray) -> fl
     first, second = upper_links(adjacency)  # = np.nonzero(adjacency) with first < second, in that order
     if first.size == 0:
         return float("nan")
-    return float(np.median(pair_distances(positions, first, second)))
+    return sorted_median(link_lengths(positions, first, second))
+
+
+def sorted_median(values: np.ndarray) -> float:
+    """np.median of a non-empty 1-D array by one sort: the middle value, or the middle two's mean formed as np.mean
+    forms it, (a + b) / 2 (nan if any value is nan)."""
+    ordered = np.sort(np.asarray(values, dtype=float))
+    if np.isnan(ordered[-1]):
+        return float("nan")
+    half = ordered.size // 2
+    return float(ordered[half]) if ordered.size % 2 else float((ordered[half - 1] + ordered[half]) / 2.0)
 
 
 def median_neighbor_distance_dense(positions: np.ndarray, adjacency: np.ndarray) -> float:
@@ -48,9 +58,12 @@ def mean_square_deviation(estimates: np.ndarray, truth: np.ndarray) -> float:
 
 def zone_counts(zone: np.ndarray) -> dict[int, int]:
     """Number of agents in each zone {ZONE_I: …, ZONE_II: …, ZONE_III: …, ZONE_IV: …}."""
-    zone = np.asarray(zone)
-    return {code: int(np.sum(zone == code)) for code in (zones.ZONE_I, zones.ZONE_II, zones.ZONE_III,
-                                                         zones.ZONE_IV)}
+    codes = (zones.ZONE_I, zones.ZONE_II, zones.ZONE_III, zones.ZONE_IV)
+    zone = np.asarray(zone).reshape(-1)
+    if zone.size and zone.dtype.kind in "iu" and zone.min() >= 0:  # one pass; other codes are simply not listed
+        counts = np.bincount(zone, minlength=max(codes) + 1).tolist()
+        return {code: counts[code] for code in codes}
+    return {code: int(np.sum(zone == code)) for code in codes}
 
 
 def mean_speed(velocities: np.ndarray) -> float:
