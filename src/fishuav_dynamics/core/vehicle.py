@@ -20,7 +20,8 @@ from fishuav_dynamics.core.params import QuadrotorParams
 # Fleets at least this big use the numba thread pool (a node's single vehicle never does). Measured inside
 # the reference engine (bench/reference.py --quick, evade N=27, 2 cores, quiet machine): serial 66x real
 # time, pool 98x (vehicle hold 1.75 -> 0.82 ms per step). On a loaded machine an earlier kernel measured
-# the pool slower (24x vs 50x): the pool only pays with a free core.
+# the pool slower (24x vs 50x): the pool only pays with a free core. With the register kernel (kernels.hold_fleet,
+# issue 16; machine ~4x slower than usual, load 1-2) the hold took 2.5-2.8 ms serial and 1.6-2.1 ms on the pool.
 PARALLEL_MIN_VEHICLES = 16
 # numba's OpenMP layer (the one this install picks) would otherwise keep its threads spinning between steps,
 # a second core burnt for nothing while the engine runs Python (CPU 2.0x wall -> 1.4x, wall unchanged); a
