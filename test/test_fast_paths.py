@@ -353,3 +353,26 @@ def test_sorted_median_and_link_lengths_equal_numpy() -> None:
     positions = generator.normal(scale=10.0, size=(40, 3))
     first, second = generator.integers(0, 40, size=(2, 300))
     assert np.array_equal(graph.link_lengths(positions, first, second), graph.pair_distances(positions, first, second))
+
+
+@pytest.mark.parametrize("batch", [1, 27])
+def test_heading_and_clip_kernels_equal_their_numpy_oracles(batch: int) -> None:
+    """frame.heading_vector and combination.clip_speed (compiled rows) are bit for bit their numpy oracles, with
+    vanishing, threshold-sized and non-finite candidates and speeds at, below and above v_max."""
+    generator = np.random.default_rng(batch + 100)
+    for _ in range(60):
+        own, global_, position, food = (generator.normal(size=(batch, 3)) * generator.choice([1e-4, 1e-3, 1.0, 10.0])
+                                        for _ in range(4))
+        for candidate in (own, global_):
+            candidate[generator.random(batch) < 0.3] = 0.0
+        on_food = generator.random(batch) < 0.2
+        food[on_food] = position[on_food]  # w^f − x vanishes
+        if batch > 1:
+            own[0] = [np.nan, 0.0, 0.0]
+        fast = frame.heading_vector(own, global_, position, food)
+        oracle = frame.heading_vector_numpy(own, global_, position, food)
+        assert np.array_equal(fast, oracle, equal_nan=True) and np.array_equal(np.signbit(fast), np.signbit(oracle))
+        velocity = generator.normal(size=(batch, 3)) * generator.choice([0.0, 1.0, 3.0, 10.0])
+        velocity[0] = velocity[0] / max(np.linalg.norm(velocity[0]), 1e-300) * 3.0  # at v_max (rounded)
+        fast, oracle = combination.clip_speed(velocity, 3.0), combination.clip_speed_numpy(velocity, 3.0)
+        assert np.array_equal(fast, oracle) and np.array_equal(np.signbit(fast), np.signbit(oracle))

@@ -26,10 +26,35 @@ def combined_velocity(v_avoid: np.ndarray, v_reunion: np.ndarray, v_global: np.n
 
 
 def clip_speed(velocity: np.ndarray, v_max: float) -> np.ndarray:
-    """Scale v to v_max when ‖v‖ > v_max, SPEC §4.5; (B, 3)."""
+    """Scale v to v_max when ‖v‖ > v_max, SPEC §4.5; (B, 3).
+
+    (B, 3) rows by one compiled pass (‖v‖ with numpy's order: squares summed x, y, z); :func:`clip_speed_numpy`
+    is the oracle and handles other shapes.
+    """
+    velocity = np.asarray(velocity, dtype=float)
+    if velocity.ndim != 2 or velocity.shape[1] != 3:
+        return clip_speed_numpy(velocity, v_max)
+    return _clip_speed_kernel(np.ascontiguousarray(velocity), float(v_max))
+
+
+def clip_speed_numpy(velocity: np.ndarray, v_max: float) -> np.ndarray:
+    """:func:`clip_speed` with numpy (the exact oracle; any leading shape)."""
     velocity = np.asarray(velocity, dtype=float)
     speed = np.linalg.norm(velocity, axis=-1, keepdims=True)
     return np.where(speed > v_max, velocity * (v_max / np.where(speed > 0.0, speed, 1.0)), velocity)
+
+
+@numba.njit(cache=True)
+def _clip_speed_kernel(velocity: np.ndarray, v_max: float) -> np.ndarray:
+    out = np.empty(velocity.shape)
+    for k in range(velocity.shape[0]):
+        vx, vy, vz = velocity[k, 0], velocity[k, 1], velocity[k, 2]
+        speed = np.sqrt(vx * vx + vy * vy + vz * vz)
+        if speed > v_max:
+            factor = v_max / (speed if speed > 0.0 else 1.0)
+            vx, vy, vz = vx * factor, vy * factor, vz * factor
+        out[k, 0], out[k, 1], out[k, 2] = vx, vy, vz
+    return out
 
 
 def separation_guard(velocity: np.ndarray, position: np.ndarray, own_velocity: np.ndarray,

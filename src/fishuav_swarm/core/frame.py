@@ -18,8 +18,18 @@ def heading_vector(own_velocity: np.ndarray, global_velocity: np.ndarray, positi
                    food_estimate: np.ndarray) -> np.ndarray:
     """Heading h = v_k, else v^g_k, else w^f_k − x_k (first with norm > 1e-3), SPEC §4.2; (B, 3).
 
-    If all three vanish (at rest, on the food) the heading is east (x̂), so W is always defined.
+    If all three vanish (at rest, on the food) the heading is east (x̂), so W is always defined. (B, 3) inputs
+    take one compiled pass (norms in numpy's order); :func:`heading_vector_numpy` is the oracle.
     """
+    arrays = [np.asarray(a, dtype=float) for a in (own_velocity, global_velocity, position, food_estimate)]
+    if any(a.ndim != 2 or a.shape != arrays[0].shape for a in arrays) or arrays[0].shape[1] != 3:
+        return heading_vector_numpy(*arrays)
+    return _heading_kernel(*(np.ascontiguousarray(a) for a in arrays))
+
+
+def heading_vector_numpy(own_velocity: np.ndarray, global_velocity: np.ndarray, position: np.ndarray,
+                         food_estimate: np.ndarray) -> np.ndarray:
+    """:func:`heading_vector` with numpy (the exact oracle; any broadcastable shapes)."""
     candidates = [np.asarray(own_velocity, dtype=float), np.asarray(global_velocity, dtype=float),
                   np.asarray(food_estimate, dtype=float) - np.asarray(position, dtype=float)]
     heading = np.broadcast_to(UNIT_X, candidates[0].shape)
@@ -27,6 +37,28 @@ def heading_vector(own_velocity: np.ndarray, global_velocity: np.ndarray, positi
         usable = np.linalg.norm(candidate, axis=-1) > MIN_NORM
         heading = np.where(usable[..., None], candidate, heading)
     return heading
+
+
+@numba.njit(cache=True)
+def _heading_kernel(own_velocity: np.ndarray, global_velocity: np.ndarray, position: np.ndarray,
+                    food_estimate: np.ndarray) -> np.ndarray:
+    out = np.empty(own_velocity.shape)
+    for k in range(own_velocity.shape[0]):
+        hx, hy, hz = 1.0, 0.0, 0.0
+        for which in range(3):
+            if which == 0:
+                cx, cy, cz = own_velocity[k, 0], own_velocity[k, 1], own_velocity[k, 2]
+            elif which == 1:
+                cx, cy, cz = global_velocity[k, 0], global_velocity[k, 1], global_velocity[k, 2]
+            else:
+                cx = food_estimate[k, 0] - position[k, 0]
+                cy = food_estimate[k, 1] - position[k, 1]
+                cz = food_estimate[k, 2] - position[k, 2]
+            if np.sqrt(cx * cx + cy * cy + cz * cz) > MIN_NORM:
+                hx, hy, hz = cx, cy, cz
+                break
+        out[k, 0], out[k, 1], out[k, 2] = hx, hy, hz
+    return out
 
 
 def local_frame(heading: np.ndarray) -> np.ndarray:
