@@ -320,3 +320,59 @@ def test_engine_fast_equals_oracle_path(monkeypatch: pytest.MonkeyPatch, scenari
             assert np.array_equal(a.metrics[key], b.metrics[key], equal_nan=True), (a.step, key)
         assert a.metrics["algebraic_connectivity"] == pytest.approx(b.metrics["algebraic_connectivity"], rel=1e-9,
                                                                     abs=1e-9)
+
+
+@pytest.mark.parametrize("batch", [1, 5, 27])
+def test_local_frame_equals_the_np_cross_oracle(batch: int) -> None:
+    """frame.local_frame (cross products by frame.cross_rows) is bit for bit local_frame_numpy (np.cross), signs of
+    zero included, for general, vertical (the x̂ fallback), axis-aligned and zero-component headings."""
+    generator = np.random.default_rng(batch)
+    special = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, -2.0], [1e-5, 0.0, 1.0], [-0.0, 0.0, 1.0], [1.0, 0.0, 0.0],
+                        [0.0, -1.0, 0.0], [-0.0, -0.0, -1.0], [3.0, -0.0, 0.0]])
+    for trial in range(40):
+        heading = generator.normal(size=(batch, 3)) * generator.choice([1e-4, 1.0, 30.0])
+        if trial % 2:
+            rows = generator.integers(0, batch, size=min(batch, 3))
+            heading[rows] = special[generator.integers(0, len(special), size=len(rows))]
+        fast, oracle = frame.local_frame(heading), frame.local_frame_numpy(heading)
+        assert np.array_equal(fast, oracle) and np.array_equal(np.signbit(fast), np.signbit(oracle))
+    a, b = generator.normal(size=(batch, 3)), generator.normal(size=(batch, 3))
+    assert np.array_equal(frame.cross_rows(a, b), np.cross(a, b))
+    assert np.array_equal(frame.cross_rows(frame.UNIT_Z_ROW, b), np.cross(frame.UNIT_Z, b))
+
+
+def test_sorted_median_and_link_lengths_equal_numpy() -> None:
+    """metrics.sorted_median is np.median (odd, even, ties, nan) and graph.link_lengths is graph.pair_distances."""
+    generator = np.random.default_rng(5)
+    for size in range(1, 90):
+        values = generator.normal(size=size) * generator.choice([1e-3, 1.0, 1e3])
+        if size % 7 == 0:
+            values[: size // 2] = values[0]  # ties
+        assert metrics.sorted_median(values) == float(np.median(values))
+    assert np.isnan(metrics.sorted_median(np.array([1.0, np.nan, 2.0])))
+    positions = generator.normal(scale=10.0, size=(40, 3))
+    first, second = generator.integers(0, 40, size=(2, 300))
+    assert np.array_equal(graph.link_lengths(positions, first, second), graph.pair_distances(positions, first, second))
+
+
+@pytest.mark.parametrize("batch", [1, 27])
+def test_heading_and_clip_kernels_equal_their_numpy_oracles(batch: int) -> None:
+    """frame.heading_vector and combination.clip_speed (compiled rows) are bit for bit their numpy oracles, with
+    vanishing, threshold-sized and non-finite candidates and speeds at, below and above v_max."""
+    generator = np.random.default_rng(batch + 100)
+    for _ in range(60):
+        own, global_, position, food = (generator.normal(size=(batch, 3)) * generator.choice([1e-4, 1e-3, 1.0, 10.0])
+                                        for _ in range(4))
+        for candidate in (own, global_):
+            candidate[generator.random(batch) < 0.3] = 0.0
+        on_food = generator.random(batch) < 0.2
+        food[on_food] = position[on_food]  # w^f − x vanishes
+        if batch > 1:
+            own[0] = [np.nan, 0.0, 0.0]
+        fast = frame.heading_vector(own, global_, position, food)
+        oracle = frame.heading_vector_numpy(own, global_, position, food)
+        assert np.array_equal(fast, oracle, equal_nan=True) and np.array_equal(np.signbit(fast), np.signbit(oracle))
+        velocity = generator.normal(size=(batch, 3)) * generator.choice([0.0, 1.0, 3.0, 10.0])
+        velocity[0] = velocity[0] / max(np.linalg.norm(velocity[0]), 1e-300) * 3.0  # at v_max (rounded)
+        fast, oracle = combination.clip_speed(velocity, 3.0), combination.clip_speed_numpy(velocity, 3.0)
+        assert np.array_equal(fast, oracle) and np.array_equal(np.signbit(fast), np.signbit(oracle))

@@ -20,7 +20,8 @@ from fishuav_dynamics.core.params import QuadrotorParams
 # Fleets at least this big use the numba thread pool (a node's single vehicle never does). Measured inside
 # the reference engine (bench/reference.py --quick, evade N=27, 2 cores, quiet machine): serial 66x real
 # time, pool 98x (vehicle hold 1.75 -> 0.82 ms per step). On a loaded machine an earlier kernel measured
-# the pool slower (24x vs 50x): the pool only pays with a free core.
+# the pool slower (24x vs 50x): the pool only pays with a free core. With the register kernel (kernels.hold_fleet,
+# issue 16; machine ~4x slower than usual, load 1-2) the hold took 2.5-2.8 ms serial and 1.6-2.1 ms on the pool.
 PARALLEL_MIN_VEHICLES = 16
 # numba's OpenMP layer (the one this install picks) would otherwise keep its threads spinning between steps,
 # a second core burnt for nothing while the engine runs Python (CPU 2.0x wall -> 1.4x, wall unchanged); a
@@ -84,15 +85,14 @@ class VehicleBatch:
             if wind_ned.shape != (len(self), n_steps, 3):
                 raise ValueError(f"wind must be ({len(self)}, {n_steps}, 3), got {wind_ned.shape}")
         # vehicles are independent: spread a fleet over the cores (bit-identical to the serial loop)
-        parallel = len(self) >= PARALLEL_MIN_VEHICLES
-        kernel = kernels.advance_hold_batch_parallel if parallel else kernels.advance_hold_batch
+        kernel = kernels.hold_fleet_parallel if len(self) >= PARALLEL_MIN_VEHICLES else kernels.hold_fleet
         kernel(self.plant, self.control, self.rotor_speeds, v_ned, wind_ned, n_steps,
                self.params.mode_index, self.params.as_array(), self.saturated_steps)
         self.steps += n_steps
 
-    def world(self) -> dict[str, np.ndarray]:
-        """ENU position/velocity, FLU Euler (roll, pitch, yaw) and FLU body rates, each (N, 3)."""
-        return frames.world_state(self.plant, self.params.mode)
+    def world(self, body_rates: bool = True) -> dict[str, np.ndarray]:
+        """ENU position/velocity, FLU Euler (roll, pitch, yaw) and (``body_rates``) FLU body rates, each (N, 3)."""
+        return frames.world_state(self.plant, self.params.mode, body_rates)
 
     def copy(self) -> VehicleBatch:
         return dataclasses.replace(self, plant=self.plant.copy(), control=self.control.copy(),
@@ -141,10 +141,12 @@ class KinematicBatch:
         self.velocities = v.copy()
         self.steps += self.steps_for(duration)
 
-    def world(self) -> dict[str, np.ndarray]:
+    def world(self, body_rates: bool = True) -> dict[str, np.ndarray]:
         zeros = np.zeros_like(self.positions)
-        return {"position": self.positions.copy(), "velocity": self.velocities.copy(), "euler": zeros,
-                "body_rates": zeros.copy()}
+        state = {"position": self.positions.copy(), "velocity": self.velocities.copy(), "euler": zeros}
+        if body_rates:
+            state["body_rates"] = zeros.copy()
+        return state
 
     def take(self, rows: np.ndarray) -> KinematicBatch:
         return KinematicBatch(self.params, self.positions[rows], self.velocities[rows], self.steps)
