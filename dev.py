@@ -54,6 +54,11 @@ def main(argv: list[str]) -> int:
     if command == "run":
         args = rest or ["--n", "27"]
         return subprocess.call([str(PYTHON), "-m", "fishuav_swarm.run", *args], cwd=ROOT, env=env)
+    # Compile the numba kernels once before the tests (a fresh checkout has no cache: minutes on a loaded
+    # machine), so no test's start-up timeout pays for it; with the cache this takes a second or two.
+    warm_up = "from fishuav_swarm.launch.zygote import warm_up; warm_up()"
+    if subprocess.call([str(PYTHON), "-c", warm_up], cwd=ROOT, env=env) != 0:
+        print("dev.py: the kernel warm-up failed; the tests will say why", flush=True)
     code = subprocess.call([str(PYTHON), "-m", "pytest", *rest], cwd=ROOT, env=env)
     if code == 5:  # pytest: no tests collected (e.g. a -k filter that matched nothing)
         print("dev.py: pytest collected no tests (exit 5), treated as success", flush=True)

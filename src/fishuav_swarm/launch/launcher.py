@@ -338,7 +338,7 @@ class ForkedWorker:
 class Zygote:
     """The pre-forking starter (``fishuav_swarm.launch.zygote``): one import and JIT warm-up, a fork per worker."""
 
-    def __init__(self, env: dict[str, str], ready_timeout: float = 120.0) -> None:
+    def __init__(self, env: dict[str, str], ready_timeout: float = 600.0) -> None:
         request_read, request_write = os.pipe()
         self._requests: IO[str] | None = os.fdopen(request_write, "w")  # closed by start() or close(), once
         self._reply, reply_write = os.pipe()
@@ -353,7 +353,12 @@ class Zygote:
         self._ready = threading.Event()
         self._reader = threading.Thread(target=self._read, name="zygote-replies", daemon=True)
         self._reader.start()
-        if not self._ready.wait(ready_timeout):
+        # with numba's cache the warm-up takes seconds; the first run after an install or a kernel change compiles
+        # (1-2 min on a loaded 2-core machine), so say so instead of looking hung
+        if not self._ready.wait(min(10.0, ready_timeout)):
+            print("compiling the numba kernels (first run after an install or a change; cached afterwards) ...",
+                  file=sys.stderr, flush=True)
+        if not self._ready.wait(max(0.0, ready_timeout - 10.0)):
             self.close()
             raise LaunchError(f"the worker zygote was not ready within {ready_timeout} s "
                               f"(exit code {self.proc.poll()})")
