@@ -195,13 +195,19 @@ def timed_run(key: str, record: bool, **options: Any) -> dict[str, Any]:
     return out
 
 
+def warm_up(key: str) -> None:
+    """A 1 s run of case ``key``, so the timed runs find the numba kernels, imports and type support loaded."""
+    _, scenario, overrides, vehicle, _ = CASES[key]
+    config = load_config(scenario, overrides=overrides)
+    with tempfile.TemporaryDirectory() as d:
+        run_reference(config, vehicle=vehicle, duration=1.0, out_dir=d, show_progress=False)
+
+
 def run_part(keys: list[str], rounds: int, skip_old: bool, marker_every: int | None = None) -> list[dict[str, Any]]:
     rows = []
     for key in keys:
-        title, scenario, overrides, vehicle, _ = CASES[key]
-        config = load_config(scenario, overrides=overrides)
-        with tempfile.TemporaryDirectory() as d:  # warm-up: numba kernels, imports, type support
-            run_reference(config, vehicle=vehicle, duration=1.0, out_dir=d, show_progress=False)
+        title = CASES[key][0]
+        warm_up(key)
         variants = [("no bag", False, {}), ("bag, message objects (old)", True, {"encoder": "rclpy"}),
                     ("bag, bulk CDR (new)", True, {})]
         if skip_old:
@@ -269,10 +275,8 @@ def _children_cpu() -> float:
 def outputs_part(keys: list[str], rounds: int, durations: dict[str, float]) -> list[dict[str, Any]]:
     rows = []
     for key in keys:
-        title, scenario, overrides, vehicle, _ = CASES[key]
-        config = load_config(scenario, overrides=overrides)
-        with tempfile.TemporaryDirectory() as d:  # warm-up: numba kernels, imports, type support
-            run_reference(config, vehicle=vehicle, duration=1.0, out_dir=d, show_progress=False)
+        title = CASES[key][0]
+        warm_up(key)
         results: dict[str, list[dict[str, Any]]] = {name: [] for name, *_ in OUTPUT_VARIANTS}
         for _ in range(rounds):  # interleaved, so a load change on the machine hits every variant
             for name, out, record, writer_class, options in OUTPUT_VARIANTS:
@@ -335,6 +339,41 @@ def csv_part(keys: list[str], durations: dict[str, float]) -> list[dict[str, Any
     return rows
 
 
+def print_table(heading: str, header: str | None, rows: list[dict[str, Any]],
+                line: Callable[[dict[str, Any]], str]) -> None:
+    """``heading``, the column ``header`` (if any), then ``line(row)`` for every row."""
+    print(heading)
+    if header is not None:
+        print(header)
+    for row in rows:
+        print(line(row))
+
+
+def encode_line(row: dict[str, Any]) -> str:
+    """A row of part 1."""
+    return f"{row['n']:5d}  {row['message']:34s} {row['old_us']:9.2f} {row['new_us']:9.2f} {row['speedup']:7.1f}x"
+
+
+def run_line(row: dict[str, Any]) -> str:
+    """A row of part 3."""
+    return (f"{row['title']:32s} {row['variant']:28s} {row['wall_s']:7.2f} {row['cpu_s']:7.2f} "
+            f"{row['cpu_vs_no_bag']:9.2f} {row['wall_vs_no_bag']:10.2f} {row['rtf_wall']:6.1f} "
+            f"{row.get('messages', '-')!s:>8} {row.get('dropped', '-')!s:>7} {row.get('bag_mb', 0):6.1f}")
+
+
+def outputs_line(row: dict[str, Any]) -> str:
+    """A row of part 4."""
+    return (f"{row['title']:30s} {row['variant']:40s} {row['loop_ms']:8.2f} {row['cpu_ms']:8.2f} "
+            f"{row['child_cpu_ms']:8.2f} {row['speed_vs_bare_loop']:12.2f} {row['speed_vs_bare_cpu']:11.2f} "
+            f"{row['rtf']:6.1f}")
+
+
+def csv_line(row: dict[str, Any]) -> str:
+    """A row of part 5."""
+    return (f"{row['title']:30s} {row['writer']:28s} {row['cpu_ms']:8.3f} ms/step  {row['speedup']:5.2f}x  "
+            f"identical {row['identical']}  ({row['steps']} steps)")
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="fewer repeats, case (a) only in part 3")
@@ -349,13 +388,13 @@ def main() -> int:
     parser.add_argument("--json", metavar="FILE")
     args = parser.parse_args()
     parts = {int(p) for p in args.parts.split(",")}
+    rounds = args.rounds or (1 if args.quick else 2)
+    durations = {"a": args.duration_a, "b": args.duration_b}
     out: dict[str, Any] = {}
     if 1 in parts:
         out["encode"] = encode_part([27, 1000], repeat=2 if args.quick else 5)
-        print("\nper-message encode time (best of repeats), old = message objects + serialize_message, new = cdr")
-        print(f"{'N':>5}  {'message':34s} {'old µs':>9} {'new µs':>9} {'speedup':>8}")
-        for r in out["encode"]:
-            print(f"{r['n']:5d}  {r['message']:34s} {r['old_us']:9.2f} {r['new_us']:9.2f} {r['speedup']:7.1f}x")
+        print_table("\nper-message encode time (best of repeats), old = message objects + serialize_message, new = cdr",
+                    f"{'N':>5}  {'message':34s} {'old µs':>9} {'new µs':>9} {'speedup':>8}", out["encode"], encode_line)
     if 2 in parts:
         out["writer"] = writer_part(20_000 if args.quick else 100_000)
         w = out["writer"]
@@ -363,32 +402,19 @@ def main() -> int:
               f"(main-thread CPU {w['write_cpu_us']:.2f} µs), until closed {w['total_us']:.2f} µs per message")
     if 3 in parts:
         keys = (args.cases or ("a" if args.quick else "a,b")).split(",")
-        out["runs"] = run_part(keys, args.rounds or (1 if args.quick else 2), args.skip_old, args.marker_every)
-        print("\nrun_reference (best round by CPU; the wall ratio uses the best wall of each variant)")
-        print(f"{'case':32s} {'variant':28s} {'wall s':>7} {'cpu s':>7} {'cpu ratio':>9} {'wall ratio':>10} "
-              f"{'RTF':>6} {'msgs':>8} {'dropped':>7} {'MB':>6}")
-        for r in out["runs"]:
-            print(f"{r['title']:32s} {r['variant']:28s} {r['wall_s']:7.2f} {r['cpu_s']:7.2f} "
-                  f"{r['cpu_vs_no_bag']:9.2f} {r['wall_vs_no_bag']:10.2f} {r['rtf_wall']:6.1f} "
-                  f"{r.get('messages', '-')!s:>8} {r.get('dropped', '-')!s:>7} {r.get('bag_mb', 0):6.1f}")
+        out["runs"] = run_part(keys, rounds, args.skip_old, args.marker_every)
+        print_table("\nrun_reference (best round by CPU; the wall ratio uses the best wall of each variant)",
+                    f"{'case':32s} {'variant':28s} {'wall s':>7} {'cpu s':>7} {'cpu ratio':>9} {'wall ratio':>10} "
+                    f"{'RTF':>6} {'msgs':>8} {'dropped':>7} {'MB':>6}", out["runs"], run_line)
     if 4 in parts:
-        keys = (args.cases or "a,b").split(",")
-        out["outputs"] = outputs_part(keys, args.rounds or (1 if args.quick else 2),
-                                      {"a": args.duration_a, "b": args.duration_b})
-        print("\nrun_reference per step with the default outputs (best round; speed = bare engine / variant)")
-        print(f"{'case':30s} {'variant':40s} {'loop ms':>8} {'cpu ms':>8} {'child ms':>8} {'speed (loop)':>12} "
-              f"{'speed (cpu)':>11} {'RTF':>6}")
-        for r in out["outputs"]:
-            print(f"{r['title']:30s} {r['variant']:40s} {r['loop_ms']:8.2f} {r['cpu_ms']:8.2f} "
-                  f"{r['child_cpu_ms']:8.2f} {r['speed_vs_bare_loop']:12.2f} {r['speed_vs_bare_cpu']:11.2f} "
-                  f"{r['rtf']:6.1f}")
+        out["outputs"] = outputs_part((args.cases or "a,b").split(","), rounds, durations)
+        print_table("\nrun_reference per step with the default outputs (best round; speed = bare engine / variant)",
+                    f"{'case':30s} {'variant':40s} {'loop ms':>8} {'cpu ms':>8} {'child ms':>8} {'speed (loop)':>12} "
+                    f"{'speed (cpu)':>11} {'RTF':>6}", out["outputs"], outputs_line)
     if 5 in parts:
-        keys = (args.cases or "a,b").split(",")
-        out["csv"] = csv_part(keys, {"a": args.duration_a, "b": args.duration_b})
-        print("\nCSV writers on the recorded steps of a run (CPU per step, best of 3; files compared)")
-        for r in out["csv"]:
-            print(f"{r['title']:30s} {r['writer']:28s} {r['cpu_ms']:8.3f} ms/step  {r['speedup']:5.2f}x  "
-                  f"identical {r['identical']}  ({r['steps']} steps)")
+        out["csv"] = csv_part((args.cases or "a,b").split(","), durations)
+        print_table("\nCSV writers on the recorded steps of a run (CPU per step, best of 3; files compared)", None,
+                    out["csv"], csv_line)
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=2))
     return 0

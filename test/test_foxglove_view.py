@@ -3,8 +3,8 @@
 The client speaks the Foxglove WebSocket protocol (subprotocol ``foxglove.sdk.v1``, the one foxglove-sdk
 0.30 accepts): JSON ``serverInfo`` / ``advertise`` from the server, a JSON ``subscribe`` from us, then
 binary message frames ``0x01 | subscription id u32 LE | log time u64 LE | protobuf payload``. The payload
-is decoded with the few lines of protobuf wire format below (no protobuf package needed). Skipped when
-foxglove-sdk or websockets is not installed.
+is decoded with the few lines of protobuf wire format in ``foxglove_protobuf`` (no protobuf package needed).
+Skipped when foxglove-sdk or websockets is not installed.
 """
 
 from __future__ import annotations
@@ -19,6 +19,19 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from foxglove_protobuf import (
+    ENTITY_CUBES,
+    ENTITY_FRAME_ID,
+    ENTITY_LINES,
+    ENTITY_SPHERES,
+    LINE_POINTS,
+    PRIMITIVE_COLOR,
+    PRIMITIVE_SIZE,
+    color,
+    decode_scene,
+    fields,
+    vector,
+)
 
 SUBPROTOCOL = "foxglove.sdk.v1"
 TIMEOUT_S = 5.0  # bound of every wait in this file
@@ -33,14 +46,6 @@ EDGES = [(0, 1), (1, 2), (0, 3), (3, 4)]
 FOOD = POSITIONS + np.array([90.0, 45.0, 0.0])
 ATTACKER_EST = np.tile(ATTACKER, (5, 1))
 SCENE = (IDS, POSITIONS, ZONES, TARGET, ATTACKER, R_P, EDGES, FOOD, ATTACKER_EST)
-
-# field numbers of the foxglove message schemas (checked against the SDK's own encoder below)
-UPDATE_DELETIONS, UPDATE_ENTITIES = 1, 2
-ENTITY_FRAME_ID, ENTITY_ID, ENTITY_CUBES, ENTITY_SPHERES, ENTITY_LINES = 2, 3, 8, 9, 11
-DELETION_ID = 3
-PRIMITIVE_SIZE, PRIMITIVE_COLOR = 2, 3
-LINE_POINTS = 5
-
 
 @pytest.fixture
 def fox():
@@ -60,63 +65,6 @@ def view(fox):
         yield v
     finally:
         v.close()
-
-
-# ----------------------------------------------------------------------------------------------
-# protobuf wire format, just enough to read the payloads
-
-def _varint(data: bytes, i: int) -> tuple[int, int]:
-    value = shift = 0
-    while True:
-        byte = data[i]
-        i += 1
-        value |= (byte & 0x7F) << shift
-        shift += 7
-        if not byte & 0x80:
-            return value, i
-
-
-def fields(data: bytes) -> dict[int, list]:
-    """field number -> values (int for varints, bytes for length-delimited, float for fixed64 doubles)."""
-    out: dict[int, list] = {}
-    i = 0
-    while i < len(data):
-        key, i = _varint(data, i)
-        number, wire = key >> 3, key & 7
-        if wire == 0:
-            value, i = _varint(data, i)
-        elif wire == 1:
-            value, i = struct.unpack_from("<d", data, i)[0], i + 8
-        elif wire == 2:
-            length, i = _varint(data, i)
-            value, i = data[i:i + length], i + length
-        elif wire == 5:
-            value, i = struct.unpack_from("<f", data, i)[0], i + 4
-        else:
-            raise ValueError(f"wire type {wire}")
-        out.setdefault(number, []).append(value)
-    return out
-
-
-def vector(data: bytes) -> tuple[float, float, float]:
-    f = fields(data)
-    return tuple(f.get(n, [0.0])[0] for n in (1, 2, 3))
-
-
-def color(data: bytes) -> tuple[float, float, float, float]:
-    f = fields(data)
-    return tuple(f.get(n, [0.0])[0] for n in (1, 2, 3, 4))
-
-
-def decode_scene(payload: bytes) -> tuple[dict[str, dict[int, list]], list[str]]:
-    """SceneUpdate payload -> ({entity id: entity fields}, [deleted ids])."""
-    update = fields(payload)
-    entities = {}
-    for raw in update.get(UPDATE_ENTITIES, []):
-        entity = fields(raw)
-        entities[entity[ENTITY_ID][0].decode()] = entity
-    deleted = [fields(raw)[DELETION_ID][0].decode() for raw in update.get(UPDATE_DELETIONS, [])]
-    return entities, deleted
 
 
 def test_field_numbers_match_the_sdk_encoder(fox):

@@ -14,8 +14,9 @@ import pytest
 from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry
 from rclpy.serialization import deserialize_message, serialize_message
+from record_oracle import BAD_EXCHANGE_VALUES, GOOD_EXCHANGE, decode_outcome, forged_layouts
 from rosgraph_msgs.msg import Clock
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from std_msgs.msg import Float64MultiArray
 
 from fishuav_msgs_py import cdr, codecs, records
 
@@ -106,13 +107,6 @@ def _sensing(rng: np.random.Generator, m: int, k: int = 1) -> dict:
             "sensed_positions": rng.normal(size=3 * m), "sensed_velocities": rng.normal(size=3 * m)}
 
 
-def _outcome(decode, schema, msg):
-    try:
-        return {k: v.tolist() for k, v in decode(schema, msg).items()}
-    except records.RecordError as exc:
-        return exc.reason
-
-
 def test_record_bytes_encode_to_the_message_and_decode_like_it():
     rng = np.random.default_rng(4)
     values = [(records.SENSING, _sensing(rng, m, k)) for m in range(6) for k in (1, 2)]
@@ -126,33 +120,25 @@ def test_record_bytes_encode_to_the_message_and_decode_like_it():
             message = records.encode(schema, fields)
             raw = records.encode_cdr(schema, fields)
             assert deserialize_message(raw, Float64MultiArray) == message
-            expected = _outcome(records.decode_checked, schema, message)
+            expected = decode_outcome(records.decode_checked, schema, message)
             assert isinstance(expected, dict)
-            assert _outcome(records.decode, schema, raw) == expected
-            assert _outcome(records.decode, schema, serialize_message(message)) == expected
+            assert decode_outcome(records.decode, schema, raw) == expected
+            assert decode_outcome(records.decode, schema, serialize_message(message)) == expected
 
 
 def test_hostile_record_bytes_get_the_oracles_verdict():
     """Layouts forged on the message object, serialised by rclpy: decode(bytes) == decode_checked(message)."""
-    good = {"step": 4, "sender": 1, "degree": 2, "position": [1, 2, 3], "velocity": [0, 0, 1],
-            "psi_food": [1, 2, 3], "psi_attacker": [0, 0, 0], "psi_velocity": [0, 1, 0]}
-    messages = [records.encode(records.EXCHANGE, dict(good, **{label: value})) for label, value in (
-        ("psi_food", [np.nan, 0, 0]), ("position", [1e308, 0, 0]), ("velocity", [np.inf, 0, 0]),
-        ("position", [1, 2]), ("step", []), ("step", [4]))]
-    shifted = records.encode(records.EXCHANGE, good)
-    shifted.layout.dim = [MultiArrayDimension(label=d.label, size=d.size, stride=d.stride + 1)
-                          for d in shifted.layout.dim]
-    offset = records.encode(records.EXCHANGE, good)
-    offset.layout.data_offset = 1
-    short = records.encode(records.EXCHANGE, good)
-    short.data = short.data[:-1]
+    good = GOOD_EXCHANGE
+    messages = [records.encode(records.EXCHANGE, dict(good, **{label: value}))
+                for label, value in (*BAD_EXCHANGE_VALUES, ("step", [4]))]
+    messages += forged_layouts(records.EXCHANGE, good)
     relabelled = records.encode(records.EXCHANGE, good)
     relabelled.layout.dim[2].label = "degrees"
-    messages += [shifted, offset, short, relabelled, Float64MultiArray(data=list(range(17)))]
+    messages += [relabelled, Float64MultiArray(data=list(range(17)))]
     for _ in range(2):
         for msg in messages:
-            assert (_outcome(records.decode, records.EXCHANGE, serialize_message(msg))
-                    == _outcome(records.decode_checked, records.EXCHANGE, msg))
+            assert (decode_outcome(records.decode, records.EXCHANGE, serialize_message(msg))
+                    == decode_outcome(records.decode_checked, records.EXCHANGE, msg))
 
 
 def test_truncated_or_garbage_record_bytes_are_malformed_records():

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from marker_lookup import by_key, rgba
 from rclpy.serialization import deserialize_message, serialize_message
 from visualization_msgs.msg import Marker, MarkerArray
 
@@ -29,16 +30,6 @@ def build(**overrides) -> MarkerArray:
                 attacker_estimates=ATTACKER_EST)
     args.update(overrides)
     return scene_markers(**args)
-
-
-def by_key(array: MarkerArray) -> dict[tuple[str, int], Marker]:
-    keys = [(m.ns, m.id) for m in array.markers]
-    assert len(keys) == len(set(keys)), "a (namespace, id) key appears twice"
-    return dict(zip(keys, array.markers, strict=True))
-
-
-def rgba(marker: Marker) -> tuple[float, float, float, float]:
-    return (marker.color.r, marker.color.g, marker.color.b, marker.color.a)
 
 
 def test_full_scene_types_counts_and_ids():

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 from nav_msgs.msg import Odometry
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from record_oracle import BAD_EXCHANGE_VALUES, GOOD_EXCHANGE, decode_outcome, forged_layouts
+from std_msgs.msg import Float64MultiArray
 
 from fishuav_dynamics import QuadrotorParams, VehicleBatch
 from fishuav_dynamics.core import frames
@@ -222,31 +223,16 @@ def test_odometry_fast_decoder_rejects_what_the_oracle_rejects():
                 decode(msg)
 
 
-def _record_outcome(decode, schema, msg):
-    try:
-        return {k: v.tolist() for k, v in decode(schema, msg).items()}
-    except records.RecordError as exc:
-        return exc.reason
-
-
 def test_record_decode_with_cached_layouts_agrees_with_the_checked_oracle():
     """Valid, hostile and repeated layouts: the cached decoder gives what decode_checked gives (twice, warm)."""
     rng = np.random.default_rng(3)
-    good = {"step": 4, "sender": 1, "degree": 2, "position": [1, 2, 3], "velocity": [0, 0, 1],
-            "psi_food": [1, 2, 3], "psi_attacker": [0, 0, 0], "psi_velocity": [0, 1, 0]}
+    good = GOOD_EXCHANGE
     messages = [records.encode(records.EXCHANGE, good)]
-    for label, value in (("psi_food", [np.nan, 0, 0]), ("position", [1e308, 0, 0]), ("velocity", [np.inf, 0, 0]),
-                         ("position", [1, 2]), ("step", [])):
+    for label, value in BAD_EXCHANGE_VALUES:
         messages.append(records.encode(records.EXCHANGE, dict(good, **{label: value})))
-    shifted = records.encode(records.EXCHANGE, good)
-    shifted.layout.dim = [MultiArrayDimension(label=d.label, size=d.size, stride=d.stride + 1)
-                          for d in shifted.layout.dim]
-    offset = records.encode(records.EXCHANGE, good)
-    offset.layout.data_offset = 1
-    short = records.encode(records.EXCHANGE, good)
-    short.data = short.data[:-1]
+    messages += forged_layouts(records.EXCHANGE, good)
     as_list = Float64MultiArray(layout=records.encode(records.EXCHANGE, good).layout, data=list(range(17)))
-    messages += [shifted, offset, short, as_list, Float64MultiArray(data=list(rng.normal(size=17)))]
+    messages += [as_list, Float64MultiArray(data=list(rng.normal(size=17)))]
     for m in range(4):
         messages.append(records.encode(records.SENSING, {
             "step": 1, "agent": 0, "food_direction": [1, 0, 0], "food_distance": [2], "degree": 1,
@@ -255,9 +241,9 @@ def test_record_decode_with_cached_layouts_agrees_with_the_checked_oracle():
     for _ in range(2):
         for msg in messages:
             schema = records.SENSING if msg.layout.dim and msg.layout.dim[1].label == "agent" else records.EXCHANGE
-            assert _record_outcome(records.decode, schema, msg) == _record_outcome(records.decode_checked, schema,
+            assert decode_outcome(records.decode, schema, msg) == decode_outcome(records.decode_checked, schema,
                                                                                    msg)
-    assert _record_outcome(records.decode, records.EXCHANGE, messages[0])["psi_food"] == [1.0, 2.0, 3.0]
+    assert decode_outcome(records.decode, records.EXCHANGE, messages[0])["psi_food"] == [1.0, 2.0, 3.0]
 
 
 def test_editing_one_encoded_record_never_changes_the_next_one():

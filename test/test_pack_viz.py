@@ -10,11 +10,12 @@ from __future__ import annotations
 import csv
 import importlib
 import json
-import struct
 
 import numpy as np
 import pytest
 import yaml
+from foxglove_protobuf import ENTITY_CUBES, ENTITY_SPHERES, PRIMITIVE_COLOR, color, decode_scene, fields
+from marker_lookup import by_key, rgba
 from matplotlib.colors import to_hex
 from visualization_msgs.msg import Marker, MarkerArray
 
@@ -39,16 +40,6 @@ ESTIMATES[4, 0] = np.nan
 def build(attacker_position, attacker_estimates, **kwargs) -> MarkerArray:
     return scene_markers(STAMP, IDS, POSITIONS, ZONES, TARGET, attacker_position, R_P, EDGES, FOOD,
                          attacker_estimates, **kwargs)
-
-
-def by_key(array: MarkerArray) -> dict[tuple[str, int], Marker]:
-    keys = [(m.ns, m.id) for m in array.markers]
-    assert len(keys) == len(set(keys)), "a (namespace, id) key appears twice"
-    return dict(zip(keys, array.markers, strict=True))
-
-
-def rgba(marker: Marker) -> tuple[float, float, float, float]:
-    return (marker.color.r, marker.color.g, marker.color.b, marker.color.a)
 
 
 def f32(color: markers.RGBA) -> tuple[float, ...]:
@@ -198,54 +189,6 @@ def test_bad_attacker_shapes_raise(overrides):
 # --------------------------------------------------------------------------------------------- Foxglove
 
 
-def _varint(data: bytes, i: int) -> tuple[int, int]:
-    value = shift = 0
-    while True:
-        byte = data[i]
-        i += 1
-        value |= (byte & 0x7F) << shift
-        shift += 7
-        if not byte & 0x80:
-            return value, i
-
-
-def _fields(data: bytes) -> dict[int, list]:
-    """Protobuf wire format, enough for a SceneUpdate (as test_foxglove_view reads it)."""
-    out: dict[int, list] = {}
-    i = 0
-    while i < len(data):
-        key, i = _varint(data, i)
-        number, wire = key >> 3, key & 7
-        if wire == 0:
-            value, i = _varint(data, i)
-        elif wire == 1:
-            value, i = struct.unpack_from("<d", data, i)[0], i + 8
-        elif wire == 2:
-            length, i = _varint(data, i)
-            value, i = data[i:i + length], i + length
-        elif wire == 5:
-            value, i = struct.unpack_from("<f", data, i)[0], i + 4
-        else:
-            raise ValueError(f"wire type {wire}")
-        out.setdefault(number, []).append(value)
-    return out
-
-
-def _color(raw: bytes) -> tuple[float, ...]:
-    f = _fields(raw)
-    return tuple(f.get(n, [0.0])[0] for n in (1, 2, 3, 4))
-
-
-ENTITY_ID, ENTITY_CUBES, ENTITY_SPHERES = 3, 8, 9
-PRIMITIVE_COLOR = 3
-
-
-def _decode(update) -> tuple[dict[str, dict[int, list]], list[str]]:
-    raw = _fields(update.encode())
-    entities = {(e := _fields(r))[ENTITY_ID][0].decode(): e for r in raw.get(2, [])}
-    return entities, [_fields(r)[3][0].decode() for r in raw.get(1, [])]
-
-
 def test_foxglove_entities_per_attacker():
     pytest.importorskip("foxglove", reason="foxglove-sdk is not installed (pip install foxglove-sdk==0.30.3)")
     fox = importlib.import_module("fishuav_swarm.viz.foxglove_view")
@@ -258,17 +201,17 @@ def test_foxglove_entities_per_attacker():
     assert [fox.attacker_entity(j) for j in range(3)] == names
     assert [fox.attacker_estimates_entity(j) for j in range(3)] == estimate_names
     assert set(names + estimate_names) <= set(fox.entity_ids(s))
-    entities, deleted = _decode(fox.scene_update(s, stamp))
+    entities, deleted = decode_scene(fox.scene_update(s, stamp).encode())
     assert not deleted
     for j, name in enumerate(names):
         colors = markers.attacker_colors(j)
         (cube,) = entities[name][ENTITY_CUBES]
-        assert _color(_fields(cube)[PRIMITIVE_COLOR][0]) == pytest.approx(colors.body)
-        spheres = [_color(_fields(raw)[PRIMITIVE_COLOR][0]) for raw in entities[name][ENTITY_SPHERES]]
+        assert color(fields(cube)[PRIMITIVE_COLOR][0]) == pytest.approx(colors.body)
+        spheres = [color(fields(raw)[PRIMITIVE_COLOR][0]) for raw in entities[name][ENTITY_SPHERES]]
         assert spheres == [pytest.approx(colors.danger), pytest.approx(colors.warning)]
         dots = entities[estimate_names[j]][ENTITY_SPHERES]
         assert len(dots) == [4, 5, 4][j]
-        assert _color(_fields(dots[0])[PRIMITIVE_COLOR][0]) == pytest.approx(colors.estimate)
+        assert color(fields(dots[0])[PRIMITIVE_COLOR][0]) == pytest.approx(colors.estimate)
     # K = 1 as (1, 3) / (N, 1, 3): the same update as (3,) / (N, 3)
     one = scene(STAMP, IDS, POSITIONS, ZONES, TARGET, ATTACKERS[0], R_P, EDGES, FOOD, ESTIMATES[:, 0])
     stacked = scene(STAMP, IDS, POSITIONS, ZONES, TARGET, ATTACKERS[:1], R_P, EDGES, FOOD, ESTIMATES[:, :1])
@@ -276,7 +219,7 @@ def test_foxglove_entities_per_attacker():
     assert "attacker_1" not in fox.entity_ids(one)
     # attacker 2 goes: its entities are deleted by id
     fewer = scene(STAMP, IDS, POSITIONS, ZONES, TARGET, ATTACKERS[:2], R_P, EDGES, FOOD, ESTIMATES[:, :2])
-    _, deleted = _decode(fox.scene_update(fewer, stamp, fox.entity_ids(s)))
+    _, deleted = decode_scene(fox.scene_update(fewer, stamp, fox.entity_ids(s)).encode())
     assert deleted == ["attacker_2", "estimates/attacker_2"]
 
 

@@ -368,22 +368,30 @@ def _env() -> dict[str, str]:
     return dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT / "src"), os.environ.get("PYTHONPATH", "")]))
 
 
-@pytest.mark.parametrize("mode", ["exit", "sigint", "sigterm"])
-def test_unclosed_or_interrupted_bag_is_finalised(tmp_path, mode):
-    """Never closed (atexit), KeyboardInterrupt (atexit), SIGTERM (close_on_signals): a readable bag."""
-    bag = tmp_path / f"cut_{mode}"
-    proc = subprocess.Popen([sys.executable, "-c", CHILD, mode, str(bag)], stdout=subprocess.PIPE,
+def _run_child(code: str, mode: str, bag: Path, signum: int | None = None, delay: float = 0.0) -> subprocess.Popen:
+    """Run ``python -c code mode bag`` until it prints "ready", send it ``signum`` (if any, ``delay`` s later) and
+    wait for it to end (killed after 20 s); returns the finished process, stderr unread."""
+    proc = subprocess.Popen([sys.executable, "-c", code, mode, str(bag)], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env=_env())
     try:
         assert proc.stdout.readline().strip() == "ready"
-        if mode == "sigterm":
-            time.sleep(0.2)
-            proc.send_signal(signal.SIGTERM)
+        if signum is not None:
+            if delay:
+                time.sleep(delay)
+            proc.send_signal(signum)
         proc.wait(timeout=20)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+    return proc
+
+
+@pytest.mark.parametrize("mode", ["exit", "sigint", "sigterm"])
+def test_unclosed_or_interrupted_bag_is_finalised(tmp_path, mode):
+    """Never closed (atexit), KeyboardInterrupt (atexit), SIGTERM (close_on_signals): a readable bag."""
+    bag = tmp_path / f"cut_{mode}"
+    proc = _run_child(CHILD, mode, bag, signal.SIGTERM if mode == "sigterm" else None, delay=0.2)
     stderr = proc.stderr.read()
     assert proc.returncode == {"exit": 0, "sigint": -signal.SIGINT, "sigterm": -signal.SIGTERM}[mode], stderr
     if mode == "sigint":
@@ -400,16 +408,7 @@ def test_unclosed_or_interrupted_bag_is_finalised(tmp_path, mode):
 def test_rclpy_run_stopped_by_sigterm_leaves_a_readable_bag(tmp_path):
     """A recording node killed with SIGTERM: rclpy shuts down, the spin loop raises, atexit finalises."""
     bag = tmp_path / "stopped"
-    proc = subprocess.Popen([sys.executable, "-c", CHILD_RCLPY, "rclpy", str(bag)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=_env())
-    try:
-        assert proc.stdout.readline().strip() == "ready"
-        proc.send_signal(signal.SIGTERM)
-        proc.wait(timeout=20)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+    proc = _run_child(CHILD_RCLPY, "rclpy", bag, signal.SIGTERM)
     assert proc.returncode == 1, proc.stderr.read()  # the loop died on the shut-down context
     read = _read_rosbags(bag)["/clock"]
     assert len(read) >= 50 and _metadata(bag)["message_count"] == len(read)

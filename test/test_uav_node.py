@@ -18,7 +18,7 @@ from std_msgs.msg import UInt64
 
 from fishuav_dynamics import ConfigError, QuadrotorParams
 from fishuav_dynamics.core.paramspec import describe
-from fishuav_dynamics.nodes.uav_node import UavNode, parameter_overrides_from_yaml
+from fishuav_dynamics.nodes.uav_node import UavNode, format_position, parameter_overrides_from_yaml
 from fishuav_msgs_py import codecs, names, qos
 
 DEFAULTS_YAML = Path(__file__).resolve().parents[1] / "config" / "defaults.yaml"
@@ -227,3 +227,8 @@ def test_a_burst_of_bad_commands_warns_once_and_reports_its_end(harness):
     assert all(c[2].get("skip_first") for c in throttled)  # reminders only while the burst lasts
     assert [c[1] for c in logger.calls if c[0] == "info"] == ["cmd_vel burst over: 5 commands non_finite"]
     assert harness.uav.rejected_commands == 5
+
+
+def test_the_hover_log_line_rounds_the_position():
+    assert format_position(np.array([5.8234, 0.1561, 0.0789])) == "(5.82, 0.16, 0.08)"
+    assert format_position([-1.0, 0.004, 12.345]) == "(-1.00, 0.00, 12.35)"

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from fishuav_dynamics.core.paramspec import ConfigError
+from fishuav_swarm.core.named_entries import check_listed_names, listed_names
 from fishuav_swarm.core.params import AttackerParams
 
 CONFIG_PREFIX = "attackers"
@@ -61,32 +62,13 @@ def team_from_config(tree: Mapping[str, Any] | None, base: AttackerParams,
     ``None`` (no tree) is no team. With ``base.enabled`` an explicit empty ``names`` is K = 0 and refused;
     two entries with the same start are refused (they would fly as one).
     """
-    if tree is None:
+    names = listed_names(tree, prefix, "attacker", "start: ...")
+    if names is None:
         return AttackerTeam()
-    if not isinstance(tree, Mapping):
-        raise ConfigError(prefix, f"expected a mapping {{names: [...], <name>: {{start: ...}}}}, got "
-                                  f"{type(tree).__name__} {tree!r}")
-    if "names" not in tree:
-        if tree:
-            raise ConfigError(f"{prefix}.names", f"missing; list every attacker entry ({', '.join(map(str, tree))})")
-        return AttackerTeam()
-    names = tree["names"]
-    if not isinstance(names, (list, tuple)):
-        raise ConfigError(f"{prefix}.names", f"expected a list of names, got {type(names).__name__} {names!r}")
     if not names and base.enabled:
         raise ConfigError(f"{prefix}.names", "K = 0 attackers while attacker.enabled is true: list at least one "
                                              "entry, or set attacker.enabled: false for a run without attackers")
-    seen: set[str] = set()
-    for name in names:
-        if not isinstance(name, str) or not NAME_PATTERN.match(name) or name in RESERVED:
-            raise ConfigError(f"{prefix}.names", f"{name!r} is not a valid attacker name "
-                                                 "(an identifier [A-Za-z][A-Za-z0-9_]*, not 'names' or 'count')")
-        if name in seen:
-            raise ConfigError(f"{prefix}.names", f"{name!r} is listed twice")
-        seen.add(name)
-    for key in tree:
-        if key not in RESERVED and key not in seen:
-            raise ConfigError(f"{prefix}.{key}", "this entry is not listed in names")
+    check_listed_names(tree, names, prefix, "attacker", NAME_PATTERN, RESERVED)
     count = tree.get("count")
     if count is not None and (isinstance(count, bool) or not isinstance(count, int) or not 1 <= count <= len(names)):
         raise ConfigError(f"{prefix}.count", f"{count!r}: the number of listed entries that fly, an integer in "

@@ -20,14 +20,7 @@ from std_msgs.msg import Float64MultiArray
 from fishuav_attacker.core import chase
 from fishuav_msgs_py import codecs, names, qos, records
 from fishuav_swarm.core import rng
-from fishuav_swarm.nodes.common import (
-    USE_SIM_TIME,
-    RejectionCounter,
-    declare,
-    declare_attackers,
-    declare_obstacles,
-    decode_odometry,
-)
+from fishuav_swarm.nodes import common
 
 NODE_NAME = "attacker"
 ANNOUNCE_PERIOD = 0.2  # s (wall)
@@ -38,17 +31,17 @@ class AttackerNode(Node):
 
     def __init__(self, index: int = 0, *, parameter_overrides=None, context=None, cli_args=None) -> None:
         super().__init__(NODE_NAME, namespace=names.attacker_namespace(index), context=context, cli_args=cli_args,
-                         parameter_overrides=[USE_SIM_TIME, *(parameter_overrides or [])],
+                         parameter_overrides=[common.USE_SIM_TIME, *(parameter_overrides or [])],
                          automatically_declare_parameters_from_overrides=False, enable_rosout=False,
                          start_parameter_services=False)
-        params, _ = declare(self, ("swarm", "attacker", "mission", "world"))
+        params, _ = common.declare(self, ("swarm", "attacker", "mission", "world"))
         self.swarm, base, mission = params["swarm"], params["attacker"], params["mission"]
         self.world = params["world"]
-        self.team = declare_attackers(self, base).resolve(base)[1]  # SPEC §8.3
+        self.team = common.declare_attackers(self, base).resolve(base)[1]  # SPEC §8.3
         if not 0 <= index < len(self.team):
             raise ValueError(f"attacker index {index} is not in this run's team (K = {len(self.team)})")
         self.index, self.params = index, self.team[index]
-        obstacles = declare_obstacles(self)  # the attacker obeys the UAVs' avoidance rule (SPEC §8.2)
+        obstacles = common.declare_obstacles(self)  # the attacker obeys the UAVs' avoidance rule (SPEC §8.2)
         self.obstacles = obstacles if len(obstacles) else None
         self.dt, self.n = self.swarm.dt, self.swarm.n
         self.state = chase.AttackerState.initial(np.asarray(self.params.start, dtype=float))
@@ -61,7 +54,7 @@ class AttackerNode(Node):
         self.done = False
         self.status: dict[int, np.ndarray] = {}
         self.inbox: dict[int, dict[int, np.ndarray]] = {}
-        self.rejected = RejectionCounter(self, "message")
+        self.rejected = common.RejectionCounter(self, "message")
         self._odom_pub = self.create_publisher(Odometry, names.attacker_odom_topic(index), qos.ODOM_QOS)
         for k in range(self.n):
             self.create_subscription(Odometry, names.odom_topic(k), lambda m, k=k: self.on_uav_odom(k, m),
@@ -110,7 +103,7 @@ class AttackerNode(Node):
     def _file_odometry(self, store: dict[int, dict[int, np.ndarray]], key: int, what: str, msg: Odometry | bytes,
                        child_frame_id: str | None) -> None:
         """Keep the position of ``key``'s odometry for its step (a UAV's or a split peer's); reject the rest."""
-        decoded = decode_odometry(msg, self.dt, self.rejected, child_frame_id)
+        decoded = common.decode_odometry(msg, self.dt, self.rejected, child_frame_id)
         if decoded is None:
             return
         state, step = decoded

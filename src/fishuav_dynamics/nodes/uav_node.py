@@ -67,46 +67,47 @@ def vehicle_parameter_specs() -> list[ParameterSpec]:
 def wind_parameter_specs() -> list[ParameterSpec]:
     """``world.wind.<field>`` (SPEC §8.4) and ``mission.seed``, the seed of the wind streams."""
     return dataclass_parameter_specs(WindParams, WIND_PREFIX) + [
-        ParameterSpec(SEED_PARAMETER, 0, ParameterDescriptor(
-            type=ParameterType.PARAMETER_INTEGER, description="seed of the run's random streams (here: the "
-            "wind's, fishuav_dynamics.core.wind) [1]", read_only=True,
-            integer_range=[IntegerRange(from_value=0, to_value=2**63 - 1, step=1)]))]
+        _read_only_spec(SEED_PARAMETER, 0, ParameterType.PARAMETER_INTEGER,
+                        "seed of the run's random streams (here: the wind's, fishuav_dynamics.core.wind) [1]",
+                        integer_range=[IntegerRange(from_value=0, to_value=2**63 - 1, step=1)])]
+
+
+def _read_only_spec(name: str, default: Any, kind: int, description: str, **constraints: Any) -> ParameterSpec:
+    """A read-only parameter of ParameterType ``kind``; ``constraints`` are the other descriptor fields."""
+    return ParameterSpec(name, default, ParameterDescriptor(type=kind, description=description, read_only=True,
+                                                            **constraints))
 
 
 def node_parameter_specs(agent_id: int = 0, initial_position: Sequence[float] = (0.0, 0.0, 0.0),
                          hold_interval: float = 0.2, free_run: bool = False, v_max: float = 2.0,
                          lockstep: bool = False, vehicle_kind: str = "dynamic") -> list[ParameterSpec]:
     """The node's own parameters; the arguments are their defaults."""
-    read_only = {"read_only": True}
+    agent_ids = [IntegerRange(from_value=0, to_value=MAX_AGENT_ID, step=1)]
     return [
-        ParameterSpec("agent_id", int(agent_id), ParameterDescriptor(
-            type=ParameterType.PARAMETER_INTEGER, description="UAV index k: topics /uav_<k>/..., "
-            "frame uav_<k>/base_link [1]", integer_range=[IntegerRange(from_value=0, to_value=MAX_AGENT_ID,
-                                                                        step=1)], **read_only)),
-        ParameterSpec("initial_position", [float(v) for v in initial_position], ParameterDescriptor(
-            type=ParameterType.PARAMETER_DOUBLE_ARRAY, description="start position, world ENU, in hover "
-            "facing north [m]", additional_constraints="3 finite values", **read_only)),
-        ParameterSpec("hold_interval", float(hold_interval), ParameterDescriptor(
-            type=ParameterType.PARAMETER_DOUBLE, description="simulated time one tick() flies the last "
-            "good command for, Δt of SPEC §1 [s]", floating_point_range=double_range(0.0, 60.0),
-            additional_constraints="(0, 60], a whole number of vehicle.integrator_step", **read_only)),
-        ParameterSpec("free_run", bool(free_run), ParameterDescriptor(
-            type=ParameterType.PARAMETER_BOOL, description="tick on a wall timer every hold_interval "
-            "(single-vehicle demo) instead of waiting for a lockstep clock [bool]", **read_only)),
-        ParameterSpec("v_max", float(v_max), ParameterDescriptor(
-            type=ParameterType.PARAMETER_DOUBLE, description="speed envelope: faster cmd_vel commands "
-            "are scaled down to it [m/s]", floating_point_range=double_range(0.0, 100.0),
-            additional_constraints="(0, 100]", **read_only)),
-        ParameterSpec("lockstep", bool(lockstep), ParameterDescriptor(
-            type=ParameterType.PARAMETER_BOOL, description="graph mode: a cmd_vel stamped with the current "
-            "simulated time flies one hold interval and publishes odom (one barrier step) [bool]", **read_only)),
-        ParameterSpec(FLEET_SIZE_PARAMETER, 0, ParameterDescriptor(
-            type=ParameterType.PARAMETER_INTEGER, description="fleet size N: a status naming an agent id >= N is "
-            "rejected as malformed (0 = not known, no check) [1]",
-            integer_range=[IntegerRange(from_value=0, to_value=MAX_AGENT_ID, step=1)], **read_only)),
-        ParameterSpec("vehicle_kind", str(vehicle_kind), ParameterDescriptor(
-            type=ParameterType.PARAMETER_STRING, description="dynamic (quadrotor cascade) or kinematic "
-            "(x += dt v, SPEC (4.8))", additional_constraints="one of: dynamic, kinematic", **read_only)),
+        _read_only_spec("agent_id", int(agent_id), ParameterType.PARAMETER_INTEGER,
+                        "UAV index k: topics /uav_<k>/..., frame uav_<k>/base_link [1]", integer_range=agent_ids),
+        _read_only_spec("initial_position", [float(v) for v in initial_position], ParameterType.PARAMETER_DOUBLE_ARRAY,
+                        "start position, world ENU, in hover facing north [m]",
+                        additional_constraints="3 finite values"),
+        _read_only_spec("hold_interval", float(hold_interval), ParameterType.PARAMETER_DOUBLE,
+                        "simulated time one tick() flies the last good command for, Δt of SPEC §1 [s]",
+                        floating_point_range=double_range(0.0, 60.0),
+                        additional_constraints="(0, 60], a whole number of vehicle.integrator_step"),
+        _read_only_spec("free_run", bool(free_run), ParameterType.PARAMETER_BOOL,
+                        "tick on a wall timer every hold_interval (single-vehicle demo) instead of waiting for a "
+                        "lockstep clock [bool]"),
+        _read_only_spec("v_max", float(v_max), ParameterType.PARAMETER_DOUBLE,
+                        "speed envelope: faster cmd_vel commands are scaled down to it [m/s]",
+                        floating_point_range=double_range(0.0, 100.0), additional_constraints="(0, 100]"),
+        _read_only_spec("lockstep", bool(lockstep), ParameterType.PARAMETER_BOOL,
+                        "graph mode: a cmd_vel stamped with the current simulated time flies one hold interval and "
+                        "publishes odom (one barrier step) [bool]"),
+        _read_only_spec(FLEET_SIZE_PARAMETER, 0, ParameterType.PARAMETER_INTEGER,
+                        "fleet size N: a status naming an agent id >= N is rejected as malformed (0 = not known, no "
+                        "check) [1]", integer_range=agent_ids),
+        _read_only_spec("vehicle_kind", str(vehicle_kind), ParameterType.PARAMETER_STRING,
+                        "dynamic (quadrotor cascade) or kinematic (x += dt v, SPEC (4.8))",
+                        additional_constraints="one of: dynamic, kinematic"),
     ]
 
 
@@ -123,6 +124,11 @@ def parameter_overrides_from_yaml(*paths: str | Path) -> list[Parameter]:
     QuadrotorParams.from_mapping(merged.get(VEHICLE_PREFIX, {}) or {})
     WindParams.from_mapping((merged.get("world") or {}).get("wind") or {})
     return overrides_from_tree(merged, vehicle_parameter_specs() + wind_parameter_specs() + node_parameter_specs())
+
+
+def format_position(position: Sequence[float]) -> str:
+    """A position for the log, rounded to 2 decimals: ``(5.82, 0.16, 0.08)``."""
+    return f"({', '.join(f'{v:.2f}' for v in position)})"
 
 
 def _ns_to_msg(t_ns: int) -> TimeMsg:
@@ -234,8 +240,9 @@ class UavNode(Node):
                                      raw=True)
             self._announce = self.create_timer(ANNOUNCE_PERIOD, self._announce_initial_state,
                                                clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self.get_logger().debug(f"UAV {self.agent_id} in hover at {position.tolist()} m, mode {self.params.mode}, "
-                                f"hold {self.hold_interval} s, {'free run' if self.free_run else 'lockstep'}")
+        self.get_logger().debug(f"UAV {self.agent_id} in hover at {format_position(position)} m, mode "
+                                f"{self.params.mode}, hold {self.hold_interval} s, "
+                                f"{'free run' if self.free_run else 'lockstep'}")
 
     @property
     def rejected_commands(self) -> int:

@@ -27,6 +27,7 @@ import numpy as np
 
 from fishuav_dynamics.core.paramspec import ConfigError
 from fishuav_swarm.core.combination import clip_speed
+from fishuav_swarm.core.named_entries import check_listed_names, listed_names
 
 SPHERE, CYLINDER, BOX = 0, 1, 2
 SHAPES = ("sphere", "cylinder", "box")  # index = kind
@@ -923,29 +924,10 @@ def obstacles_from_config(tree: Mapping[str, Any] | None, prefix: str = CONFIG_P
     ``None`` or an empty mapping is no obstacles. Names are identifiers ([A-Za-z][A-Za-z0-9_]*, not
     ``names``), so each entry is a plain ROS parameter prefix ``world.obstacles.<name>.<key>``.
     """
-    if tree is None:
+    names = listed_names(tree, prefix, "obstacle", "shape: ...")
+    if names is None:
         return Obstacles.empty()
-    if not isinstance(tree, Mapping):
-        raise ConfigError(prefix, f"expected a mapping {{names: [...], <name>: {{shape: ...}}}}, "
-                                  f"got {type(tree).__name__} {tree!r}")
-    if "names" not in tree:
-        if tree:
-            raise ConfigError(f"{prefix}.names", f"missing; list every obstacle entry ({', '.join(map(str, tree))})")
-        return Obstacles.empty()
-    names = tree["names"]
-    if not isinstance(names, (list, tuple)):
-        raise ConfigError(f"{prefix}.names", f"expected a list of names, got {type(names).__name__} {names!r}")
-    seen: set[str] = set()
-    for name in names:
-        if not isinstance(name, str) or not NAME_PATTERN.match(name) or name == "names":
-            raise ConfigError(f"{prefix}.names", f"{name!r} is not a valid obstacle name "
-                                                 "(an identifier [A-Za-z][A-Za-z0-9_]*, not 'names')")
-        if name in seen:
-            raise ConfigError(f"{prefix}.names", f"{name!r} is listed twice")
-        seen.add(name)
-    for key in tree:
-        if key != "names" and key not in seen:
-            raise ConfigError(f"{prefix}.{key}", "this entry is not listed in names")
+    check_listed_names(tree, names, prefix, "obstacle", NAME_PATTERN, ("names",))
     for name in names:
         if name not in tree:
             raise ConfigError(f"{prefix}.{name}", "listed in names but has no entry")
