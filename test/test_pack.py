@@ -71,6 +71,7 @@ def test_the_team_round_trips_through_the_resolved_parameter_file(tmp_path):
     ({"names": ["a0", "a0"], "a0": {"start": [1.0, 2.0, 3.0]}}, "attackers.names"),  # listed twice
     ({**team_tree((-20.0, 0.0, 0.0)), "count": 2}, "attackers.count"),            # more than listed
     ({**team_tree((-20.0, 0.0, 0.0)), "count": 0}, "attackers.count"),            # K = 0
+    ({"names": ["north\n"], "north\n": {"start": [-20.0, 0.0, 0.0]}}, "attackers.names"),  # not a plain name
 ])
 def test_bad_attacker_entries_are_refused_naming_the_entry(tree, field):
     with pytest.raises(ConfigError) as raised:

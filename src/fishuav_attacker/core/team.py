@@ -18,18 +18,17 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import re
 from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
 from fishuav_dynamics.core.paramspec import ConfigError
-from fishuav_swarm.core.named_entries import check_listed_names, listed_names
+from fishuav_swarm.core.named_entries import ENTRY_NAME, check_listed_names, listed_names
 from fishuav_swarm.core.params import AttackerParams
 
 CONFIG_PREFIX = "attackers"
-NAME_PATTERN = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
+NAME_PATTERN = ENTRY_NAME  # an attacker name (a plain ROS parameter segment)
 ENTRY_KEYS = tuple(f.name for f in dataclasses.fields(AttackerParams) if f.name != "enabled")
 RESERVED = ("names", "count")  # keys of the tree that are not entries
 SINGLE_NAME = "attacker"  # the name of the one attacker of an ``attacker:`` block without a team
@@ -68,7 +67,7 @@ def team_from_config(tree: Mapping[str, Any] | None, base: AttackerParams,
     if not names and base.enabled:
         raise ConfigError(f"{prefix}.names", "K = 0 attackers while attacker.enabled is true: list at least one "
                                              "entry, or set attacker.enabled: false for a run without attackers")
-    check_listed_names(tree, names, prefix, "attacker", NAME_PATTERN, RESERVED)
+    check_listed_names(tree, names, prefix, "attacker", RESERVED)
     count = tree.get("count")
     if count is not None and (isinstance(count, bool) or not isinstance(count, int) or not 1 <= count <= len(names)):
         raise ConfigError(f"{prefix}.count", f"{count!r}: the number of listed entries that fly, an integer in "

@@ -17,6 +17,8 @@ from typing import Any
 
 from fishuav_dynamics.core.paramspec import ConfigError
 
+ENTRY_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]*\Z")  # a plain ROS parameter segment (no trailing newline either)
+
 
 def listed_names(tree: Any, prefix: str, kind: str, entry_form: str) -> Sequence[Any] | None:
     """The ``names`` list of the tree at ``prefix`` (not yet checked, see :func:`check_listed_names`), or None for
@@ -40,12 +42,12 @@ def listed_names(tree: Any, prefix: str, kind: str, entry_form: str) -> Sequence
 
 
 def check_listed_names(tree: Mapping[str, Any], names: Sequence[Any], prefix: str, kind: str,
-                       pattern: re.Pattern[str], reserved: tuple[str, ...]) -> None:
-    """Every name matches ``pattern``, is not one of the ``reserved`` keys and is listed once; every key of the
+                       reserved: tuple[str, ...]) -> None:
+    """Every name is an :data:`ENTRY_NAME`, not one of the ``reserved`` keys, and listed once; every key of the
     tree but the reserved ones is a listed name."""
     seen: set[str] = set()
     for name in names:
-        if not isinstance(name, str) or not pattern.match(name) or name in reserved:
+        if not isinstance(name, str) or not ENTRY_NAME.match(name) or name in reserved:
             raise ConfigError(f"{prefix}.names", f"{name!r} is not a valid {kind} name (an identifier "
                                                  f"[A-Za-z][A-Za-z0-9_]*, not {' or '.join(map(repr, reserved))})")
         if name in seen:

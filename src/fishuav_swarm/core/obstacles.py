@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import re
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -27,13 +26,13 @@ import numpy as np
 
 from fishuav_dynamics.core.paramspec import ConfigError
 from fishuav_swarm.core.combination import clip_speed
-from fishuav_swarm.core.named_entries import check_listed_names, listed_names
+from fishuav_swarm.core.named_entries import ENTRY_NAME, check_listed_names, listed_names
 
 SPHERE, CYLINDER, BOX = 0, 1, 2
 SHAPES = ("sphere", "cylinder", "box")  # index = kind
 CONFIG_PREFIX = "world.obstacles"
 MIN_PREDICTED_CLEARANCE = 0.05  # m, floor of d̂ in the repulsion of the SPEC §8.2 draft
-NAME_PATTERN = re.compile(r"[A-Za-z][A-Za-z0-9_]*\Z")  # an obstacle name (a plain ROS parameter segment)
+NAME_PATTERN = ENTRY_NAME  # an obstacle name (a plain ROS parameter segment)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -927,7 +926,7 @@ def obstacles_from_config(tree: Mapping[str, Any] | None, prefix: str = CONFIG_P
     names = listed_names(tree, prefix, "obstacle", "shape: ...")
     if names is None:
         return Obstacles.empty()
-    check_listed_names(tree, names, prefix, "obstacle", NAME_PATTERN, ("names",))
+    check_listed_names(tree, names, prefix, "obstacle", ("names",))
     for name in names:
         if name not in tree:
             raise ConfigError(f"{prefix}.{name}", "listed in names but has no entry")
