@@ -308,7 +308,6 @@ _TWIST = struct.Struct("<6d")  # linear, angular
 _COVARIANCE_BYTES = 36 * 8
 _ZERO_COVARIANCE = bytes(_COVARIANCE_BYTES)
 _ODOMETRY_TAIL_BYTES = _POSE.size + _COVARIANCE_BYTES + _TWIST.size + _COVARIANCE_BYTES
-_odometry_strings: dict[tuple[str, str], bytes] = {}  # (frame_id, child) -> their CDR, padded to 8
 
 
 def read_cdr_string(raw: bytes, offset: int) -> tuple[str, int]:
@@ -364,11 +363,7 @@ def odometry_cdr(position_enu: np.ndarray, velocity_enu: np.ndarray, euler_flu: 
     euler = tuple(np.asarray(euler_flu, dtype=float).reshape(3).tolist())
     v_body = _body_from_world_1(np.asarray(velocity_enu, dtype=float).reshape(3).tolist(), euler)
     rates = np.asarray(body_rates_flu, dtype=float).reshape(3).tolist()
-    strings = _odometry_strings.get((frame_id, child_frame_id))
-    if strings is None:
-        strings = cdr._strings(_STAMP.size, (frame_id, child_frame_id), 8)
-        _odometry_strings[frame_id, child_frame_id] = strings
-    return b"".join((cdr.ENCAPSULATION, _STAMP.pack(*cdr.stamp_parts(stamp)), strings,
+    return b"".join((cdr._header_prefix(cdr.stamp_bytes(stamp), (frame_id, child_frame_id)),
                      _POSE.pack(*position, *_quaternion_from_euler_1(euler)), _ZERO_COVARIANCE,
                      _TWIST.pack(*v_body, *rates), _ZERO_COVARIANCE))
 
@@ -406,15 +401,8 @@ def twist_stamped(v_world: np.ndarray, stamp: Time | float, frame_id: str = WORL
 
 def twist_stamped_cdr(v_world: np.ndarray, stamp: Time | float, frame_id: str = WORLD_FRAME) -> bytes:
     """:func:`twist_stamped` as CDR bytes (no message object), equal to :func:`fishuav_msgs_py.cdr.twist_stamped`."""
-    strings = _twist_strings.get(frame_id)
-    if strings is None:
-        strings = _twist_strings[frame_id] = cdr._strings(_STAMP.size, (frame_id,), 8)
     linear = np.asarray(v_world, dtype=float).reshape(3).tolist()
-    return b"".join((cdr.ENCAPSULATION, _STAMP.pack(*cdr.stamp_parts(stamp)), strings,
-                     _TWIST.pack(*linear, 0.0, 0.0, 0.0)))
-
-
-_twist_strings: dict[str, bytes] = {}
+    return cdr._header_prefix(cdr.stamp_bytes(stamp), (frame_id,)) + _TWIST.pack(*linear, 0.0, 0.0, 0.0)
 
 
 @dataclasses.dataclass(frozen=True)
