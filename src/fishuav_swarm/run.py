@@ -27,6 +27,7 @@ ANIMATION_MODES = ("background", "wait", "off")  # fishuav_swarm.viz.plot.ANIMAT
 ENGINES = ("ros", "reference")
 LOG_LEVELS = ("debug", "info", "warn", "error")  # fishuav_swarm.launch.graph.LOG_LEVELS (imported lazily)
 DEFAULT_ENGINE = "ros"
+FIGURE_PROCESS_ENV = "FISHUAV_FIGURE_PROCESS"  # "0": import matplotlib and plot in this process after the run
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -192,6 +193,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     out_dir = args.out or default_run_dir(config.mission.scenario)
     duration = run_duration(args, config)
+    figures = _figure_process(args)
     previous = signal.signal(signal.SIGTERM, _interrupt)
     # Ctrl-C too, even when a non-interactive shell started us with SIGINT ignored (`cmd &`)
     previous_int = signal.signal(signal.SIGINT, signal.default_int_handler)
@@ -206,6 +208,10 @@ def main(argv: list[str] | None = None) -> int:
             except LaunchError as exc:
                 print(f"error: {exc}", file=sys.stderr)
                 return 1
+    except BaseException:
+        if figures is not None:
+            figures.cancel()
+        raise
     finally:
         signal.signal(signal.SIGTERM, previous)
         signal.signal(signal.SIGINT, previous_int)
@@ -214,19 +220,48 @@ def main(argv: list[str] | None = None) -> int:
 
         print(part_summary_line(summary))
         return 130 if summary["interrupted"] else 0
-    print(summary_table(summary))
-    print(f"  run directory          {out_dir}")
+    print(summary_table(summary), flush=True)
+    print(f"  run directory          {out_dir}", flush=True)
     if not args.no_plot:
-        start = time.perf_counter()
-        from fishuav_swarm.viz.plot import plot_run  # noqa: PLC0415 (matplotlib only when plotting)
-
-        animation = "off" if args.no_animation else args.animation
-        try:
-            written = plot_run(out_dir, animation=animation, log=_plot_log)
-            print(f"  figures and report     {written[-1]} ({time.perf_counter() - start:.1f} s)")
-        except Exception as exc:  # noqa: BLE001 (a figure must never cost the run its outputs)
-            print(f"warning: figures not written: {exc}", file=sys.stderr)
+        _plot(out_dir, "off" if args.no_animation else args.animation, figures)
     return 130 if summary["interrupted"] else 0
+
+
+def _figure_process(args: argparse.Namespace):
+    """A :class:`~fishuav_swarm.viz.figure_process.FigureProcess` forked now, to import matplotlib while a
+    reference run flies (None: no figures, the ROS engine, ``FISHUAV_FIGURE_PROCESS=0`` or no safe fork)."""
+    if args.no_plot or args.engine != "reference" or os.environ.get(FIGURE_PROCESS_ENV, "1") == "0":
+        return None
+    if not hasattr(os, "fork") or threading.active_count() > 1:
+        return None
+    from fishuav_swarm.viz.figure_process import FigureProcess  # noqa: PLC0415
+
+    try:
+        return FigureProcess(_plot_log)
+    except OSError:  # no fork (resources): the figures are drawn here after the run
+        return None
+
+
+def _plot(out_dir: Path, animation: str, figures) -> None:
+    """Figures, report (and GIF) of the run: in the figure process if there is one, else here."""
+    start = time.perf_counter()
+    try:
+        written = None
+        if figures is not None:
+            from fishuav_swarm.viz.figure_process import FigureError  # noqa: PLC0415
+
+            try:
+                written = figures.plot(out_dir, animation)
+            except FigureError as exc:
+                print(f"warning: figures not written: {exc}", file=sys.stderr)
+                return
+        if written is None:  # no figure process, or it is gone: plot here
+            from fishuav_swarm.viz.plot import plot_run  # noqa: PLC0415 (matplotlib only when plotting)
+
+            written = plot_run(out_dir, animation=animation, log=_plot_log)
+        print(f"  figures and report     {written[-1]} ({time.perf_counter() - start:.1f} s)")
+    except Exception as exc:  # noqa: BLE001 (a figure must never cost the run its outputs)
+        print(f"warning: figures not written: {exc}", file=sys.stderr)
 
 
 def exit_now(code: int) -> NoReturn:

@@ -41,13 +41,12 @@ from visualization_msgs.msg import Marker, MarkerArray
 from fishuav_msgs_py import cdr, codecs, markers, names, qos
 from fishuav_msgs_py.markers import MarkerKey, Scene
 from fishuav_msgs_py.recording import BagWriter
+from fishuav_swarm.engine.bag_process import MAX_PENDING, check_options
 
 LOG = logging.getLogger(__name__)
 
 ODOMETRY = cdr.ODOMETRY
 TWIST = cdr.TWIST_STAMPED
-ENCODERS = ("cdr", "rclpy")
-MAX_PENDING = 20_000  # messages (~15 MB of odometry) queued for the writer before a step waits
 QUEUE_SIZE = 1_000_000  # the BagWriter's bound (queue items); never reached while the bag waits at MAX_PENDING
 HOLD_ITEMS = 16  # BagWriter items (4 a step: clock, odometry, commands, scene) handed to its thread at once
 
@@ -67,12 +66,7 @@ class EngineBag:
     def __init__(self, bag_dir: str | Path, attacker_radius: float, target: np.ndarray, obstacles=None, *,
                  marker_every: int = 1, encoder: str = "cdr", max_pending: int = MAX_PENDING,
                  batch: bool = True) -> None:
-        if isinstance(marker_every, bool) or not isinstance(marker_every, int | np.integer) or marker_every < 1:
-            raise ValueError(f"marker_every must be an integer >= 1, got {marker_every!r}")
-        if encoder not in ENCODERS:
-            raise ValueError(f"encoder must be one of {ENCODERS}, got {encoder!r}")
-        if max_pending < 1:
-            raise ValueError(f"max_pending must be >= 1, got {max_pending!r}")
+        check_options(marker_every=marker_every, encoder=encoder, max_pending=max_pending)
         # the queue bound is a last resort: _wait_for_room keeps the backlog near max_pending messages (plus one
         # step's batch and the one-off topic declarations, which take queue slots too)
         self.writer = BagWriter(bag_dir, queue_size=QUEUE_SIZE, hold_items=HOLD_ITEMS if batch else 1)

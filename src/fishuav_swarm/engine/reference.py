@@ -309,10 +309,10 @@ def run_reference(config: RunConfig, *, vehicle: str = "dynamic", duration: floa
     reach_time, interrupted = None, False
     bag = None
     if writer and record:
-        from fishuav_swarm.engine.bag import EngineBag  # noqa: PLC0415 (message types only when recording)
+        from fishuav_swarm.engine.bag_process import open_engine_bag  # noqa: PLC0415 (message types: recording)
 
-        bag = EngineBag(Path(out_dir) / "bag", config.swarm.attacker_radius, config.mission.target,
-                        obstacles=engine.obstacles)
+        bag = open_engine_bag(Path(out_dir) / "bag", config.swarm.attacker_radius, config.mission.target,
+                              obstacles=engine.obstacles)
         _bag_state(engine, bag, engine.attacker_velocities)
     start = time.perf_counter()
     try:

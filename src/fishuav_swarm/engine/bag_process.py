@@ -1,0 +1,196 @@
+"""The reference engine's bag written by a forked child process: the same :class:`EngineBag`, on another core.
+
+Encoding a step's odometry, commands and scene and writing them to MCAP costs about as much as the engine's
+step at N = 27 (issue 16). :class:`EngineBagProcess` has the two calls of :class:`EngineBag`
+(:meth:`write_state`, :meth:`write_decisions`) and hands their arguments (arrays, pickled) through a pipe to a
+child process that runs an :class:`EngineBag` with them, in the same order: the bag is byte for byte the one the
+engine's own process writes (``test_bag_process.py`` compares the files). The adjacency matrix travels bit-packed.
+
+The child is forked (no re-import; it imports rclpy's serialisation and the MCAP writer itself, while the
+engine starts), so it is started only when forking is safe: on a platform with ``fork``, from
+a process that runs no other Python thread and is not a daemonic worker (a Dask or ``multiprocessing.Pool``
+worker); otherwise, or with ``FISHUAV_BAG_PROCESS=0``, :func:`open_engine_bag` returns the in-process
+:class:`EngineBag`. The child ignores SIGINT and SIGTERM (a Ctrl-C reaches the whole process group; the parent
+then closes the bag), writes everything it was sent, and closes the bag when the parent says so or is gone
+(end of file on the pipe), so an interrupted run keeps its bag. A failure in the child is reported when the
+parent closes the bag (``RuntimeError`` with the child's error), after the CSVs are already written.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import signal
+import sys
+import threading
+import traceback
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ENCODERS = ("cdr", "rclpy")  # EngineBag's encoders
+MAX_PENDING = 20_000  # messages (~15 MB of odometry) queued for the writer before a step waits
+BAG_PROCESS_ENV = "FISHUAV_BAG_PROCESS"  # "0": write the bag in the engine's process (in its writer thread)
+STATE_COLUMNS = ("position", "velocity", "euler", "body_rates")  # what EngineBag.write_state encodes
+_CLOSE = None  # the parent's last message
+
+
+def fork_is_safe() -> bool:
+    """Whether this process may fork a worker: ``fork`` exists, no other Python thread runs, not a daemon."""
+    return ("fork" in multiprocessing.get_all_start_methods() and threading.active_count() == 1
+            and not multiprocessing.current_process().daemon)
+
+
+def check_options(*, marker_every: int = 1, encoder: str = "cdr", max_pending: int = MAX_PENDING,
+                  batch: bool = True) -> None:
+    """Raise ``ValueError`` naming the first invalid :class:`~fishuav_swarm.engine.bag.EngineBag` option."""
+    if isinstance(marker_every, bool) or not isinstance(marker_every, int | np.integer) or marker_every < 1:
+        raise ValueError(f"marker_every must be an integer >= 1, got {marker_every!r}")
+    if encoder not in ENCODERS:
+        raise ValueError(f"encoder must be one of {ENCODERS}, got {encoder!r}")
+    if max_pending < 1:
+        raise ValueError(f"max_pending must be >= 1, got {max_pending!r}")
+
+
+def open_engine_bag(bag_dir: str | Path, attacker_radius: float, target: np.ndarray, obstacles=None, *,
+                    process: bool | None = None, **options: Any) -> Any:
+    """The run's bag writer: :class:`EngineBagProcess` where a child process can be forked (``process`` None:
+    unless ``FISHUAV_BAG_PROCESS=0``), else :class:`EngineBag`. ``options`` are EngineBag's."""
+    if process is None:
+        process = os.environ.get(BAG_PROCESS_ENV, "1") != "0" and fork_is_safe()
+    if process:
+        return EngineBagProcess(bag_dir, attacker_radius, target, obstacles, **options)
+    from fishuav_swarm.engine.bag import EngineBag  # noqa: PLC0415 (rclpy, mcap: only where the bag is written)
+
+    return EngineBag(bag_dir, attacker_radius, target, obstacles, **options)
+
+
+class EngineBagProcess:
+    """:class:`EngineBag`'s writing calls, carried out by a forked child (see the module docstring)."""
+
+    def __init__(self, bag_dir: str | Path, attacker_radius: float, target: np.ndarray, obstacles=None,
+                 **options: Any) -> None:
+        check_options(**options)  # a bad option fails here, before anything is forked
+        self.path = Path(bag_dir)
+        context = multiprocessing.get_context("fork")
+        self._connection, child_end = context.Pipe(duplex=True)
+        self._process = context.Process(
+            target=_bag_worker, name=f"EngineBag[{self.path.name}]", daemon=True,
+            args=(child_end, self._connection, str(bag_dir), float(attacker_radius),
+                  np.asarray(target, dtype=float), obstacles, options))
+        self._process.start()
+        child_end.close()
+        self._closed = False
+        self._counts: dict[str, int] | None = None
+
+    @property
+    def pid(self) -> int | None:
+        return self._process.pid
+
+    def write_state(self, t: float, ids: np.ndarray, state: dict[str, np.ndarray],
+                    attacker: tuple[np.ndarray, np.ndarray] | None) -> None:
+        """:meth:`EngineBag.write_state` in the child (only the columns it encodes are sent)."""
+        n = len(ids)
+        columns = {key: np.asarray(state[key])[:n] for key in STATE_COLUMNS}
+        self._send(("state", (float(t), np.asarray(ids), columns, attacker)))
+
+    def write_decisions(self, t: float, ids: np.ndarray, commands: np.ndarray, positions: np.ndarray,
+                        zone: np.ndarray, adjacency: np.ndarray, w_food: np.ndarray, w_attacker: np.ndarray | None,
+                        attacker_position: np.ndarray | None, wind: np.ndarray | None = None,
+                        target: np.ndarray | None = None) -> None:
+        """:meth:`EngineBag.write_decisions` in the child (the adjacency bit-packed on the way)."""
+        adjacency = np.asarray(adjacency, dtype=bool)
+        self._send(("decisions", (float(t), np.asarray(ids), commands, positions, zone, np.packbits(adjacency),
+                                  adjacency.shape, w_food, w_attacker, attacker_position, wind, target)))
+
+    def _send(self, call: tuple[str, tuple]) -> None:
+        if self._closed:
+            raise RuntimeError(f"bag {self.path} is closed")
+        try:
+            self._connection.send(call)
+        except (BrokenPipeError, ConnectionResetError, EOFError) as exc:
+            self._closed = True
+            raise RuntimeError(f"the bag writer process of {self.path} is gone "
+                               f"(exit code {self._process.exitcode})") from exc
+
+    def close(self) -> dict[str, int]:
+        """Wait until the child has written and closed the bag; its message counts per topic. Idempotent.
+        Raises ``RuntimeError`` with the child's error if it failed."""
+        if self._counts is not None:
+            return dict(self._counts)
+        self._closed = True
+        result: dict[str, Any] | None = None
+        try:
+            try:
+                self._connection.send(_CLOSE)
+            except (BrokenPipeError, ConnectionResetError):
+                pass  # already gone: its result (if any) is still in the pipe
+            while result is None and (self._process.is_alive() or self._connection.poll()):
+                if self._connection.poll(0.5):
+                    try:
+                        result = self._connection.recv()
+                    except EOFError:
+                        break
+        finally:
+            self._process.join()
+            self._connection.close()
+        if result is None or result.get("error"):
+            detail = result["error"] if result else f"exit code {self._process.exitcode}, no result"
+            raise RuntimeError(f"the bag writer process of {self.path} failed: {detail}")
+        self._counts = result["counts"]
+        return dict(self._counts)
+
+
+def _bag_worker(connection, parent_end, bag_dir: str, attacker_radius: float, target: np.ndarray, obstacles,
+                options: dict[str, Any]) -> None:
+    """The child: an EngineBag fed with every call received, closed at the parent's word or end of file."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C / SIGTERM of the group: the parent closes us
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    parent_end.close()  # else the pipe never reaches end of file when the parent dies
+    error = None
+    bag = None
+    counts: dict[str, int] = {}
+    try:
+        from fishuav_swarm.engine.bag import EngineBag  # noqa: PLC0415 (imported here, while the parent flies)
+
+        bag = EngineBag(bag_dir, attacker_radius, target, obstacles, **options)
+        while True:
+            try:
+                call = connection.recv()
+            except EOFError:
+                break  # the parent is gone: close what we have
+            if call is _CLOSE:
+                break
+            name, args = call
+            if name == "state":
+                bag.write_state(*args)
+            else:
+                t, ids, commands, positions, zone, packed, shape, *rest = args
+                adjacency = np.unpackbits(packed, count=int(np.prod(shape))).reshape(shape).astype(bool)
+                bag.write_decisions(t, ids, commands, positions, zone, adjacency, *rest)
+    except BaseException as exc:  # noqa: BLE001 (reported to the parent at close)
+        error = f"{type(exc).__name__}: {exc}"
+        traceback.print_exc(file=sys.stderr)
+        _drain(connection)
+    finally:
+        if bag is not None:
+            try:
+                counts = bag.close()
+            except BaseException as exc:  # noqa: BLE001
+                error = error or f"closing the bag: {type(exc).__name__}: {exc}"
+    try:
+        connection.send({"counts": counts, "error": error})
+    except (BrokenPipeError, ConnectionResetError, OSError):
+        pass  # the parent is gone
+    connection.close()
+
+
+def _drain(connection) -> None:
+    """After a failure, read (and drop) the parent's calls until it closes, so it never blocks on a full pipe."""
+    while True:
+        try:
+            if connection.recv() is _CLOSE:
+                return
+        except (EOFError, OSError):
+            return
