@@ -326,7 +326,13 @@ def test_obstacle_shapes_as_arrays():
 
 
 # ----------------------------------------------------------------------------------------------
-# EngineBag
+# EngineBag (in this process: these tests patch it and read its log; test_output_processes.py shows that the
+# forked bag process writes the same bag)
+
+
+@pytest.fixture(autouse=True)
+def bag_in_this_process(monkeypatch):
+    monkeypatch.setenv("FISHUAV_BAG_PROCESS", "0")
 
 
 def read_mcap(bag: Path) -> list[tuple[str, str, int, bytes]]:
