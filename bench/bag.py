@@ -15,6 +15,8 @@ Part 3, whole runs of ``run_reference(config, out_dir=..., record=...)``: ``reco
 Part 4, what the default outputs cost next to the engine: the reference loop (``run_reference``) per step, wall
   (the loop's own clock, ``summary.wall_time_s``) and CPU (the process, all threads, the bag's close included),
   with no outputs (``out_dir=None``), CSV only (``record=False``), CSV + bag (the defaults), and the same with
+  the bag written in the engine's process (``FISHUAV_BAG_PROCESS=0``; the default is a forked bag process,
+  ``fishuav_swarm.engine.bag_process``, whose CPU is "child ms"),
   the per-row CSV writer (``outputs.RowWriter``, the oracle) and one ``BagWriter.write`` per message
   (``EngineBag(batch=False)``), as before, and CSV formatted in a child process (``RunWriter(process=True)``;
   its CPU is shown apart, "child ms"); each with its speed as a fraction of the bare engine's (loop wall, and
@@ -39,6 +41,7 @@ import contextlib
 import dataclasses
 import functools
 import json
+import os
 import resource
 import statistics
 import sys
@@ -245,7 +248,8 @@ def csv_writer(writer_class: type) -> Iterator[None]:
 OUTPUT_VARIANTS = [  # name, out_dir?, record, CSV writer class, EngineBag options
     ("no outputs", False, False, outputs.RunWriter, {}),
     ("CSV", True, False, outputs.RunWriter, {}),
-    ("CSV + bag", True, True, outputs.RunWriter, {}),
+    ("CSV + bag (bag process)", True, True, outputs.RunWriter, {}),
+    ("CSV + bag in this process", True, True, outputs.RunWriter, {"bag_process": False}),
     ("CSV in a process + bag", True, True, functools.partial(outputs.RunWriter, process=True), {}),
     ("CSV per row (before)", True, False, outputs.RowWriter, {}),
     ("CSV per row + bag per message (before)", True, True, outputs.RowWriter, {"batch": False}),
@@ -256,7 +260,10 @@ def outputs_run(key: str, duration: float, out: bool, record: bool, writer_class
                 options: dict[str, Any]) -> dict[str, Any]:
     _, scenario, overrides, vehicle, _ = CASES[key]
     config = load_config(scenario, overrides=overrides)
-    with tempfile.TemporaryDirectory() as d, bag_options(**options), csv_writer(writer_class):
+    options = dict(options)
+    in_process = not options.pop("bag_process", True)
+    with (tempfile.TemporaryDirectory() as d, bag_options(**options), csv_writer(writer_class),
+          _environment(FISHUAV_BAG_PROCESS="0" if in_process else "1")):
         c0, k0 = time.process_time(), _children_cpu()
         summary = run_reference(config, vehicle=vehicle, duration=duration, out_dir=d if out else None,
                                 show_progress=False, record=record)
@@ -264,6 +271,21 @@ def outputs_run(key: str, duration: float, out: bool, record: bool, writer_class
     steps = max(1, summary["steps"])
     return {"loop_ms": summary["wall_time_s"] / steps * 1e3, "cpu_ms": cpu / steps * 1e3,
             "child_cpu_ms": children / steps * 1e3, "steps": steps, "rtf": summary["real_time_factor"]}
+
+
+@contextlib.contextmanager
+def _environment(**variables: str) -> Iterator[None]:
+    """Environment variables set for the block (the bag process is chosen by ``FISHUAV_BAG_PROCESS``)."""
+    previous = {name: os.environ.get(name) for name in variables}
+    os.environ.update(variables)
+    try:
+        yield
+    finally:
+        for name, value in previous.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
 
 
 def _children_cpu() -> float:
