@@ -160,6 +160,7 @@ def test_the_figure_process_draws_the_in_process_figures(run_dir, tmp_path):
     figures = FigureProcess(messages.append)
     written = figures.plot(run_dir, "off")
     assert written is not None and written[-1].name == "report.md"
+    assert figures.tailed is False  # no run directory given: the files are read
     drawn = {p.name: p.read_bytes() for p in written}
     reference = {p.name: p.read_bytes() for p in plot_run(run_dir, tmp_path / "here", animation="off")}
     assert drawn.keys() == reference.keys()
@@ -224,3 +225,125 @@ def test_the_run_command_prints_once_and_ctrl_c_keeps_bag_csvs_and_figures(tmp_p
     time.sleep(0.2)
     left = subprocess.run(["pgrep", "-s", str(proc.pid)], capture_output=True, text=True).stdout.split()
     assert left == [], f"processes of the command left: {left}"
+
+
+# ------------------------------------------------------------------------------------------------ the CSV tail
+
+
+def run_data_equal(a, b) -> bool:
+    """Every field of two RunData: arrays by dtype, shape and value (NaN = NaN), the rest by ==."""
+    import dataclasses
+
+    def same(x, y) -> bool:
+        if isinstance(x, dict) and isinstance(y, dict):
+            return x.keys() == y.keys() and all(same(x[k], y[k]) for k in x)
+        if isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
+            x, y = np.asarray(x), np.asarray(y)
+            return (x.dtype == y.dtype and x.shape == y.shape
+                    and np.array_equal(x, y, equal_nan=x.dtype.kind == "f"))
+        return x == y
+    return all(same(getattr(a, f.name), getattr(b, f.name)) for f in dataclasses.fields(a) if f.name != "obstacles")
+
+
+def copy_in_pieces(source: Path, target: Path, seed: int, after_each=None) -> None:
+    """Write ``source``'s CSVs into ``target`` as a run does (headers and config.yaml first), in random pieces
+    that cut lines and line ends anywhere; ``after_each()`` runs between pieces."""
+    rng = np.random.default_rng(seed)
+    target.mkdir(exist_ok=True)
+    data = {name: (source / name).read_bytes() for name in ("trajectories.csv", "metrics.csv")}
+    files = {name: open(target / name, "wb") for name in data}
+    try:
+        for name, blob in data.items():
+            header = blob.index(b"\n") + 1
+            files[name].write(blob[:header])
+            files[name].flush()
+            data[name] = blob[header:]
+        for name in ("summary.json", "config.yaml"):
+            (target / name).write_bytes((source / name).read_bytes())
+        offsets = dict.fromkeys(data, 0)
+        while any(offsets[name] < len(blob) for name, blob in data.items()):
+            for name, blob in data.items():
+                size = int(rng.integers(1, 4000))
+                files[name].write(blob[offsets[name]:offsets[name] + size])
+                files[name].flush()
+                offsets[name] += size
+            if after_each is not None:
+                after_each()
+    finally:
+        for f in files.values():
+            f.close()
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_tail_parses_what_load_run_reads(run_dir, tmp_path, seed):
+    from fishuav_swarm.viz.plot import load_run
+    from fishuav_swarm.viz.run_tail import RunTail
+
+    tail = RunTail(tmp_path / "run")
+    copy_in_pieces(run_dir, tmp_path / "run", seed, tail.poll)
+    tables = tail.tables()
+    assert tables is not None, tail.failed
+    assert run_data_equal(load_run(tmp_path / "run", tables), load_run(tmp_path / "run"))
+    assert len(tail._trajectories.blocks) > 5  # parsed as it grew, not at the end
+
+
+def test_the_tail_with_crlf_lines_and_a_half_written_last_row(run_dir, tmp_path):
+    from fishuav_swarm.viz.plot import load_run
+    from fishuav_swarm.viz.run_tail import RunTail
+
+    source = tmp_path / "source"
+    source.mkdir()
+    for name in ("summary.json", "config.yaml"):
+        (source / name).write_bytes((run_dir / name).read_bytes())
+    for name in ("trajectories.csv", "metrics.csv"):
+        text = (run_dir / name).read_bytes().replace(b"\n", b"\r\n")
+        (source / name).write_bytes(text[:-37])  # a killed run: its last row cut short
+    tail = RunTail(tmp_path / "run")
+    copy_in_pieces(source, tmp_path / "run", 5, tail.poll)
+    tables = tail.tables()
+    assert tables is not None, tail.failed
+    assert run_data_equal(load_run(tmp_path / "run", tables), load_run(tmp_path / "run"))
+
+
+def test_the_tail_never_reads_an_earlier_runs_files_and_gives_up_on_a_shortened_file(run_dir, tmp_path):
+    from fishuav_swarm.viz.plot import load_run
+    from fishuav_swarm.viz.run_tail import RunTail
+
+    out = tmp_path / "run"
+    out.mkdir()
+    for name in ("trajectories.csv", "metrics.csv", "summary.json", "config.yaml"):
+        (out / name).write_bytes((run_dir / name).read_bytes())  # an earlier run in the same directory
+    old = time.time_ns() - 10**9
+    os.utime(out / "config.yaml", ns=(old, old))
+    tail = RunTail(out)
+    tail.poll()
+    assert tail._trajectories.offset == 0  # not this run's files
+    for name in ("trajectories.csv", "metrics.csv"):  # this run truncates them, as the run writer does
+        (out / name).write_bytes(b"")
+    copy_in_pieces(run_dir, out, 3, tail.poll)
+    tables = tail.tables()
+    assert tables is not None and run_data_equal(load_run(out, tables), load_run(out))
+
+    shortened = RunTail(tmp_path / "again")
+    copy_in_pieces(run_dir, tmp_path / "again", 4, shortened.poll)
+    blob = (tmp_path / "again" / "trajectories.csv").read_bytes()
+    (tmp_path / "again" / "trajectories.csv").write_bytes(blob[: len(blob) // 2])
+    assert shortened.tables() is None and "shortened" in shortened.failed
+
+
+def test_the_figure_process_tails_a_run_written_after_it_started(tmp_path):
+    from fishuav_swarm.viz.plot import plot_run
+
+    out = tmp_path / "run"
+    figures = FigureProcess(lambda message: None, out)
+    args = run_cli.build_parser().parse_args(["--engine", "reference", "--scenario", "chase", "--n", "8",
+                                              "--seed", "4", "--duration", "20"])
+    run_reference(run_cli.resolve(args), vehicle=args.vehicle, duration=args.duration, out_dir=out,
+                  show_progress=False, record=False)
+    written = figures.plot(out, "off")
+    assert figures.tailed is True  # the CSVs were parsed while the run wrote them
+    reference = plot_run(out, tmp_path / "here", animation="off")
+    assert [p.name for p in written] == [p.name for p in reference]
+    for mine, theirs in zip(written, reference, strict=True):
+        if mine.suffix == ".png":
+            assert mine.read_bytes() == theirs.read_bytes(), mine.name

@@ -193,7 +193,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     out_dir = args.out or default_run_dir(config.mission.scenario)
     duration = run_duration(args, config)
-    figures = _figure_process(args)
+    figures = _figure_process(args, out_dir)
     previous = signal.signal(signal.SIGTERM, _interrupt)
     # Ctrl-C too, even when a non-interactive shell started us with SIGINT ignored (`cmd &`)
     previous_int = signal.signal(signal.SIGINT, signal.default_int_handler)
@@ -227,9 +227,10 @@ def main(argv: list[str] | None = None) -> int:
     return 130 if summary["interrupted"] else 0
 
 
-def _figure_process(args: argparse.Namespace):
-    """A :class:`~fishuav_swarm.viz.figure_process.FigureProcess` forked now, to import matplotlib while a
-    reference run flies (None: no figures, the ROS engine, ``FISHUAV_FIGURE_PROCESS=0`` or no safe fork)."""
+def _figure_process(args: argparse.Namespace, out_dir: Path):
+    """A :class:`~fishuav_swarm.viz.figure_process.FigureProcess` forked now, to import matplotlib (and parse
+    ``out_dir``'s CSVs as they are written) while a reference run flies (None: no figures, the ROS engine,
+    ``FISHUAV_FIGURE_PROCESS=0`` or no safe fork)."""
     if args.no_plot or args.engine != "reference" or os.environ.get(FIGURE_PROCESS_ENV, "1") == "0":
         return None
     if not hasattr(os, "fork") or threading.active_count() > 1:
@@ -237,7 +238,7 @@ def _figure_process(args: argparse.Namespace):
     from fishuav_swarm.viz.figure_process import FigureProcess  # noqa: PLC0415
 
     try:
-        return FigureProcess(_plot_log)
+        return FigureProcess(_plot_log, out_dir)
     except OSError:  # no fork (resources): the figures are drawn here after the run
         return None
 

@@ -8,10 +8,12 @@ run, :meth:`FigureProcess.plot` sends it the run directory; it runs :func:`~fish
 command's own process draws: the same function, the same files.
 
 It is used only where forking is safe (``fork`` exists, no other Python thread runs, not a daemonic worker).
-If the child is gone without an answer (killed), :meth:`plot` returns None and the caller plots in its own
-process; a figure that fails in the child raises :class:`FigureError` with the child's message. The child
-ignores SIGINT (Ctrl-C reaches the whole process group): an interrupted run still gets its figures, and a
-Ctrl-C while the figures are drawn stops the child (SIGTERM) and the command.
+While it waits it parses the run's CSVs as they are written (:class:`~fishuav_swarm.viz.run_tail.RunTail`), so
+that loading the run costs only its last block afterwards. If the child is gone without an answer (killed),
+:meth:`plot` returns None and the caller plots in its own process; a figure that fails in the child raises
+:class:`FigureError` with the child's message. The child ignores SIGINT (Ctrl-C reaches the whole process
+group): an interrupted run still gets its figures, and a Ctrl-C while the figures are drawn stops the child
+(SIGTERM) and the command.
 """
 
 from __future__ import annotations
@@ -20,9 +22,12 @@ import contextlib
 import os
 import signal
 import sys
+import time
 from collections.abc import Callable
 from multiprocessing.connection import Connection, Pipe
 from pathlib import Path
+
+TAIL_INTERVAL_S = 0.25  # how often the waiting child parses what the run has appended to its CSVs
 
 
 class FigureError(RuntimeError):
@@ -32,17 +37,19 @@ class FigureError(RuntimeError):
 class FigureProcess:
     """A forked child with matplotlib imported, waiting to plot one run directory (see the module docstring)."""
 
-    def __init__(self, log: Callable[[str], None]) -> None:
+    def __init__(self, log: Callable[[str], None], run_dir: str | Path | None = None) -> None:
         for stream in (sys.stdout, sys.stderr):  # else the child inherits (and may print) our unflushed text
             stream.flush()
+        since_ns = time.time_ns()  # files of run_dir older than this are an earlier run's
         parent_end, child_end = Pipe(duplex=True)
         pid = os.fork()
         if pid == 0:  # pragma: no cover (the child; the tests see it through its answers)
             parent_end.close()
-            _serve(child_end, log)
+            _serve(child_end, log, None if run_dir is None else Path(run_dir), since_ns)
         child_end.close()
         self.pid = pid
         self._connection: Connection | None = parent_end
+        self.tailed: bool | None = None  # after plot: whether the CSVs came from the tail (else from the files)
 
     def plot(self, run_dir: str | Path, animation: str) -> list[Path] | None:
         """``plot_run(run_dir, animation=animation)`` in the child: the written paths, or None if the child is
@@ -65,7 +72,8 @@ class FigureProcess:
             self._reap()
         if status != "ok":
             raise FigureError(payload)
-        return [Path(p) for p in payload]
+        paths, self.tailed = payload
+        return [Path(p) for p in paths]
 
     def cancel(self) -> None:
         """No figures after all (an error, ``--no-plot`` decided late): the child exits. Idempotent."""
@@ -86,26 +94,35 @@ class FigureProcess:
             os.waitpid(self.pid, 0)
 
 
-def _serve(connection: Connection, log: Callable[[str], None]) -> None:
-    """The child: import the plotting module, wait for a run directory (or None), plot it, answer, exit."""
+def _serve(connection: Connection, log: Callable[[str], None], run_dir: Path | None, since_ns: int) -> None:
+    """The child: import the plotting module, parse ``run_dir``'s CSVs as they grow while it waits for a run
+    directory (or None), plot it, answer, exit."""
     code = 0
     try:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
+        tail = None
         try:
             from fishuav_swarm.viz.plot import plot_run  # noqa: PLC0415 (the import this process is for)
+            from fishuav_swarm.viz.run_tail import RunTail  # noqa: PLC0415
+
+            tail = None if run_dir is None else RunTail(run_dir, since_ns)
         except BaseException as exc:  # noqa: BLE001 (answered when asked)
             plot_run, import_error = None, f"{type(exc).__name__}: {exc}"
         try:
+            while tail is not None and not connection.poll(TAIL_INTERVAL_S):
+                tail.poll()
             request = connection.recv()
         except (EOFError, OSError):
             request = None
         if request is not None:
-            run_dir, animation = request
+            asked, animation = request
             if plot_run is None:
                 answer = ("error", import_error)
             else:
+                tables = tail.tables() if tail is not None and Path(asked) == run_dir else None
                 try:
-                    answer = ("ok", [str(p) for p in plot_run(run_dir, animation=animation, log=log)])
+                    answer = ("ok", ([str(p) for p in plot_run(asked, animation=animation, log=log, tables=tables)],
+                                     tables is not None))
                 except Exception as exc:  # noqa: BLE001 (the parent prints it as the in-process path does)
                     answer = ("error", str(exc))
             with contextlib.suppress(OSError):

@@ -220,8 +220,15 @@ def _read_csv(path: Path, numeric: Sequence[str], text: Sequence[str] = (),
     """
     lines = path.read_text().split("\n")  # universal newlines: the csv module's \r\n is \n here
     header = lines[0].split(",") if lines[0] else []
+    return header, parse_csv_rows(header, lines[1:], numeric, text, blank)
+
+
+def parse_csv_rows(header: list[str], lines: Sequence[str], numeric: Sequence[str], text: Sequence[str] = (),
+                   blank: dict[str, float] | None = None) -> dict[str, np.ndarray]:
+    """:func:`_read_csv`'s columns of the data ``lines`` (no header, no line ends) under ``header``; each line
+    is parsed on its own, so the rows of a file parsed in pieces are those of the file parsed at once."""
     commas = len(header) - 1
-    body = [line for line in lines[1:] if line.count(",") == commas and line]
+    body = [line for line in lines if line.count(",") == commas and line]
     col = {name: i for i, name in enumerate(header)}
     out: dict[str, np.ndarray] = {name: np.array([]) for name in numeric if name in col}
     usecols = [col[name] for name in out]
@@ -239,11 +246,21 @@ def _read_csv(path: Path, numeric: Sequence[str], text: Sequence[str] = (),
         if name in col:
             i = col[name]
             out[name] = np.array([line.split(",", i + 1)[i] for line in body], dtype=str)
-    return header, out
+    return out
 
 
-def load_run(run_dir: str | Path) -> RunData:
-    """Read a run directory; raises :class:`NotARunError` saying what is missing."""
+TRAJECTORY_COLUMNS = {"numeric": ("t", "agent", "x", "y", "z", "zone"), "text": ("role",), "blank": {"zone": 0.0}}
+"""What :func:`load_run` reads of trajectories.csv (every column of metrics.csv is read, as numbers)."""
+
+CsvTables = dict[str, tuple[list[str], dict[str, np.ndarray]]]  # file name -> (header, columns)
+
+
+def load_run(run_dir: str | Path, tables: CsvTables | None = None) -> RunData:
+    """Read a run directory; raises :class:`NotARunError` saying what is missing.
+
+    ``tables``: trajectories.csv and metrics.csv already parsed (:class:`~fishuav_swarm.viz.run_tail.RunTail`
+    reads them while the run is written), as :func:`_read_csv` returns them; the rest is read here.
+    """
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise NotARunError(f"{run_dir} is not a directory")
@@ -253,7 +270,9 @@ def load_run(run_dir: str | Path) -> RunData:
             raise NotARunError(f"{run_dir} is not a run directory: no {path.name} "
                                "(expected the output of python -m fishuav_swarm.run)")
     try:
-        header, columns = _read_csv(traj_path, ("t", "agent", "x", "y", "z", "zone"), ("role",), blank={"zone": 0.0})
+        header, columns = (tables["trajectories.csv"] if tables else
+                           _read_csv(traj_path, TRAJECTORY_COLUMNS["numeric"], TRAJECTORY_COLUMNS["text"],
+                                     blank=TRAJECTORY_COLUMNS["blank"]))
     except ValueError as exc:
         raise NotARunError(f"{traj_path} is not a fishuav trajectories file ({exc})") from exc
     missing = [c for c in ("t", "agent", "x", "y", "z") if c not in header]
@@ -284,12 +303,15 @@ def load_run(run_dir: str | Path) -> RunData:
         attackers[index, step[is_attacker]] = xyz[is_attacker]
         attacker = attackers[0]
 
-    with open(metrics_path, newline="") as f:
-        names = next(csv.reader(f), [])
+    if tables:
+        names = tables["metrics.csv"][0]
+    else:
+        with open(metrics_path, newline="") as f:
+            names = next(csv.reader(f), [])
     if "t" not in names:
         raise NotARunError(f"{metrics_path} has no column 't': not a fishuav metrics file")
     try:
-        _, metrics = _read_csv(metrics_path, names)
+        metrics = tables["metrics.csv"][1] if tables else _read_csv(metrics_path, names)[1]
     except ValueError as exc:
         raise NotARunError(f"{metrics_path} is not a fishuav metrics file ({exc})") from exc
     summary: dict[str, Any] = {}
@@ -1570,7 +1592,7 @@ def write_figures(data: RunData, out: Path, processes: int | None = None, log: A
 
 
 def plot_run(run_dir: str | Path, out_dir: str | Path | None = None, animation: bool | str = True,
-             log: Any = None) -> list[Path]:
+             log: Any = None, tables: CsvTables | None = None) -> list[Path]:
     """Write the figures, report (and GIF) of ``run_dir`` to ``out_dir`` (default ``run_dir/figures``).
 
     ``animation``: True or "wait" renders ``flight.gif`` here; "background" starts :func:`start_animation`
@@ -1578,10 +1600,11 @@ def plot_run(run_dir: str | Path, out_dir: str | Path | None = None, animation: 
     is among the returned paths but appears when the process is done; a GIF of an earlier plot is removed
     first); False or "off": no GIF. Returns the written paths (report last). Raises :class:`NotARunError`
     if ``run_dir`` is not a run. ``log(message)`` receives progress and skip messages (default: stderr).
+    ``tables``: the run's CSVs already parsed (see :func:`load_run`).
     """
     mode = animation_mode(animation)
     log = log or (lambda message: print(message, file=sys.stderr))
-    data = load_run(run_dir)
+    data = load_run(run_dir, tables)
     out = Path(out_dir) if out_dir is not None else Path(run_dir) / "figures"
     out.mkdir(parents=True, exist_ok=True)
     written = write_figures(data, out, log=log)
