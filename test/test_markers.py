@@ -337,3 +337,28 @@ def test_a_static_target_never_draws_a_path():
     for i in range(5):
         array = view.update(0.1 * i, IDS, POSITIONS, ZONES, TARGET, ATTACKER, R_P, EDGES)
     assert not [mk for mk in array.markers if mk.ns == markers.NS_TARGET_PATH] and view.target_path is None
+
+
+@pytest.mark.parametrize("ids", [IDS, [0, -1, 2, 3, 4], [0, 1, 2, 2**31, 4], [0, 1, 1, 3, 4]],
+                         ids=["valid", "negative", "too_large", "duplicate"])
+@pytest.mark.parametrize("dtype", [np.int64, np.int32, np.uint64])
+def test_scene_takes_an_integer_id_array_as_it_takes_the_ints(ids, dtype):
+    """The array fast path (EngineBag passes the fleet's ids as an array): the same Scene, the same errors."""
+    if dtype is not np.int64 and any(k < 0 or k > np.iinfo(dtype).max for k in ids):
+        pytest.skip("not representable in this dtype")
+    array = np.array(ids, dtype=dtype)
+    args = (STAMP, None, POSITIONS, ZONES, TARGET, ATTACKER, R_P, EDGES, FOOD, ATTACKER_EST)
+
+    def outcome(uav_ids):
+        try:
+            return markers.scene(args[0], uav_ids, *args[2:])
+        except ValueError as exc:
+            return str(exc)
+
+    from_array, from_items = outcome(array), outcome(tuple(array))  # the loop sees the array's own scalars
+    if isinstance(from_items, str):
+        assert from_array == from_items
+        return
+    assert from_array.uav_ids == from_items.uav_ids == tuple(int(k) for k in ids)
+    assert all(type(k) is int for k in from_array.uav_ids)
+    assert markers.scene(args[0], list(ids), *args[2:]).uav_ids == from_array.uav_ids

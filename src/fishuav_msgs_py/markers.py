@@ -247,11 +247,19 @@ def scene(stamp_s: float, uav_ids: Sequence[int], uav_positions: np.ndarray, zon
     stamp_s = float(stamp_s)
     if not math.isfinite(stamp_s) or stamp_s < 0.0:
         raise ValueError(f"stamp must be finite and non-negative, got {stamp_s!r}")
-    ids = tuple(uav_ids)
-    for k in ids:
-        if isinstance(k, bool) or not isinstance(k, numbers.Integral) or not 0 <= k <= _INT32_MAX:
+    if isinstance(uav_ids, np.ndarray) and uav_ids.ndim == 1 and uav_ids.dtype.kind in "iu":
+        # an integer array (a fleet's ids): the same checks, on the array (per id, isinstance costs ~4 ms at N = 1000)
+        out_of_range = (uav_ids < 0) | (uav_ids > _INT32_MAX)
+        if out_of_range.any():
+            k = uav_ids[int(np.argmax(out_of_range))]
             raise ValueError(f"agent id must be an integer in 0..{_INT32_MAX}, got {k!r}")
-    ids = tuple(int(k) for k in ids)
+        ids = tuple(uav_ids.tolist())
+    else:
+        ids = tuple(uav_ids)
+        for k in ids:
+            if isinstance(k, bool) or not isinstance(k, numbers.Integral) or not 0 <= k <= _INT32_MAX:
+                raise ValueError(f"agent id must be an integer in 0..{_INT32_MAX}, got {k!r}")
+        ids = tuple(int(k) for k in ids)
     if len(set(ids)) != len(ids):
         raise ValueError(f"agent ids must be unique, got {list(ids)}")
     n = len(ids)

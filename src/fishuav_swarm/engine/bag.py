@@ -180,7 +180,7 @@ class EngineBag:
             return
         # markers.scene validates everything; the edges (from the adjacency: rows in 0..N-1 by construction)
         # go in afterwards, as turning thousands of pairs into its list of tuples costs more than the encoding
-        s = markers.scene(t, np.asarray(ids).tolist(), *args[2:7], None, *args[8:], obstacles=self.obstacles)
+        s = markers.scene(t, np.asarray(ids), *args[2:7], None, *args[8:], obstacles=self.obstacles)
         s = dataclasses.replace(s, edges=edges)
         if self.scene.path is not None:
             self.scene.path.add(s.target)
