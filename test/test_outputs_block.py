@@ -121,8 +121,11 @@ def synthetic_steps(rng: np.random.Generator, attackers: int):
 
 
 @pytest.mark.parametrize(("attackers", "block_steps", "process"),
-                         [(a, b, False) for a in (0, 1, 3) for b in (1, 2, 4, 100)] + [(0, 2, True), (3, 1, True)])
-def test_block_writer_writes_the_oracles_bytes_on_odd_values(tmp_path, attackers, block_steps, process):
+                         [(a, b, False) for a in (0, 1, 3) for b in (1, 2, 4, 100)]
+                         + [(0, 2, "fork"), (3, 1, "fork"), (0, 2, "spawn"), (3, 1, "spawn")])
+def test_block_writer_writes_the_oracles_bytes_on_odd_values(tmp_path, monkeypatch, attackers, block_steps, process):
+    if process:  # a forked child where that is safe, else a spawned one: both paths
+        monkeypatch.setattr(outputs, "fork_is_safe", lambda: process == "fork")
     rng = np.random.default_rng(attackers * 10 + block_steps)
     steps = list(synthetic_steps(rng, attackers))
     ours = RunWriter(tmp_path, attackers, block_steps=block_steps, block_seconds=None, process=process)

@@ -4,6 +4,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import datetime as _dt
@@ -149,9 +150,10 @@ class RunWriter(RowWriter):
     object array) and written. :meth:`flush` and :meth:`close` write what is held, so a run that ends, is
     interrupted (``KeyboardInterrupt``) or fails loses nothing; only a killed process loses its last block.
 
-    ``process``: format and write the blocks in a child process (``spawn``; it ignores SIGINT, finishes what
-    it was sent, and quits when this process is gone): ``repr`` of N = 1000 rows of floats costs milliseconds
-    per step, which then run on another core. :meth:`close` waits for it and raises if it failed.
+    ``process``: format and write the blocks in a child process (forked where :func:`fork_is_safe`, else
+    spawned; it ignores SIGINT, finishes what it was sent, and quits when this process is gone): ``repr`` of
+    N = 1000 rows of floats costs milliseconds per step, which then run on another core. The blocks go through
+    a pipe (no feeder thread here). :meth:`close` waits for it and raises if it failed.
     """
 
     def __init__(self, out_dir: Path, attackers: int = 1, *, block_steps: int = BLOCK_STEPS,
@@ -171,12 +173,13 @@ class RunWriter(RowWriter):
 
             for f in (self._traj_file, self._metric_file):  # the headers; the child appends the rows
                 f.close()
-            context = multiprocessing.get_context("spawn")
-            self._blocks = context.Queue()
+            context = multiprocessing.get_context("fork" if fork_is_safe() else "spawn")
+            child_end, self._blocks = context.Pipe(duplex=False)
             self._worker = context.Process(target=_block_worker, name=f"RunWriter[{self.out_dir.name}]",
-                                           args=(self._blocks, str(self._traj_file.name),
+                                           args=(child_end, self._blocks, str(self._traj_file.name),
                                                  str(self._metric_file.name), os.getpid()), daemon=True)
             self._worker.start()
+            child_end.close()
 
     def write_step(self, t: float, agent_ids: np.ndarray, positions: np.ndarray, velocities: np.ndarray,
                    zones: np.ndarray, w_food: np.ndarray, w_attacker: np.ndarray,
@@ -212,7 +215,7 @@ class RunWriter(RowWriter):
         """Format and write the steps held (or send them to the child process), then flush the files."""
         if self._held and self._worker is not None:
             held, self._held = self._held, []
-            self._blocks.put(held)
+            self._blocks.send(held)
         elif self._held and not self._traj_file.closed:
             held, self._held = self._held, []
             self._traj_file.write(_trajectory_text(held))
@@ -225,34 +228,48 @@ class RunWriter(RowWriter):
         self.flush()
         worker, self._worker = self._worker, None
         if worker is not None:
-            self._blocks.put(None)
-            worker.join()
+            with contextlib.suppress(BrokenPipeError, ConnectionResetError):
+                self._blocks.send(None)
             self._blocks.close()
+            worker.join()
             if worker.exitcode != 0:
                 raise RuntimeError(f"the CSV writer process of {self.out_dir} failed (exit code {worker.exitcode})")
         super().close()
 
 
-def _block_worker(blocks: Any, trajectory_path: str, metric_path: str, parent: int) -> None:
+def _block_worker(blocks: Any, parent_end: Any, trajectory_path: str, metric_path: str, parent: int) -> None:
     """The child of ``RunWriter(process=True)``: append every block it is sent until None (or its parent is gone)."""
-    import queue  # noqa: PLC0415
     import signal  # noqa: PLC0415
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group: the parent closes us
+    if parent_end is not None:
+        parent_end.close()  # a forked child holds the parent's end too: without this, no end of file
     with open(trajectory_path, "a", newline="") as trajectories, open(metric_path, "a", newline="") as metrics:
         while True:
-            try:
-                held = blocks.get(timeout=1.0)
-            except queue.Empty:
+            if not blocks.poll(1.0):
                 if os.getppid() != parent:
                     return
                 continue
+            try:
+                held = blocks.recv()
+            except EOFError:
+                return
             if held is None:
                 return
             trajectories.write(_trajectory_text(held))
             metrics.write(_metric_text(held))
             trajectories.flush()
             metrics.flush()
+
+
+def fork_is_safe() -> bool:
+    """Whether this process may fork a worker: ``fork`` exists, no other Python thread runs (a fork copies only
+    the calling thread, and any lock another one holds), and it is not a daemonic ``multiprocessing`` worker."""
+    import multiprocessing  # noqa: PLC0415
+    import threading  # noqa: PLC0415
+
+    return ("fork" in multiprocessing.get_all_start_methods() and threading.active_count() == 1
+            and not multiprocessing.current_process().daemon)
 
 
 def _trajectory_text(held: list[_Step]) -> str:

@@ -19,7 +19,7 @@ from typing import Any, NoReturn
 
 from fishuav_dynamics import ConfigError
 from fishuav_swarm.config import RunConfig, check_vehicle_kind, load_config, scenario_names
-from fishuav_swarm.outputs import default_run_dir, summary_table
+from fishuav_swarm.outputs import default_run_dir, fork_is_safe, summary_table
 
 LAYOUTS = ("packed", "agent", "node", "single")  # fishuav_swarm.launch.launcher.LAYOUTS (imported lazily)
 
@@ -233,7 +233,7 @@ def _figure_process(args: argparse.Namespace, out_dir: Path):
     ``FISHUAV_FIGURE_PROCESS=0`` or no safe fork)."""
     if args.no_plot or args.engine != "reference" or os.environ.get(FIGURE_PROCESS_ENV, "1") == "0":
         return None
-    if not hasattr(os, "fork") or threading.active_count() > 1:
+    if not fork_is_safe():
         return None
     from fishuav_swarm.viz.figure_process import FigureProcess  # noqa: PLC0415
 

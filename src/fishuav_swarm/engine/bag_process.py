@@ -22,24 +22,19 @@ import multiprocessing
 import os
 import signal
 import sys
-import threading
 import traceback
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from fishuav_swarm.outputs import fork_is_safe
+
 ENCODERS = ("cdr", "rclpy")  # EngineBag's encoders
 MAX_PENDING = 20_000  # messages (~15 MB of odometry) queued for the writer before a step waits
 BAG_PROCESS_ENV = "FISHUAV_BAG_PROCESS"  # "0": write the bag in the engine's process (in its writer thread)
 STATE_COLUMNS = ("position", "velocity", "euler", "body_rates")  # what EngineBag.write_state encodes
 _CLOSE = None  # the parent's last message
-
-
-def fork_is_safe() -> bool:
-    """Whether this process may fork a worker: ``fork`` exists, no other Python thread runs, not a daemon."""
-    return ("fork" in multiprocessing.get_all_start_methods() and threading.active_count() == 1
-            and not multiprocessing.current_process().daemon)
 
 
 def check_options(*, marker_every: int = 1, encoder: str = "cdr", max_pending: int = MAX_PENDING,
