@@ -347,3 +347,18 @@ def test_the_figure_process_tails_a_run_written_after_it_started(tmp_path):
     for mine, theirs in zip(written, reference, strict=True):
         if mine.suffix == ".png":
             assert mine.read_bytes() == theirs.read_bytes(), mine.name
+
+
+def test_large_fleets_format_their_csvs_in_a_child_process(monkeypatch):
+    from fishuav_swarm.engine import reference
+
+    monkeypatch.delenv(reference.CSV_PROCESS_ENV, raising=False)
+    monkeypatch.setattr(reference, "fork_is_safe", lambda: True)
+    assert not reference.csv_process(reference.CSV_PROCESS_MIN_AGENTS - 1)
+    assert reference.csv_process(reference.CSV_PROCESS_MIN_AGENTS)
+    monkeypatch.setattr(reference, "fork_is_safe", lambda: False)
+    assert not reference.csv_process(1000)  # no spawned child by default: its start-up costs ~1 s
+    monkeypatch.setenv(reference.CSV_PROCESS_ENV, "1")
+    assert reference.csv_process(3)
+    monkeypatch.setenv(reference.CSV_PROCESS_ENV, "0")
+    assert not reference.csv_process(1000)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import time
 from pathlib import Path
 from typing import Any
@@ -21,10 +22,12 @@ from fishuav_dynamics.core.wind import WindModel
 from fishuav_msgs_py.codecs import odometry_velocity
 from fishuav_swarm.config import RunConfig, check_vehicle_kind
 from fishuav_swarm.core import agent, lattice, rng, target, world
-from fishuav_swarm.outputs import RunWriter
+from fishuav_swarm.outputs import RunWriter, fork_is_safe
 from fishuav_swarm.viz.progress import Progress
 
 VEHICLE_KINDS = ("dynamic", "kinematic")
+CSV_PROCESS_ENV = "FISHUAV_CSV_PROCESS"  # "1" / "0": CSVs formatted in a child process or not, whatever N
+CSV_PROCESS_MIN_AGENTS = 200  # from this N the CSVs are formatted in a child process (see csv_process)
 SHAPE_KEYS = ("order", "polarisation", "union", "safety")  # summary.json swarm_shape: time means of these columns
 
 
@@ -301,7 +304,8 @@ def run_reference(config: RunConfig, *, vehicle: str = "dynamic", duration: floa
     engine = ReferenceEngine(config, vehicle)
     duration = config.mission.max_time if duration is None else duration
     n_steps = int(math.ceil(duration / config.swarm.dt - 1e-9))
-    writer = RunWriter(Path(out_dir), attackers=engine.k) if out_dir is not None else None
+    writer = (RunWriter(Path(out_dir), attackers=engine.k, process=csv_process(len(engine.alive)))
+              if out_dir is not None else None)
     if writer:
         writer.write_config(config.to_ros_params_yaml())
     progress = Progress(duration) if show_progress else None
@@ -352,6 +356,15 @@ def run_reference(config: RunConfig, *, vehicle: str = "dynamic", duration: floa
         if bag:
             bag.close()
     return summary
+
+
+def csv_process(n: int) -> bool:
+    """Whether a run of ``n`` UAVs formats its CSVs in a child process (``RunWriter(process=True)``): from
+    ``CSV_PROCESS_MIN_AGENTS`` UAVs where forking is safe; ``FISHUAV_CSV_PROCESS=1`` / ``0`` decides instead."""
+    choice = os.environ.get(CSV_PROCESS_ENV, "").strip()
+    if choice in ("0", "1"):
+        return choice == "1"
+    return n >= CSV_PROCESS_MIN_AGENTS and fork_is_safe()
 
 
 def capture_counts(capture_attackers: list[int], attackers: int) -> dict[str, float]:
