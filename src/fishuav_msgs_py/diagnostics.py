@@ -3,8 +3,8 @@
 One ``DiagnosticStatus`` per node: ``name`` = the node's fully qualified name, ``hardware_id`` = ``fishuav``,
 ``level`` OK while nothing was rejected and WARN after, ``message`` = the total, and one ``KeyValue`` per
 rejection reason (``rejected/<reason>`` = count) plus ``rejected/total``. A node publishes at most once per
-``period`` when its counts changed, and a steady timer flushes the last change, so the final counts of a
-burst always go out. Read it with ``python -m fishuav_msgs_py.topic echo /diagnostics`` or rqt/Foxglove.
+``period`` when its counts changed, and a steady timer (created with the first rejection: a node that rejects
+nothing has no timer to wake it) flushes the last change, so the final counts of a burst always go out. Read it with ``python -m fishuav_msgs_py.topic echo /diagnostics`` or rqt/Foxglove.
 """
 
 from __future__ import annotations
@@ -59,11 +59,17 @@ class RejectionDiagnostics:
         self._dirty = False
         self._last = -float("inf")
         self.published = 0
-        node.create_timer(period, self.flush, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._timer = None  # created by the first update: a node that rejects nothing never wakes up for it
+
+    def _arm(self) -> None:
+        """The steady flush timer, once something was rejected (before that there is nothing to flush)."""
+        if self._timer is None:
+            self._timer = self.node.create_timer(self.period, self.flush, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def update(self, by_reason: Mapping[str, int]) -> None:
         """The counts changed: publish now unless one went out within the last period (then the timer does)."""
         self._counts, self._dirty = by_reason, True
+        self._arm()
         if time.monotonic() - self._last >= self.period:
             self.flush()
 

@@ -41,6 +41,14 @@ from fishuav_swarm.nodes.common import (
 
 NODE_NAME = "diffusion"
 STARTUP_GRACE = 2.0  # the first step's neighbour wait, in neighbour timeouts
+TIMEOUT_CHECKS = 20  # wall checks per neighbour timeout (a 4 s timeout: every 0.2 s, not 80 wake-ups)
+MIN_CHECK_PERIOD = 0.05  # s: the check period of short timeouts (tests)
+
+
+def timeout_check_period(neighbor_timeout: float) -> float:
+    """Wall seconds between two neighbour-timeout checks: a twentieth of the timeout, at least 0.05 s (a
+    silent neighbour is left out at most 5 % of the timeout late)."""
+    return max(MIN_CHECK_PERIOD, float(neighbor_timeout) / TIMEOUT_CHECKS)
 
 
 def node_specs(agent_id: int, neighbor_cache: int = 4, neighbor_timeout: float = 5.0) -> list[ParameterSpec]:
@@ -99,7 +107,8 @@ class DiffusionNode(Node):
         self.create_subscription(Float64MultiArray, names.sensing_topic(self.agent_id), self.on_sensing,
                                  qos.READER_QOS, raw=True)
         self.create_subscription(Float64MultiArray, names.STATUS, self.on_status, qos.STATUS_READER_QOS, raw=True)
-        self.create_timer(0.05, self._check_timeout, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.create_timer(timeout_check_period(self.neighbor_timeout), self._check_timeout,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     # ------------------------------------------------------------------ inputs
     def _acceptable_step(self, step: int | None, what: str) -> bool:
