@@ -4,7 +4,8 @@ One ``DiagnosticStatus`` per node: ``name`` = the node's fully qualified name, `
 ``level`` OK while nothing was rejected and WARN after, ``message`` = the total, and one ``KeyValue`` per
 rejection reason (``rejected/<reason>`` = count) plus ``rejected/total``. A node publishes at most once per
 ``period`` when its counts changed, and a steady timer (created with the first rejection: a node that rejects
-nothing has no timer to wake it) flushes the last change, so the final counts of a burst always go out. Read it with ``python -m fishuav_msgs_py.topic echo /diagnostics`` or rqt/Foxglove.
+nothing has no timer to wake it) flushes the last change, so the final counts of a burst always go out.
+Read it with ``python -m fishuav_msgs_py.topic echo /diagnostics`` or rqt/Foxglove.
 """
 
 from __future__ import annotations
