@@ -130,17 +130,55 @@ def _cdr_prefix(dims: tuple[tuple[str, int, int], ...], count: int) -> bytes:
     return bytes(out)
 
 
-def encode_cdr(schema: RecordSchema, values: Mapping[str, object]) -> bytes:
-    """:func:`encode` as CDR bytes, ready for ``publish`` (no message object); ``deserialize_message`` of them
-    equals :func:`encode`'s message."""
+def encode_cdr_numpy(schema: RecordSchema, values: Mapping[str, object]) -> bytes:
+    """:func:`encode_cdr` through one float64 array per field and one concatenation (its oracle)."""
     labels, chunks = _chunks(schema, values)
     key, dims = _layout_dims(schema, labels, chunks)
+    return _prefix(key, dims) + np.concatenate(chunks).tobytes() if chunks else _prefix(key, dims)
+
+
+def _prefix(key: tuple, dims: tuple[tuple[str, int, int], ...]) -> bytes:
+    """The remembered CDR bytes before the doubles of the layout ``key``."""
     prefix = _encoded_prefixes.get(key)
     if prefix is None:
         if len(_encoded_prefixes) >= _LAYOUT_CACHE_SIZE:
             _encoded_prefixes.clear()
         prefix = _encoded_prefixes[key] = _cdr_prefix(dims, sum(size for _, size, _ in dims))
-    return prefix + np.concatenate(chunks).tobytes() if chunks else prefix
+    return prefix
+
+
+_F64 = struct.Struct("<d")
+_NUMBERS = (float, int, np.float64, np.int64)  # one value, packed as float(v): the bits np.asarray(v, float64) has
+_FLOAT64 = np.dtype(np.float64)
+
+
+def encode_cdr(schema: RecordSchema, values: Mapping[str, object]) -> bytes:
+    """:func:`encode` as CDR bytes, ready for ``publish`` (no message object); ``deserialize_message`` of them
+    equals :func:`encode`'s message. Each field's bytes are taken as they are (``tobytes`` of a float64 array,
+    ``struct`` of one number) and joined once: the bytes of :func:`encode_cdr_numpy`, its oracle."""
+    labels: list[str] = []
+    sizes: list[int] = []
+    parts: list[bytes] = []
+    for label, _ in schema.fields:
+        if label not in values:
+            continue  # optional fields (size rule allows 0) may be left out
+        value = values[label]
+        if type(value) in _NUMBERS:
+            parts.append(_F64.pack(float(value)))
+            sizes.append(1)
+        else:
+            if type(value) is not np.ndarray or value.dtype != _FLOAT64:
+                value = np.asarray(value, dtype=np.float64)
+            parts.append(value.tobytes())
+            sizes.append(value.size)
+        labels.append(label)
+    key = (schema.name, *labels, *sizes)
+    prefix = _encoded_prefixes.get(key)
+    if prefix is None:
+        offsets = np.cumsum([0, *sizes]).tolist()
+        prefix = _prefix(key, tuple((label, int(size), int(offset))
+                                    for label, size, offset in zip(labels, sizes, offsets, strict=False)))
+    return prefix + b"".join(parts)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -307,7 +345,23 @@ def decode(schema: RecordSchema, msg: Float64MultiArray | ParsedRecord | bytes) 
 
 
 def _check_data(schema: RecordSchema, data: np.ndarray) -> None:
-    """The data checks of a record whose layout is known valid: finite, within ±MAX_MAGNITUDE."""
+    """The data checks of a record whose layout is known valid: finite, within ±MAX_MAGNITUDE (up to
+    ``SMALL_DATA`` values as Python floats: the verdicts and reasons of :func:`_check_data_numpy`, its oracle)."""
+    if data.size > SMALL_DATA:
+        _check_data_numpy(schema, data)
+        return
+    numbers = data.tolist()
+    if not all(map(math.isfinite, numbers)):
+        raise RecordError("non_finite", f"{schema.name}: NaN or Inf in the data")
+    if numbers and max(map(abs, numbers)) > MAX_MAGNITUDE:
+        raise RecordError("out_of_range", f"{schema.name}: a value beyond ±{MAX_MAGNITUDE:g}")
+
+
+SMALL_DATA = 24  # values: beyond this NumPy's two reductions are the faster check (measured)
+
+
+def _check_data_numpy(schema: RecordSchema, data: np.ndarray) -> None:
+    """:func:`_check_data` with NumPy reductions (its oracle and its path for long records)."""
     if data.size:
         largest = np.abs(data).max()
         if not math.isfinite(largest):

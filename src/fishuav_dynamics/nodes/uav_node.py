@@ -23,7 +23,7 @@ import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import rclpy
@@ -133,6 +133,18 @@ def format_position(position: Sequence[float]) -> str:
 
 def _ns_to_msg(t_ns: int) -> TimeMsg:
     return TimeMsg(sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000)
+
+
+class _Stamp(NamedTuple):
+    """The ``sec`` / ``nanosec`` of a stamp without a message object (what the CDR encoder reads)."""
+
+    sec: int
+    nanosec: int
+
+
+def _ns_to_stamp(t_ns: int) -> _Stamp:
+    """:func:`_ns_to_msg` for :func:`codecs.odometry_cdr`: the same two integers, no rclpy message built."""
+    return _Stamp(t_ns // 1_000_000_000, t_ns % 1_000_000_000)
 
 
 def _time_ns(sim_time: float | Time | TimeMsg) -> int:
@@ -264,7 +276,7 @@ class UavNode(Node):
         """:meth:`odometry` as CDR bytes (what the lockstep publishes: no message object is built)."""
         state = self.vehicle.world()
         return codecs.odometry_cdr(state["position"][0], state["velocity"][0], state["euler"][0],
-                                   state["body_rates"][0], _ns_to_msg(self.sim_time_ns), self.child_frame_id)
+                                   state["body_rates"][0], _ns_to_stamp(self.sim_time_ns), self.child_frame_id)
 
     def tick(self, sim_time: float | Time | TimeMsg | None = None) -> Odometry:
         """Fly the last good command for one hold interval, publish and return the odometry.

@@ -81,7 +81,7 @@ def _hard_exit_later(code: int = 1) -> None:
     timer.start()
 
 
-def status_done(msg: Float64MultiArray) -> bool | None:
+def status_done(msg: Float64MultiArray | bytes) -> bool | None:
     """Whether a world status is the final one; None for a malformed status (it tells nothing)."""
     try:
         return bool(records.decode(records.STATUS, msg)["done"][0] > 0)
@@ -89,7 +89,7 @@ def status_done(msg: Float64MultiArray) -> bool | None:
         return None
 
 
-def run_is_over(msg: Float64MultiArray) -> bool:
+def run_is_over(msg: Float64MultiArray | bytes) -> bool:
     """The world's final status (a malformed status never ends a worker)."""
     return status_done(msg) is True
 
@@ -128,7 +128,7 @@ def main(argv: list[str] | None = None) -> int:
             executor.add_node(node)
         nodes[0].create_subscription(Float64MultiArray, names.STATUS,
                                      lambda msg: done.append(True) if run_is_over(msg) else None,
-                                     qos.STATUS_READER_QOS)
+                                     qos.STATUS_READER_QOS, raw=True)  # the bytes: no message object per tick
         watchdog = WorldWatchdog(nodes[0], args.world_timeout)
         with DeferredSignals() as signals:  # SIGINT / SIGTERM between callbacks, never inside one
             while not done and context.ok() and not watchdog.world_gone():

@@ -61,6 +61,17 @@ def node_specs(agent_id: int, neighbor_cache: int = 4, neighbor_timeout: float =
                 description="wall time to wait for a neighbour's exchange before combining without it [s]"))]
 
 
+def neighbors_valid(neighbors: list[int], agent_id: int) -> bool:
+    """A sensing's neighbour ids (ints) are strictly ascending and exclude the agent itself (Python ints: the
+    verdict of :func:`neighbors_valid_numpy`, its oracle, without np.diff / np.any)."""
+    return agent_id not in neighbors and all(a < b for a, b in zip(neighbors, neighbors[1:]))
+
+
+def neighbors_valid_numpy(neighbors: np.ndarray, agent_id: int) -> bool:
+    """:func:`neighbors_valid` on the int64 array (the node's old check, its oracle)."""
+    return not (agent_id in neighbors or np.any(np.diff(neighbors) <= 0))
+
+
 class DiffusionNode(Node):
     """Agent k's estimation and decision (SPEC §3–§4.5b) over ROS topics; the math is in the cores."""
 
@@ -86,6 +97,7 @@ class DiffusionNode(Node):
         self.alive = True
         self.odom: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self.sensing: dict[int, dict[str, np.ndarray]] = {}
+        self._expected: dict[int, list[int]] = {}  # step -> the sensing's neighbour ids (ints), for _progress
         self.inbox: dict[int, dict[int, dict[str, np.ndarray]]] = collections.defaultdict(dict)
         self.payload: agent.ExchangePayload | None = None
         self._observed: tuple[int, agent.Observation] | None = None  # (step, observation of that step)
@@ -152,7 +164,8 @@ class DiffusionNode(Node):
                 raise records.RecordError("wrong_agent", f"sensing for agent {fields['agent'][0]}")
             fields["neighbors"] = records.integers(fields["neighbors"], "neighbors")
             fields["sensed_ids"] = records.integers(fields["sensed_ids"], "sensed_ids")
-            if self.agent_id in fields["neighbors"] or np.any(np.diff(fields["neighbors"]) <= 0):
+            neighbors = fields["neighbors"].tolist()
+            if not neighbors_valid(neighbors, self.agent_id):
                 raise records.RecordError("bad_value", "neighbours must be ascending and exclude the agent")
             if ("attacker_direction" in fields) != (self.attackers > 0):
                 raise records.RecordError("wrong_labels", "attacker reading present/absent against the scenario")
@@ -174,7 +187,8 @@ class DiffusionNode(Node):
             return
         if self._acceptable_step(step, "sensing") and self._first(self.sensing, step, "sensing"):
             self.sensing[step] = fields
-            self._subscribe_neighbors(fields["neighbors"])
+            self._expected[step] = neighbors
+            self._subscribe_neighbors(neighbors)
             self._progress()
 
     def on_exchange(self, sender: int, msg: Float64MultiArray | bytes) -> None:
@@ -231,20 +245,20 @@ class DiffusionNode(Node):
             self.get_logger().warning(f"the world is at step {step - 1} without this agent (working on {self.step}):"
                                       f" skipping to step {step}")
         self.step, self.payload, self._observed = step, None, None
-        for store in (self.sensing, self.odom, self.inbox):
+        for store in (self.sensing, self._expected, self.odom, self.inbox):
             for old in [i for i in store if i < step]:
                 del store[old]
 
-    def _subscribe_neighbors(self, neighbors: np.ndarray) -> None:
+    def _subscribe_neighbors(self, neighbors: list[int]) -> None:
         """Subscribe to every current neighbour's exchange; keep a few former ones (LRU), drop the rest."""
-        for sender in (int(x) for x in neighbors):
+        for sender in neighbors:
             if sender in self._exchange_subs:
                 self._exchange_subs.move_to_end(sender)
                 continue
             self._exchange_subs[sender] = self.create_subscription(
                 Float64MultiArray, names.diffusion_topic(sender),
                 lambda msg, sender=sender: self.on_exchange(sender, msg), qos.EXCHANGE_READER_QOS, raw=True)
-        current = set(int(x) for x in neighbors)
+        current = set(neighbors)
         former = [s for s in self._exchange_subs if s not in current]
         for sender in former[:max(0, len(former) - self.neighbor_cache)]:
             self.destroy_subscription(self._exchange_subs.pop(sender))
@@ -281,8 +295,9 @@ class DiffusionNode(Node):
                 self._publish_exchange(i, agent.broadcast_payload(self.payload, np.array([self.agent_id]),
                                                                   self.swarm))
                 self._payload_time = time.monotonic()
-            expected = [int(x) for x in sensing["neighbors"]]
-            present = [s for s in expected if s in self.inbox.get(i, {})]
+            expected = self._expected[i]  # the sensing's neighbour ids, as ints (on_sensing)
+            inbox = self.inbox.get(i, {})
+            present = [s for s in expected if s in inbox]
             if len(present) < len(expected):
                 if not timed_out:
                     return
@@ -328,6 +343,7 @@ class DiffusionNode(Node):
             "w_attacker_noncoop": self.memory.w_attacker_noncoop[0].reshape(-1), "command": command[0]}))
         self._cmd_pub.publish(codecs.twist_stamped_cdr(command[0], stamp))
         self.sensing.pop(i, None)
+        self._expected.pop(i, None)
         self.odom.pop(i, None)
         self.inbox.pop(i, None)
         self.payload = None
