@@ -70,7 +70,9 @@ def _random_value(rng: np.random.Generator, size: int, trial: int) -> object:
     if form == 5 and size % 3 == 0 and size:
         return np.asfortranarray(values.reshape(-1, 3).T).T if trial % 2 else values.reshape(-1, 3)[:, ::1]
     if form == 6:
-        return np.round(np.clip(np.nan_to_num(values), -1e18, 1e18)).astype(np.int64) if trial % 2 else values.astype(np.float32)
+        if trial % 2:
+            return np.round(np.clip(np.nan_to_num(values), -1e18, 1e18)).astype(np.int64)
+        return values.astype(np.float32)
     return np.concatenate([values, values])[::2] if trial % 3 == 0 else values
 
 

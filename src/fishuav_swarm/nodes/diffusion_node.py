@@ -64,7 +64,7 @@ def node_specs(agent_id: int, neighbor_cache: int = 4, neighbor_timeout: float =
 def neighbors_valid(neighbors: list[int], agent_id: int) -> bool:
     """A sensing's neighbour ids (ints) are strictly ascending and exclude the agent itself (Python ints: the
     verdict of :func:`neighbors_valid_numpy`, its oracle, without np.diff / np.any)."""
-    return agent_id not in neighbors and all(a < b for a, b in zip(neighbors, neighbors[1:]))
+    return agent_id not in neighbors and all(a < b for a, b in zip(neighbors, neighbors[1:], strict=False))
 
 
 def neighbors_valid_numpy(neighbors: np.ndarray, agent_id: int) -> bool:
