@@ -125,7 +125,7 @@ class AttackerNode(Node):
             i = self.step
             alive = self.status[i]
             seen = self.inbox.get(i, {})
-            if any(int(k) not in seen for k in alive):
+            if len(seen) < len(alive) or any(int(k) not in seen for k in alive):  # O(1) first: called per odometry
                 return
             peers = self.peer_inbox.get(i, {})
             if any(j not in peers for j in self.peers):
