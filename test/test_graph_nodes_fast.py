@@ -145,3 +145,28 @@ def test_the_workers_end_of_run_test_reads_the_status_bytes_as_the_message():
         assert worker.status_done(serialize_message(msg)) is worker.status_done(msg) is bool(done)
     assert worker.status_done(b"\x00\x01\x00\x00garbage") is None
     assert worker.run_is_over(b"") is False
+
+
+def test_a_step_without_any_estimate_gives_zero_row_columns_the_metrics_take():
+    """Every agent timed out (or was lost) for a step: the world records the step with no rows, no crash
+    (the columns' width used to be inferred from the rows: reshape(0, -1) raised)."""
+    import warnings
+
+    from fishuav_swarm.core import world
+    from fishuav_swarm.nodes.world_node import stack_estimates
+
+    assert stack_estimates([], "w_attacker", 9).shape == (0, 9)
+    rows = [{"w_food": np.array([1.0, 2.0, 3.0])}, {"w_food": np.array([4.0, 5.0, 6.0])}]
+    assert np.array_equal(stack_estimates(rows, "w_food", 3), [[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]])
+    with pytest.raises(ValueError):
+        stack_estimates(rows, "w_food", 6)  # a record of the wrong length is not silently reshaped
+    none = np.zeros((0, 3))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # means of nothing
+        row = world.step_metrics(none, none, np.zeros((0, 0), dtype=bool), stack_estimates([], "zone", 1)[:, 0]
+                                 .astype(np.int64), stack_estimates([], "w_food", 3),
+                                 stack_estimates([], "w_food_noncoop", 3),
+                                 stack_estimates([], "w_attacker", 3).reshape(0, 1, 3),
+                                 stack_estimates([], "w_attacker_noncoop", 3).reshape(0, 1, 3),
+                                 np.array([50.0, 50.0, 50.0]), np.array([1.0, 1.0, 1.0]), commands_flown=none)
+    assert row["alive"] == 0.0 and row["zone_1"] == 0

@@ -67,6 +67,12 @@ def node_specs(vehicle: str, barrier_timeout: float, rtf: float) -> list[Paramet
     ]
 
 
+
+def stack_estimates(estimates: list[dict[str, np.ndarray]], label: str, width: int) -> np.ndarray:
+    """(len(estimates), width) floats of one field of the agents' estimate records; (0, width) when no agent
+    reported for the step (every one timed out or was lost), which a width inferred from the rows cannot give."""
+    return np.array([e[label] for e in estimates], dtype=float).reshape(len(estimates), width)
+
 class WorldNode(Node):
     """Ground truth, sensors, radio, captures, metrics and the lockstep barrier."""
 
@@ -384,11 +390,14 @@ class WorldNode(Node):
         ids = prev["ids"][present]
         est = [estimates[k] for k in ids]
 
-        def column(label: str) -> np.ndarray:
-            return np.array([e[label] for e in est], dtype=float).reshape(len(ids), -1)
-
-        zone = column("zone")[:, 0].astype(np.int64) if len(ids) else np.zeros(0, dtype=np.int64)
         slots = max(1, self.k)
+        widths = {"zone": 1, "w_food": 3, "w_food_noncoop": 3, "command": 3, "w_attacker": 3 * slots,
+                  "w_attacker_noncoop": 3 * slots}
+
+        def column(label: str) -> np.ndarray:
+            return stack_estimates(est, label, widths[label])
+
+        zone = column("zone")[:, 0].astype(np.int64)
         w_food = column("w_food")
         w_attacker = column("w_attacker").reshape(len(ids), slots, 3)
         w_attacker_noncoop = column("w_attacker_noncoop").reshape(len(ids), slots, 3)
