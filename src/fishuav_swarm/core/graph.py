@@ -14,6 +14,7 @@ the (N, N) matrix. λ₂ (:func:`algebraic_connectivity`) is checked against the
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import numba
@@ -175,6 +176,115 @@ def min_distance(positions: np.ndarray) -> float:
     return float(_min_distance_kernel(_as_positions(positions)))
 
 
+@numba.njit(cache=True)
+def _grown(values: np.ndarray, count: int, need: int) -> np.ndarray:
+    """``values[:count]`` in a buffer of at least ``need`` slots (doubling)."""
+    out = np.empty(max(2 * values.size, need), dtype=values.dtype)
+    out[:count] = values[:count]
+    return out
+
+
+@numba.njit(cache=True)
+def _fleet_pairs_kernel(positions: np.ndarray, comm_limit: float, sensing_limit: float, close_limit: float
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, int]:
+    """One pass over the pairs i < j on the squared distance s (:func:`_distance`'s operations before its root):
+    candidates s <= ``comm_limit`` with their distance √s, sensed pairs s <= ``sensing_limit``, the smallest s and
+    the pairs with s < ``close_limit`` (the limits from :func:`sqrt_limit`). Row k of the sensed rows lists the
+    i < k (from pairs (i, k), visited in ascending i) before the j > k (from pair (k, j), ascending j): ascending,
+    as a full-row scan gives it. The inner loop stays scalar (its strict minimum is no vector reduction): on this
+    project's machines numba's vectorised pair loops ran 3–4× slower than the scalar one."""
+    n = positions.shape[0]
+    xs, ys, zs = _columns(positions)
+    hits = np.empty(n + 1, dtype=np.int64)
+    near = np.empty(n + 1, dtype=np.int64)
+    first = np.empty(max(16, 8 * n), dtype=np.int64)
+    second = np.empty(first.size, dtype=np.int64)
+    distance = np.empty(first.size)
+    count = 0
+    sensed_second = np.empty(max(16, 32 * n), dtype=np.int64)
+    sensed_start = np.zeros(n + 1, dtype=np.int64)
+    sensed = 0
+    counts = np.zeros(n, dtype=np.int64)
+    best = np.inf
+    close = 0
+    for i in range(n):
+        xi, yi, zi = xs[i], ys[i], zs[i]
+        found = 0
+        linked = 0
+        for j in range(i + 1, n):
+            dx = xi - xs[j]
+            dy = yi - ys[j]
+            dz = zi - zs[j]
+            square = dx * dx + dy * dy + dz * dz
+            if square < best:
+                best = square
+            close += square < close_limit
+            hits[found] = j  # branch-free: about a third of the fleet is within R_s
+            found += square <= sensing_limit
+            if square <= comm_limit:  # few within R: the branch predicts well
+                near[linked] = j
+                linked += 1
+        if sensed + found > sensed_second.size:
+            sensed_second = _grown(sensed_second, sensed, sensed + found)
+        for h in range(found):
+            sensed_second[sensed + h] = hits[h]
+            counts[hits[h]] += 1
+        counts[i] += found
+        sensed += found
+        sensed_start[i + 1] = sensed
+        if count + linked > first.size:
+            first, second = _grown(first, count, count + linked), _grown(second, count, count + linked)
+            distance = _grown(distance, count, count + linked)
+        for h in range(linked):
+            j = near[h]
+            first[count], second[count] = i, j
+            distance[count] = _distance(positions, i, j)
+            count += 1
+    width = max(counts.max(), 1) if n else 1
+    indices = np.zeros((n, width), dtype=np.int64)
+    mask = np.zeros((n, width), dtype=np.bool_)
+    fill = np.zeros(n, dtype=np.int64)
+    for i in range(n):
+        for p in range(sensed_start[i], sensed_start[i + 1]):
+            j = sensed_second[p]
+            indices[i, fill[i]] = j
+            fill[i] += 1
+            indices[j, fill[j]] = i
+            fill[j] += 1
+        mask[i, :counts[i]] = True
+    return first[:count].copy(), second[:count].copy(), distance[:count].copy(), indices, mask, np.sqrt(best), close
+
+
+def sqrt_limit(radius: float) -> float:
+    """The largest float s with fl(√s) <= ``radius`` (−inf if none): for every s >= 0, including ±inf and NaN,
+    ``s <= sqrt_limit(r)`` ⟺ ``np.sqrt(s) <= r``, since the correctly rounded root is monotone. So the range tests
+    ‖x_i − x_j‖ <= r of :func:`range_pairs` / :func:`range_rows` (SPEC §3.5) hold on the squared distance."""
+    radius = float(radius)
+    if math.isnan(radius) or radius < 0.0:
+        return -math.inf
+    if radius == math.inf:
+        return math.inf
+    limit = radius * radius
+    while math.sqrt(limit) > radius:
+        limit = math.nextafter(limit, -math.inf)
+    while math.sqrt(math.nextafter(limit, math.inf)) <= radius:
+        limit = math.nextafter(limit, math.inf)
+    return limit
+
+
+def fleet_pairs(positions: np.ndarray, comm_range: float, sensing_range: float, close_radius: float = -1.0
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, int]:
+    """SPEC §3.5 and §6 from one pass over the fleet's pairs: ``(first, second, distance)`` = :func:`range_pairs`
+    within R, ``(indices, mask)`` = :func:`range_rows` within R_s, the smallest pair distance = :func:`min_distance`
+    and the number of pairs closer than ``close_radius`` (``metrics.safety``'s count; 0 for a negative radius),
+    all bit-identical to those (test/test_n1000_paths.py)."""
+    close_radius = float(close_radius)
+    first, second, distance, indices, mask, best, close = _fleet_pairs_kernel(
+        _as_positions(positions), sqrt_limit(comm_range), sqrt_limit(sensing_range),
+        close_radius * close_radius if close_radius >= 0.0 else -math.inf)
+    return first, second, distance, indices, mask, float(best), int(close)
+
+
 def symmetric_adjacency(n: int, first: np.ndarray, second: np.ndarray) -> np.ndarray:
     """Symmetric (n, n) bool adjacency with the links (first, second) set both ways."""
     adjacency = np.zeros((n, n), dtype=bool)
@@ -230,15 +340,28 @@ def diffusion_links(positions: np.ndarray, comm_range: float, max_neighbors: int
     (line of sight, SPEC §8.2 occlusion: a blocked pair is no link, and the next nearest may take its place).
     """
     positions = _as_positions(positions)
-    first, second, pair_distance = range_pairs(positions, comm_range)
+    return links_from_pairs(positions.shape[0], *range_pairs(positions, comm_range), max_neighbors, pair_filter)
+
+
+def links_from_pairs(n: int, first: np.ndarray, second: np.ndarray, pair_distance: np.ndarray, max_neighbors: int,
+                     pair_filter: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`diffusion_links` (SPEC §3.5) from the candidate pairs within R in (i, j) order (:func:`range_pairs`)."""
     if pair_filter is not None and first.size:
         keep = np.asarray(pair_filter(first, second), dtype=bool)
         first, second, pair_distance = first[keep], second[keep], pair_distance[keep]
     # range_pairs is already in (i, j) order, so a stable sort by distance is np.lexsort((second, first, distance))
     order = np.argsort(pair_distance, kind="stable")
     first, second = first[order], second[order]
-    taken = _greedy_links(first, second, positions.shape[0], int(max_neighbors))
+    taken = _greedy_links(first, second, int(n), int(max_neighbors))
     return first[taken], second[taken]
+
+
+def row_major_links(n: int, first: np.ndarray, second: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Links (i, j), i < j, each once, sorted by (i, j): :func:`upper_links` of their symmetric adjacency."""
+    first, second = np.asarray(first, dtype=np.int64), np.asarray(second, dtype=np.int64)
+    order = np.argsort(first * max(int(n), 1) + second)  # unique keys
+    return np.ascontiguousarray(first[order]), np.ascontiguousarray(second[order])
 
 
 @numba.njit(cache=True)
@@ -513,6 +636,61 @@ def laplacian_csc(adjacency: np.ndarray) -> object:
     indptr, indices, data = _laplacian_kernel(np.ascontiguousarray(adjacency))
     index_type = np.int32 if indices.size < np.iinfo(np.int32).max else np.int64
     return sparse.csc_matrix((data, indices.astype(index_type), indptr.astype(index_type)), shape=(n, n))
+
+
+@numba.njit(cache=True)
+def _laplacian_links_kernel(n: int, first: np.ndarray, second: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`_laplacian_kernel`'s CSC arrays from row-major links i < j: column k holds its rows h < k (from
+    links (h, k), placed at node h), then its diagonal and rows j > k (placed at node k), ascending."""
+    degrees = np.zeros(n, dtype=np.int64)
+    for p in range(first.size):
+        degrees[first[p]] += 1
+        degrees[second[p]] += 1
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    for j in range(n):
+        indptr[j + 1] = indptr[j] + degrees[j] + (1 if degrees[j] > 0 else 0)
+    indices = np.empty(indptr[n], dtype=np.int64)
+    data = np.empty(indptr[n])
+    fill = indptr[:n].copy()
+    p = 0
+    for i in range(n):
+        if degrees[i] > 0:
+            indices[fill[i]] = i
+            data[fill[i]] = float(degrees[i])
+            fill[i] += 1
+        while p < first.size and first[p] == i:
+            j = second[p]
+            indices[fill[j]] = i
+            data[fill[j]] = -1.0
+            fill[j] += 1
+            indices[fill[i]] = j
+            data[fill[i]] = -1.0
+            fill[i] += 1
+            p += 1
+    return indptr, indices, data
+
+
+def laplacian_csc_links(n: int, first: np.ndarray, second: np.ndarray) -> object:
+    """:func:`laplacian_csc` (L = D − A, SPEC §6) of the graph with row-major links (first, second), i < j, each
+    once (:func:`row_major_links`), without scanning the (N, N) matrix: the same arrays and index type."""
+    from scipy import sparse  # noqa: PLC0415 (only large fleets pay the import)
+
+    indptr, indices, data = _laplacian_links_kernel(int(n), np.ascontiguousarray(first, dtype=np.int64),
+                                                    np.ascontiguousarray(second, dtype=np.int64))
+    index_type = np.int32 if indices.size < np.iinfo(np.int32).max else np.int64
+    return sparse.csc_matrix((data, indices.astype(index_type), indptr.astype(index_type)), shape=(n, n))
+
+
+def algebraic_connectivity_links(adjacency: np.ndarray, first: np.ndarray, second: np.ndarray) -> float:
+    """:func:`algebraic_connectivity` (λ₂, SPEC §6) of a bool ``adjacency`` whose row-major links i < j are
+    (first, second): the sparse path builds L from the links (:func:`laplacian_csc_links`), the rest is the same."""
+    n = np.shape(adjacency)[0]
+    if n <= DENSE_EIGEN_LIMIT:
+        return algebraic_connectivity(adjacency)
+    laplacian = laplacian_csc_links(n, first, second)
+    if component_count(laplacian.indptr, laplacian.indices) > 1:
+        return 0.0
+    return algebraic_connectivity_deflated(laplacian)
 
 
 def laplacian_csc_coo(adjacency: np.ndarray) -> object:

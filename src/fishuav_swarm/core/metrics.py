@@ -26,6 +26,11 @@ def min_pairwise_separation_dense(positions: np.ndarray) -> float:
 def median_neighbor_distance(positions: np.ndarray, adjacency: np.ndarray) -> float:
     """Median length of the graph's edges, m (nan without edges)."""
     first, second = upper_links(adjacency)  # = np.nonzero(adjacency) with first < second, in that order
+    return median_link_distance(positions, first, second)
+
+
+def median_link_distance(positions: np.ndarray, first: np.ndarray, second: np.ndarray) -> float:
+    """:func:`median_neighbor_distance` (SPEC §6) of the graph whose row-major links i < j are (first, second)."""
     if first.size == 0:
         return float("nan")
     return sorted_median(link_lengths(positions, first, second))
@@ -174,7 +179,18 @@ def union(adjacency: np.ndarray) -> float:
     if n == 1:
         return 1.0
     first, second = upper_links(np.asarray(adjacency, dtype=bool))
-    return float(1.0 - (_component_count(n, first, second) - 1) / (n - 1))
+    return union_links(n, first, second)
+
+
+def union_links(n: int, first: np.ndarray, second: np.ndarray) -> float:
+    """:func:`union` of the graph on n nodes whose row-major links i < j are (first, second)."""
+    if n == 0:
+        return float("nan")
+    if n == 1:
+        return 1.0
+    components = _component_count(n, np.ascontiguousarray(first, dtype=np.int64),
+                                  np.ascontiguousarray(second, dtype=np.int64))
+    return float(1.0 - (components - 1) / (n - 1))
 
 
 def safety(positions: np.ndarray, capture_radius: float) -> float:
@@ -185,13 +201,28 @@ def safety(positions: np.ndarray, capture_radius: float) -> float:
     if n < 2:
         return float("nan")
     xs, ys, zs = (np.ascontiguousarray(positions[:, axis]) for axis in range(3))
-    return float(_pairs_closer_than(xs, ys, zs, 2.0 * float(capture_radius)) / (n * (n - 1) / 2))
+    return safety_from_count(_pairs_closer_than(xs, ys, zs, 2.0 * float(capture_radius)), n)
+
+
+def safety_from_count(close_pairs: int, n: int) -> float:
+    """:func:`safety` of n UAVs of which ``close_pairs`` pairs are closer than 2 r_cap (nan below two UAVs)."""
+    if n < 2:
+        return float("nan")
+    return float(close_pairs / (n * (n - 1) / 2))
 
 
 def swarm_shape(positions: np.ndarray, velocities: np.ndarray, adjacency: np.ndarray,
-                capture_radius: float) -> dict[str, float]:
+                capture_radius: float, links: tuple[np.ndarray, np.ndarray] | None = None,
+                close_pairs: int | None = None) -> dict[str, float]:
     """The shape columns of a metrics row: ``order``, ``polarisation``, ``union`` (of ``adjacency``, the radio
-    graph) and ``safety`` (pairs closer than 2 r_cap)."""
+    graph) and ``safety`` (pairs closer than 2 r_cap).
+
+    ``links``: the graph's row-major links i < j (:func:`fishuav_swarm.core.graph.row_major_links`), for
+    ``union`` without scanning ``adjacency``; ``close_pairs``: the count behind ``safety`` when already known
+    (:func:`fishuav_swarm.core.graph.fleet_pairs` with radius 2 r_cap)."""
     total, m = _headings(velocities)
-    return {"order": _order(total, m), "polarisation": _polarisation(total, m), "union": union(adjacency),
-            "safety": safety(positions, capture_radius)}
+    n = np.shape(adjacency)[0]
+    return {"order": _order(total, m), "polarisation": _polarisation(total, m),
+            "union": union(adjacency) if links is None else union_links(n, *links),
+            "safety": (safety(positions, capture_radius) if close_pairs is None
+                       else safety_from_count(close_pairs, np.shape(positions)[0]))}

@@ -31,35 +31,78 @@ class WorldView:
     neighbor_mask: np.ndarray  # (B, K) bool
     sensed_rows: np.ndarray  # (B, M) rows of UAVs within R_s, ascending id
     sensed_mask: np.ndarray  # (B, M) bool
+    pairs: FleetPairs | None = None  # what the metrics reuse (perceive(..., close_radius=...))
+
+
+@dataclasses.dataclass(frozen=True)
+class FleetPairs:
+    """What one pass over the fleet's pairs gave :func:`perceive` that :func:`step_metrics` needs again."""
+
+    links: tuple[np.ndarray, np.ndarray]  # the graph's links (i, j), i < j, row-major = graph.upper_links(adjacency)
+    min_separation: float  # = metrics.min_pairwise_separation(positions)
+    close_radius: float  # 2 r_cap
+    close_pairs: int  # pairs with ‖x_i − x_j‖² < close_radius², the count behind metrics.safety
 
 
 def perceive(ids: np.ndarray, positions: np.ndarray, params: SwarmParams,
-             occluders: Obstacles | None = None) -> WorldView:
+             occluders: Obstacles | None = None, close_radius: float | None = None) -> WorldView:
     """Radio graph and sensing sets of the alive agents from their true positions (SPEC §3.5).
 
     ``occluders`` (``world.occlusion`` on, SPEC §8.2): a radio link or a proximity reading whose segment crosses
     an obstacle is lost; a blocked pair is no candidate link, so the next nearest neighbour may be taken.
+    ``close_radius`` (2 r_cap): also keep what :func:`step_metrics` would compute from the same pairs again
+    (``WorldView.pairs``: the graph's row-major links, the minimum separation, the pairs closer than 2 r_cap).
+    One compiled pass over the pairs (:func:`fishuav_swarm.core.graph.fleet_pairs`) gives the candidates within
+    R and the sensed rows within R_s; :func:`perceive_oracle` is the same view from the separate searches.
     """
     n = len(positions)
-    blocked = None
-    if occluders is not None and len(occluders):
-        def blocked_pairs(first: np.ndarray, second: np.ndarray) -> np.ndarray:
-            return obstacle_rules.segment_blocked(positions[first], positions[second], occluders)
-        blocked = blocked_pairs
+    blocked = _blocker(positions, occluders)
+    first, second, distance, sensed_rows, sensed_mask, separation, close = graph.fleet_pairs(
+        positions, params.comm_range, params.sensing_range, -1.0 if close_radius is None else close_radius)
+    first, second = graph.links_from_pairs(n, first, second, distance, params.max_neighbors,
+                                           None if blocked is None else (lambda a, b: ~blocked(a, b)))
+    pairs = None
+    if close_radius is not None:
+        pairs = FleetPairs(links=graph.row_major_links(n, first, second), min_separation=separation,
+                           close_radius=float(close_radius), close_pairs=close)
+    return _view(ids, n, first, second, sensed_rows, sensed_mask, blocked, pairs)
+
+
+def perceive_oracle(ids: np.ndarray, positions: np.ndarray, params: SwarmParams,
+                    occluders: Obstacles | None = None) -> WorldView:
+    """:func:`perceive` from :func:`fishuav_swarm.core.graph.diffusion_links` and ``range_rows`` (the oracle)."""
+    n = len(positions)
+    blocked = _blocker(positions, occluders)
     if blocked is None:
         first, second = graph.diffusion_links(positions, params.comm_range, params.max_neighbors)
     else:
         first, second = graph.diffusion_links(positions, params.comm_range, params.max_neighbors,
                                               lambda a, b: ~blocked(a, b))
+    sensed_rows, sensed_mask = graph.range_rows(positions, params.sensing_range)  # = padded_rows(within_range)
+    return _view(ids, n, first, second, sensed_rows, sensed_mask, blocked, None)
+
+
+def _blocker(positions: np.ndarray, occluders: Obstacles | None):
+    """``blocked(first, second) -> (P,) bool`` of the pairs whose segment crosses an occluder; None without."""
+    if occluders is None or not len(occluders):
+        return None
+
+    def blocked_pairs(first: np.ndarray, second: np.ndarray) -> np.ndarray:
+        return obstacle_rules.segment_blocked(positions[first], positions[second], occluders)
+    return blocked_pairs
+
+
+def _view(ids: np.ndarray, n: int, first: np.ndarray, second: np.ndarray, sensed_rows: np.ndarray,
+          sensed_mask: np.ndarray, blocked, pairs: FleetPairs | None) -> WorldView:
+    """The :class:`WorldView` of the links (first, second) and the sensed rows (SPEC §3.5)."""
     adjacency = graph.symmetric_adjacency(n, first, second)  # = graph.diffusion_graph
     neighbor_rows, neighbor_mask = graph.link_rows(n, first, second)  # = padded_rows(adjacency)
-    sensed_rows, sensed_mask = graph.range_rows(positions, params.sensing_range)  # = padded_rows(within_range)
     if blocked is not None and sensed_mask.any():
         sensed_rows, sensed_mask = _visible_rows(sensed_rows, sensed_mask, blocked)
     degrees = 1 + neighbor_mask.sum(axis=1)  # = node_degrees(adjacency)
     return WorldView(ids=np.asarray(ids), adjacency=adjacency, degrees=degrees,
                      neighbor_rows=neighbor_rows, neighbor_mask=neighbor_mask, sensed_rows=sensed_rows,
-                     sensed_mask=sensed_mask)
+                     sensed_mask=sensed_mask, pairs=pairs)
 
 
 def _visible_rows(rows: np.ndarray, mask: np.ndarray, blocked) -> tuple[np.ndarray, np.ndarray]:
@@ -123,6 +166,19 @@ def draw_fleet_noise(generators: list[np.random.Generator], ids: np.ndarray, wit
     rows = 1 + int(with_attacker)
     if len(ids) == 0:
         return np.zeros((0, rows, rng.BEARING_SIZE))
+    noise = np.empty((len(ids), rows * rng.BEARING_SIZE))
+    for generator, out in zip([generators[k] for k in np.asarray(ids).tolist()], noise, strict=True):
+        generator.standard_normal(out=out)  # = rng.draw_sensor_noise_into(generator, out) (one call of S x 4)
+    return noise.reshape(len(ids), rows, rng.BEARING_SIZE)
+
+
+def draw_fleet_noise_oracle(generators: list[np.random.Generator], ids: np.ndarray,
+                            with_attacker: bool | int) -> np.ndarray:
+    """:func:`draw_fleet_noise` agent by agent through :func:`fishuav_swarm.core.rng.draw_sensor_noise_into`
+    (the oracle; SPEC §3.1 draw order)."""
+    rows = 1 + int(with_attacker)
+    if len(ids) == 0:
+        return np.zeros((0, rows, rng.BEARING_SIZE))
     noise = np.empty((len(ids), rows, rng.BEARING_SIZE))
     for row, k in enumerate(np.asarray(ids).tolist()):
         rng.draw_sensor_noise_into(generators[k], noise[row])
@@ -182,7 +238,7 @@ def step_metrics(positions: np.ndarray, velocities: np.ndarray, adjacency: np.nd
                  attacker_position: np.ndarray | None, commands_flown: np.ndarray | None = None,
                  wind: np.ndarray | None = None, target_velocity: np.ndarray | None = None,
                  obstacles: Obstacles | None = None, body_radius: float = 0.3,
-                 capture_radius: float = 1.0) -> dict[str, float]:
+                 capture_radius: float = 1.0, pairs: FleetPairs | None = None) -> dict[str, float]:
     """The per-step metrics row (SPEC §6 quantities) of the alive fleet.
 
     ``commands_flown`` (B, 3): each agent's command over the Δt that ended at this step (NaN rows: none yet),
@@ -190,20 +246,35 @@ def step_metrics(positions: np.ndarray, velocities: np.ndarray, adjacency: np.nd
     ``target_velocity`` (3,): the true u⁰ of a moving target (SPEC §8.1; ``target`` is then its position now),
     for the target columns and the tracking lag; ``obstacles``: the minimum clearance φ_o − r_b over the fleet
     and the number of UAVs inside an obstacle's r_b (SPEC §8.2); ``capture_radius`` r_cap: the swarm shape's safety
-    counts the UAV pairs closer than 2 r_cap (:func:`fishuav_swarm.core.metrics.swarm_shape`).
+    counts the UAV pairs closer than 2 r_cap (:func:`fishuav_swarm.core.metrics.swarm_shape`). ``pairs``: what
+    :func:`perceive` found on these same ``positions`` and this ``adjacency`` (``WorldView.pairs``): the links,
+    separation and close-pair count are then taken from it instead of searched again (the same values).
     """
+    if pairs is not None and pairs.close_radius != 2.0 * float(capture_radius):
+        pairs = None
     counts = metrics.zone_counts(zone)
+    if pairs is None:
+        separation = metrics.min_pairwise_separation(positions)
+        spacing = metrics.median_neighbor_distance(positions, adjacency)
+        connectivity = graph.algebraic_connectivity(adjacency)
+        shape = metrics.swarm_shape(positions, velocities, adjacency, capture_radius)
+    else:
+        separation = pairs.min_separation
+        spacing = metrics.median_link_distance(positions, *pairs.links)
+        connectivity = graph.algebraic_connectivity_links(adjacency, *pairs.links)
+        shape = metrics.swarm_shape(positions, velocities, adjacency, capture_radius, links=pairs.links,
+                                    close_pairs=pairs.close_pairs)
     row = {
         "alive": float(len(positions)),
-        "min_separation": metrics.min_pairwise_separation(positions),
-        "median_neighbor_distance": metrics.median_neighbor_distance(positions, adjacency),
+        "min_separation": separation,
+        "median_neighbor_distance": spacing,
         "zone_1": counts[1], "zone_2": counts[2], "zone_3": counts[3], "zone_4": counts[4],
         "msd_target_diffusion": metrics.mean_square_deviation(w_food, target),
         "msd_target_noncooperative": metrics.mean_square_deviation(w_food_noncoop, target),
-        "algebraic_connectivity": graph.algebraic_connectivity(adjacency),
+        "algebraic_connectivity": connectivity,
         "mean_speed": metrics.mean_speed(velocities),
         "centroid_to_target": float(np.linalg.norm(centroid(positions) - np.asarray(target, dtype=float))),
-        **metrics.swarm_shape(positions, velocities, adjacency, capture_radius),
+        **shape,
     }
     if obstacles is not None and len(obstacles):
         clear = obstacle_rules.clearance(positions, obstacles, body_radius)

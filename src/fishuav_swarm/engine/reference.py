@@ -122,7 +122,8 @@ class ReferenceEngine:
         swarm = self.config.swarm
         ids = self.alive_ids
         positions, velocities = self.positions[ids], self.velocities[ids]
-        view = world.drop_exchanges(world.perceive(ids, positions, swarm, self.occluders), self.radio,
+        close_radius = 2.0 * float(self.config.attacker.capture_radius)  # the metrics' safety pairs
+        view = world.drop_exchanges(world.perceive(ids, positions, swarm, self.occluders, close_radius), self.radio,
                                     swarm.drop_rate)
         noise = world.draw_fleet_noise(self.generators, ids, self.k)
         attacker_now = self.attacker_positions
@@ -143,7 +144,7 @@ class ReferenceEngine:
                                  wind=self.fleet_wind(self.step_index),
                                  target_velocity=target_velocity if self.config.target_motion.moving else None,
                                  obstacles=self.obstacles, body_radius=self.config.world.body_radius,
-                                 capture_radius=self.config.attacker.capture_radius)
+                                 capture_radius=self.config.attacker.capture_radius, pairs=view.pairs)
         self.collisions += [{"agent": k, "t": self.t}
                             for k in world.colliding_ids(ids, positions, self.obstacles, self.config.world.body_radius)]
         record = StepRecord(step=self.step_index, t=self.t, ids=ids, positions=positions.copy(),
