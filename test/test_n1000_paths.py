@@ -8,6 +8,7 @@ import math
 
 import numpy as np
 import pytest
+from scipy import sparse
 
 from fishuav_swarm.config import load_config
 from fishuav_swarm.core import graph, lattice, metrics, obstacles, world
@@ -125,6 +126,14 @@ def test_laplacian_and_connectivity_from_links_equal_the_matrix_path(n: int) -> 
             assert equal(getattr(fast, attribute), getattr(oracle, attribute)), attribute
         assert fast.shape == oracle.shape
         assert equal(graph.algebraic_connectivity_links(adjacency, *links), graph.algebraic_connectivity(adjacency))
+        if n > 2:
+            scipy_shifted = (oracle - graph.EIGEN_SHIFT * sparse.identity(n, format="csc")).tocsc()
+            shifted = graph.shifted_laplacian(oracle)
+            for attribute in ("indptr", "indices", "data"):
+                assert equal(getattr(shifted, attribute), getattr(scipy_shifted, attribute)), attribute
+            if graph.component_count(oracle.indptr, oracle.indices) == 1:
+                assert equal(graph.algebraic_connectivity_deflated_fast(oracle),
+                             graph.algebraic_connectivity_deflated(oracle))
         assert equal(metrics.union_links(n, *links), metrics.union(adjacency))
         positions = lattice.initial_positions(n, 6.0, 0.3, n)
         assert equal(metrics.median_link_distance(positions, *links),

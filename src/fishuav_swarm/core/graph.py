@@ -14,6 +14,7 @@ the (N, N) matrix. λ₂ (:func:`algebraic_connectivity`) is checked against the
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 
@@ -544,17 +545,52 @@ def algebraic_connectivity_deflated(laplacian: object) -> float:
     degree ordering on its symmetric pattern.
     """
     from scipy import sparse  # noqa: PLC0415 (only large fleets pay the import)
-    from scipy.sparse.linalg import LinearOperator, eigsh, splu  # noqa: PLC0415
 
     n = laplacian.shape[0]
-    shifted = (laplacian - EIGEN_SHIFT * sparse.identity(n, format="csc")).tocsc()
+    return _deflated_connectivity((laplacian - EIGEN_SHIFT * sparse.identity(n, format="csc")).tocsc(),
+                                  np.random.default_rng(START_SEED).standard_normal(n))
+
+
+def shifted_laplacian(laplacian: object) -> object:
+    """L − σI of a connected graph's :func:`laplacian_csc` (every diagonal entry stored) without scipy's sparse
+    subtraction: the same CSC arrays and values (deg − σ on the diagonal, −1 elsewhere)."""
+    from scipy import sparse  # noqa: PLC0415 (only large fleets pay the import)
+
+    n = laplacian.shape[0]
+    columns = np.repeat(np.arange(n, dtype=laplacian.indices.dtype), np.diff(laplacian.indptr))
+    data = laplacian.data.copy()
+    diagonal = laplacian.indices == columns
+    if np.count_nonzero(diagonal) != n:  # an isolated node: its diagonal entry is new, let scipy place it
+        return (laplacian - EIGEN_SHIFT * sparse.identity(n, format="csc")).tocsc()
+    data[diagonal] = data[diagonal] - EIGEN_SHIFT * 1.0  # scipy: L.data − (σ · I.data)
+    return sparse.csc_matrix((data, laplacian.indices.copy(), laplacian.indptr.copy()), shape=(n, n))
+
+
+@functools.lru_cache(maxsize=8)
+def _start_vector(n: int) -> np.ndarray:
+    """The fixed Lanczos start of :func:`algebraic_connectivity_deflated` for n nodes (read-only)."""
+    start = np.random.default_rng(START_SEED).standard_normal(n)
+    start.flags.writeable = False
+    return start
+
+
+def algebraic_connectivity_deflated_fast(laplacian: object) -> float:
+    """:func:`algebraic_connectivity_deflated` (λ₂, SPEC §6) with L − σI built by :func:`shifted_laplacian` and the
+    start vector cached: the same solver on the same inputs (only for a connected graph, N > 2)."""
+    return _deflated_connectivity(shifted_laplacian(laplacian), _start_vector(laplacian.shape[0]))
+
+
+def _deflated_connectivity(shifted: object, start: np.ndarray) -> float:
+    """σ + 1/θ from the factor of L − σI (``shifted``) and the start vector before projection."""
+    from scipy.sparse.linalg import LinearOperator, eigsh, splu  # noqa: PLC0415
+
+    n = shifted.shape[0]
     factor = splu(shifted, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
 
     def projected_inverse(x: np.ndarray) -> np.ndarray:
         y = factor.solve(x - x.mean())
         return y - y.mean()
 
-    start = np.random.default_rng(START_SEED).standard_normal(n)
     operator = LinearOperator((n, n), matvec=projected_inverse, dtype=float)
     theta = eigsh(operator, k=1, which="LA", v0=start - start.mean(), tol=EIGEN_TOL, return_eigenvectors=False)[0]
     return float(max(EIGEN_SHIFT + 1.0 / theta, 0.0))
@@ -690,7 +726,7 @@ def algebraic_connectivity_links(adjacency: np.ndarray, first: np.ndarray, secon
     laplacian = laplacian_csc_links(n, first, second)
     if component_count(laplacian.indptr, laplacian.indices) > 1:
         return 0.0
-    return algebraic_connectivity_deflated(laplacian)
+    return algebraic_connectivity_deflated_fast(laplacian)
 
 
 def laplacian_csc_coo(adjacency: np.ndarray) -> object:
