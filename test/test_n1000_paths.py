@@ -125,7 +125,7 @@ def test_laplacian_and_connectivity_from_links_equal_the_matrix_path(n: int) -> 
         for attribute in ("indptr", "indices", "data"):
             assert equal(getattr(fast, attribute), getattr(oracle, attribute)), attribute
         assert fast.shape == oracle.shape
-        assert equal(graph.algebraic_connectivity_links(adjacency, *links), graph.algebraic_connectivity(adjacency))
+        assert equal(graph.algebraic_connectivity(adjacency, links), graph.algebraic_connectivity(adjacency))
         if n > 2:
             scipy_shifted = (oracle - graph.EIGEN_SHIFT * sparse.identity(n, format="csc")).tocsc()
             shifted = graph.shifted_laplacian(oracle)

@@ -498,7 +498,7 @@ START_SEED = 0  # the fixed pseudo-random Lanczos start vector (projected off th
 EIGEN_TOL = 1e-10
 
 
-def algebraic_connectivity(adjacency: np.ndarray) -> float:
+def algebraic_connectivity(adjacency: np.ndarray, links: tuple[np.ndarray, np.ndarray] | None = None) -> float:
     """λ₂ of the graph Laplacian L = D − A (0 for a disconnected graph or a single node), SPEC §6.
 
     Dense ``eigvalsh`` for small fleets (:func:`algebraic_connectivity_dense`). Large boolean graphs (degree
@@ -506,6 +506,10 @@ def algebraic_connectivity(adjacency: np.ndarray) -> float:
     eigen-solve); a connected one has L's null space spanned by the constant vector 1, so λ₂ is the largest
     eigenvalue θ of (L − σI)⁻¹ on 1⊥, one Lanczos (ARPACK) value with the constant vector projected out
     (:func:`algebraic_connectivity_deflated`). Agrees with the dense solver to ~1e-12 (test/test_graph_metrics.py).
+
+    ``links``: the bool graph's row-major links i < j (:func:`row_major_links`); L and L − σI are then built from
+    them (:func:`laplacian_csc_links`, :func:`algebraic_connectivity_deflated_fast`): the same solver on the same
+    arrays, so the same λ₂ bit for bit (test/test_n1000_paths.py).
     """
     adjacency = np.asarray(adjacency)
     n = adjacency.shape[0]
@@ -515,6 +519,11 @@ def algebraic_connectivity(adjacency: np.ndarray) -> float:
         return algebraic_connectivity_dense(adjacency)
     if adjacency.dtype != bool:  # weighted: no component shortcut
         return algebraic_connectivity_shift_invert(adjacency)
+    if links is not None:
+        laplacian = laplacian_csc_links(n, *links)
+        if component_count(laplacian.indptr, laplacian.indices) > 1:
+            return 0.0
+        return algebraic_connectivity_deflated_fast(laplacian)
     laplacian = laplacian_csc(adjacency)
     if component_count(laplacian.indptr, laplacian.indices) > 1:
         return 0.0
@@ -715,18 +724,6 @@ def laplacian_csc_links(n: int, first: np.ndarray, second: np.ndarray) -> object
                                                     np.ascontiguousarray(second, dtype=np.int64))
     index_type = np.int32 if indices.size < np.iinfo(np.int32).max else np.int64
     return sparse.csc_matrix((data, indices.astype(index_type), indptr.astype(index_type)), shape=(n, n))
-
-
-def algebraic_connectivity_links(adjacency: np.ndarray, first: np.ndarray, second: np.ndarray) -> float:
-    """:func:`algebraic_connectivity` (λ₂, SPEC §6) of a bool ``adjacency`` whose row-major links i < j are
-    (first, second): the sparse path builds L from the links (:func:`laplacian_csc_links`), the rest is the same."""
-    n = np.shape(adjacency)[0]
-    if n <= DENSE_EIGEN_LIMIT:
-        return algebraic_connectivity(adjacency)
-    laplacian = laplacian_csc_links(n, first, second)
-    if component_count(laplacian.indptr, laplacian.indices) > 1:
-        return 0.0
-    return algebraic_connectivity_deflated_fast(laplacian)
 
 
 def laplacian_csc_coo(adjacency: np.ndarray) -> object:

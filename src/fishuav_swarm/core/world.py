@@ -261,7 +261,7 @@ def step_metrics(positions: np.ndarray, velocities: np.ndarray, adjacency: np.nd
     else:
         separation = pairs.min_separation
         spacing = metrics.median_link_distance(positions, *pairs.links)
-        connectivity = graph.algebraic_connectivity_links(adjacency, *pairs.links)
+        connectivity = graph.algebraic_connectivity(adjacency, pairs.links)
         shape = metrics.swarm_shape(positions, velocities, adjacency, capture_radius, links=pairs.links,
                                     close_pairs=pairs.close_pairs)
     row = {
