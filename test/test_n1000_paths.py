@@ -192,3 +192,40 @@ def test_fleet_noise_equals_the_per_agent_oracle(attackers: int | bool) -> None:
         assert equal(fast, oracle) and fast.flags.c_contiguous
     assert all(a.bit_generator.state == b.bit_generator.state for a, b in zip(fast_generators, oracle_generators,
                                                                               strict=True))
+
+
+def test_fleet_pairs_buffers_reuse_only_free_memory() -> None:
+    """Reused row buffers give the same rows; rows still referenced are never overwritten."""
+    buffers = graph.PairBuffers()
+    kept = []
+    for n in (400, 27, 0, 1, 150, 400, 401, 2):
+        for positions in fleets(n, n + 9):
+            fresh = graph.fleet_pairs(positions, 9.0, 30.0, 2.0)
+            reused = graph.fleet_pairs(positions, 9.0, 30.0, 2.0, buffers)
+            assert all(equal(a, b) for a, b in zip(fresh, reused, strict=True))
+            assert reused[3].flags.c_contiguous and reused[4].flags.c_contiguous
+            if n in (27, 401):
+                kept.append((reused[3], reused[4], fresh[3].copy(), fresh[4].copy()))
+            del reused
+    for indices, mask, indices_then, mask_then in kept:
+        assert equal(indices, indices_then) and equal(mask, mask_then)
+    scratch = buffers.scratch
+    graph.fleet_pairs(fleets(5, 1)[0], 9.0, 30.0, 2.0, buffers)
+    assert buffers.scratch is scratch  # big enough: kept
+
+
+def test_engine_reuses_perceive_buffers() -> None:
+    """Two engines, one of them with its buffers disabled, fly the same steps bit for bit."""
+    config = load_config("evade", overrides={"swarm": {"n": 200}, "mission": {"seed": 4}})
+    engines = [ReferenceEngine(config, "kinematic"), ReferenceEngine(config, "kinematic")]
+    original = graph.fleet_pairs
+    for _ in range(4):
+        records = [engines[0].step()]
+        graph.fleet_pairs = lambda *args, **kwargs: original(*args[:4])  # no buffers
+        try:
+            records.append(engines[1].step())
+        finally:
+            graph.fleet_pairs = original
+        for field in ("positions", "velocities", "commands", "zone", "w_food", "w_attacker"):
+            assert equal(getattr(records[0], field), getattr(records[1], field)), field
+        assert all(equal(records[0].metrics[key], records[1].metrics[key]) for key in records[1].metrics)

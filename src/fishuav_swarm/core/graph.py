@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import functools
 import math
+import sys
 from collections.abc import Callable
 
 import numba
@@ -186,14 +187,18 @@ def _grown(values: np.ndarray, count: int, need: int) -> np.ndarray:
 
 
 @numba.njit(cache=True)
-def _fleet_pairs_kernel(positions: np.ndarray, comm_limit: float, sensing_limit: float, close_limit: float
-                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, int]:
+def _fleet_pairs_kernel(positions: np.ndarray, comm_limit: float, sensing_limit: float, close_limit: float,
+                        sensed_second: np.ndarray
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int,
+                                   float, int]:
     """One pass over the pairs i < j on the squared distance s (:func:`_distance`'s operations before its root):
     candidates s <= ``comm_limit`` with their distance √s, sensed pairs s <= ``sensing_limit``, the smallest s and
     the pairs with s < ``close_limit`` (the limits from :func:`sqrt_limit`). Row k of the sensed rows lists the
     i < k (from pairs (i, k), visited in ascending i) before the j > k (from pair (k, j), ascending j): ascending,
-    as a full-row scan gives it. The inner loop stays scalar (its strict minimum is no vector reduction): on this
-    project's machines numba's vectorised pair loops ran 3–4× slower than the scalar one."""
+    as a full-row scan gives it (:func:`_fill_rows_kernel` writes them). The inner loop stays scalar (its strict
+    minimum is no vector reduction): on this project's machines numba's vectorised pair loops ran 3–4× slower than
+    the scalar one. ``sensed_second`` is scratch, replaced by a larger one when too small; returns the candidates,
+    the sensed pairs (``sensed_second``, ``sensed_start``), the row counts, the width K, the minimum and the count."""
     n = positions.shape[0]
     xs, ys, zs = _columns(positions)
     hits = np.empty(n + 1, dtype=np.int64)
@@ -202,7 +207,6 @@ def _fleet_pairs_kernel(positions: np.ndarray, comm_limit: float, sensing_limit:
     second = np.empty(first.size, dtype=np.int64)
     distance = np.empty(first.size)
     count = 0
-    sensed_second = np.empty(max(16, 32 * n), dtype=np.int64)
     sensed_start = np.zeros(n + 1, dtype=np.int64)
     sensed = 0
     counts = np.zeros(n, dtype=np.int64)
@@ -242,18 +246,27 @@ def _fleet_pairs_kernel(positions: np.ndarray, comm_limit: float, sensing_limit:
             distance[count] = _distance(positions, i, j)
             count += 1
     width = max(counts.max(), 1) if n else 1
-    indices = np.zeros((n, width), dtype=np.int64)
-    mask = np.zeros((n, width), dtype=np.bool_)
+    return (first[:count].copy(), second[:count].copy(), distance[:count].copy(), sensed_second, sensed_start,
+            counts, width, np.sqrt(best), close)
+
+
+@numba.njit(cache=True)
+def _fill_rows_kernel(sensed_second: np.ndarray, sensed_start: np.ndarray, counts: np.ndarray, width: int,
+                      flat_indices: np.ndarray, flat_mask: np.ndarray) -> None:
+    """The padded rows (N, K) of the sensed pairs (i, sensed_second[p]), p in sensed_start[i]..[i+1], row-major in
+    the first N·K slots of ``flat_indices`` / ``flat_mask`` (padding index 0, mask False)."""
+    n = counts.size
+    flat_indices[:n * width] = 0
+    flat_mask[:n * width] = False
     fill = np.zeros(n, dtype=np.int64)
     for i in range(n):
         for p in range(sensed_start[i], sensed_start[i + 1]):
             j = sensed_second[p]
-            indices[i, fill[i]] = j
+            flat_indices[i * width + fill[i]] = j
             fill[i] += 1
-            indices[j, fill[j]] = i
+            flat_indices[j * width + fill[j]] = i
             fill[j] += 1
-        mask[i, :counts[i]] = True
-    return first[:count].copy(), second[:count].copy(), distance[:count].copy(), indices, mask, np.sqrt(best), close
+        flat_mask[i * width:i * width + counts[i]] = True
 
 
 def sqrt_limit(radius: float) -> float:
@@ -273,16 +286,51 @@ def sqrt_limit(radius: float) -> float:
     return limit
 
 
-def fleet_pairs(positions: np.ndarray, comm_range: float, sensing_range: float, close_radius: float = -1.0
+class PairBuffers:
+    """Memory :func:`fleet_pairs` reuses from call to call (one per caller, e.g. a reference engine): its scratch,
+    and its padded sensed rows once no view of the previous ones is alive (fresh pages cost a page fault each:
+    about 1000 a step at N = 1000, several ms on this project's virtual machines)."""
+
+    def __init__(self) -> None:
+        self.scratch = np.empty(0, dtype=np.int64)
+        self.indices = np.empty(0, dtype=np.int64)
+        self.mask = np.empty(0, dtype=np.bool_)
+
+    def rows(self) -> tuple[np.ndarray, np.ndarray]:
+        """The row buffers to write into: the kept ones if nothing else refers to them, else empty (new ones)."""
+        free = sys.getrefcount(self.indices) <= 2 and sys.getrefcount(self.mask) <= 2  # self + the argument
+        return (self.indices, self.mask) if free else (np.empty(0, dtype=np.int64), np.empty(0, dtype=np.bool_))
+
+
+def fleet_pairs(positions: np.ndarray, comm_range: float, sensing_range: float, close_radius: float = -1.0,
+                buffers: PairBuffers | None = None,
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, int]:
     """SPEC §3.5 and §6 from one pass over the fleet's pairs: ``(first, second, distance)`` = :func:`range_pairs`
     within R, ``(indices, mask)`` = :func:`range_rows` within R_s, the smallest pair distance = :func:`min_distance`
     and the number of pairs closer than ``close_radius`` (``metrics.safety``'s count; 0 for a negative radius),
-    all bit-identical to those (test/test_n1000_paths.py)."""
+    all bit-identical to those (test/test_n1000_paths.py). With ``buffers`` the rows are views into reused memory
+    (C-contiguous, the same values); they stay valid for as long as they are referenced."""
     close_radius = float(close_radius)
-    first, second, distance, indices, mask, best, close = _fleet_pairs_kernel(
-        _as_positions(positions), sqrt_limit(comm_range), sqrt_limit(sensing_range),
-        close_radius * close_radius if close_radius >= 0.0 else -math.inf)
+    positions = _as_positions(positions)
+    n = positions.shape[0]
+    if buffers is None:
+        scratch, flat_indices, flat_mask = (np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64),
+                                            np.empty(0, dtype=np.bool_))
+    else:
+        scratch, (flat_indices, flat_mask) = buffers.scratch, buffers.rows()
+    if scratch.size < 32 * n:
+        scratch = np.empty(max(16, 32 * n), dtype=np.int64)
+    first, second, distance, scratch, sensed_start, counts, width, best, close = _fleet_pairs_kernel(
+        positions, sqrt_limit(comm_range), sqrt_limit(sensing_range),
+        close_radius * close_radius if close_radius >= 0.0 else -math.inf, scratch)
+    if flat_indices.size < n * width:  # numpy's allocation (large arrays get huge pages where the kernel allows)
+        flat_indices = np.empty(n * width + n * width // 4, dtype=np.int64)
+    if flat_mask.size < n * width:
+        flat_mask = np.empty(flat_indices.size, dtype=np.bool_)
+    _fill_rows_kernel(scratch, sensed_start, counts, int(width), flat_indices, flat_mask)
+    if buffers is not None:
+        buffers.scratch, buffers.indices, buffers.mask = scratch, flat_indices, flat_mask
+    indices, mask = flat_indices[:n * width].reshape(n, width), flat_mask[:n * width].reshape(n, width)
     return first, second, distance, indices, mask, float(best), int(close)
 
 

@@ -45,7 +45,8 @@ class FleetPairs:
 
 
 def perceive(ids: np.ndarray, positions: np.ndarray, params: SwarmParams,
-             occluders: Obstacles | None = None, close_radius: float | None = None) -> WorldView:
+             occluders: Obstacles | None = None, close_radius: float | None = None,
+             buffers: graph.PairBuffers | None = None) -> WorldView:
     """Radio graph and sensing sets of the alive agents from their true positions (SPEC §3.5).
 
     ``occluders`` (``world.occlusion`` on, SPEC §8.2): a radio link or a proximity reading whose segment crosses
@@ -54,11 +55,12 @@ def perceive(ids: np.ndarray, positions: np.ndarray, params: SwarmParams,
     (``WorldView.pairs``: the graph's row-major links, the minimum separation, the pairs closer than 2 r_cap).
     One compiled pass over the pairs (:func:`fishuav_swarm.core.graph.fleet_pairs`) gives the candidates within
     R and the sensed rows within R_s; :func:`perceive_oracle` is the same view from the separate searches.
+    ``buffers``: the caller's reused memory for the sensed rows (:class:`fishuav_swarm.core.graph.PairBuffers`).
     """
     n = len(positions)
     blocked = _blocker(positions, occluders)
     first, second, distance, sensed_rows, sensed_mask, separation, close = graph.fleet_pairs(
-        positions, params.comm_range, params.sensing_range, -1.0 if close_radius is None else close_radius)
+        positions, params.comm_range, params.sensing_range, -1.0 if close_radius is None else close_radius, buffers)
     first, second = graph.links_from_pairs(n, first, second, distance, params.max_neighbors,
                                            None if blocked is None else (lambda a, b: ~blocked(a, b)))
     pairs = None

@@ -20,7 +20,7 @@ from fishuav_dynamics import KinematicBatch, VehicleBatch
 from fishuav_dynamics.core.wind import WindModel
 from fishuav_msgs_py.codecs import odometry_velocity
 from fishuav_swarm.config import RunConfig, check_vehicle_kind
-from fishuav_swarm.core import agent, lattice, rng, target, world
+from fishuav_swarm.core import agent, graph, lattice, rng, target, world
 from fishuav_swarm.outputs import RunWriter
 from fishuav_swarm.viz.progress import Progress
 
@@ -88,6 +88,7 @@ class ReferenceEngine:
         self.obstacles = config.obstacles if len(config.obstacles) else None  # SPEC §8.2
         self.collisions: list[dict[str, float]] = []  # UAV-steps inside an obstacle (agent, t)
         self.occluders = self.obstacles if config.world.occlusion else None  # line of sight (SPEC §8.2)
+        self.pair_buffers = graph.PairBuffers()  # perceive's reused memory (sensed rows, scratch)
 
     @property
     def attacker_positions(self) -> np.ndarray | None:
@@ -123,8 +124,8 @@ class ReferenceEngine:
         ids = self.alive_ids
         positions, velocities = self.positions[ids], self.velocities[ids]
         close_radius = 2.0 * float(self.config.attacker.capture_radius)  # the metrics' safety pairs
-        view = world.drop_exchanges(world.perceive(ids, positions, swarm, self.occluders, close_radius), self.radio,
-                                    swarm.drop_rate)
+        view = world.drop_exchanges(world.perceive(ids, positions, swarm, self.occluders, close_radius,
+                                                   self.pair_buffers), self.radio, swarm.drop_rate)
         noise = world.draw_fleet_noise(self.generators, ids, self.k)
         attacker_now = self.attacker_positions
         target_now, target_velocity = self.target_motion.state(self.step_index)
