@@ -215,17 +215,34 @@ def test_fleet_pairs_buffers_reuse_only_free_memory() -> None:
 
 
 def test_engine_reuses_perceive_buffers() -> None:
-    """Two engines, one of them with its buffers disabled, fly the same steps bit for bit."""
+    """An engine with its perceive buffers and one without fly the same steps bit for bit, and the adjacency a
+    kept step record holds is never overwritten."""
     config = load_config("evade", overrides={"swarm": {"n": 200}, "mission": {"seed": 4}})
     engines = [ReferenceEngine(config, "kinematic"), ReferenceEngine(config, "kinematic")]
-    original = graph.fleet_pairs
-    for _ in range(4):
-        records = [engines[0].step()]
-        graph.fleet_pairs = lambda *args, **kwargs: original(*args[:4])  # no buffers
-        try:
-            records.append(engines[1].step())
-        finally:
-            graph.fleet_pairs = original
-        for field in ("positions", "velocities", "commands", "zone", "w_food", "w_attacker"):
+    engines[1].pair_buffers = None
+    kept = []
+    for step in range(5):
+        records = [engine.step() for engine in engines]
+        for field in ("positions", "velocities", "commands", "zone", "w_food", "w_attacker", "adjacency"):
             assert equal(getattr(records[0], field), getattr(records[1], field)), field
         assert all(equal(records[0].metrics[key], records[1].metrics[key]) for key in records[1].metrics)
+        if step % 2:
+            kept.append((records[0].adjacency, records[1].adjacency))
+    assert all(equal(a, b) for a, b in kept)
+
+
+@pytest.mark.parametrize("n", [0, 1, 2, 27, 151])
+def test_perceive_with_buffers_equals_without(n: int) -> None:
+    params = load_config("evade").swarm
+    buffers = graph.PairBuffers()
+    held = []
+    for positions in fleets(n, n + 2) * 2:
+        ids = np.arange(n)
+        fast = world.perceive(ids, positions, params, None, 2.0, buffers)
+        oracle = world.perceive_oracle(ids, positions, params)
+        for field in ("adjacency", "degrees", "neighbor_rows", "neighbor_mask", "sensed_rows", "sensed_mask"):
+            assert equal(getattr(fast, field), getattr(oracle, field)), field
+        if len(held) < 3:
+            held.append((fast, oracle))
+    for fast, oracle in held:
+        assert equal(fast.adjacency, oracle.adjacency) and equal(fast.sensed_rows, oracle.sensed_rows)

@@ -295,6 +295,16 @@ class PairBuffers:
         self.scratch = np.empty(0, dtype=np.int64)
         self.indices = np.empty(0, dtype=np.int64)
         self.mask = np.empty(0, dtype=np.bool_)
+        self.adjacency_buffer = np.zeros((0, 0), dtype=bool)
+
+    def adjacency(self, n: int) -> np.ndarray:
+        """An all-False (n, n) bool matrix for :func:`symmetric_adjacency`: the kept one, cleared, if nothing else
+        refers to it (a step record may keep its adjacency), else a new one (kept from now on)."""
+        if self.adjacency_buffer.shape == (n, n) and sys.getrefcount(self.adjacency_buffer) <= 2:
+            self.adjacency_buffer.fill(False)
+        else:
+            self.adjacency_buffer = np.zeros((n, n), dtype=bool)
+        return self.adjacency_buffer
 
     def rows(self) -> tuple[np.ndarray, np.ndarray]:
         """The row buffers to write into: the kept ones if nothing else refers to them, else empty (new ones)."""
@@ -334,9 +344,10 @@ def fleet_pairs(positions: np.ndarray, comm_range: float, sensing_range: float, 
     return first, second, distance, indices, mask, float(best), int(close)
 
 
-def symmetric_adjacency(n: int, first: np.ndarray, second: np.ndarray) -> np.ndarray:
-    """Symmetric (n, n) bool adjacency with the links (first, second) set both ways."""
-    adjacency = np.zeros((n, n), dtype=bool)
+def symmetric_adjacency(n: int, first: np.ndarray, second: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """Symmetric (n, n) bool adjacency with the links (first, second) set both ways (SPEC §3.5); ``out``: an
+    all-False (n, n) bool matrix to set them in (:meth:`PairBuffers.adjacency`)."""
+    adjacency = np.zeros((n, n), dtype=bool) if out is None else out
     adjacency[first, second] = True
     adjacency[second, first] = True
     return adjacency

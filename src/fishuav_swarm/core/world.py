@@ -55,7 +55,8 @@ def perceive(ids: np.ndarray, positions: np.ndarray, params: SwarmParams,
     (``WorldView.pairs``: the graph's row-major links, the minimum separation, the pairs closer than 2 r_cap).
     One compiled pass over the pairs (:func:`fishuav_swarm.core.graph.fleet_pairs`) gives the candidates within
     R and the sensed rows within R_s; :func:`perceive_oracle` is the same view from the separate searches.
-    ``buffers``: the caller's reused memory for the sensed rows (:class:`fishuav_swarm.core.graph.PairBuffers`).
+    ``buffers``: the caller's reused memory for the sensed rows and the adjacency
+    (:class:`fishuav_swarm.core.graph.PairBuffers`).
     """
     n = len(positions)
     blocked = _blocker(positions, occluders)
@@ -67,7 +68,8 @@ def perceive(ids: np.ndarray, positions: np.ndarray, params: SwarmParams,
     if close_radius is not None:
         pairs = FleetPairs(links=graph.row_major_links(n, first, second), min_separation=separation,
                            close_radius=float(close_radius), close_pairs=close)
-    return _view(ids, n, first, second, sensed_rows, sensed_mask, blocked, pairs)
+    return _view(ids, n, first, second, sensed_rows, sensed_mask, blocked, pairs,
+                 None if buffers is None else buffers.adjacency(n))
 
 
 def perceive_oracle(ids: np.ndarray, positions: np.ndarray, params: SwarmParams,
@@ -95,9 +97,11 @@ def _blocker(positions: np.ndarray, occluders: Obstacles | None):
 
 
 def _view(ids: np.ndarray, n: int, first: np.ndarray, second: np.ndarray, sensed_rows: np.ndarray,
-          sensed_mask: np.ndarray, blocked, pairs: FleetPairs | None) -> WorldView:
-    """The :class:`WorldView` of the links (first, second) and the sensed rows (SPEC §3.5)."""
-    adjacency = graph.symmetric_adjacency(n, first, second)  # = graph.diffusion_graph
+          sensed_mask: np.ndarray, blocked, pairs: FleetPairs | None, adjacency: np.ndarray | None = None
+          ) -> WorldView:
+    """The :class:`WorldView` of the links (first, second) and the sensed rows (SPEC §3.5); ``adjacency``: an
+    all-False (n, n) matrix to set the links in."""
+    adjacency = graph.symmetric_adjacency(n, first, second, adjacency)  # = graph.diffusion_graph
     neighbor_rows, neighbor_mask = graph.link_rows(n, first, second)  # = padded_rows(adjacency)
     if blocked is not None and sensed_mask.any():
         sensed_rows, sensed_mask = _visible_rows(sensed_rows, sensed_mask, blocked)
