@@ -254,19 +254,33 @@ def _fleet_pairs_kernel(positions: np.ndarray, comm_limit: float, sensing_limit:
 def _fill_rows_kernel(sensed_second: np.ndarray, sensed_start: np.ndarray, counts: np.ndarray, width: int,
                       flat_indices: np.ndarray, flat_mask: np.ndarray) -> None:
     """The padded rows (N, K) of the sensed pairs (i, sensed_second[p]), p in sensed_start[i]..[i+1], row-major in
-    the first N·K slots of ``flat_indices`` / ``flat_mask`` (padding index 0, mask False)."""
+    the first N·K slots of ``flat_indices`` / ``flat_mask`` (padding index 0, mask False). Row k = its partners
+    i < k (the transposed pairs, gathered first in a compact int32 table: the scattered writes stay in cache)
+    then j > k (its own pairs), each ascending; every row is then written once, in order."""
     n = counts.size
-    flat_indices[:n * width] = 0
-    flat_mask[:n * width] = False
-    fill = np.zeros(n, dtype=np.int64)
+    lower_start = np.zeros(n + 1, dtype=np.int64)
+    for k in range(n):
+        lower_start[k + 1] = lower_start[k] + counts[k] - (sensed_start[k + 1] - sensed_start[k])
+    lower = np.empty(lower_start[n], dtype=np.int32)
+    fill = lower_start[:n].copy()
     for i in range(n):
         for p in range(sensed_start[i], sensed_start[i + 1]):
             j = sensed_second[p]
-            flat_indices[i * width + fill[i]] = j
-            fill[i] += 1
-            flat_indices[j * width + fill[j]] = i
+            lower[fill[j]] = i
             fill[j] += 1
-        flat_mask[i * width:i * width + counts[i]] = True
+    for k in range(n):
+        base = k * width
+        slot = 0
+        for p in range(lower_start[k], lower_start[k + 1]):
+            flat_indices[base + slot] = lower[p]
+            slot += 1
+        for p in range(sensed_start[k], sensed_start[k + 1]):
+            flat_indices[base + slot] = sensed_second[p]
+            slot += 1
+        for q in range(slot, width):
+            flat_indices[base + q] = 0
+        for q in range(width):
+            flat_mask[base + q] = q < slot
 
 
 def sqrt_limit(radius: float) -> float:
