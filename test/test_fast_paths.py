@@ -282,7 +282,10 @@ ORACLES = [(graph, "within_range", graph.within_range_dense), (graph, "diffusion
                np.nonzero(np.triu(graph.diffusion_graph_dense(p, r, k), k=1)))),
            (graph, "link_rows", lambda n, first, second: graph.padded_rows_loop(
                graph.symmetric_adjacency(n, first, second))),
-           (graph, "algebraic_connectivity", graph.algebraic_connectivity_dense),
+           (graph, "algebraic_connectivity",
+            lambda adjacency, links=None: graph.algebraic_connectivity_dense(adjacency)),
+           (world, "perceive", lambda ids, positions, params, occluders=None, close_radius=None, buffers=None:
+               world.perceive_oracle(ids, positions, params, occluders)),  # no pairs: the metrics search again
            (agent, "gather_sensed", agent.gather_sensed_padded),
            (edges, "reunion_velocity_rows", lambda position, local, pool_positions, pool_ids, rows, mask, r, r_s:
                edges.reunion_velocity_dense(position, local, pool_positions[rows], pool_ids[rows], mask, r, r_s)),
