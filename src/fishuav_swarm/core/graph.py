@@ -14,6 +14,9 @@ the (N, N) matrix. λ₂ (:func:`algebraic_connectivity`) is checked against the
 
 from __future__ import annotations
 
+import functools
+import math
+import sys
 from collections.abc import Callable
 
 import numba
@@ -175,9 +178,190 @@ def min_distance(positions: np.ndarray) -> float:
     return float(_min_distance_kernel(_as_positions(positions)))
 
 
-def symmetric_adjacency(n: int, first: np.ndarray, second: np.ndarray) -> np.ndarray:
-    """Symmetric (n, n) bool adjacency with the links (first, second) set both ways."""
-    adjacency = np.zeros((n, n), dtype=bool)
+@numba.njit(cache=True)
+def _grown(values: np.ndarray, count: int, need: int) -> np.ndarray:
+    """``values[:count]`` in a buffer of at least ``need`` slots (doubling)."""
+    out = np.empty(max(2 * values.size, need), dtype=values.dtype)
+    out[:count] = values[:count]
+    return out
+
+
+@numba.njit(cache=True)
+def _fleet_pairs_kernel(positions: np.ndarray, comm_limit: float, sensing_limit: float, close_limit: float,
+                        sensed_second: np.ndarray
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int,
+                                   float, int]:
+    """One pass over the pairs i < j on the squared distance s (:func:`_distance`'s operations before its root):
+    candidates s <= ``comm_limit`` with their distance √s, sensed pairs s <= ``sensing_limit``, the smallest s and
+    the pairs with s < ``close_limit`` (the limits from :func:`sqrt_limit`). Row k of the sensed rows lists the
+    i < k (from pairs (i, k), visited in ascending i) before the j > k (from pair (k, j), ascending j): ascending,
+    as a full-row scan gives it (:func:`_fill_rows_kernel` writes them). The inner loop stays scalar (its strict
+    minimum is no vector reduction): on this project's machines numba's vectorised pair loops ran 3–4× slower than
+    the scalar one. ``sensed_second`` is scratch, replaced by a larger one when too small; returns the candidates,
+    the sensed pairs (``sensed_second``, ``sensed_start``), the row counts, the width K, the minimum and the count."""
+    n = positions.shape[0]
+    xs, ys, zs = _columns(positions)
+    hits = np.empty(n + 1, dtype=np.int64)
+    near = np.empty(n + 1, dtype=np.int64)
+    first = np.empty(max(16, 8 * n), dtype=np.int64)
+    second = np.empty(first.size, dtype=np.int64)
+    distance = np.empty(first.size)
+    count = 0
+    sensed_start = np.zeros(n + 1, dtype=np.int64)
+    sensed = 0
+    counts = np.zeros(n, dtype=np.int64)
+    best = np.inf
+    close = 0
+    for i in range(n):
+        xi, yi, zi = xs[i], ys[i], zs[i]
+        found = 0
+        linked = 0
+        for j in range(i + 1, n):
+            dx = xi - xs[j]
+            dy = yi - ys[j]
+            dz = zi - zs[j]
+            square = dx * dx + dy * dy + dz * dz
+            if square < best:
+                best = square
+            close += square < close_limit
+            hits[found] = j  # branch-free: about a third of the fleet is within R_s
+            found += square <= sensing_limit
+            if square <= comm_limit:  # few within R: the branch predicts well
+                near[linked] = j
+                linked += 1
+        if sensed + found > sensed_second.size:
+            sensed_second = _grown(sensed_second, sensed, sensed + found)
+        for h in range(found):
+            sensed_second[sensed + h] = hits[h]
+            counts[hits[h]] += 1
+        counts[i] += found
+        sensed += found
+        sensed_start[i + 1] = sensed
+        if count + linked > first.size:
+            first, second = _grown(first, count, count + linked), _grown(second, count, count + linked)
+            distance = _grown(distance, count, count + linked)
+        for h in range(linked):
+            j = near[h]
+            first[count], second[count] = i, j
+            distance[count] = _distance(positions, i, j)
+            count += 1
+    width = max(counts.max(), 1) if n else 1
+    return (first[:count].copy(), second[:count].copy(), distance[:count].copy(), sensed_second, sensed_start,
+            counts, width, np.sqrt(best), close)
+
+
+@numba.njit(cache=True)
+def _fill_rows_kernel(sensed_second: np.ndarray, sensed_start: np.ndarray, counts: np.ndarray, width: int,
+                      flat_indices: np.ndarray, flat_mask: np.ndarray) -> None:
+    """The padded rows (N, K) of the sensed pairs (i, sensed_second[p]), p in sensed_start[i]..[i+1], row-major in
+    the first N·K slots of ``flat_indices`` / ``flat_mask`` (padding index 0, mask False). Row k = its partners
+    i < k (the transposed pairs, gathered first in a compact int32 table: the scattered writes stay in cache)
+    then j > k (its own pairs), each ascending; every row is then written once, in order."""
+    n = counts.size
+    lower_start = np.zeros(n + 1, dtype=np.int64)
+    for k in range(n):
+        lower_start[k + 1] = lower_start[k] + counts[k] - (sensed_start[k + 1] - sensed_start[k])
+    lower = np.empty(lower_start[n], dtype=np.int32)
+    fill = lower_start[:n].copy()
+    for i in range(n):
+        for p in range(sensed_start[i], sensed_start[i + 1]):
+            j = sensed_second[p]
+            lower[fill[j]] = i
+            fill[j] += 1
+    for k in range(n):
+        base = k * width
+        slot = 0
+        for p in range(lower_start[k], lower_start[k + 1]):
+            flat_indices[base + slot] = lower[p]
+            slot += 1
+        for p in range(sensed_start[k], sensed_start[k + 1]):
+            flat_indices[base + slot] = sensed_second[p]
+            slot += 1
+        for q in range(slot, width):
+            flat_indices[base + q] = 0
+        for q in range(width):
+            flat_mask[base + q] = q < slot
+
+
+def sqrt_limit(radius: float) -> float:
+    """The largest float s with fl(√s) <= ``radius`` (−inf if none): for every s >= 0, including ±inf and NaN,
+    ``s <= sqrt_limit(r)`` ⟺ ``np.sqrt(s) <= r``, since the correctly rounded root is monotone. So the range tests
+    ‖x_i − x_j‖ <= r of :func:`range_pairs` / :func:`range_rows` (SPEC §3.5) hold on the squared distance."""
+    radius = float(radius)
+    if math.isnan(radius) or radius < 0.0:
+        return -math.inf
+    if radius == math.inf:
+        return math.inf
+    limit = radius * radius
+    while math.sqrt(limit) > radius:
+        limit = math.nextafter(limit, -math.inf)
+    while math.sqrt(math.nextafter(limit, math.inf)) <= radius:
+        limit = math.nextafter(limit, math.inf)
+    return limit
+
+
+class PairBuffers:
+    """Memory :func:`fleet_pairs` reuses from call to call (one per caller, e.g. a reference engine): its scratch,
+    and its padded sensed rows once no view of the previous ones is alive (fresh pages cost a page fault each:
+    about 1000 a step at N = 1000, several ms on this project's virtual machines)."""
+
+    def __init__(self) -> None:
+        self.scratch = np.empty(0, dtype=np.int64)
+        self.indices = np.empty(0, dtype=np.int64)
+        self.mask = np.empty(0, dtype=np.bool_)
+        self.adjacency_buffer = np.zeros((0, 0), dtype=bool)
+
+    def adjacency(self, n: int) -> np.ndarray:
+        """An all-False (n, n) bool matrix for :func:`symmetric_adjacency`: the kept one, cleared, if nothing else
+        refers to it (a step record may keep its adjacency), else a new one (kept from now on)."""
+        if self.adjacency_buffer.shape == (n, n) and sys.getrefcount(self.adjacency_buffer) <= 2:
+            self.adjacency_buffer.fill(False)
+        else:
+            self.adjacency_buffer = np.zeros((n, n), dtype=bool)
+        return self.adjacency_buffer
+
+    def rows(self) -> tuple[np.ndarray, np.ndarray]:
+        """The row buffers to write into: the kept ones if nothing else refers to them, else empty (new ones)."""
+        free = sys.getrefcount(self.indices) <= 2 and sys.getrefcount(self.mask) <= 2  # self + the argument
+        return (self.indices, self.mask) if free else (np.empty(0, dtype=np.int64), np.empty(0, dtype=np.bool_))
+
+
+def fleet_pairs(positions: np.ndarray, comm_range: float, sensing_range: float, close_radius: float = -1.0,
+                buffers: PairBuffers | None = None,
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, int]:
+    """SPEC §3.5 and §6 from one pass over the fleet's pairs: ``(first, second, distance)`` = :func:`range_pairs`
+    within R, ``(indices, mask)`` = :func:`range_rows` within R_s, the smallest pair distance = :func:`min_distance`
+    and the number of pairs closer than ``close_radius`` (``metrics.safety``'s count; 0 for a negative radius),
+    all bit-identical to those (test/test_n1000_paths.py). With ``buffers`` the rows are views into reused memory
+    (C-contiguous, the same values); they stay valid for as long as they are referenced."""
+    close_radius = float(close_radius)
+    positions = _as_positions(positions)
+    n = positions.shape[0]
+    if buffers is None:
+        scratch, flat_indices, flat_mask = (np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64),
+                                            np.empty(0, dtype=np.bool_))
+    else:
+        scratch, (flat_indices, flat_mask) = buffers.scratch, buffers.rows()
+    if scratch.size < 32 * n:
+        scratch = np.empty(max(16, 32 * n), dtype=np.int64)
+    first, second, distance, scratch, sensed_start, counts, width, best, close = _fleet_pairs_kernel(
+        positions, sqrt_limit(comm_range), sqrt_limit(sensing_range),
+        close_radius * close_radius if close_radius >= 0.0 else -math.inf, scratch)
+    if flat_indices.size < n * width:  # numpy's allocation (large arrays get huge pages where the kernel allows)
+        flat_indices = np.empty(n * width + n * width // 4, dtype=np.int64)
+    if flat_mask.size < n * width:
+        flat_mask = np.empty(flat_indices.size, dtype=np.bool_)
+    _fill_rows_kernel(scratch, sensed_start, counts, int(width), flat_indices, flat_mask)
+    if buffers is not None:
+        buffers.scratch, buffers.indices, buffers.mask = scratch, flat_indices, flat_mask
+    indices, mask = flat_indices[:n * width].reshape(n, width), flat_mask[:n * width].reshape(n, width)
+    return first, second, distance, indices, mask, float(best), int(close)
+
+
+def symmetric_adjacency(n: int, first: np.ndarray, second: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """Symmetric (n, n) bool adjacency with the links (first, second) set both ways (SPEC §3.5); ``out``: an
+    all-False (n, n) bool matrix to set them in (:meth:`PairBuffers.adjacency`)."""
+    adjacency = np.zeros((n, n), dtype=bool) if out is None else out
     adjacency[first, second] = True
     adjacency[second, first] = True
     return adjacency
@@ -230,15 +414,28 @@ def diffusion_links(positions: np.ndarray, comm_range: float, max_neighbors: int
     (line of sight, SPEC §8.2 occlusion: a blocked pair is no link, and the next nearest may take its place).
     """
     positions = _as_positions(positions)
-    first, second, pair_distance = range_pairs(positions, comm_range)
+    return links_from_pairs(positions.shape[0], *range_pairs(positions, comm_range), max_neighbors, pair_filter)
+
+
+def links_from_pairs(n: int, first: np.ndarray, second: np.ndarray, pair_distance: np.ndarray, max_neighbors: int,
+                     pair_filter: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`diffusion_links` (SPEC §3.5) from the candidate pairs within R in (i, j) order (:func:`range_pairs`)."""
     if pair_filter is not None and first.size:
         keep = np.asarray(pair_filter(first, second), dtype=bool)
         first, second, pair_distance = first[keep], second[keep], pair_distance[keep]
     # range_pairs is already in (i, j) order, so a stable sort by distance is np.lexsort((second, first, distance))
     order = np.argsort(pair_distance, kind="stable")
     first, second = first[order], second[order]
-    taken = _greedy_links(first, second, positions.shape[0], int(max_neighbors))
+    taken = _greedy_links(first, second, int(n), int(max_neighbors))
     return first[taken], second[taken]
+
+
+def row_major_links(n: int, first: np.ndarray, second: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Links (i, j), i < j, each once, sorted by (i, j): :func:`upper_links` of their symmetric adjacency."""
+    first, second = np.asarray(first, dtype=np.int64), np.asarray(second, dtype=np.int64)
+    order = np.argsort(first * max(int(n), 1) + second)  # unique keys
+    return np.ascontiguousarray(first[order]), np.ascontiguousarray(second[order])
 
 
 @numba.njit(cache=True)
@@ -374,7 +571,7 @@ START_SEED = 0  # the fixed pseudo-random Lanczos start vector (projected off th
 EIGEN_TOL = 1e-10
 
 
-def algebraic_connectivity(adjacency: np.ndarray) -> float:
+def algebraic_connectivity(adjacency: np.ndarray, links: tuple[np.ndarray, np.ndarray] | None = None) -> float:
     """λ₂ of the graph Laplacian L = D − A (0 for a disconnected graph or a single node), SPEC §6.
 
     Dense ``eigvalsh`` for small fleets (:func:`algebraic_connectivity_dense`). Large boolean graphs (degree
@@ -382,6 +579,10 @@ def algebraic_connectivity(adjacency: np.ndarray) -> float:
     eigen-solve); a connected one has L's null space spanned by the constant vector 1, so λ₂ is the largest
     eigenvalue θ of (L − σI)⁻¹ on 1⊥, one Lanczos (ARPACK) value with the constant vector projected out
     (:func:`algebraic_connectivity_deflated`). Agrees with the dense solver to ~1e-12 (test/test_graph_metrics.py).
+
+    ``links``: the bool graph's row-major links i < j (:func:`row_major_links`); L and L − σI are then built from
+    them (:func:`laplacian_csc_links`, :func:`algebraic_connectivity_deflated_fast`): the same solver on the same
+    arrays, so the same λ₂ bit for bit (test/test_n1000_paths.py).
     """
     adjacency = np.asarray(adjacency)
     n = adjacency.shape[0]
@@ -391,6 +592,11 @@ def algebraic_connectivity(adjacency: np.ndarray) -> float:
         return algebraic_connectivity_dense(adjacency)
     if adjacency.dtype != bool:  # weighted: no component shortcut
         return algebraic_connectivity_shift_invert(adjacency)
+    if links is not None:
+        laplacian = laplacian_csc_links(n, *links)
+        if component_count(laplacian.indptr, laplacian.indices) > 1:
+            return 0.0
+        return algebraic_connectivity_deflated_fast(laplacian)
     laplacian = laplacian_csc(adjacency)
     if component_count(laplacian.indptr, laplacian.indices) > 1:
         return 0.0
@@ -421,17 +627,52 @@ def algebraic_connectivity_deflated(laplacian: object) -> float:
     degree ordering on its symmetric pattern.
     """
     from scipy import sparse  # noqa: PLC0415 (only large fleets pay the import)
-    from scipy.sparse.linalg import LinearOperator, eigsh, splu  # noqa: PLC0415
 
     n = laplacian.shape[0]
-    shifted = (laplacian - EIGEN_SHIFT * sparse.identity(n, format="csc")).tocsc()
+    return _deflated_connectivity((laplacian - EIGEN_SHIFT * sparse.identity(n, format="csc")).tocsc(),
+                                  np.random.default_rng(START_SEED).standard_normal(n))
+
+
+def shifted_laplacian(laplacian: object) -> object:
+    """L − σI of a connected graph's :func:`laplacian_csc` (every diagonal entry stored) without scipy's sparse
+    subtraction: the same CSC arrays and values (deg − σ on the diagonal, −1 elsewhere)."""
+    from scipy import sparse  # noqa: PLC0415 (only large fleets pay the import)
+
+    n = laplacian.shape[0]
+    columns = np.repeat(np.arange(n, dtype=laplacian.indices.dtype), np.diff(laplacian.indptr))
+    data = laplacian.data.copy()
+    diagonal = laplacian.indices == columns
+    if np.count_nonzero(diagonal) != n:  # an isolated node: its diagonal entry is new, let scipy place it
+        return (laplacian - EIGEN_SHIFT * sparse.identity(n, format="csc")).tocsc()
+    data[diagonal] = data[diagonal] - EIGEN_SHIFT * 1.0  # scipy: L.data − (σ · I.data)
+    return sparse.csc_matrix((data, laplacian.indices.copy(), laplacian.indptr.copy()), shape=(n, n))
+
+
+@functools.lru_cache(maxsize=8)
+def _start_vector(n: int) -> np.ndarray:
+    """The fixed Lanczos start of :func:`algebraic_connectivity_deflated` for n nodes (read-only)."""
+    start = np.random.default_rng(START_SEED).standard_normal(n)
+    start.flags.writeable = False
+    return start
+
+
+def algebraic_connectivity_deflated_fast(laplacian: object) -> float:
+    """:func:`algebraic_connectivity_deflated` (λ₂, SPEC §6) with L − σI built by :func:`shifted_laplacian` and the
+    start vector cached: the same solver on the same inputs (only for a connected graph, N > 2)."""
+    return _deflated_connectivity(shifted_laplacian(laplacian), _start_vector(laplacian.shape[0]))
+
+
+def _deflated_connectivity(shifted: object, start: np.ndarray) -> float:
+    """σ + 1/θ from the factor of L − σI (``shifted``) and the start vector before projection."""
+    from scipy.sparse.linalg import LinearOperator, eigsh, splu  # noqa: PLC0415
+
+    n = shifted.shape[0]
     factor = splu(shifted, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
 
     def projected_inverse(x: np.ndarray) -> np.ndarray:
         y = factor.solve(x - x.mean())
         return y - y.mean()
 
-    start = np.random.default_rng(START_SEED).standard_normal(n)
     operator = LinearOperator((n, n), matvec=projected_inverse, dtype=float)
     theta = eigsh(operator, k=1, which="LA", v0=start - start.mean(), tol=EIGEN_TOL, return_eigenvectors=False)[0]
     return float(max(EIGEN_SHIFT + 1.0 / theta, 0.0))
@@ -511,6 +752,49 @@ def laplacian_csc(adjacency: np.ndarray) -> object:
         return laplacian_csc_coo(adjacency)
     n = adjacency.shape[0]
     indptr, indices, data = _laplacian_kernel(np.ascontiguousarray(adjacency))
+    index_type = np.int32 if indices.size < np.iinfo(np.int32).max else np.int64
+    return sparse.csc_matrix((data, indices.astype(index_type), indptr.astype(index_type)), shape=(n, n))
+
+
+@numba.njit(cache=True)
+def _laplacian_links_kernel(n: int, first: np.ndarray, second: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`_laplacian_kernel`'s CSC arrays from row-major links i < j: column k holds its rows h < k (from
+    links (h, k), placed at node h), then its diagonal and rows j > k (placed at node k), ascending."""
+    degrees = np.zeros(n, dtype=np.int64)
+    for p in range(first.size):
+        degrees[first[p]] += 1
+        degrees[second[p]] += 1
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    for j in range(n):
+        indptr[j + 1] = indptr[j] + degrees[j] + (1 if degrees[j] > 0 else 0)
+    indices = np.empty(indptr[n], dtype=np.int64)
+    data = np.empty(indptr[n])
+    fill = indptr[:n].copy()
+    p = 0
+    for i in range(n):
+        if degrees[i] > 0:
+            indices[fill[i]] = i
+            data[fill[i]] = float(degrees[i])
+            fill[i] += 1
+        while p < first.size and first[p] == i:
+            j = second[p]
+            indices[fill[j]] = i
+            data[fill[j]] = -1.0
+            fill[j] += 1
+            indices[fill[i]] = j
+            data[fill[i]] = -1.0
+            fill[i] += 1
+            p += 1
+    return indptr, indices, data
+
+
+def laplacian_csc_links(n: int, first: np.ndarray, second: np.ndarray) -> object:
+    """:func:`laplacian_csc` (L = D − A, SPEC §6) of the graph with row-major links (first, second), i < j, each
+    once (:func:`row_major_links`), without scanning the (N, N) matrix: the same arrays and index type."""
+    from scipy import sparse  # noqa: PLC0415 (only large fleets pay the import)
+
+    indptr, indices, data = _laplacian_links_kernel(int(n), np.ascontiguousarray(first, dtype=np.int64),
+                                                    np.ascontiguousarray(second, dtype=np.int64))
     index_type = np.int32 if indices.size < np.iinfo(np.int32).max else np.int64
     return sparse.csc_matrix((data, indices.astype(index_type), indptr.astype(index_type)), shape=(n, n))
 
