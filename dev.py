@@ -56,7 +56,7 @@ def main(argv: list[str]) -> int:
         return subprocess.call([str(PYTHON), "-m", "fishuav_swarm.run", *args], cwd=ROOT, env=env)
     # Compile the numba kernels once before the tests (a fresh checkout has no cache: minutes on a loaded
     # machine), so no test's start-up timeout pays for it; with the cache this takes a second or two.
-    warm_up = "from fishuav_swarm.launch.zygote import warm_up; warm_up()"
+    warm_up = "from fishuav_swarm.launch.zygote import warm_up; warm_up(every_path=True)"
     if subprocess.call([str(PYTHON), "-c", warm_up], cwd=ROOT, env=env) != 0:
         print("dev.py: the kernel warm-up failed; the tests will say why", flush=True)
     code = subprocess.call([str(PYTHON), "-m", "pytest", *rest], cwd=ROOT, env=env)

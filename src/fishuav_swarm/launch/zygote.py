@@ -25,13 +25,24 @@ import signal
 import sys
 
 
-def warm_up() -> None:
-    """Compile or load every kernel a worker calls (vehicle cascade, swarm cores) before forking."""
+def warm_up(every_path: bool = False) -> None:
+    """Compile or load every kernel a worker calls (vehicle cascade, swarm cores) before forking.
+
+    ``every_path`` (``dev.py test``, before the tests): also the kernels only larger fleets, several attackers
+    or no attacker reach (the sparse Laplacian from N = 151, pair buffers that grow, the decide pass for
+    K = 3 and K = 0), so that no test pays a first compile.
+    """
     from fishuav_swarm.config import load_config  # noqa: PLC0415
     from fishuav_swarm.engine.reference import ReferenceEngine  # noqa: PLC0415
 
     for vehicle in ("dynamic", "kinematic"):
         ReferenceEngine(load_config("evade", overrides={"swarm": {"n": 2}}), vehicle).step()
+    if every_path:
+        for scenario, n, vehicle in (("forage", 200, "kinematic"), ("pack", 6, "dynamic"), ("pack", 6, "kinematic"),
+                                     ("forage", 4, "dynamic")):
+            engine = ReferenceEngine(load_config(scenario, overrides={"swarm": {"n": n}}), vehicle)
+            for _ in range(2):
+                engine.step()
 
 
 def process_name(argv: list[str]) -> str:
