@@ -29,7 +29,7 @@ from typing import TypeVar
 
 import numpy as np
 
-from fishuav_swarm.core import atc, cohesion, combination, edges, frame, measurement, target, weights, zones
+from fishuav_swarm.core import atc, cohesion, combination, decide, edges, frame, measurement, target, weights, zones
 from fishuav_swarm.core import obstacles as obstacle_rules
 from fishuav_swarm.core.obstacles import Obstacles
 from fishuav_swarm.core.params import SwarmParams, WorldParams
@@ -255,7 +255,30 @@ def decide_phase(memory: AgentMemory, observation: Observation, own: ExchangePay
     ``neighbors`` holds the graph neighbours' payloads padded to (B, K, ·) with ``neighbor_mask`` (B, K);
     ``sensed`` the UAVs within R_s. Own memory and observation give x_k, v_{k,i} and the non-cooperative
     baseline. ``obstacles`` (with ``world``'s constants) adds the SPEC §8.2 avoidance after the guard.
+
+    The configurations :func:`fishuav_swarm.core.decide.covers` names (plain combine, position estimator) run as
+    one compiled pass per row (:func:`fishuav_swarm.core.decide.decide_rows`; B = 1 in a node, B = N in the
+    reference engine); the rest, and the exact oracle of that pass, is :func:`decide_phase_numpy`.
     """
+    if decide.covers(params, observation, own, neighbors, neighbor_mask, sensed):
+        (w_food, w_attacker, w_attacker_prev, v_attacker, v_global, w_food_noncoop, w_attacker_noncoop, zone,
+         velocity, left) = decide.decide_rows(memory, observation, own, neighbors, neighbor_mask, sensed, params)
+        if obstacles is not None and len(obstacles):
+            velocity = avoid_obstacles(velocity, np.asarray(observation.position, dtype=float), w_food, left,
+                                       obstacles, world, params.v_max)
+        return AgentMemory(step=memory.step + 1, w_food=w_food, w_attacker=w_attacker,
+                           w_attacker_prev=w_attacker_prev, v_global=v_global, v_attacker=v_attacker,
+                           v_command=velocity, w_food_noncoop=w_food_noncoop, w_attacker_noncoop=w_attacker_noncoop,
+                           zone=zone, u_food=memory.u_food, u_food_noncoop=memory.u_food_noncoop), velocity
+    return decide_phase_numpy(memory, observation, own, neighbors, neighbor_mask, sensed, params, obstacles, world)
+
+
+def decide_phase_numpy(memory: AgentMemory, observation: Observation, own: ExchangePayload,
+                       neighbors: ExchangePayload, neighbor_mask: np.ndarray, sensed: SensedUAVs,
+                       params: SwarmParams, obstacles: Obstacles | None = None,
+                       world: WorldParams | None = None) -> tuple[AgentMemory, np.ndarray]:
+    """:func:`decide_phase`, SPEC §4.7 steps 3–5, in NumPy: every configuration, and the exact oracle of the
+    compiled pass (``test/test_decide_kernel.py``)."""
     first = memory.step == 0
     first3 = first[:, None]
     has_attacker = observation.attacker_direction is not None

@@ -1,0 +1,448 @@
+"""The decide phase of SPEC §4.7 steps 3–5 as one compiled pass per agent row (issue 16).
+
+:func:`decide_rows` computes, for B agent rows, everything :func:`fishuav_swarm.core.agent.decide_phase_numpy`
+computes for the configurations it covers (:func:`covers`): the plain ATC combine (§3.2–§3.4, any weight rule),
+the position estimator and its non-cooperative baseline (§6.5), v^p (4.31), zones and v^a with K >= 1 attackers or
+none (§4.1, §8.3), heading and frame (§4.2), edges and v^b (§4.3), δ (§4.4), (4.24), the v_max clip (§4.5) and the
+separation guard (§4.5b), with occlusion flags (§8.2) honoured. The obstacle avoidance stays NumPy (the kernel
+hands it the frame's e2). Resilient combine and the constant-velocity target estimator stay on the NumPy path.
+
+Bit identity with the NumPy oracle: every floating-point operation is NumPy's, in NumPy's order — reductions
+along a last axis by :func:`_pairwise_sum` (NumPy's pairwise summation, identity 0.0 first), along a middle axis
+(``sum(axis=1)`` of (B, L, 3)) one after the other from 0.0, ``einsum("bj,bj->b")`` as ((0 + p0) + p2) + p1,
+norms as sqrt((x² + y²) + z²), cross products in np.cross's order; no transcendentals. Masked slots take part in
+the sums as NumPy's ``where(mask, ·, 0.0)`` terms do, so signs of zero agree too (``test/test_decide_kernel.py``).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numba
+import numpy as np
+
+from fishuav_swarm.core.combination import MIN_PREDICTED_DISTANCE
+from fishuav_swarm.core.frame import MIN_NORM
+from fishuav_swarm.core.zones import ATTACKER_AT_REST_SPEED, ZONE_I, ZONE_II, ZONE_III, ZONE_IV
+
+if TYPE_CHECKING:
+    from fishuav_swarm.core.agent import AgentMemory, ExchangePayload, Observation, SensedUAVs
+    from fishuav_swarm.core.params import SwarmParams
+
+RULES = {"metropolis": 0, "uniform": 1, "relative_degree": 2}  # SPEC §3.4 weight rules the kernel knows
+
+
+@numba.njit(cache=True)
+def _pairwise_sum(values: np.ndarray, start: int, count: int) -> float:
+    """NumPy's pairwise summation of ``values[start:start + count]`` (the inner loop of ``add.reduce`` along a
+    contiguous axis: a plain loop below 8 items, 8 running sums up to 128, halves above)."""
+    if count < 8:
+        total = -0.0
+        for i in range(count):
+            total += values[start + i]
+        return total
+    if count <= 128:
+        r0, r1, r2, r3 = values[start], values[start + 1], values[start + 2], values[start + 3]
+        r4, r5, r6, r7 = values[start + 4], values[start + 5], values[start + 6], values[start + 7]
+        i = 8
+        end = count - count % 8
+        while i < end:
+            r0 += values[start + i]
+            r1 += values[start + i + 1]
+            r2 += values[start + i + 2]
+            r3 += values[start + i + 3]
+            r4 += values[start + i + 4]
+            r5 += values[start + i + 5]
+            r6 += values[start + i + 6]
+            r7 += values[start + i + 7]
+            i += 8
+        total = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+        while i < count:
+            total += values[start + i]
+            i += 1
+        return total
+    half = count // 2
+    half -= half % 8
+    return _pairwise_sum(values, start, half) + _pairwise_sum(values, start + half, count - half)
+
+
+def row_sum(values: np.ndarray) -> np.ndarray:
+    """``values.sum(axis=-1)`` of a (B, L) float array by :func:`_pairwise_sum` (tested against NumPy)."""
+    return _row_sum(np.ascontiguousarray(values, dtype=np.float64))
+
+
+@numba.njit(cache=True)
+def _row_sum(values: np.ndarray) -> np.ndarray:
+    out = np.empty(values.shape[0])
+    for b in range(values.shape[0]):
+        out[b] = 0.0 + _pairwise_sum(values[b], 0, values.shape[1])
+    return out
+
+
+@numba.njit(cache=True, inline="always")
+def _norm3(x: float, y: float, z: float) -> float:
+    """‖(x, y, z)‖ as np.linalg.norm sums it (squares x, y, z in order)."""
+    return np.sqrt(x * x + y * y + z * z)
+
+
+@numba.njit(cache=True)
+def _decide_kernel(rule: int, step: np.ndarray, mem_w_attacker: np.ndarray, mem_v_command: np.ndarray,
+                   mem_w_food_noncoop: np.ndarray, mem_w_attacker_noncoop: np.ndarray,
+                   position: np.ndarray, own_velocity: np.ndarray, food_direction: np.ndarray,
+                   food_distance: np.ndarray, has_attacker: bool, attacker_direction: np.ndarray,
+                   attacker_distance: np.ndarray, has_food_visible: bool, food_visible: np.ndarray,
+                   has_attacker_visible: bool, attacker_visible: np.ndarray,
+                   own_psi_food: np.ndarray, own_psi_attacker: np.ndarray, own_psi_velocity: np.ndarray,
+                   own_degree: np.ndarray, nb_psi_food: np.ndarray, nb_psi_attacker: np.ndarray,
+                   nb_psi_velocity: np.ndarray, nb_position: np.ndarray, nb_degree: np.ndarray,
+                   nb_mask: np.ndarray, pool_ids: np.ndarray, pool_positions: np.ndarray,
+                   pool_velocities: np.ndarray, sensed_rows: np.ndarray, sensed_mask: np.ndarray,
+                   dt: float, step_size: float, attacker_radius: float, arrival_radius: float,
+                   comm_range: float, sensing_range: float, ideal_distance: float, alpha: float, beta: float,
+                   gamma: float, lambda_: float, v_max: float, separation: bool, safe_distance: float,
+                   separation_gain: float, horizon: float) -> tuple:
+    """SPEC §3.2–§4.5b for each row b (see the module docstring); returns the new memory's arrays, the command
+    and the frame's e2 (for §8.2)."""
+    batch = position.shape[0]
+    slots = own_psi_attacker.shape[1]
+    width = nb_mask.shape[1]
+    w_food = np.empty((batch, 3))
+    w_attacker = np.empty((batch, slots, 3))
+    w_attacker_prev = np.empty((batch, slots, 3))
+    v_attacker = np.empty((batch, slots, 3))
+    v_global = np.empty((batch, 3))
+    w_food_noncoop = np.empty((batch, 3))
+    w_attacker_noncoop = np.empty((batch, slots, 3))
+    zone_out = np.empty(batch, dtype=np.int64)
+    command = np.empty((batch, 3))
+    left_out = np.empty((batch, 3))
+    neighbor_weight = np.empty(width)  # where(mask, a_lk, 0.0) of one row
+    s_att = np.zeros((slots, 3))
+    rho = np.empty(slots)
+    va = np.empty(3)
+    acc = np.empty(3)
+    one_minus_mu = 1.0 - step_size
+    for b in range(batch):
+        first = step[b] == 0
+        px, py, pz = position[b, 0], position[b, 1], position[b, 2]
+        # SPEC §3.4 weights (weights.*_weights): own a_kk, neighbours where(mask, a_lk, 0.0)
+        present = 0
+        for m in range(width):
+            if nb_mask[b, m]:
+                present += 1
+        if rule == 1:  # uniform
+            n_k = 1.0 + present
+            a_own = 1.0 / n_k
+            for m in range(width):
+                neighbor_weight[m] = 1.0 / n_k if nb_mask[b, m] else 0.0
+        else:
+            n_k = own_degree[b]
+            if not n_k >= 1.0 + present:  # np.maximum (NaN propagates)
+                n_k = 1.0 + present if n_k == n_k else n_k
+            if rule == 0:  # metropolis
+                for m in range(width):
+                    if nb_mask[b, m]:
+                        n_l = nb_degree[b, m]
+                        top = n_k if (n_k >= n_l or n_k != n_k) else n_l
+                        if n_l != n_l:
+                            top = n_l
+                        neighbor_weight[m] = 1.0 / top
+                    else:
+                        neighbor_weight[m] = 0.0
+                a_own = 1.0 - (0.0 + _pairwise_sum(neighbor_weight, 0, width))
+            else:  # relative degree: [n_k, n_l...] / (n_k + Σ n_l)
+                for m in range(width):
+                    neighbor_weight[m] = nb_degree[b, m] if nb_mask[b, m] else 0.0
+                total = n_k + (0.0 + _pairwise_sum(neighbor_weight, 0, width))
+                a_own = n_k / total
+                for m in range(width):
+                    neighbor_weight[m] = neighbor_weight[m] / total
+                    if not nb_mask[b, m]:
+                        neighbor_weight[m] = 0.0
+        # SPEC §3.2 combine (atc.combine_step / combine_many): own + Σ_l (masked 0.0 terms included)
+        for c in range(3):
+            total_f = 0.0
+            total_v = 0.0
+            for m in range(width):
+                if nb_mask[b, m]:
+                    total_f += neighbor_weight[m] * nb_psi_food[b, m, c]
+                    total_v += neighbor_weight[m] * nb_psi_velocity[b, m, c]
+                else:
+                    total_f += 0.0
+                    total_v += 0.0
+            combined_f = a_own * own_psi_food[b, c] + total_f
+            combined_v = a_own * own_psi_velocity[b, c] + total_v
+            w_food[b, c] = own_psi_food[b, c] if first else combined_f
+            v_global[b, c] = 0.0 if first else combined_v
+        for j in range(slots):
+            for c in range(3):
+                total_a = 0.0
+                for m in range(width):
+                    if nb_mask[b, m]:
+                        total_a += neighbor_weight[m] * nb_psi_attacker[b, m, j, c]
+                    else:
+                        total_a += 0.0
+                combined_a = a_own * own_psi_attacker[b, j, c] + total_a
+                w = own_psi_attacker[b, j, c] if first else combined_a
+                w_attacker[b, j, c] = w
+                prev = w if first else mem_w_attacker[b, j, c]
+                w_attacker_prev[b, j, c] = prev
+                v_attacker[b, j, c] = (w - prev) / dt
+        # s = x + d u (§3.2) and the non-cooperative baseline (§6.5), held where the bearing was not seen
+        food_seen = food_visible[b] if has_food_visible else True
+        for c in range(3):
+            s = (position[b, c] + food_distance[b] * food_direction[b, c])
+            nc = one_minus_mu * mem_w_food_noncoop[b, c] + step_size * s
+            if not food_seen:
+                nc = mem_w_food_noncoop[b, c]
+            w_food_noncoop[b, c] = s if first else nc
+        for j in range(slots):
+            seen = attacker_visible[b, j] if has_attacker_visible else True
+            for c in range(3):
+                if has_attacker:
+                    s_att[j, c] = position[b, c] + attacker_distance[b, j] * attacker_direction[b, j, c]
+                else:
+                    s_att[j, c] = 0.0
+                nc = one_minus_mu * mem_w_attacker_noncoop[b, j, c] + step_size * s_att[j, c]
+                if not seen:
+                    nc = mem_w_attacker_noncoop[b, j, c]
+                w_attacker_noncoop[b, j, c] = s_att[j, c] if first else nc
+        # SPEC §4.1 / §8.3 zones and v^a (zones.pack_avoidance)
+        zone = ZONE_I
+        if has_attacker:
+            nearest = 0
+            for j in range(slots):
+                rho[j] = _norm3(px - w_attacker[b, j, 0], py - w_attacker[b, j, 1], pz - w_attacker[b, j, 2])
+            if slots > 1:  # np.argmin (first NaN wins, ties: the lowest j)
+                for j in range(1, slots):
+                    if rho[nearest] != rho[nearest]:
+                        break
+                    if rho[j] != rho[j] or rho[j] < rho[nearest]:
+                        nearest = j
+            ax = px - w_attacker[b, nearest, 0]
+            ay = py - w_attacker[b, nearest, 1]
+            az = pz - w_attacker[b, nearest, 2]
+            r = _norm3(ax, ay, az)
+            vpx, vpy, vpz = v_attacker[b, nearest, 0], v_attacker[b, nearest, 1], v_attacker[b, nearest, 2]
+            dot = ((0.0 + vpx * ax) + vpz * az) + vpy * ay  # einsum("bj,bj->b")'s order
+            speed_p = _norm3(vpx, vpy, vpz)
+            approaching = (dot > 0.0) or (speed_p <= ATTACKER_AT_REST_SPEED)
+            if r > 2.0 * attacker_radius:
+                zone = ZONE_I
+            elif r < attacker_radius:
+                zone = ZONE_IV
+            elif approaching:
+                zone = ZONE_II
+            else:
+                zone = ZONE_III
+        if zone == ZONE_I:  # (4.9) with r_arr
+            ox, oy, oz = w_food[b, 0] - px, w_food[b, 1] - py, w_food[b, 2] - pz
+            scale = _norm3(ox, oy, oz)
+            if not scale >= arrival_radius and scale == scale:  # np.maximum
+                scale = arrival_radius
+            if not scale > 0.0:
+                scale = 1.0
+            va[0], va[1], va[2] = ox / scale, oy / scale, oz / scale
+        elif zone == ZONE_III:  # (4.11)
+            divisor = speed_p if speed_p > 0.0 else 1.0
+            va[0], va[1], va[2] = -vpx / divisor, -vpy / divisor, -vpz / divisor
+        elif zone == ZONE_IV:
+            if slots == 1:  # (4.12)
+                gain = attacker_radius / (r if r > 0.0 else 1.0) - 1.0 if r > 0.0 else 0.0
+                va[0], va[1], va[2] = gain * ax, gain * ay, gain * az
+            else:  # §8.3: flee every attacker within r_p
+                va[0] = va[1] = va[2] = 0.0
+                for j in range(slots):
+                    fx = px - w_attacker[b, j, 0]
+                    fy = py - w_attacker[b, j, 1]
+                    fz = pz - w_attacker[b, j, 2]
+                    rj = rho[j]
+                    gain = attacker_radius / (rj if rj > 0.0 else 1.0) - 1.0 if (rj > 0.0 and rj < attacker_radius) \
+                        else 0.0
+                    va[0] += gain * fx
+                    va[1] += gain * fy
+                    va[2] += gain * fz
+        else:  # Zone II: hold
+            va[0] = va[1] = va[2] = 0.0
+        zone_out[b] = zone
+        # SPEC §4.2 heading (frame.heading_vector) and frame e1, e2 (frame.local_frame)
+        hx, hy, hz = 1.0, 0.0, 0.0
+        for which in range(3):
+            if which == 0:
+                cx, cy, cz = mem_v_command[b, 0], mem_v_command[b, 1], mem_v_command[b, 2]
+            elif which == 1:
+                cx, cy, cz = v_global[b, 0], v_global[b, 1], v_global[b, 2]
+            else:
+                cx, cy, cz = w_food[b, 0] - px, w_food[b, 1] - py, w_food[b, 2] - pz
+            if _norm3(cx, cy, cz) > MIN_NORM:
+                hx, hy, hz = cx, cy, cz
+                break
+        hn = _norm3(hx, hy, hz)
+        e1x, e1y, e1z = hx / hn, hy / hn, hz / hn
+        zero, one = 0.0, 1.0
+        lx = zero * e1z - one * e1y  # ẑ × e1
+        ly = one * e1x - zero * e1z
+        lz = zero * e1y - zero * e1x
+        if not _norm3(lx, ly, lz) >= MIN_NORM:  # x̂ × e1
+            lx = zero * e1z - zero * e1y
+            ly = zero * e1x - one * e1z
+            lz = one * e1y - zero * e1x
+        ln = _norm3(lx, ly, lz)
+        e2x, e2y, e2z = lx / ln, ly / ln, lz / ln
+        left_out[b, 0], left_out[b, 1], left_out[b, 2] = e2x, e2y, e2z
+        # SPEC §4.3 edges and v^b (edges._reunion_kernel)
+        vbx = vby = vbz = 0.0
+        front = on_left = on_right = True
+        slots_sensed = sensed_mask.shape[1]
+        for m in range(slots_sensed):
+            if not sensed_mask[b, m]:
+                continue
+            row = sensed_rows[b, m]
+            ox = pool_positions[row, 0] - px
+            oy = pool_positions[row, 1] - py
+            oz = pool_positions[row, 2] - pz
+            if _norm3(ox, oy, oz) <= comm_range:
+                ahead = e1x * ox + e1y * oy + e1z * oz
+                side = e2x * ox + e2y * oy + e2z * oz
+                if ahead > 0.0:
+                    front = False
+                if side > 0.0:
+                    on_left = False
+                if side < 0.0:
+                    on_right = False
+                if not (front or on_left or on_right):
+                    break
+        if front or on_left or on_right:
+            best = -1
+            best_distance = 0.0
+            bx = by = bz = 0.0
+            for m in range(slots_sensed):
+                if not sensed_mask[b, m]:
+                    continue
+                row = sensed_rows[b, m]
+                ox = pool_positions[row, 0] - px
+                oy = pool_positions[row, 1] - py
+                oz = pool_positions[row, 2] - pz
+                d = _norm3(ox, oy, oz)
+                ahead = e1x * ox + e1y * oy + e1z * oz
+                side = e2x * ox + e2y * oy + e2z * oz
+                if not (d > comm_range and d <= sensing_range):
+                    continue
+                if not ((front and ahead > 0.0) or (on_left and side > 0.0) or (on_right and side < 0.0)):
+                    continue
+                if best < 0 or d < best_distance or (
+                        d == best_distance and pool_ids[row] < pool_ids[sensed_rows[b, best]]):
+                    best, best_distance = m, d
+                    bx, by, bz = ox, oy, oz
+            if best >= 0:
+                vbx, vby, vbz = bx / best_distance, by / best_distance, bz / best_distance
+        # SPEC §4.4 cohesion δ (cohesion.cohesion_term), masked slots' 0·offset terms included
+        acc[0] = acc[1] = acc[2] = 0.0
+        for m in range(width):
+            ox = nb_position[b, m, 0] - px
+            oy = nb_position[b, m, 1] - py
+            oz = nb_position[b, m, 2] - pz
+            d = _norm3(ox, oy, oz)
+            gain = 1.0 - ideal_distance / (d if d > 0.0 else 1.0) if (nb_mask[b, m] and d > 0.0) else 0.0
+            acc[0] += gain * ox
+            acc[1] += gain * oy
+            acc[2] += gain * oz
+        count = present if present > 1 else 1
+        # SPEC §4.5 (4.24)/(4.25) and the v_max clip
+        active = (va[0] != 0.0 or va[1] != 0.0 or va[2] != 0.0 or vbx != 0.0 or vby != 0.0 or vbz != 0.0)
+        share = lambda_ * (1.0 if active else 0.0)
+        rest = 1.0 - share
+        vx = share * (alpha * va[0] + beta * vbx) + rest * v_global[b, 0] + gamma * (acc[0] / count)
+        vy = share * (alpha * va[1] + beta * vby) + rest * v_global[b, 1] + gamma * (acc[1] / count)
+        vz = share * (alpha * va[2] + beta * vbz) + rest * v_global[b, 2] + gamma * (acc[2] / count)
+        speed = _norm3(vx, vy, vz)
+        if speed > v_max:
+            factor = v_max / (speed if speed > 0.0 else 1.0)
+            vx, vy, vz = vx * factor, vy * factor, vz * factor
+        # SPEC §4.5b separation guard (combination._separation_push_kernel, then the clip)
+        if separation:
+            sx = px + horizon * own_velocity[b, 0]
+            sy = py + horizon * own_velocity[b, 1]
+            sz = pz + horizon * own_velocity[b, 2]
+            tx = ty = tz = 0.0
+            for m in range(slots_sensed):
+                if not sensed_mask[b, m]:
+                    continue
+                row = sensed_rows[b, m]
+                ax = sx - (pool_positions[row, 0] + horizon * pool_velocities[row, 0])
+                ay = sy - (pool_positions[row, 1] + horizon * pool_velocities[row, 1])
+                az = sz - (pool_positions[row, 2] + horizon * pool_velocities[row, 2])
+                distance = _norm3(ax, ay, az)
+                if distance < MIN_PREDICTED_DISTANCE:
+                    distance = MIN_PREDICTED_DISTANCE
+                if distance < safe_distance:
+                    push = safe_distance / distance - 1.0
+                    tx += push * ax
+                    ty += push * ay
+                    tz += push * az
+            vx = vx + separation_gain * tx
+            vy = vy + separation_gain * ty
+            vz = vz + separation_gain * tz
+            speed = _norm3(vx, vy, vz)
+            if speed > v_max:
+                factor = v_max / (speed if speed > 0.0 else 1.0)
+                vx, vy, vz = vx * factor, vy * factor, vz * factor
+        command[b, 0], command[b, 1], command[b, 2] = vx, vy, vz
+    return (w_food, w_attacker, w_attacker_prev, v_attacker, v_global, w_food_noncoop, w_attacker_noncoop,
+            zone_out, command, left_out)
+
+
+_NO_FLAGS_1 = np.ones(0, dtype=np.bool_)
+_NO_FLAGS_2 = np.ones((0, 0), dtype=np.bool_)
+_NO_DIRECTIONS = np.zeros((0, 0, 3))
+_NO_DISTANCES = np.zeros((0, 0))
+
+
+def covers(params: SwarmParams, observation: Observation, own: ExchangePayload, neighbors: ExchangePayload,
+           neighbor_mask: np.ndarray, sensed: SensedUAVs) -> bool:
+    """Whether :func:`decide_rows` computes this decide phase (SPEC §4.7): plain combine (no resilient gate),
+    the position estimator (§3.2), a known weight rule (§3.4) and the batched shapes of the dataclasses."""
+    return (not params.resilient_combine and params.target_estimator == "position"
+            and params.combination_rule in RULES and np.ndim(observation.position) == 2
+            and np.ndim(own.psi_attacker) == 3 and np.ndim(neighbors.psi_food) == 3
+            and np.ndim(neighbors.psi_attacker) == 4 and np.ndim(neighbor_mask) == 2
+            and (np.ndim(sensed.mask) == 2))
+
+
+def _f(array: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(array, dtype=np.float64)
+
+
+def decide_rows(memory: AgentMemory, observation: Observation, own: ExchangePayload, neighbors: ExchangePayload,
+                neighbor_mask: np.ndarray, sensed: SensedUAVs,
+                params: SwarmParams) -> tuple[np.ndarray, ...]:
+    """SPEC §3.2–§4.5b for B rows by :func:`_decide_kernel` (the configurations of :func:`covers`).
+
+    Returns ``(w_food, w_attacker, w_attacker_prev, v_attacker, v_global, w_food_noncoop, w_attacker_noncoop,
+    zone, command, e2)``: the new memory's arrays, the command v_{k,i+1} (B, 3) and the frame's left axis e2
+    (B, 3) that the §8.2 obstacle avoidance takes.
+    """
+    has_attacker = observation.attacker_direction is not None
+    food_visible, attacker_visible = observation.food_visible, observation.attacker_visible
+    ids, positions, velocities, rows, mask = sensed.pool()
+    return _decide_kernel(
+        RULES[params.combination_rule], np.ascontiguousarray(memory.step, dtype=np.int64),
+        _f(memory.w_attacker), _f(memory.v_command), _f(memory.w_food_noncoop), _f(memory.w_attacker_noncoop),
+        _f(observation.position), _f(observation.velocity), _f(observation.food_direction),
+        _f(observation.food_distance), has_attacker,
+        _f(observation.attacker_direction) if has_attacker else _NO_DIRECTIONS,
+        _f(observation.attacker_distance) if has_attacker else _NO_DISTANCES,
+        food_visible is not None,
+        _NO_FLAGS_1 if food_visible is None else np.ascontiguousarray(food_visible, dtype=np.bool_),
+        attacker_visible is not None,
+        _NO_FLAGS_2 if attacker_visible is None else np.ascontiguousarray(attacker_visible, dtype=np.bool_),
+        _f(own.psi_food), _f(own.psi_attacker), _f(own.psi_velocity), _f(own.degree),
+        _f(neighbors.psi_food), _f(neighbors.psi_attacker), _f(neighbors.psi_velocity), _f(neighbors.position),
+        _f(neighbors.degree), np.ascontiguousarray(neighbor_mask, dtype=np.bool_),
+        np.ascontiguousarray(ids, dtype=np.int64), _f(positions), _f(velocities),
+        np.ascontiguousarray(rows, dtype=np.int64), np.ascontiguousarray(mask, dtype=np.bool_),
+        float(params.dt), float(params.step_size), float(params.attacker_radius), float(params.arrival_radius),
+        float(params.comm_range), float(params.sensing_range), float(params.ideal_distance), float(params.alpha),
+        float(params.beta), float(params.gamma), float(params.lambda_), float(params.v_max),
+        bool(params.separation_guard), float(params.separation_radius), float(params.separation_gain),
+        float(params.separation_horizon))
