@@ -33,37 +33,73 @@ RULES = {"metropolis": 0, "uniform": 1, "relative_degree": 2}  # SPEC §3.4 weig
 
 
 @numba.njit(cache=True)
-def _pairwise_sum(values: np.ndarray, start: int, count: int) -> float:
-    """NumPy's pairwise summation of ``values[start:start + count]`` (the inner loop of ``add.reduce`` along a
-    contiguous axis: a plain loop below 8 items, 8 running sums up to 128, halves above)."""
+def _pairwise_block(values: np.ndarray, start: int, count: int) -> float:
+    """NumPy's pairwise summation of at most 128 items: a plain loop from -0.0 below 8 items, else 8 running
+    sums, combined ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7)), then the rest one by one."""
     if count < 8:
         total = -0.0
         for i in range(count):
             total += values[start + i]
         return total
-    if count <= 128:
-        r0, r1, r2, r3 = values[start], values[start + 1], values[start + 2], values[start + 3]
-        r4, r5, r6, r7 = values[start + 4], values[start + 5], values[start + 6], values[start + 7]
-        i = 8
-        end = count - count % 8
-        while i < end:
-            r0 += values[start + i]
-            r1 += values[start + i + 1]
-            r2 += values[start + i + 2]
-            r3 += values[start + i + 3]
-            r4 += values[start + i + 4]
-            r5 += values[start + i + 5]
-            r6 += values[start + i + 6]
-            r7 += values[start + i + 7]
-            i += 8
-        total = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
-        while i < count:
-            total += values[start + i]
-            i += 1
-        return total
+    r0, r1, r2, r3 = values[start], values[start + 1], values[start + 2], values[start + 3]
+    r4, r5, r6, r7 = values[start + 4], values[start + 5], values[start + 6], values[start + 7]
+    i = 8
+    end = count - count % 8
+    while i < end:
+        r0 += values[start + i]
+        r1 += values[start + i + 1]
+        r2 += values[start + i + 2]
+        r3 += values[start + i + 3]
+        r4 += values[start + i + 4]
+        r5 += values[start + i + 5]
+        r6 += values[start + i + 6]
+        r7 += values[start + i + 7]
+        i += 8
+    total = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < count:
+        total += values[start + i]
+        i += 1
+    return total
+
+
+@numba.njit(cache=True, inline="always")
+def _left_half(count: int) -> int:
     half = count // 2
-    half -= half % 8
-    return _pairwise_sum(values, start, half) + _pairwise_sum(values, start + half, count - half)
+    return half - half % 8
+
+
+@numba.njit(cache=True)
+def _pairwise_sum(values: np.ndarray, start: int, count: int) -> float:
+    """NumPy's pairwise summation of ``values[start:start + count]`` (the inner loop of ``add.reduce`` along a
+    contiguous axis): blocks of at most 128 by :func:`_pairwise_block`, larger spans split in two halves (the left
+    one a multiple of 8) and summed left + right. The recursion runs on an explicit stack (a recursive function
+    loaded from numba's cache crashed)."""
+    if count <= 128:
+        return _pairwise_block(values, start, count)
+    starts = np.empty(64, dtype=np.int64)
+    counts = np.empty(64, dtype=np.int64)
+    stages = np.zeros(64, dtype=np.int64)  # 0: new, 1: left half pending, 2: right half pending
+    lefts = np.empty(64)
+    depth = 0
+    starts[0], counts[0] = start, count
+    while True:
+        if counts[depth] > 128:  # split: the left half first
+            stages[depth] = 1
+            starts[depth + 1], counts[depth + 1], stages[depth + 1] = starts[depth], _left_half(counts[depth]), 0
+            depth += 1
+            continue
+        result = _pairwise_block(values, starts[depth], counts[depth])
+        depth -= 1
+        while depth >= 0 and stages[depth] == 2:  # both halves done: left + right
+            result = lefts[depth] + result
+            depth -= 1
+        if depth < 0:
+            return result
+        lefts[depth] = result  # the left half is done: now the right one
+        stages[depth] = 2
+        half = _left_half(counts[depth])
+        starts[depth + 1], counts[depth + 1], stages[depth + 1] = starts[depth] + half, counts[depth] - half, 0
+        depth += 1
 
 
 def row_sum(values: np.ndarray) -> np.ndarray:
@@ -83,6 +119,30 @@ def _row_sum(values: np.ndarray) -> np.ndarray:
 def _norm3(x: float, y: float, z: float) -> float:
     """‖(x, y, z)‖ as np.linalg.norm sums it (squares x, y, z in order)."""
     return np.sqrt(x * x + y * y + z * z)
+
+
+SQUARE_MARGIN = 1e-9  # relative margin of the squared-distance prefilter, far above the rounding of sqrt and r²
+
+
+@numba.njit(cache=True, inline="always")
+def _square_bounds(radius: float) -> tuple[float, float]:
+    """(low, high) with s <= low ⇒ sqrt(s) <= radius and s > high ⇒ sqrt(s) > radius for a radius > 0 (both
+    well outside the rounding of sqrt and of radius²); between them the distance is taken exactly. A radius <= 0
+    or NaN gives bounds that decide nothing (every test exact)."""
+    if not radius > 0.0 or radius == np.inf:
+        return -1.0, np.inf
+    square = radius * radius
+    return square * (1.0 - SQUARE_MARGIN), square * (1.0 + SQUARE_MARGIN)
+
+
+@numba.njit(cache=True, inline="always")
+def _within(squared: float, radius: float, low: float, high: float) -> bool:
+    """sqrt(squared) <= radius, exactly as np.linalg.norm's comparison, without the root when the square decides."""
+    if squared <= low:
+        return True
+    if squared > high:
+        return False
+    return np.sqrt(squared) <= radius
 
 
 @numba.njit(cache=True)
@@ -122,6 +182,14 @@ def _decide_kernel(rule: int, step: np.ndarray, mem_w_attacker: np.ndarray, mem_
     va = np.empty(3)
     acc = np.empty(3)
     one_minus_mu = 1.0 - step_size
+    sensed_at = np.empty(sensed_mask.shape[1], dtype=np.int64)
+    predicted = np.empty(pool_positions.shape if separation else (0, 3))  # x̂_l = x_l + τ v_l per pool row
+    if separation:
+        for row in range(pool_positions.shape[0]):
+            for c in range(3):
+                predicted[row, c] = pool_positions[row, c] + horizon * pool_velocities[row, c]
+    near_low, near_high = _square_bounds(comm_range)
+    guard_high = _square_bounds(safe_distance)[1] if safe_distance > 0.0 else np.inf
     for b in range(batch):
         first = step[b] == 0
         px, py, pz = position[b, 0], position[b, 1], position[b, 2]
@@ -293,15 +361,17 @@ def _decide_kernel(rule: int, step: np.ndarray, mem_w_attacker: np.ndarray, mem_
         # SPEC §4.3 edges and v^b (edges._reunion_kernel)
         vbx = vby = vbz = 0.0
         front = on_left = on_right = True
-        slots_sensed = sensed_mask.shape[1]
-        for m in range(slots_sensed):
-            if not sensed_mask[b, m]:
-                continue
-            row = sensed_rows[b, m]
+        sensed_count = 0  # the pool rows of the sensed slots, in slot order
+        for m in range(sensed_mask.shape[1]):
+            if sensed_mask[b, m]:
+                sensed_at[sensed_count] = sensed_rows[b, m]
+                sensed_count += 1
+        for m in range(sensed_count):
+            row = sensed_at[m]
             ox = pool_positions[row, 0] - px
             oy = pool_positions[row, 1] - py
             oz = pool_positions[row, 2] - pz
-            if _norm3(ox, oy, oz) <= comm_range:
+            if _within(ox * ox + oy * oy + oz * oz, comm_range, near_low, near_high):
                 ahead = e1x * ox + e1y * oy + e1z * oz
                 side = e2x * ox + e2y * oy + e2z * oz
                 if ahead > 0.0:
@@ -316,22 +386,23 @@ def _decide_kernel(rule: int, step: np.ndarray, mem_w_attacker: np.ndarray, mem_
             best = -1
             best_distance = 0.0
             bx = by = bz = 0.0
-            for m in range(slots_sensed):
-                if not sensed_mask[b, m]:
-                    continue
-                row = sensed_rows[b, m]
+            for m in range(sensed_count):
+                row = sensed_at[m]
                 ox = pool_positions[row, 0] - px
                 oy = pool_positions[row, 1] - py
                 oz = pool_positions[row, 2] - pz
-                d = _norm3(ox, oy, oz)
                 ahead = e1x * ox + e1y * oy + e1z * oz
                 side = e2x * ox + e2y * oy + e2z * oz
-                if not (d > comm_range and d <= sensing_range):
-                    continue
                 if not ((front and ahead > 0.0) or (on_left and side > 0.0) or (on_right and side < 0.0)):
                     continue
+                squared = ox * ox + oy * oy + oz * oz
+                if squared <= near_low:  # surely d <= R: not a candidate
+                    continue
+                d = np.sqrt(squared)
+                if not (d > comm_range and d <= sensing_range):
+                    continue
                 if best < 0 or d < best_distance or (
-                        d == best_distance and pool_ids[row] < pool_ids[sensed_rows[b, best]]):
+                        d == best_distance and pool_ids[row] < pool_ids[sensed_at[best]]):
                     best, best_distance = m, d
                     bx, by, bz = ox, oy, oz
             if best >= 0:
@@ -365,14 +436,15 @@ def _decide_kernel(rule: int, step: np.ndarray, mem_w_attacker: np.ndarray, mem_
             sy = py + horizon * own_velocity[b, 1]
             sz = pz + horizon * own_velocity[b, 2]
             tx = ty = tz = 0.0
-            for m in range(slots_sensed):
-                if not sensed_mask[b, m]:
+            for m in range(sensed_count):
+                row = sensed_at[m]
+                ax = sx - predicted[row, 0]
+                ay = sy - predicted[row, 1]
+                az = sz - predicted[row, 2]
+                squared = ax * ax + ay * ay + az * az
+                if squared > guard_high:  # surely d̂ >= r_safe: no push
                     continue
-                row = sensed_rows[b, m]
-                ax = sx - (pool_positions[row, 0] + horizon * pool_velocities[row, 0])
-                ay = sy - (pool_positions[row, 1] + horizon * pool_velocities[row, 1])
-                az = sz - (pool_positions[row, 2] + horizon * pool_velocities[row, 2])
-                distance = _norm3(ax, ay, az)
+                distance = np.sqrt(squared)
                 if distance < MIN_PREDICTED_DISTANCE:
                     distance = MIN_PREDICTED_DISTANCE
                 if distance < safe_distance:
