@@ -198,6 +198,8 @@ def _engine_run(scenario: str, steps: int, oracle: bool, monkeypatch: pytest.Mon
     with monkeypatch.context() as patch:
         if oracle:
             patch.setattr(agent, "decide_phase", agent.decide_phase_numpy)
+            patch.setattr(agent, "adapt_phase", agent.adapt_phase_numpy)
+            patch.setattr(agent, "make_observation", agent.make_observation_numpy)
         engine = ReferenceEngine(load_config(scenario, overrides=overrides), "kinematic")
         out = []
         for _ in range(steps):
@@ -214,3 +216,30 @@ def test_engine_runs_equal_with_the_numpy_decide(scenario: str, overrides: dict 
     fast = _engine_run(scenario, 40, False, monkeypatch, overrides)
     slow = _engine_run(scenario, 40, True, monkeypatch, overrides)
     assert all(_same(a, b) for a, b in zip(fast, slow, strict=True))
+
+
+def _assert_same_fields(fast: object, slow: object) -> None:
+    bad = [f.name for f in dataclasses.fields(fast) if not _same(getattr(fast, f.name), getattr(slow, f.name))]
+    assert not bad, f"fields differ: {bad}"
+
+
+@pytest.mark.parametrize("slots,has_attacker", [(1, True), (3, True), (1, False), (2, False)])
+@pytest.mark.parametrize("batch", [1, 27])
+def test_compiled_adapt_and_observation_equal_numpy(slots: int, has_attacker: bool, batch: int) -> None:
+    params = SwarmParams()
+    for seed in range(40):
+        memory, observation, *_ = _random_case(seed, batch, 3, slots, has_attacker, padded_sensed=False,
+                                               visibility=seed % 3 == 0, grid=seed % 4 == 1,
+                                               mode="zeros" if seed % 5 == 0 else "random")
+        _assert_same_fields(agent.adapt_phase(memory, observation, params),
+                            agent.adapt_phase_numpy(memory, observation, params))
+        g = np.random.default_rng(seed)
+        noise = _sprinkle_zeros(g, g.standard_normal((batch, 1 + slots, 4)))
+        food = observation.position[0] if seed % 4 == 0 else g.uniform(0.0, 60.0, 3)  # d⁰ = 0 for agent 0
+        attacker = None
+        if has_attacker:
+            attacker = g.uniform(0.0, 40.0, (slots, 3)) if slots > 1 or seed % 2 else g.uniform(0.0, 40.0, 3)
+        visible = (g.random(batch) < 0.5, g.random((batch, slots)) < 0.5) if seed % 3 == 0 else (None, None)
+        args = (observation.position, observation.velocity, observation.degree, food, attacker, noise, params,
+                *visible)
+        _assert_same_fields(agent.make_observation(*args), agent.make_observation_numpy(*args))

@@ -166,6 +166,29 @@ def make_observation(position: np.ndarray, velocity: np.ndarray, degree: np.ndar
     bool (SPEC §8.2 occlusion; None = seen): an unseen bearing is not used.
     """
     noise = np.asarray(noise, dtype=float)
+    attackers = None if attacker is None else np.asarray(attacker, dtype=float).reshape(-1, 3)
+    sources = 1 + (0 if attackers is None else attackers.shape[0])
+    if not (np.ndim(position) == 2 and np.ndim(food) == 1 and np.size(food) == 3 and noise.ndim == 3
+            and noise.shape[0] == np.shape(position)[0] and noise.shape[1] >= sources and noise.shape[2] >= 4):
+        return make_observation_numpy(position, velocity, degree, food, attacker, noise, params, food_visible,
+                                      attacker_visible)
+    food_direction, food_distance = decide.noisy_bearings(position, np.reshape(food, (1, 3)), noise, FOOD_ROW,
+                                                          params.sigma_direction, params.sigma_range)
+    attacker_direction = attacker_distance = None
+    if attackers is not None:
+        attacker_direction, attacker_distance = decide.noisy_bearings(position, attackers, noise, ATTACKER_ROW,
+                                                                      params.sigma_direction, params.sigma_range)
+    return _observation(position, velocity, degree, food_direction.reshape(-1, 3), food_distance.reshape(-1),
+                        attacker_direction, attacker_distance, food_visible, attacker_visible)
+
+
+def make_observation_numpy(position: np.ndarray, velocity: np.ndarray, degree: np.ndarray, food: np.ndarray,
+                           attacker: np.ndarray | None, noise: np.ndarray, params: SwarmParams,
+                           food_visible: np.ndarray | None = None,
+                           attacker_visible: np.ndarray | None = None) -> Observation:
+    """:func:`make_observation`, SPEC §3.1 / §8.3, with :func:`measurement.noisy_bearing` (any broadcastable
+    shapes; the exact oracle of the compiled bearings)."""
+    noise = np.asarray(noise, dtype=float)
     food_direction, food_distance = measurement.noisy_bearing(
         position, food, noise[:, FOOD_ROW, :3], noise[:, FOOD_ROW, 3], params.sigma_direction, params.sigma_range)
     attacker_direction = attacker_distance = None
@@ -175,12 +198,21 @@ def make_observation(position: np.ndarray, velocity: np.ndarray, degree: np.ndar
         attacker_direction, attacker_distance = measurement.noisy_bearing(
             np.asarray(position, dtype=float)[:, None, :], attackers, noise[:, rows, :3], noise[:, rows, 3],
             params.sigma_direction, params.sigma_range)
+    return _observation(position, velocity, degree, food_direction, food_distance, attacker_direction,
+                        attacker_distance, food_visible, attacker_visible)
+
+
+def _observation(position: np.ndarray, velocity: np.ndarray, degree: np.ndarray, food_direction: np.ndarray,
+                 food_distance: np.ndarray, attacker_direction: np.ndarray | None,
+                 attacker_distance: np.ndarray | None, food_visible: np.ndarray | None,
+                 attacker_visible: np.ndarray | None) -> Observation:
+    """The :class:`Observation` of SPEC §3.1's bearings (visibility flags as bool, None where not given)."""
     return Observation(position=np.asarray(position, dtype=float), velocity=np.asarray(velocity, dtype=float),
                        food_direction=food_direction, food_distance=food_distance,
                        degree=np.asarray(degree, dtype=np.int64), attacker_direction=attacker_direction,
                        attacker_distance=attacker_distance,
                        food_visible=None if food_visible is None else np.asarray(food_visible, dtype=bool),
-                       attacker_visible=None if attacker_visible is None or attacker is None
+                       attacker_visible=None if attacker_visible is None or attacker_direction is None
                        else np.asarray(attacker_visible, dtype=bool).reshape(attacker_distance.shape))
 
 
@@ -201,7 +233,20 @@ def adapt_phase(memory: AgentMemory, observation: Observation, params: SwarmPara
     At step 0 ψ^f = s^f, ψ^p = s^p and ψ^v = 0 (the decide phase then sets w_0 = s_0 without combining).
     A bearing the agent does not see (SPEC §8.2 occlusion) is not adapted to: ψ = w (constant_velocity: the
     prediction, ψ^f = w̄, ψ^u = u^f); at step 0 every agent uses its first bearing (the mission briefing).
+    The position estimator runs as one compiled pass per row (:func:`fishuav_swarm.core.decide.adapt_rows`);
+    :func:`adapt_phase_numpy` is its oracle and the constant-velocity path.
     """
+    if decide.adapt_covers(params, memory, observation):
+        psi_food, psi_attacker, psi_velocity, position = decide.adapt_rows(memory, observation, params)
+        return ExchangePayload(psi_food=psi_food, psi_attacker=psi_attacker, psi_velocity=psi_velocity,
+                               position=position, velocity=np.array(observation.velocity, dtype=float),
+                               degree=np.asarray(observation.degree, dtype=np.int64))
+    return adapt_phase_numpy(memory, observation, params)
+
+
+def adapt_phase_numpy(memory: AgentMemory, observation: Observation, params: SwarmParams) -> ExchangePayload:
+    """:func:`adapt_phase`, SPEC §4.7 steps 1, 3, 4, in NumPy: every estimator, and the exact oracle of the
+    compiled pass (``test/test_decide_kernel.py``)."""
     first = (memory.step == 0)[:, None]
     s_food, s_attacker = _measured_locations(observation, memory.w_attacker.shape[1])
     psi_food_velocity = None

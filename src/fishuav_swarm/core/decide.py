@@ -518,3 +518,102 @@ def decide_rows(memory: AgentMemory, observation: Observation, own: ExchangePayl
         float(params.beta), float(params.gamma), float(params.lambda_), float(params.v_max),
         bool(params.separation_guard), float(params.separation_radius), float(params.separation_gain),
         float(params.separation_horizon))
+
+
+@numba.njit(cache=True)
+def _adapt_kernel(step: np.ndarray, w_food: np.ndarray, w_attacker: np.ndarray, v_global: np.ndarray,
+                  v_command: np.ndarray, position: np.ndarray, food_direction: np.ndarray, food_distance: np.ndarray,
+                  has_attacker: bool, attacker_direction: np.ndarray, attacker_distance: np.ndarray,
+                  has_food_visible: bool, food_visible: np.ndarray, has_attacker_visible: bool,
+                  attacker_visible: np.ndarray, step_size: float, velocity_step: float) -> tuple:
+    """SPEC §3.2 (4.30) ψ^f, ψ^p and §3.3 (4.33) ψ^v for each row (agent.adapt_phase, position estimator):
+    s = x + d u, ψ = (1 − μ) w + μ s where seen (w where not), step 0: ψ = s and ψ^v = 0."""
+    batch = position.shape[0]
+    slots = w_attacker.shape[1]
+    psi_food = np.empty((batch, 3))
+    psi_attacker = np.empty((batch, slots, 3))
+    psi_velocity = np.empty((batch, 3))
+    position_out = np.empty((batch, 3))
+    keep = 1.0 - step_size
+    keep_v = 1.0 - velocity_step
+    for b in range(batch):
+        first = step[b] == 0
+        seen = food_visible[b] if has_food_visible else True
+        for c in range(3):
+            s = position[b, c] + food_distance[b] * food_direction[b, c]
+            psi = keep * w_food[b, c] + step_size * s
+            if not seen:
+                psi = w_food[b, c]
+            psi_food[b, c] = s if first else psi
+            psi_v = keep_v * v_global[b, c] + velocity_step * v_command[b, c]
+            psi_velocity[b, c] = 0.0 if first else psi_v
+            position_out[b, c] = position[b, c]
+        for j in range(slots):
+            seen_j = attacker_visible[b, j] if has_attacker_visible else True
+            for c in range(3):
+                s = position[b, c] + attacker_distance[b, j] * attacker_direction[b, j, c] if has_attacker else 0.0
+                psi = keep * w_attacker[b, j, c] + step_size * s
+                if not seen_j:
+                    psi = w_attacker[b, j, c]
+                psi_attacker[b, j, c] = s if first else psi
+    return psi_food, psi_attacker, psi_velocity, position_out
+
+
+def adapt_covers(params: SwarmParams, memory: AgentMemory, observation: Observation) -> bool:
+    """Whether :func:`adapt_rows` computes this adapt phase (SPEC §4.7 steps 1, 3, 4): the position estimator
+    and batched (B, ·) shapes."""
+    return (params.target_estimator == "position" and np.ndim(observation.position) == 2
+            and np.ndim(memory.w_attacker) == 3)
+
+
+def adapt_rows(memory: AgentMemory, observation: Observation,
+               params: SwarmParams) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """ψ^f, ψ^p, ψ^v (SPEC §3.2, §3.3) and a copy of x for B rows by :func:`_adapt_kernel`."""
+    has_attacker = observation.attacker_direction is not None
+    food_visible, attacker_visible = observation.food_visible, observation.attacker_visible
+    return _adapt_kernel(
+        np.ascontiguousarray(memory.step, dtype=np.int64), _f(memory.w_food), _f(memory.w_attacker),
+        _f(memory.v_global), _f(memory.v_command), _f(observation.position), _f(observation.food_direction),
+        _f(observation.food_distance), has_attacker,
+        _f(observation.attacker_direction) if has_attacker else _NO_DIRECTIONS,
+        _f(observation.attacker_distance) if has_attacker else _NO_DISTANCES,
+        food_visible is not None,
+        _NO_FLAGS_1 if food_visible is None else np.ascontiguousarray(food_visible, dtype=np.bool_),
+        attacker_visible is not None,
+        _NO_FLAGS_2 if attacker_visible is None else np.ascontiguousarray(attacker_visible, dtype=np.bool_),
+        float(params.step_size), float(params.global_velocity_step))
+
+
+@numba.njit(cache=True)
+def _bearings_kernel(position: np.ndarray, sources: np.ndarray, noise: np.ndarray, first_row: int,
+                     sigma_direction: float, sigma_range: float) -> tuple[np.ndarray, np.ndarray]:
+    """SPEC §3.1 (4.5)–(4.7) per (agent b, source j): u = (w⁰ − x)/d⁰ + σ_u n^u (0 where d⁰ = 0),
+    d = d⁰ + σ_d n^d, with the noise of row ``first_row + j`` (measurement.noisy_bearing's operations)."""
+    batch, count = position.shape[0], sources.shape[0]
+    direction = np.empty((batch, count, 3))
+    distance = np.empty((batch, count))
+    for b in range(batch):
+        for j in range(count):
+            ox = sources[j, 0] - position[b, 0]
+            oy = sources[j, 1] - position[b, 1]
+            oz = sources[j, 2] - position[b, 2]
+            d = _norm3(ox, oy, oz)
+            row = first_row + j
+            if d > 0.0:
+                ux, uy, uz = ox / d, oy / d, oz / d
+            else:
+                ux = uy = uz = 0.0
+            direction[b, j, 0] = ux + sigma_direction * noise[b, row, 0]
+            direction[b, j, 1] = uy + sigma_direction * noise[b, row, 1]
+            direction[b, j, 2] = uz + sigma_direction * noise[b, row, 2]
+            distance[b, j] = d + sigma_range * noise[b, row, 3]
+    return direction, distance
+
+
+def noisy_bearings(position: np.ndarray, sources: np.ndarray, noise: np.ndarray, first_row: int,
+                   sigma_direction: float, sigma_range: float) -> tuple[np.ndarray, np.ndarray]:
+    """SPEC §3.1 (4.7) noisy bearings of S sources (S, 3) from B observers (B, 3) with the noise rows
+    ``first_row ..`` of (B, R, 4): ``(direction (B, S, 3), distance (B, S))``, bit for bit
+    :func:`fishuav_swarm.core.measurement.noisy_bearing`."""
+    return _bearings_kernel(_f(position), _f(sources), _f(noise), int(first_row), float(sigma_direction),
+                            float(sigma_range))
