@@ -16,6 +16,7 @@ the sums as NumPy's ``where(mask, ·, 0.0)`` terms do, so signs of zero agree to
 
 from __future__ import annotations
 
+import functools
 from typing import TYPE_CHECKING
 
 import numba
@@ -481,8 +482,7 @@ def covers(params: SwarmParams, observation: Observation, own: ExchangePayload, 
             and (np.ndim(sensed.mask) == 2))
 
 
-def _f(array: np.ndarray) -> np.ndarray:
-    return np.ascontiguousarray(array, dtype=np.float64)
+_f = functools.partial(np.ascontiguousarray, dtype=np.float64)  # C-contiguous float64 (no copy when it is)
 
 
 def decide_rows(memory: AgentMemory, observation: Observation, own: ExchangePayload, neighbors: ExchangePayload,
