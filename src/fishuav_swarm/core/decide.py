@@ -104,7 +104,8 @@ def _pairwise_sum(values: np.ndarray, start: int, count: int) -> float:
 
 
 def row_sum(values: np.ndarray) -> np.ndarray:
-    """``values.sum(axis=-1)`` of a (B, L) float array by :func:`_pairwise_sum` (tested against NumPy)."""
+    """``values.sum(axis=-1)`` of a (B, L) float array by :func:`_pairwise_sum`, as SPEC §3.4's a_kk = 1 − Σ a_lk
+    is summed (tested against NumPy)."""
     return _row_sum(np.ascontiguousarray(values, dtype=np.float64))
 
 
