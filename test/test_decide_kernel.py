@@ -150,7 +150,7 @@ def test_compiled_decide_equals_numpy(slots: int, has_attacker: bool, batch: int
                                      separation_guard=seed % 5 != 4,
                                      arrival_radius=0.0 if seed % 7 == 3 else 5.0,
                                      separation_radius=30.0 if seed % 6 == 2 else 4.0)
-        assert decide.covers(params, *case[1:4], case[4], case[5])
+        assert decide.covers(params, *case)
         _assert_same_decision(case + (params,))
 
 
@@ -188,7 +188,7 @@ def test_uncovered_configurations_take_the_numpy_path() -> None:
     case = _random_case(3, 4, 5, 1, True, padded_sensed=False, visibility=False, grid=False)
     for changes in ({"resilient_combine": True}, {"combination_rule": "nonsense"}):
         params = dataclasses.replace(SwarmParams(), **changes)
-        assert not decide.covers(params, *case[1:4], case[4], case[5])
+        assert not decide.covers(params, *case)
     with pytest.raises(ValueError):
         agent.decide_phase(*case, dataclasses.replace(SwarmParams(), combination_rule="nonsense"))
 
@@ -243,3 +243,28 @@ def test_compiled_adapt_and_observation_equal_numpy(slots: int, has_attacker: bo
         args = (observation.position, observation.velocity, observation.degree, food, attacker, noise, params,
                 *visible)
         _assert_same_fields(agent.make_observation(*args), agent.make_observation_numpy(*args))
+
+
+def test_mismatched_shapes_take_the_numpy_path() -> None:
+    """The kernel reads rows without bounds checks: any array off its batched shape goes to NumPy instead."""
+    case = list(_random_case(4, 3, 5, 2, True, padded_sensed=False, visibility=True, grid=False))
+    params = SwarmParams()
+    assert decide.covers(params, *case)
+    memory, observation, own, neighbors, mask, sensed = case
+    variants = [
+        (0, dataclasses.replace(memory, w_attacker=memory.w_attacker[:, :1])),
+        (1, dataclasses.replace(observation, attacker_distance=observation.attacker_distance[:, :1])),
+        (1, dataclasses.replace(observation, food_visible=observation.food_visible[:2])),
+        (2, dataclasses.replace(own, degree=own.degree[:, None])),
+        (3, dataclasses.replace(neighbors, psi_attacker=neighbors.psi_attacker[:, :, :1])),
+        (3, dataclasses.replace(neighbors, position=neighbors.position[:, :2])),
+        (4, mask[:, :3]),
+        (5, dataclasses.replace(sensed, rows=sensed.rows[:2])),
+        (5, dataclasses.replace(sensed, velocities=sensed.velocities[:1])),
+    ]
+    for index, value in variants:
+        changed = list(case)
+        changed[index] = value
+        assert not decide.covers(params, *changed)
+    assert not decide.adapt_covers(params, dataclasses.replace(memory, v_global=memory.v_global[:1]), observation)
+    assert decide.adapt_covers(params, memory, observation)

@@ -168,8 +168,9 @@ def make_observation(position: np.ndarray, velocity: np.ndarray, degree: np.ndar
     noise = np.asarray(noise, dtype=float)
     attackers = None if attacker is None else np.asarray(attacker, dtype=float).reshape(-1, 3)
     sources = 1 + (0 if attackers is None else attackers.shape[0])
-    if not (np.ndim(position) == 2 and np.ndim(food) == 1 and np.size(food) == 3 and noise.ndim == 3
-            and noise.shape[0] == np.shape(position)[0] and noise.shape[1] >= sources and noise.shape[2] >= 4):
+    if not (np.ndim(position) == 2 and np.shape(position)[1] == 3 and np.ndim(food) == 1 and np.size(food) == 3
+            and noise.ndim == 3 and noise.shape[0] == np.shape(position)[0] and noise.shape[1] >= sources
+            and noise.shape[2] >= 4):
         return make_observation_numpy(position, velocity, degree, food, attacker, noise, params, food_visible,
                                       attacker_visible)
     food_direction, food_distance = decide.noisy_bearings(position, np.reshape(food, (1, 3)), noise, FOOD_ROW,
@@ -305,7 +306,7 @@ def decide_phase(memory: AgentMemory, observation: Observation, own: ExchangePay
     one compiled pass per row (:func:`fishuav_swarm.core.decide.decide_rows`; B = 1 in a node, B = N in the
     reference engine); the rest, and the exact oracle of that pass, is :func:`decide_phase_numpy`.
     """
-    if decide.covers(params, observation, own, neighbors, neighbor_mask, sensed):
+    if decide.covers(params, memory, observation, own, neighbors, neighbor_mask, sensed):
         (w_food, w_attacker, w_attacker_prev, v_attacker, v_global, w_food_noncoop, w_attacker_noncoop, zone,
          velocity, left) = decide.decide_rows(memory, observation, own, neighbors, neighbor_mask, sensed, params)
         if obstacles is not None and len(obstacles):

@@ -472,15 +472,52 @@ _NO_DIRECTIONS = np.zeros((0, 0, 3))
 _NO_DISTANCES = np.zeros((0, 0))
 
 
-def covers(params: SwarmParams, observation: Observation, own: ExchangePayload, neighbors: ExchangePayload,
-           neighbor_mask: np.ndarray, sensed: SensedUAVs) -> bool:
+def _shapes_match(pairs: list[tuple[object, tuple[int, ...]]]) -> bool:
+    """Every array has exactly its expected shape (anything without a ``shape`` does not match)."""
+    return all(getattr(array, "shape", None) == shape for array, shape in pairs)
+
+
+def _observation_shapes(observation: Observation, batch: int, slots: int) -> list[tuple[object, tuple[int, ...]]]:
+    pairs = [(observation.position, (batch, 3)), (observation.food_direction, (batch, 3)),
+             (observation.food_distance, (batch,))]
+    if observation.attacker_direction is not None:
+        pairs += [(observation.attacker_direction, (batch, slots, 3)), (observation.attacker_distance, (batch, slots))]
+    if observation.food_visible is not None:
+        pairs.append((observation.food_visible, (batch,)))
+    if observation.attacker_visible is not None:
+        pairs.append((observation.attacker_visible, (batch, slots)))
+    return pairs
+
+
+def covers(params: SwarmParams, memory: AgentMemory, observation: Observation, own: ExchangePayload,
+           neighbors: ExchangePayload, neighbor_mask: np.ndarray, sensed: SensedUAVs) -> bool:
     """Whether :func:`decide_rows` computes this decide phase (SPEC §4.7): plain combine (no resilient gate),
-    the position estimator (§3.2), a known weight rule (§3.4) and the batched shapes of the dataclasses."""
-    return (not params.resilient_combine and params.target_estimator == "position"
-            and params.combination_rule in RULES and np.ndim(observation.position) == 2
-            and np.ndim(own.psi_attacker) == 3 and np.ndim(neighbors.psi_food) == 3
-            and np.ndim(neighbors.psi_attacker) == 4 and np.ndim(neighbor_mask) == 2
-            and (np.ndim(sensed.mask) == 2))
+    the position estimator (§3.2), a known weight rule (§3.4), and every array of exactly its batched shape (the
+    kernel reads rows without bounds checks; anything else, e.g. broadcasting, takes the NumPy path)."""
+    if params.resilient_combine or params.target_estimator != "position" or params.combination_rule not in RULES:
+        return False
+    shape, mask_shape = getattr(own.psi_attacker, "shape", ()), getattr(neighbor_mask, "shape", ())
+    sensed_shape = getattr(sensed.mask, "shape", ())
+    if len(shape) != 3 or len(mask_shape) != 2 or len(sensed_shape) != 2:
+        return False
+    batch, slots = shape[0], shape[1]
+    width = mask_shape[1]
+    row, per_slot, per_neighbor = (batch, 3), (batch, slots, 3), (batch, width, 3)
+    pairs = _observation_shapes(observation, batch, slots) + [
+        (observation.velocity, row), (own.psi_food, row), (own.psi_attacker, per_slot), (own.psi_velocity, row),
+        (own.degree, (batch,)), (memory.step, (batch,)), (memory.w_attacker, per_slot), (memory.v_command, row),
+        (memory.w_food_noncoop, row), (memory.w_attacker_noncoop, per_slot), (neighbors.psi_food, per_neighbor),
+        (neighbors.psi_attacker, (batch, width, slots, 3)), (neighbors.psi_velocity, per_neighbor),
+        (neighbors.position, per_neighbor), (neighbors.degree, (batch, width)), (neighbor_mask, (batch, width)),
+        (sensed.mask, (batch, sensed_shape[1]))]
+    if sensed.rows is None:
+        pairs += [(sensed.ids, sensed_shape), (sensed.positions, sensed_shape + (3,)),
+                  (sensed.velocities, sensed_shape + (3,))]
+    else:
+        pool = getattr(sensed.positions, "shape", (0,))[0]
+        pairs += [(sensed.rows, sensed_shape), (sensed.ids, (pool,)), (sensed.positions, (pool, 3)),
+                  (sensed.velocities, (pool, 3))]
+    return _shapes_match(pairs)
 
 
 _f = functools.partial(np.ascontiguousarray, dtype=np.float64)  # C-contiguous float64 (no copy when it is)
@@ -562,9 +599,14 @@ def _adapt_kernel(step: np.ndarray, w_food: np.ndarray, w_attacker: np.ndarray, 
 
 def adapt_covers(params: SwarmParams, memory: AgentMemory, observation: Observation) -> bool:
     """Whether :func:`adapt_rows` computes this adapt phase (SPEC §4.7 steps 1, 3, 4): the position estimator
-    and batched (B, ·) shapes."""
-    return (params.target_estimator == "position" and np.ndim(observation.position) == 2
-            and np.ndim(memory.w_attacker) == 3)
+    and every array of exactly its batched (B, ·) shape."""
+    shape = getattr(memory.w_attacker, "shape", ())
+    if params.target_estimator != "position" or len(shape) != 3:
+        return False
+    batch, slots = shape[0], shape[1]
+    return _shapes_match(_observation_shapes(observation, batch, slots) + [
+        (memory.step, (batch,)), (memory.w_food, (batch, 3)), (memory.w_attacker, (batch, slots, 3)),
+        (memory.v_global, (batch, 3)), (memory.v_command, (batch, 3))])
 
 
 def adapt_rows(memory: AgentMemory, observation: Observation,
