@@ -192,6 +192,7 @@ def breakdown(marks: dict[str, float | None], end: float, loop: float, backgroun
 def reference_engine_alone(args: list[str], steps: int) -> dict[str, Any]:
     """``ReferenceEngine(config, vehicle).step()`` x ``steps`` for the configuration of ``args`` (warmed up)."""
     sys.path.insert(0, str(BENCH))
+    sys.path.insert(0, str(REPO / "src"))  # this checkout's engine (see main's env)
     import reference as bench_reference  # noqa: PLC0415 (bench/reference.py: its numba warm-up)
 
     from fishuav_swarm import run  # noqa: PLC0415
@@ -277,7 +278,9 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         parser.error(f"--only: unknown command {', '.join(unknown)} (see --list)")
     chosen = [c for c in COMMANDS if (c.name in names if names is not None else not c.ros or args.ros)]
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    # this checkout's code and configs, also when the venv's editable install points at another checkout
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", FISHUAV_CONFIG_DIR=str(REPO / "config"),
+               PYTHONPATH=os.pathsep.join([str(REPO / "src"), *filter(None, [os.environ.get("PYTHONPATH")])]))
     env.setdefault("ROS_DOMAIN_ID", str(os.getpid() % 90 + 5))
     info = machine()
     print(f"machine: {info['machine']}, {info['cores']} cores, Python {info['python']}, load average "
