@@ -74,6 +74,27 @@ def test_bag_from_the_child_process_equals_the_in_process_bag(tmp_path, monkeypa
         assert (child / name).read_bytes() == (here / name).read_bytes()
 
 
+def test_the_hold_runs_on_one_thread_beside_the_bag_process_and_the_count_is_restored(tmp_path, monkeypatch):
+    import numba
+
+    from fishuav_dynamics import VehicleBatch
+
+    seen: list[int] = []
+    real = VehicleBatch.hold
+
+    def hold(self, *args, **kwargs):
+        seen.append(numba.get_num_threads())
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(VehicleBatch, "hold", hold)
+    before = numba.get_num_threads()
+    fly(tmp_path, "child", ["--scenario", "evade", "--n", "4", "--duration", "1"], True, monkeypatch)
+    assert set(seen) == {1} and numba.get_num_threads() == before
+    seen.clear()
+    fly(tmp_path, "here", ["--scenario", "evade", "--n", "4", "--duration", "1"], False, monkeypatch)
+    assert set(seen) == {before}
+
+
 def test_open_engine_bag_chooses_the_process_only_where_forking_is_safe(tmp_path, monkeypatch):
     monkeypatch.setenv(bag_process.BAG_PROCESS_ENV, "0")
     bag = bag_process.open_engine_bag(tmp_path / "a", 4.0, np.zeros(3))

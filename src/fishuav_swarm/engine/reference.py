@@ -320,6 +320,7 @@ def run_reference(config: RunConfig, *, vehicle: str = "dynamic", duration: floa
         bag = open_engine_bag(Path(out_dir) / "bag", config.swarm.attacker_radius, config.mission.target,
                               obstacles=engine.obstacles)
         _bag_state(engine, bag, engine.attacker_velocities)
+    threads = _one_vehicle_thread(bag)
     start = time.perf_counter()
     try:
         for _ in range(n_steps):
@@ -355,9 +356,29 @@ def run_reference(config: RunConfig, *, vehicle: str = "dynamic", duration: floa
         if writer:
             writer.write_summary(summary)
             writer.close()
+        if threads is not None:
+            import numba  # noqa: PLC0415
+
+            numba.set_num_threads(threads)
         if bag:
             bag.close()
     return summary
+
+
+def _one_vehicle_thread(bag: Any) -> int | None:
+    """While a child process writes the bag, the vehicle hold runs on one numba thread: on two cores its two
+    threads and the child contend (evade N = 27 with outputs, 3 alternating pairs: loop 3.98–4.49 s on one thread
+    against 4.65–5.61 s on two). Returns the previous count to restore (None: unchanged). Results do not depend on
+    the thread count (each vehicle is its own iteration; ``test_output_processes`` compares the CSVs)."""
+    from fishuav_swarm.engine.bag_process import EngineBagProcess  # noqa: PLC0415
+
+    if not isinstance(bag, EngineBagProcess):
+        return None
+    import numba  # noqa: PLC0415
+
+    previous = numba.get_num_threads()
+    numba.set_num_threads(1)
+    return previous
 
 
 def csv_process(n: int) -> bool:
