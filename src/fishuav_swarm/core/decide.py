@@ -532,20 +532,12 @@ def decide_rows(memory: AgentMemory, observation: Observation, own: ExchangePayl
     zone, command, e2)``: the new memory's arrays, the command v_{k,i+1} (B, 3) and the frame's left axis e2
     (B, 3) that the §8.2 obstacle avoidance takes.
     """
-    has_attacker = observation.attacker_direction is not None
-    food_visible, attacker_visible = observation.food_visible, observation.attacker_visible
     ids, positions, velocities, rows, mask = sensed.pool()
     return _decide_kernel(
         RULES[params.combination_rule], np.ascontiguousarray(memory.step, dtype=np.int64),
         _f(memory.w_attacker), _f(memory.v_command), _f(memory.w_food_noncoop), _f(memory.w_attacker_noncoop),
         _f(observation.position), _f(observation.velocity), _f(observation.food_direction),
-        _f(observation.food_distance), has_attacker,
-        _f(observation.attacker_direction) if has_attacker else _NO_DIRECTIONS,
-        _f(observation.attacker_distance) if has_attacker else _NO_DISTANCES,
-        food_visible is not None,
-        _NO_FLAGS_1 if food_visible is None else np.ascontiguousarray(food_visible, dtype=np.bool_),
-        attacker_visible is not None,
-        _NO_FLAGS_2 if attacker_visible is None else np.ascontiguousarray(attacker_visible, dtype=np.bool_),
+        _f(observation.food_distance), *_sighting_args(observation),
         _f(own.psi_food), _f(own.psi_attacker), _f(own.psi_velocity), _f(own.degree),
         _f(neighbors.psi_food), _f(neighbors.psi_attacker), _f(neighbors.psi_velocity), _f(neighbors.position),
         _f(neighbors.degree), np.ascontiguousarray(neighbor_mask, dtype=np.bool_),
@@ -612,19 +604,25 @@ def adapt_covers(params: SwarmParams, memory: AgentMemory, observation: Observat
 def adapt_rows(memory: AgentMemory, observation: Observation,
                params: SwarmParams) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """ψ^f, ψ^p, ψ^v (SPEC §3.2, §3.3) and a copy of x for B rows by :func:`_adapt_kernel`."""
-    has_attacker = observation.attacker_direction is not None
-    food_visible, attacker_visible = observation.food_visible, observation.attacker_visible
     return _adapt_kernel(
         np.ascontiguousarray(memory.step, dtype=np.int64), _f(memory.w_food), _f(memory.w_attacker),
         _f(memory.v_global), _f(memory.v_command), _f(observation.position), _f(observation.food_direction),
-        _f(observation.food_distance), has_attacker,
-        _f(observation.attacker_direction) if has_attacker else _NO_DIRECTIONS,
-        _f(observation.attacker_distance) if has_attacker else _NO_DISTANCES,
-        food_visible is not None,
-        _NO_FLAGS_1 if food_visible is None else np.ascontiguousarray(food_visible, dtype=np.bool_),
-        attacker_visible is not None,
-        _NO_FLAGS_2 if attacker_visible is None else np.ascontiguousarray(attacker_visible, dtype=np.bool_),
+        _f(observation.food_distance), *_sighting_args(observation),
         float(params.step_size), float(params.global_velocity_step))
+
+
+def _sighting_args(observation) -> tuple:
+    """The kernels' attacker-bearing and line-of-sight arguments of ``observation`` (placeholders when absent):
+    has_attacker, directions, distances, has_food_flags, food_visible, has_attacker_flags, attacker_visible."""
+    has_attacker = observation.attacker_direction is not None
+    food_visible, attacker_visible = observation.food_visible, observation.attacker_visible
+    return (has_attacker,
+            _f(observation.attacker_direction) if has_attacker else _NO_DIRECTIONS,
+            _f(observation.attacker_distance) if has_attacker else _NO_DISTANCES,
+            food_visible is not None,
+            _NO_FLAGS_1 if food_visible is None else np.ascontiguousarray(food_visible, dtype=np.bool_),
+            attacker_visible is not None,
+            _NO_FLAGS_2 if attacker_visible is None else np.ascontiguousarray(attacker_visible, dtype=np.bool_))
 
 
 @numba.njit(cache=True)

@@ -61,12 +61,9 @@ class _CsvTail:
             self._parse(rest)
         if self.header is None:
             raise ValueError(f"{self.path} has no header line")
-        columns: dict[str, np.ndarray] = {}
-        for name in self.blocks[0] if self.blocks else ():
-            columns[name] = np.concatenate([block[name] for block in self.blocks])
         if not self.blocks:
-            columns = parse_csv_rows(self.header, [], self._numeric(), self.text, self.blank)
-        return self.header, columns
+            return self.header, parse_csv_rows(self.header, [], self._numeric(), self.text, self.blank)
+        return self.header, {name: np.concatenate([block[name] for block in self.blocks]) for name in self.blocks[0]}
 
     def _numeric(self) -> tuple[str, ...]:
         return tuple(self.header) if self.numeric is None else self.numeric
