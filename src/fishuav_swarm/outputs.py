@@ -273,7 +273,28 @@ def fork_is_safe() -> bool:
 
 
 def _trajectory_text(held: list[_Step]) -> str:
-    """The trajectories.csv rows of ``held``: every step's UAV rows, then its attacker rows."""
+    """The trajectories.csv rows of ``held``: every step's UAV rows, then its attacker rows (the cells formatted by
+    compiled code, :func:`fishuav_swarm.float_text.trajectory_lines`; the bytes of :func:`_trajectory_text_oracle`)."""
+    from fishuav_swarm.float_text import trajectory_lines  # noqa: PLC0415 (numba: only where rows are written)
+
+    floats = np.concatenate([s.floats for s in held])
+    step_rows = [len(s.floats) for s in held]
+    uav = np.concatenate([np.arange(len(s.floats)) < len(s.ids) for s in held])
+    agent = np.empty(len(floats), dtype=np.int64)
+    agent[uav] = np.concatenate([s.ids for s in held]).astype(np.int64)
+    agent[~uav] = [attacker_agent_id(j) for s in held for j in range(s.attackers)]
+    zone = np.zeros(len(floats), dtype=np.int64)
+    zone[uav] = np.concatenate([s.zones for s in held]).astype(np.int64)
+    empty = np.isnan(floats)
+    if any(s.literal_nan is not None for s in held):
+        empty &= ~np.concatenate([np.zeros(s.floats.shape, dtype=bool) if s.literal_nan is None
+                                  else s.literal_nan for s in held])
+    return trajectory_lines([s.ts for s in held], np.repeat(np.arange(len(held)), step_rows), agent, uav, zone,
+                            floats, empty)
+
+
+def _trajectory_text_oracle(held: list[_Step]) -> str:
+    """:func:`_trajectory_text` through ``repr`` and object arrays (the exact oracle, kept for the tests)."""
     floats = np.concatenate([s.floats for s in held])
     rows, f = floats.shape
     columns = 4 + f
