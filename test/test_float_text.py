@@ -57,7 +57,7 @@ def test_float_text_is_repr_at_powers_of_two_and_format_boundaries():
     around = np.concatenate([powers, np.nextafter(powers, 0.0), np.nextafter(powers, np.inf)])
     edges = []
     with np.errstate(over="ignore"):  # the neighbour above the largest double is inf (kept: repr "inf")
-            for edge in (1e-4, 1e-5, 9.999999999999999e-5, 1e15, 1e16, 9999999999999998.0, 2.0**52, 2.0**53, 5e-324,
+        for edge in (1e-4, 1e-5, 9.999999999999999e-5, 1e15, 1e16, 9999999999999998.0, 2.0**52, 2.0**53, 5e-324,
                      2.2250738585072014e-308, 1.7976931348623157e308):
             edges += [edge, np.nextafter(edge, 0.0), np.nextafter(edge, np.inf)]
     special = [0.0, -0.0, np.nan, np.inf, -np.inf, 0.1, 0.2, 0.30000000000000004, 1 / 3, 2 / 3, 123.0, 1.5, 2.5]
