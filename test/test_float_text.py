@@ -97,3 +97,10 @@ def test_trajectory_text_is_the_object_array_oracle(attackers, estimates):
     text = outputs._trajectory_text(held)
     assert text == outputs._trajectory_text_oracle(held)
     assert text.count("\r\n") == sum(len(s.floats) for s in held)
+
+
+def test_fast_cells_is_where_shortest_digits_answers():
+    bits = np.random.default_rng(12).integers(0, 2**64, 100_000, dtype=np.uint64, endpoint=False).view(np.float64)
+    answered = np.array([float_text.shortest_digits(v)[0] for v in bits.tolist()])
+    assert np.array_equal(float_text.fast_cells(bits), answered)
+    assert 0 < answered.sum() < answered.size

@@ -22,6 +22,7 @@ import numpy as np
 _LOG10_2 = 0.30102999566398120
 _MAX_Q = 27  # 5^27 < 2^63
 _POW5 = np.array([5 ** q for q in range(_MAX_Q + 1)], dtype=np.uint64)
+_POW10 = np.array([10 ** k for k in range(20)], dtype=np.uint64)
 _MASK32 = np.uint64(0xFFFFFFFF)
 _U0 = np.uint64(0)
 _U1 = np.uint64(1)
@@ -53,6 +54,28 @@ def _mul_shift(a: np.uint64, b: np.uint64, shift: int) -> tuple[np.uint64, bool]
 
 
 @numba.njit(cache=True)
+def _scale(exponent_bits: int) -> tuple[int, int]:
+    """(q, shift) of a normal double's biased exponent: 10^q = the scale, x·4·10^q = (4·m2·5^q) >> shift."""
+    e2 = exponent_bits - 1075 - 2  # x = 4·m2 · 2^e2
+    q = int(np.ceil(1.0 - e2 * _LOG10_2))  # 2^e2·10^q >= 10: the interval spans >= 20 units of the last digit
+    return q, -e2 - q
+
+
+@numba.njit(cache=True)
+def covered(x: float) -> bool:
+    """Whether :func:`shortest_digits` (so :func:`write_float`) handles x: zeros and normal doubles whose scale
+    q <= 27 with a right shift (a function of the exponent bits only)."""
+    bits = np.uint64(np.int64(np.float64(x).view(np.int64)))
+    exponent_bits = int((bits >> np.uint64(52)) & np.uint64(0x7FF))
+    if exponent_bits == 0:
+        return (bits & _MANTISSA_MASK) == _U0
+    if exponent_bits == 0x7FF:
+        return False
+    q, shift = _scale(exponent_bits)
+    return 0 <= q <= _MAX_Q and shift >= 1
+
+
+@numba.njit(cache=True)
 def shortest_digits(x: float) -> tuple[bool, np.uint64, int]:
     """(covered, digits, exponent): |x| = digits·10^exponent with the fewest digits that read back to x, the
     nearest of them (ties to even), as ``repr``; covered False outside the range above (digits 0 for a zero)."""
@@ -64,9 +87,7 @@ def shortest_digits(x: float) -> tuple[bool, np.uint64, int]:
     if exponent_bits == 0 or exponent_bits == 0x7FF:  # subnormal, inf, NaN
         return False, _U0, 0
     m2 = _HIDDEN | fraction
-    e2 = exponent_bits - 1075 - 2  # x = 4·m2 · 2^e2
-    q = int(np.ceil(1.0 - e2 * _LOG10_2))  # 2^e2·10^q >= 10: the interval spans >= 20 units of the last digit
-    shift = -e2 - q
+    q, shift = _scale(exponent_bits)
     if q < 0 or q > _MAX_Q or shift < 1:
         return False, _U0, 0
     accept = (m2 & _U1) == _U0  # an even mantissa reads its interval's ends back to x
@@ -93,8 +114,6 @@ def shortest_digits(x: float) -> tuple[bool, np.uint64, int]:
         digits //= _U10
         lo, hi = lo_next, hi_next
         removed += 1
-    if removed == 0:  # cannot happen with the interval >= 20 units wide; left to repr all the same
-        return False, _U0, 0
     up = last > 5 or (last == 5 and (not zeros or (digits & _U1) == _U1))  # nearest, a tie to even
     output = digits + _U1 if up else digits
     if output > hi:
@@ -105,27 +124,41 @@ def shortest_digits(x: float) -> tuple[bool, np.uint64, int]:
 
 
 @numba.njit(cache=True)
+def _digit_count(value: np.uint64) -> int:
+    count = 1
+    while count < 20 and value >= _POW10[count]:
+        count += 1
+    return count
+
+
+@numba.njit(cache=True)
+def _put_digits(buffer: np.ndarray, start: int, value: np.uint64, count: int, point: int) -> int:
+    """The ``count`` decimal digits of ``value`` from ``start``, a "." after the first ``point`` of them if
+    0 < point < count; returns the position after them (written right to left, no scratch)."""
+    end = start + count + (1 if 0 < point < count else 0)
+    position = end
+    for k in range(count - 1, -1, -1):
+        if k == point - 1 and 0 < point < count:
+            position -= 1
+            buffer[position] = 46
+        position -= 1
+        buffer[position] = np.uint8(48 + int(value % _U10))
+        value //= _U10
+    return end
+
+
+@numba.njit(cache=True)
 def _write_uint(buffer: np.ndarray, position: int, value: np.uint64) -> int:
     """The decimal digits of ``value`` at ``position``; returns the position after them."""
-    digits = np.empty(20, dtype=np.uint8)
-    count = 0
-    while True:
-        digits[count] = np.uint8(48 + int(value % _U10))
-        count += 1
-        value //= _U10
-        if value == _U0:
-            break
-    for k in range(count):
-        buffer[position + k] = digits[count - 1 - k]
-    return position + count
+    return _put_digits(buffer, position, value, _digit_count(value), 0)
 
 
 @numba.njit(cache=True)
 def write_float(buffer: np.ndarray, position: int, x: float) -> int:
     """``repr(x)`` as ASCII at ``position`` of ``buffer`` (room for 24 bytes); returns the end, or −1 if x is
-    not covered (:func:`shortest_digits`), writing nothing then."""
-    covered, output, exponent = shortest_digits(x)
-    if not covered:
+    not covered (:func:`covered`), writing nothing then."""
+    ok, output, exponent = shortest_digits(x)
+    if not ok:
         return -1
     if np.signbit(x):
         buffer[position] = 45  # "-"
@@ -133,50 +166,25 @@ def write_float(buffer: np.ndarray, position: int, x: float) -> int:
     if output == _U0:
         buffer[position], buffer[position + 1], buffer[position + 2] = 48, 46, 48  # "0.0"
         return position + 3
-    digits = np.empty(20, dtype=np.uint8)
-    count = 0
-    while output > _U0:
-        digits[count] = np.uint8(48 + int(output % _U10))
-        count += 1
-        output //= _U10
+    count = _digit_count(output)
     point = count + exponent  # x = 0.d1d2...·10^point
-    if -4 < point <= 16:
+    if -4 < point <= 16:  # positional
         if point <= 0:
             buffer[position], buffer[position + 1] = 48, 46  # "0."
             position += 2
             for _ in range(-point):
                 buffer[position] = 48
                 position += 1
-            for k in range(count):
-                buffer[position] = digits[count - 1 - k]
-                position += 1
-        elif point < count:
-            for k in range(point):
-                buffer[position] = digits[count - 1 - k]
-                position += 1
-            buffer[position] = 46
+            return _put_digits(buffer, position, output, count, 0)
+        if point < count:
+            return _put_digits(buffer, position, output, count, point)
+        position = _put_digits(buffer, position, output, count, 0)
+        for _ in range(point - count):
+            buffer[position] = 48
             position += 1
-            for k in range(point, count):
-                buffer[position] = digits[count - 1 - k]
-                position += 1
-        else:
-            for k in range(count):
-                buffer[position] = digits[count - 1 - k]
-                position += 1
-            for _ in range(point - count):
-                buffer[position] = 48
-                position += 1
-            buffer[position], buffer[position + 1] = 46, 48  # ".0"
-            position += 2
-        return position
-    buffer[position] = digits[count - 1]
-    position += 1
-    if count > 1:
-        buffer[position] = 46
-        position += 1
-        for k in range(1, count):
-            buffer[position] = digits[count - 1 - k]
-            position += 1
+        buffer[position], buffer[position + 1] = 46, 48  # ".0"
+        return position + 2
+    position = _put_digits(buffer, position, output, count, 1)  # d.ddd
     power = point - 1
     buffer[position] = 101  # "e"
     buffer[position + 1] = 45 if power < 0 else 43
@@ -193,7 +201,7 @@ def fast_cells(values: np.ndarray) -> np.ndarray:
     """(n,) bool: which of ``values`` :func:`write_float` covers (the others need ``repr``)."""
     out = np.empty(values.size, dtype=np.bool_)
     for k in range(values.size):
-        out[k] = shortest_digits(values[k])[0]
+        out[k] = covered(values[k])
     return out
 
 
