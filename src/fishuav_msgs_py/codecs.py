@@ -20,7 +20,7 @@ from builtin_interfaces.msg import Time
 from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry
 
-from fishuav_dynamics.core import frames
+from fishuav_dynamics.core import fleet_frames, frames
 from fishuav_msgs_py import cdr
 from fishuav_msgs_py.names import WORLD_FRAME
 
@@ -80,9 +80,15 @@ def euler_from_quaternion(quaternion_xyzw: np.ndarray) -> np.ndarray:
 def odometry_velocity(velocity_world: np.ndarray, euler_flu: np.ndarray) -> np.ndarray:
     """The world velocity a reader of :func:`odometry_from_state` gets back (rounding included), (..., 3).
 
-    The same operations as encode + decode, so the reference engine sees bit for bit what a node
-    decoding ``/uav_<k>/odom`` sees.
+    A fleet (N, 3) takes ``fleet_frames.odometry_velocity`` (NumPy's trigonometry once per array, the products
+    compiled; bit for bit :func:`odometry_velocity_numpy`, its oracle), anything else the oracle itself.
     """
+    return fleet_frames.odometry_velocity(velocity_world, euler_flu, odometry_velocity_numpy)
+
+
+def odometry_velocity_numpy(velocity_world: np.ndarray, euler_flu: np.ndarray) -> np.ndarray:
+    """:func:`odometry_velocity` in NumPy: the same operations as encode + decode, so the reference engine sees
+    bit for bit what a node decoding ``/uav_<k>/odom`` sees. The oracle of the fleet path."""
     body = body_from_world(velocity_world, euler_flu)
     return world_from_body(body, euler_from_quaternion(frames.quaternion_from_euler(euler_flu)))
 

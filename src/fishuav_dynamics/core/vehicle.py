@@ -14,7 +14,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from fishuav_dynamics.core import frames, kernels
+from fishuav_dynamics.core import fleet_frames, frames, kernels
 from fishuav_dynamics.core.params import QuadrotorParams
 
 # Fleets at least this big use the numba thread pool (a node's single vehicle never does). Measured inside
@@ -91,7 +91,12 @@ class VehicleBatch:
         self.steps += n_steps
 
     def world(self, body_rates: bool = True) -> dict[str, np.ndarray]:
-        """ENU position/velocity, FLU Euler (roll, pitch, yaw) and (``body_rates``) FLU body rates, each (N, 3)."""
+        """ENU position/velocity, FLU Euler (roll, pitch, yaw) and (``body_rates``) FLU body rates, each (N, 3).
+
+        Without body rates the fleet's pose comes from ``fleet_frames.world_pose`` (bit for bit
+        ``frames.world_state``, its oracle), in a few whole-array calls."""
+        if not body_rates:
+            return fleet_frames.world_pose(self.plant, self.params.mode)
         return frames.world_state(self.plant, self.params.mode, body_rates)
 
     def copy(self) -> VehicleBatch:
