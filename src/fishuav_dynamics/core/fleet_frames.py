@@ -22,6 +22,7 @@ its :class:`CodecError` are the oracle's).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numba
 import numpy as np
@@ -153,7 +154,8 @@ def world_pose(plant: np.ndarray, mode: str = "reduced") -> dict[str, np.ndarray
     return {"position": position, "velocity": velocity, "euler": euler}
 
 
-def odometry_velocity(velocity_world: np.ndarray, euler_flu: np.ndarray, oracle=None) -> np.ndarray:
+def odometry_velocity(velocity_world: np.ndarray, euler_flu: np.ndarray,
+                      oracle: Callable[[np.ndarray, np.ndarray], np.ndarray]) -> np.ndarray:
     """The world velocity a reader of the fleet's odometry decodes, (N, 3): ``codecs.odometry_velocity`` bit for
     bit. ``oracle`` (that function) is called for any other shape, a non-finite value or a degenerate quaternion."""
     if not (_is_fleet(velocity_world, 3) and _is_fleet(euler_flu, 3) and velocity_world.shape == euler_flu.shape
