@@ -162,16 +162,19 @@ class UavNode(Node):
 
     Constructor arguments are the defaults of the same-named parameters; overrides (``--ros-args``,
     ``--params-file`` or ``parameter_overrides``) win. ``agent_id`` also names the namespace.
+    ``parameter_services=False`` leaves out the six ``~/get_parameters`` ... services (the parameters are
+    declared all the same; the node layout's start-up, see ``fishuav_swarm.launch.launcher``).
     """
 
     def __init__(self, agent_id: int = 0, *, initial_position: Sequence[float] = (0.0, 0.0, 0.0),
                  hold_interval: float = 0.2, free_run: bool = False, v_max: float = 2.0,
                  lockstep: bool = False, vehicle_kind: str = "dynamic",
                  parameter_overrides: list[Parameter] | None = None, context: Context | None = None,
-                 cli_args: list[str] | None = None) -> None:
+                 cli_args: list[str] | None = None, parameter_services: bool = True) -> None:
         super().__init__(names.UAV_NODE_NAME, namespace=names.uav_namespace(agent_id), context=context,
                          cli_args=cli_args, parameter_overrides=parameter_overrides,
-                         automatically_declare_parameters_from_overrides=False)
+                         automatically_declare_parameters_from_overrides=False,
+                         start_parameter_services=parameter_services)
         try:
             self._configure(node_parameter_specs(agent_id, initial_position, hold_interval, free_run, v_max,
                                                  lockstep, vehicle_kind))

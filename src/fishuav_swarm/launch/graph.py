@@ -96,20 +96,29 @@ def agent_specs(config: RunConfig) -> list[NodeSpec]:
 NEIGHBOR_TIMEOUT_SHARE = 0.4  # a diffusion node gives up on a silent neighbour well before the world's barrier
 
 
+TYPE_DESCRIPTION_SERVICE = "start_type_description_service"  # rclpy's parameter for ~/get_type_description
+
+
 def make_node(spec: NodeSpec, config: RunConfig, vehicle: str, context: Context | None,
-              world_options: dict[str, Any] | None = None, barrier_timeout: float = 10.0) -> Node:
+              world_options: dict[str, Any] | None = None, barrier_timeout: float = 10.0,
+              services: bool = True) -> Node:
     """Create one node of the graph with its parameters from ``config``.
 
     A diffusion node waits ``NEIGHBOR_TIMEOUT_SHARE * barrier_timeout`` for a silent neighbour, so the
     neighbours of a dead agent still answer the world's barrier in time (no cascade of lost agents).
+    ``services=False``: no ``~/get_type_description`` service and no parameter services on the UAV node (the
+    other nodes never start them); topics, messages and parameter values stay the same. Every service is two
+    DDS endpoints that each participant's discovery matches: see ``launcher.services_default``.
     """
     overrides = config_overrides(config)
+    if not services:
+        overrides.append(Parameter(TYPE_DESCRIPTION_SERVICE, value=False))
     if spec.kind == "uav":
         start = lattice.initial_positions(config.swarm.n, config.swarm.ideal_distance, config.swarm.lattice_jitter,
                                           config.mission.seed)[spec.agent]
         return UavNode(spec.agent, initial_position=[float(v) for v in start], hold_interval=config.swarm.dt,
                        v_max=config.swarm.v_max, lockstep=True, vehicle_kind=vehicle,
-                       parameter_overrides=overrides, context=context)
+                       parameter_overrides=overrides, context=context, parameter_services=services)
     if spec.kind == "diffusion":
         return DiffusionNode(spec.agent, parameter_overrides=overrides, context=context,
                              neighbor_timeout=NEIGHBOR_TIMEOUT_SHARE * barrier_timeout)
@@ -147,12 +156,13 @@ def recorded_topics(config: RunConfig) -> list[tuple[str, type, object]]:
 class BagRecording:
     """A recorder node + rosbag2 MCAP writer for ``<out>/bag`` (written from a background thread)."""
 
-    def __init__(self, config: RunConfig, context: Context, bag_dir) -> None:
+    def __init__(self, config: RunConfig, context: Context, bag_dir, services: bool = True) -> None:
         from fishuav_msgs_py.recording import BagWriter, Recorder  # noqa: PLC0415
         from fishuav_swarm.nodes.common import USE_SIM_TIME  # noqa: PLC0415
 
         self.writer = BagWriter(bag_dir)
-        self.node = Node("recorder", context=context, parameter_overrides=[USE_SIM_TIME],
+        overrides = [USE_SIM_TIME] + ([] if services else [Parameter(TYPE_DESCRIPTION_SERVICE, value=False)])
+        self.node = Node("recorder", context=context, parameter_overrides=overrides,
                          start_parameter_services=False, enable_rosout=False)
         self.recorder = Recorder(self.node, self.writer, recorded_topics(config))
 
@@ -166,13 +176,13 @@ class BagRecording:
 
 def make_world(config: RunConfig, vehicle: str, context: Context, *, duration: float | None, out_dir,
                barrier_timeout: float, rtf: float, show_progress: bool, foxglove_port: int | None,
-               record: bool) -> tuple[WorldNode, BagRecording | None]:
+               record: bool, services: bool = True) -> tuple[WorldNode, BagRecording | None]:
     """The world node of a run and, when recording into ``out_dir``, the bag recorder beside it."""
-    recording = BagRecording(config, context, Path(out_dir) / "bag") if record and out_dir else None
+    recording = BagRecording(config, context, Path(out_dir) / "bag", services) if record and out_dir else None
     world = make_node(NodeSpec("world"), config, vehicle, context,
                       {"duration": duration, "out_dir": out_dir, "barrier_timeout": barrier_timeout, "rtf": rtf,
                        "show_progress": show_progress, "foxglove_port": foxglove_port,
-                       "recorder_subscribes": recording is not None})
+                       "recorder_subscribes": recording is not None}, services=services)
     return world, recording
 
 

@@ -295,10 +295,31 @@ def stop_workers(procs: list, grace: float = 10.0, own_exit: float = 10.0) -> li
     return killed
 
 
-def worker_argv(group: list[NodeSpec], config_file: Path, vehicle: str, barrier_timeout: float) -> list[str]:
+SERVICES_ENV = "FISHUAV_GRAPH_SERVICES"  # "1": parameter and type-description services in every layout, "0": none
+
+
+def services_default(processes: int) -> bool:
+    """Whether the nodes of a run start their parameter and ``~/get_type_description`` services.
+
+    Each service is two DDS endpoints, and every participant's discovery matches every endpoint of every
+    other participant. Past ``PROFILE_THRESHOLD`` processes (the node layout: 57 participants at N = 27)
+    the UAV nodes' six parameter services and every node's type-description service are about a third of
+    the graph's endpoints, and leaving them out cut the node layout's start-up from 104-172 s to 47 s on the
+    loaded 2-core machine (docs/performance.md, "Start-up of the agent and node layouts"). So they are off
+    there by default, on in the other layouts; ``$FISHUAV_GRAPH_SERVICES`` (1 / 0) decides for every layout.
+    Topics, messages and the parameter values the nodes fly are the same either way.
+    """
+    choice = os.environ.get(SERVICES_ENV, "").strip()
+    if choice in ("0", "1"):
+        return choice == "1"
+    return processes <= PROFILE_THRESHOLD
+
+
+def worker_argv(group: list[NodeSpec], config_file: Path, vehicle: str, barrier_timeout: float,
+                services: bool = True) -> list[str]:
     """The ``fishuav_swarm.launch.worker`` arguments of one group of nodes."""
-    return ["--config", str(config_file), "--vehicle", vehicle, "--barrier-timeout", str(barrier_timeout),
-            "--nodes", ",".join(spec.label() for spec in group)]
+    return (["--config", str(config_file), "--vehicle", vehicle, "--barrier-timeout", str(barrier_timeout)]
+            + ([] if services else ["--no-services"]) + ["--nodes", ",".join(spec.label() for spec in group)])
 
 
 class ForkedWorker:
@@ -409,9 +430,9 @@ class Zygote:
 
 
 def start_workers(groups: list[list[NodeSpec]], config_file: Path, vehicle: str, barrier_timeout: float,
-                  env: dict[str, str], spawn: str = "fork") -> tuple[list, Zygote | None]:
+                  env: dict[str, str], spawn: str = "fork", services: bool = True) -> tuple[list, Zygote | None]:
     """One ``fishuav_swarm.launch.worker`` process per group of nodes: forked from a zygote, or ``exec``-ed afresh."""
-    argvs = [worker_argv(group, config_file, vehicle, barrier_timeout) for group in groups]
+    argvs = [worker_argv(group, config_file, vehicle, barrier_timeout, services) for group in groups]
     if spawn == "fork" and argvs:
         zygote = Zygote(env)
         return zygote.start(argvs), zygote
@@ -460,10 +481,11 @@ def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packe
         recording = None
         started = time.monotonic()
         try:
+            services = services_default(len(groups) + 1)
             world, recording = make_world(config, vehicle, context, duration=duration, out_dir=out_dir,
                                           barrier_timeout=barrier_timeout, rtf=rtf, show_progress=show_progress,
-                                          foxglove_port=foxglove_port, record=record)
-            procs, zygote = start_workers(groups, config_file, vehicle, barrier_timeout, child_env, spawn)
+                                          foxglove_port=foxglove_port, record=record, services=services)
+            procs, zygote = start_workers(groups, config_file, vehicle, barrier_timeout, child_env, spawn, services)
             executor = EventsExecutor(context=context)
             executor.add_node(world)
             if recording is not None:
@@ -599,7 +621,8 @@ def run_remote_part(config: RunConfig, part: Part, *, vehicle: str, layout: str,
         executor.add_node(node)
         watcher = PartWatcher(node, executor, WORLD_TIMEOUT + TEARDOWN_GRACE + PART_SLACK)
         silence_limit = max(SILENCE_MIN_S, SILENCE_BARRIERS * barrier_timeout)
-        procs, zygote = start_workers(groups, config_file, vehicle, barrier_timeout, dict(os.environ, **env), spawn)
+        procs, zygote = start_workers(groups, config_file, vehicle, barrier_timeout, dict(os.environ, **env), spawn,
+                                      services_default(len(groups) + 1))
         watcher.start()
         started = watcher.started
         interrupted = False

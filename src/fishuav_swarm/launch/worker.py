@@ -107,6 +107,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="the world's lost-agent timeout (diffusion nodes give up on neighbours earlier)")
     parser.add_argument("--world-timeout", type=float, default=WORLD_TIMEOUT,
                         help="exit when the world's status publisher has been gone this many seconds")
+    parser.add_argument("--no-services", action="store_true",
+                        help="no parameter or type-description services on the nodes (the node layout's start-up)")
     args = parser.parse_args(argv)
     die_with_parent()
     signal.signal(signal.SIGTERM, _interrupt)
@@ -121,7 +123,8 @@ def main(argv: list[str] | None = None) -> int:
     nodes = []
     done = []
     try:
-        nodes = [make_node(NodeSpec.parse(text), config, args.vehicle, context, barrier_timeout=args.barrier_timeout)
+        nodes = [make_node(NodeSpec.parse(text), config, args.vehicle, context, barrier_timeout=args.barrier_timeout,
+                           services=not args.no_services)
                  for text in args.nodes.split(",")]
         executor = EventsExecutor(context=context)
         for node in nodes:
