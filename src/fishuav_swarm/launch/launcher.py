@@ -12,7 +12,10 @@ and, where needed, a Fast DDS profile: above 32 UAVs a shared-memory segment and
 (the defaults drop samples of a tick's burst from N ~ 81 on, each then waiting for a reliability repair), past 32
 processes a localhost port range probed for peers (``maxInitialPeersRange``) wide enough for them. They die
 with the runner (``PR_SET_PDEATHSIG``); on the way out the runner signals them, waits, then kills what is left
-and removes the Fast DDS shared-memory files of its own processes.
+and removes the Fast DDS shared-memory files of its own processes. Past 32 processes (the node layout) the nodes
+start no parameter and no type-description services (:func:`services_default`; ``FISHUAV_GRAPH_SERVICES=1``
+brings them back): every endpoint is matched by every participant's discovery, and those services were a third
+of the endpoints.
 
 Across hosts (``--part I/N``): N machines in one ROS domain each run ``python -m fishuav_swarm.run --part
 I/N`` with the same configuration; part I starts the workers of the I-th contiguous block of agent ids and
