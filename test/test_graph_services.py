@@ -1,4 +1,4 @@
-"""The graph without parameter and type-description services (the node layout's default): same nodes, same flight."""
+"""The graph without parameter and type-description services (FISHUAV_GRAPH_SERVICES=0): same nodes, same flight."""
 
 from __future__ import annotations
 
@@ -18,12 +18,11 @@ PARAMETER_SERVICES = ("describe_parameters", "get_parameter_types", "get_paramet
                       "set_parameters", "set_parameters_atomically")
 
 
-def test_services_are_off_by_default_only_past_the_profile_threshold(monkeypatch):
+def test_services_are_on_by_default_in_every_layout(monkeypatch):
     monkeypatch.delenv(launcher.SERVICES_ENV, raising=False)
-    assert launcher.services_default(launcher.PROFILE_THRESHOLD) is True
-    assert launcher.services_default(launcher.PROFILE_THRESHOLD + 1) is False
-    assert launcher.services_default(57) is False  # node layout, N = 27
-    assert launcher.services_default(30) is True  # agent layout, N = 27
+    assert launcher.services_default(3) is True  # packed
+    assert launcher.services_default(30) is True  # agent, N = 27
+    assert launcher.services_default(57) is True  # node, N = 27
 
 
 @pytest.mark.parametrize(("value", "expected"), [("1", True), ("0", False)])

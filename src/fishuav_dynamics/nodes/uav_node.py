@@ -163,7 +163,7 @@ class UavNode(Node):
     Constructor arguments are the defaults of the same-named parameters; overrides (``--ros-args``,
     ``--params-file`` or ``parameter_overrides``) win. ``agent_id`` also names the namespace.
     ``parameter_services=False`` leaves out the six ``~/get_parameters`` ... services (the parameters are
-    declared all the same; the node layout's start-up, see ``fishuav_swarm.launch.launcher``).
+    declared all the same; ``FISHUAV_GRAPH_SERVICES=0``, see ``fishuav_swarm.launch.launcher``).
     """
 
     def __init__(self, agent_id: int = 0, *, initial_position: Sequence[float] = (0.0, 0.0, 0.0),

@@ -12,10 +12,9 @@ and, where needed, a Fast DDS profile: above 32 UAVs a shared-memory segment and
 (the defaults drop samples of a tick's burst from N ~ 81 on, each then waiting for a reliability repair), past 32
 processes a localhost port range probed for peers (``maxInitialPeersRange``) wide enough for them. They die
 with the runner (``PR_SET_PDEATHSIG``); on the way out the runner signals them, waits, then kills what is left
-and removes the Fast DDS shared-memory files of its own processes. Past 32 processes (the node layout) the nodes
-start no parameter and no type-description services (:func:`services_default`; ``FISHUAV_GRAPH_SERVICES=1``
-brings them back): every endpoint is matched by every participant's discovery, and those services were a third
-of the endpoints.
+and removes the Fast DDS shared-memory files of its own processes. ``FISHUAV_GRAPH_SERVICES=0`` starts the nodes
+without parameter and type-description services (:func:`services_default`): fewer endpoints for every
+participant's discovery to match (666 instead of 1218 at N = 27).
 
 Across hosts (``--part I/N``): N machines in one ROS domain each run ``python -m fishuav_swarm.run --part
 I/N`` with the same configuration; part I starts the workers of the I-th contiguous block of agent ids and
@@ -298,24 +297,23 @@ def stop_workers(procs: list, grace: float = 10.0, own_exit: float = 10.0) -> li
     return killed
 
 
-SERVICES_ENV = "FISHUAV_GRAPH_SERVICES"  # "1": parameter and type-description services in every layout, "0": none
+SERVICES_ENV = "FISHUAV_GRAPH_SERVICES"  # "0": no parameter and type-description services (default: with)
 
 
 def services_default(processes: int) -> bool:
-    """Whether the nodes of a run start their parameter and ``~/get_type_description`` services.
+    """Whether the nodes of a run start their parameter and ``~/get_type_description`` services (default: yes).
 
     Each service is two DDS endpoints, and every participant's discovery matches every endpoint of every
-    other participant. Past ``PROFILE_THRESHOLD`` processes (the node layout: 57 participants at N = 27)
-    the UAV nodes' six parameter services and every node's type-description service are about a third of
-    the graph's endpoints, and leaving them out cut the node layout's start-up from 104-172 s to 47 s on the
-    loaded 2-core machine (docs/performance.md, "Start-up of the agent and node layouts"). So they are off
-    there by default, on in the other layouts; ``$FISHUAV_GRAPH_SERVICES`` (1 / 0) decides for every layout.
-    Topics, messages and the parameter values the nodes fly are the same either way.
+    other participant: without them an N = 27 graph has 666 endpoints instead of 1218. In the node layout
+    (57 participants) one start-up without them took 47 s against 104-172 s with them, but two more ended
+    with discovery stuck (as one run with them did too) on the loaded 2-core machine, so the benefit is not
+    established and the default keeps them (docs/performance.md, "Start-up of the agent and node layouts").
+    ``$FISHUAV_GRAPH_SERVICES=0`` leaves them out in every layout (``1``: in). ``processes`` is the run's
+    process count, for a layout-dependent default. Topics, messages and the parameter values the nodes fly
+    are the same either way.
     """
-    choice = os.environ.get(SERVICES_ENV, "").strip()
-    if choice in ("0", "1"):
-        return choice == "1"
-    return processes <= PROFILE_THRESHOLD
+    del processes  # the same default for every layout until a measurement says otherwise
+    return os.environ.get(SERVICES_ENV, "").strip() != "0"
 
 
 def worker_argv(group: list[NodeSpec], config_file: Path, vehicle: str, barrier_timeout: float,
