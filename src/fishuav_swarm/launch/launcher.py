@@ -12,7 +12,9 @@ and, where needed, a Fast DDS profile: above 32 UAVs a shared-memory segment and
 (the defaults drop samples of a tick's burst from N ~ 81 on, each then waiting for a reliability repair), past 32
 processes a localhost port range probed for peers (``maxInitialPeersRange``) wide enough for them. They die
 with the runner (``PR_SET_PDEATHSIG``); on the way out the runner signals them, waits, then kills what is left
-and removes the Fast DDS shared-memory files of its own processes.
+and removes the Fast DDS shared-memory files of its own processes. ``FISHUAV_GRAPH_SERVICES=0`` starts the nodes
+without parameter and type-description services (:func:`services_default`): fewer endpoints for every
+participant's discovery to match (666 instead of 1218 at N = 27).
 
 Across hosts (``--part I/N``): N machines in one ROS domain each run ``python -m fishuav_swarm.run --part
 I/N`` with the same configuration; part I starts the workers of the I-th contiguous block of agent ids and
@@ -295,10 +297,30 @@ def stop_workers(procs: list, grace: float = 10.0, own_exit: float = 10.0) -> li
     return killed
 
 
-def worker_argv(group: list[NodeSpec], config_file: Path, vehicle: str, barrier_timeout: float) -> list[str]:
+SERVICES_ENV = "FISHUAV_GRAPH_SERVICES"  # "0": no parameter and type-description services (default: with)
+
+
+def services_default(processes: int) -> bool:
+    """Whether the nodes of a run start their parameter and ``~/get_type_description`` services (default: yes).
+
+    Each service is two DDS endpoints, and every participant's discovery matches every endpoint of every
+    other participant: without them an N = 27 graph has 666 endpoints instead of 1218. In the node layout
+    (57 participants) one start-up without them took 47 s against 104-172 s with them, but two more ended
+    with discovery stuck (as one run with them did too) on the loaded 2-core machine, so the benefit is not
+    established and the default keeps them (docs/performance.md, "Start-up of the agent and node layouts").
+    ``$FISHUAV_GRAPH_SERVICES=0`` leaves them out in every layout (``1``: in). ``processes`` is the run's
+    process count, for a layout-dependent default. Topics, messages and the parameter values the nodes fly
+    are the same either way.
+    """
+    del processes  # the same default for every layout until a measurement says otherwise
+    return os.environ.get(SERVICES_ENV, "").strip() != "0"
+
+
+def worker_argv(group: list[NodeSpec], config_file: Path, vehicle: str, barrier_timeout: float,
+                services: bool = True) -> list[str]:
     """The ``fishuav_swarm.launch.worker`` arguments of one group of nodes."""
-    return ["--config", str(config_file), "--vehicle", vehicle, "--barrier-timeout", str(barrier_timeout),
-            "--nodes", ",".join(spec.label() for spec in group)]
+    return (["--config", str(config_file), "--vehicle", vehicle, "--barrier-timeout", str(barrier_timeout)]
+            + ([] if services else ["--no-services"]) + ["--nodes", ",".join(spec.label() for spec in group)])
 
 
 class ForkedWorker:
@@ -409,9 +431,9 @@ class Zygote:
 
 
 def start_workers(groups: list[list[NodeSpec]], config_file: Path, vehicle: str, barrier_timeout: float,
-                  env: dict[str, str], spawn: str = "fork") -> tuple[list, Zygote | None]:
+                  env: dict[str, str], spawn: str = "fork", services: bool = True) -> tuple[list, Zygote | None]:
     """One ``fishuav_swarm.launch.worker`` process per group of nodes: forked from a zygote, or ``exec``-ed afresh."""
-    argvs = [worker_argv(group, config_file, vehicle, barrier_timeout) for group in groups]
+    argvs = [worker_argv(group, config_file, vehicle, barrier_timeout, services) for group in groups]
     if spawn == "fork" and argvs:
         zygote = Zygote(env)
         return zygote.start(argvs), zygote
@@ -460,10 +482,11 @@ def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packe
         recording = None
         started = time.monotonic()
         try:
+            services = services_default(len(groups) + 1)
             world, recording = make_world(config, vehicle, context, duration=duration, out_dir=out_dir,
                                           barrier_timeout=barrier_timeout, rtf=rtf, show_progress=show_progress,
-                                          foxglove_port=foxglove_port, record=record)
-            procs, zygote = start_workers(groups, config_file, vehicle, barrier_timeout, child_env, spawn)
+                                          foxglove_port=foxglove_port, record=record, services=services)
+            procs, zygote = start_workers(groups, config_file, vehicle, barrier_timeout, child_env, spawn, services)
             executor = EventsExecutor(context=context)
             executor.add_node(world)
             if recording is not None:
@@ -599,7 +622,8 @@ def run_remote_part(config: RunConfig, part: Part, *, vehicle: str, layout: str,
         executor.add_node(node)
         watcher = PartWatcher(node, executor, WORLD_TIMEOUT + TEARDOWN_GRACE + PART_SLACK)
         silence_limit = max(SILENCE_MIN_S, SILENCE_BARRIERS * barrier_timeout)
-        procs, zygote = start_workers(groups, config_file, vehicle, barrier_timeout, dict(os.environ, **env), spawn)
+        procs, zygote = start_workers(groups, config_file, vehicle, barrier_timeout, dict(os.environ, **env), spawn,
+                                      services_default(len(groups) + 1))
         watcher.start()
         started = watcher.started
         interrupted = False
