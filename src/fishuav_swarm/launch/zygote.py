@@ -30,7 +30,7 @@ def warm_up(every_path: bool = False) -> None:
 
     ``every_path`` (``dev.py test``, before the tests): also the kernels only larger fleets, several attackers
     or no attacker reach (the sparse Laplacian from N = 151, pair buffers that grow, the decide pass for
-    K = 3 and K = 0), so that no test pays a first compile.
+    K = 3 and K = 0, the compiled CSV text), so that no test pays a first compile.
     """
     from fishuav_swarm.config import load_config  # noqa: PLC0415
     from fishuav_swarm.engine.reference import ReferenceEngine  # noqa: PLC0415
@@ -43,6 +43,20 @@ def warm_up(every_path: bool = False) -> None:
             engine = ReferenceEngine(load_config(scenario, overrides={"swarm": {"n": n}}), vehicle)
             for _ in range(2):
                 engine.step()
+        _warm_up_csv_text()
+
+
+def _warm_up_csv_text() -> None:
+    """The compiled trajectories.csv text (``fishuav_swarm.float_text``): the run command's own process and the
+    CSV child call it at the first block, not the workers, so only ``every_path`` compiles it here."""
+    import numpy as np  # noqa: PLC0415
+
+    from fishuav_swarm.float_text import float_text, trajectory_lines  # noqa: PLC0415
+
+    floats = np.array([[0.5, -1.25, 3e-30, np.nan, 2.0, 1e20, 0.1], [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0]])
+    trajectory_lines(["0.2"], np.zeros(2, dtype=np.int64), np.array([0, 1]), np.array([True, False]),
+                     np.array([1, 0]), floats, np.isnan(floats))
+    float_text(floats)
 
 
 def process_name(argv: list[str]) -> str:
