@@ -313,6 +313,42 @@ def test_marker_block_is_markers_one_by_one_from_every_offset():
     assert periods >= {0, 1}  # markers that settle after one, and blocks periodic from the start
 
 
+@pytest.mark.parametrize("m", [1, 2, 3, 30])
+def test_marker_templates_are_the_field_by_field_writers_from_every_offset(m):
+    """:meth:`CdrBuffer.marker` (cached header, one join) against :meth:`~CdrBuffer.marker_by_fields`, and
+    :meth:`~CdrBuffer.marker_block` (two templates, columns written in) against
+    :meth:`~CdrBuffer.marker_block_by_cycles`: the same bytes and offset from every start residue, for every
+    frame id / namespace length modulo 8, with points, signed zeros, one colour / scale for all or one each."""
+    rng = np.random.default_rng(m)
+    ids = rng.integers(-(2**31), 2**31 - 1, m)
+    positions, scales = rng.normal(size=(m, 3)), rng.uniform(0.1, 5.0, (m, 3))
+    positions[0, 1] = -0.0
+    colors = rng.uniform(0.0, 1.0, (m, 4)).astype(np.float32)
+    types = rng.integers(0, 12, m)
+    for step, (frame_length, ns_length, lead) in enumerate(
+            (f, n, lead) for f in range(9) for n in range(9) for lead in range(8)):
+        frame, ns = "f" * frame_length, "n" * ns_length
+        stamp = cdr.stamp_bytes(0.2 * step)  # a new stamp each time, as each step of a run
+        one_each = step % 2 == 0
+        args = (stamp, frame, ns, ids, types if one_each else 2, 3, positions, scales if one_each else scales[0],
+                colors if one_each else colors[0])
+        fast, slow = cdr.CdrBuffer(), cdr.CdrBuffer()
+        for buffer in (fast, slow):
+            buffer.raw(bytes(lead))
+        fast.marker_block(*args)
+        slow.marker_block_by_cycles(*args)
+        assert fast.getvalue() == slow.getvalue() and fast.offset == slow.offset, (frame_length, ns_length, lead)
+        points = None if step % 3 == 0 else rng.normal(size=(step % 4, 3))
+        marker_args = (stamp, frame, ns, int(ids[0]), int(types[0]), 0, tuple(positions[0]), tuple(scales[0]),
+                       tuple(colors[0].tolist()), points)
+        fast.marker(*marker_args)
+        slow.marker_by_fields(*marker_args)
+        assert fast.getvalue() == slow.getvalue() and fast.offset == slow.offset, (frame_length, ns_length, lead)
+    with pytest.raises(ValueError, match="int32"):
+        cdr.CdrBuffer().marker_block(cdr.stamp_bytes(1.0), "world", "uav", [2**31], 2, 0, np.zeros((1, 3)),
+                                     (1.0,) * 3, (1.0,) * 4)
+
+
 def test_obstacle_shapes_as_arrays():
     shapes = ObstacleShapes(Shapes.kind, Shapes.center, Shapes.radius, Shapes.lo, Shapes.hi)
     s = markers.scene(2.0, [0], np.zeros((1, 3)), np.array([1]), np.ones(3), np.ones(3), 2.0, [],
@@ -552,7 +588,9 @@ def test_edges_by_words_are_the_nonzero_pairs(n):
         adjacency = rng.random((n, n)) < density
         adjacency |= adjacency.T
         for matrix in (adjacency, np.asfortranarray(adjacency), adjacency.astype(np.int8)):
-            ours, oracle = engine_bag._edges(matrix, n), engine_bag._edges_oracle(matrix, n)
-            assert ours.dtype == oracle.dtype and np.array_equal(ours, oracle)
-    with pytest.raises(ValueError):
-        engine_bag._edges(np.zeros((3, 4), bool), 3)
+            oracle = engine_bag._edges_oracle(matrix, n)
+            for ours in (engine_bag._edges(matrix, n), engine_bag._edges_by_words(matrix, n)):
+                assert ours.dtype == oracle.dtype and np.array_equal(ours, oracle)
+    for edges in (engine_bag._edges, engine_bag._edges_by_words):
+        with pytest.raises(ValueError):
+            edges(np.zeros((3, 4), bool), 3)

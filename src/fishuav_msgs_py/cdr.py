@@ -253,6 +253,9 @@ _MARKER_INTS = struct.Struct("<iii")
 _MARKER_POSE = struct.Struct("<10d")
 _MARKER_COLOR = struct.Struct("<4f")
 _MARKER_LIFETIME_LOCKED = struct.Struct("<iI?")
+_MARKER_POSE_TO_LOCKED = struct.Struct("<10d4fiI?")  # pose, scale, colour, lifetime, frame_locked: 105 bytes
+_COUNT_PAD = bytes(3)  # after frame_locked (8-aligned pose + 105) to the 4-aligned points count
+_TAIL_AT_0 = _marker_tail(0)  # the points end 8-aligned (the count at 4 mod 8, then 24-byte points)
 
 
 class CdrBuffer:
@@ -287,7 +290,75 @@ class CdrBuffer:
                orientation: Sequence[float] = _IDENTITY) -> None:
         """One ``visualization_msgs/Marker``: header (``stamp`` from :func:`stamp_bytes`, ``frame_id``), ``ns``,
         ``id``, ``type``, ``action``, pose (``position``, ``orientation``), ``scale``, ``color`` (written as
-        float32), lifetime 0, not frame-locked, ``points`` (P, 3) (None: none), every other field empty."""
+        float32), lifetime 0, not frame-locked, ``points`` (P, 3) (None: none), every other field empty.
+
+        The bytes of :meth:`marker_by_fields`, in one join: the header's padding and strings come from
+        :func:`_marker_head` (cached per start residue), and from the 8-aligned pose on the layout is fixed
+        (pose, colour, lifetime, 3 bytes of padding, the points' count, the points, :func:`_marker_tail` (0)).
+        """
+        if len(stamp) != 8:  # not a builtin_interfaces/Time from stamp_bytes: the general writer
+            self.marker_by_fields(stamp, frame_id, ns, marker_id, marker_type, action, position, scale, color,
+                                  points, orientation)
+            return
+        lead, mid, pose_pad = _marker_head(self.offset % 8, frame_id, ns)
+        count = 0 if points is None else len(points)
+        parts = [lead, stamp, mid, _MARKER_INTS.pack(marker_id, marker_type, action), pose_pad,
+                 _MARKER_POSE_TO_LOCKED.pack(*position, *orientation, *scale, *color, 0, 0, False),
+                 _COUNT_PAD, _U32.pack(count)]
+        if count:
+            parts.append(np.ascontiguousarray(points, dtype="<f8").reshape(count, 3).tobytes())
+        parts.append(_TAIL_AT_0)
+        self.raw(b"".join(parts))
+
+    def marker_block(self, stamp: bytes, frame_id: str, ns: str, ids: np.ndarray, marker_type: int | np.ndarray,
+                     action: int, positions: np.ndarray, scales: np.ndarray, colors: np.ndarray) -> None:
+        """M markers without points (:meth:`marker` each, in row order) at once: ``ids`` (M,), ``marker_type``
+        one or (M,), ``positions`` (M, 3), ``scales`` (3,) or (M, 3), ``colors`` (4,) or (M, 4).
+
+        A point-less marker ends at the same residue modulo 8 wherever it starts after the first
+        (:func:`_block_plan`): the block is the first marker's template and M - 1 rows of one template, with
+        the stamp, the ints, the pose and the colour written in as columns (:meth:`marker_block_by_cycles` is
+        the general writer, and the oracle).
+        """
+        ids = np.asarray(ids, dtype=np.int64).reshape(-1)
+        m = len(ids)
+        if not m:
+            return
+        plan = _block_plan(self.offset % 8, frame_id, ns) if len(stamp) == 8 else None
+        if plan is None:
+            self.marker_block_by_cycles(stamp, frame_id, ns, ids, marker_type, action, positions, scales, colors)
+            return
+        if ids.min() < _INT32_MIN or ids.max() > _INT32_MAX:
+            raise ValueError("marker ids must fit int32")
+        (first, at_stamp0, at_ints0, at_pose0), (rest, at_stamp, at_ints, at_pose) = plan
+        data = np.empty(len(first) + (m - 1) * len(rest), dtype=np.uint8)
+        data[:len(first)] = first
+        views = [(data[:len(first)].reshape(1, -1), at_stamp0, at_ints0, at_pose0)]
+        if m > 1:
+            block = data[len(first):].reshape(m - 1, len(rest))
+            block[:] = rest
+            views.append((block, at_stamp, at_ints, at_pose))
+        stamp_row = np.frombuffer(stamp, dtype=np.uint8)
+        positions = np.asarray(positions, dtype=float).reshape(m, 3)
+        types = np.broadcast_to(marker_type, (m,))
+        scales = np.broadcast_to(np.asarray(scales, dtype=float), (m, 3))
+        colors = np.broadcast_to(np.asarray(colors, dtype=np.float32), (m, 4))
+        for (view, s_at, i_at, p_at), rows in zip(views, (slice(0, 1), slice(1, m)), strict=False):
+            view[:, s_at:s_at + 8] = stamp_row
+            ints = view[:, i_at:i_at + 12].view("<i4")  # id, type, action
+            ints[:, 0], ints[:, 1], ints[:, 2] = ids[rows], types[rows], action
+            pose = view[:, p_at:p_at + 80].view("<f8")  # position, orientation (identity in the template), scale
+            pose[:, 0:3] = positions[rows]
+            pose[:, 7:10] = scales[rows]
+            view[:, p_at + 80:p_at + 96].view("<f4")[:] = colors[rows]
+        self.raw(data.tobytes())
+
+    def marker_by_fields(self, stamp: bytes, frame_id: str, ns: str, marker_id: int, marker_type: int,
+                         action: int, position: Sequence[float] = (0.0, 0.0, 0.0),
+                         scale: Sequence[float] = (0.0, 0.0, 0.0), color: Sequence[float] = (0.0, 0.0, 0.0, 0.0),
+                         points: np.ndarray | None = None, orientation: Sequence[float] = _IDENTITY) -> None:
+        """:meth:`marker` field by field (the oracle of its templates; any stamp bytes): one
+        ``visualization_msgs/Marker``, as :meth:`marker` describes it."""
         self.align(4)
         self.raw(stamp)
         self.strings(frame_id, ns)
@@ -304,9 +375,11 @@ class CdrBuffer:
             self.raw(np.ascontiguousarray(points, dtype="<f8").reshape(count, 3).tobytes())
         self.raw(_marker_tail(self.offset % 8))
 
-    def marker_block(self, stamp: bytes, frame_id: str, ns: str, ids: np.ndarray, marker_type: int | np.ndarray,
-                     action: int, positions: np.ndarray, scales: np.ndarray, colors: np.ndarray) -> None:
-        """M markers without points (:meth:`marker` each, in row order) at once: ``ids`` (M,), ``marker_type``
+    def marker_block_by_cycles(self, stamp: bytes, frame_id: str, ns: str, ids: np.ndarray,
+                               marker_type: int | np.ndarray, action: int, positions: np.ndarray,
+                               scales: np.ndarray, colors: np.ndarray) -> None:
+        """:meth:`marker_block` by residue cycles (the oracle of the one-template path): M markers without points
+        (:meth:`marker_by_fields` each, in row order) at once: ``ids`` (M,), ``marker_type``
         one or (M,), ``positions`` (M, 3), ``scales`` (3,) or (M, 3), ``colors`` (4,) or (M, 4)."""
         ids = np.asarray(ids, dtype=np.int64).reshape(-1)
         m = len(ids)
@@ -383,3 +456,37 @@ def _block_layout(residue: int, stamp: bytes, frame_id: str, ns: str) -> tuple[b
     probe.u32(0)
     probe.raw(_marker_tail(probe.offset % 8))
     return b"".join(probe._parts[1:]), at_ints, at_pose, at_pose + 80
+
+
+@lru_cache(maxsize=1024)
+def _marker_head(residue: int, frame_id: str, ns: str) -> tuple[bytes, bytes, bytes]:
+    """The header of a marker starting at data offset ``residue`` (mod 8), around its 8-byte stamp: the padding
+    before the stamp; the frame id and namespace strings with the padding to the 4-aligned ints; the padding
+    from the ints to the 8-aligned pose."""
+    offset = residue
+    lead = bytes(_pad(offset, 4))
+    offset += len(lead) + 8
+    strings = _strings(offset % 8, (frame_id, ns), 1)
+    offset += len(strings)
+    mid = strings + bytes(_pad(offset, 4))
+    offset += _pad(offset, 4) + 12
+    return lead, mid, bytes(_pad(offset, 8))
+
+
+@lru_cache(maxsize=256)
+def _block_plan(residue: int, frame_id: str, ns: str) -> tuple[tuple[np.ndarray, int, int, int], ...] | None:
+    """The templates of a block of point-less markers from data offset ``residue`` (mod 8): the first marker's
+    and the one every later marker repeats (each: its bytes with a zero stamp, and the offsets of the stamp,
+    the ints and the pose in it); None if the later markers do not start at one residue (never, as the layout
+    is; then :meth:`CdrBuffer.marker_block_by_cycles` writes the block)."""
+    plan = []
+    for _ in range(2):
+        template, at_ints, at_pose, _ = _block_layout(residue, bytes(8), frame_id, ns)
+        array = np.frombuffer(template, dtype=np.uint8).copy()
+        array[at_pose + 48:at_pose + 56] = np.frombuffer(struct.pack("<d", 1.0), dtype=np.uint8)  # orientation w
+        array.flags.writeable = False
+        plan.append((array, _pad(residue, 4), at_ints, at_pose))
+        residue = (residue + len(template)) % 8
+    if (residue + len(plan[1][0])) % 8 != residue:
+        return None
+    return tuple(plan)

@@ -227,12 +227,21 @@ class EngineBag:
         return dict(self.writer.counts)
 
 
+EDGE_WORDS_FROM = 128  # UAVs from which _edges scans the adjacency by 8-byte words
+
+
 def _edges(adjacency: np.ndarray, n: int) -> np.ndarray:
     """(E, 2) the pairs (a < b) of the (N, N) ``adjacency``, row-major: :func:`_edges_oracle`'s, found by words.
 
     ``np.nonzero`` of a million booleans costs milliseconds; the graph is sparse, so the matrix is scanned as
-    8-byte words (``flatnonzero`` of 125 000 words) and only the nonzero words are looked into.
+    8-byte words (``flatnonzero`` of 125 000 words) and only the nonzero words are looked into. Below
+    :data:`EDGE_WORDS_FROM` UAVs the oracle's ``np.nonzero`` is the quicker (N = 27: 16 µs against 57 µs).
     """
+    return (_edges_oracle if n < EDGE_WORDS_FROM else _edges_by_words)(adjacency, n)
+
+
+def _edges_by_words(adjacency: np.ndarray, n: int) -> np.ndarray:
+    """:func:`_edges` by 8-byte words (any ``n``; the same pairs as :func:`_edges_oracle`)."""
     adjacency = np.asarray(adjacency)
     if adjacency.shape != (n, n):
         raise ValueError(f"adjacency must be ({n}, {n}), got {adjacency.shape}")
@@ -276,43 +285,26 @@ def scene_marker_array(s: Scene, target_path: np.ndarray | None, previous_ids: f
     """
     m = markers
     stamp = cdr.stamp_bytes(s.stamp_s)
-    keys: list[MarkerKey] = [(m.NS_UAV, k) for k in s.uav_ids]
+    k = len(s.attacker_positions)
     r = s.attacker_radius
-    for j in range(len(s.attacker_positions)):
-        keys += [(m.NS_ATTACKER, i) for i in m.attacker_marker_ids(j)]
-    keys += [(m.NS_TARGET, m.SINGLE_ID), (m.NS_EDGES, m.SINGLE_ID)]
-    if s.food_estimates is not None:
-        keys.append((m.NS_FOOD_ESTIMATES, m.SINGLE_ID))
-    if s.attacker_estimates is not None:
-        keys += [(m.NS_ATTACKER_ESTIMATES, j) for j in range(s.attacker_estimates.shape[1])]
     draw_wind = s.wind is not None and len(s.uav_ids) > 0
-    if draw_wind:
-        keys.append((m.NS_WIND, m.SINGLE_ID))
-    if s.obstacles is not None:
-        keys += [(m.NS_OBSTACLES, row) for row in range(len(s.obstacles.kind))]
-    if target_path is not None:
-        keys.append((m.NS_TARGET_PATH, m.SINGLE_ID))
-    shown = frozenset(keys)
-    gone = sorted(previous_ids - shown) if previous_ids else []
+    keys, shown, namespaces = _scene_keys(
+        s.uav_ids, k, s.food_estimates is not None,
+        -1 if s.attacker_estimates is None else s.attacker_estimates.shape[1], draw_wind,
+        -1 if s.obstacles is None else len(s.obstacles.kind), target_path is not None)
+    gone = sorted(previous_ids - shown) if previous_ids and previous_ids != shown else []
 
     out = cdr.CdrBuffer()
     out.u32(len(gone) + len(keys))
     for ns, marker_id in gone:
         out.marker(stamp, frame_id, ns, marker_id, Marker.ARROW, Marker.DELETE)
     if s.uav_ids:
-        zone_colors = np.zeros((max(m.ZONE_COLORS) + 1, 4), dtype=np.float32)
-        for zone, color in m.ZONE_COLORS.items():
-            zone_colors[zone] = color
-        out.marker_block(stamp, frame_id, m.NS_UAV, np.array(s.uav_ids), Marker.SPHERE, Marker.ADD, s.uav_positions,
-                         (m.UAV_DIAMETER,) * 3, zone_colors[s.zones])
-    k = len(s.attacker_positions)
+        out.marker_block(stamp, frame_id, m.NS_UAV, _uav_ids(s.uav_ids), Marker.SPHERE, Marker.ADD,
+                         s.uav_positions, (m.UAV_DIAMETER,) * 3, _zone_colors()[s.zones])
     if k:  # body, danger sphere (radius r_p) and warning sphere (2 r_p) of each attacker, as one block
-        palette = [m.attacker_colors(j) for j in range(k)]
-        out.marker_block(stamp, frame_id, m.NS_ATTACKER, np.array([m.attacker_marker_ids(j) for j in range(k)]),
-                         np.tile([Marker.CUBE, Marker.SPHERE, Marker.SPHERE], k), Marker.ADD,
-                         np.repeat(s.attacker_positions, 3, axis=0),
-                         np.repeat(np.tile([[m.ATTACKER_SIZE], [2.0 * r], [4.0 * r]], (k, 1)), 3, axis=1),
-                         np.array([_f32(c) for p in palette for c in (p.body, p.danger, p.warning)]))
+        ids, types, scales, colors = _attacker_block(k, r)
+        out.marker_block(stamp, frame_id, m.NS_ATTACKER, ids, types, Marker.ADD,
+                         np.repeat(s.attacker_positions, 3, axis=0), scales, colors)
     out.marker(stamp, frame_id, m.NS_TARGET, m.SINGLE_ID, Marker.LINE_LIST, Marker.ADD,
                scale=(m.TARGET_LINE_WIDTH, 0.0, 0.0), color=_f32(m.TARGET_COLOR), points=m.target_cross(s.target))
     out.marker(stamp, frame_id, m.NS_EDGES, m.SINGLE_ID, Marker.LINE_LIST, Marker.ADD,
@@ -338,8 +330,59 @@ def scene_marker_array(s: Scene, target_path: np.ndarray | None, previous_ids: f
     if target_path is not None:
         out.marker(stamp, frame_id, m.NS_TARGET_PATH, m.SINGLE_ID, Marker.LINE_STRIP, Marker.ADD,
                    scale=(m.TARGET_PATH_WIDTH, 0.0, 0.0), color=_f32(m.TARGET_PATH_COLOR), points=target_path)
-    kind = (tuple(sorted({ns for ns, _ in keys})), bool(gone))
-    return out.getvalue(), shown, kind
+    return out.getvalue(), shown, (namespaces, bool(gone))
+
+
+@lru_cache(maxsize=16)
+def _scene_keys(uav_ids: tuple[int, ...], attackers: int, food: bool, attacker_estimates: int, wind: bool,
+                obstacles: int, path: bool) -> tuple[tuple[MarkerKey, ...], frozenset[MarkerKey], tuple[str, ...]]:
+    """The (namespace, id) keys a scene of this make-up draws, in order, as a set, and its sorted namespaces
+    (``attacker_estimates`` / ``obstacles``: how many, -1 for none); the same while the fleet is."""
+    m = markers
+    keys: list[MarkerKey] = [(m.NS_UAV, k) for k in uav_ids]
+    for j in range(attackers):
+        keys += [(m.NS_ATTACKER, i) for i in m.attacker_marker_ids(j)]
+    keys += [(m.NS_TARGET, m.SINGLE_ID), (m.NS_EDGES, m.SINGLE_ID)]
+    if food:
+        keys.append((m.NS_FOOD_ESTIMATES, m.SINGLE_ID))
+    keys += [(m.NS_ATTACKER_ESTIMATES, j) for j in range(attacker_estimates)]
+    if wind:
+        keys.append((m.NS_WIND, m.SINGLE_ID))
+    keys += [(m.NS_OBSTACLES, row) for row in range(obstacles)]
+    if path:
+        keys.append((m.NS_TARGET_PATH, m.SINGLE_ID))
+    return tuple(keys), frozenset(keys), tuple(sorted({ns for ns, _ in keys}))
+
+
+@lru_cache(maxsize=16)
+def _uav_ids(uav_ids: tuple[int, ...]) -> np.ndarray:
+    ids = np.array(uav_ids, dtype=np.int64)
+    ids.flags.writeable = False
+    return ids
+
+
+@lru_cache(maxsize=1)
+def _zone_colors() -> np.ndarray:
+    """(5, 4) float32: row z = the colour of zone z (markers.ZONE_COLORS; unused rows zero)."""
+    colors = np.zeros((max(markers.ZONE_COLORS) + 1, 4), dtype=np.float32)
+    for zone, color in markers.ZONE_COLORS.items():
+        colors[zone] = color
+    colors.flags.writeable = False
+    return colors
+
+
+@lru_cache(maxsize=16)
+def _attacker_block(k: int, r: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The ids, types, scales and colours of the 3 K attacker markers (body, r_p sphere, 2 r_p sphere each)."""
+    m = markers
+    palette = [m.attacker_colors(j) for j in range(k)]
+    arrays = (np.array([m.attacker_marker_ids(j) for j in range(k)]),
+              np.tile([Marker.CUBE, Marker.SPHERE, Marker.SPHERE], k),
+              np.repeat(np.tile([[m.ATTACKER_SIZE], [2.0 * r], [4.0 * r]], (k, 1)), 3, axis=1),
+              np.array([_f32(c) for p in palette for c in (p.body, p.danger, p.warning)]))
+    for array in arrays:
+        array.flags.writeable = False
+    return arrays
 
 
 _OBSTACLE_TYPES = {markers.OBSTACLE_SPHERE: Marker.SPHERE, markers.OBSTACLE_CYLINDER: Marker.CYLINDER,
