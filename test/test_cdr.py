@@ -344,6 +344,13 @@ def test_marker_templates_are_the_field_by_field_writers_from_every_offset(m):
         fast.marker(*marker_args)
         slow.marker_by_fields(*marker_args)
         assert fast.getvalue() == slow.getvalue() and fast.offset == slow.offset, (frame_length, ns_length, lead)
+    for step in range(4):  # the same block again (a cached template): new stamps, positions and colours each time
+        stamp, moved = cdr.stamp_bytes(1.5 + step), rng.normal(size=(m, 3))
+        recolored = rng.uniform(0.0, 1.0, (m, 4)).astype(np.float32)
+        fast, slow = cdr.CdrBuffer(), cdr.CdrBuffer()
+        fast.marker_block(stamp, "world", "uav", ids, 2, 0, moved, (0.6,) * 3, recolored)
+        slow.marker_block_by_cycles(stamp, "world", "uav", ids, 2, 0, moved, (0.6,) * 3, recolored)
+        assert fast.getvalue() == slow.getvalue()
     with pytest.raises(ValueError, match="int32"):
         cdr.CdrBuffer().marker_block(cdr.stamp_bytes(1.0), "world", "uav", [2**31], 2, 0, np.zeros((1, 3)),
                                      (1.0,) * 3, (1.0,) * 4)

@@ -330,28 +330,16 @@ class CdrBuffer:
             return
         if ids.min() < _INT32_MIN or ids.max() > _INT32_MAX:
             raise ValueError("marker ids must fit int32")
-        (first, at_stamp0, at_ints0, at_pose0), (rest, at_stamp, at_ints, at_pose) = plan
-        data = np.empty(len(first) + (m - 1) * len(rest), dtype=np.uint8)
-        data[:len(first)] = first
-        views = [(data[:len(first)].reshape(1, -1), at_stamp0, at_ints0, at_pose0)]
-        if m > 1:
-            block = data[len(first):].reshape(m - 1, len(rest))
-            block[:] = rest
-            views.append((block, at_stamp, at_ints, at_pose))
-        stamp_row = np.frombuffer(stamp, dtype=np.uint8)
-        positions = np.asarray(positions, dtype=float).reshape(m, 3)
-        types = np.broadcast_to(marker_type, (m,))
-        scales = np.broadcast_to(np.asarray(scales, dtype=float), (m, 3))
-        colors = np.broadcast_to(np.asarray(colors, dtype=np.float32), (m, 4))
-        for (view, s_at, i_at, p_at), rows in zip(views, (slice(0, 1), slice(1, m)), strict=False):
-            view[:, s_at:s_at + 8] = stamp_row
-            ints = view[:, i_at:i_at + 12].view("<i4")  # id, type, action
-            ints[:, 0], ints[:, 1], ints[:, 2] = ids[rows], types[rows], action
-            pose = view[:, p_at:p_at + 80].view("<f8")  # position, orientation (identity in the template), scale
-            pose[:, 0:3] = positions[rows]
-            pose[:, 7:10] = scales[rows]
-            view[:, p_at + 80:p_at + 96].view("<f4")[:] = colors[rows]
+        types = np.broadcast_to(np.asarray(marker_type, dtype="<i4"), (m,))
+        scales = np.broadcast_to(np.asarray(scales, dtype="<f8"), (m, 3))
+        template, at_stamp, at_position, at_color = _block_template(
+            self.offset % 8, frame_id, ns, ids.tobytes(), types.tobytes(), int(action), scales.tobytes())
+        data = template.copy()
+        data[at_stamp] = np.frombuffer(stamp, dtype=np.uint8)
+        data[at_position] = np.ascontiguousarray(positions, dtype="<f8").reshape(m, 3).view(np.uint8)
+        data[at_color] = np.broadcast_to(np.asarray(colors, dtype="<f4"), (m, 4)).copy().view(np.uint8)
         self.raw(data.tobytes())
+
 
     def marker_by_fields(self, stamp: bytes, frame_id: str, ns: str, marker_id: int, marker_type: int,
                          action: int, position: Sequence[float] = (0.0, 0.0, 0.0),
@@ -490,3 +478,35 @@ def _block_plan(residue: int, frame_id: str, ns: str) -> tuple[tuple[np.ndarray,
     if (residue + len(plan[1][0])) % 8 != residue:
         return None
     return tuple(plan)
+
+
+@lru_cache(maxsize=64)
+def _block_template(residue: int, frame_id: str, ns: str, ids: bytes, types: bytes, action: int,
+                    scales: bytes) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A whole block of point-less markers from data offset ``residue`` (mod 8) with these ids (int64 bytes),
+    types (int32), action and scales ((M, 3) float64): its bytes with zero stamps, positions and colours (the
+    orientation the identity), and the (M, 8), (M, 24), (M, 16) byte indices of every marker's stamp, position
+    and colour. Built column by column from :func:`_block_plan`'s two templates; what changes from step to
+    step (stamp, positions, colours) is then written in by index (:meth:`CdrBuffer.marker_block`)."""
+    ids_array = np.frombuffer(ids, dtype=np.int64)
+    m = len(ids_array)
+    types_array = np.frombuffer(types, dtype="<i4")
+    scales_array = np.frombuffer(scales, dtype="<f8").reshape(m, 3)
+    (first, at_stamp0, at_ints0, at_pose0), (rest, at_stamp1, at_ints1, at_pose1) = _block_plan(residue, frame_id, ns)
+    data = np.empty(len(first) + (m - 1) * len(rest), dtype=np.uint8)
+    data[:len(first)] = first
+    starts = np.concatenate([[0], len(first) + len(rest) * np.arange(m - 1)]).astype(np.int64)
+    at_stamp = np.where(np.arange(m) == 0, at_stamp0, at_stamp1)
+    at_ints = np.where(np.arange(m) == 0, at_ints0, at_ints1)
+    at_pose = np.where(np.arange(m) == 0, at_pose0, at_pose1)
+    if m > 1:
+        data[len(first):].reshape(m - 1, len(rest))[:] = rest
+    ints = np.empty((m, 3), dtype="<i4")
+    ints[:, 0], ints[:, 1], ints[:, 2] = ids_array, types_array, action
+    data[(starts + at_ints)[:, None] + np.arange(12)] = ints.view(np.uint8).reshape(m, 12)
+    data[(starts + at_pose + 56)[:, None] + np.arange(24)] = scales_array.view(np.uint8).reshape(m, 24)
+    indices = ((starts + at_stamp)[:, None] + np.arange(8), (starts + at_pose)[:, None] + np.arange(24),
+               (starts + at_pose + 80)[:, None] + np.arange(16))
+    for array in (data, *indices):
+        array.flags.writeable = False
+    return (data, *indices)
