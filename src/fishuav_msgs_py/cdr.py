@@ -316,9 +316,10 @@ class CdrBuffer:
         one or (M,), ``positions`` (M, 3), ``scales`` (3,) or (M, 3), ``colors`` (4,) or (M, 4).
 
         A point-less marker ends at the same residue modulo 8 wherever it starts after the first
-        (:func:`_block_plan`): the block is the first marker's template and M - 1 rows of one template, with
-        the stamp, the ints, the pose and the colour written in as columns (:meth:`marker_block_by_cycles` is
-        the general writer, and the oracle).
+        (:func:`_block_plan`), so the block is the first marker's template and M - 1 rows of one template:
+        :func:`_block_template` builds it once per start residue, frame id, namespace, ids, types and scales,
+        and each call writes only the stamps, positions and colours into a copy, by index
+        (:meth:`marker_block_by_cycles` is the general writer, and the oracle).
         """
         ids = np.asarray(ids, dtype=np.int64).reshape(-1)
         m = len(ids)
