@@ -27,11 +27,17 @@ Part 5, the CSV writers alone on the steps of a real run (the ``write_step`` cal
   ``--duration-b`` seconds recorded, then replayed into each writer, interleaved, best of 3): ``RowWriter`` (per
   row, the oracle, as before) and ``RunWriter`` (blocks), CPU per step; the files are compared byte for byte.
 
+Part 6 (``--old SRC``: a ``src`` directory of another checkout), the encoders of one step, old source against
+  new, interleaved in this one process on the scenes of a run: ``scene_marker_array`` (the scene's bytes
+  from the validated scene), ``_edges`` (the adjacency's pairs), ``odometry`` + ``twist_stamped``; per step,
+  best of the rounds, and the bytes compared. The old ``cdr.py`` and ``engine/bag.py`` are loaded under other
+  module names (the rest, e.g. ``markers.py``, is this checkout's).
+
 Cases: (a) evade N=27 dynamic seed 2 (T_max, ends at the target after ~96 s); (b) forage N=1000 kinematic, 60 s.
 The machine may be shared: compare ratios within one run; CPU time is the steadier figure.
 
     .venv/bin/python bench/bag.py [--quick] [--parts 1,2,3,4,5] [--cases a,b] [--skip-old] [--rounds R]
-                                  [--marker-every K] [--duration-a S] [--duration-b S] [--json FILE]
+                                  [--marker-every K] [--duration-a S] [--duration-b S] [--old SRC] [--json FILE]
 """
 
 from __future__ import annotations
@@ -40,7 +46,9 @@ import argparse
 import contextlib
 import dataclasses
 import functools
+import importlib.util
 import json
+import math
 import os
 import resource
 import statistics
@@ -361,6 +369,69 @@ def csv_part(keys: list[str], durations: dict[str, float]) -> list[dict[str, Any
     return rows
 
 
+def _module_from(name: str, path: Path) -> Any:
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def old_part(old_src: Path, key: str, steps: int, rounds: int) -> list[dict[str, Any]]:
+    """Part 6: the step encoders of ``old_src`` against this checkout's, on ``steps`` scenes of case ``key``."""
+    old_cdr = _module_from("bench_old_cdr", old_src / "fishuav_msgs_py" / "cdr.py")
+    old_bag = _module_from("bench_old_bag", old_src / "fishuav_swarm" / "engine" / "bag.py")
+    old_bag.cdr = old_cdr
+    _, scenario, overrides, vehicle, _ = CASES[key]
+    engine = reference.ReferenceEngine(load_config(scenario, overrides=overrides), vehicle)
+    recorded = []
+    for _ in range(steps):
+        r = engine.step()
+        s = markers.scene(r.t, np.asarray(r.ids), r.positions, r.zone, r.target, r.attacker_position,
+                          engine.config.swarm.attacker_radius, None, r.w_food, r.w_attacker, None,
+                          obstacles=engine.obstacles)
+        s = dataclasses.replace(s, edges=engine_bag._edges_oracle(r.adjacency, len(r.ids)))
+        state = engine.vehicles.take(engine.alive_ids).world()
+        frames = [f"uav_{k}/base_link" for k in engine.alive_ids]
+        recorded.append((s, r.adjacency, len(r.ids), r.commands, r.t, state, frames))
+    for s, *_ in recorded:
+        assert old_bag.scene_marker_array(s, None, frozenset()) == engine_bag.scene_marker_array(s, None, frozenset())
+
+    def scenes(bag: Any) -> Callable[[], None]:
+        return lambda: [bag.scene_marker_array(s, None, frozenset()) for s, *_ in recorded]
+
+    def edges(bag: Any) -> Callable[[], None]:
+        return lambda: [bag._edges(adjacency, n) for _, adjacency, n, *_ in recorded]
+
+    def odometry(codec: Any) -> Callable[[], None]:
+        def run() -> None:
+            for _, _, _, commands, t, state, frames in recorded:
+                codec.odometry(state["position"], state["velocity"], state["euler"], state["body_rates"], t, frames)
+                codec.twist_stamped(commands, t)
+        return run
+
+    for _, _, _, _commands, t, state, frames in recorded[:5]:
+        columns = (state["position"], state["velocity"], state["euler"], state["body_rates"], t, frames)
+        assert old_cdr.odometry(*columns) == cdr.odometry(*columns)
+    pairs = {"scene_marker_array": (scenes(old_bag), scenes(engine_bag)), "_edges": (edges(old_bag), edges(engine_bag)),
+             "odometry + twist_stamped": (odometry(old_cdr), odometry(cdr))}
+    best: dict[tuple[str, str], float] = {}
+    for _ in range(rounds):
+        for name, (old, new) in pairs.items():
+            for which, fn in (("old", old), ("new", new)):
+                us = best_time(fn, repeat=3, min_s=0.1) / len(recorded) * 1e6
+                best[name, which] = min(best.get((name, which), math.inf), us)
+    return [{"title": CASES[key][0], "encoder": name, "old_us": best[name, "old"], "new_us": best[name, "new"],
+             "speedup": best[name, "old"] / best[name, "new"], "steps": len(recorded), "identical": True}
+            for name in pairs]
+
+
+def old_line(row: dict[str, Any]) -> str:
+    """A row of part 6."""
+    return (f"{row['title']:28s} {row['encoder']:26s} {row['old_us']:9.1f} {row['new_us']:9.1f} "
+            f"{row['speedup']:7.2f}x  identical {row['identical']}  ({row['steps']} steps)")
+
+
 def print_table(heading: str, header: str | None, rows: list[dict[str, Any]],
                 line: Callable[[dict[str, Any]], str]) -> None:
     """``heading``, the column ``header`` (if any), then ``line(row)`` for every row."""
@@ -407,6 +478,7 @@ def main() -> int:
                         help="part 3 also with EngineBag(marker_every=K)")
     parser.add_argument("--duration-a", type=float, default=30.0, help="part 4: simulated s of case a")
     parser.add_argument("--duration-b", type=float, default=10.0, help="part 4: simulated s of case b")
+    parser.add_argument("--old", type=Path, default=None, metavar="SRC", help="part 6: the src of another checkout")
     parser.add_argument("--json", metavar="FILE")
     args = parser.parse_args()
     parts = {int(p) for p in args.parts.split(",")}
@@ -437,6 +509,12 @@ def main() -> int:
         out["csv"] = csv_part((args.cases or "a,b").split(","), durations)
         print_table("\nCSV writers on the recorded steps of a run (CPU per step, best of 3; files compared)", None,
                     out["csv"], csv_line)
+    if 6 in parts:
+        if args.old is None:
+            parser.error("part 6 needs --old SRC")
+        out["old"] = old_part(args.old, "a", 60 if args.quick else 200, rounds)
+        print_table("\nstep encoders, old source / new (µs per step, best of rounds, interleaved; bytes compared)",
+                    f"{'case':28s} {'encoder':26s} {'old µs':>9} {'new µs':>9} {'speedup':>8}", out["old"], old_line)
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=2))
     return 0
