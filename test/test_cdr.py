@@ -356,6 +356,16 @@ def test_marker_templates_are_the_field_by_field_writers_from_every_offset(m):
                                      (1.0,) * 3, (1.0,) * 4)
 
 
+def test_zones_by_range_are_the_isin_oracle():
+    rng = np.random.default_rng(8)
+    for dtype in (np.int64, np.int32, np.uint8, np.float64, bool):
+        for _ in range(50):
+            zone = rng.integers(-1, 7, rng.integers(0, 6)).astype(dtype)
+            assert markers.zones_valid(zone) == markers.zones_valid_oracle(zone), zone
+    assert markers.zones_valid(np.array([1, 2, 3, 4])) and not markers.zones_valid(np.array([1, 5]))
+    assert not markers.zones_valid(np.array([1.5])) and markers.zones_valid(np.array([2.0]))
+
+
 def test_obstacle_shapes_as_arrays():
     shapes = ObstacleShapes(Shapes.kind, Shapes.center, Shapes.radius, Shapes.lo, Shapes.hi)
     s = markers.scene(2.0, [0], np.zeros((1, 3)), np.array([1]), np.ones(3), np.ones(3), 2.0, [],

@@ -331,14 +331,16 @@ class CdrBuffer:
             return
         if ids.min() < _INT32_MIN or ids.max() > _INT32_MAX:
             raise ValueError("marker ids must fit int32")
-        types = np.broadcast_to(np.asarray(marker_type, dtype="<i4"), (m,))
-        scales = np.broadcast_to(np.asarray(scales, dtype="<f8"), (m, 3))
+        types = np.ascontiguousarray(marker_type, dtype="<i4")
+        scales = np.ascontiguousarray(scales, dtype="<f8")
         template, at_stamp, at_position, at_color = _block_template(
-            self.offset % 8, frame_id, ns, ids.tobytes(), types.tobytes(), int(action), scales.tobytes())
+            self.offset % 8, frame_id, ns, ids.tobytes(), types.tobytes(), types.shape, int(action),
+            scales.tobytes(), scales.shape)
         data = template.copy()
         data[at_stamp] = np.frombuffer(stamp, dtype=np.uint8)
         data[at_position] = np.ascontiguousarray(positions, dtype="<f8").reshape(m, 3).view(np.uint8)
-        data[at_color] = np.broadcast_to(np.asarray(colors, dtype="<f4"), (m, 4)).copy().view(np.uint8)
+        rgba = np.ascontiguousarray(colors, dtype="<f4")  # (4,) for all, or one row each: broadcast by index
+        data[at_color] = rgba.view(np.uint8).reshape(*rgba.shape[:-1], 16)
         self.raw(data.tobytes())
 
 
@@ -482,17 +484,20 @@ def _block_plan(residue: int, frame_id: str, ns: str) -> tuple[tuple[np.ndarray,
 
 
 @lru_cache(maxsize=64)
-def _block_template(residue: int, frame_id: str, ns: str, ids: bytes, types: bytes, action: int,
-                    scales: bytes) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _block_template(residue: int, frame_id: str, ns: str, ids: bytes, types: bytes, types_shape: tuple[int, ...],
+                    action: int, scales: bytes,
+                    scales_shape: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """A whole block of point-less markers from data offset ``residue`` (mod 8) with these ids (int64 bytes),
-    types (int32), action and scales ((M, 3) float64): its bytes with zero stamps, positions and colours (the
-    orientation the identity), and the (M, 8), (M, 24), (M, 16) byte indices of every marker's stamp, position
-    and colour. Built column by column from :func:`_block_plan`'s two templates; what changes from step to
-    step (stamp, positions, colours) is then written in by index (:meth:`CdrBuffer.marker_block`)."""
+    types (int32, one or (M,)), action and scales (float64, (3,) or (M, 3)): its bytes with zero stamps,
+    positions and colours (the orientation the identity), and the (M, 8), (M, 24), (M, 16) byte indices of
+    every marker's stamp, position and colour. Built column by column from :func:`_block_plan`'s two
+    templates; what changes from step to step (stamp, positions, colours) is then written in by index
+    (:meth:`CdrBuffer.marker_block`)."""
     ids_array = np.frombuffer(ids, dtype=np.int64)
     m = len(ids_array)
-    types_array = np.frombuffer(types, dtype="<i4")
-    scales_array = np.frombuffer(scales, dtype="<f8").reshape(m, 3)
+    types_array = np.broadcast_to(np.frombuffer(types, dtype="<i4").reshape(types_shape), (m,))
+    scales_array = np.ascontiguousarray(np.broadcast_to(np.frombuffer(scales, dtype="<f8").reshape(scales_shape),
+                                                        (m, 3)))
     (first, at_stamp0, at_ints0, at_pose0), (rest, at_stamp1, at_ints1, at_pose1) = _block_plan(residue, frame_id, ns)
     data = np.empty(len(first) + (m - 1) * len(rest), dtype=np.uint8)
     data[:len(first)] = first

@@ -265,7 +265,7 @@ def scene(stamp_s: float, uav_ids: Sequence[int], uav_positions: np.ndarray, zon
     n = len(ids)
     positions = _finite_array(uav_positions, (n, 3), "uav_positions")
     zone = np.asarray(zones)
-    if zone.shape != (n,) or not np.all(np.isin(zone, list(ZONE_COLORS))):
+    if zone.shape != (n,) or not zones_valid(zone):
         raise ValueError(f"zones must be ({n},) with values in 1..4, got {zone!r}")
     target_arr = _finite_array(target, (3,), "target")
     attacker_arr = _attackers(attacker_position)
@@ -285,6 +285,23 @@ def scene(stamp_s: float, uav_ids: Sequence[int], uav_positions: np.ndarray, zon
                  attacker_estimates=_attacker_estimates(attacker_estimates, n),
                  wind=None if wind is None else _finite_array(wind, (3,), "wind"),
                  obstacles=obstacle_shapes(obstacles), target_path=_path(target_path))
+
+
+_ZONE_RANGE = (min(ZONE_COLORS), max(ZONE_COLORS))
+assert set(ZONE_COLORS) == set(range(_ZONE_RANGE[0], _ZONE_RANGE[1] + 1))  # zones_valid's range test needs it
+
+
+def zones_valid(zone: np.ndarray) -> bool:
+    """Whether every entry of ``zone`` is a zone of :data:`ZONE_COLORS` (:func:`zones_valid_oracle`); an integer
+    array by its range (the zones are 1..4), anything else as the oracle."""
+    if zone.dtype.kind not in "iu":
+        return zones_valid_oracle(zone)
+    return not zone.size or bool(zone.min() >= _ZONE_RANGE[0] and zone.max() <= _ZONE_RANGE[1])
+
+
+def zones_valid_oracle(zone: np.ndarray) -> bool:
+    """``np.all(np.isin(zone, list(ZONE_COLORS)))``."""
+    return bool(np.all(np.isin(zone, list(ZONE_COLORS))))
 
 
 def obstacle_shapes(obstacles: Any) -> ObstacleShapes | None:
