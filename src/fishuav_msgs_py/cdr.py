@@ -343,7 +343,6 @@ class CdrBuffer:
         data[at_color] = rgba.view(np.uint8).reshape(*rgba.shape[:-1], 16)
         self.raw(data.tobytes())
 
-
     def marker_by_fields(self, stamp: bytes, frame_id: str, ns: str, marker_id: int, marker_type: int,
                          action: int, position: Sequence[float] = (0.0, 0.0, 0.0),
                          scale: Sequence[float] = (0.0, 0.0, 0.0), color: Sequence[float] = (0.0, 0.0, 0.0, 0.0),
