@@ -253,6 +253,9 @@ _MARKER_INTS = struct.Struct("<iii")
 _MARKER_POSE = struct.Struct("<10d")
 _MARKER_COLOR = struct.Struct("<4f")
 _MARKER_LIFETIME_LOCKED = struct.Struct("<iI?")
+_MARKER_POSE_TO_LOCKED = struct.Struct("<10d4fiI?")  # pose, scale, colour, lifetime, frame_locked: 105 bytes
+_COUNT_PAD = bytes(3)  # after frame_locked (8-aligned pose + 105) to the 4-aligned points count
+_TAIL_AT_0 = _marker_tail(0)  # the points end 8-aligned (the count at 4 mod 8, then 24-byte points)
 
 
 class CdrBuffer:
@@ -287,7 +290,65 @@ class CdrBuffer:
                orientation: Sequence[float] = _IDENTITY) -> None:
         """One ``visualization_msgs/Marker``: header (``stamp`` from :func:`stamp_bytes`, ``frame_id``), ``ns``,
         ``id``, ``type``, ``action``, pose (``position``, ``orientation``), ``scale``, ``color`` (written as
-        float32), lifetime 0, not frame-locked, ``points`` (P, 3) (None: none), every other field empty."""
+        float32), lifetime 0, not frame-locked, ``points`` (P, 3) (None: none), every other field empty.
+
+        The bytes of :meth:`marker_by_fields`, in one join: the header's padding and strings come from
+        :func:`_marker_head` (cached per start residue), and from the 8-aligned pose on the layout is fixed
+        (pose, colour, lifetime, 3 bytes of padding, the points' count, the points, :func:`_marker_tail` (0)).
+        """
+        if len(stamp) != 8:  # not a builtin_interfaces/Time from stamp_bytes: the general writer
+            self.marker_by_fields(stamp, frame_id, ns, marker_id, marker_type, action, position, scale, color,
+                                  points, orientation)
+            return
+        lead, mid, pose_pad = _marker_head(self.offset % 8, frame_id, ns)
+        count = 0 if points is None else len(points)
+        parts = [lead, stamp, mid, _MARKER_INTS.pack(marker_id, marker_type, action), pose_pad,
+                 _MARKER_POSE_TO_LOCKED.pack(*position, *orientation, *scale, *color, 0, 0, False),
+                 _COUNT_PAD, _U32.pack(count)]
+        if count:
+            parts.append(np.ascontiguousarray(points, dtype="<f8").reshape(count, 3).tobytes())
+        parts.append(_TAIL_AT_0)
+        self.raw(b"".join(parts))
+
+    def marker_block(self, stamp: bytes, frame_id: str, ns: str, ids: np.ndarray, marker_type: int | np.ndarray,
+                     action: int, positions: np.ndarray, scales: np.ndarray, colors: np.ndarray) -> None:
+        """M markers without points (:meth:`marker` each, in row order) at once: ``ids`` (M,), ``marker_type``
+        one or (M,), ``positions`` (M, 3), ``scales`` (3,) or (M, 3), ``colors`` (4,) or (M, 4).
+
+        A point-less marker ends at the same residue modulo 8 wherever it starts after the first
+        (:func:`_block_plan`), so the block is the first marker's template and M - 1 rows of one template:
+        :func:`_block_template` builds it once per start residue, frame id, namespace, ids, types and scales,
+        and each call writes only the stamps, positions and colours into a copy, by index
+        (:meth:`marker_block_by_cycles` is the general writer, and the oracle).
+        """
+        ids = np.asarray(ids, dtype=np.int64).reshape(-1)
+        m = len(ids)
+        if not m:
+            return
+        plan = _block_plan(self.offset % 8, frame_id, ns) if len(stamp) == 8 else None
+        if plan is None:
+            self.marker_block_by_cycles(stamp, frame_id, ns, ids, marker_type, action, positions, scales, colors)
+            return
+        if ids.min() < _INT32_MIN or ids.max() > _INT32_MAX:
+            raise ValueError("marker ids must fit int32")
+        types = np.ascontiguousarray(marker_type, dtype="<i4")
+        scales = np.ascontiguousarray(scales, dtype="<f8")
+        template, at_stamp, at_position, at_color = _block_template(
+            self.offset % 8, frame_id, ns, ids.tobytes(), types.tobytes(), types.shape, int(action),
+            scales.tobytes(), scales.shape)
+        data = template.copy()
+        data[at_stamp] = np.frombuffer(stamp, dtype=np.uint8)
+        data[at_position] = np.ascontiguousarray(positions, dtype="<f8").reshape(m, 3).view(np.uint8)
+        rgba = np.ascontiguousarray(colors, dtype="<f4")  # (4,) for all, or one row each: broadcast by index
+        data[at_color] = rgba.view(np.uint8).reshape(*rgba.shape[:-1], 16)
+        self.raw(data.tobytes())
+
+    def marker_by_fields(self, stamp: bytes, frame_id: str, ns: str, marker_id: int, marker_type: int,
+                         action: int, position: Sequence[float] = (0.0, 0.0, 0.0),
+                         scale: Sequence[float] = (0.0, 0.0, 0.0), color: Sequence[float] = (0.0, 0.0, 0.0, 0.0),
+                         points: np.ndarray | None = None, orientation: Sequence[float] = _IDENTITY) -> None:
+        """:meth:`marker` field by field (the oracle of its templates; any stamp bytes): one
+        ``visualization_msgs/Marker``, as :meth:`marker` describes it."""
         self.align(4)
         self.raw(stamp)
         self.strings(frame_id, ns)
@@ -304,9 +365,11 @@ class CdrBuffer:
             self.raw(np.ascontiguousarray(points, dtype="<f8").reshape(count, 3).tobytes())
         self.raw(_marker_tail(self.offset % 8))
 
-    def marker_block(self, stamp: bytes, frame_id: str, ns: str, ids: np.ndarray, marker_type: int | np.ndarray,
-                     action: int, positions: np.ndarray, scales: np.ndarray, colors: np.ndarray) -> None:
-        """M markers without points (:meth:`marker` each, in row order) at once: ``ids`` (M,), ``marker_type``
+    def marker_block_by_cycles(self, stamp: bytes, frame_id: str, ns: str, ids: np.ndarray,
+                               marker_type: int | np.ndarray, action: int, positions: np.ndarray,
+                               scales: np.ndarray, colors: np.ndarray) -> None:
+        """:meth:`marker_block` by residue cycles (the oracle of the one-template path): M markers without points
+        (:meth:`marker_by_fields` each, in row order) at once: ``ids`` (M,), ``marker_type``
         one or (M,), ``positions`` (M, 3), ``scales`` (3,) or (M, 3), ``colors`` (4,) or (M, 4)."""
         ids = np.asarray(ids, dtype=np.int64).reshape(-1)
         m = len(ids)
@@ -383,3 +446,72 @@ def _block_layout(residue: int, stamp: bytes, frame_id: str, ns: str) -> tuple[b
     probe.u32(0)
     probe.raw(_marker_tail(probe.offset % 8))
     return b"".join(probe._parts[1:]), at_ints, at_pose, at_pose + 80
+
+
+@lru_cache(maxsize=1024)
+def _marker_head(residue: int, frame_id: str, ns: str) -> tuple[bytes, bytes, bytes]:
+    """The header of a marker starting at data offset ``residue`` (mod 8), around its 8-byte stamp: the padding
+    before the stamp; the frame id and namespace strings with the padding to the 4-aligned ints; the padding
+    from the ints to the 8-aligned pose."""
+    offset = residue
+    lead = bytes(_pad(offset, 4))
+    offset += len(lead) + 8
+    strings = _strings(offset % 8, (frame_id, ns), 1)
+    offset += len(strings)
+    mid = strings + bytes(_pad(offset, 4))
+    offset += _pad(offset, 4) + 12
+    return lead, mid, bytes(_pad(offset, 8))
+
+
+@lru_cache(maxsize=256)
+def _block_plan(residue: int, frame_id: str, ns: str) -> tuple[tuple[np.ndarray, int, int, int], ...] | None:
+    """The templates of a block of point-less markers from data offset ``residue`` (mod 8): the first marker's
+    and the one every later marker repeats (each: its bytes with a zero stamp, and the offsets of the stamp,
+    the ints and the pose in it); None if the later markers do not start at one residue (never, as the layout
+    is; then :meth:`CdrBuffer.marker_block_by_cycles` writes the block)."""
+    plan = []
+    for _ in range(2):
+        template, at_ints, at_pose, _ = _block_layout(residue, bytes(8), frame_id, ns)
+        array = np.frombuffer(template, dtype=np.uint8).copy()
+        array[at_pose + 48:at_pose + 56] = np.frombuffer(struct.pack("<d", 1.0), dtype=np.uint8)  # orientation w
+        array.flags.writeable = False
+        plan.append((array, _pad(residue, 4), at_ints, at_pose))
+        residue = (residue + len(template)) % 8
+    if (residue + len(plan[1][0])) % 8 != residue:
+        return None
+    return tuple(plan)
+
+
+@lru_cache(maxsize=64)
+def _block_template(residue: int, frame_id: str, ns: str, ids: bytes, types: bytes, types_shape: tuple[int, ...],
+                    action: int, scales: bytes,
+                    scales_shape: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A whole block of point-less markers from data offset ``residue`` (mod 8) with these ids (int64 bytes),
+    types (int32, one or (M,)), action and scales (float64, (3,) or (M, 3)): its bytes with zero stamps,
+    positions and colours (the orientation the identity), and the (M, 8), (M, 24), (M, 16) byte indices of
+    every marker's stamp, position and colour. Built column by column from :func:`_block_plan`'s two
+    templates; what changes from step to step (stamp, positions, colours) is then written in by index
+    (:meth:`CdrBuffer.marker_block`)."""
+    ids_array = np.frombuffer(ids, dtype=np.int64)
+    m = len(ids_array)
+    types_array = np.broadcast_to(np.frombuffer(types, dtype="<i4").reshape(types_shape), (m,))
+    scales_array = np.ascontiguousarray(np.broadcast_to(np.frombuffer(scales, dtype="<f8").reshape(scales_shape),
+                                                        (m, 3)))
+    (first, at_stamp0, at_ints0, at_pose0), (rest, at_stamp1, at_ints1, at_pose1) = _block_plan(residue, frame_id, ns)
+    data = np.empty(len(first) + (m - 1) * len(rest), dtype=np.uint8)
+    data[:len(first)] = first
+    starts = np.concatenate([[0], len(first) + len(rest) * np.arange(m - 1)]).astype(np.int64)
+    at_stamp = np.where(np.arange(m) == 0, at_stamp0, at_stamp1)
+    at_ints = np.where(np.arange(m) == 0, at_ints0, at_ints1)
+    at_pose = np.where(np.arange(m) == 0, at_pose0, at_pose1)
+    if m > 1:
+        data[len(first):].reshape(m - 1, len(rest))[:] = rest
+    ints = np.empty((m, 3), dtype="<i4")
+    ints[:, 0], ints[:, 1], ints[:, 2] = ids_array, types_array, action
+    data[(starts + at_ints)[:, None] + np.arange(12)] = ints.view(np.uint8).reshape(m, 12)
+    data[(starts + at_pose + 56)[:, None] + np.arange(24)] = scales_array.view(np.uint8).reshape(m, 24)
+    indices = ((starts + at_stamp)[:, None] + np.arange(8), (starts + at_pose)[:, None] + np.arange(24),
+               (starts + at_pose + 80)[:, None] + np.arange(16))
+    for array in (data, *indices):
+        array.flags.writeable = False
+    return (data, *indices)
