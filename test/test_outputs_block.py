@@ -140,6 +140,31 @@ def test_block_writer_writes_the_oracles_bytes_on_odd_values(tmp_path, monkeypat
     assert ",nan," in text and ",inf," in text and ",-0.0," in text and "1e-05" in text
 
 
+@pytest.mark.parametrize(("attackers", "process"), [(0, False), (1, False), (3, False), (3, "fork")])
+def test_a_step_without_uavs_writes_only_its_attacker_rows(tmp_path, monkeypatch, attackers, process):
+    """Every UAV lost, or none heard from (a ROS run's workers gone): the writers wrote this step's estimates
+    with reshape(0, -1, 3), which NumPy refuses; now both write the attacker rows and the metrics row."""
+    if process:
+        monkeypatch.setattr(outputs, "fork_is_safe", lambda: True)
+    steps = list(synthetic_steps(np.random.default_rng(7), attackers))[:2]
+    rng = np.random.default_rng(8)
+    attacker = (rng.normal(size=(attackers, 3)), rng.normal(size=(attackers, 3))) if attackers else None
+    for w_attacker in (np.zeros((0, max(1, attackers), 3)), np.zeros((0, 3)), []):
+        steps.append((steps[-1][0] + 0.2, np.zeros(0, dtype=int), np.zeros((0, 3)), np.zeros((0, 3)),
+                      np.zeros(0, dtype=int), np.zeros((0, 3)), w_attacker, attacker, {"alive": 0}))
+    ours = RunWriter(tmp_path, attackers, block_steps=2, block_seconds=None, process=process)
+    oracle = RowWriter(tmp_path / "oracle", attackers)
+    for step in steps:
+        ours.write_step(*step)
+        oracle.write_step(*step)
+    ours.close()
+    oracle.close()
+    assert_same_files(tmp_path)
+    rows = (tmp_path / "trajectories.csv").read_text().splitlines()
+    last_t = repr(steps[-1][0])
+    assert [r.split(",")[2] for r in rows if r.startswith(last_t + ",")] == ["attacker"] * attackers
+
+
 def test_block_writer_holds_steps_until_the_block_is_full_and_flushes_on_close(tmp_path):
     writer = RunWriter(tmp_path, 1, block_steps=3, block_seconds=None)
     steps = list(synthetic_steps(np.random.default_rng(0), 1))

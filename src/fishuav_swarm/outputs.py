@@ -63,6 +63,15 @@ def write_summary(out_dir: Path, summary: dict[str, Any]) -> None:
     tmp.replace(Path(out_dir) / "summary.json")
 
 
+def estimates_by_uav(w_attacker: np.ndarray, uavs: int) -> np.ndarray:
+    """A step's attacker estimates as (B, K, 3) (given (B, K, 3), (B, 3) or flat); a step without UAVs (every one
+    lost, or none heard from in a ROS run) has none: (0, 1, 3), so that only its attacker rows are written."""
+    values = np.asarray(w_attacker, dtype=float)
+    if uavs == 0:
+        return np.zeros((0, 1, 3))
+    return values.reshape(uavs, -1, 3)
+
+
 class RowWriter:
     """Streams per-step rows to CSV files through ``csv.writer``, a row and a value at a time.
 
@@ -95,7 +104,7 @@ class RowWriter:
         """
         ts = _fmt(t)
         rows = []
-        w_attacker = np.asarray(w_attacker, dtype=float).reshape(len(agent_ids), -1, 3)
+        w_attacker = estimates_by_uav(w_attacker, len(agent_ids))
         extra = self.attackers - 1
         for i, k in enumerate(agent_ids):
             row = [ts, int(k), "uav", *map(_fmt, positions[i]), *map(_fmt, velocities[i]), int(zones[i]),
@@ -186,7 +195,7 @@ class RunWriter(RowWriter):
                    attacker: tuple[np.ndarray, np.ndarray] | None, metrics: dict[str, float]) -> None:
         """As :meth:`RowWriter.write_step`; the rows are written with the step's block."""
         b = len(agent_ids)
-        w_attacker = np.asarray(w_attacker, dtype=float).reshape(b, -1, 3)
+        w_attacker = estimates_by_uav(w_attacker, b)
         known = min(w_attacker.shape[1], self._estimates)
         pos = vel = None
         k = 0
