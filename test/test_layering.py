@@ -98,9 +98,11 @@ def test_viz_never_imports_nodes_engine_or_launch(path):
 
 
 def test_the_package_shows_its_parts():
-    """Every module of fishuav_swarm lives in a part, except the commands and the run's shared formats."""
+    """Every module of fishuav_swarm lives in a part, except the commands and the run's shared formats (outputs and
+    float_text, the CSV text it writes)."""
     top = {p.stem for p in modules("fishuav_swarm/*.py")} - {"__init__"}
-    assert top == {"run", "sweep", "plot", "config", "outputs", "config_docs", "algorithms_docs", "obstacle_layout"}
+    assert top == {"run", "sweep", "plot", "config", "outputs", "float_text", "config_docs", "algorithms_docs",
+                   "obstacle_layout"}
     parts = {p.name for p in (SRC / "fishuav_swarm").iterdir() if p.is_dir() and (p / "__init__.py").exists()}
     assert parts == {"core", "nodes", "engine", "launch", "viz"}
     shim = (SRC / "fishuav_swarm" / "plot.py").read_text()
