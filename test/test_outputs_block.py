@@ -120,6 +120,18 @@ def synthetic_steps(rng: np.random.Generator, attackers: int):
         yield (t, ids, positions, velocities, zones, w_food, w_attacker, attacker, metrics)
 
 
+def write_with_both(out: Path, attackers: int, steps: list, block_steps: int, process) -> None:
+    """``steps`` through RunWriter (into ``out``) and its oracle RowWriter (into ``out/oracle``); the same files."""
+    ours = RunWriter(out, attackers, block_steps=block_steps, block_seconds=None, process=process)
+    oracle = RowWriter(out / "oracle", attackers)
+    for step in steps:
+        ours.write_step(*step)
+        oracle.write_step(*step)
+    ours.close()
+    oracle.close()
+    assert_same_files(out)
+
+
 @pytest.mark.parametrize(("attackers", "block_steps", "process"),
                          [(a, b, False) for a in (0, 1, 3) for b in (1, 2, 4, 100)]
                          + [(0, 2, "fork"), (3, 1, "fork"), (0, 2, "spawn"), (3, 1, "spawn")])
@@ -128,14 +140,7 @@ def test_block_writer_writes_the_oracles_bytes_on_odd_values(tmp_path, monkeypat
         monkeypatch.setattr(outputs, "fork_is_safe", lambda: process == "fork")
     rng = np.random.default_rng(attackers * 10 + block_steps)
     steps = list(synthetic_steps(rng, attackers))
-    ours = RunWriter(tmp_path, attackers, block_steps=block_steps, block_seconds=None, process=process)
-    oracle = RowWriter(tmp_path / "oracle", attackers)
-    for step in steps:
-        ours.write_step(*step)
-        oracle.write_step(*step)
-    ours.close()
-    oracle.close()
-    assert_same_files(tmp_path)
+    write_with_both(tmp_path, attackers, steps, block_steps, process)
     text = (tmp_path / "oracle" / "trajectories.csv").read_text()
     assert ",nan," in text and ",inf," in text and ",-0.0," in text and "1e-05" in text
 
@@ -152,14 +157,7 @@ def test_a_step_without_uavs_writes_only_its_attacker_rows(tmp_path, monkeypatch
     for w_attacker in (np.zeros((0, max(1, attackers), 3)), np.zeros((0, 3)), []):
         steps.append((steps[-1][0] + 0.2, np.zeros(0, dtype=int), np.zeros((0, 3)), np.zeros((0, 3)),
                       np.zeros(0, dtype=int), np.zeros((0, 3)), w_attacker, attacker, {"alive": 0}))
-    ours = RunWriter(tmp_path, attackers, block_steps=2, block_seconds=None, process=process)
-    oracle = RowWriter(tmp_path / "oracle", attackers)
-    for step in steps:
-        ours.write_step(*step)
-        oracle.write_step(*step)
-    ours.close()
-    oracle.close()
-    assert_same_files(tmp_path)
+    write_with_both(tmp_path, attackers, steps, 2, process)
     rows = (tmp_path / "trajectories.csv").read_text().splitlines()
     last_t = repr(steps[-1][0])
     assert [r.split(",")[2] for r in rows if r.startswith(last_t + ",")] == ["attacker"] * attackers

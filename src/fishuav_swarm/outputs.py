@@ -66,10 +66,9 @@ def write_summary(out_dir: Path, summary: dict[str, Any]) -> None:
 def estimates_by_uav(w_attacker: np.ndarray, uavs: int) -> np.ndarray:
     """A step's attacker estimates as (B, K, 3) (given (B, K, 3), (B, 3) or flat); a step without UAVs (every one
     lost, or none heard from in a ROS run) has none: (0, 1, 3), so that only its attacker rows are written."""
-    values = np.asarray(w_attacker, dtype=float)
     if uavs == 0:
         return np.zeros((0, 1, 3))
-    return values.reshape(uavs, -1, 3)
+    return np.asarray(w_attacker, dtype=float).reshape(uavs, -1, 3)
 
 
 class RowWriter:
