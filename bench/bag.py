@@ -253,14 +253,20 @@ def csv_writer(writer_class: type) -> Iterator[None]:
         reference.RunWriter = original
 
 
+def _row_writer(out_dir, attackers: int = 1, process: bool = False) -> outputs.RowWriter:
+    """``outputs.RowWriter`` (the per-row oracle) where ``run_reference`` builds a ``RunWriter`` (it has no
+    ``process`` choice: it always writes in the engine's process)."""
+    return outputs.RowWriter(out_dir, attackers)
+
+
 OUTPUT_VARIANTS = [  # name, out_dir?, record, CSV writer class, EngineBag options
     ("no outputs", False, False, outputs.RunWriter, {}),
     ("CSV", True, False, outputs.RunWriter, {}),
     ("CSV + bag (bag process)", True, True, outputs.RunWriter, {}),
     ("CSV + bag in this process", True, True, outputs.RunWriter, {"bag_process": False}),
     ("CSV in a process + bag", True, True, functools.partial(outputs.RunWriter, process=True), {}),
-    ("CSV per row (before)", True, False, outputs.RowWriter, {}),
-    ("CSV per row + bag per message (before)", True, True, outputs.RowWriter, {"batch": False}),
+    ("CSV per row (before)", True, False, _row_writer, {}),
+    ("CSV per row + bag per message (before)", True, True, _row_writer, {"batch": False}),
 ]
 
 

@@ -16,6 +16,7 @@ import time
 import warnings
 from pathlib import Path
 
+import numpy as np
 import pytest
 import rclpy
 import yaml
@@ -486,7 +487,7 @@ def _bag_messages(bag: Path) -> list[tuple]:
 def test_write_many_gives_the_bag_of_write_one_by_one(tmp_path):
     topics = [f"/uav_{k}/odom" for k in range(40)]
     bags = {}
-    for mode in ("one", "many", "many_held"):
+    for mode in ("one", "many", "many_held", "packed"):
         path = tmp_path / mode / "bag"
         writer = BagWriter(path, chunk_size=8192, hold_items=5 if mode == "many_held" else 1)
         for step in range(12):
@@ -497,16 +498,23 @@ def test_write_many_gives_the_bag_of_write_one_by_one(tmp_path):
             if mode == "one":
                 for topic, message in zip(ids, data, strict=True):
                     writer.write(topic, "nav_msgs/Odometry", message, t_ns, qos.ODOM_QOS)
+            elif mode == "packed":
+                lengths = np.array([len(d) for d in data], dtype=np.int64)
+                assert writer.write_packed(ids, "nav_msgs/Odometry", b"".join(data), lengths, t_ns, qos.ODOM_QOS)
             else:
                 assert writer.write_many(ids, "nav_msgs/Odometry", data, t_ns, qos.ODOM_QOS)
         assert writer.write_many([], "nav_msgs/msg/Odometry", [], T0_NS)
         with pytest.raises(ValueError):
             writer.write_many(topics[:2], "nav_msgs/msg/Odometry", [b""], T0_NS)
+        with pytest.raises(ValueError, match="lengths add up"):
+            writer.write_packed(topics[:2], "nav_msgs/msg/Odometry", b"abc", np.array([1, 1]), T0_NS)
+        with pytest.raises(ValueError, match="2 topics for 1"):
+            writer.write_packed(topics[:2], "nav_msgs/msg/Odometry", b"a", np.array([1]), T0_NS)
         writer.close()
         assert writer.message_count == sum(writer.counts.values()) == 12 + sum(40 - 2 * s for s in range(12))
         assert not writer.write_many(topics[:1], "nav_msgs/msg/Odometry", [b"x"], T0_NS)  # closed
         bags[mode] = path
-    for mode in ("many", "many_held"):
+    for mode in ("many", "many_held", "packed"):
         assert _bag_messages(bags["one"]) == _bag_messages(bags[mode])
         assert (bags["one"] / "metadata.yaml").read_text() == (bags[mode] / "metadata.yaml").read_text()
         _read_rosbags(bags[mode])  # readable

@@ -696,6 +696,22 @@ class BagWriter:
         self._put(_Batch(list(topics), type_name, data, log_time, publish_time))
         return True
 
+    def write_packed(self, topics: Sequence[str], type_name: str, blob: bytes, lengths: np.ndarray,
+                     log_time_ns: int, qos: Any = None, *, publish_time_ns: int | None = None) -> bool:
+        """:meth:`write_many` of messages laid end to end in ``blob``: message i is the ``lengths[i]`` bytes after
+        the first ``lengths[:i].sum()`` (``sum(lengths) == len(blob)``). The same bag as ``write_many`` of the
+        split messages; the bulk encoders (:mod:`fishuav_msgs_py.cdr`) make one blob a step."""
+        lengths = np.asarray(lengths, dtype=np.int64).reshape(-1)
+        if len(lengths) != len(topics):
+            raise ValueError(f"{len(topics)} topics for {len(lengths)} message lengths")
+        if int(lengths.sum()) != len(blob) or (lengths < 0).any():
+            raise ValueError(f"message lengths add up to {int(lengths.sum())} bytes, the blob has {len(blob)}")
+        ends = np.cumsum(lengths).tolist()
+        starts = [0, *ends[:-1]]
+        data = bytes(blob)
+        return self.write_many(topics, type_name, [data[a:b] for a, b in zip(starts, ends, strict=True)],
+                               log_time_ns, qos, publish_time_ns=publish_time_ns)
+
     def _put(self, item: Any) -> None:
         if self.hold_items == 1:
             self._queue.put(item)
