@@ -269,11 +269,13 @@ def exit_now(code: int) -> NoReturn:
     """End the process without the interpreter's teardown: measured 0.3 s (CSVs only) to 0.8 s (bag and figures)
     of freeing numba, the ROS message types and matplotlib, after every output is already closed.
 
-    Only when no other thread is left (else a normal ``sys.exit``, which waits for them); the ``atexit``
-    callbacks still run (the bag writer's safety net, logging, multiprocessing, temporary files) and the
-    standard streams are flushed. ``python -m fishuav_swarm.run`` ends this way; :func:`main` returns normally.
+    Only when no other non-daemon thread is left (else a normal ``sys.exit``, which waits for them; a daemon
+    thread, e.g. a DDS call that never returned, is not waited for by either); the ``atexit`` callbacks still run
+    (the bag writer's safety net, logging, multiprocessing, temporary files) and the standard streams are
+    flushed. ``python -m fishuav_swarm.run`` ends this way; :func:`main` returns normally.
     """
-    if threading.active_count() > 1:
+    main_thread = threading.main_thread()
+    if any(t is not main_thread and not t.daemon and t.is_alive() for t in threading.enumerate()):
         sys.exit(code)
     atexit._run_exitfuncs()  # CPython's (private) runner of the callbacks; it empties the list
     for stream in (sys.stdout, sys.stderr):

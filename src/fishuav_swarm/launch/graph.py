@@ -166,11 +166,14 @@ class BagRecording:
                          start_parameter_services=False, enable_rosout=False)
         self.recorder = Recorder(self.node, self.writer, recorded_topics(config))
 
-    def close(self) -> dict[str, int]:
-        """Finalise the bag (idempotent); returns the message count per topic."""
-        self.recorder.destroy()
+    def close(self, destroy_node: bool = True) -> dict[str, int]:
+        """Finalise the bag (idempotent); returns the message count per topic. ``destroy_node=False``: leave the
+        recorder's subscriptions and node to the process's end (DDS is stuck: destroying them would block)."""
+        if destroy_node:
+            self.recorder.destroy()
         self.writer.close()
-        self.node.destroy_node()
+        if destroy_node:
+            self.node.destroy_node()
         return dict(self.writer.counts)
 
 

@@ -507,8 +507,9 @@ def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packe
                 summary.update(part=part.label(), hosts=part.count)
             if out_dir is not None:
                 write_summary(Path(out_dir), summary)
-            spin_count(executor, 20, timeout_sec=0.01)  # let the done status reach everyone
-            executor.shutdown()
+            if not world.dds_stuck:
+                spin_count(executor, 20, timeout_sec=0.01)  # let the done status reach everyone
+                executor.shutdown()
             return summary
         finally:
             killed = stop_workers(procs)
@@ -516,14 +517,26 @@ def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packe
                 print(f"fishuav: killed {len(killed)} worker(s) that did not stop", file=sys.stderr)
             if zygote is not None:
                 zygote.close()
-            if world is not None:
-                if not world.done:
-                    world.finish(interrupted=True)
-                world.destroy_node()
+            # a DDS call that never returned (WorldNode.dds_stuck) holds locks every teardown call needs: then the
+            # outputs are closed and DDS is left as it is (run.exit_now ends the process without waiting for it)
+            stuck = world is not None and _finish_world(world)
             if recording is not None:
-                recording.close()
-            rclpy.try_shutdown(context=context)
+                recording.close(destroy_node=not stuck)
+            if stuck:
+                print("fishuav: DDS did not take the done status; leaving without DDS teardown", file=sys.stderr)
+            else:
+                rclpy.try_shutdown(context=context)
             remove_orphaned_shm(shm_before)
+
+
+def _finish_world(world) -> bool:
+    """Finish the world if it is not (interrupted) and destroy it unless DDS is stuck; whether DDS is stuck."""
+    if not world.done:
+        world.finish(interrupted=True)
+    if world.dds_stuck:
+        return True
+    world.destroy_node()
+    return False
 
 
 PART_SLACK = 5.0  # s (wall): beyond the workers' own watchdog and teardown grace before the runner stops them

@@ -17,6 +17,7 @@ bearings keep their place in the records).
 from __future__ import annotations
 
 import math
+import threading
 import time
 from pathlib import Path
 
@@ -51,6 +52,11 @@ from fishuav_swarm.viz.progress import Progress
 
 NODE_NAME = "world"
 STARTUP_GRACE = 2.0  # the first barrier after tick 0 waits this many barrier timeouts (endpoint matching)
+# s (wall): how long finish waits for the done status to be handed to DDS. A Fast DDS writer can block for good
+# once a peer was killed while it was creating its shared-memory port (the event thread spins in boost's
+# open_or_create on the half-made segment while holding the locks a publish needs): the run's outputs must not
+# wait for it.
+DONE_STATUS_TIMEOUT_S = 5.0
 
 
 def node_specs(vehicle: str, barrier_timeout: float, rtf: float) -> list[ParameterSpec]:
@@ -132,6 +138,7 @@ class WorldNode(Node):
         self.done = False
         self.interrupted = False
         self.summary: dict | None = None
+        self.dds_stuck = False  # the done status did not get through DDS in time (see DONE_STATUS_TIMEOUT_S)
         self.rejected = RejectionCounter(self, "message")
         self.late_messages = 0  # messages of steps already closed (duplicates), dropped silently
         self._tick_wall = time.monotonic()
@@ -534,9 +541,9 @@ class WorldNode(Node):
         if self.summary is not None:
             return self.summary
         self.done, self.interrupted = True, interrupted
-        alive = np.flatnonzero(self.alive)
-        self._status_pub.publish(records.encode_cdr(records.STATUS, {"step": self.step, "alive": alive, "done": 1}))
         wall = time.monotonic() - (self._start_wall or time.monotonic())
+        alive = np.flatnonzero(self.alive)
+        self._publish_done_status(records.encode_cdr(records.STATUS, {"step": self.step, "alive": alive, "done": 1}))
         if self.progress:
             self.progress.close()
         steps = round(sim_time / self.dt) if sim_time is not None else max(0, self.step - 1)
@@ -554,3 +561,28 @@ class WorldNode(Node):
         if self.foxglove is not None:
             self.foxglove.close()
         return self.summary
+
+    def _publish_done_status(self, data: bytes) -> None:
+        """Publish the final status, waiting at most :data:`DONE_STATUS_TIMEOUT_S` for DDS to take it.
+
+        The publish runs in a daemon thread; if it has not returned by then, :attr:`dds_stuck` is set, an error
+        is logged and the run goes on to write its outputs (the thread is left behind: the process must then
+        end without DDS teardown, see ``launcher.run_ros``). An error raised by the publish is raised here."""
+        failure: list[BaseException] = []
+
+        def publish() -> None:
+            try:
+                self._status_pub.publish(data)
+            except BaseException as exc:  # noqa: BLE001 (handed to the caller's thread)
+                failure.append(exc)
+
+        thread = threading.Thread(target=publish, name="world-done-status", daemon=True)
+        thread.start()
+        thread.join(DONE_STATUS_TIMEOUT_S)
+        if thread.is_alive():
+            self.dds_stuck = True
+            self.get_logger().error(f"the done status was not taken by DDS within {DONE_STATUS_TIMEOUT_S} s (a "
+                                    "DDS call is stuck, e.g. on a killed peer's shared memory); writing the "
+                                    "outputs without it")
+        elif failure:
+            raise failure[0]
