@@ -25,6 +25,7 @@ byte written here is zero, so equal inputs always give equal bytes.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import struct
 from collections.abc import Sequence
@@ -37,6 +38,7 @@ from fishuav_msgs_py.names import WORLD_FRAME
 
 ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR_LE, options 0
 HEADER_SIZE = len(ENCAPSULATION)
+_ENCAPSULATION_ROW = np.frombuffer(ENCAPSULATION, dtype=np.uint8)
 
 CLOCK = "rosgraph_msgs/msg/Clock"
 ODOMETRY = "nav_msgs/msg/Odometry"
@@ -107,6 +109,35 @@ def _row_stamps(stamp: Any, n: int) -> list[bytes]:
     return [stamp_bytes(s) for s in stamps]
 
 
+def _stamp_rows(stamp: Any, n: int) -> np.ndarray:
+    """:func:`_row_stamps` as bytes in an array: (8,) uint8 for one stamp (a scalar / Time), (N, 8) for one per
+    row. Numbers are converted as whole arrays (``stamp_parts``' rounding: ``rint`` is Python's round half to
+    even, and every float of a valid stamp times 1e9 is below 2^62, so exact in int64); a sequence of anything
+    else (Times) goes through :func:`stamp_bytes` row by row."""
+    if isinstance(stamp, float | int | np.floating | np.integer) or hasattr(stamp, "sec"):
+        return np.frombuffer(stamp_bytes(stamp), dtype=np.uint8)
+    values = stamp if isinstance(stamp, np.ndarray) else list(stamp)
+    if len(values) != n:
+        raise ValueError(f"{len(values)} stamps for {n} messages")
+    numbers = np.asarray(values) if n else np.zeros(0)
+    if numbers.ndim != 1 or numbers.dtype.kind not in "biuf":
+        return np.frombuffer(b"".join(stamp_bytes(s) for s in values), dtype=np.uint8).reshape(n, 8)
+    t = numbers.astype(np.float64)
+    bad = ~(np.isfinite(t) & (t >= 0.0))
+    if bad.any():
+        raise ValueError(f"stamp must be finite and non-negative, got {numbers[bad][0]!r}")
+    scaled = t * 1e9
+    too_late = scaled >= 2.0**62
+    total_ns = np.rint(np.where(too_late, 0.0, scaled)).astype(np.int64)
+    sec, nanosec = np.divmod(total_ns, 1_000_000_000)
+    too_late |= sec > _INT32_MAX
+    if too_late.any():
+        raise ValueError(f"stamp {numbers[too_late][0]!r} s does not fit builtin_interfaces/Time (int32 seconds)")
+    parts = np.empty((n, 2), dtype="<u4")
+    parts[:, 0], parts[:, 1] = sec, nanosec
+    return parts.view(np.uint8).reshape(n, 8)
+
+
 def _frames(frame_ids: str | Sequence[str], n: int, name: str) -> list[str]:
     if isinstance(frame_ids, str):
         return [frame_ids] * n
@@ -152,9 +183,77 @@ def twist_stamped(v_world: np.ndarray, stamp: Any, frame_id: str = WORLD_FRAME) 
     return [b"".join((ENCAPSULATION, stamps[i], tail, data[i * size:(i + 1) * size])) for i in range(n)]
 
 
+def twist_stamped_packed(v_world: np.ndarray, stamp: Any, frame_id: str = WORLD_FRAME) -> tuple[bytes, np.ndarray]:
+    """:func:`twist_stamped`'s N messages end to end, and their lengths (int64, all equal): one (N, L) byte
+    matrix filled by columns (encapsulation, stamps, the frame id, the six doubles), with no Python per message."""
+    v = _rows(v_world, None, "v_world")
+    n = len(v)
+    stamps = _stamp_rows(stamp, n)
+    tail = _strings(8, (frame_id,), 8)
+    at_doubles = HEADER_SIZE + 8 + len(tail)
+    size = at_doubles + TWIST_DOUBLES * 8
+    matrix = np.zeros((n, size), dtype=np.uint8)
+    matrix[:, :HEADER_SIZE] = _ENCAPSULATION_ROW
+    matrix[:, HEADER_SIZE:HEADER_SIZE + 8] = stamps
+    matrix[:, HEADER_SIZE + 8:at_doubles] = np.frombuffer(tail, dtype=np.uint8)
+    matrix[:, at_doubles:at_doubles + 24] = np.ascontiguousarray(v, dtype="<f8").view(np.uint8).reshape(n, 24)
+    return matrix.tobytes(), np.full(n, size, dtype=np.int64)
+
+
 def odometry_fields(position_enu: np.ndarray, velocity_enu: np.ndarray, euler_flu: np.ndarray,
                     body_rates_flu: np.ndarray) -> np.ndarray:
     """(N, 85) the doubles of N Odometry messages after the header strings, in CDR order: position (3),
+    orientation xyzw (4), pose covariance (36, zero), twist linear = the velocity in the body (3), angular =
+    the body rates (3), twist covariance (36, zero).
+
+    :func:`odometry_fields_oracle`'s doubles, bit for bit: NumPy's sines and cosines, then one compiled pass
+    per row (:func:`fishuav_msgs_py.cdr_kernels.odometry_rows`) instead of some forty column temporaries.
+    """
+    position = _rows(position_enu, None, "position_enu")
+    n = len(position)
+    velocity, euler, rates = (_rows(a, n, name) for a, name in ((velocity_enu, "velocity_enu"),
+                                                                (euler_flu, "euler_flu"),
+                                                                (body_rates_flu, "body_rates_flu")))
+    out = np.zeros((n, ODOMETRY_DOUBLES), dtype="<f8")
+    _fill_odometry(out, 0, position, velocity, euler, rates)
+    return out
+
+
+def _fill_odometry(out: np.ndarray, column: int, position: np.ndarray, velocity: np.ndarray, euler: np.ndarray,
+                   rates: np.ndarray) -> None:
+    """Write the Odometry doubles of the (N, 3) rows into ``out[:, column:column + 85]`` (float64, its covariance
+    columns already zero): the compiled pass, or the oracle's values if anything is not finite."""
+    if not len(position):
+        return
+    from fishuav_msgs_py.cdr_kernels import odometry_rows  # noqa: PLC0415 (numba: only where odometry is encoded)
+
+    halves = np.empty((len(euler), 6))  # the angles and their halves: one cos and one sin over both
+    halves[:, :3] = euler
+    np.divide(euler, 2, out=halves[:, 3:])
+    cos_h, sin_h = _cos_sin(halves)
+    if not odometry_rows(position, velocity, rates, cos_h, sin_h, out, column):
+        out[:, column:column + ODOMETRY_DOUBLES] = odometry_fields_oracle(position, velocity, euler, rates)
+
+
+def _cos_sin(angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``np.cos(angles)``, ``np.sin(angles)`` (N, K), value for value, without evaluating the columns that are all
+    (signed) zero: cos(±0) = 1 and sin(±0) = ±0 exactly (IEEE; ``test_cdr`` checks NumPy's), and a kinematic
+    fleet's Euler angles are all zero. An element's NumPy result does not depend on the array's shape, so the
+    other columns are taken together."""
+    live = np.flatnonzero(angles.any(axis=0))  # NaN counts as non-zero
+    if len(live) == angles.shape[1]:
+        return np.cos(angles), np.sin(angles)
+    cos, sin = np.ones_like(angles), angles.copy()
+    if len(live):
+        some = angles[:, live]
+        cos[:, live], sin[:, live] = np.cos(some), np.sin(some)
+    return cos, sin
+
+
+def odometry_fields_oracle(position_enu: np.ndarray, velocity_enu: np.ndarray, euler_flu: np.ndarray,
+                    body_rates_flu: np.ndarray) -> np.ndarray:
+    """:func:`odometry_fields` with NumPy on columns (the oracle of its compiled pass): (N, 85) the doubles of N
+    Odometry messages after the header strings, in CDR order: position (3),
     orientation xyzw (4), pose covariance (36, zero), twist linear = the velocity in the body (3), angular =
     the body rates (3), twist covariance (36, zero).
 
@@ -207,6 +306,92 @@ def odometry(position_enu: np.ndarray, velocity_enu: np.ndarray, euler_flu: np.n
     size = ODOMETRY_DOUBLES * 8
     return [b"".join((ENCAPSULATION, stamps[i], _strings(8, (frame_id, children[i]), 8),
                       data[i * size:(i + 1) * size])) for i in range(n)]
+
+
+def odometry_packed(position_enu: np.ndarray, velocity_enu: np.ndarray, euler_flu: np.ndarray,
+                    body_rates_flu: np.ndarray, stamp: Any, child_frame_ids: str | Sequence[str],
+                    frame_id: str = WORLD_FRAME) -> tuple[bytes, np.ndarray]:
+    """:func:`odometry`'s N messages end to end, and their lengths (int64), with no Python per message.
+
+    The messages differ in length with their child frame ids ("uav_7/base_link", "uav_123/base_link"), so each
+    is built right-aligned in a row of one (N, W) byte matrix: the doubles fill the same 8-aligned columns of
+    every row (written through a float64 view by :func:`odometry_fields`' pass), the header (encapsulation,
+    stamp, frame ids) ends where they begin, and the bytes left of each message are dropped by one boolean mask.
+    The matrix template, the stamp positions and the mask are built once per (frame id, child frame ids)
+    (:func:`_odometry_layout`; the bag's fleet is the same step after step)."""
+    position = _rows(position_enu, None, "position_enu")
+    n = len(position)
+    velocity, euler, rates = (_rows(a, n, name) for a, name in ((velocity_enu, "velocity_enu"),
+                                                                (euler_flu, "euler_flu"),
+                                                                (body_rates_flu, "body_rates_flu")))
+    if isinstance(child_frame_ids, str):
+        children: str | tuple[str, ...] = child_frame_ids
+    else:
+        children = tuple(child_frame_ids)  # str() of each when the layout is built
+        if len(children) != n:
+            raise ValueError(f"{len(children)} child_frame_ids for {n} messages")
+    stamps = _stamp_rows(stamp, n)
+    layout = _odometry_layout(str(frame_id), children, n)
+    matrix = layout.template.copy()
+    flat = matrix.reshape(-1)
+    flat[layout.stamp_at] = stamps
+    _fill_odometry(matrix.view("<f8"), layout.doubles_at // 8, position, velocity, euler, rates)
+    if layout.runs is None:
+        return flat[layout.keep].tobytes(), layout.lengths
+    out = np.empty(int(layout.lengths.sum()), dtype=np.uint8)
+    for first, end, start, offset in layout.runs:
+        out[offset:offset + (end - first) * (layout.width - start)].reshape(end - first, -1)[:] = \
+            matrix[first:end, start:]
+    return out.tobytes(), layout.lengths
+
+
+@dataclasses.dataclass(frozen=True)
+class _OdometryLayout:
+    """Where N Odometry messages of given frame ids sit in :func:`odometry_packed`'s (N, W) byte matrix."""
+
+    template: np.ndarray  # (N, W) uint8: encapsulation and frame-id strings in place, stamps and doubles zero
+    doubles_at: int  # the column of every row's first double (a multiple of 8; W = doubles_at + 680)
+    width: int  # W
+    stamp_at: np.ndarray  # (N, 8) flat indices of the stamps' bytes
+    keep: np.ndarray  # (N W,) bool: the messages' bytes
+    lengths: np.ndarray  # (N,) int64, read-only
+    runs: tuple[tuple[int, int, int, int], ...] | None  # (first row, end row, start column, blob offset) of each
+    # maximal run of rows with one header length, copied as one block; None: too many runs, ``keep`` is used
+
+
+MAX_BLOCK_RUNS = 64  # runs of equal-length messages from which odometry_packed masks instead of copying runs
+
+
+@lru_cache(maxsize=8)
+def _odometry_layout(frame_id: str, children: str | tuple[str, ...], n: int) -> _OdometryLayout:
+    """:class:`_OdometryLayout` of N messages (``children`` one frame for all, or N); rows grouped by their
+    header length."""
+    rows = [children] * n if isinstance(children, str) else [str(child) for child in children]
+    heads = [_strings(8, (frame_id, child), 8) for child in rows]  # after the stamp, to the 8-aligned doubles
+    sizes = np.array([len(h) for h in heads], dtype=np.int64).reshape(n)
+    lead = HEADER_SIZE + 8  # encapsulation and stamp
+    doubles_at = -(-(lead + int(sizes.max(initial=0))) // 8) * 8
+    width = doubles_at + ODOMETRY_DOUBLES * 8
+    template = np.zeros((n, width), dtype=np.uint8)
+    starts = doubles_at - sizes - lead  # each message's first column
+    for size in np.unique(sizes).tolist():
+        group = np.flatnonzero(sizes == size)
+        start = doubles_at - size - lead
+        template[group, start:start + HEADER_SIZE] = _ENCAPSULATION_ROW
+        joined = b"".join(heads[row] for row in group.tolist())
+        template[group, doubles_at - size:doubles_at] = np.frombuffer(joined, dtype=np.uint8).reshape(-1, size)
+    stamp_at = (np.arange(n, dtype=np.int64) * width + starts + HEADER_SIZE)[:, None] + np.arange(8)
+    keep = (np.arange(width)[None, :] >= starts[:, None]).reshape(-1)
+    lengths = width - starts
+    for array in (template, stamp_at, keep, lengths):
+        array.flags.writeable = False
+    firsts = np.flatnonzero(np.diff(starts, prepend=-1)) if n else np.zeros(0, dtype=np.int64)
+    runs = None
+    if len(firsts) <= MAX_BLOCK_RUNS:
+        ends = [*firsts[1:].tolist(), n][:len(firsts)]
+        offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)[firsts]
+        runs = tuple(zip(firsts.tolist(), ends, starts[firsts].tolist(), offsets.tolist(), strict=True))
+    return _OdometryLayout(template, doubles_at, width, stamp_at, keep, lengths, runs)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -146,6 +146,10 @@ class EngineBag:
         if self.encoder == "rclpy":
             data = [serialize_message(codecs.odometry_from_state(*(c[row] for c in columns), t, frames[row]))
                     for row in range(len(topics))]
+        elif self.batch:  # the messages end to end, as one blob
+            self.writer.write_packed(topics, ODOMETRY, *cdr.odometry_packed(*columns, t, frames), t_ns,
+                                     qos.ODOM_QOS)
+            return
         else:
             data = cdr.odometry(*columns, t, frames)
         self._put_many(topics, ODOMETRY, data, t_ns, qos.ODOM_QOS)
@@ -164,9 +168,13 @@ class EngineBag:
         self._wait_for_room(len(topics) + due)
         if self.encoder == "rclpy":
             data = [serialize_message(codecs.twist_stamped(commands[row], t)) for row in range(len(topics))]
+            self._put_many(topics, TWIST, data, t_ns, qos.COMMAND_QOS)
+        elif self.batch and topics:
+            self.writer.write_packed(topics, TWIST, *cdr.twist_stamped_packed(commands[:len(topics)], t), t_ns,
+                                     qos.COMMAND_QOS)
         else:
             data = cdr.twist_stamped(commands[:len(topics)], t) if topics else []
-        self._put_many(topics, TWIST, data, t_ns, qos.COMMAND_QOS)
+            self._put_many(topics, TWIST, data, t_ns, qos.COMMAND_QOS)
         target = self.target if target is None else target
         edges = _edges(adjacency, len(topics))
         args = (t, ids, positions, zone, target, attacker_position, self.attacker_radius, edges, w_food,
