@@ -123,8 +123,9 @@ def random_states(rng: np.random.Generator, n: int) -> tuple[np.ndarray, ...]:
     euler = rng.uniform(-np.pi, np.pi, (n, 3)) * np.array([1.0, 0.5, 1.0])
     rates = rng.normal(0.0, 2.0, (n, 3))
     special = min(n, 4)  # exact zeros, a level vehicle, huge and tiny values
-    velocity[:special] = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1e-300, -1e300, 5e-324], [-0.0, 0.0, -0.0]][:special]
-    euler[:special] = [[0.0, 0.0, 0.0], [0.0, 0.0, np.pi], [np.pi, -np.pi / 2, -np.pi], [-0.0, 0.0, 1e-17]][:special]
+    if special:
+        velocity[:special] = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1e-300, -1e300, 5e-324], [-0.0, 0.0, -0.0]][:special]
+        euler[:special] = [[0.0, 0.0, 0.0], [0.0, 0.0, np.pi], [np.pi, -np.pi / 2, -np.pi], [-0.0, 0.0, 1e-17]][:special]
     return position, velocity, euler, rates
 
 
@@ -611,3 +612,215 @@ def test_edges_by_words_are_the_nonzero_pairs(n):
     for edges in (engine_bag._edges, engine_bag._edges_by_words):
         with pytest.raises(ValueError):
             edges(np.zeros((3, 4), bool), 3)
+
+
+# ----------------------------------------------------------------------------------------------
+# packed encoders (the messages end to end) and the compiled Odometry pass, against the list encoders / oracles
+
+def split_blob(blob: bytes, lengths: np.ndarray) -> list[bytes]:
+    assert lengths.dtype == np.int64 and int(lengths.sum()) == len(blob) and (lengths > 0).all()
+    ends = np.cumsum(lengths).tolist()
+    return [blob[a:b] for a, b in zip([0, *ends][:len(ends)], ends, strict=True)]
+
+
+def fleet_frames(rng: np.random.Generator, n: int, attackers: int = 0) -> list[str]:
+    """Child frames of a fleet with ids of every width (in order, then shuffled half the time), then attackers'."""
+    ids = np.sort(rng.choice(20_000, n, replace=False)) if n else np.zeros(0, dtype=int)
+    if rng.random() < 0.5:
+        rng.shuffle(ids)
+    return ([names.base_link(int(k)) for k in ids]
+            + [names.attacker_base_link(j) for j in range(attackers)])
+
+
+@pytest.mark.parametrize("n", [0, 1, 2, 27, 1000])
+@pytest.mark.parametrize("seed", range(2))
+def test_odometry_packed_is_the_list_encoder_and_serialize_message(n, seed):
+    """Split by its lengths, the blob is cdr.odometry's messages (mixed id widths, attackers' frames, one stamp or
+    one per row, one child frame for all), and each is serialize_message of the codecs' message."""
+    rng = np.random.default_rng(1000 * seed + n)
+    position, velocity, euler, rates = random_states(rng, n)
+    if seed:  # a kinematic fleet: no attitude, no body rates
+        euler[:], rates[:] = 0.0, 0.0
+    attackers = min(n, 3)
+    children = fleet_frames(rng, n - attackers, attackers)
+    stamps = rng.uniform(0.0, 4000.0, n).round(rng.integers(0, 10))
+    for stamp in (96.2, stamps, codecs.stamp_from_seconds(12.5)):
+        for frames in (children, "uav_7/base_link"):
+            for frame in (names.WORLD_FRAME, "ab"):
+                blob, lengths = cdr.odometry_packed(position, velocity, euler, rates, stamp, frames, frame)
+                assert len(lengths) == n
+                ours = split_blob(blob, lengths)
+                assert ours == cdr.odometry(position, velocity, euler, rates, stamp, frames, frame)
+    blob, lengths = cdr.odometry_packed(position, velocity, euler, rates, stamps, children)
+    for i, message in enumerate(split_blob(blob, lengths)):
+        if n < 100 or i % 37 == 0 or i >= n - attackers:
+            assert_encodes(message, codecs.odometry_from_state(position[i], velocity[i], euler[i], rates[i],
+                                                               stamps[i], children[i]))
+
+
+def test_odometry_packed_copies_runs_or_masks_and_rejects_bad_input():
+    """Few runs of equal-length headers are copied run by run, many (alternating widths) through the mask:
+    both the list encoder's bytes. Bad input raises as cdr.odometry does."""
+    rng = np.random.default_rng(3)
+    n = 500
+    position, velocity, euler, rates = random_states(rng, n)
+    ordered = [names.base_link(k) for k in range(n)]
+    alternating = [names.base_link(7 if k % 2 else 1234) for k in range(n)]
+    for frames, masked in ((ordered, False), (alternating, True), (FRAMES * 3, False)):
+        rows = len(frames)
+        args = (position[:rows], velocity[:rows], euler[:rows], rates[:rows], 1.25, frames)
+        layout = cdr._odometry_layout(names.WORLD_FRAME, tuple(frames), rows)
+        assert (layout.runs is None) == masked
+        assert split_blob(*cdr.odometry_packed(*args)) == cdr.odometry(*args)
+    ones, zeros = np.ones((2, 3)), np.zeros((2, 3))
+    for bad in ((ones, np.ones((3, 3)), zeros, zeros, 1.0, "f"), (ones, ones, zeros, zeros, 1.0, ["f"]),
+                (ones, ones, zeros, zeros, -1.0, "f"), (ones, ones, zeros, zeros, [1.0], "f"),
+                (ones, ones, zeros, zeros, 1.0, "a\x00b"), (ones, ones, zeros, zeros, float("nan"), "f")):
+        for encoder in (cdr.odometry, cdr.odometry_packed):
+            with pytest.raises(ValueError):
+                encoder(*bad)
+
+
+@pytest.mark.parametrize("n", [0, 1, 27, 1000])
+def test_twist_stamped_packed_is_the_list_encoder_and_serialize_message(n):
+    rng = np.random.default_rng(200 + n)
+    v = rng.normal(0.0, 10.0, (n, 3))
+    v[:2] = np.array([[0.0, -0.0, 5e-324], [np.nan, np.inf, -1e308]])[:min(n, 2)]
+    stamps = rng.uniform(0.0, 1e5, n)
+    for stamp in (7.0, stamps, codecs.stamp_from_seconds(3.5)):
+        for frame in (names.WORLD_FRAME, *FRAMES[:6]):
+            blob, lengths = cdr.twist_stamped_packed(v, stamp, frame)
+            assert len(lengths) == n
+            assert split_blob(blob, lengths) == cdr.twist_stamped(v, stamp, frame)
+    for i, message in enumerate(split_blob(*cdr.twist_stamped_packed(v, stamps))):
+        if i >= 2 and (n < 100 or i % 37 == 0):
+            assert_encodes(message, codecs.twist_stamped(v[i], stamps[i]))
+    with pytest.raises(ValueError):
+        cdr.twist_stamped_packed(v, np.ones(n + 1))
+
+
+def test_stamp_rows_are_the_per_row_stamps():
+    """The vectorised stamps are stamp_bytes of each (floats, ints, NumPy scalars, Times, rounding ties) and
+    refuse what it refuses."""
+    rng = np.random.default_rng(9)
+    floats = np.concatenate([rng.uniform(0.0, 2**31 - 1, 500), rng.uniform(0.0, 10.0, 500).round(9),
+                             [0.0, -0.0, 0.5e-9, 1.5e-9, 2.5e-9, 1e-9, 0.2, 96.2, 2**31 - 1.0, 2**31 - 1e-6,
+                              5e-324, 4.9999999995]])
+    cases = [floats, floats.tolist(), floats[500:1000].astype(np.float32), rng.integers(0, 2**31, 50),
+             [int(x) for x in rng.integers(0, 2**31, 50)], [np.float32(1.1), 2, np.int64(3)],
+             [codecs.stamp_from_seconds(x) for x in floats[:20]], [True, False]]
+    for stamps in cases:
+        ours = cdr._stamp_rows(stamps, len(stamps))
+        assert ours.shape == (len(stamps), 8)
+        assert ours.tobytes() == b"".join(cdr._row_stamps(stamps, len(stamps)))
+    for one in (3.25, 7, np.float64(1.5), codecs.stamp_from_seconds(2.0)):
+        assert cdr._stamp_rows(one, 4).tobytes() == cdr.stamp_bytes(one)
+    assert cdr._stamp_rows([], 0).shape == (0, 8)
+    for bad in ([1.0, -1e-12], [np.nan], [np.inf], [2.0**31], [2**31 - 0.4e-9], [1e300], [2**40]):
+        with pytest.raises(ValueError):
+            cdr._stamp_rows(bad, len(bad))
+        with pytest.raises((ValueError, OverflowError)):  # stamp_parts: int(round(inf)) for 1e300 s
+            cdr._row_stamps(bad, len(bad))
+    with pytest.raises(ValueError):
+        cdr._stamp_rows([1.0, 2.0], 3)
+
+
+def extreme_states(rng: np.random.Generator, n: int) -> tuple[np.ndarray, ...]:
+    """States with angles of every size (±0, multiples of π, huge, subnormal) and velocities up to 1e300."""
+    position, velocity, euler, rates = random_states(rng, n)
+    pick = rng.integers(0, 6, (n, 3))
+    choices = [rng.uniform(-1e3, 1e3, (n, 3)), rng.choice([0.0, -0.0], (n, 3)),
+               rng.integers(-8, 9, (n, 3)) * np.pi / 2, rng.uniform(-1e17, 1e17, (n, 3)),
+               rng.choice([5e-324, -5e-324, 1e-310, 2.2e-308], (n, 3)), euler]
+    euler = np.choose(pick, choices)
+    with np.errstate(over="ignore", invalid="ignore"):  # some rows overflow to inf (and inf * 0 = NaN)
+        velocity = velocity * 10.0 ** rng.integers(-300, 300, (n, 1)) * (rng.random((n, 3)) < 0.9)
+    return position, velocity, euler, rates
+
+
+@pytest.mark.parametrize("n", [0, 1, 2, 27, 1000])
+def test_odometry_fields_is_its_oracle_bit_for_bit(n):
+    """The compiled pass gives the oracle's doubles (bit patterns, so signs of zero too) on random and extreme
+    states, kinematic zeros, zero columns, strided inputs; with a non-finite value it gives the oracle's too."""
+    rng = np.random.default_rng(n)
+    for round_ in range(6):
+        position, velocity, euler, rates = (random_states if round_ < 2 else extreme_states)(rng, n)
+        if round_ == 1:
+            euler[:] = rng.choice([0.0, -0.0], (n, 3))
+        if round_ == 3:
+            euler[:, :2] = 0.0
+        if round_ == 4:  # strided columns of a wider state
+            wide = rng.normal(0.0, 3.0, (n, 12))
+            position, velocity, euler, rates = wide[:, 0:3], wide[:, 3:6], wide[:, 6:9], wide[:, 9:12]
+        if round_ == 5 and n:  # non-finite values: the oracle's NaN patterns
+            for column in (position, velocity, euler, rates):
+                column[rng.random((n, 3)) < 0.05] = rng.choice([np.nan, np.inf, -np.inf])
+        ours = cdr.odometry_fields(position, velocity, euler, rates)
+        oracle = cdr.odometry_fields_oracle(position, velocity, euler, rates)
+        assert ours.shape == oracle.shape == (n, cdr.ODOMETRY_DOUBLES)
+        assert ours.tobytes() == oracle.tobytes()  # the bit patterns: signs of zero and NaN payloads too
+        assert np.array_equal(ours, oracle, equal_nan=True)
+        blob, lengths = cdr.odometry_packed(position, velocity, euler, rates, 1.0, "c")
+        assert split_blob(blob, lengths) == cdr.odometry(position, velocity, euler, rates, 1.0, "c")
+
+
+def test_odometry_fields_takes_the_compiled_pass_unless_something_is_not_finite(monkeypatch):
+    rng = np.random.default_rng(4)
+    state = random_states(rng, 50)
+    expected = cdr.odometry_fields_oracle(*state)
+    calls = []
+    oracle = cdr.odometry_fields_oracle
+    monkeypatch.setattr(cdr, "odometry_fields_oracle", lambda *a: calls.append(1) or oracle(*a))
+    assert cdr.odometry_fields(*state).tobytes() == expected.tobytes() and not calls
+    state[1][7, 2] = np.nan
+    assert cdr.odometry_fields(*state).tobytes() == oracle(*state).tobytes() and calls == [1]
+
+
+def test_trigonometry_skips_only_exact_zeros():
+    """NumPy's cos(±0) = 1 and sin(±0) = ±0 (what _cos_sin relies on), and _cos_sin is np.cos / np.sin bit for bit
+    with any columns zero, subnormal or NaN."""
+    zeros = np.array([0.0, -0.0])
+    assert np.cos(zeros).tolist() == [1.0, 1.0] and np.signbit(np.sin(zeros)).tolist() == [False, True]
+    rng = np.random.default_rng(8)
+    for n in (0, 1, 5, 1000):
+        for mask in range(64):
+            angles = rng.uniform(-10.0, 10.0, (n, 6))
+            for j in range(6):
+                if mask >> j & 1:
+                    angles[:, j] = rng.choice([0.0, -0.0, 5e-324, np.nan], n, p=[0.5, 0.47, 0.02, 0.01]) \
+                        if j % 2 else rng.choice([0.0, -0.0], n)
+            cos, sin = cdr._cos_sin(angles)
+            assert cos.tobytes() == np.cos(angles).tobytes() and sin.tobytes() == np.sin(angles).tobytes()
+
+
+def test_engine_bag_batches_write_packed_blobs(tmp_path, monkeypatch):
+    """With batch (the default) the odometry and commands go to write_packed, one blob a step each; the bag is
+    the per-message one's (batch=False), record for record."""
+    from fishuav_msgs_py.recording import BagWriter
+
+    packed = []
+    original = BagWriter.write_packed
+    monkeypatch.setattr(BagWriter, "write_packed",
+                        lambda self, topics, type_name, *a, **k: packed.append(type_name)
+                        or original(self, topics, type_name, *a, **k))
+    ids = np.array([0, 5, 12, 130, 7])
+    n = len(ids)
+    bags = {}
+    for batch in (True, False):
+        rng = np.random.default_rng(12)
+        bag = EngineBag(tmp_path / f"bag_{batch}", 10.0, np.zeros(3), batch=batch)
+        for step in range(3):
+            t = 0.1 * step
+            state = dict(zip(("position", "velocity", "euler", "body_rates"), random_states(rng, n), strict=True))
+            attacker = (rng.normal(0.0, 9.0, (2, 3)), rng.normal(0.0, 1.0, (2, 3)))
+            bag.write_state(t, ids, state, attacker)
+            adjacency = rng.random((n, n)) < 0.5
+            bag.write_decisions(t, ids, rng.normal(0.0, 3.0, (n, 3)), state["position"], np.ones(n, dtype=int),
+                                adjacency | adjacency.T, state["position"] + 1.0, None, attacker[0])
+        bag.close()
+        bags[batch] = bag_records(tmp_path / f"bag_{batch}")
+        if batch:
+            assert packed == [cdr.ODOMETRY, cdr.TWIST_STAMPED] * 3
+            packed.clear()
+    assert not packed
+    assert bags[True] == bags[False] and len(bags[True][1]) == 3 * (1 + 7 + 5 + 1)

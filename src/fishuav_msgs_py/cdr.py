@@ -28,6 +28,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import struct
+import threading
 from collections.abc import Sequence
 from functools import lru_cache
 from typing import Any
@@ -126,7 +127,8 @@ def _stamp_rows(stamp: Any, n: int) -> np.ndarray:
     bad = ~(np.isfinite(t) & (t >= 0.0))
     if bad.any():
         raise ValueError(f"stamp must be finite and non-negative, got {numbers[bad][0]!r}")
-    scaled = t * 1e9
+    with np.errstate(over="ignore"):  # beyond 2^62 ns is refused below
+        scaled = t * 1e9
     too_late = scaled >= 2.0**62
     total_ns = np.rint(np.where(too_late, 0.0, scaled)).astype(np.int64)
     sec, nanosec = np.divmod(total_ns, 1_000_000_000)
@@ -316,9 +318,13 @@ def odometry_packed(position_enu: np.ndarray, velocity_enu: np.ndarray, euler_fl
     The messages differ in length with their child frame ids ("uav_7/base_link", "uav_123/base_link"), so each
     is built right-aligned in a row of one (N, W) byte matrix: the doubles fill the same 8-aligned columns of
     every row (written through a float64 view by :func:`odometry_fields`' pass), the header (encapsulation,
-    stamp, frame ids) ends where they begin, and the bytes left of each message are dropped by one boolean mask.
-    The matrix template, the stamp positions and the mask are built once per (frame id, child frame ids)
-    (:func:`_odometry_layout`; the bag's fleet is the same step after step)."""
+    stamp, frame ids) ends where they begin, and the messages are copied out run by run (rows of one header
+    length; or, for many short runs, by one boolean mask). The matrix with its strings, the stamp positions and
+    the runs are built once per (frame id, child frame ids) (:func:`_odometry_layout`; the bag's fleet is the
+    same step after step), and each call writes only the stamps and the 13 non-zero doubles of every row into
+    the layout's own matrix and copies the messages into its own output buffer: fresh arrays of N × 700 bytes
+    every step cost more in page faults than the encoding (on this project's machines: 1.5 ms against 0.15 at
+    N = 1000)."""
     position = _rows(position_enu, None, "position_enu")
     n = len(position)
     velocity, euler, rates = (_rows(a, n, name) for a, name in ((velocity_enu, "velocity_enu"),
@@ -332,24 +338,26 @@ def odometry_packed(position_enu: np.ndarray, velocity_enu: np.ndarray, euler_fl
             raise ValueError(f"{len(children)} child_frame_ids for {n} messages")
     stamps = _stamp_rows(stamp, n)
     layout = _odometry_layout(str(frame_id), children, n)
-    matrix = layout.template.copy()
-    flat = matrix.reshape(-1)
-    flat[layout.stamp_at] = stamps
-    _fill_odometry(matrix.view("<f8"), layout.doubles_at // 8, position, velocity, euler, rates)
-    if layout.runs is None:
-        return flat[layout.keep].tobytes(), layout.lengths
-    out = np.empty(int(layout.lengths.sum()), dtype=np.uint8)
-    for first, end, start, offset in layout.runs:
-        out[offset:offset + (end - first) * (layout.width - start)].reshape(end - first, -1)[:] = \
-            matrix[first:end, start:]
-    return out.tobytes(), layout.lengths
+    with layout.lock:  # the matrix and the output buffer are the layout's, reused call after call
+        matrix, out = layout.matrix, layout.out
+        flat = matrix.reshape(-1)
+        flat[layout.stamp_at] = stamps
+        _fill_odometry(matrix.view("<f8"), layout.doubles_at // 8, position, velocity, euler, rates)
+        if layout.runs is None:
+            return flat[layout.keep].tobytes(), layout.lengths
+        for first, end, start, offset in layout.runs:
+            out[offset:offset + (end - first) * (layout.width - start)].reshape(end - first, -1)[:] = \
+                matrix[first:end, start:]
+        return out.tobytes(), layout.lengths
 
 
 @dataclasses.dataclass(frozen=True)
 class _OdometryLayout:
     """Where N Odometry messages of given frame ids sit in :func:`odometry_packed`'s (N, W) byte matrix."""
 
-    template: np.ndarray  # (N, W) uint8: encapsulation and frame-id strings in place, stamps and doubles zero
+    matrix: np.ndarray  # (N, W) uint8: encapsulation and frame-id strings in place; stamps, doubles per call
+    out: np.ndarray  # (sum of lengths,) uint8: the messages end to end, per call
+    lock: threading.Lock  # held while a call writes matrix and out
     doubles_at: int  # the column of every row's first double (a multiple of 8; W = doubles_at + 680)
     width: int  # W
     stamp_at: np.ndarray  # (N, 8) flat indices of the stamps' bytes
@@ -383,7 +391,7 @@ def _odometry_layout(frame_id: str, children: str | tuple[str, ...], n: int) -> 
     stamp_at = (np.arange(n, dtype=np.int64) * width + starts + HEADER_SIZE)[:, None] + np.arange(8)
     keep = (np.arange(width)[None, :] >= starts[:, None]).reshape(-1)
     lengths = width - starts
-    for array in (template, stamp_at, keep, lengths):
+    for array in (stamp_at, keep, lengths):
         array.flags.writeable = False
     firsts = np.flatnonzero(np.diff(starts, prepend=-1)) if n else np.zeros(0, dtype=np.int64)
     runs = None
@@ -391,7 +399,8 @@ def _odometry_layout(frame_id: str, children: str | tuple[str, ...], n: int) -> 
         ends = [*firsts[1:].tolist(), n][:len(firsts)]
         offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)[firsts]
         runs = tuple(zip(firsts.tolist(), ends, starts[firsts].tolist(), offsets.tolist(), strict=True))
-    return _OdometryLayout(template, doubles_at, width, stamp_at, keep, lengths, runs)
+    out = np.zeros(int(lengths.sum()), dtype=np.uint8)
+    return _OdometryLayout(template, out, threading.Lock(), doubles_at, width, stamp_at, keep, lengths, runs)
 
 
 # ----------------------------------------------------------------------------------------------
