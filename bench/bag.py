@@ -29,9 +29,10 @@ Part 5, the CSV writers alone on the steps of a real run (the ``write_step`` cal
 
 Part 6 (``--old SRC``: a ``src`` directory of another checkout), the encoders of one step, old source against
   new, interleaved in this one process on the scenes of a run: ``scene_marker_array`` (the scene's bytes
-  from the validated scene), ``_edges`` (the adjacency's pairs), ``odometry`` + ``twist_stamped``; per step,
-  best of the rounds, and the bytes compared. The old ``cdr.py`` and ``engine/bag.py`` are loaded under other
-  module names (the rest, e.g. ``markers.py``, is this checkout's).
+  from the validated scene), ``_edges`` (the adjacency's pairs), ``odometry`` + ``twist_stamped`` (the lists,
+  then this checkout's ``*_packed`` blobs against the old source's packed ones or, without, its lists); per
+  step, best of the rounds, and the bytes compared. ``--cases`` picks the runs (default a). The old ``cdr.py``
+  and ``engine/bag.py`` are loaded under other module names (the rest, e.g. ``markers.py``, is this checkout's).
 
 Cases: (a) evade N=27 dynamic seed 2 (T_max, ends at the target after ~96 s); (b) forage N=1000 kinematic, 60 s.
 The machine may be shared: compare ratios within one run; CPU time is the steadier figure.
@@ -145,9 +146,15 @@ def encode_rows(n: int, rng: np.random.Generator, repeat: int) -> list[dict[str,
         new_scene.path.add(s.target)
         _, new_scene.shown, _ = engine_bag.scene_marker_array(s, new_scene.target_path, new_scene.shown)
 
+    level = np.zeros_like(euler)  # a kinematic fleet's attitude
     cases = [
         ("nav_msgs/Odometry", n, odom_old, lambda: cdr.odometry(position, velocity, euler, rates, t, frames)),
+        ("nav_msgs/Odometry packed", n, odom_old,
+         lambda: cdr.odometry_packed(position, velocity, euler, rates, t, frames)),
+        ("nav_msgs/Odometry packed, level", n, odom_old,
+         lambda: cdr.odometry_packed(position, velocity, level, rates, t, frames)),
         ("geometry_msgs/TwistStamped", n, twist_old, lambda: cdr.twist_stamped(commands, t)),
+        ("geometry_msgs/TwistStamped packed", n, twist_old, lambda: cdr.twist_stamped_packed(commands, t)),
         ("rosgraph_msgs/Clock", 1, lambda: serialize_message(Clock(clock=codecs.stamp_from_seconds(t))),
          lambda: cdr.clock(t)),
         (f"MarkerArray ({len(edges)} edges)", 1, scene_old, scene_new),
@@ -409,18 +416,29 @@ def old_part(old_src: Path, key: str, steps: int, rounds: int) -> list[dict[str,
     def edges(bag: Any) -> Callable[[], None]:
         return lambda: [bag._edges(adjacency, n) for _, adjacency, n, *_ in recorded]
 
-    def odometry(codec: Any) -> Callable[[], None]:
+    def odometry(codec: Any, packed: bool = False) -> Callable[[], None]:
+        """The step's odometry and commands as EngineBag encodes them (``packed``: the blobs of write_packed,
+        where ``codec`` has them)."""
+        packed = packed and hasattr(codec, "odometry_packed")
+        odom = codec.odometry_packed if packed else codec.odometry
+        twist = codec.twist_stamped_packed if packed else codec.twist_stamped
+
         def run() -> None:
             for _, _, _, commands, t, state, frames in recorded:
-                codec.odometry(state["position"], state["velocity"], state["euler"], state["body_rates"], t, frames)
-                codec.twist_stamped(commands, t)
+                odom(state["position"], state["velocity"], state["euler"], state["body_rates"], t, frames)
+                twist(commands, t)
         return run
 
-    for _, _, _, _commands, t, state, frames in recorded[:5]:
+    for _, _, _, commands, t, state, frames in recorded[:5]:
         columns = (state["position"], state["velocity"], state["euler"], state["body_rates"], t, frames)
         assert old_cdr.odometry(*columns) == cdr.odometry(*columns)
+        for blob, lengths, messages in (cdr.odometry_packed(*columns) + (old_cdr.odometry(*columns),),
+                                        cdr.twist_stamped_packed(commands, t) + (old_cdr.twist_stamped(commands, t),)):
+            ends = np.cumsum(lengths).tolist()
+            assert [blob[a:b] for a, b in zip([0, *ends][:len(ends)], ends, strict=True)] == messages
     pairs = {"scene_marker_array": (scenes(old_bag), scenes(engine_bag)), "_edges": (edges(old_bag), edges(engine_bag)),
-             "odometry + twist_stamped": (odometry(old_cdr), odometry(cdr))}
+             "odometry + twist_stamped": (odometry(old_cdr), odometry(cdr)),
+             "the same, packed (new)": (odometry(old_cdr, packed=True), odometry(cdr, packed=True))}
     best: dict[tuple[str, str], float] = {}
     for _ in range(rounds):
         for name, (old, new) in pairs.items():
@@ -477,7 +495,8 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="fewer repeats, case (a) only in part 3")
     parser.add_argument("--parts", default="1,2,3")
-    parser.add_argument("--cases", default=None, help="part 3 cases, e.g. a,b (default a,b; --quick: a)")
+    parser.add_argument("--cases", default=None,
+                        help="part 3 cases, e.g. a,b (default a,b; --quick: a); part 6: default a")
     parser.add_argument("--skip-old", action="store_true", help="part 3 without the message-object bag (slow)")
     parser.add_argument("--rounds", type=int, default=None, help="part 3 rounds (default 2; --quick 1)")
     parser.add_argument("--marker-every", type=int, default=None, metavar="K",
@@ -518,7 +537,8 @@ def main() -> int:
     if 6 in parts:
         if args.old is None:
             parser.error("part 6 needs --old SRC")
-        out["old"] = old_part(args.old, "a", 60 if args.quick else 200, rounds)
+        out["old"] = [row for key in (args.cases or "a").split(",")
+                      for row in old_part(args.old, key, 60 if args.quick else 200, rounds)]
         print_table("\nstep encoders, old source / new (µs per step, best of rounds, interleaved; bytes compared)",
                     f"{'case':28s} {'encoder':26s} {'old µs':>9} {'new µs':>9} {'speedup':>8}", out["old"], old_line)
     if args.json:

@@ -123,9 +123,10 @@ def random_states(rng: np.random.Generator, n: int) -> tuple[np.ndarray, ...]:
     euler = rng.uniform(-np.pi, np.pi, (n, 3)) * np.array([1.0, 0.5, 1.0])
     rates = rng.normal(0.0, 2.0, (n, 3))
     special = min(n, 4)  # exact zeros, a level vehicle, huge and tiny values
-    if special:
-        velocity[:special] = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1e-300, -1e300, 5e-324], [-0.0, 0.0, -0.0]][:special]
-        euler[:special] = [[0.0, 0.0, 0.0], [0.0, 0.0, np.pi], [np.pi, -np.pi / 2, -np.pi], [-0.0, 0.0, 1e-17]][:special]
+    velocity[:special] = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1e-300, -1e300, 5e-324],
+                                   [-0.0, 0.0, -0.0]])[:special]
+    euler[:special] = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, np.pi], [np.pi, -np.pi / 2, -np.pi],
+                                [-0.0, 0.0, 1e-17]])[:special]
     return position, velocity, euler, rates
 
 
@@ -824,3 +825,16 @@ def test_engine_bag_batches_write_packed_blobs(tmp_path, monkeypatch):
             packed.clear()
     assert not packed
     assert bags[True] == bags[False] and len(bags[True][1]) == 3 * (1 + 7 + 5 + 1)
+
+
+def test_cdr_imports_numba_only_where_odometry_is_encoded():
+    """The compiled pass is imported at the first Odometry, not with the module (which adds no numba import of
+    its own to what imports it)."""
+    import subprocess
+    import sys
+
+    code = ("import sys; import fishuav_msgs_py.cdr; "
+            "assert 'numba' not in sys.modules, 'numba imported'; "
+            "import numpy as np; fishuav_msgs_py.cdr.odometry_fields(*[np.ones((1, 3))] * 4); "
+            "assert 'numba' in sys.modules")
+    subprocess.run([sys.executable, "-c", code], check=True)

@@ -233,7 +233,8 @@ def _fill_odometry(out: np.ndarray, column: int, position: np.ndarray, velocity:
     halves[:, :3] = euler
     np.divide(euler, 2, out=halves[:, 3:])
     cos_h, sin_h = _cos_sin(halves)
-    if not odometry_rows(position, velocity, rates, cos_h, sin_h, out, column):
+    contiguous = (np.ascontiguousarray(a) for a in (position, velocity, rates))  # one compiled signature
+    if not odometry_rows(*contiguous, cos_h, sin_h, out, column):
         out[:, column:column + ODOMETRY_DOUBLES] = odometry_fields_oracle(position, velocity, euler, rates)
 
 
