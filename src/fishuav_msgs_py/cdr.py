@@ -11,6 +11,11 @@ engine's own step. The functions here take arrays and return the serialised mess
   vectorised over the rows);
 - :func:`twist_stamped` — ``geometry_msgs/msg/TwistStamped`` of N world velocity commands
   (:func:`fishuav_msgs_py.codecs.twist_stamped`);
+- :func:`odometry_packed` / :func:`twist_stamped_packed` — the same N messages end to end in one ``bytes`` with
+  their lengths (for :meth:`fishuav_msgs_py.recording.BagWriter.write_packed`), built as byte matrices with no
+  Python per message; the list functions are their oracles. The Odometry doubles (:func:`odometry_fields`) come
+  from a compiled row pass (:mod:`fishuav_msgs_py.cdr_kernels`, imported at the first call) between NumPy's own
+  sines and cosines, :func:`odometry_fields_oracle` being the NumPy columns it replaced;
 - :class:`CdrBuffer` with :meth:`~CdrBuffer.marker` and :meth:`~CdrBuffer.marker_block` — a
   ``visualization_msgs/msg/MarkerArray`` written marker by marker, or a block of M markers without points
   (spheres, cubes) at once.
