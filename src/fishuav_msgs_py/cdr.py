@@ -367,7 +367,7 @@ class _OdometryLayout:
     doubles_at: int  # the column of every row's first double (a multiple of 8; W = doubles_at + 680)
     width: int  # W
     stamp_at: np.ndarray  # (N, 8) flat indices of the stamps' bytes
-    keep: np.ndarray  # (N W,) bool: the messages' bytes
+    keep: np.ndarray | None  # (N W,) bool: the messages' bytes (only without runs)
     lengths: np.ndarray  # (N,) int64, read-only
     runs: tuple[tuple[int, int, int, int], ...] | None  # (first row, end row, start column, blob offset) of each
     # maximal run of rows with one header length, copied as one block; None: too many runs, ``keep`` is used
@@ -395,16 +395,18 @@ def _odometry_layout(frame_id: str, children: str | tuple[str, ...], n: int) -> 
         joined = b"".join(heads[row] for row in group.tolist())
         template[group, doubles_at - size:doubles_at] = np.frombuffer(joined, dtype=np.uint8).reshape(-1, size)
     stamp_at = (np.arange(n, dtype=np.int64) * width + starts + HEADER_SIZE)[:, None] + np.arange(8)
-    keep = (np.arange(width)[None, :] >= starts[:, None]).reshape(-1)
     lengths = width - starts
-    for array in (stamp_at, keep, lengths):
-        array.flags.writeable = False
     firsts = np.flatnonzero(np.diff(starts, prepend=-1)) if n else np.zeros(0, dtype=np.int64)
-    runs = None
+    runs, keep = None, None
     if len(firsts) <= MAX_BLOCK_RUNS:
         ends = [*firsts[1:].tolist(), n][:len(firsts)]
         offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)[firsts]
         runs = tuple(zip(firsts.tolist(), ends, starts[firsts].tolist(), offsets.tolist(), strict=True))
+    else:
+        keep = (np.arange(width)[None, :] >= starts[:, None]).reshape(-1)
+        keep.flags.writeable = False
+    for array in (stamp_at, lengths):
+        array.flags.writeable = False
     out = np.zeros(int(lengths.sum()), dtype=np.uint8)
     return _OdometryLayout(template, out, threading.Lock(), doubles_at, width, stamp_at, keep, lengths, runs)
 
