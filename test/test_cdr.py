@@ -740,9 +740,10 @@ def extreme_states(rng: np.random.Generator, n: int) -> tuple[np.ndarray, ...]:
 
 
 @pytest.mark.parametrize("n", [0, 1, 2, 27, 1000])
-def test_odometry_fields_is_its_oracle_bit_for_bit(n):
+def test_odometry_fields_is_its_oracle_bit_for_bit(n, monkeypatch):
     """The compiled pass gives the oracle's doubles (bit patterns, so signs of zero too) on random and extreme
     states, kinematic zeros, zero columns, strided inputs; with a non-finite value it gives the oracle's too."""
+    monkeypatch.setattr(cdr, "COMPILED_ODOMETRY_MIN_ROWS", 1)  # the compiled pass for every size
     rng = np.random.default_rng(n)
     for round_ in range(6):
         position, velocity, euler, rates = (random_states if round_ < 2 else extreme_states)(rng, n)
@@ -766,15 +767,20 @@ def test_odometry_fields_is_its_oracle_bit_for_bit(n):
 
 
 def test_odometry_fields_takes_the_compiled_pass_unless_something_is_not_finite(monkeypatch):
+    """From COMPILED_ODOMETRY_MIN_ROWS rows the compiled pass (the oracle only for a non-finite value); below it
+    the oracle."""
     rng = np.random.default_rng(4)
-    state = random_states(rng, 50)
+    n = cdr.COMPILED_ODOMETRY_MIN_ROWS
+    state = random_states(rng, n)
     expected = cdr.odometry_fields_oracle(*state)
     calls = []
     oracle = cdr.odometry_fields_oracle
-    monkeypatch.setattr(cdr, "odometry_fields_oracle", lambda *a: calls.append(1) or oracle(*a))
+    monkeypatch.setattr(cdr, "odometry_fields_oracle", lambda *a: calls.append(len(a[0])) or oracle(*a))
     assert cdr.odometry_fields(*state).tobytes() == expected.tobytes() and not calls
     state[1][7, 2] = np.nan
-    assert cdr.odometry_fields(*state).tobytes() == oracle(*state).tobytes() and calls == [1]
+    assert cdr.odometry_fields(*state).tobytes() == oracle(*state).tobytes() and calls == [n]
+    small = [column[:n - 1] for column in state]
+    assert cdr.odometry_fields(*small).tobytes() == oracle(*small).tobytes() and calls == [n, n - 1]
 
 
 def test_trigonometry_skips_only_exact_zeros():
@@ -833,8 +839,10 @@ def test_cdr_imports_numba_only_where_odometry_is_encoded():
     import subprocess
     import sys
 
-    code = ("import sys; import fishuav_msgs_py.cdr; "
+    code = ("import sys; import fishuav_msgs_py.cdr as cdr; "
             "assert 'numba' not in sys.modules, 'numba imported'; "
-            "import numpy as np; fishuav_msgs_py.cdr.odometry_fields(*[np.ones((1, 3))] * 4); "
+            "import numpy as np; cdr.odometry_fields(*[np.ones((cdr.COMPILED_ODOMETRY_MIN_ROWS - 1, 3))] * 4); "
+            "assert 'numba' not in sys.modules, 'numba imported for a small fleet'; "
+            "cdr.odometry_fields(*[np.ones((cdr.COMPILED_ODOMETRY_MIN_ROWS, 3))] * 4); "
             "assert 'numba' in sys.modules")
     subprocess.run([sys.executable, "-c", code], check=True)

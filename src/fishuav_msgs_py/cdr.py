@@ -14,8 +14,9 @@ engine's own step. The functions here take arrays and return the serialised mess
 - :func:`odometry_packed` / :func:`twist_stamped_packed` — the same N messages end to end in one ``bytes`` with
   their lengths (for :meth:`fishuav_msgs_py.recording.BagWriter.write_packed`), built as byte matrices with no
   Python per message; the list functions are their oracles. The Odometry doubles (:func:`odometry_fields`) come
-  from a compiled row pass (:mod:`fishuav_msgs_py.cdr_kernels`, imported at the first call) between NumPy's own
-  sines and cosines, :func:`odometry_fields_oracle` being the NumPy columns it replaced;
+  from a compiled row pass (:mod:`fishuav_msgs_py.cdr_kernels`, imported at the first call with 64 rows or
+  more) between NumPy's own sines and cosines, :func:`odometry_fields_oracle` being the NumPy columns it
+  replaced;
 - :class:`CdrBuffer` with :meth:`~CdrBuffer.marker` and :meth:`~CdrBuffer.marker_block` — a
   ``visualization_msgs/msg/MarkerArray`` written marker by marker, or a block of M markers without points
   (spheres, cubes) at once.
@@ -226,11 +227,20 @@ def odometry_fields(position_enu: np.ndarray, velocity_enu: np.ndarray, euler_fl
     return out
 
 
+COMPILED_ODOMETRY_MIN_ROWS = 64  # rows from which the compiled pass is used (below: the NumPy oracle)
+# Below that the pass saves microseconds, and it would cost a process that has not run numba yet (the forked bag
+# child of an N = 27 run, a UAV node) about 0.75 s of CPU for numba's first dispatch.
+
+
 def _fill_odometry(out: np.ndarray, column: int, position: np.ndarray, velocity: np.ndarray, euler: np.ndarray,
                    rates: np.ndarray) -> None:
     """Write the Odometry doubles of the (N, 3) rows into ``out[:, column:column + 85]`` (float64, its covariance
-    columns already zero): the compiled pass, or the oracle's values if anything is not finite."""
+    columns already zero): the compiled pass from :data:`COMPILED_ODOMETRY_MIN_ROWS` rows, else (or if anything
+    is not finite) the oracle's values."""
     if not len(position):
+        return
+    if len(position) < COMPILED_ODOMETRY_MIN_ROWS:
+        out[:, column:column + ODOMETRY_DOUBLES] = odometry_fields_oracle(position, velocity, euler, rates)
         return
     from fishuav_msgs_py.cdr_kernels import odometry_rows  # noqa: PLC0415 (numba: only where odometry is encoded)
 

@@ -30,7 +30,8 @@ def warm_up(every_path: bool = False) -> None:
 
     ``every_path`` (``dev.py test``, before the tests): also the kernels only larger fleets, several attackers
     or no attacker reach (the sparse Laplacian from N = 151, pair buffers that grow, the decide pass for
-    K = 3 and K = 0, the compiled CSV text), so that no test pays a first compile.
+    K = 3 and K = 0, the compiled CSV text, the bag's compiled Odometry pass), so that no test pays a first
+    compile.
     """
     from fishuav_swarm.config import load_config  # noqa: PLC0415
     from fishuav_swarm.engine.reference import ReferenceEngine  # noqa: PLC0415
@@ -44,6 +45,7 @@ def warm_up(every_path: bool = False) -> None:
             for _ in range(2):
                 engine.step()
         _warm_up_csv_text()
+        _warm_up_bag_odometry()
 
 
 def _warm_up_csv_text() -> None:
@@ -57,6 +59,17 @@ def _warm_up_csv_text() -> None:
     trajectory_lines(["0.2"], np.zeros(2, dtype=np.int64), np.array([0, 1]), np.array([True, False]),
                      np.array([1, 0]), floats, np.isnan(floats))
     float_text(floats)
+
+
+def _warm_up_bag_odometry() -> None:
+    """The bag's compiled Odometry pass (``fishuav_msgs_py.cdr_kernels``, fleets of 64 UAVs or more): only the
+    reference run's bag child calls it, so only ``every_path`` compiles it here."""
+    import numpy as np  # noqa: PLC0415
+
+    from fishuav_msgs_py import cdr  # noqa: PLC0415
+
+    rows = np.ones((cdr.COMPILED_ODOMETRY_MIN_ROWS, 3))
+    cdr.odometry_fields(rows, rows, rows, rows)
 
 
 def process_name(argv: list[str]) -> str:
