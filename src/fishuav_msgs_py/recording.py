@@ -339,7 +339,7 @@ class _Topic:
     qos: list[dict[str, Any]]
     type_hash: str
     channel_id: int = -1
-    count: int = 0
+    slot: int = -1  # where its message count is in BagWriter's count array
 
 
 @dataclasses.dataclass(frozen=True)
@@ -349,6 +349,18 @@ class _Batch:
     topics: Sequence[str]
     type_name: str
     data: Sequence[bytes]
+    log_time: int
+    publish_time: int
+
+
+@dataclasses.dataclass(frozen=True)
+class _PackedBatch:
+    """Messages of one type and one time laid end to end (:meth:`BagWriter.write_packed`): one queue item."""
+
+    topics: Sequence[str]
+    type_name: str
+    blob: bytes
+    lengths: np.ndarray
     log_time: int
     publish_time: int
 
@@ -395,6 +407,10 @@ class BulkMcapWriter(McapWriter):
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         self._index_parts: list[tuple[np.ndarray, int, np.ndarray]] = []  # the chunk's (channels, log time, offsets)
+        # messages per channel id not yet added into the statistics' channel_message_counts (which holds every
+        # channel that has a message, in order of its first message, as Writer.add_message inserts them)
+        self._pending_counts = np.zeros(64, dtype=np.int64)
+        self._counted = np.zeros(64, dtype=bool)  # channels already keys of channel_message_counts
 
     def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int = 0) -> None:
         """``Writer.add_message`` (through :meth:`add_messages`, so the chunk's message index stays whole)."""
@@ -419,10 +435,8 @@ class BulkMcapWriter(McapWriter):
         stats.message_start_time = log_time if stats.message_count == 0 else min(log_time, stats.message_start_time)
         stats.message_end_time = max(log_time, stats.message_end_time)
         stats.message_count += n
-        counts = stats.channel_message_counts
-        for channel in channel_ids:
-            counts[channel] += 1
         channels = np.asarray(channel_ids, dtype=np.int64)
+        self._count_channels(channels)
         header = np.empty(n, dtype=_MESSAGE_HEADER)
         header["opcode"] = int(Opcode.MESSAGE)
         lengths = np.fromiter(map(len, data), dtype=np.int64, count=n)
@@ -456,6 +470,100 @@ class BulkMcapWriter(McapWriter):
             done = stop
             if buffer.tell() > limit:
                 self._Writer__finalize_chunk()
+
+    def add_packed(self, channel_ids: np.ndarray, log_time: int, blob: Any, lengths: np.ndarray,
+                   sequences: np.ndarray, publish_time: int | None = None) -> None:
+        """:meth:`add_messages` of messages laid end to end in ``blob`` (message i: the ``lengths[i]`` bytes after
+        the first ``lengths[:i].sum()``): the same bytes, with the records of a chunk's share of the batch built
+        in one buffer by NumPy (headers and bodies copied by rows of equal length), no Python work a message."""
+        publish_time = log_time if publish_time is None else publish_time
+        lengths = np.asarray(lengths, dtype=np.int64).reshape(-1)
+        n = len(lengths)
+        channels = np.asarray(channel_ids, dtype=np.int64).reshape(-1)
+        sequences = np.asarray(sequences, dtype=np.int64).reshape(-1)
+        if not (len(channels) == len(sequences) == n):
+            raise ValueError("channel_ids, lengths and sequences must have the same length")
+        body = np.frombuffer(blob, dtype=np.uint8)
+        if int(lengths.sum()) != len(body) or (lengths < 0).any():
+            raise ValueError(f"message lengths add up to {int(lengths.sum())} bytes, the blob has {len(body)}")
+        body_ends = np.cumsum(lengths)
+        builder = self._Writer__chunk_builder
+        if builder is None:
+            starts = (body_ends - lengths).tolist()
+            data = bytes(blob)
+            for channel, start, end, sequence in zip(channels.tolist(), starts, body_ends.tolist(),
+                                                     sequences.tolist(), strict=True):
+                McapWriter.add_message(self, channel, log_time, data[start:end], publish_time, sequence)
+            return
+        if not n:
+            return
+        stats = self._Writer__statistics
+        stats.message_start_time = log_time if stats.message_count == 0 else min(log_time, stats.message_start_time)
+        stats.message_end_time = max(log_time, stats.message_end_time)
+        stats.message_count += n
+        self._count_channels(channels)
+        header = np.empty(n, dtype=_MESSAGE_HEADER)
+        header["opcode"] = int(Opcode.MESSAGE)
+        header["length"] = 22 + lengths
+        header["channel"] = channels
+        header["sequence"] = sequences
+        header["log_time"] = log_time
+        header["publish_time"] = publish_time
+        header_bytes = header.view(np.uint8).reshape(n, _MESSAGE_HEADER.itemsize)
+        record_ends = np.cumsum(31 + lengths)  # from the batch's first record
+        limit = self._Writer__chunk_size
+        done = 0
+        while done < n:
+            buffer = builder.record_writer._buffer
+            start = buffer.tell()
+            base = int(record_ends[done - 1]) if done else 0
+            ends = start + record_ends[done:] - base
+            # Writer.add_message finalises the chunk after the message that overfills it
+            stop = done + min(int(np.searchsorted(ends, limit, side="right")) + 1, n - done)
+            if builder.num_messages == 0:
+                builder.message_start_time = log_time
+            else:
+                builder.message_start_time = min(builder.message_start_time, log_time)
+            builder.message_end_time = max(builder.message_end_time, log_time)
+            body_start = int(body_ends[done - 1]) if done else 0
+            buffer.write(_message_records(header_bytes[done:stop], body[body_start:int(body_ends[stop - 1])],
+                                          lengths[done:stop]))
+            offsets = np.concatenate([[start], ends[:stop - done - 1]])
+            self._index_parts.append((channels[done:stop], log_time, offsets))
+            builder.num_messages += stop - done
+            done = stop
+            if buffer.tell() > limit:
+                self._Writer__finalize_chunk()
+
+    def _count_channels(self, channels: np.ndarray) -> None:
+        """Count a batch's messages per channel: new channels become keys of the statistics' counts now (in order
+        of first message), the numbers are added at :meth:`finish` (:meth:`_settle_counts`)."""
+        top = int(channels.max()) + 1 if len(channels) else 0
+        if top > len(self._pending_counts):
+            size = max(top, 2 * len(self._pending_counts))
+            self._pending_counts = np.concatenate([self._pending_counts,
+                                                   np.zeros(size - len(self._pending_counts), dtype=np.int64)])
+            self._counted = np.concatenate([self._counted, np.zeros(size - len(self._counted), dtype=bool)])
+        fresh = channels[~self._counted[channels]]
+        if len(fresh):
+            counts = self._Writer__statistics.channel_message_counts
+            _, first = np.unique(fresh, return_index=True)
+            for channel in fresh[np.sort(first)].tolist():
+                counts[channel] += 0  # the key, where Writer.add_message would insert it
+            self._counted[fresh] = True
+        self._pending_counts[:top] += np.bincount(channels, minlength=top)
+
+    def _settle_counts(self) -> None:
+        """Add the counted messages into the statistics' ``channel_message_counts``."""
+        counts = self._Writer__statistics.channel_message_counts
+        for channel in np.flatnonzero(self._pending_counts).tolist():
+            counts[channel] += int(self._pending_counts[channel])
+        self._pending_counts[:] = 0
+
+    def finish(self) -> None:
+        """``Writer.finish``, the per-channel message counts settled first."""
+        self._settle_counts()
+        super().finish()
 
     def _Writer__finalize_chunk(self) -> None:  # noqa: N802 (overrides Writer.__finalize_chunk)
         """``Writer.__finalize_chunk``: the chunk record, then its message indexes (from the arrays, one block),
@@ -507,10 +615,73 @@ class BulkMcapWriter(McapWriter):
         builder.reset()
 
 
+def _message_records(headers: np.ndarray, body: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """Message records, each ``headers[i]`` (31 bytes) then its ``lengths[i]`` bytes of ``body``, end to end, as
+    one uint8 array: run by run of equal lengths, a run copied as the two column blocks of a 2-D view (few runs
+    in a fleet's messages), else by one scatter of the headers and one of the bodies
+    (:func:`_message_records_oracle` is the join of the pieces)."""
+    n = len(lengths)
+    size = _MESSAGE_HEADER.itemsize
+    out = np.empty(size * n + len(body), dtype=np.uint8)
+    if not n:
+        return out
+    cuts = np.flatnonzero(np.diff(lengths)) + 1
+    if len(cuts) < 32 or len(cuts) * 8 < n:
+        bounds = [0, *cuts.tolist(), n]
+        record_at = np.concatenate([[0], np.cumsum(size + lengths)]).tolist()
+        body_at = np.concatenate([[0], np.cumsum(lengths)]).tolist()
+        for a, b in zip(bounds[:-1], bounds[1:], strict=True):
+            length = int(lengths[a])
+            rows = out[record_at[a]:record_at[b]].reshape(b - a, size + length)
+            rows[:, :size] = headers[a:b]
+            rows[:, size:] = body[body_at[a]:body_at[b]].reshape(b - a, length)
+        return out
+    record_starts = np.concatenate([[0], np.cumsum(size + lengths)[:-1]])
+    is_header = np.zeros(len(out), dtype=bool)
+    header_at = (record_starts[:, None] + np.arange(size)).reshape(-1)
+    is_header[header_at] = True
+    out[header_at] = headers.reshape(-1)
+    out[~is_header] = body
+    return out
+
+
+def _message_records_oracle(headers: np.ndarray, body: np.ndarray, lengths: np.ndarray) -> bytes:
+    """:func:`_message_records` one message at a time."""
+    parts, at = [], 0
+    for header, length in zip(headers, lengths.tolist(), strict=True):
+        parts += [header.tobytes(), body[at:at + length].tobytes()]
+        at += length
+    return b"".join(parts)
+
+
+_SINGLE_INDEX = np.dtype([("opcode", "u1"), ("length", "<u8"), ("channel", "<u2"), ("records", "<u4"),
+                          ("log_time", "<u8"), ("offset", "<u8")])  # a MessageIndex record of one message
+
+
 def _message_indexes(parts: list[tuple[np.ndarray, int, np.ndarray]]) -> tuple[bytes, np.ndarray, np.ndarray]:
     """A chunk's MessageIndex records as ``ChunkBuilder`` makes them: one per channel, in order of the channel's
     first message, each with its messages' (log time, offset) in order. Returns the bytes, the channels in
-    order and where each record starts in the bytes."""
+    order and where each record starts in the bytes.
+
+    The common case of a fleet's chunk, every channel with one message in it, is one structured array of
+    one-message records in message order; any other goes to :func:`_message_indexes_general` (which gives the
+    same for that case too: the tests compare them)."""
+    channels = np.concatenate([c for c, _, _ in parts])
+    if len(channels) == 0 or int(np.bincount(channels).max()) > 1:
+        return _message_indexes_general(parts)
+    records = np.empty(len(channels), dtype=_SINGLE_INDEX)
+    records["opcode"] = int(Opcode.MESSAGE_INDEX)
+    records["length"] = 6 + 16
+    records["channel"] = channels
+    records["records"] = 16
+    records["log_time"] = np.concatenate([np.full(len(c), t, dtype=np.int64) for c, t, _ in parts])
+    records["offset"] = np.concatenate([o for _, _, o in parts])
+    return records.tobytes(), channels, _SINGLE_INDEX.itemsize * np.arange(len(channels), dtype=np.int64)
+
+
+def _message_indexes_general(parts: list[tuple[np.ndarray, int, np.ndarray]]) -> tuple[bytes, np.ndarray,
+                                                                                         np.ndarray]:
+    """:func:`_message_indexes` of any chunk (channels with several messages, in any order)."""
     channels = np.concatenate([c for c, _, _ in parts])
     times = np.concatenate([np.full(len(c), t, dtype=np.int64) for c, t, _ in parts])
     offsets = np.concatenate([o for _, _, o in parts])
@@ -608,6 +779,9 @@ class BagWriter:
         self._held: list[Any] = []
         self._known_topics: set[str] = set()  # topics announced to the thread (caller side)
         self._topics: dict[tuple[str, str], _Topic] = {}  # writer-thread side
+        self._message_counts = np.zeros(64, dtype=np.int64)  # per _Topic.slot: its messages (= its last sequence)
+        self._batch_topics: dict[tuple[str, tuple[str, ...]], tuple[list[_Topic], np.ndarray, np.ndarray, bool]] = {}
+        self._declared_lists: set[tuple[str, ...]] = set()  # topic lists of write_many/write_packed all declared
         self._schemas: dict[str, int] = {}
         self._dropped: dict[str, int] = {}
         self._drop_lock = threading.Lock()
@@ -686,21 +860,55 @@ class BagWriter:
                 self._count_drop(topic)
             return False
         type_name = normalize_type_name(type_name)
-        known = self._known_topics
-        for topic in topics:
-            if topic not in known:
-                self.add_topic(topic, type_name, qos)
+        topics = self._declare_all(topics, type_name, qos)
         log_time = int(log_time_ns)
         publish_time = log_time if publish_time_ns is None else int(publish_time_ns)
         data = [d if isinstance(d, bytes) else bytes(d) for d in data]
-        self._put(_Batch(list(topics), type_name, data, log_time, publish_time))
+        self._put(_Batch(topics, type_name, data, log_time, publish_time))
         return True
+
+    def _declare_all(self, topics: Sequence[str], type_name: str, qos: Any) -> tuple[str, ...]:
+        """Declare the topics of a batch not declared yet (a list seen before is skipped whole); the topics as a
+        tuple (the queue item's own copy, and the writer thread's cache key)."""
+        names = tuple(topics)
+        if names not in self._declared_lists:
+            known = self._known_topics
+            for topic in names:
+                if topic not in known:
+                    self.add_topic(topic, type_name, qos)
+            if len(self._declared_lists) >= 256:
+                self._declared_lists.clear()
+            self._declared_lists.add(names)
+        return names
 
     def write_packed(self, topics: Sequence[str], type_name: str, blob: bytes, lengths: np.ndarray,
                      log_time_ns: int, qos: Any = None, *, publish_time_ns: int | None = None) -> bool:
         """:meth:`write_many` of messages laid end to end in ``blob``: message i is the ``lengths[i]`` bytes after
         the first ``lengths[:i].sum()`` (``sum(lengths) == len(blob)``). The same bag as ``write_many`` of the
-        split messages; the bulk encoders (:mod:`fishuav_msgs_py.cdr`) make one blob a step."""
+        split messages (:meth:`_write_packed_oracle`), queued as one item that the writer thread adds with
+        :meth:`BulkMcapWriter.add_packed`; the bulk encoders (:mod:`fishuav_msgs_py.cdr`) make one blob a step."""
+        lengths = np.array(lengths, dtype=np.int64).reshape(-1)  # a copy: the caller may reuse its array
+        if len(lengths) != len(topics):
+            raise ValueError(f"{len(topics)} topics for {len(lengths)} message lengths")
+        if int(lengths.sum()) != len(blob) or (lengths < 0).any():
+            raise ValueError(f"message lengths add up to {int(lengths.sum())} bytes, the blob has {len(blob)}")
+        if self._closing or not len(topics):
+            return not len(topics)
+        if self._failed or self._queue.qsize() >= self.queue_size:
+            for topic in topics:
+                self._count_drop(topic)
+            return False
+        type_name = normalize_type_name(type_name)
+        names = self._declare_all(topics, type_name, qos)
+        log_time = int(log_time_ns)
+        publish_time = log_time if publish_time_ns is None else int(publish_time_ns)
+        data = blob if isinstance(blob, bytes) else bytes(blob)
+        self._put(_PackedBatch(names, type_name, data, lengths, log_time, publish_time))
+        return True
+
+    def _write_packed_oracle(self, topics: Sequence[str], type_name: str, blob: bytes, lengths: np.ndarray,
+                             log_time_ns: int, qos: Any = None, *, publish_time_ns: int | None = None) -> bool:
+        """:meth:`write_packed` as :meth:`write_many` of the messages split out of ``blob`` (the tests' oracle)."""
         lengths = np.asarray(lengths, dtype=np.int64).reshape(-1)
         if len(lengths) != len(topics):
             raise ValueError(f"{len(topics)} topics for {len(lengths)} message lengths")
@@ -739,8 +947,9 @@ class BagWriter:
     def counts(self) -> dict[str, int]:
         """Messages written to the bag per topic (final after :meth:`close`)."""
         out: dict[str, int] = {}
+        counts = self._message_counts
         for info in list(self._topics.values()):
-            out[info.name] = out.get(info.name, 0) + info.count
+            out[info.name] = out.get(info.name, 0) + int(counts[info.slot])
         return out
 
     @property
@@ -863,7 +1072,7 @@ class BagWriter:
 
     def _handle(self, item: Any) -> bool:
         """Write one queued item; True if a message went into the current chunk."""
-        if isinstance(item, _Batch):
+        if isinstance(item, _Batch | _PackedBatch):
             return self._handle_batch(item)
         if isinstance(item, _Group):
             dirty = False
@@ -883,8 +1092,9 @@ class BagWriter:
             return False
         try:
             info = self._register(topic, type_name, None, None)
-            info.count += 1
-            self._mcap.add_message(info.channel_id, log_time, data, publish_time, sequence=info.count)
+            sequence = int(self._message_counts[info.slot]) + 1
+            self._message_counts[info.slot] = sequence
+            self._mcap.add_message(info.channel_id, log_time, data, publish_time, sequence=sequence)
         except Exception as exc:
             self._fail(exc)
             self._count_drop(topic)
@@ -894,20 +1104,28 @@ class BagWriter:
         self._max_time = log_time if self._max_time is None else max(self._max_time, log_time)
         return True
 
-    def _handle_batch(self, batch: _Batch) -> bool:
-        """Write one :class:`_Batch`; True if it went into the current chunk."""
+    def _handle_batch(self, batch: _Batch | _PackedBatch) -> bool:
+        """Write one :class:`_Batch` or :class:`_PackedBatch`; True if it went into the current chunk."""
         if self._failed:
             for topic in batch.topics:
                 self._count_drop(topic)
             return False
         try:
-            infos = [self._register(topic, batch.type_name, None, None) for topic in batch.topics]
-            sequences = []
-            for info in infos:
-                info.count += 1
-                sequences.append(info.count)
-            self._mcap.add_messages([info.channel_id for info in infos], batch.log_time, batch.data, sequences,
-                                    batch.publish_time)
+            infos, channel_ids, slots, distinct = self._batch_channels(batch.topics, batch.type_name)
+            counts = self._message_counts
+            if distinct:
+                sequences = counts[slots] + 1
+                counts[slots] = sequences
+            else:  # a topic twice in the batch: its sequence numbers go up message by message
+                sequences = np.empty(len(slots), dtype=np.int64)
+                for i, slot in enumerate(slots.tolist()):
+                    counts[slot] += 1
+                    sequences[i] = counts[slot]
+            if isinstance(batch, _PackedBatch):
+                self._mcap.add_packed(channel_ids, batch.log_time, batch.blob, batch.lengths, sequences,
+                                      batch.publish_time)
+            else:
+                self._mcap.add_messages(channel_ids, batch.log_time, batch.data, sequences, batch.publish_time)
         except Exception as exc:
             self._fail(exc)
             for topic in batch.topics:
@@ -918,6 +1136,22 @@ class BagWriter:
         self._min_time = log_time if self._min_time is None else min(self._min_time, log_time)
         self._max_time = log_time if self._max_time is None else max(self._max_time, log_time)
         return True
+
+    def _batch_channels(self, topics: tuple[str, ...], type_name: str) -> tuple[list[_Topic], np.ndarray,
+                                                                                np.ndarray, bool]:
+        """The topics of a batch (registered in order if new), their channel ids and count slots as arrays, and
+        whether no topic is there twice: kept per topic list, so a fleet's step after step costs one lookup."""
+        key = (type_name, topics)
+        entry = self._batch_topics.get(key)
+        if entry is None:
+            infos = [self._register(topic, type_name, None, None) for topic in topics]
+            slots = np.array([info.slot for info in infos], dtype=np.int64)
+            channel_ids = np.array([info.channel_id for info in infos], dtype=np.int64)
+            entry = (infos, channel_ids, slots, len(set(slots.tolist())) == len(slots))
+            if len(self._batch_topics) >= 256:
+                self._batch_topics.clear()
+            self._batch_topics[key] = entry
+        return entry
 
     def _register(self, topic: str, type_name: str, qos: Any, type_hash: str | None) -> _Topic:
         key = (topic, type_name)
@@ -940,7 +1174,10 @@ class BagWriter:
             type_name=type_name,
             qos=_qos_list(qos),
             type_hash=type_description_hash(type_name) if type_hash is None else type_hash,
+            slot=len(self._topics),
         )
+        if info.slot >= len(self._message_counts):
+            self._message_counts = np.concatenate([self._message_counts, np.zeros_like(self._message_counts)])
         info.channel_id = self._mcap.register_channel(
             topic=topic,
             message_encoding=SERIALIZATION_FORMAT,
@@ -956,7 +1193,8 @@ class BagWriter:
     def _bag_information(self) -> dict[str, Any]:
         start = self._min_time or 0
         duration = 0 if self._min_time is None else self._max_time - self._min_time
-        count = sum(t.count for t in self._topics.values())
+        counts = self._message_counts
+        count = sum(int(counts[t.slot]) for t in self._topics.values())
         custom = dict(self.custom_data)
         dropped = self.dropped
         custom["dropped_messages"] = str(sum(dropped.values()))
@@ -977,7 +1215,7 @@ class BagWriter:
                         "offered_qos_profiles": t.qos,
                         "type_description_hash": t.type_hash,
                     },
-                    "message_count": t.count,
+                    "message_count": int(counts[t.slot]),
                 }
                 for t in self._topics.values()
             ],
