@@ -39,6 +39,7 @@ import atexit
 import contextlib
 import dataclasses
 import importlib
+import io
 import json
 import logging
 import os
@@ -463,7 +464,7 @@ class BulkMcapWriter(McapWriter):
             parts: list[bytes] = [b""] * (2 * (stop - done))
             parts[0::2] = [raw[i * size:(i + 1) * size] for i in range(done, stop)]
             parts[1::2] = data[done:stop]
-            buffer.write(b"".join(parts))
+            buffer.writelines(parts)  # each piece copied once, no joined copy of them all
             offsets = np.concatenate([[start], ends[:stop - done - 1]])
             self._index_parts.append((channels[done:stop], log_time, offsets))
             builder.num_messages += stop - done
@@ -526,8 +527,8 @@ class BulkMcapWriter(McapWriter):
                 builder.message_start_time = min(builder.message_start_time, log_time)
             builder.message_end_time = max(builder.message_end_time, log_time)
             body_start = int(body_ends[done - 1]) if done else 0
-            buffer.write(_message_records(header_bytes[done:stop], body[body_start:int(body_ends[stop - 1])],
-                                          lengths[done:stop]))
+            _write_records(buffer, header_bytes[done:stop], body[body_start:int(body_ends[stop - 1])],
+                           lengths[done:stop])
             offsets = np.concatenate([[start], ends[:stop - done - 1]])
             self._index_parts.append((channels[done:stop], log_time, offsets))
             builder.num_messages += stop - done
@@ -567,12 +568,32 @@ class BulkMcapWriter(McapWriter):
 
     def _Writer__finalize_chunk(self) -> None:  # noqa: N802 (overrides Writer.__finalize_chunk)
         """``Writer.__finalize_chunk``: the chunk record, then its message indexes (from the arrays, one block),
-        then its chunk index."""
+        then its chunk index.
+
+        The chunk's bytes are read in place, through a view of the chunk builder's buffer, which is then
+        rewound and kept for the next chunk rather than replaced by a new one (``ChunkBuilder.reset``): a chunk
+        of a megabyte no longer allocates, faults in and frees a megabyte. What lies past the buffer's position
+        is left over from earlier chunks and never read (every read stops at ``tell()``)."""
         builder = self._Writer__chunk_builder
         if not builder or builder.num_messages == 0:
             return
+        buffer = builder.record_writer._buffer
+        whole = buffer.getbuffer()
+        chunk_data = whole[:buffer.tell()]
+        try:
+            self._write_chunk(builder, chunk_data)
+        finally:
+            chunk_data.release()
+            whole.release()
+        builder.message_end_time = 0  # ChunkBuilder.reset, the buffer kept
+        builder.message_indices.clear()
+        builder.message_start_time = 0
+        builder.num_messages = 0
+        buffer.seek(0)
+
+    def _write_chunk(self, builder: Any, chunk_data: memoryview) -> None:
+        """The Chunk record of ``chunk_data``, its message indexes and its chunk index."""
         self._Writer__statistics.chunk_count += 1
-        chunk_data = builder.end()
         compression_type = self._Writer__compression
         if compression_type == CompressionType.LZ4:
             import lz4.frame  # noqa: PLC0415
@@ -612,29 +633,34 @@ class BulkMcapWriter(McapWriter):
         chunk_index.message_index_length = records.count
         self._Writer__flush()
         self._Writer__chunk_indices.append(chunk_index)
-        builder.reset()
 
 
-def _message_records(headers: np.ndarray, body: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+def _message_records(headers: np.ndarray, body: np.ndarray, lengths: np.ndarray,
+                     out: np.ndarray | None = None) -> np.ndarray:
     """Message records, each ``headers[i]`` (31 bytes) then its ``lengths[i]`` bytes of ``body``, end to end, as
-    one uint8 array: run by run of equal lengths, a run copied as the two column blocks of a 2-D view (few runs
-    in a fleet's messages), else by one scatter of the headers and one of the bodies
-    (:func:`_message_records_oracle` is the join of the pieces)."""
+    one uint8 array (``out``, of ``31 * len(lengths) + len(body)`` bytes, if given): run by run of equal lengths,
+    a run copied as the two column blocks of a 2-D view (few runs in a fleet's messages), else by one scatter of
+    the headers and one of the bodies (:func:`_message_records_oracle` is the join of the pieces)."""
     n = len(lengths)
     size = _MESSAGE_HEADER.itemsize
-    out = np.empty(size * n + len(body), dtype=np.uint8)
+    if out is None:
+        out = np.empty(size * n + len(body), dtype=np.uint8)
+    elif out.shape != (size * n + len(body),):
+        raise ValueError(f"out has {out.shape} bytes for {size * n + len(body)}")
     if not n:
         return out
     cuts = np.flatnonzero(np.diff(lengths)) + 1
     if len(cuts) < 32 or len(cuts) * 8 < n:
         bounds = [0, *cuts.tolist(), n]
-        record_at = np.concatenate([[0], np.cumsum(size + lengths)]).tolist()
-        body_at = np.concatenate([[0], np.cumsum(lengths)]).tolist()
-        for a, b in zip(bounds[:-1], bounds[1:], strict=True):
-            length = int(lengths[a])
-            rows = out[record_at[a]:record_at[b]].reshape(b - a, size + length)
+        run_lengths = lengths[bounds[:-1]]
+        run_sizes = np.diff(bounds)
+        body_at = [0, *np.cumsum(run_sizes * run_lengths).tolist()]
+        record_at = [0, *np.cumsum(run_sizes * (size + run_lengths)).tolist()]
+        for r, length in enumerate(run_lengths.tolist()):
+            a, b = bounds[r], bounds[r + 1]
+            rows = out[record_at[r]:record_at[r + 1]].reshape(b - a, size + length)
             rows[:, :size] = headers[a:b]
-            rows[:, size:] = body[body_at[a]:body_at[b]].reshape(b - a, length)
+            rows[:, size:] = body[body_at[r]:body_at[r + 1]].reshape(b - a, length)
         return out
     record_starts = np.concatenate([[0], np.cumsum(size + lengths)[:-1]])
     is_header = np.zeros(len(out), dtype=bool)
@@ -643,6 +669,25 @@ def _message_records(headers: np.ndarray, body: np.ndarray, lengths: np.ndarray)
     out[header_at] = headers.reshape(-1)
     out[~is_header] = body
     return out
+
+
+def _write_records(buffer: io.BytesIO, headers: np.ndarray, body: np.ndarray, lengths: np.ndarray) -> None:
+    """Append :func:`_message_records` to ``buffer`` (at its end), built in the buffer's own memory: the buffer
+    grows by the records' size first (zero-filled), then they are written into it through ``getbuffer``, with
+    no array of their own to allocate and copy over."""
+    start = buffer.tell()
+    total = _MESSAGE_HEADER.itemsize * len(lengths) + len(body)
+    if not total:
+        return
+    buffer.seek(start + total - 1)
+    buffer.write(b"\0")
+    view = buffer.getbuffer()
+    try:
+        target = np.frombuffer(view, dtype=np.uint8, count=total, offset=start)
+        _message_records(headers, body, lengths, out=target)
+    finally:
+        target = None  # noqa: F841 (the array's hold on the view goes before the view is released)
+        view.release()
 
 
 def _message_records_oracle(headers: np.ndarray, body: np.ndarray, lengths: np.ndarray) -> bytes:
