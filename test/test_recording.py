@@ -437,7 +437,8 @@ def _random_batches(seed: int, channels: int = 7, batches: int = 60):
 @pytest.mark.parametrize("chunk_size", [1, 1000, 4096, 1024 * 1024])
 @pytest.mark.parametrize("compression", ["none", "zstd", "lz4"])
 @pytest.mark.parametrize("data_crcs", [False, True])
-def test_bulk_mcap_writer_writes_the_bytes_of_add_message(tmp_path, chunk_size, compression, data_crcs):
+@pytest.mark.parametrize("bulk_call", ["add_messages", "add_packed"])
+def test_bulk_mcap_writer_writes_the_bytes_of_add_message(tmp_path, chunk_size, compression, data_crcs, bulk_call):
     import io
 
     from mcap.writer import Writer as McapWriter
@@ -460,7 +461,11 @@ def test_bulk_mcap_writer_writes_the_bytes_of_add_message(tmp_path, chunk_size, 
             sequence += len(ids)
             if i % 9 == 4:  # a single message in between, through add_message on both sides
                 writer.add_message(3, log_time, b"single", log_time + 1, sequence=99)
-            if bulk:
+            if bulk and bulk_call == "add_packed":
+                lengths = np.array([len(p) for p in payloads], dtype=np.int64)
+                writer.add_packed(np.array(ids, dtype=np.int64), log_time, b"".join(payloads), lengths,
+                                  np.array(sequences, dtype=np.int64), log_time + 5)
+            elif bulk:
                 writer.add_messages(ids, log_time, payloads, sequences, log_time + 5)
             else:
                 for c, d, s in zip(ids, payloads, sequences, strict=True):
@@ -473,6 +478,117 @@ def test_bulk_mcap_writer_writes_the_bytes_of_add_message(tmp_path, chunk_size, 
     assert len(files[0]) > 10_000
     with pytest.raises(ValueError):
         BulkMcapWriter(io.BytesIO()).add_messages([1, 2], 0, [b""], [0, 1])
+    with pytest.raises(ValueError, match="same length"):
+        BulkMcapWriter(io.BytesIO()).add_packed(np.array([1, 2]), 0, b"ab", np.array([1, 1]), np.array([0]))
+    with pytest.raises(ValueError, match="lengths add up"):
+        BulkMcapWriter(io.BytesIO()).add_packed(np.array([1, 2]), 0, b"abc", np.array([1, 1]), np.array([0, 1]))
+
+
+@pytest.mark.parametrize("use_chunking", [True, False])
+def test_add_packed_of_fleets_gives_the_bytes_of_add_message(use_chunking):
+    """A fleet's batches (lengths in runs, random lengths, empty messages, channels twice in a batch, channels
+    first seen in the middle of the run), chunks ending inside batches: the file of mcap's own writer."""
+    import io
+
+    from mcap.writer import Writer as McapWriter
+
+    from fishuav_msgs_py.recording import BulkMcapWriter
+
+    rng = np.random.default_rng(7)
+    batches = []
+    for step in range(40):
+        n = int(rng.choice([0, 1, 3, 64, 257]))
+        kind = step % 4
+        if kind == 0:  # runs of equal lengths, as the bulk encoders make them
+            lengths = np.sort(rng.choice([0, 76, 724, 732], n))
+        elif kind == 1:  # every length different: the scatter path
+            lengths = rng.integers(0, 90, n)
+        elif kind == 2:
+            lengths = np.zeros(n, dtype=np.int64)
+        else:
+            lengths = rng.integers(0, 3, n) * 40
+        channels = rng.integers(1, 12 + step, n)  # new channels appear as the run goes on
+        if kind == 3 and n > 1:
+            channels[-1] = channels[0]  # a channel twice in the batch
+        batches.append((channels, 10_000 + 1000 * step - int(rng.integers(0, 3000)), lengths.astype(np.int64)))
+    for chunk_size in (1, 500, 20_000, 1 << 20):
+        files = []
+        for packed in (False, True):
+            stream = io.BytesIO()
+            writer = (BulkMcapWriter if packed else McapWriter)(stream, chunk_size=chunk_size,
+                                                                use_chunking=use_chunking)
+            writer.start(profile="ros2", library="test")
+            schema = writer.register_schema("std_msgs/msg/String", "ros2msg", b"string data")
+            registered = 0
+            sequence = 0
+            for step, (channels, log_time, lengths) in enumerate(batches):
+                while registered < int(channels.max(initial=0)):
+                    registered += 1
+                    writer.register_channel(f"/t{registered}", "cdr", schema, {})
+                blob = np.random.default_rng(step).integers(0, 256, int(lengths.sum()), dtype=np.uint8).tobytes()
+                sequences = np.arange(sequence, sequence + len(channels))
+                sequence += len(channels)
+                if packed:
+                    writer.add_packed(channels, log_time, blob, lengths, sequences, log_time + 7)
+                else:
+                    at = 0
+                    for c, length, s in zip(channels.tolist(), lengths.tolist(), sequences.tolist(), strict=True):
+                        writer.add_message(c, log_time, blob[at:at + length], log_time + 7, sequence=s)
+                        at += length
+                if step == 17:
+                    writer.flush()
+            writer.finish()
+            files.append(stream.getvalue())
+        assert files[0] == files[1], chunk_size
+
+
+def test_message_records_and_indexes_match_their_oracles():
+    import io
+
+    from fishuav_msgs_py.recording import (
+        _MESSAGE_HEADER,
+        _message_indexes,
+        _message_indexes_general,
+        _message_records,
+        _message_records_oracle,
+        _write_records,
+    )
+
+    rng = np.random.default_rng(3)
+    cases = [np.zeros(0, dtype=np.int64), np.array([0]), np.array([5]), np.zeros(9, dtype=np.int64),
+             np.full(33, 724), np.repeat([724, 732, 76], [9, 90, 1]), rng.integers(0, 50, 301),
+             rng.integers(0, 2, 64) * 13, np.repeat(np.arange(40), 3)]
+    for lengths in cases:
+        lengths = lengths.astype(np.int64)
+        headers = rng.integers(0, 256, (len(lengths), _MESSAGE_HEADER.itemsize), dtype=np.uint8)
+        body = rng.integers(0, 256, int(lengths.sum()), dtype=np.uint8)
+        expected = _message_records_oracle(headers, body, lengths)
+        assert _message_records(headers, body, lengths).tobytes() == expected
+        for stale in (0, 3, len(expected) + 100):  # a kept buffer: old bytes past its position
+            buffer = io.BytesIO(b"\xee" * stale)
+            buffer.seek(min(stale, 3))
+            _write_records(buffer, headers, body, lengths)
+            assert buffer.tell() == min(stale, 3) + len(expected)
+            assert buffer.getvalue()[min(stale, 3):buffer.tell()] == expected
+    with pytest.raises(ValueError, match="out has"):
+        _message_records(headers, body, lengths, out=np.empty(3, dtype=np.uint8))
+
+    def parts_of(channel_lists):
+        at, parts = 0, []
+        for k, channels in enumerate(channel_lists):
+            channels = np.asarray(channels, dtype=np.int64)
+            offsets = at + np.cumsum(rng.integers(31, 900, len(channels)))
+            at = int(offsets[-1]) if len(channels) else at
+            parts.append((channels, 1000 * k + int(rng.integers(0, 99)), offsets))
+        return parts
+
+    fleets = [[[1]], [[3, 1, 2]], [rng.permutation(np.arange(1, 2001))[:1500], [2500, 2501]], [[], [4, 5]],
+              [[1, 2, 3], [1, 2, 3]], [[7, 7]], [rng.integers(1, 30, 200)], [[5, 6], [], [6, 1]]]
+    for channel_lists in fleets:
+        parts = parts_of(channel_lists)
+        fast, general = _message_indexes(parts), _message_indexes_general(parts)
+        assert fast[0] == general[0]
+        assert np.array_equal(fast[1], general[1]) and np.array_equal(fast[2], general[2])
 
 
 def _bag_messages(bag: Path) -> list[tuple]:
@@ -520,6 +636,81 @@ def test_write_many_gives_the_bag_of_write_one_by_one(tmp_path):
         _read_rosbags(bags[mode])  # readable
     with pytest.raises(ValueError):
         BagWriter(tmp_path / "bad", hold_items=0)
+
+
+def _fleet_steps(seed: int, steps: int = 30):
+    """(time, topics, messages) of a fleet's odometry step by step: the fleet shrinks, grows back with new
+    topics in the middle of the run, a step names one topic twice, messages of random sizes (some empty)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for step in range(steps):
+        size = [0, 1, 7, 40, 40, 33, 60][step % 7]
+        ids = list(range(step // 5, step // 5 + size))  # a window sliding over the ids: topics come and go
+        topics = [f"/uav_{k}/odom" for k in ids]
+        if step == 11 and topics:
+            topics.append(topics[0])
+        lengths = rng.choice([0, 3, 724, 732, int(rng.integers(1, 100))], len(topics))
+        if step % 3 == 0:
+            lengths = np.sort(lengths)
+        out.append((T0_NS + step * DT_NS, topics, [rng.integers(0, 256, n, dtype=np.uint8).tobytes()
+                                                     for n in lengths]))
+    return out
+
+
+@pytest.mark.parametrize("hold_items", [1, 3])
+@pytest.mark.parametrize("chunk_size", [1, 700, 9000, 1 << 20])
+def test_write_packed_gives_the_bag_of_its_oracle(tmp_path, hold_items, chunk_size):
+    bags, writers = {}, {}
+    for mode in ("one", "oracle", "packed"):
+        path = tmp_path / mode / "bag"
+        writer = BagWriter(path, chunk_size=chunk_size, hold_items=hold_items, flush_interval_s=None)
+        for t_ns, topics, data in _fleet_steps(5):
+            writer.write("/clock", "rosgraph_msgs/Clock", serialize_message(_clock(t_ns // DT_NS)), t_ns,
+                         qos.CLOCK_QOS)
+            lengths = np.array([len(d) for d in data], dtype=np.int64)
+            if mode == "one":
+                for topic, message in zip(topics, data, strict=True):
+                    writer.write(topic, "nav_msgs/Odometry", message, t_ns, qos.ODOM_QOS, publish_time_ns=t_ns + 1)
+            else:
+                write = writer.write_packed if mode == "packed" else writer._write_packed_oracle
+                blob = bytearray(b"".join(data))  # not bytes: the writer keeps its own copy
+                assert write(topics, "nav_msgs/Odometry", blob, lengths, t_ns, qos.ODOM_QOS, publish_time_ns=t_ns + 1)
+                blob[:] = bytes(len(blob))
+                lengths[:] = 0  # the caller's arrays are the caller's again
+        writer.close()
+        bags[mode], writers[mode] = path, writer
+    total = sum(len(topics) + 1 for _, topics, _ in _fleet_steps(5))
+    for mode in ("oracle", "packed"):
+        assert writers[mode].message_count == sum(writers[mode].counts.values()) == total
+        assert writers[mode].counts == writers["one"].counts
+        assert _bag_messages(bags[mode]) == _bag_messages(bags["one"])  # sequences included
+        assert (bags[mode] / "metadata.yaml").read_text() == (bags["one"] / "metadata.yaml").read_text()
+    assert (bags["packed"] / "bag_0.mcap").read_bytes() == (bags["oracle"] / "bag_0.mcap").read_bytes()
+
+
+def test_write_packed_drops_are_counted(tmp_path):
+    topics = [f"/uav_{k}/odom" for k in range(5)]
+    blob, lengths = b"abcde", np.ones(5, dtype=np.int64)
+    failing = BagWriter(tmp_path / "failing", flush_interval_s=None)
+
+    def broken_disk(*args, **kwargs):
+        raise OSError("disk full")
+
+    failing._mcap.add_packed = broken_disk
+    assert failing.write_packed(topics, "std_msgs/String", blob, lengths, T0_NS)  # queued; the thread fails on it
+    failing.close()
+    assert isinstance(failing.error, OSError)
+    assert failing.dropped == dict.fromkeys(topics, 1) and failing.message_count == 0
+    failed = BagWriter(tmp_path / "failed", flush_interval_s=None)
+    failed._fail(RuntimeError("earlier failure"))
+    assert not failed.write_packed(topics[:2], "std_msgs/String", b"ab", np.ones(2), T0_NS)  # dropped at once
+    assert failed.dropped == dict.fromkeys(topics[:2], 1)
+    failed.close()
+    closed = BagWriter(tmp_path / "closed")
+    assert closed.write_packed([], "std_msgs/String", b"", np.zeros(0), T0_NS)  # nothing to write: done
+    closed.close()
+    assert not closed.write_packed(topics, "std_msgs/String", blob, lengths, T0_NS)  # closed: not counted
+    assert closed.dropped == {} and closed.message_count == 0
 
 
 def test_bag_information_yaml_is_pyyamls_of_the_whole_document(tmp_path):

@@ -960,7 +960,7 @@ class BagWriter:
         if int(lengths.sum()) != len(blob) or (lengths < 0).any():
             raise ValueError(f"message lengths add up to {int(lengths.sum())} bytes, the blob has {len(blob)}")
         ends = np.cumsum(lengths).tolist()
-        starts = [0, *ends[:-1]]
+        starts = [0, *ends[:-1]][:len(ends)]  # (no messages: no starts either)
         data = bytes(blob)
         return self.write_many(topics, type_name, [data[a:b] for a, b in zip(starts, ends, strict=True)],
                                log_time_ns, qos, publish_time_ns=publish_time_ns)
