@@ -405,6 +405,8 @@ class BulkMcapWriter(McapWriter):
     chunks uses ``Writer.add_message`` as it is.
     """
 
+    PACK_FROM = 16  # add_messages of this many messages or more: through add_packed
+
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         self._index_parts: list[tuple[np.ndarray, int, np.ndarray]] = []  # the chunk's (channels, log time, offsets)
@@ -420,7 +422,10 @@ class BulkMcapWriter(McapWriter):
     def add_messages(self, channel_ids: Sequence[int], log_time: int, data: Sequence[bytes],
                      sequences: Sequence[int], publish_time: int | None = None) -> None:
         """Add ``data[i]`` on ``channel_ids[i]`` with ``sequences[i]``, all at ``log_time`` (and
-        ``publish_time``, default ``log_time``), as ``Writer.add_message`` in order would."""
+        ``publish_time``, default ``log_time``), as ``Writer.add_message`` in order would.
+
+        From ``PACK_FROM`` messages on, the messages are joined and go through :meth:`add_packed` (a copy of
+        the data, against Python work a message); fewer (a single large one, say) are written piece by piece."""
         publish_time = log_time if publish_time is None else publish_time
         n = len(data)
         if not (len(channel_ids) == len(sequences) == n):
@@ -431,6 +436,10 @@ class BulkMcapWriter(McapWriter):
                 McapWriter.add_message(self, channel, log_time, message, publish_time, sequence)
             return
         if not n:
+            return
+        if n >= self.PACK_FROM:
+            lengths = np.fromiter(map(len, data), dtype=np.int64, count=n)
+            self.add_packed(channel_ids, log_time, b"".join(data), lengths, sequences, publish_time)
             return
         stats = self._Writer__statistics
         stats.message_start_time = log_time if stats.message_count == 0 else min(log_time, stats.message_start_time)
@@ -992,8 +1001,9 @@ class BagWriter:
     def counts(self) -> dict[str, int]:
         """Messages written to the bag per topic (final after :meth:`close`)."""
         out: dict[str, int] = {}
-        counts = self._message_counts
-        for info in list(self._topics.values()):
+        infos = list(self._topics.values())
+        counts = self._message_counts  # read after the topics: it has grown to hold every slot of theirs
+        for info in infos:
             out[info.name] = out.get(info.name, 0) + int(counts[info.slot])
         return out
 
