@@ -59,7 +59,7 @@ from typing import Any
 import numpy as np
 import yaml
 from mcap.opcode import Opcode
-from mcap.records import ChunkIndex
+from mcap.records import Channel, ChunkIndex
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, IndexType
 from mcap.writer import Writer as McapWriter
 
@@ -392,6 +392,26 @@ class _ChunkIndex(ChunkIndex):
         stream.write(struct.pack("<BQ", int(Opcode.CHUNK_INDEX), len(body)) + body)
 
 
+def _prefixed(text: str) -> bytes:
+    data = text.encode()
+    return struct.pack("<I", len(data)) + data
+
+
+class _Channel(Channel):
+    """``mcap.records.Channel`` that writes itself in one piece (the same bytes), once built: a fleet's bag
+    declares thousands of channels, each written into a chunk and again into the summary, and
+    ``Channel.write`` makes a dozen small writes of it."""
+
+    def write(self, stream: Any) -> None:
+        record = self.__dict__.get("_record")
+        if record is None:
+            meta = b"".join(_prefixed(key) + _prefixed(value) for key, value in self.metadata.items())
+            body = b"".join((struct.pack("<HH", self.id, self.schema_id), _prefixed(self.topic),
+                             _prefixed(self.message_encoding), struct.pack("<I", len(meta)), meta))
+            record = self.__dict__["_record"] = struct.pack("<BQ", int(Opcode.CHANNEL), len(body)) + body
+        stream.write(record)
+
+
 class BulkMcapWriter(McapWriter):
     """``mcap.writer.Writer`` with :meth:`add_messages`: a batch of messages written into the chunk with NumPy.
 
@@ -414,6 +434,23 @@ class BulkMcapWriter(McapWriter):
         # channel that has a message, in order of its first message, as Writer.add_message inserts them)
         self._pending_counts = np.zeros(64, dtype=np.int64)
         self._counted = np.zeros(64, dtype=bool)  # channels already keys of channel_message_counts
+
+    def register_channel(self, topic: str, message_encoding: str, schema_id: int,
+                         metadata: Mapping[str, str] | None = None) -> int:
+        """``Writer.register_channel``, the record written by :class:`_Channel`."""
+        channels = self._Writer__channels
+        channel_id = len(channels) + 1
+        channel = _Channel(id=channel_id, topic=topic, message_encoding=message_encoding, schema_id=schema_id,
+                           metadata=dict(metadata or {}))
+        channels[channel_id] = channel
+        self._Writer__statistics.channel_count += 1
+        builder = self._Writer__chunk_builder
+        if builder:
+            builder.add_channel(channel)
+            self._Writer__maybe_finalize_chunk()
+        else:
+            channel.write(self._Writer__record_builder)
+        return channel_id
 
     def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int = 0) -> None:
         """``Writer.add_message`` (through :meth:`add_messages`, so the chunk's message index stays whole)."""
