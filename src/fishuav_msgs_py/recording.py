@@ -25,6 +25,10 @@ writer thread; when the queue is full the message is dropped and counted (``drop
 :meth:`BagWriter.write_many` queues a step's messages of one type as one item, and the thread adds them with
 :meth:`BulkMcapWriter.add_messages` (NumPy record headers and message indexes; the bytes ``mcap``'s writer
 makes one message at a time), so a fleet of a thousand topics costs microseconds, not tens of them, a message.
+:meth:`BagWriter.write_packed` takes such a step as one blob of messages laid end to end and their lengths, and
+the thread writes it with :meth:`BulkMcapWriter.add_packed`: the records are built by NumPy straight into the
+chunk's buffer, and a topic list seen before costs one lookup (its channel ids and sequence counters are arrays),
+so the thread does no Python work a message.
 :meth:`BagWriter.close` is idempotent, is registered with :mod:`atexit`, and is safe to call from a
 signal handler (it only enqueues a stop marker and joins the writer thread, which finalises the
 file); :meth:`BagWriter.close_on_signals` installs such handlers.
