@@ -1,15 +1,16 @@
 """The bag writer thread's cost per step of a large fleet, this checkout's ``recording.py`` against another's.
 
-A step as the reference engine writes it at forage N (default 1000): N odometry messages (``write_many`` or
-``write_packed``, lengths 724 / 732 bytes as the bulk encoder makes them), N ``TwistStamped`` (76 bytes), one
-MarkerArray (``--markers`` bytes, default 428 kB) and one ``/clock``, all through ``BagWriter`` with the engine's
-``hold_items``. ``--old SRC`` loads ``SRC/fishuav_msgs_py/recording.py`` under another module name and the two
-are run in turns in this one process (``--rounds``), each writing ``--steps`` steps into a fresh bag; shown: the
-writer thread's CPU per step (``time.thread_time`` of its loop, the close included), the caller's CPU per step,
-wall per step, best and median of the rounds, and the writer thread's marginal CPU per step, what ``--steps``
-steps cost beyond a bag of ``--short`` steps (the one-off topic registrations, summary and fsync taken out),
-divided by the difference in steps. Without flushes on a timer (``flush_interval_s=None``) the chunks
-fall at the same messages each time, so every bag of a mode is compared byte for byte with the first one.
+A step as the reference engine writes it at forage N (default 1000): N odometry messages (``write_many``,
+``write_packed`` or one ``write`` each, lengths 724 / 732 bytes as the bulk encoder makes them), N
+``TwistStamped`` (76 bytes), one MarkerArray (``--markers`` bytes, default 428 kB) and one ``/clock``, all through
+``BagWriter`` with the engine's ``hold_items``. ``--old SRC`` loads ``SRC/fishuav_msgs_py/recording.py`` under
+another module name and the two are run in turns in this one process (``--rounds``), each writing ``--steps``
+steps into a fresh bag; shown: the writer thread's CPU per step (``time.thread_time`` of its loop, the close
+included), the caller's CPU per step, wall per step, best and median of the rounds, and the writer thread's
+marginal CPU per step, what ``--steps`` steps cost beyond a bag of ``--short`` steps (the one-off topic
+registrations, summary and fsync taken out), divided by the difference in steps. Without flushes on a timer
+(``flush_interval_s=None``) the chunks fall at the same messages each time, so every bag of a mode is compared
+byte for byte with the first one.
 
     PYTHONPATH=src .venv/bin/python bench/bag_writer.py [--old SRC] [--n 1000] [--steps 200] [--rounds 3]
                                                         [--short 20] [--modes many,packed] [--dir DIR]
@@ -93,6 +94,11 @@ def write_bag(module: ModuleType, path: Path, step: dict[str, Any], steps: int, 
                                     step["odometry_lengths"], t_ns, qos.ODOM_QOS)
                 writer.write_packed(step["twist_topics"], "geometry_msgs/msg/TwistStamped", step["twists"],
                                     step["twist_lengths"], t_ns, qos.COMMAND_QOS)
+            elif mode == "one":  # one write a message (the per-message path)
+                for topic, data in zip(step["odometry_topics"], odometry, strict=True):
+                    writer.write(topic, "nav_msgs/msg/Odometry", data, t_ns, qos.ODOM_QOS)
+                for topic, data in zip(step["twist_topics"], twists, strict=True):
+                    writer.write(topic, "geometry_msgs/msg/TwistStamped", data, t_ns, qos.COMMAND_QOS)
             else:
                 writer.write_many(step["odometry_topics"], "nav_msgs/msg/Odometry", odometry, t_ns, qos.ODOM_QOS)
                 writer.write_many(step["twist_topics"], "geometry_msgs/msg/TwistStamped", twists, t_ns,
@@ -117,7 +123,7 @@ def main() -> int:
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--short", type=int, default=20, help="steps of the bag the marginal cost is taken from")
     parser.add_argument("--markers", type=int, default=428_000, help="bytes of the step's MarkerArray")
-    parser.add_argument("--modes", default="many,packed")
+    parser.add_argument("--modes", default="many,packed", help="of many, packed, one")
     parser.add_argument("--dir", type=Path, default=None, help="where the bags go (default: a temporary directory)")
     args = parser.parse_args()
     trees = {"new": new_recording}

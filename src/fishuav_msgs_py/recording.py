@@ -588,8 +588,15 @@ class BulkMcapWriter(McapWriter):
 
     def _count_channels(self, channels: np.ndarray) -> None:
         """Count a batch's messages per channel: new channels become keys of the statistics' counts now (in order
-        of first message), the numbers are added at :meth:`finish` (:meth:`_settle_counts`)."""
-        top = int(channels.max()) + 1 if len(channels) else 0
+        of first message), the numbers are added at :meth:`finish` (:meth:`_settle_counts`). A few messages
+        (single writes) are counted into the statistics straight away, as ``Writer.add_message`` counts them
+        (``_counted`` only spares the arrays' path keys it already has: a key inserted either way stays put)."""
+        if len(channels) < 8:
+            counts = self._Writer__statistics.channel_message_counts
+            for channel in channels.tolist():
+                counts[channel] += 1
+            return
+        top = int(channels.max()) + 1
         if top > len(self._pending_counts):
             size = max(top, 2 * len(self._pending_counts))
             self._pending_counts = np.concatenate([self._pending_counts,
