@@ -1,9 +1,10 @@
 """The fleet's world pose and the velocity its odometry reports, in bulk (issue 16): bit for bit the NumPy paths.
 
-:func:`world_pose` is :func:`frames.world_state` without body rates and :func:`odometry_velocity` is
-``fishuav_msgs_py.codecs.odometry_velocity`` (the world velocity a reader of ``/uav_<k>/odom`` decodes), for a
-whole fleet, with the same IEEE operations in the same order; those NumPy functions stay the oracles
-(``test/test_fleet_frames.py`` compares them with ``np.array_equal`` and equal signs of zero).
+:func:`world_pose` is :func:`frames.world_state` without body rates, :func:`world_state` with them, and
+:func:`odometry_velocity` is ``fishuav_msgs_py.codecs.odometry_velocity`` (the world velocity a reader of
+``/uav_<k>/odom`` decodes), for a whole fleet, with the same IEEE operations in the same order; those NumPy
+functions stay the oracles (``test/test_fleet_frames.py`` compares them with ``np.array_equal`` and equal signs of
+zero).
 
 The transcendentals are NumPy's own ufuncs, called once per array (its AVX-512 ``arctan2``/``arcsin`` differ from
 libm's in the last bit, so a compiled kernel could not reproduce them; an element's result does not depend on the
@@ -63,6 +64,27 @@ def _pose_rows(plant, cos_e, sin_e, rigid, position, velocity, y, x, s):
                   y[1, n], x[1, n]):
             if not math.isfinite(v):
                 finite = False
+    return finite
+
+
+@jit
+def _rates_rows(plant, cos_e, sin_e, rigid, rates):
+    """FLU body rates of every row: ``frd_to_flu(body_rates_frd(euler, euler_rates))`` (Euler layouts) or
+    ``frd_to_flu`` of the stored FRD rates (rigid body), the oracle's products and sums in its order. False: a
+    non-finite rate (the caller then takes the NumPy path, whose NaN signs are the oracle's)."""
+    finite = True
+    for n in range(plant.shape[0]):
+        if rigid:
+            p, q, r = plant[n, 10], plant[n, 11], plant[n, 12]
+        else:
+            cf, ct, sf, st = cos_e[n, 0], cos_e[n, 1], sin_e[n, 0], sin_e[n, 1]
+            dphi, dtheta, dpsi = plant[n, 9], plant[n, 10], plant[n, 11]
+            p = dphi - dpsi * st
+            q = dtheta * cf + dpsi * ct * sf
+            r = -dtheta * sf + dpsi * ct * cf
+        rates[n, 0], rates[n, 1], rates[n, 2] = p, -q, -r
+        if not (math.isfinite(p) and math.isfinite(q) and math.isfinite(r)):
+            finite = False
     return finite
 
 
@@ -136,8 +158,29 @@ def _is_fleet(array: np.ndarray, width: int) -> bool:
 def world_pose(plant: np.ndarray, mode: str = "reduced") -> dict[str, np.ndarray]:
     """ENU position, velocity and FLU Euler of plant states (N, 13): ``frames.world_state(plant, mode,
     body_rates=False)`` bit for bit (its oracle); any other shape or a non-finite state takes that path."""
+    pose = _pose(plant, mode)
+    return frames.world_state(plant, mode, body_rates=False) if pose is None else pose[0]
+
+
+def world_state(plant: np.ndarray, mode: str = "reduced") -> dict[str, np.ndarray]:
+    """:func:`world_pose` and the FLU body rates (N, 3): ``frames.world_state(plant, mode)`` bit for bit (its
+    oracle, what the bag's odometry encodes); any other shape or a non-finite state takes that path."""
+    pose = _pose(plant, mode)
+    if pose is None:
+        return frames.world_state(plant, mode)
+    state, cos_e, sin_e = pose
+    rates = np.empty((plant.shape[0], 3))
+    if not _rates_rows(plant, cos_e, sin_e, mode == frames.RIGID_BODY_MODE, rates):
+        return frames.world_state(plant, mode)
+    state["body_rates"] = rates
+    return state
+
+
+def _pose(plant: np.ndarray, mode: str) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray] | None:
+    """:func:`world_pose`'s state and the cosines and sines of the Euler angles (Euler layouts); None: not a
+    finite fleet of plant rows (the caller takes the NumPy path)."""
     if not _is_fleet(plant, 13):
-        return frames.world_state(plant, mode, body_rates=False)
+        return None
     n = plant.shape[0]
     rigid = mode == frames.RIGID_BODY_MODE
     if rigid:
@@ -148,10 +191,10 @@ def world_pose(plant: np.ndarray, mode: str = "reduced") -> dict[str, np.ndarray
     position, velocity = np.empty((n, 3)), np.empty((n, 3))
     y, x, s = np.empty((2, n)), np.empty((2, n)), np.empty(n)
     if not _pose_rows(plant, cos_e, sin_e, rigid, position, velocity, y, x, s):
-        return frames.world_state(plant, mode, body_rates=False)
+        return None
     euler = np.empty((n, 3))
     _euler_rows(np.arctan2(y, x), np.arcsin(s), euler)
-    return {"position": position, "velocity": velocity, "euler": euler}
+    return {"position": position, "velocity": velocity, "euler": euler}, cos_e, sin_e
 
 
 def odometry_velocity(velocity_world: np.ndarray, euler_flu: np.ndarray,

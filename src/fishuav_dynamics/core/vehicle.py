@@ -11,6 +11,7 @@ import dataclasses
 import math
 import os
 from collections.abc import Callable, Sequence
+from typing import NamedTuple
 
 import numpy as np
 
@@ -28,6 +29,28 @@ PARALLEL_MIN_VEHICLES = 16
 # user's own setting wins. libgomp reads it when the first parallel kernel loads it, i.e. after this import.
 os.environ.setdefault("OMP_WAIT_POLICY", "passive")
 VectorOrFunction = Callable[[float], Sequence[float]] | Sequence[float] | np.ndarray
+
+
+class WorldRows(NamedTuple):
+    """A fleet's state rows as one array (``world_rows``): ``kind`` "dynamic" (``rows`` = plant rows (B, 13) of
+    ``mode``) or "kinematic" (positions and velocities (B, 6)). Small and picklable: what a process that
+    encodes odometry is sent instead of the four (B, 3) columns of ``world()``."""
+
+    kind: str
+    mode: str
+    rows: np.ndarray
+
+
+def world_from_rows(state: WorldRows) -> dict[str, np.ndarray]:
+    """``world()`` (with body rates) of the vehicles ``state`` was taken from, bit for bit."""
+    rows = np.asarray(state.rows, dtype=float)
+    if state.kind == "dynamic":
+        return fleet_frames.world_state(rows, state.mode)
+    if state.kind == "kinematic":
+        zeros = np.zeros((rows.shape[0], 3))
+        return {"position": np.ascontiguousarray(rows[:, 0:3]), "velocity": np.ascontiguousarray(rows[:, 3:6]),
+                "euler": zeros, "body_rates": zeros.copy()}
+    raise ValueError(f"unknown vehicle kind {state.kind!r}")
 
 
 @dataclasses.dataclass
@@ -93,11 +116,16 @@ class VehicleBatch:
     def world(self, body_rates: bool = True) -> dict[str, np.ndarray]:
         """ENU position/velocity, FLU Euler (roll, pitch, yaw) and (``body_rates``) FLU body rates, each (N, 3).
 
-        Without body rates the fleet's pose comes from ``fleet_frames.world_pose`` (bit for bit
-        ``frames.world_state``, its oracle), in a few whole-array calls."""
+        The fleet's state comes from ``fleet_frames.world_pose`` / ``fleet_frames.world_state`` (bit for bit
+        ``frames.world_state``, their oracle), in a few whole-array calls."""
         if not body_rates:
             return fleet_frames.world_pose(self.plant, self.params.mode)
-        return frames.world_state(self.plant, self.params.mode, body_rates)
+        return fleet_frames.world_state(self.plant, self.params.mode)
+
+    def world_rows(self, rows: np.ndarray) -> WorldRows:
+        """What :meth:`world` of the vehicles ``rows`` is made from, as one small array (their plant rows,
+        copied): :func:`world_from_rows` of it is ``take(rows).world()`` (a bag process computes it there)."""
+        return WorldRows("dynamic", self.params.mode, self.plant[rows])
 
     def copy(self) -> VehicleBatch:
         return dataclasses.replace(self, plant=self.plant.copy(), control=self.control.copy(),
@@ -152,6 +180,10 @@ class KinematicBatch:
         if body_rates:
             state["body_rates"] = zeros.copy()
         return state
+
+    def world_rows(self, rows: np.ndarray) -> WorldRows:
+        """:meth:`VehicleBatch.world_rows`: the positions and velocities of ``rows`` side by side, (B, 6)."""
+        return WorldRows("kinematic", "", np.concatenate([self.positions[rows], self.velocities[rows]], axis=1))
 
     def take(self, rows: np.ndarray) -> KinematicBatch:
         return KinematicBatch(self.params, self.positions[rows], self.velocities[rows], self.steps)

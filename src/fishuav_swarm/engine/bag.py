@@ -38,6 +38,7 @@ import numpy as np
 from rclpy.serialization import deserialize_message, serialize_message
 from visualization_msgs.msg import Marker, MarkerArray
 
+from fishuav_dynamics.core.vehicle import WorldRows, world_from_rows
 from fishuav_msgs_py import cdr, codecs, markers, names, qos
 from fishuav_msgs_py.markers import MarkerKey, Scene
 from fishuav_msgs_py.recording import BagWriter
@@ -150,12 +151,20 @@ class EngineBag:
             data = cdr.odometry(*columns, t, frames)
         self._put_many(topics, ODOMETRY, data, t_ns, qos.ODOM_QOS)
 
+    def write_vehicles(self, t: float, ids: np.ndarray, vehicles: WorldRows,
+                       attacker: tuple[np.ndarray, np.ndarray] | None) -> None:
+        """:meth:`write_state` of the vehicles' raw rows (``vehicles.world_rows(ids)``, the alive UAVs'): their
+        ``world()`` is computed here (:func:`~fishuav_dynamics.core.vehicle.world_from_rows`)."""
+        self.write_state(t, ids, world_from_rows(vehicles), attacker)
+
     def write_decisions(self, t: float, ids: np.ndarray, commands: np.ndarray, positions: np.ndarray,
-                        zone: np.ndarray, adjacency: np.ndarray, w_food: np.ndarray, w_attacker: np.ndarray | None,
-                        attacker_position: np.ndarray | None, wind: np.ndarray | None = None,
-                        target: np.ndarray | None = None) -> None:
+                        zone: np.ndarray, adjacency: np.ndarray | None, w_food: np.ndarray,
+                        w_attacker: np.ndarray | None, attacker_position: np.ndarray | None,
+                        wind: np.ndarray | None = None, target: np.ndarray | None = None,
+                        edges: np.ndarray | None = None) -> None:
         """The commands of step i and (every ``marker_every``-th step) the scene markers, as the world node
-        publishes them."""
+        publishes them. ``edges``: the graph's links (E, 2), a < b, row-major (:func:`_edges` of ``adjacency``,
+        e.g. ``WorldView.pairs.links`` stacked), which then stands in for ``adjacency`` (None: from it)."""
         t_ns = _stamp_ns(t)
         put = self.writer.write
         topics = self._command_topics(ids)
@@ -168,7 +177,7 @@ class EngineBag:
             data = cdr.twist_stamped(commands[:len(topics)], t) if topics else []
         self._put_many(topics, TWIST, data, t_ns, qos.COMMAND_QOS)
         target = self.target if target is None else target
-        edges = _edges(adjacency, len(topics))
+        edges = _edges(adjacency, len(topics)) if edges is None else _checked_edges(edges, len(topics))
         args = (t, ids, positions, zone, target, attacker_position, self.attacker_radius, edges, w_food,
                 w_attacker, wind)
         if not self.fast_markers:
@@ -238,6 +247,22 @@ def _edges(adjacency: np.ndarray, n: int) -> np.ndarray:
     :data:`EDGE_WORDS_FROM` UAVs the oracle's ``np.nonzero`` is the quicker (N = 27: 16 µs against 57 µs).
     """
     return (_edges_oracle if n < EDGE_WORDS_FROM else _edges_by_words)(adjacency, n)
+
+
+def _checked_edges(edges: np.ndarray, n: int) -> np.ndarray:
+    """``edges`` as :func:`_edges` returns them, (E, 2) int64, after checking they could be its output for ``n``
+    UAVs (a < b, both in 0..n-1, strictly row-major); ``ValueError`` if not."""
+    edges = np.asarray(edges)
+    if edges.size == 0:
+        return np.zeros((0, 2), dtype=np.int64)
+    if edges.ndim != 2 or edges.shape[1] != 2 or edges.dtype.kind not in "iu":
+        raise ValueError(f"edges must be (E, 2) integers, got {edges.shape} {edges.dtype}")
+    edges = edges.astype(np.int64, copy=False)
+    a, b = edges[:, 0], edges[:, 1]
+    key = a * n + b
+    if not (a.min() >= 0 and b.max() < n and np.all(a < b) and np.all(key[1:] > key[:-1])):
+        raise ValueError(f"edges must be pairs a < b of 0..{n - 1} in row-major order")
+    return edges
 
 
 def _edges_by_words(adjacency: np.ndarray, n: int) -> np.ndarray:

@@ -4,7 +4,13 @@ Encoding a step's odometry, commands and scene and writing them to MCAP costs ab
 step at N = 27 (issue 16). :class:`EngineBagProcess` has the two calls of :class:`EngineBag`
 (:meth:`write_state`, :meth:`write_decisions`) and hands their arguments (arrays, pickled) through a pipe to a
 child process that runs an :class:`EngineBag` with them, in the same order: the bag is byte for byte the one the
-engine's own process writes (``test_bag_process.py`` compares the files). The adjacency matrix travels bit-packed.
+engine's own process writes (``test_output_processes.py`` and ``test_bag_process.py`` compare the files).
+
+What travels is kept small, as the engine's process is the run's critical path: :meth:`write_vehicles` sends
+the alive vehicles' raw state rows (``vehicles.world_rows(ids)``: plant rows or positions and velocities) and
+the child computes their ``world()`` with body rates; the graph goes as its edge list (``write_decisions(...,
+edges=...)``, the pairs the engine already found) or else as the bit-packed adjacency; and the decisions of a
+step are held back and sent with the next state, one pipe message a step.
 
 The child is forked (no re-import; it imports rclpy's serialisation and the MCAP writer itself, while the
 engine starts), so it is started only when forking is safe: on a platform with ``fork``, from
@@ -28,11 +34,13 @@ from typing import Any
 
 import numpy as np
 
+from fishuav_dynamics.core.vehicle import WorldRows
 from fishuav_swarm.outputs import fork_is_safe
 
 ENCODERS = ("cdr", "rclpy")  # EngineBag's encoders
 MAX_PENDING = 20_000  # messages (~15 MB of odometry) queued for the writer before a step waits
 BAG_PROCESS_ENV = "FISHUAV_BAG_PROCESS"  # "0": write the bag in the engine's process (in its writer thread)
+EDGES_INT32_MAX = 2**31 - 1  # fleets up to this size send their edges as int32 (half the bytes)
 STATE_COLUMNS = ("position", "velocity", "euler", "body_rates")  # what EngineBag.write_state encodes
 _CLOSE = None  # the parent's last message
 
@@ -77,6 +85,7 @@ class EngineBagProcess:
         self._process.start()
         child_end.close()
         self._closed = False
+        self._held: list[tuple[str, tuple]] = []  # write_decisions' calls, sent with the next one
         self._counts: dict[str, int] | None = None
 
     @property
@@ -90,20 +99,38 @@ class EngineBagProcess:
         columns = {key: np.asarray(state[key])[:n] for key in STATE_COLUMNS}
         self._send(("state", (float(t), np.asarray(ids), columns, attacker)))
 
-    def write_decisions(self, t: float, ids: np.ndarray, commands: np.ndarray, positions: np.ndarray,
-                        zone: np.ndarray, adjacency: np.ndarray, w_food: np.ndarray, w_attacker: np.ndarray | None,
-                        attacker_position: np.ndarray | None, wind: np.ndarray | None = None,
-                        target: np.ndarray | None = None) -> None:
-        """:meth:`EngineBag.write_decisions` in the child (the adjacency bit-packed on the way)."""
-        adjacency = np.asarray(adjacency, dtype=bool)
-        self._send(("decisions", (float(t), np.asarray(ids), commands, positions, zone, np.packbits(adjacency),
-                                  adjacency.shape, w_food, w_attacker, attacker_position, wind, target)))
+    def write_vehicles(self, t: float, ids: np.ndarray, vehicles: WorldRows,
+                       attacker: tuple[np.ndarray, np.ndarray] | None) -> None:
+        """:meth:`EngineBag.write_vehicles` in the child: the raw rows travel, the child computes ``world()``."""
+        self._send(("vehicles", (float(t), np.asarray(ids), vehicles, attacker)))
 
-    def _send(self, call: tuple[str, tuple]) -> None:
+    def write_decisions(self, t: float, ids: np.ndarray, commands: np.ndarray, positions: np.ndarray,
+                        zone: np.ndarray, adjacency: np.ndarray | None, w_food: np.ndarray,
+                        w_attacker: np.ndarray | None, attacker_position: np.ndarray | None,
+                        wind: np.ndarray | None = None, target: np.ndarray | None = None,
+                        edges: np.ndarray | None = None) -> None:
+        """:meth:`EngineBag.write_decisions` in the child: ``edges`` (int32 on the way) if given, else the
+        adjacency bit-packed. Held back and sent with the next call (one pipe message a step)."""
+        if edges is not None:
+            edges = np.asarray(edges)
+            graph = ("edges", edges.astype(np.int32) if len(ids) <= EDGES_INT32_MAX else edges)
+        else:
+            adjacency = np.asarray(adjacency, dtype=bool)
+            graph = ("adjacency", (np.packbits(adjacency), adjacency.shape))
+        self._held.append(("decisions", (float(t), np.asarray(ids), commands, positions, zone, graph, w_food,
+                                         w_attacker, attacker_position, wind, target)))
+
+    def _send(self, call: tuple[str, tuple] | None) -> None:
+        """Send the held calls and ``call`` as one pipe message (``call`` None: only the held ones)."""
         if self._closed:
             raise RuntimeError(f"bag {self.path} is closed")
+        calls, self._held = self._held, []
+        if call is not None:
+            calls.append(call)
+        if not calls:
+            return
         try:
-            self._connection.send(call)
+            self._connection.send(calls)
         except (BrokenPipeError, ConnectionResetError, EOFError) as exc:
             self._closed = True
             raise RuntimeError(f"the bag writer process of {self.path} is gone "
@@ -114,9 +141,14 @@ class EngineBagProcess:
         Raises ``RuntimeError`` with the child's error if it failed."""
         if self._counts is not None:
             return dict(self._counts)
-        self._closed = True
         result: dict[str, Any] | None = None
         try:
+            try:
+                if not self._closed:
+                    self._send(None)  # what write_decisions held back
+            except RuntimeError:
+                pass  # the child is gone: close() reports it below
+            self._closed = True
             try:
                 self._connection.send(_CLOSE)
             except (BrokenPipeError, ConnectionResetError):
@@ -157,13 +189,8 @@ def _bag_worker(connection, parent_end, bag_dir: str, attacker_radius: float, ta
                 break  # the parent is gone: close what we have
             if call is _CLOSE:
                 break
-            name, args = call
-            if name == "state":
-                bag.write_state(*args)
-            else:
-                t, ids, commands, positions, zone, packed, shape, *rest = args
-                adjacency = np.unpackbits(packed, count=int(np.prod(shape))).reshape(shape).astype(bool)
-                bag.write_decisions(t, ids, commands, positions, zone, adjacency, *rest)
+            for name, args in call:
+                _carry_out(bag, name, args)
     except BaseException as exc:  # noqa: BLE001 (reported to the parent at close)
         error = f"{type(exc).__name__}: {exc}"
         traceback.print_exc(file=sys.stderr)
@@ -179,6 +206,22 @@ def _bag_worker(connection, parent_end, bag_dir: str, attacker_radius: float, ta
     except (BrokenPipeError, ConnectionResetError, OSError):
         pass  # the parent is gone
     connection.close()
+
+
+def _carry_out(bag, name: str, args: tuple) -> None:
+    """One call of the parent's on the child's :class:`EngineBag`."""
+    if name == "state":
+        bag.write_state(*args)
+    elif name == "vehicles":
+        bag.write_vehicles(*args)
+    else:
+        t, ids, commands, positions, zone, (graph, data), *rest = args
+        if graph == "edges":
+            bag.write_decisions(t, ids, commands, positions, zone, None, *rest, edges=data)
+        else:
+            packed, shape = data
+            adjacency = np.unpackbits(packed, count=int(np.prod(shape))).reshape(shape).astype(bool)
+            bag.write_decisions(t, ids, commands, positions, zone, adjacency, *rest)
 
 
 def _drain(connection) -> None:

@@ -49,6 +49,11 @@ class StepRecord:
     metrics: dict[str, float]
     adjacency: np.ndarray | None = None
     target: np.ndarray | None = None  # (3,) the food's true position at step i (SPEC §8.1)
+    links: tuple[np.ndarray, np.ndarray] | None = None  # the graph's links (i < j, row-major): upper_links(adjacency)
+
+    def edges(self) -> np.ndarray | None:
+        """(E, 2) the graph's links as the bag draws them (``engine.bag._edges`` of the adjacency); None: unknown."""
+        return None if self.links is None else np.stack(self.links, axis=1)
 
 
 class ReferenceEngine:
@@ -155,7 +160,8 @@ class ReferenceEngine:
                             velocities=velocities.copy(), commands=commands.copy(), zone=memory.zone.copy(),
                             w_food=memory.w_food.copy(), w_attacker=memory.w_attacker.copy(),
                             attacker_position=attacker_now, attacker_velocity=self.attacker_velocities,
-                            metrics=row, adjacency=view.adjacency, target=target_now)
+                            metrics=row, adjacency=view.adjacency, target=target_now,
+                            links=None if view.pairs is None else view.pairs.links)
         # 6. attackers from the state at i (SPEC §8.3: targets by tactic, then §4.6 each)
         if self.has_attacker:
             noises = (np.array([rng.draw_bearing_noise(g) for g in self.attacker_generators]) if len(ids)
@@ -290,10 +296,18 @@ def attacker_summary(config: RunConfig, metrics_rows: list[dict[str, float]], ca
 
 
 def _bag_state(engine: ReferenceEngine, bag, attacker_velocity: np.ndarray | None) -> None:
+    """The alive UAVs' true state (as a UAV node encodes it) and the attackers' to the bag: the vehicles' raw
+    rows, whose ``world()`` the bag computes (in its own process if it has one)."""
     ids = engine.alive_ids
-    state = engine.vehicles.take(ids).world()  # the true state, as a UAV node encodes it
     attacker = (engine.attacker_positions, attacker_velocity) if engine.has_attacker else None
-    bag.write_state(engine.t, ids, state, attacker)
+    bag.write_vehicles(engine.t, ids, engine.vehicles.world_rows(ids), attacker)
+
+
+def _bag_state_oracle(engine: ReferenceEngine, bag, attacker_velocity: np.ndarray | None) -> None:
+    """:func:`_bag_state` as before: ``world()`` of the taken vehicles in the engine's process."""
+    ids = engine.alive_ids
+    attacker = (engine.attacker_positions, attacker_velocity) if engine.has_attacker else None
+    bag.write_state(engine.t, ids, engine.vehicles.take(ids).world(), attacker)
 
 
 def run_reference(config: RunConfig, *, vehicle: str = "dynamic", duration: float | None = None,
@@ -332,7 +346,7 @@ def run_reference(config: RunConfig, *, vehicle: str = "dynamic", duration: floa
                 bag.write_decisions(record_.t, record_.ids, record_.commands, record_.positions, record_.zone,
                                     record_.adjacency, record_.w_food,
                                     record_.w_attacker if engine.has_attacker else None, record_.attacker_position,
-                                    engine.fleet_wind(record_.step), record_.target)
+                                    engine.fleet_wind(record_.step), record_.target, edges=record_.edges())
                 _bag_state(engine, bag, engine.attacker_velocities)
             if progress:
                 progress.update(engine.t, {z: int(record_.metrics[f"zone_{z}"]) for z in (1, 2, 3, 4)},
