@@ -60,6 +60,40 @@ def test_world_pose_equals_world_state(mode: str) -> None:
 
 
 @pytest.mark.parametrize("mode", MODES)
+def test_world_state_with_body_rates_equals_world_state(mode: str) -> None:
+    rng = np.random.default_rng(45)
+    for plant in _plants(rng, mode):
+        fast = fleet_frames.world_state(plant, mode)
+        slow = frames.world_state(plant, mode)
+        assert fast.keys() == slow.keys() and "body_rates" in fast
+        assert all(_same(fast[k], slow[k]) for k in slow)
+    empty = np.zeros((0, 13))
+    assert all(_same(a, b) for a, b in zip(fleet_frames.world_state(empty, mode).values(),
+                                           frames.world_state(empty, mode).values(), strict=True))
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")
+@pytest.mark.parametrize("mode", MODES)
+def test_non_finite_body_rates_take_the_numpy_path(mode: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    rng = np.random.default_rng(46)
+    plant = rng.standard_normal((5, 13))
+    plant[:, 6:10] /= np.linalg.norm(plant[:, 6:10], axis=1, keepdims=True)
+    plant[1, 9], plant[2, 10], plant[3, 11], plant[4, 12] = np.nan, np.inf, -np.nan, -np.inf
+    slow = frames.world_state(plant, mode)
+    calls = []
+    real = frames.world_state
+    monkeypatch.setattr(frames, "world_state", lambda *a, **k: calls.append(a) or real(*a, **k))
+    fast = fleet_frames.world_state(plant, mode)
+    assert calls  # the oracle made it
+    assert all(_same(fast[k], slow[k]) for k in slow)
+    finite = rng.standard_normal((5, 13))
+    finite[:, 6:10] /= np.linalg.norm(finite[:, 6:10], axis=1, keepdims=True)
+    calls.clear()
+    fleet_frames.world_state(finite, mode)
+    assert not calls  # a finite fleet: the compiled rows
+
+
+@pytest.mark.parametrize("mode", MODES)
 def test_odometry_velocity_equals_the_numpy_codec(mode: str) -> None:
     rng = np.random.default_rng(42)
     for plant in _plants(rng, mode):
@@ -105,6 +139,8 @@ def test_flown_vehicles_pose_and_odometry(mode: str) -> None:
         fleet.hold(rng.uniform(-6, 6, size=(27, 3)), 0.2)  # beyond the tilt limit: saturated attitudes
         fast, slow = fleet.world(body_rates=False), frames.world_state(fleet.plant, mode, body_rates=False)
         assert all(_same(fast[k], slow[k]) for k in slow)
+        rates, rates_slow = fleet.world(), frames.world_state(fleet.plant, mode)
+        assert rates.keys() == rates_slow.keys() and all(_same(rates[k], rates_slow[k]) for k in rates_slow)
         assert _same(codecs.odometry_velocity(fast["velocity"], fast["euler"]),
                      codecs.odometry_velocity_numpy(slow["velocity"], slow["euler"]))
 

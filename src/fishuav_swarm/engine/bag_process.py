@@ -111,6 +111,8 @@ class EngineBagProcess:
                         edges: np.ndarray | None = None) -> None:
         """:meth:`EngineBag.write_decisions` in the child: ``edges`` (int32 on the way) if given, else the
         adjacency bit-packed. Held back and sent with the next call (one pipe message a step)."""
+        if self._closed:
+            raise RuntimeError(f"bag {self.path} is closed")
         if edges is not None:
             edges = np.asarray(edges)
             graph = ("edges", edges.astype(np.int32) if len(ids) <= EDGES_INT32_MAX else edges)
