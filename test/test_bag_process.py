@@ -219,3 +219,14 @@ def test_held_decisions_reach_a_child_that_failed_and_close_reports_it(tmp_path)
                             np.zeros((2, 3)), None, None, edges=np.zeros((0, 2), int))
     with pytest.raises(RuntimeError, match="is closed"):
         bag.write_state(0.0, ids, {key: np.zeros((2, 3)) for key in bag_process.STATE_COLUMNS}, None)
+
+
+@pytest.mark.skipif(not hasattr(__import__("fcntl"), "F_GETPIPE_SZ"), reason="Linux pipes only")
+def test_the_calls_pipe_holds_a_mebibyte(tmp_path):
+    import fcntl
+
+    bag = bag_process.EngineBagProcess(tmp_path / "bag", 4.0, np.zeros(3))
+    try:
+        assert fcntl.fcntl(bag._connection.fileno(), fcntl.F_GETPIPE_SZ) == bag_process.PIPE_BYTES
+    finally:
+        bag.close()

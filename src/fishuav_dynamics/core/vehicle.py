@@ -42,10 +42,14 @@ class WorldRows(NamedTuple):
 
 
 def world_from_rows(state: WorldRows) -> dict[str, np.ndarray]:
-    """``world()`` (with body rates) of the vehicles ``state`` was taken from, bit for bit."""
+    """``world()`` (with body rates) of the vehicles ``state`` was taken from, bit for bit.
+
+    Dynamic rows go through NumPy's ``frames.world_state`` (the oracle ``world()``'s compiled path equals), not
+    the compiled one: a forked bag process that never called numba would pay ~0.3 s of CPU setting up its
+    dispatch (measured: the child's CPU 0.38 -> 0.67 s in evade N = 27), more than NumPy's ~50 µs a step."""
     rows = np.asarray(state.rows, dtype=float)
     if state.kind == "dynamic":
-        return fleet_frames.world_state(rows, state.mode)
+        return frames.world_state(rows, state.mode)
     if state.kind == "kinematic":
         zeros = np.zeros((rows.shape[0], 3))
         return {"position": np.ascontiguousarray(rows[:, 0:3]), "velocity": np.ascontiguousarray(rows[:, 3:6]),

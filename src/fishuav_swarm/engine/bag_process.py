@@ -10,7 +10,8 @@ What travels is kept small, as the engine's process is the run's critical path: 
 the alive vehicles' raw state rows (``vehicles.world_rows(ids)``: plant rows or positions and velocities) and
 the child computes their ``world()`` with body rates; the graph goes as its edge list (``write_decisions(...,
 edges=...)``, the pairs the engine already found) or else as the bit-packed adjacency; and the decisions of a
-step are held back and sent with the next state, one pipe message a step.
+step are held back and sent with the next state, one pipe message a step. The calls' pipe holds 1 MiB (Linux),
+so a busy machine that takes the child off the CPU for a moment does not stop the engine in ``write``.
 
 The child is forked (no re-import; it imports rclpy's serialisation and the MCAP writer itself, while the
 engine starts), so it is started only when forking is safe: on a platform with ``fork``, from
@@ -40,6 +41,7 @@ from fishuav_swarm.outputs import fork_is_safe
 ENCODERS = ("cdr", "rclpy")  # EngineBag's encoders
 MAX_PENDING = 20_000  # messages (~15 MB of odometry) queued for the writer before a step waits
 BAG_PROCESS_ENV = "FISHUAV_BAG_PROCESS"  # "0": write the bag in the engine's process (in its writer thread)
+PIPE_BYTES = 1 << 20  # the calls' pipe buffer (Linux's default maximum, /proc/sys/fs/pipe-max-size)
 EDGES_INT32_MAX = 2**31 - 1  # fleets up to this size send their edges as int32 (half the bytes)
 STATE_COLUMNS = ("position", "velocity", "euler", "body_rates")  # what EngineBag.write_state encodes
 _CLOSE = None  # the parent's last message
@@ -77,13 +79,16 @@ class EngineBagProcess:
         check_options(**options)  # a bad option fails here, before anything is forked
         self.path = Path(bag_dir)
         context = multiprocessing.get_context("fork")
-        self._connection, child_end = context.Pipe(duplex=True)
+        calls_in, self._connection = context.Pipe(duplex=False)  # the calls: parent -> child
+        self._results, results_out = context.Pipe(duplex=False)  # the counts or the error: child -> parent
+        _widen(self._connection)
         self._process = context.Process(
             target=_bag_worker, name=f"EngineBag[{self.path.name}]", daemon=True,
-            args=(child_end, self._connection, str(bag_dir), float(attacker_radius),
+            args=(calls_in, results_out, (self._connection, self._results), str(bag_dir), float(attacker_radius),
                   np.asarray(target, dtype=float), obstacles, options))
         self._process.start()
-        child_end.close()
+        calls_in.close()
+        results_out.close()
         self._closed = False
         self._held: list[tuple[str, tuple]] = []  # write_decisions' calls, sent with the next one
         self._counts: dict[str, int] | None = None
@@ -155,15 +160,16 @@ class EngineBagProcess:
                 self._connection.send(_CLOSE)
             except (BrokenPipeError, ConnectionResetError):
                 pass  # already gone: its result (if any) is still in the pipe
-            while result is None and (self._process.is_alive() or self._connection.poll()):
-                if self._connection.poll(0.5):
+            while result is None and (self._process.is_alive() or self._results.poll()):
+                if self._results.poll(0.5):
                     try:
-                        result = self._connection.recv()
+                        result = self._results.recv()
                     except EOFError:
                         break
         finally:
             self._process.join()
             self._connection.close()
+            self._results.close()
         if result is None or result.get("error"):
             detail = result["error"] if result else f"exit code {self._process.exitcode}, no result"
             raise RuntimeError(f"the bag writer process of {self.path} failed: {detail}")
@@ -171,12 +177,13 @@ class EngineBagProcess:
         return dict(self._counts)
 
 
-def _bag_worker(connection, parent_end, bag_dir: str, attacker_radius: float, target: np.ndarray, obstacles,
-                options: dict[str, Any]) -> None:
+def _bag_worker(connection, results, parent_ends, bag_dir: str, attacker_radius: float, target: np.ndarray,
+                obstacles, options: dict[str, Any]) -> None:
     """The child: an EngineBag fed with every call received, closed at the parent's word or end of file."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C / SIGTERM of the group: the parent closes us
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    parent_end.close()  # else the pipe never reaches end of file when the parent dies
+    for end in parent_ends:  # the parent's ends: else the calls never reach end of file when the parent dies
+        end.close()
     error = None
     bag = None
     counts: dict[str, int] = {}
@@ -204,10 +211,22 @@ def _bag_worker(connection, parent_end, bag_dir: str, attacker_radius: float, ta
             except BaseException as exc:  # noqa: BLE001
                 error = error or f"closing the bag: {type(exc).__name__}: {exc}"
     try:
-        connection.send({"counts": counts, "error": error})
+        results.send({"counts": counts, "error": error})
     except (BrokenPipeError, ConnectionResetError, OSError):
         pass  # the parent is gone
     connection.close()
+    results.close()
+
+
+def _widen(connection) -> None:
+    """Give the calls' pipe :data:`PIPE_BYTES` of buffer where the platform lets us (Linux ``F_SETPIPE_SZ``),
+    so the engine runs on while the child is off the CPU for a moment, instead of waiting in ``write``."""
+    try:
+        import fcntl  # noqa: PLC0415 (POSIX only)
+
+        fcntl.fcntl(connection.fileno(), fcntl.F_SETPIPE_SZ, PIPE_BYTES)
+    except (ImportError, AttributeError, OSError):
+        pass  # the default buffer (64 KiB): slower on a busy machine, the same bag
 
 
 def _carry_out(bag, name: str, args: tuple) -> None:
