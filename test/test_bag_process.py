@@ -230,3 +230,20 @@ def test_the_calls_pipe_holds_a_mebibyte(tmp_path):
         assert fcntl.fcntl(bag._connection.fileno(), fcntl.F_GETPIPE_SZ) == bag_process.PIPE_BYTES
     finally:
         bag.close()
+
+
+def test_the_child_runs_niced(tmp_path):
+    import os
+    import time
+
+    mine = os.getpriority(os.PRIO_PROCESS, 0)
+    expected = min(mine + bag_process.CHILD_NICENESS, 19)
+    bag = bag_process.EngineBagProcess(tmp_path / "bag", 4.0, np.zeros(3))
+    try:
+        deadline = time.monotonic() + 30  # the child sets it first thing, but asynchronously
+        while os.getpriority(os.PRIO_PROCESS, bag.pid) != expected and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert os.getpriority(os.PRIO_PROCESS, bag.pid) == expected
+        assert os.getpriority(os.PRIO_PROCESS, 0) == mine
+    finally:
+        bag.close()

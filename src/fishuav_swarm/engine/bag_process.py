@@ -11,7 +11,8 @@ the alive vehicles' raw state rows (``vehicles.world_rows(ids)``: plant rows or 
 the child computes their ``world()`` with body rates; the graph goes as its edge list (``write_decisions(...,
 edges=...)``, the pairs the engine already found) or else as the bit-packed adjacency; and the decisions of a
 step are held back and sent with the next state, one pipe message a step. The calls' pipe holds 1 MiB (Linux),
-so a busy machine that takes the child off the CPU for a moment does not stop the engine in ``write``.
+so a busy machine that takes the child off the CPU for a moment does not stop the engine in ``write``, and the
+child runs at niceness :data:`CHILD_NICENESS`, so that waking it does not take the engine's core.
 
 The child is forked (no re-import; it imports rclpy's serialisation and the MCAP writer itself, while the
 engine starts), so it is started only when forking is safe: on a platform with ``fork``, from
@@ -25,6 +26,7 @@ parent closes the bag (``RuntimeError`` with the child's error), after the CSVs 
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import os
 import signal
@@ -41,6 +43,10 @@ from fishuav_swarm.outputs import fork_is_safe
 ENCODERS = ("cdr", "rclpy")  # EngineBag's encoders
 MAX_PENDING = 20_000  # messages (~15 MB of odometry) queued for the writer before a step waits
 BAG_PROCESS_ENV = "FISHUAV_BAG_PROCESS"  # "0": write the bag in the engine's process (in its writer thread)
+# The child's scheduling niceness. On a busy machine the child woken by each step's message would take the
+# engine's core (the engine's time in ``write``, evade N = 27, load ~3, 3 runs: 175-895 ms at 0, 10-61 ms at 5);
+# the engine is the run's critical path, the child has the slack. Without contention it changes nothing.
+CHILD_NICENESS = 5
 PIPE_BYTES = 1 << 20  # the calls' pipe buffer (Linux's default maximum, /proc/sys/fs/pipe-max-size)
 EDGES_INT32_MAX = 2**31 - 1  # fleets up to this size send their edges as int32 (half the bytes)
 STATE_COLUMNS = ("position", "velocity", "euler", "body_rates")  # what EngineBag.write_state encodes
@@ -182,6 +188,8 @@ def _bag_worker(connection, results, parent_ends, bag_dir: str, attacker_radius:
     """The child: an EngineBag fed with every call received, closed at the parent's word or end of file."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C / SIGTERM of the group: the parent closes us
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    with contextlib.suppress(OSError):
+        os.nice(CHILD_NICENESS)
     for end in parent_ends:  # the parent's ends: else the calls never reach end of file when the parent dies
         end.close()
     error = None
