@@ -1,10 +1,11 @@
 """The reference engine's bag written by a forked child process: the same :class:`EngineBag`, on another core.
 
 Encoding a step's odometry, commands and scene and writing them to MCAP costs about as much as the engine's
-step at N = 27 (issue 16). :class:`EngineBagProcess` has the two calls of :class:`EngineBag`
-(:meth:`write_state`, :meth:`write_decisions`) and hands their arguments (arrays, pickled) through a pipe to a
-child process that runs an :class:`EngineBag` with them, in the same order: the bag is byte for byte the one the
-engine's own process writes (``test_output_processes.py`` and ``test_bag_process.py`` compare the files).
+step at N = 27 (issue 16). :class:`EngineBagProcess` has the writing calls of :class:`EngineBag`
+(:meth:`write_state`, :meth:`write_vehicles`, :meth:`write_decisions`) and hands their arguments (arrays,
+pickled) through a pipe to a child process that runs an :class:`EngineBag` with them, in the same order: the bag
+is byte for byte the one the engine's own process writes (``test_output_processes.py`` and
+``test_bag_process.py`` compare the files).
 
 What travels is kept small, as the engine's process is the run's critical path: :meth:`write_vehicles` sends
 the alive vehicles' raw state rows (``vehicles.world_rows(ids)``: plant rows or positions and velocities) and
