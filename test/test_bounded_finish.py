@@ -65,8 +65,9 @@ def test_finish_writes_the_outputs_when_the_done_status_never_gets_through(ros_c
         assert summary["interrupted"] is True and (tmp_path / "summary.json").is_file()
         assert world.finish() is summary  # idempotent: no second publish
         assert stuck.calls == 1
-        # the teardown's choice: a stuck world is neither destroyed nor waited for
-        assert launcher._finish_world(world) is True
+        # the teardown's choice: a stuck world is neither destroyed nor waited for, the context stays up
+        assert launcher._teardown(world, None, ros_context) is False
+        assert ros_context.ok()
     finally:
         stuck.release.set()
         world._status_pub = real
@@ -77,7 +78,26 @@ def test_finish_publishes_as_before_when_dds_takes_the_status(ros_context, tmp_p
     world = _world(ros_context, tmp_path)
     world.finish()
     assert not world.dds_stuck and (tmp_path / "summary.json").is_file()
-    assert launcher._finish_world(world) is False  # finished already: destroyed, not stuck
+    assert launcher._teardown(world, None, ros_context) is True  # destroyed, the context shut down
+    assert not ros_context.ok()
+
+
+def test_teardown_finishes_an_unfinished_world_and_leaves_a_stuck_destroy_behind(ros_context, tmp_path,
+                                                                                 monkeypatch):
+    """An interrupted run is finished (its outputs written), then a node destruction that never returns (a
+    subscription's, seen in the node layout) is left to its thread after TEARDOWN_TIMEOUT_S."""
+    monkeypatch.setattr(launcher, "TEARDOWN_TIMEOUT_S", 0.3)
+    world = _world(ros_context, tmp_path)
+    release = threading.Event()
+    real_destroy = world.destroy_node
+    monkeypatch.setattr(world, "destroy_node", lambda: release.wait() or real_destroy())
+    try:
+        start = time.monotonic()
+        assert launcher._teardown(world, None, ros_context) is False
+        assert time.monotonic() - start < 5.0
+        assert world.done and world.summary["interrupted"] is True and (tmp_path / "summary.json").is_file()
+    finally:
+        release.set()
 
 
 def test_an_error_of_the_done_status_publish_reaches_the_caller(ros_context, tmp_path):

@@ -167,14 +167,20 @@ class BagRecording:
         self.recorder = Recorder(self.node, self.writer, recorded_topics(config))
 
     def close(self, destroy_node: bool = True) -> dict[str, int]:
-        """Finalise the bag (idempotent); returns the message count per topic. ``destroy_node=False``: leave the
-        recorder's subscriptions and node to the process's end (DDS is stuck: destroying them would block)."""
+        """Finalise the bag (idempotent); returns the message count per topic. ``destroy_node=False``: the bag's
+        file only, the recorder's subscriptions and node are left to :meth:`destroy_node` (a DDS call, which the
+        runner bounds: ``launcher._teardown``)."""
         if destroy_node:
             self.recorder.destroy()
         self.writer.close()
         if destroy_node:
-            self.node.destroy_node()
+            self.destroy_node()
         return dict(self.writer.counts)
+
+    def destroy_node(self) -> None:
+        """Destroy the recorder's subscriptions and node (idempotent)."""
+        self.recorder.destroy()
+        self.node.destroy_node()
 
 
 def make_world(config: RunConfig, vehicle: str, context: Context, *, duration: float | None, out_dir,

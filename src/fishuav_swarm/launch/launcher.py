@@ -517,26 +517,51 @@ def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packe
                 print(f"fishuav: killed {len(killed)} worker(s) that did not stop", file=sys.stderr)
             if zygote is not None:
                 zygote.close()
-            # a DDS call that never returned (WorldNode.dds_stuck) holds locks every teardown call needs: then the
-            # outputs are closed and DDS is left as it is (run.exit_now ends the process without waiting for it)
-            stuck = world is not None and _finish_world(world)
-            if recording is not None:
-                recording.close(destroy_node=not stuck)
-            if stuck:
-                print("fishuav: DDS did not take the done status; leaving without DDS teardown", file=sys.stderr)
-            else:
-                rclpy.try_shutdown(context=context)
+            _teardown(world, recording, context)
             remove_orphaned_shm(shm_before)
 
 
-def _finish_world(world) -> bool:
-    """Finish the world if it is not (interrupted) and destroy it unless DDS is stuck; whether DDS is stuck."""
-    if not world.done:
+TEARDOWN_TIMEOUT_S = 10.0  # s (wall): the runner's DDS teardown (destroying its nodes, shutting rclpy down)
+
+
+def _teardown(world, recording, context: Context) -> bool:
+    """End the runner's side of a run, bounded: finish the world if it is not (interrupted), close the bag's file,
+    then destroy the nodes and shut the context down within :data:`TEARDOWN_TIMEOUT_S`; whether that finished.
+
+    With peers killed while they made their shared-memory ports, Fast DDS can block for good in any call (a
+    publish, a subscription's destruction: seen in the node layout under load). The outputs never wait for it:
+    the done status is bounded by the world (``WorldNode.dds_stuck``: then nothing more is asked of DDS), the bag
+    is finalised first, and a teardown still running after the timeout is left to a daemon thread
+    (``run.exit_now`` ends the process without waiting for it)."""
+    if world is not None and not world.done:
         world.finish(interrupted=True)
-    if world.dds_stuck:
-        return True
-    world.destroy_node()
-    return False
+    if recording is not None:
+        recording.close(destroy_node=False)  # the bag's file: no DDS call
+    if world is not None and world.dds_stuck:
+        print("fishuav: DDS did not take the done status; leaving without DDS teardown", file=sys.stderr)
+        return False
+    failure: list[BaseException] = []
+
+    def destroy() -> None:
+        try:
+            if recording is not None:
+                recording.destroy_node()
+            if world is not None:
+                world.destroy_node()
+            rclpy.try_shutdown(context=context)
+        except BaseException as exc:  # noqa: BLE001 (raised in the runner's thread)
+            failure.append(exc)
+
+    thread = threading.Thread(target=destroy, name="dds-teardown", daemon=True)
+    thread.start()
+    thread.join(TEARDOWN_TIMEOUT_S)
+    if thread.is_alive():
+        print(f"fishuav: DDS teardown still running after {TEARDOWN_TIMEOUT_S} s (a DDS call stuck on dead peers); "
+              "leaving without it", file=sys.stderr)
+        return False
+    if failure:
+        raise failure[0]
+    return True
 
 
 PART_SLACK = 5.0  # s (wall): beyond the workers' own watchdog and teardown grace before the runner stops them
