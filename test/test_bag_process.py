@@ -232,17 +232,22 @@ def test_the_calls_pipe_holds_a_mebibyte(tmp_path):
         bag.close()
 
 
-def test_the_child_runs_niced(tmp_path):
+@pytest.mark.parametrize("fleet", [27, bag_process.NICE_MAX_FLEET - 1, bag_process.NICE_MAX_FLEET, 1000])
+def test_a_small_fleets_child_runs_niced(tmp_path, fleet):
     import os
     import time
 
     mine = os.getpriority(os.PRIO_PROCESS, 0)
-    expected = min(mine + bag_process.CHILD_NICENESS, 19)
-    bag = bag_process.EngineBagProcess(tmp_path / "bag", 4.0, np.zeros(3))
+    niced = fleet < bag_process.NICE_MAX_FLEET
+    assert bag_process.child_niceness(fleet) == (bag_process.CHILD_NICENESS if niced else 0)
+    expected = min(mine + bag_process.CHILD_NICENESS, 19) if niced else mine
+    bag = bag_process.open_engine_bag(tmp_path / "bag", 4.0, np.zeros(3), process=True, fleet=fleet)
     try:
+        assert isinstance(bag, bag_process.EngineBagProcess)
         deadline = time.monotonic() + 30  # the child sets it first thing, but asynchronously
         while os.getpriority(os.PRIO_PROCESS, bag.pid) != expected and time.monotonic() < deadline:
             time.sleep(0.01)
+        time.sleep(0.2)  # and it stays so
         assert os.getpriority(os.PRIO_PROCESS, bag.pid) == expected
         assert os.getpriority(os.PRIO_PROCESS, 0) == mine
     finally:

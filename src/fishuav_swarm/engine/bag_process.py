@@ -44,10 +44,18 @@ from fishuav_swarm.outputs import fork_is_safe
 ENCODERS = ("cdr", "rclpy")  # EngineBag's encoders
 MAX_PENDING = 20_000  # messages (~15 MB of odometry) queued for the writer before a step waits
 BAG_PROCESS_ENV = "FISHUAV_BAG_PROCESS"  # "0": write the bag in the engine's process (in its writer thread)
-# The child's scheduling niceness. On a busy machine the child woken by each step's message would take the
-# engine's core (the engine's time in ``write``, evade N = 27, load ~3, 3 runs: 175-895 ms at 0, 10-61 ms at 5);
-# the engine is the run's critical path, the child has the slack. Without contention it changes nothing.
+# The child's scheduling niceness for fleets below NICE_MAX_FLEET. On a busy machine the child woken by each
+# step's message would take the engine's core (the engine's time in ``write``, evade N = 27, load ~3, 3 runs:
+# 175-895 ms at 0, 10-61 ms at 5); there the engine is the run's critical path and the child has the slack.
+# A large fleet's child is the slow side (forage N = 1000, default outputs, quiet machine, 3 alternating rounds:
+# loop 6.13-6.87 s at 0 against 7.02-7.23 s at 5), so it keeps the default priority.
 CHILD_NICENESS = 5
+NICE_MAX_FLEET = 256  # UAVs
+
+
+def child_niceness(fleet: int) -> int:
+    """The bag child's niceness increment for a run of ``fleet`` UAVs (0: as its parent)."""
+    return CHILD_NICENESS if fleet < NICE_MAX_FLEET else 0
 PIPE_BYTES = 1 << 20  # the calls' pipe buffer (Linux's default maximum, /proc/sys/fs/pipe-max-size)
 EDGES_INT32_MAX = 2**31 - 1  # fleets up to this size send their edges as int32 (half the bytes)
 STATE_COLUMNS = ("position", "velocity", "euler", "body_rates")  # what EngineBag.write_state encodes
@@ -66,13 +74,15 @@ def check_options(*, marker_every: int = 1, encoder: str = "cdr", max_pending: i
 
 
 def open_engine_bag(bag_dir: str | Path, attacker_radius: float, target: np.ndarray, obstacles=None, *,
-                    process: bool | None = None, **options: Any) -> Any:
+                    process: bool | None = None, fleet: int = 0, **options: Any) -> Any:
     """The run's bag writer: :class:`EngineBagProcess` where a child process can be forked (``process`` None:
-    unless ``FISHUAV_BAG_PROCESS=0``), else :class:`EngineBag`. ``options`` are EngineBag's."""
+    unless ``FISHUAV_BAG_PROCESS=0``), else :class:`EngineBag`. ``fleet``: the run's UAVs (the child's
+    niceness, :func:`child_niceness`). ``options`` are EngineBag's."""
     if process is None:
         process = os.environ.get(BAG_PROCESS_ENV, "1") != "0" and fork_is_safe()
     if process:
-        return EngineBagProcess(bag_dir, attacker_radius, target, obstacles, **options)
+        return EngineBagProcess(bag_dir, attacker_radius, target, obstacles, niceness=child_niceness(fleet),
+                                **options)
     from fishuav_swarm.engine.bag import EngineBag  # noqa: PLC0415 (rclpy, mcap: only where the bag is written)
 
     return EngineBag(bag_dir, attacker_radius, target, obstacles, **options)
@@ -81,8 +91,8 @@ def open_engine_bag(bag_dir: str | Path, attacker_radius: float, target: np.ndar
 class EngineBagProcess:
     """:class:`EngineBag`'s writing calls, carried out by a forked child (see the module docstring)."""
 
-    def __init__(self, bag_dir: str | Path, attacker_radius: float, target: np.ndarray, obstacles=None,
-                 **options: Any) -> None:
+    def __init__(self, bag_dir: str | Path, attacker_radius: float, target: np.ndarray, obstacles=None, *,
+                 niceness: int = CHILD_NICENESS, **options: Any) -> None:
         check_options(**options)  # a bad option fails here, before anything is forked
         self.path = Path(bag_dir)
         context = multiprocessing.get_context("fork")
@@ -92,7 +102,7 @@ class EngineBagProcess:
         self._process = context.Process(
             target=_bag_worker, name=f"EngineBag[{self.path.name}]", daemon=True,
             args=(calls_in, results_out, (self._connection, self._results), str(bag_dir), float(attacker_radius),
-                  np.asarray(target, dtype=float), obstacles, options))
+                  np.asarray(target, dtype=float), obstacles, options, int(niceness)))
         self._process.start()
         calls_in.close()
         results_out.close()
@@ -185,12 +195,13 @@ class EngineBagProcess:
 
 
 def _bag_worker(connection, results, parent_ends, bag_dir: str, attacker_radius: float, target: np.ndarray,
-                obstacles, options: dict[str, Any]) -> None:
+                obstacles, options: dict[str, Any], niceness: int = CHILD_NICENESS) -> None:
     """The child: an EngineBag fed with every call received, closed at the parent's word or end of file."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C / SIGTERM of the group: the parent closes us
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    with contextlib.suppress(OSError):
-        os.nice(CHILD_NICENESS)
+    if niceness:
+        with contextlib.suppress(OSError):
+            os.nice(niceness)
     for end in parent_ends:  # the parent's ends: else the calls never reach end of file when the parent dies
         end.close()
     error = None

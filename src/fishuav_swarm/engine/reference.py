@@ -332,7 +332,7 @@ def run_reference(config: RunConfig, *, vehicle: str = "dynamic", duration: floa
         from fishuav_swarm.engine.bag_process import open_engine_bag  # noqa: PLC0415 (message types: recording)
 
         bag = open_engine_bag(Path(out_dir) / "bag", config.swarm.attacker_radius, config.mission.target,
-                              obstacles=engine.obstacles)
+                              obstacles=engine.obstacles, fleet=len(engine.alive))
         _bag_state(engine, bag, engine.attacker_velocities)
     threads = _one_vehicle_thread(bag)
     start = time.perf_counter()
