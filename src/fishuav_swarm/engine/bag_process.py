@@ -12,8 +12,9 @@ the alive vehicles' raw state rows (``vehicles.world_rows(ids)``: plant rows or 
 the child computes their ``world()`` with body rates; the graph goes as its edge list (``write_decisions(...,
 edges=...)``, the pairs the engine already found) or else as the bit-packed adjacency; and the decisions of a
 step are held back and sent with the next state, one pipe message a step. The calls' pipe holds 1 MiB (Linux),
-so a busy machine that takes the child off the CPU for a moment does not stop the engine in ``write``, and the
-child runs at niceness :data:`CHILD_NICENESS`, so that waking it does not take the engine's core.
+so a busy machine that takes the child off the CPU for a moment does not stop the engine in ``write``, and a
+small fleet's child runs at niceness :data:`CHILD_NICENESS` (:func:`child_niceness`), so that waking it does not
+take the engine's core.
 
 The child is forked (no re-import; it imports rclpy's serialisation and the MCAP writer itself, while the
 engine starts), so it is started only when forking is safe: on a platform with ``fork``, from
