@@ -1,7 +1,7 @@
 """Three "hosts" on one machine: a multi-host run over real UDP between network namespaces.
 
     sudo .venv/bin/python scripts/multihost_netns.py [--hosts 3] [--n 27] [--duration 20] [--multicast]
-        [--cut 3 --cut-at 8 [--heal-at 20]] [--keep] [--out DIR]
+        [--cut 3 --cut-at 8 [--heal-at 20]] [--rtf R] [--keep] [--out DIR]
 
 Sets up (and always tears down) namespaces ``<tag>-h1..hN`` with one veth each into a bridge that lives in
 its own namespace ``<tag>-br`` (10.78.<x>.11, .12, ...), so nothing touches the machine's own interfaces.
@@ -11,7 +11,9 @@ Every host runs ``python -m fishuav_swarm.run --part I/N`` with Fast DDS on ``FA
 configuration on one host (localhost, ``--layout packed``) and compares ``trajectories.csv`` byte for byte.
 
 ``--cut I --cut-at S`` takes host I's link down S wall seconds after the world's first tick (a partition) and
-``--heal-at S`` brings it back. The script then reports what the world saw (lost agents and when), how each
+``--heal-at S`` brings it back (``--rtf R`` paces the hosts' run to R times real time, so that the cut and the
+heal fall at the same simulated times on a fast machine and a slow one; the single-host comparison is not paced).
+The script then reports what the world saw (lost agents and when), how each
 host's processes ended and, after a heal, whether the run still equals the single-host one.
 
 Exit codes: 0 success (equal, or the partition run completed), 1 mismatch or failure, 77 skipped
@@ -116,7 +118,7 @@ def run_hosts(net: Network, args: argparse.Namespace, out: Path) -> dict:
     env = dict(os.environ, FASTDDS_BUILTIN_TRANSPORTS="UDPv4", PYTHONUNBUFFERED="1")
     procs = []
     for i in range(1, net.hosts + 1):
-        extra = ["--part", f"{i}/{net.hosts}", "--layout", args.layout]
+        extra = ["--part", f"{i}/{net.hosts}", "--layout", args.layout, "--rtf", str(args.rtf)]
         if not args.multicast:
             extra += ["--peers", ",".join(a for j, a in enumerate(net.addresses, 1) if j != i)]
         log = open(out / f"host{i}.log", "w")  # noqa: SIM115 (closed below)
@@ -204,6 +206,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--cut", type=int, default=0, metavar="I", help="take host I's link down mid-run")
     parser.add_argument("--cut-at", type=float, default=8.0, help="wall seconds after the world's first tick")
     parser.add_argument("--heal-at", type=float, default=None, help="wall seconds after the world's first tick")
+    parser.add_argument("--rtf", type=float, default=0.0,
+                        help="pace the hosts' run to this many times real time (0: as fast as it goes)")
     parser.add_argument("--timeout", type=float, default=600.0, help="wall seconds before giving up")
     parser.add_argument("--out", type=Path, default=None, help="keep the run directories here")
     parser.add_argument("--figure", type=Path, default=None,

@@ -90,8 +90,12 @@ def test_a_partition_shorter_than_the_barrier_timeout_heals_and_nobody_is_lost(t
 def test_after_a_long_partition_the_lost_agents_rejoin_on_heal(tmp_path):
     """Host 3 cut for 14 s (> the 10 s barrier timeout): its agents are lost, their vehicles hold their state;
     on heal (before the 20 s DDS lease expires) they report at the current tick, the world re-admits them and the
-    run ends with all 27."""
-    report = _run_script(tmp_path, "--duration", "40", "--cut", "3", "--cut-at", "8", "--heal-at", "22")
+    run ends with all 27.
+
+    Paced to real time: unpaced, the 18 agents left flew the rest of the 40 s faster than the 14 s cut on a
+    quick machine (the heal at 22 s of wall time came at 38.2 s simulated, or after the end: nobody rejoined)."""
+    report = _run_script(tmp_path, "--duration", "40", "--cut", "3", "--cut-at", "8", "--heal-at", "22",
+                         "--rtf", "1")
     world = report["world"]
     lost = sorted(a["agent"] for a in world["lost_agents"])
     # the cut host's agents whose part of the barrier was still missing at the cut (all 9, or one worker's when
