@@ -41,6 +41,8 @@ def test_three_hosts_in_namespaces_equal_the_single_host_run(tmp_path, discovery
 
 
 def _run_script(tmp_path, *args: str) -> dict:
+    """The script's report. The partition tests pace the run (``--rtf 1``): the cut and the heal are wall times,
+    and unpaced a quick machine flew a 20 s run in 8.2 s, so the run was over before the cut's 8 s."""
     result = subprocess.run([sys.executable, str(SCRIPT), "--hosts", "3", "--n", "27", "--scenario", "forage",
                              "--out", str(tmp_path), "--timeout", "300", *args], capture_output=True, text=True,
                             timeout=500)  # the script's own --timeout comes first: it always tears down
@@ -59,7 +61,7 @@ def test_a_partitioned_host_is_lost_and_the_other_hosts_go_on(tmp_path):
         run_dir = tmp_path / f"attempt{attempt}"
         run_dir.mkdir()
         try:
-            report = _run_script(run_dir, "--duration", "30", "--cut", "3", "--cut-at", "8")
+            report = _run_script(run_dir, "--duration", "30", "--cut", "3", "--cut-at", "8", "--rtf", "1")
             world = report["world"]
             assert world["steps"] == 150 and world["survivors"] == 18
             assert sorted(a["agent"] for a in world["lost_agents"]) == list(range(18, 27))
@@ -79,7 +81,7 @@ def test_a_partition_shorter_than_the_barrier_timeout_heals_and_nobody_is_lost(t
     """Host 3 cut for 5 s (< the 10 s barrier timeout): reliable delivery catches up on heal and nobody is lost.
     Longer than the neighbour timeout (0.4 x 10 s) its neighbours combine one step without host 3's exchanges,
     so the estimates differ from the single-host run from there on (reported, not required equal)."""
-    report = _run_script(tmp_path, "--duration", "20", "--cut", "3", "--cut-at", "8", "--heal-at", "13")
+    report = _run_script(tmp_path, "--duration", "20", "--cut", "3", "--cut-at", "8", "--heal-at", "13", "--rtf", "1")
     assert [e["link"] for e in report["events"]] == ["down", "up"]
     assert report["world"]["lost_agents"] == [] and report["world"]["survivors"] == 27
     assert report["world"]["steps"] == 100 and report["exit_codes"] == [0, 0, 0]
