@@ -208,6 +208,17 @@ def twist_stamped_packed(v_world: np.ndarray, stamp: Any, frame_id: str = WORLD_
     return matrix.tobytes(), np.full(n, size, dtype=np.int64)
 
 
+def _state_rows(position_enu: np.ndarray, velocity_enu: np.ndarray, euler_flu: np.ndarray,
+                body_rates_flu: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The four (N, 3) state columns of N Odometry messages, checked (:func:`_rows`: one N for all)."""
+    position = _rows(position_enu, None, "position_enu")
+    n = len(position)
+    velocity, euler, rates = (_rows(a, n, name) for a, name in ((velocity_enu, "velocity_enu"),
+                                                                (euler_flu, "euler_flu"),
+                                                                (body_rates_flu, "body_rates_flu")))
+    return position, velocity, euler, rates
+
+
 def odometry_fields(position_enu: np.ndarray, velocity_enu: np.ndarray, euler_flu: np.ndarray,
                     body_rates_flu: np.ndarray) -> np.ndarray:
     """(N, 85) the doubles of N Odometry messages after the header strings, in CDR order: position (3),
@@ -217,11 +228,8 @@ def odometry_fields(position_enu: np.ndarray, velocity_enu: np.ndarray, euler_fl
     :func:`odometry_fields_oracle`'s doubles, bit for bit: NumPy's sines and cosines, then one compiled pass
     per row (:func:`fishuav_msgs_py.cdr_kernels.odometry_rows`) instead of some forty column temporaries.
     """
-    position = _rows(position_enu, None, "position_enu")
+    position, velocity, euler, rates = _state_rows(position_enu, velocity_enu, euler_flu, body_rates_flu)
     n = len(position)
-    velocity, euler, rates = (_rows(a, n, name) for a, name in ((velocity_enu, "velocity_enu"),
-                                                                (euler_flu, "euler_flu"),
-                                                                (body_rates_flu, "body_rates_flu")))
     out = np.zeros((n, ODOMETRY_DOUBLES), dtype="<f8")
     _fill_odometry(out, 0, position, velocity, euler, rates)
     return out
@@ -279,11 +287,8 @@ def odometry_fields_oracle(position_enu: np.ndarray, velocity_enu: np.ndarray, e
     ``_body_from_world_1``, ``_quaternion_from_euler_1``) in the same order, on columns, so every value is the
     same double.
     """
-    position = _rows(position_enu, None, "position_enu")
+    position, velocity, euler, rates = _state_rows(position_enu, velocity_enu, euler_flu, body_rates_flu)
     n = len(position)
-    velocity, euler, rates = (_rows(a, n, name) for a, name in ((velocity_enu, "velocity_enu"),
-                                                                (euler_flu, "euler_flu"),
-                                                                (body_rates_flu, "body_rates_flu")))
     out = np.zeros((n, ODOMETRY_DOUBLES), dtype="<f8")
     out[:, 0:3] = position
     cos, sin = np.cos(euler), np.sin(euler)
@@ -341,11 +346,8 @@ def odometry_packed(position_enu: np.ndarray, velocity_enu: np.ndarray, euler_fl
     the layout's own matrix and copies the messages into its own output buffer: fresh arrays of N × 700 bytes
     every step cost more in page faults than the encoding (on this project's machines: 1.5 ms against 0.15 at
     N = 1000)."""
-    position = _rows(position_enu, None, "position_enu")
+    position, velocity, euler, rates = _state_rows(position_enu, velocity_enu, euler_flu, body_rates_flu)
     n = len(position)
-    velocity, euler, rates = (_rows(a, n, name) for a, name in ((velocity_enu, "velocity_enu"),
-                                                                (euler_flu, "euler_flu"),
-                                                                (body_rates_flu, "body_rates_flu")))
     if isinstance(child_frame_ids, str):
         children: str | tuple[str, ...] = child_frame_ids
     else:

@@ -7,6 +7,9 @@ interrupted runner exited with 1 instead of 130). Inside ``with DeferredSignals(
 ``signals.spin_once(executor, t)`` holds SIGINT and SIGTERM while the executor runs and hands them to the handlers
 that were in place as soon as it returns; outside a spin they act at once. Every program keeps its own meaning of
 a signal, delivered at a safe point.
+
+:func:`call_within` bounds a DDS call that may never return (Fast DDS blocked on a killed peer's shared memory):
+the caller goes on after the timeout and the call is left to a daemon thread.
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ from __future__ import annotations
 import os
 import signal
 import threading
+from collections.abc import Callable
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
@@ -65,3 +69,24 @@ def _deliver(signum: int, handler: object) -> None:
     elif handler == signal.SIG_DFL:
         signal.signal(signum, signal.SIG_DFL)
         os.kill(os.getpid(), signum)
+
+
+def call_within(call: Callable[[], object], timeout_s: float, name: str) -> bool:
+    """Run ``call()`` in a daemon thread called ``name`` and wait at most ``timeout_s`` for it: True if it returned
+    (an exception it raised is raised here), False if it is still running (left to its thread)."""
+    failure: list[BaseException] = []
+
+    def run() -> None:
+        try:
+            call()
+        except BaseException as exc:  # noqa: BLE001 (raised in the caller's thread)
+            failure.append(exc)
+
+    thread = threading.Thread(target=run, name=name, daemon=True)
+    thread.start()
+    thread.join(timeout_s)
+    if thread.is_alive():
+        return False
+    if failure:
+        raise failure[0]
+    return True

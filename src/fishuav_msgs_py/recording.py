@@ -955,19 +955,28 @@ class BagWriter:
         """
         if len(topics) != len(data):
             raise ValueError(f"{len(topics)} topics for {len(data)} messages")
-        if self._closing or not topics:
-            return not topics
+        admitted = self._admit_batch(topics, type_name, qos, log_time_ns, publish_time_ns)
+        if isinstance(admitted, bool):
+            return admitted
+        names, type_name, log_time, publish_time = admitted
+        data = [d if isinstance(d, bytes) else bytes(d) for d in data]
+        self._put(_Batch(names, type_name, data, log_time, publish_time))
+        return True
+
+    def _admit_batch(self, topics: Sequence[str], type_name: str, qos: Any, log_time_ns: int,
+                     publish_time_ns: int | None) -> tuple[tuple[str, ...], str, int, int] | bool:
+        """A batch's topics (declared), type name and times if it is to be queued; else the call's answer: True for
+        no messages, False for a closed, failed or full writer (each message counted in :attr:`dropped`)."""
+        if self._closing or not len(topics):
+            return not len(topics)
         if self._failed or self._queue.qsize() >= self.queue_size:
             for topic in topics:
                 self._count_drop(topic)
             return False
         type_name = normalize_type_name(type_name)
-        topics = self._declare_all(topics, type_name, qos)
+        names = self._declare_all(topics, type_name, qos)
         log_time = int(log_time_ns)
-        publish_time = log_time if publish_time_ns is None else int(publish_time_ns)
-        data = [d if isinstance(d, bytes) else bytes(d) for d in data]
-        self._put(_Batch(topics, type_name, data, log_time, publish_time))
-        return True
+        return names, type_name, log_time, log_time if publish_time_ns is None else int(publish_time_ns)
 
     def _declare_all(self, topics: Sequence[str], type_name: str, qos: Any) -> tuple[str, ...]:
         """Declare the topics of a batch not declared yet (a list seen before is skipped whole); the topics as a
@@ -994,16 +1003,10 @@ class BagWriter:
             raise ValueError(f"{len(topics)} topics for {len(lengths)} message lengths")
         if int(lengths.sum()) != len(blob) or (lengths < 0).any():
             raise ValueError(f"message lengths add up to {int(lengths.sum())} bytes, the blob has {len(blob)}")
-        if self._closing or not len(topics):
-            return not len(topics)
-        if self._failed or self._queue.qsize() >= self.queue_size:
-            for topic in topics:
-                self._count_drop(topic)
-            return False
-        type_name = normalize_type_name(type_name)
-        names = self._declare_all(topics, type_name, qos)
-        log_time = int(log_time_ns)
-        publish_time = log_time if publish_time_ns is None else int(publish_time_ns)
+        admitted = self._admit_batch(topics, type_name, qos, log_time_ns, publish_time_ns)
+        if isinstance(admitted, bool):
+            return admitted
+        names, type_name, log_time, publish_time = admitted
         data = blob if isinstance(blob, bytes) else bytes(blob)
         self._put(_PackedBatch(names, type_name, data, lengths, log_time, publish_time))
         return True

@@ -50,7 +50,7 @@ from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
 from fishuav_msgs_py import names, qos
-from fishuav_msgs_py.interrupt import DeferredSignals
+from fishuav_msgs_py.interrupt import DeferredSignals, call_within
 from fishuav_swarm.config import RunConfig
 from fishuav_swarm.launch.graph import NodeSpec, agent_specs, apply_log_level, make_world, run_single, spin_count
 from fishuav_swarm.launch.worker import TEARDOWN_GRACE, WORLD_TIMEOUT, WorldWatchdog, status_done
@@ -540,28 +540,18 @@ def _teardown(world, recording, context: Context) -> bool:
     if world is not None and world.dds_stuck:
         print("fishuav: DDS did not take the done status; leaving without DDS teardown", file=sys.stderr)
         return False
-    failure: list[BaseException] = []
-
     def destroy() -> None:
-        try:
-            if recording is not None:
-                recording.destroy_node()
-            if world is not None:
-                world.destroy_node()
-            rclpy.try_shutdown(context=context)
-        except BaseException as exc:  # noqa: BLE001 (raised in the runner's thread)
-            failure.append(exc)
+        if recording is not None:
+            recording.destroy_node()
+        if world is not None:
+            world.destroy_node()
+        rclpy.try_shutdown(context=context)
 
-    thread = threading.Thread(target=destroy, name="dds-teardown", daemon=True)
-    thread.start()
-    thread.join(TEARDOWN_TIMEOUT_S)
-    if thread.is_alive():
-        print(f"fishuav: DDS teardown still running after {TEARDOWN_TIMEOUT_S} s (a DDS call stuck on dead peers); "
-              "leaving without it", file=sys.stderr)
-        return False
-    if failure:
-        raise failure[0]
-    return True
+    if call_within(destroy, TEARDOWN_TIMEOUT_S, "dds-teardown"):
+        return True
+    print(f"fishuav: DDS teardown still running after {TEARDOWN_TIMEOUT_S} s (a DDS call stuck on dead peers); "
+          "leaving without it", file=sys.stderr)
+    return False
 
 
 PART_SLACK = 5.0  # s (wall): beyond the workers' own watchdog and teardown grace before the runner stops them

@@ -17,7 +17,6 @@ bearings keep their place in the records).
 from __future__ import annotations
 
 import math
-import threading
 import time
 from pathlib import Path
 
@@ -34,6 +33,7 @@ from visualization_msgs.msg import MarkerArray
 from fishuav_attacker.core import chase
 from fishuav_dynamics.core.wind import WindModel
 from fishuav_msgs_py import cdr, markers, names, qos, records
+from fishuav_msgs_py.interrupt import call_within
 from fishuav_msgs_py.parameters import ParameterSpec
 from fishuav_swarm.config import BLOCKS, RunConfig, block_attribute
 from fishuav_swarm.core import agent, lattice, target, world
@@ -568,21 +568,8 @@ class WorldNode(Node):
         The publish runs in a daemon thread; if it has not returned by then, :attr:`dds_stuck` is set, an error
         is logged and the run goes on to write its outputs (the thread is left behind: the process must then
         end without DDS teardown, see ``launcher.run_ros``). An error raised by the publish is raised here."""
-        failure: list[BaseException] = []
-
-        def publish() -> None:
-            try:
-                self._status_pub.publish(data)
-            except BaseException as exc:  # noqa: BLE001 (handed to the caller's thread)
-                failure.append(exc)
-
-        thread = threading.Thread(target=publish, name="world-done-status", daemon=True)
-        thread.start()
-        thread.join(DONE_STATUS_TIMEOUT_S)
-        if thread.is_alive():
+        if not call_within(lambda: self._status_pub.publish(data), DONE_STATUS_TIMEOUT_S, "world-done-status"):
             self.dds_stuck = True
             self.get_logger().error(f"the done status was not taken by DDS within {DONE_STATUS_TIMEOUT_S} s (a "
                                     "DDS call is stuck, e.g. on a killed peer's shared memory); writing the "
                                     "outputs without it")
-        elif failure:
-            raise failure[0]
