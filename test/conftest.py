@@ -37,9 +37,10 @@ def tagged_env(tag: str) -> dict[str, str]:
     return dict(os.environ, FISHUAV_TEST_TAG=f"{RUN_TAG}-{tag}")
 
 
-def worker_pids(tag: str, pattern: str = r"fishuav_swarm\.worker|^fw ") -> list[int]:
-    """Live worker processes started under ``tagged_env(tag)`` (not other runs on the machine). ``pattern`` is
-    searched in the process name (``fw uav:3`` for a worker forked by the zygote) and in its command line."""
+def worker_pids(tag: str, pattern: str = r"fishuav_swarm\.worker|^fw |fishuav_swarm\.launch\.discovery") -> list[int]:
+    """Live worker processes (and discovery servers) started under ``tagged_env(tag)`` (not other runs on the
+    machine). ``pattern`` is searched in the process name (``fw uav:3`` for a worker forked by the zygote) and in
+    its command line."""
     import re
     from pathlib import Path
 

@@ -9,10 +9,12 @@ Verbs (output shaped like ``ros2 topic``)::
     graph [--out graph.svg] [--group] [--spin-time S]    # the live node graph drawn, rqt_graph style
 
 Run it with the ``ROS_DOMAIN_ID`` (and ``ROS_AUTOMATIC_DISCOVERY_RANGE``) of the graph to inspect, e.g. a
-``python -m fishuav_swarm.run`` in another shell. It uses its own rclpy context and a hidden node
-``_fishuav_topic_<pid>`` without parameter services or rosout. ``list`` and ``info`` answer after ``--spin-time``
-seconds of discovery (default 3.5: Fast DDS can take up to its 3 s announcement period to discover a peer; pass
-``--spin-time 1`` for a quick, possibly partial look).
+``python -m fishuav_swarm.run`` in another shell. When that run uses a discovery server (the agent and node
+layouts, see :mod:`fishuav_msgs_py.discovery`) the tool finds it on the domain's port and joins it as a super
+client, saying so on stderr; an explicit ``ROS_DISCOVERY_SERVER`` is used as it is. It uses its own rclpy
+context and a hidden node ``_fishuav_topic_<pid>`` without parameter services or rosout. ``list`` and ``info``
+answer after ``--spin-time`` seconds of discovery (default 3.5: Fast DDS can take up to its 3 s announcement
+period to discover a peer; pass ``--spin-time 1`` for a quick, possibly partial look).
 
 ``echo`` and ``hz`` wait up to ``--timeout`` seconds for a publisher, take the topic's type from it, import the
 message class and subscribe with a QoS matched to the publishers (reliable only if all publishers are reliable,
@@ -47,6 +49,7 @@ from typing import Any, TextIO
 import numpy as np
 import yaml
 
+from fishuav_msgs_py import discovery
 from fishuav_msgs_py.interrupt import DeferredSignals
 
 DEFAULT_TRUNCATE_LENGTH = 128  # ros2 topic echo --truncate-length default
@@ -672,11 +675,16 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, _interrupt)  # a kill ends it like Ctrl-C
+    joining = discovery.inspection_environment()  # a run of this domain with a discovery server: see all of it
+    if joining:
+        print(f"(discovery server {joining.get(discovery.SERVER_ENV, os.environ.get(discovery.SERVER_ENV))}: "
+              "joining it as a super client)", file=sys.stderr, flush=True)
     context = Context()
     node = None
     try:
         rclpy.init(args=[], context=context)
-        node = make_node(context)
+        with discovery.environment(joining):  # the participant comes with the node
+            node = make_node(context)
         if args.verb == "list":
             text = format_topic_list(list_topics(node, spin_time=args.spin_time,
                                                  include_hidden=args.include_hidden_topics),

@@ -49,7 +49,7 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
-from fishuav_msgs_py import names, qos
+from fishuav_msgs_py import discovery, names, qos
 from fishuav_msgs_py.interrupt import DeferredSignals, call_within
 from fishuav_swarm.config import RunConfig
 from fishuav_swarm.launch.graph import NodeSpec, agent_specs, apply_log_level, make_world, run_single, spin_count
@@ -57,6 +57,9 @@ from fishuav_swarm.launch.worker import TEARDOWN_GRACE, WORLD_TIMEOUT, WorldWatc
 from fishuav_swarm.outputs import write_summary
 
 LAYOUTS = ("packed", "agent", "node", "single")
+DISCOVERY_MODES = ("auto", "server", "simple")
+DISCOVERY_SERVER_MIN_PROCESSES = 8  # auto: a discovery server for runs of more processes than this
+DISCOVERY_SERVER_READY_TIMEOUT = 30.0  # s (wall): the server's import and participant, on a loaded machine
 PROFILE_THRESHOLD = 32  # processes beyond which localhost discovery needs a wider peer range
 FASTDDS_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
 <dds xmlns="http://www.eprosima.com">
@@ -224,6 +227,75 @@ def ros_environment(domain_id: int, processes: int, scratch: Path, part: Part | 
         env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(profile)
         env["FASTDDS_DEFAULT_PROFILES_FILE"] = str(profile)
     return env
+
+
+def discovery_mode(requested: str, processes: int, part: Part | None = None) -> str:
+    """``"server"`` or ``"simple"``: how the participants of a run discover each other.
+
+    ``auto`` (the default) gives runs of more than :data:`DISCOVERY_SERVER_MIN_PROCESSES` processes on one host (the
+    agent and node layouts) a discovery server: with simple discovery every participant matches every endpoint
+    of every other one, which at 57 participants took 100-170 s to settle here. Multi-host parts keep simple
+    discovery (the other hosts find each other by multicast or static peers). Raises ValueError for a mode that
+    cannot apply.
+    """
+    if requested not in DISCOVERY_MODES:
+        raise ValueError(f"discovery must be one of {DISCOVERY_MODES}, got {requested!r}")
+    if requested == "server" and part is not None:
+        raise ValueError("a multi-host part uses simple discovery (--discovery simple or auto)")
+    if requested == "auto":
+        return "server" if part is None and processes > DISCOVERY_SERVER_MIN_PROCESSES else "simple"
+    return requested
+
+
+class DiscoveryServer:
+    """The run's Fast DDS discovery server (``fishuav_swarm.launch.discovery``), a child of the runner.
+
+    It listens on :func:`fishuav_msgs_py.discovery.server_port` of the run's domain; a port already held (another
+    run in this ``ROS_DOMAIN_ID``) is a :class:`LaunchError` naming it.
+    """
+
+    def __init__(self, domain_id: int, env: dict[str, str]) -> None:
+        self.domain_id, self.port = domain_id, discovery.server_port(domain_id)
+        if discovery.port_in_use(self.port):
+            raise LaunchError(f"the discovery server port {self.port} of ROS_DOMAIN_ID {domain_id} is in use (another "
+                              "run in this domain?): choose another --domain-id, or --discovery simple")
+        server_env = {k: v for k, v in env.items() if k not in (discovery.SERVER_ENV, discovery.SUPER_CLIENT_ENV)}
+        self.proc = subprocess.Popen([sys.executable, "-m", "fishuav_swarm.launch.discovery", "--port", str(self.port)],
+                                     env=server_env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        self._ready = threading.Event()
+        self._reader = threading.Thread(target=self._read, name="discovery-server", daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            if line.strip() == "ready":
+                self._ready.set()
+
+    def wait_ready(self, timeout: float = DISCOVERY_SERVER_READY_TIMEOUT) -> None:
+        """Block until the server's participant exists; LaunchError if it ended or took too long."""
+        deadline = time.monotonic() + timeout
+        while not self._ready.wait(0.05):
+            if self.proc.poll() is not None:
+                raise LaunchError(f"the discovery server (127.0.0.1:{self.port}) ended with code "
+                                  f"{self.proc.returncode} before it was ready")
+            if time.monotonic() > deadline:
+                raise LaunchError(f"the discovery server (127.0.0.1:{self.port}) was not ready within {timeout} s")
+
+    def close(self, timeout: float = 5.0) -> None:
+        """End the server: close its stdin, then signal and kill if it lingers."""
+        with contextlib.suppress(OSError):
+            if self.proc.stdin is not None:
+                self.proc.stdin.close()
+        try:
+            self.proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
 
 
 SHM_PATTERNS = ("/dev/shm/fastrtps_*", "/dev/shm/sem.fastrtps_*")
@@ -445,8 +517,11 @@ def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packe
             out_dir: str | Path | None = None, show_progress: bool = False, rtf: float = 0.0,
             domain_id: int | None = None, barrier_timeout: float = 10.0, startup_timeout: float = 120.0,
             workers: int | None = None, foxglove_port: int | None = None, record: bool = True,
-            part: Part | None = None, spawn: str = "fork") -> dict:
+            part: Part | None = None, spawn: str = "fork", discovery_request: str = "auto") -> dict:
     """Run the mission as a ROS 2 graph in ``layout``; returns the summary (also written to ``out_dir``).
+
+    ``discovery_request`` (:data:`DISCOVERY_MODES`): see :func:`discovery_mode`; the single layout (one
+    participant) always uses simple discovery.
 
     With ``part`` (not part 1), this host only flies its share of the agents until the world ends the run
     (see :func:`run_remote_part`).
@@ -459,6 +534,7 @@ def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packe
                                barrier_timeout=barrier_timeout, startup_timeout=startup_timeout, workers=workers,
                                spawn=spawn)
     groups = [] if layout == "single" else partition(config, layout, workers, part)
+    mode = "simple" if layout == "single" else discovery_mode(discovery_request, len(groups) + 1, part)
     with tempfile.TemporaryDirectory(prefix="fishuav-") as scratch_dir:
         scratch = Path(scratch_dir)
         env = ros_environment(domain, len(groups) + 1, scratch, part, fleet=config.swarm.n)
@@ -471,7 +547,8 @@ def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packe
             return summary
         config_file = scratch / "config.yaml"
         config_file.write_text(config.to_ros_params_yaml())
-        child_env = dict(os.environ, **env)
+        server = DiscoveryServer(domain, dict(os.environ)) if mode == "server" else None
+        child_env = dict(os.environ, **env, **(discovery.client_environment(domain) if server else {}))
         procs: list = []
         zygote: Zygote | None = None
         shm_before = shm_files()
@@ -483,10 +560,18 @@ def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packe
         started = time.monotonic()
         try:
             services = services_default(len(groups) + 1)
-            world, recording = make_world(config, vehicle, context, duration=duration, out_dir=out_dir,
-                                          barrier_timeout=barrier_timeout, rtf=rtf, show_progress=show_progress,
-                                          foxglove_port=foxglove_port, record=record, services=services)
+            # the runner's participant (created with its first node) is a super client: the world checks that
+            # the whole graph is there, the recorder records every topic
+            with discovery.environment(discovery.observer_environment(domain) if server else {}):
+                world, recording = make_world(config, vehicle, context, duration=duration, out_dir=out_dir,
+                                              barrier_timeout=barrier_timeout, rtf=rtf, show_progress=show_progress,
+                                              foxglove_port=foxglove_port, record=record, services=services)
+            if server is not None and show_progress:
+                print(f"discovery server {discovery.server_address(domain)} (ROS_DOMAIN_ID {domain}); "
+                      "python -m fishuav_msgs_py.topic joins it by itself", file=sys.stderr, flush=True)
             procs, zygote = start_workers(groups, config_file, vehicle, barrier_timeout, child_env, spawn, services)
+            if server is not None:
+                server.wait_ready()
             executor = EventsExecutor(context=context)
             executor.add_node(world)
             if recording is not None:
@@ -502,7 +587,8 @@ def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packe
                                                   + (" (are the other parts running?)" if part else ""))
             except KeyboardInterrupt:
                 world.finish(interrupted=True)
-            summary = dict(world.summary, layout=layout, processes=len(procs) + 1, startup_s=world.startup_s)
+            summary = dict(world.summary, layout=layout, processes=len(procs) + 1, startup_s=world.startup_s,
+                           discovery=mode)
             if part is not None:
                 summary.update(part=part.label(), hosts=part.count)
             if out_dir is not None:
@@ -518,6 +604,8 @@ def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packe
             if zygote is not None:
                 zygote.close()
             _teardown(world, recording, context)
+            if server is not None:
+                server.close()
             remove_orphaned_shm(shm_before)
 
 
