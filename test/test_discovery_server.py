@@ -181,29 +181,26 @@ def test_a_node_layout_run_through_the_server_writes_the_reference_trajectories_
     subprocess.run([*run, "--engine", "reference", "--out", str(tmp_path / "ref"), *common], check=True, cwd=ROOT,
                    capture_output=True, timeout=300)
     out = tmp_path / "ros"
-    proc = subprocess.Popen([*run, "--engine", "ros", "--layout", "node", "--rtf", "3", "--out", str(out), *common],
+    proc = subprocess.Popen([*run, "--engine", "ros", "--layout", "node", "--rtf", "2", "--out", str(out), *common],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env=tagged_env(tmp_path.name))
+    wanted = {f"/uav_{k}/{leaf}" for k in range(4) for leaf in ("odom", "cmd_vel", "diffusion", "estimate")}
+    tool_env = {k: v for k, v in os.environ.items() if k not in ("ROS_DISCOVERY_SERVER", "ROS_SUPER_CLIENT")}
+    listed, topics = None, set()
     try:
         deadline = time.monotonic() + 240
-        while time.monotonic() < deadline and proc.poll() is None:
-            metrics = out / "metrics.csv"
-            if metrics.exists() and len(metrics.read_text().splitlines()) > 3:
-                break
-            time.sleep(0.2)
-        tool_env = {k: v for k, v in os.environ.items() if k not in ("ROS_DISCOVERY_SERVER", "ROS_SUPER_CLIENT")}
-        listed = subprocess.run([sys.executable, "-m", "fishuav_msgs_py.topic", "list", "--spin-time", "2"],
-                                cwd=ROOT, capture_output=True, text=True, timeout=60, env=tool_env)
+        while time.monotonic() < deadline and proc.poll() is None and not wanted <= topics:
+            listed = subprocess.run([sys.executable, "-m", "fishuav_msgs_py.topic", "list", "--spin-time", "1"],
+                                    cwd=ROOT, capture_output=True, text=True, timeout=60, env=tool_env)
+            topics = set(listed.stdout.split()) if listed.returncode == 0 else set()
         _, stderr = proc.communicate(timeout=300)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
     assert proc.returncode == 0, stderr[-2000:]
-    assert listed.returncode == 0, listed.stderr
-    assert "joining it as a super client" in listed.stderr
-    topics = set(listed.stdout.split())
-    assert {f"/uav_{k}/{leaf}" for k in range(4) for leaf in ("odom", "cmd_vel", "diffusion", "estimate")} <= topics
+    assert listed is not None and "joining it as a super client" in listed.stderr, listed and listed.stderr
+    assert wanted <= topics, sorted(topics)  # seen while the run flew
     summary = json.loads((out / "summary.json").read_text())
     assert summary["discovery"] == "server" and summary["processes"] == 10
     assert (out / "trajectories.csv").read_text() == (tmp_path / "ref" / "trajectories.csv").read_text()

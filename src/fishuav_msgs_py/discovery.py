@@ -68,7 +68,7 @@ def environment(values: Mapping[str, str]) -> Iterator[None]:
     A variable that was unset comes back as the empty string, not unset: Fast DDS (2.14) keeps the last value it
     read in a static and does not overwrite it when ``getenv`` finds nothing, so after one client participant
     every later participant of the process would still be a client of a server that is gone. Empty means "no
-    server" and "not a super client" to Fast DDS and to :func:`join_for_inspection`.
+    server" and "not a super client" to Fast DDS and to :func:`inspection_environment`.
     """
     before = {name: os.environ.get(name) for name in values}
     os.environ.update(values)
