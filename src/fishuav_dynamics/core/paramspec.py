@@ -15,6 +15,8 @@ from typing import Any, ClassVar
 
 import yaml
 
+YAML_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml's safe loader when PyYAML has it (5-7x faster)
+
 
 class ConfigError(ValueError):
     """Invalid configuration; ``field`` names the offending key (dotted)."""
@@ -129,7 +131,7 @@ def read_ros_params_yaml(path: str | Path) -> dict[str, Any]:
     """Read a ROS 2 parameter file (``/**: ros__parameters:`` form) into a nested dict."""
     path = Path(path)
     try:
-        doc = yaml.safe_load(path.read_text())
+        doc = yaml.load(path.read_text(), Loader=YAML_LOADER)  # noqa: S506 (a safe loader)
     except OSError as exc:
         raise ConfigError("file", f"cannot read {path}: {exc.strerror}") from exc
     except yaml.YAMLError as exc:
