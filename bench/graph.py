@@ -64,15 +64,17 @@ from pathlib import Path
 from typing import Any
 
 REPO = Path(__file__).resolve().parents[1]
-LAYOUTS = ("packed", "packed-norecord", "agent", "agent-exec", "node", "node-exec", "single")
+LAYOUTS = ("packed", "packed-norecord", "agent", "agent-exec", "agent-server", "node", "node-exec", "node-server",
+           "single")
 # "-norecord": the same without the bag; "-exec": workers started as fresh interpreters instead of forked from the
-# warmed-up zygote (--spawn exec)
+# warmed-up zygote (--spawn exec); "-server": a Fast DDS discovery server instead of simple discovery
+# (--discovery server)
 RTF_GOALS = {"packed": 15.0, "agent": 8.0, "node": 3.0}
 STARTUP_GOAL_S = 10.0
 RSS_GOALS_BYTES = {"agent": 2 * 1024**3}
 SAMPLE_PERIOD_S = 0.2
 DOMAIN_RANGE = range(20, 100)
-WORKER_PATTERN = "fishuav_swarm.launch.worker"
+WORKER_PATTERN = "fishuav_swarm.launch.worker|fishuav_swarm.launch.discovery"  # and the discovery server
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 MIB = 1024**2
 
@@ -297,7 +299,8 @@ def run_layout(layout: str, duration: float, domain: int, timeout: float, stderr
     cmd = [sys.executable, "-m", "fishuav_swarm.run", "--engine", "ros", "--layout", base_layout, "--scenario",
            "evade", "--n", str(n), "--vehicle", "dynamic", "--duration", f"{duration:g}", "--out", str(out_dir),
            "--quiet", "--no-plot", "--domain-id", str(domain)] + (["--no-record"] if variant == "norecord" else []) + (
-               ["--spawn", "exec"] if variant == "exec" else [])
+               ["--spawn", "exec"] if variant == "exec" else []) + (
+               ["--discovery", "server"] if variant == "server" else [])
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     env["PYTHONPATH"] = os.pathsep.join(p for p in (str(REPO / "src"), env.get("PYTHONPATH")) if p)
     workers_before, shm_before = pgrep(WORKER_PATTERN), shm_entries()

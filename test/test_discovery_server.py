@@ -1,4 +1,4 @@
-"""The run's Fast DDS discovery server (agent and node layouts): who joins it how, and that it is only a
+"""The run's Fast DDS discovery server (``--discovery server``, one host): who joins it how, and that it is only a
 discovery path: clients still exchange their messages, learn only the endpoints of their own topics, and a run
 through it writes the reference engine's trajectories."""
 
@@ -36,25 +36,24 @@ def test_each_domain_has_its_own_port_below_the_rtps_range():
     assert discovery.observer_environment(5) == {"ROS_DISCOVERY_SERVER": "127.0.0.1:7005", "ROS_SUPER_CLIENT": "TRUE"}
 
 
-@pytest.mark.parametrize(("requested", "processes", "part", "expected"), [
-    ("auto", 57, None, "server"),  # node layout, N = 27
-    ("auto", 29, None, "server"),  # agent layout, N = 27
-    ("auto", 9, None, "server"),
-    ("auto", 8, None, "simple"),
-    ("auto", 3, None, "simple"),  # packed on 2 cores
-    ("auto", 57, launcher.Part(1, 2), "simple"),  # across hosts
-    ("simple", 57, None, "simple"),
-    ("server", 2, None, "server"),
+@pytest.mark.parametrize(("requested", "layout", "part", "expected"), [
+    ("simple", "node", None, "simple"),
+    ("server", "node", None, "server"),
+    ("server", "agent", None, "server"),
+    ("server", "packed", None, "server"),
+    ("server", "single", None, "simple"),  # one participant: nothing to discover
+    ("simple", "agent", launcher.Part(1, 2), "simple"),  # across hosts
 ])
-def test_auto_gives_large_one_host_runs_a_server(requested, processes, part, expected):
-    assert launcher.discovery_mode(requested, processes, part) == expected
+def test_a_server_only_when_asked_for_and_not_for_one_participant(requested, layout, part, expected):
+    assert launcher.discovery_mode(requested, layout, part) == expected
+    assert launcher.DISCOVERY_MODES[0] == "simple"  # the default
 
 
 def test_a_server_cannot_serve_a_multi_host_part_and_unknown_modes_are_refused():
     with pytest.raises(ValueError, match="multi-host"):
-        launcher.discovery_mode("server", 20, launcher.Part(2, 2))
+        launcher.discovery_mode("server", "node", launcher.Part(2, 2))
     with pytest.raises(ValueError, match="discovery must be one of"):
-        launcher.discovery_mode("multicast", 20)
+        launcher.discovery_mode("multicast", "node")
 
 
 def test_the_cli_refuses_a_server_for_a_part_with_exit_code_2():
@@ -173,7 +172,7 @@ def test_clients_exchange_messages_and_learn_only_their_own_topics_super_clients
 
 @pytest.mark.slow
 def test_a_node_layout_run_through_the_server_writes_the_reference_trajectories_and_a_tool_sees_it(tmp_path):
-    """N = 4 in the node layout is 10 processes: auto gives it a server. Paced so that the topic tool, started in
+    """N = 4 in the node layout (10 processes) with ``--discovery server``. Paced so that the topic tool, started in
     another process with only ROS_DOMAIN_ID in common, lists the live graph through the server."""
     common = ["--scenario", "evade", "--n", "4", "--seed", "3", "--vehicle", "kinematic", "--duration", "30",
               "--quiet", "--no-plot", "--no-record"]
@@ -181,7 +180,8 @@ def test_a_node_layout_run_through_the_server_writes_the_reference_trajectories_
     subprocess.run([*run, "--engine", "reference", "--out", str(tmp_path / "ref"), *common], check=True, cwd=ROOT,
                    capture_output=True, timeout=300)
     out = tmp_path / "ros"
-    proc = subprocess.Popen([*run, "--engine", "ros", "--layout", "node", "--rtf", "2", "--out", str(out), *common],
+    proc = subprocess.Popen([*run, "--engine", "ros", "--layout", "node", "--discovery", "server", "--rtf", "2",
+                             "--out", str(out), *common],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env=tagged_env(tmp_path.name))
     wanted = {f"/uav_{k}/{leaf}" for k in range(4) for leaf in ("odom", "cmd_vel", "diffusion", "estimate")}

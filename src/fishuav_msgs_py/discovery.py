@@ -1,7 +1,7 @@
 """Where a run's Fast DDS discovery server listens, and how a process joins it (runner, workers, tools).
 
-A multi-process run on one host (the agent and node layouts) has its participants discover each other through
-one discovery server (``fishuav_swarm.launch.discovery``) instead of Fast DDS's simple discovery, where every
+A multi-process run on one host with ``--discovery server`` has its participants discover each other through one
+discovery server (``fishuav_swarm.launch.discovery``) instead of Fast DDS's simple discovery, where every
 participant announces every endpoint to every other one. The server of a run in ``ROS_DOMAIN_ID`` d listens on
 loopback UDP port :func:`server_port` (``7000 + d``: below the RTPS port range, which starts at 7400 for domain 0,
 and below the kernel's ephemeral ports), so a tool started in another shell with the same ``ROS_DOMAIN_ID``

@@ -9,8 +9,8 @@ Verbs (output shaped like ``ros2 topic``)::
     graph [--out graph.svg] [--group] [--spin-time S]    # the live node graph drawn, rqt_graph style
 
 Run it with the ``ROS_DOMAIN_ID`` (and ``ROS_AUTOMATIC_DISCOVERY_RANGE``) of the graph to inspect, e.g. a
-``python -m fishuav_swarm.run`` in another shell. When that run uses a discovery server (the agent and node
-layouts, see :mod:`fishuav_msgs_py.discovery`) the tool finds it on the domain's port and joins it as a super
+``python -m fishuav_swarm.run`` in another shell. When that run uses a discovery server (``--discovery
+server``, see :mod:`fishuav_msgs_py.discovery`) the tool finds it on the domain's port and joins it as a super
 client, saying so on stderr; an explicit ``ROS_DISCOVERY_SERVER`` is used as it is. It uses its own rclpy
 context and a hidden node ``_fishuav_topic_<pid>`` without parameter services or rosout. ``list`` and ``info``
 answer after ``--spin-time`` seconds of discovery (default 3.5: Fast DDS can take up to its 3 s announcement

@@ -74,10 +74,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--spawn", choices=("fork", "exec"), default="fork",
                         help="ros engine: fork the workers from one pre-imported, JIT-warmed zygote (shares memory, "
                              "starts fast) or start each as a fresh interpreter")
-    parser.add_argument("--discovery", choices=("auto", "server", "simple"), default="auto",
-                        help="ros engine: how the participants find each other; auto: a Fast DDS discovery server "
-                             "(on 127.0.0.1:7000+ROS_DOMAIN_ID) for runs of more than 8 processes (the agent and "
-                             "node layouts), simple discovery otherwise and across hosts")
+    parser.add_argument("--discovery", choices=("simple", "server"), default="simple",
+                        help="ros engine, one host: how the participants find each other; server: through a Fast "
+                             "DDS discovery server on 127.0.0.1:7000+ROS_DOMAIN_ID (the agent and node layouts "
+                             "start several times faster; see docs/performance.md for its known failure)")
     parser.add_argument("--rtf", type=float, default=0.0,
                         help="ros engine: pace the clock to at most this many times real time (0 = as fast as "
                              "it goes)")
@@ -126,9 +126,9 @@ def resolve(args: argparse.Namespace) -> RunConfig:
         raise ConfigError("--barrier-timeout", f"must be > 0 s, got {args.barrier_timeout}")
     if args.peers is not None and args.part is None:
         raise ConfigError("--peers", "only with --part I/N (a multi-host run)")
-    if args.part is not None and getattr(args, "discovery", "auto") == "server":
+    if args.part is not None and getattr(args, "discovery", "simple") == "server":
         raise ConfigError("--discovery", "server is for one host; a multi-host part uses simple discovery "
-                                         "(auto or simple)")
+                                         "(simple)")
     if args.part is not None:
         if args.engine != "ros" or args.layout == "single":
             raise ConfigError("--part", "needs --engine ros and a multi-process layout (packed, agent or node)")
@@ -177,7 +177,7 @@ def fly(args: argparse.Namespace, config: RunConfig, out_dir: Path | None, durat
                        show_progress=not args.quiet, rtf=args.rtf, domain_id=args.domain_id,
                        barrier_timeout=args.barrier_timeout, foxglove_port=args.foxglove,
                        record=not args.no_record, part=args.part, spawn=args.spawn,
-                       discovery_request=getattr(args, "discovery", "auto"))
+                       discovery_request=getattr(args, "discovery", "simple"))
     finally:
         if previous is None:
             os.environ.pop(LOG_LEVEL_ENV, None)

@@ -38,6 +38,7 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import IO
 
@@ -57,8 +58,7 @@ from fishuav_swarm.launch.worker import TEARDOWN_GRACE, WORLD_TIMEOUT, WorldWatc
 from fishuav_swarm.outputs import write_summary
 
 LAYOUTS = ("packed", "agent", "node", "single")
-DISCOVERY_MODES = ("auto", "server", "simple")
-DISCOVERY_SERVER_MIN_PROCESSES = 8  # auto: a discovery server for runs of more processes than this
+DISCOVERY_MODES = ("simple", "server")  # the first is the default
 DISCOVERY_SERVER_READY_TIMEOUT = 30.0  # s (wall): the server's import and participant, on a loaded machine
 PROFILE_THRESHOLD = 32  # processes beyond which localhost discovery needs a wider peer range
 FASTDDS_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
@@ -229,22 +229,22 @@ def ros_environment(domain_id: int, processes: int, scratch: Path, part: Part | 
     return env
 
 
-def discovery_mode(requested: str, processes: int, part: Part | None = None) -> str:
-    """``"server"`` or ``"simple"``: how the participants of a run discover each other.
+def discovery_mode(requested: str, layout: str, part: Part | None = None) -> str:
+    """``"simple"`` or ``"server"``: how the participants of a run discover each other.
 
-    ``auto`` (the default) gives runs of more than :data:`DISCOVERY_SERVER_MIN_PROCESSES` processes on one host (the
-    agent and node layouts) a discovery server: with simple discovery every participant matches every endpoint
-    of every other one, which at 57 participants took 100-170 s to settle here. Multi-host parts keep simple
-    discovery (the other hosts find each other by multicast or static peers). Raises ValueError for a mode that
-    cannot apply.
+    ``simple`` (the default) is Fast DDS's own: every participant announces every endpoint to every other one,
+    which at the node layout's 56 participants (N = 27) takes about a minute here. ``server`` gives a one-host
+    run a discovery server (:class:`DiscoveryServer`): start-up about 12 s at N = 27 in the node layout, but in 2
+    of 27 such runs one agent's diffusion node never exchanged (docs/performance.md, "Start-up with a discovery
+    server"), so it is not the default. The single layout (one participant) always runs simple; a multi-host part
+    cannot have a server (the other hosts find each other by multicast or static peers). Raises ValueError for a
+    mode that cannot apply.
     """
     if requested not in DISCOVERY_MODES:
         raise ValueError(f"discovery must be one of {DISCOVERY_MODES}, got {requested!r}")
     if requested == "server" and part is not None:
-        raise ValueError("a multi-host part uses simple discovery (--discovery simple or auto)")
-    if requested == "auto":
-        return "server" if part is None and processes > DISCOVERY_SERVER_MIN_PROCESSES else "simple"
-    return requested
+        raise ValueError("a multi-host part uses simple discovery (--discovery simple)")
+    return "simple" if layout == "single" else requested
 
 
 class DiscoveryServer:
@@ -503,12 +503,25 @@ class Zygote:
 
 
 def start_workers(groups: list[list[NodeSpec]], config_file: Path, vehicle: str, barrier_timeout: float,
-                  env: dict[str, str], spawn: str = "fork", services: bool = True) -> tuple[list, Zygote | None]:
-    """One ``fishuav_swarm.launch.worker`` process per group of nodes: forked from a zygote, or ``exec``-ed afresh."""
+                  env: dict[str, str], spawn: str = "fork", services: bool = True,
+                  before_workers: Callable[[], None] | None = None) -> tuple[list, Zygote | None]:
+    """One ``fishuav_swarm.launch.worker`` process per group of nodes: forked from a zygote, or ``exec``-ed afresh.
+
+    ``before_workers`` (e.g. waiting for the discovery server) runs once the zygote has been started (it warms
+    up meanwhile) and before the first worker exists.
+    """
     argvs = [worker_argv(group, config_file, vehicle, barrier_timeout, services) for group in groups]
     if spawn == "fork" and argvs:
         zygote = Zygote(env)
-        return zygote.start(argvs), zygote
+        try:
+            if before_workers is not None:
+                before_workers()
+            return zygote.start(argvs), zygote
+        except BaseException:
+            zygote.close(timeout=2.0)
+            raise
+    if before_workers is not None:
+        before_workers()
     return [subprocess.Popen([sys.executable, "-m", "fishuav_swarm.launch.worker", *argv], env=env,
                              stdin=subprocess.DEVNULL) for argv in argvs], None
 
@@ -517,7 +530,7 @@ def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packe
             out_dir: str | Path | None = None, show_progress: bool = False, rtf: float = 0.0,
             domain_id: int | None = None, barrier_timeout: float = 10.0, startup_timeout: float = 120.0,
             workers: int | None = None, foxglove_port: int | None = None, record: bool = True,
-            part: Part | None = None, spawn: str = "fork", discovery_request: str = "auto") -> dict:
+            part: Part | None = None, spawn: str = "fork", discovery_request: str = "simple") -> dict:
     """Run the mission as a ROS 2 graph in ``layout``; returns the summary (also written to ``out_dir``).
 
     ``discovery_request`` (:data:`DISCOVERY_MODES`): see :func:`discovery_mode`; the single layout (one
@@ -534,7 +547,7 @@ def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packe
                                barrier_timeout=barrier_timeout, startup_timeout=startup_timeout, workers=workers,
                                spawn=spawn)
     groups = [] if layout == "single" else partition(config, layout, workers, part)
-    mode = "simple" if layout == "single" else discovery_mode(discovery_request, len(groups) + 1, part)
+    mode = discovery_mode(discovery_request, layout, part)
     with tempfile.TemporaryDirectory(prefix="fishuav-") as scratch_dir:
         scratch = Path(scratch_dir)
         env = ros_environment(domain, len(groups) + 1, scratch, part, fleet=config.swarm.n)
@@ -569,9 +582,9 @@ def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packe
             if server is not None and show_progress:
                 print(f"discovery server {discovery.server_address(domain)} (ROS_DOMAIN_ID {domain}); "
                       "python -m fishuav_msgs_py.topic joins it by itself", file=sys.stderr, flush=True)
-            procs, zygote = start_workers(groups, config_file, vehicle, barrier_timeout, child_env, spawn, services)
-            if server is not None:
-                server.wait_ready()
+            # no client before its server: a worker's participant exists only once the server's does
+            procs, zygote = start_workers(groups, config_file, vehicle, barrier_timeout, child_env, spawn, services,
+                                          before_workers=server.wait_ready if server is not None else None)
             executor = EventsExecutor(context=context)
             executor.add_node(world)
             if recording is not None:
