@@ -233,12 +233,12 @@ def discovery_mode(requested: str, layout: str, part: Part | None = None) -> str
     """``"simple"`` or ``"server"``: how the participants of a run discover each other.
 
     ``simple`` (the default) is Fast DDS's own: every participant announces every endpoint to every other one,
-    which at the node layout's 56 participants (N = 27) takes about a minute here. ``server`` gives a one-host
-    run a discovery server (:class:`DiscoveryServer`): start-up about 12 s at N = 27 in the node layout, but in 2
-    of 27 such runs one agent's diffusion node never exchanged (docs/performance.md, "Start-up with a discovery
-    server"), so it is not the default. The single layout (one participant) always runs simple; a multi-host part
-    cannot have a server (the other hosts find each other by multicast or static peers). Raises ValueError for a
-    mode that cannot apply.
+    which at the node layout's 56 participants (N = 27) took 40-60 s here. ``server`` gives a one-host
+    run a discovery server (:class:`DiscoveryServer`): start-up about 12 s at N = 27 in the node layout, but 4 of 29
+    such runs went wrong (an agent whose diffusion node never exchanged, or discovery that never completed:
+    docs/performance.md, "Start-up with a discovery server"), so it is not the default. The single layout (one
+    participant) always runs simple; a multi-host part cannot have a server (the other hosts find each other by
+    multicast or static peers). Raises ValueError for a mode that cannot apply.
     """
     if requested not in DISCOVERY_MODES:
         raise ValueError(f"discovery must be one of {DISCOVERY_MODES}, got {requested!r}")
