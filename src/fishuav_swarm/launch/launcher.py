@@ -526,6 +526,19 @@ def start_workers(groups: list[list[NodeSpec]], config_file: Path, vehicle: str,
                              stdin=subprocess.DEVNULL) for argv in argvs], None
 
 
+def startup_failure(world, timeout: float, part: Part | None = None, shown: int = 8) -> str:
+    """Why the run did not start within ``timeout``: the endpoints discovery has not shown (the first ``shown``),
+    or, with the graph complete, the agents whose first state never reached the world."""
+    gaps = world.graph_gaps(limit=shown + 1)
+    if gaps:
+        more = ", ..." if len(gaps) > shown else ""
+        return (f"graph not discovered within {timeout} s (still missing: {'; '.join(gaps[:shown])}{more})"
+                + (" (are the other parts running?)" if part else ""))
+    missing, attacker_missing = world.barrier_missing()
+    return (f"graph discovered, but the first step's states did not all arrive within {timeout} s (agents "
+            f"{list(missing)}, attackers {list(attacker_missing)})")
+
+
 def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packed", duration: float | None = None,
             out_dir: str | Path | None = None, show_progress: bool = False, rtf: float = 0.0,
             domain_id: int | None = None, barrier_timeout: float = 10.0, startup_timeout: float = 120.0,
@@ -596,8 +609,7 @@ def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packe
                         if world.step == 0:
                             raise_if_a_worker_died(procs)
                             if time.monotonic() - started > startup_timeout:
-                                raise LaunchError(f"graph not discovered within {startup_timeout} s"
-                                                  + (" (are the other parts running?)" if part else ""))
+                                raise LaunchError(startup_failure(world, startup_timeout, part))
             except KeyboardInterrupt:
                 world.finish(interrupted=True)
             summary = dict(world.summary, layout=layout, processes=len(procs) + 1, startup_s=world.startup_s,

@@ -268,28 +268,46 @@ class WorldNode(Node):
         attacker_missing = [j for j in range(self.k) if j not in attackers and j not in self.lost_attackers]
         return missing, attacker_missing
 
+    def barrier_missing(self) -> tuple[list[int], list[int]]:
+        """The agents and attackers whose part of the current barrier has not arrived (for a start-up report)."""
+        return self._missing()
+
     def graph_ready(self) -> bool:
         """Start-up: every publisher sees its expected subscribers (discovery complete), SPEC-free plumbing."""
-        if self._graph_ready:
-            return True
+        if not self._graph_ready and not self.graph_gaps(limit=1):
+            self._graph_ready = True
+        return self._graph_ready
+
+    def graph_gaps(self, limit: int | None = None) -> list[str]:
+        """What discovery has not shown yet, at most ``limit`` entries (``"/uav_3/sensing: 0 of 1 subscribers"``);
+        empty once every expected endpoint is seen."""
+        gaps: list[str] = []
+
+        def short(topic: str, seen: int, expected: int, kind: str) -> bool:
+            if seen < expected:
+                gaps.append(f"{topic}: {seen} of {expected} {kind}")
+            return limit is not None and len(gaps) >= limit
+
         attacker, rec = self.k, self._recorder
         for k in range(self.n):
-            if (self.count_subscribers(names.odom_topic(k)) < 2 + attacker + rec
-                    or self.count_subscribers(names.cmd_vel_topic(k)) < 1 + rec
-                    or self.count_publishers(names.cmd_vel_topic(k)) < 1
-                    or self.count_subscribers(names.sensing_topic(k)) < 1 + rec
-                    or self.count_publishers(names.estimate_topic(k)) < 1
-                    or self.count_subscribers(names.diffusion_topic(k)) < rec):
-                return False
-        if self.count_subscribers(names.STATUS) < 2 * self.n + attacker + rec:
-            return False
+            for topic, expected_subscribers, expected_publishers in (
+                    (names.odom_topic(k), 2 + attacker + rec, 0), (names.cmd_vel_topic(k), 1 + rec, 1),
+                    (names.sensing_topic(k), 1 + rec, 0), (names.estimate_topic(k), 0, 1),
+                    (names.diffusion_topic(k), rec, 0)):
+                if ((expected_subscribers and short(topic, self.count_subscribers(topic), expected_subscribers,
+                                                    "subscribers"))
+                        or (expected_publishers and short(topic, self.count_publishers(topic), expected_publishers,
+                                                          "publishers"))):
+                    return gaps
+        if short(names.STATUS, self.count_subscribers(names.STATUS), 2 * self.n + attacker + rec, "subscribers"):
+            return gaps
         splitting = [j for j, m in enumerate(self.team) if m.tactic == "split"]
         for j in range(self.k):  # the world, a recorder and the other split attackers (their assignment) read it
             peers = len(splitting) - 1 if j in splitting else 0
-            if self.count_subscribers(names.attacker_odom_topic(j)) < 1 + rec + peers:
-                return False
-        self._graph_ready = True
-        return True
+            topic = names.attacker_odom_topic(j)
+            if short(topic, self.count_subscribers(topic), 1 + rec + peers, "subscribers"):
+                return gaps
+        return gaps
 
     def _barrier_may_be_complete(self) -> bool:
         """O(1) pre-check before the O(N) :meth:`_missing` (called on every message): enough parts in?"""
