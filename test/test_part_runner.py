@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
 import textwrap
@@ -94,3 +95,16 @@ def test_a_worker_teardown_that_hangs_is_cut_short_with_the_runs_exit_code():
     result = subprocess.run([sys.executable, "-c", hang], capture_output=True, text=True, timeout=60)
     assert result.returncode == 0 and time.monotonic() - started < 30
     assert "teardown still running after 0.3 s" in result.stderr
+
+
+def test_a_worker_teardown_that_hangs_holding_the_gil_is_ended_by_the_kernel():
+    """rclpy's teardown can block in C++ holding the GIL (workers were left for minutes with their timer still
+    waiting): libc's sleep called through ctypes.PyDLL (which keeps the GIL) stands in for it; the alarm ends it."""
+    hang = ("import ctypes; from fishuav_swarm.launch import worker; worker.TEARDOWN_GRACE = 0.3; "
+            "worker.TEARDOWN_ALARM_AFTER = 1.5; worker._hard_exit_later(0); ctypes.PyDLL(None).sleep(60)")
+    started = time.monotonic()
+    result = subprocess.run([sys.executable, "-c", hang], capture_output=True, text=True, timeout=60)
+    took = time.monotonic() - started
+    assert result.returncode == -signal.SIGALRM, result.stderr
+    assert 1.5 <= took < 20  # alarm(ceil(1.5)) = 2 s after arming, plus the interpreter's start
+    assert "teardown still running" not in result.stderr  # the timer never got the GIL back

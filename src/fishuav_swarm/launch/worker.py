@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import ctypes
+import math
 import os
 import signal
 import sys
@@ -66,6 +67,7 @@ class WorldWatchdog:
 
 
 TEARDOWN_GRACE = 5.0  # s: a teardown that hangs (dead DDS peers) is cut short
+TEARDOWN_ALARM_AFTER = TEARDOWN_GRACE + 3.0  # s: the kernel ends it if the cut itself cannot run (GIL held)
 
 
 def _abandon_teardown(code: int) -> None:
@@ -75,10 +77,18 @@ def _abandon_teardown(code: int) -> None:
 
 
 def _hard_exit_later(code: int = 1) -> None:
-    """Arm a daemon timer that ends the process with ``code`` if it is still here ``TEARDOWN_GRACE`` s later."""
+    """Arm a daemon timer that ends the process with ``code`` if it is still here ``TEARDOWN_GRACE`` s later, and
+    the kernel's alarm (SIGALRM's default action ends the process) ``TEARDOWN_ALARM_AFTER`` s later.
+
+    The alarm is for a teardown that blocks inside rclpy while holding the GIL, where the timer's thread never
+    runs again: seen in the node layout, workers left for 5-12 minutes in ``EventHandler.__exit__`` and
+    ``Context._logging_fini`` with their timer still waiting, and in DDS as zombie participants of the domain.
+    """
     timer = threading.Timer(TEARDOWN_GRACE, _abandon_teardown, args=(code,))
     timer.daemon = True
     timer.start()
+    signal.signal(signal.SIGALRM, signal.SIG_DFL)
+    signal.alarm(math.ceil(TEARDOWN_ALARM_AFTER))
 
 
 def status_done(msg: Float64MultiArray | bytes) -> bool | None:
