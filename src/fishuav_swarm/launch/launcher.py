@@ -234,7 +234,7 @@ def discovery_mode(requested: str, layout: str, part: Part | None = None) -> str
 
     ``simple`` (the default) is Fast DDS's own: every participant announces every endpoint to every other one,
     which at the node layout's 56 participants (N = 27) took 40-60 s here. ``server`` gives a one-host
-    run a discovery server (:class:`DiscoveryServer`): start-up about 12 s at N = 27 in the node layout, but 4 of 29
+    run a discovery server (:class:`DiscoveryServer`): start-up about 12 s at N = 27 in the node layout, but 5 of 40
     such runs went wrong (an agent whose diffusion node never exchanged, or discovery that never completed:
     docs/performance.md, "Start-up with a discovery server"), so it is not the default. The single layout (one
     participant) always runs simple; a multi-host part cannot have a server (the other hosts find each other by
