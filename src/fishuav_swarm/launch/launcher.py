@@ -259,9 +259,9 @@ class DiscoveryServer:
         if discovery.port_in_use(self.port):
             raise LaunchError(f"the discovery server port {self.port} of ROS_DOMAIN_ID {domain_id} is in use (another "
                               "run in this domain?): choose another --domain-id, or --discovery simple")
-        server_env = {k: v for k, v in env.items() if k not in (discovery.SERVER_ENV, discovery.SUPER_CLIENT_ENV)}
+        # the server drops ROS_DISCOVERY_SERVER / ROS_SUPER_CLIENT from its own environment itself
         self.proc = subprocess.Popen([sys.executable, "-m", "fishuav_swarm.launch.discovery", "--port", str(self.port)],
-                                     env=server_env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+                                     env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
         self._ready = threading.Event()
         self._reader = threading.Thread(target=self._read, name="discovery-server", daemon=True)
         self._reader.start()
