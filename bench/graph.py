@@ -25,7 +25,9 @@ Measured per layout:
   "Fatal Python error" aborts in the run's stderr;
 - leftovers: ``pgrep -f fishuav_swarm.launch.worker`` after each run (pids that were already there before the run
   are not counted); a leftover of this run is killed by pid and reported. New /dev/shm/fastrtps_* entries
-  (Fast DDS shared memory left by processes that did not shut down cleanly) are counted.
+  (Fast DDS shared memory left by processes that did not shut down cleanly) are counted;
+- UDP datagrams sent, dropped at full receive buffers and sent to closed ports during the command
+  (``/proc/net/snmp``, machine-wide): a discovery storm shows as millions of drops.
 
 The machine may be shared: the CPU time other processes used during each run (from /proc/stat, minus this
 tree and this script) is reported as "foreign CPU", with the load average before the run.
@@ -173,6 +175,17 @@ def pgrep(pattern: str) -> set[int]:
     return {int(x) for x in result.stdout.split()}
 
 
+def udp_counters() -> dict[str, int]:
+    """The kernel's machine-wide UDP counters (/proc/net/snmp ``Udp:``): datagrams sent, receive-buffer drops,
+    datagrams to closed ports. Deltas over a run show a discovery storm (the drops are each repaired by a resend)."""
+    with contextlib.suppress(OSError, ValueError, StopIteration):
+        rows = [line.split()[1:] for line in Path("/proc/net/snmp").read_text().splitlines() if line.startswith("Udp:")]
+        values = dict(zip(rows[0], map(int, rows[1]), strict=False))
+        return {"sent": values["OutDatagrams"], "receive_buffer_drops": values["RcvbufErrors"],
+                "to_closed_ports": values["NoPorts"]}
+    return {}
+
+
 def shm_entries() -> set[str]:
     with contextlib.suppress(OSError):
         return {name for name in os.listdir("/dev/shm") if "fastrtps" in name}
@@ -303,7 +316,7 @@ def run_layout(layout: str, duration: float, domain: int, timeout: float, stderr
                ["--discovery", "server"] if variant == "server" else [])
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     env["PYTHONPATH"] = os.pathsep.join(p for p in (str(REPO / "src"), env.get("PYTHONPATH")) if p)
-    workers_before, shm_before = pgrep(WORKER_PATTERN), shm_entries()
+    workers_before, shm_before, udp_before = pgrep(WORKER_PATTERN), shm_entries(), udp_counters()
     load_before = os.getloadavg()[0]
     result: dict[str, Any] = {"layout": layout, "n": n, "domain_id": domain, "duration_s": duration, "command": cmd,
                               "load_average_before": load_before}
@@ -339,6 +352,8 @@ def run_layout(layout: str, duration: float, domain: int, timeout: float, stderr
             with contextlib.suppress(ProcessLookupError):
                 os.kill(pid, signal.SIGKILL)
         new_shm = sorted(shm_entries() - shm_before)
+        udp_after = udp_counters()
+        result["udp"] = {k: udp_after[k] - udp_before[k] for k in udp_after if k in udp_before}
 
         summary: dict[str, Any] = {}
         with contextlib.suppress(OSError, ValueError):
@@ -448,6 +463,9 @@ def print_table(results: list[dict[str, Any]]) -> None:
               f"largest process: {r['rss_max_process_role']}, sum of RssAnon peaks "
               f"{r['rss_anon_total_bytes'] / MIB:.0f} MiB, sum of VmHWM {r['hwm_total_bytes'] / MIB:.0f} MiB, "
               f"{r['rss_samples']} RSS samples, new /dev/shm fastrtps entries {r['new_shm_entries']}"
+              + (f", UDP datagrams sent {r['udp']['sent']}, dropped at full receive buffers "
+                 f"{r['udp']['receive_buffer_drops']}, to closed ports {r['udp']['to_closed_ports']} (machine-wide)"
+                 if r.get("udp") else "")
               + (f", start-up from file times {r['startup_derived_s']:.2f} s" if r['layout'] == 'single'
                  and r['startup_derived_s'] is not None else ""))
 
