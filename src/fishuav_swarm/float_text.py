@@ -230,7 +230,8 @@ def _fallback_bytes(values: np.ndarray, fast: np.ndarray) -> tuple[np.ndarray, n
     starts = np.zeros(len(texts) + 1, dtype=np.int64)
     if texts:
         np.cumsum([len(t) for t in texts], out=starts[1:])
-    return np.frombuffer(b"".join(texts), dtype=np.uint8) if texts else np.zeros(0, dtype=np.uint8), starts
+    # always a read-only view, also when empty: one numba specialisation of the kernels that take it
+    return np.frombuffer(b"".join(texts), dtype=np.uint8), starts
 
 
 def float_text(values: np.ndarray) -> list[str]:

@@ -520,7 +520,21 @@ def covers(params: SwarmParams, memory: AgentMemory, observation: Observation, o
     return _shapes_match(pairs)
 
 
-_f = functools.partial(np.ascontiguousarray, dtype=np.float64)  # C-contiguous float64 (no copy when it is)
+def _kernel_array(values: object, dtype: type) -> np.ndarray:
+    """``values`` as a C-contiguous, writable array of ``dtype`` (no copy when it already is one).
+
+    numba compiles one specialisation per argument type, and a read-only array is another type: the nodes' arrays
+    decoded from CDR bytes are read-only views, the reference engine's are not. Copying the read-only ones keeps
+    the nodes on the specialisations the reference engine (and the zygote's warm-up) compiled, instead of compiling
+    new ones at a worker's first step (test/test_warm_up_covers_the_graph.py). The kernels never write to them.
+    """
+    array = np.ascontiguousarray(values, dtype=dtype)
+    return array if array.flags.writeable else array.copy()
+
+
+_f = functools.partial(_kernel_array, dtype=np.float64)
+_i = functools.partial(_kernel_array, dtype=np.int64)
+_b = functools.partial(_kernel_array, dtype=np.bool_)
 
 
 def decide_rows(memory: AgentMemory, observation: Observation, own: ExchangePayload, neighbors: ExchangePayload,
@@ -534,15 +548,15 @@ def decide_rows(memory: AgentMemory, observation: Observation, own: ExchangePayl
     """
     ids, positions, velocities, rows, mask = sensed.pool()
     return _decide_kernel(
-        RULES[params.combination_rule], np.ascontiguousarray(memory.step, dtype=np.int64),
+        RULES[params.combination_rule], _i(memory.step),
         _f(memory.w_attacker), _f(memory.v_command), _f(memory.w_food_noncoop), _f(memory.w_attacker_noncoop),
         _f(observation.position), _f(observation.velocity), _f(observation.food_direction),
         _f(observation.food_distance), *_sighting_args(observation),
         _f(own.psi_food), _f(own.psi_attacker), _f(own.psi_velocity), _f(own.degree),
         _f(neighbors.psi_food), _f(neighbors.psi_attacker), _f(neighbors.psi_velocity), _f(neighbors.position),
-        _f(neighbors.degree), np.ascontiguousarray(neighbor_mask, dtype=np.bool_),
-        np.ascontiguousarray(ids, dtype=np.int64), _f(positions), _f(velocities),
-        np.ascontiguousarray(rows, dtype=np.int64), np.ascontiguousarray(mask, dtype=np.bool_),
+        _f(neighbors.degree), _b(neighbor_mask),
+        _i(ids), _f(positions), _f(velocities),
+        _i(rows), _b(mask),
         float(params.dt), float(params.step_size), float(params.attacker_radius), float(params.arrival_radius),
         float(params.comm_range), float(params.sensing_range), float(params.ideal_distance), float(params.alpha),
         float(params.beta), float(params.gamma), float(params.lambda_), float(params.v_max),
@@ -605,7 +619,7 @@ def adapt_rows(memory: AgentMemory, observation: Observation,
                params: SwarmParams) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """ψ^f, ψ^p, ψ^v (SPEC §3.2, §3.3) and a copy of x for B rows by :func:`_adapt_kernel`."""
     return _adapt_kernel(
-        np.ascontiguousarray(memory.step, dtype=np.int64), _f(memory.w_food), _f(memory.w_attacker),
+        _i(memory.step), _f(memory.w_food), _f(memory.w_attacker),
         _f(memory.v_global), _f(memory.v_command), _f(observation.position), _f(observation.food_direction),
         _f(observation.food_distance), *_sighting_args(observation),
         float(params.step_size), float(params.global_velocity_step))
@@ -620,9 +634,9 @@ def _sighting_args(observation) -> tuple:
             _f(observation.attacker_direction) if has_attacker else _NO_DIRECTIONS,
             _f(observation.attacker_distance) if has_attacker else _NO_DISTANCES,
             food_visible is not None,
-            _NO_FLAGS_1 if food_visible is None else np.ascontiguousarray(food_visible, dtype=np.bool_),
+            _NO_FLAGS_1 if food_visible is None else _b(food_visible),
             attacker_visible is not None,
-            _NO_FLAGS_2 if attacker_visible is None else np.ascontiguousarray(attacker_visible, dtype=np.bool_))
+            _NO_FLAGS_2 if attacker_visible is None else _b(attacker_visible))
 
 
 @numba.njit(cache=True)

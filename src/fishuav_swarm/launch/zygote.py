@@ -38,6 +38,7 @@ def warm_up(every_path: bool = False) -> None:
 
     for vehicle in ("dynamic", "kinematic"):
         ReferenceEngine(load_config("evade", overrides={"swarm": {"n": 2}}), vehicle).step()
+    _warm_up_graph_nodes()
     if every_path:
         for scenario, n, vehicle in (("forage", 200, "kinematic"), ("pack", 6, "dynamic"), ("pack", 6, "kinematic"),
                                      ("forage", 4, "dynamic")):
@@ -46,6 +47,25 @@ def warm_up(every_path: bool = False) -> None:
                 engine.step()
         _warm_up_csv_text()
         _warm_up_bag_odometry()
+
+
+def _warm_up_graph_nodes() -> None:
+    """What only the graph's nodes call: the UAV node's odometry with body rates (``fleet_frames.world_state``) and
+    the world node's metrics row without the reference engine's cached pairs (``world.step_metrics``: separation,
+    link lengths, close pairs). test/test_warm_up_covers_the_graph.py checks that a graph run compiles nothing
+    else."""
+    import numpy as np  # noqa: PLC0415
+
+    from fishuav_dynamics.core import fleet_frames  # noqa: PLC0415
+    from fishuav_swarm.core import world  # noqa: PLC0415
+
+    fleet_frames.world_state(np.zeros((2, 13)), "reduced")
+    positions = np.array([[0.0, 0.0, 0.0], [3.0, 0.0, 0.0]])
+    adjacency = np.array([[False, True], [True, False]])
+    estimates = np.zeros((2, 3))
+    world.step_metrics(positions, estimates, adjacency, np.zeros(2, dtype=np.int64), estimates, estimates,
+                       np.zeros((2, 1, 3)), np.zeros((2, 1, 3)), np.ones(3), np.full(3, 5.0),
+                       commands_flown=np.full((2, 3), np.nan))
 
 
 def _warm_up_csv_text() -> None:
