@@ -178,7 +178,7 @@ def pgrep(pattern: str) -> set[int]:
 def udp_counters() -> dict[str, int]:
     """The kernel's machine-wide UDP counters (/proc/net/snmp ``Udp:``): datagrams sent, receive-buffer drops,
     datagrams to closed ports. Deltas over a run show a discovery storm (the drops are each repaired by a resend)."""
-    with contextlib.suppress(OSError, ValueError, StopIteration):
+    with contextlib.suppress(OSError, ValueError, IndexError, KeyError):  # no /proc, or another layout
         rows = [line.split()[1:] for line in Path("/proc/net/snmp").read_text().splitlines() if line.startswith("Udp:")]
         values = dict(zip(rows[0], map(int, rows[1]), strict=False))
         return {"sent": values["OutDatagrams"], "receive_buffer_drops": values["RcvbufErrors"],
