@@ -11,7 +11,6 @@ import socket
 import subprocess
 import sys
 import time
-import warnings
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -27,15 +26,16 @@ DOMAIN = int(os.environ["ROS_DOMAIN_ID"])
 WANTED_TOPICS = {f"/uav_{k}/{leaf}" for k in range(4) for leaf in ("odom", "cmd_vel", "diffusion", "estimate")}
 
 
-def test_each_domain_has_its_own_port_below_the_rtps_range():
-    assert discovery.server_port(0) == 7000 and discovery.server_port(101) == 7101
-    assert discovery.server_port(232) < 7400  # RTPS: 7400 + 250 d + ... for every participant of domain d >= 0
+def test_each_domain_has_its_own_port_below_every_port_fast_dds_takes_itself():
+    assert discovery.server_port(0) == 6600 and discovery.server_port(101) == 6701
+    # RTPS: 7400 + 250 d + ... for every participant of domain d >= 0; participant-id reservations: 7000 + k
+    assert discovery.server_port(232) < 7000
     assert len({discovery.server_port(d) for d in range(233)}) == 233
     for bad in (-1, 233):
         with pytest.raises(ValueError, match="ROS_DOMAIN_ID"):
             discovery.server_port(bad)
-    assert discovery.client_environment(5) == {"ROS_DISCOVERY_SERVER": "127.0.0.1:7005", "ROS_SUPER_CLIENT": "FALSE"}
-    assert discovery.observer_environment(5) == {"ROS_DISCOVERY_SERVER": "127.0.0.1:7005", "ROS_SUPER_CLIENT": "TRUE"}
+    assert discovery.client_environment(5) == {"ROS_DISCOVERY_SERVER": "127.0.0.1:6605", "ROS_SUPER_CLIENT": "FALSE"}
+    assert discovery.observer_environment(5) == {"ROS_DISCOVERY_SERVER": "127.0.0.1:6605", "ROS_SUPER_CLIENT": "TRUE"}
 
 
 @pytest.mark.parametrize(("requested", "layout", "part", "expected"), [
@@ -88,7 +88,7 @@ def test_the_environment_block_restores_and_leaves_unset_variables_empty(monkeyp
     monkeypatch.setenv("ROS_SUPER_CLIENT", "FALSE")
     monkeypatch.delenv("ROS_DISCOVERY_SERVER", raising=False)
     with discovery.environment(discovery.observer_environment(9)):
-        assert os.environ["ROS_DISCOVERY_SERVER"] == "127.0.0.1:7009" and os.environ["ROS_SUPER_CLIENT"] == "TRUE"
+        assert os.environ["ROS_DISCOVERY_SERVER"] == "127.0.0.1:6609" and os.environ["ROS_SUPER_CLIENT"] == "TRUE"
     assert os.environ["ROS_SUPER_CLIENT"] == "FALSE"
     # empty, not unset: Fast DDS keeps the last value it read of a variable that getenv no longer finds
     assert os.environ["ROS_DISCOVERY_SERVER"] == ""
@@ -101,6 +101,35 @@ def _free_domain() -> int:
         if not discovery.port_in_use(discovery.server_port(domain)):
             return domain
     raise AssertionError("no free discovery port")
+
+
+def _held_server_ports() -> set[int]:
+    return {d for d in range(discovery.MAX_DOMAIN_ID + 1) if discovery.port_in_use(discovery.server_port(d))}
+
+
+def test_live_participants_hold_no_domains_server_port():
+    """Each live Fast DDS participant on the host holds one UDP port from 7000 up (its participant-id
+    reservation): with servers on 7000 + d, the CI run in domain 1 could not start its server once the topic tool
+    and the runner's own participant were up (exit 3, twice)."""
+    import rclpy
+    from rclpy.context import Context
+
+    before = _held_server_ports()
+    contexts, nodes = [], []
+    try:
+        for k in range(4):
+            context = Context()
+            rclpy.init(context=context)
+            contexts.append(context)
+            nodes.append(rclpy.create_node(f"port_probe_{k}", context=context, start_parameter_services=False))
+        assert _held_server_ports() - before == set()
+        held = [port for port in range(7000, 7200) if discovery.port_in_use(port)]
+        assert len(held) >= 4  # the reservations this test is about are still where it expects them
+    finally:
+        for node in nodes:
+            node.destroy_node()
+        for context in contexts:
+            rclpy.try_shutdown(context=context)
 
 
 def test_a_tool_joins_a_server_only_when_one_holds_the_domains_port():
@@ -175,22 +204,16 @@ def test_clients_exchange_messages_and_learn_only_their_own_topics_super_clients
 @pytest.mark.slow
 def test_a_node_layout_run_through_the_server_writes_the_reference_trajectories_and_a_tool_sees_it(tmp_path):
     """N = 4 in the node layout (10 processes) with ``--discovery server``. Paced so that the topic tool, started in
-    another process with only ROS_DOMAIN_ID in common, lists the live graph through the server.
-
-    One retry when the server itself did not start: in one fresh-clone CI run its participant could not be
-    created on a port found free just before (exit 3; the cause was not found; the run then ends with that
-    message, which is what a user would see). The second attempt must pass every check."""
+    another process with only ROS_DOMAIN_ID in common, lists the live graph through the server (the tool's
+    participant, up before the server, must not take the server's port: the retry this test once had for "the
+    server did not start" was that, see test_live_participants_hold_no_domains_server_port)."""
     common = ["--scenario", "evade", "--n", "4", "--seed", "3", "--vehicle", "kinematic", "--duration", "30",
               "--quiet", "--no-plot", "--no-record"]
     run = [sys.executable, "-m", "fishuav_swarm.run"]
     subprocess.run([*run, "--engine", "reference", "--out", str(tmp_path / "ref"), *common], check=True, cwd=ROOT,
                    capture_output=True, timeout=300)
-    for attempt in (1, 2):  # one retry for the server's own start: see the docstring
-        out = tmp_path / f"ros{attempt}"
-        proc, stderr, listed, topics = _fly_and_list(run, out, common, tmp_path.name)
-        if "discovery server" not in stderr or "ended with code 3" not in stderr or attempt == 2:
-            break
-        warnings.warn(f"the discovery server did not start, once: {stderr[-400:]}", stacklevel=1)
+    out = tmp_path / "ros"
+    proc, stderr, listed, topics = _fly_and_list(run, out, common, tmp_path.name)
     assert proc.returncode == 0, stderr[-2000:]
     assert listed is not None and "joining it as a super client" in listed.stderr, listed and listed.stderr
     assert WANTED_TOPICS <= topics, sorted(topics)  # seen while the run flew

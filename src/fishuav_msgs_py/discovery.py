@@ -3,9 +3,12 @@
 A multi-process run on one host with ``--discovery server`` has its participants discover each other through one
 discovery server (``fishuav_swarm.launch.discovery``) instead of Fast DDS's simple discovery, where every
 participant announces every endpoint to every other one. The server of a run in ``ROS_DOMAIN_ID`` d listens on
-loopback UDP port :func:`server_port` (``7000 + d``: below the RTPS port range, which starts at 7400 for domain 0,
-and below the kernel's ephemeral ports), so a tool started in another shell with the same ``ROS_DOMAIN_ID``
-finds it without being told (:func:`inspection_environment`).
+loopback UDP port :func:`server_port` (``6600 + d``), so a tool started in another shell with the same
+``ROS_DOMAIN_ID`` finds it without being told (:func:`inspection_environment`). That range is below every port
+Fast DDS opens by itself: the RTPS ports start at 7400 for domain 0, and each live participant on the host holds
+one UDP port from 7000 up (7000, 7001, ... host-wide, across domains: Fast DDS's reservation of its participant
+id), so a server on ``7000 + d`` could not start once d other participants were up. The kernel's ephemeral ports
+start far above (32768).
 
 Roles (Fast DDS reads both variables when a participant is created):
 
@@ -25,7 +28,7 @@ from contextlib import contextmanager
 
 SERVER_ENV = "ROS_DISCOVERY_SERVER"
 SUPER_CLIENT_ENV = "ROS_SUPER_CLIENT"
-PORT_BASE = 7000  # the server of domain d listens on PORT_BASE + d (loopback UDP)
+PORT_BASE = 6600  # the server of domain d listens on PORT_BASE + d (loopback UDP), below Fast DDS's 7000 + k
 MAX_DOMAIN_ID = 232  # the RTPS port formula's limit
 
 

@@ -76,7 +76,7 @@ def build_parser() -> argparse.ArgumentParser:
                              "starts fast) or start each as a fresh interpreter")
     parser.add_argument("--discovery", choices=("simple", "server"), default="simple",
                         help="ros engine, one host: how the participants find each other; server: through a Fast "
-                             "DDS discovery server on 127.0.0.1:7000+ROS_DOMAIN_ID (the agent and node layouts "
+                             "DDS discovery server on 127.0.0.1:6600+ROS_DOMAIN_ID (the agent and node layouts "
                              "start several times faster; see docs/performance.md for its known failure)")
     parser.add_argument("--rtf", type=float, default=0.0,
                         help="ros engine: pace the clock to at most this many times real time (0 = as fast as "

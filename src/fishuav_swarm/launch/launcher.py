@@ -263,6 +263,7 @@ class DiscoveryServer:
         self.proc = subprocess.Popen([sys.executable, "-m", "fishuav_swarm.launch.discovery", "--port", str(self.port)],
                                      env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
         self._ready = threading.Event()
+        self._said: list[str] = []  # what else the server printed on stdout (Fast DDS logs its errors there)
         self._reader = threading.Thread(target=self._read, name="discovery-server", daemon=True)
         self._reader.start()
 
@@ -271,14 +272,18 @@ class DiscoveryServer:
         for line in self.proc.stdout:
             if line.strip() == "ready":
                 self._ready.set()
+            elif line.strip() and len(self._said) < 20:
+                self._said.append(line.rstrip())
 
     def wait_ready(self, timeout: float = DISCOVERY_SERVER_READY_TIMEOUT) -> None:
         """Block until the server's participant exists; LaunchError if it ended or took too long."""
         deadline = time.monotonic() + timeout
         while not self._ready.wait(0.05):
             if self.proc.poll() is not None:
+                self._reader.join(timeout=1.0)  # its last words, if any
+                said = "".join(f"\n  {line}" for line in self._said)
                 raise LaunchError(f"the discovery server (127.0.0.1:{self.port}) ended with code "
-                                  f"{self.proc.returncode} before it was ready")
+                                  f"{self.proc.returncode} before it was ready{said}")
             if time.monotonic() > deadline:
                 raise LaunchError(f"the discovery server (127.0.0.1:{self.port}) was not ready within {timeout} s")
 
