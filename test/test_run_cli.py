@@ -123,3 +123,37 @@ def test_log_level_rejects_an_unknown_level(capsys):
     with pytest.raises(SystemExit) as exc:
         run.main(["--log-level", "loud"])
     assert exc.value.code == 2 and "--log-level" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(("survivors", "lost", "interrupted", "code"), [
+    (27, [], False, 0),
+    (24, [{"agent": 3, "t": 0.2, "reason": "barrier timeout"}], False, 0),  # a fault the swarm flies through
+    (0, [], False, 0),  # every UAV caught: a result
+    (0, [{"agent": "attacker", "t": 0.2, "reason": "barrier timeout"}], False, 0),  # attackers are not UAVs
+    (0, [{"agent": k, "t": 0.2, "reason": "barrier timeout"} for k in range(4)], False, 1),
+    (0, [{"agent": 1, "t": 0.2, "reason": "barrier timeout"}], True, 130),
+])
+def test_the_exit_code_says_whether_the_graph_flew(survivors, lost, interrupted, code):
+    assert run.exit_code({"survivors": survivors, "lost_agents": lost, "interrupted": interrupted}) == code
+
+
+def test_a_run_that_lost_every_uav_exits_1_and_says_so(tmp_path, capsys, monkeypatch):
+    """What the command does with a summary in which no UAV survived and all were lost (a fresh-cache CI run once
+    wrote one, every agent lost at t = 0.2 s, and exited 0). The flight is a real reference run; its summary is
+    then made the failed graph's."""
+    out = tmp_path / "run"
+    real_fly = run.fly
+
+    def fly_and_lose_everyone(args, config, out_dir, duration):
+        summary = real_fly(args, config, out_dir, duration)
+        summary.update(survivors=0, lost_agents=[{"agent": k, "t": 0.2, "reason": "barrier timeout"}
+                                                 for k in range(config.swarm.n)])
+        return summary
+
+    monkeypatch.setattr(run, "fly", fly_and_lose_everyone)
+    code = run.main(["--engine", "reference", "--scenario", "evade", "--n", "4", "--vehicle", "kinematic",
+                     "--duration", "1", "--out", str(out), "--quiet", "--no-plot"])
+    assert code == 1
+    err = capsys.readouterr().err
+    assert "every UAV still flying was lost (4 barrier timeouts" in err and str(out) in err
+    assert (out / "summary.json").exists()  # the outputs stay

@@ -232,7 +232,27 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  run directory          {out_dir}", flush=True)
     if not args.no_plot:
         _plot(out_dir, "off" if args.no_animation else args.animation, figures)
-    return 130 if summary["interrupted"] else 0
+    code = exit_code(summary)
+    if code == 1:
+        print(f"error: every UAV still flying was lost ({lost_uavs(summary)} barrier timeouts, none survived): the "
+              f"graph did not fly this run; its outputs and lost_agents are in {out_dir}", file=sys.stderr)
+    return code
+
+
+def lost_uavs(summary: dict) -> int:
+    """How many UAV losses (barrier timeouts, not captures) a summary lists; attackers' entries are strings."""
+    return sum(1 for entry in summary.get("lost_agents", []) if isinstance(entry.get("agent"), int))
+
+
+def exit_code(summary: dict) -> int:
+    """The command's exit code for a finished run: 130 interrupted; 1 when no UAV survived and at least one was
+    lost (the ROS graph failed, e.g. no agent ever exchanged: the outputs hold no swarm); else 0. A swarm that the
+    attackers caught entirely is a result, not a failure: 0."""
+    if summary["interrupted"]:
+        return 130
+    if summary.get("survivors", 1) == 0 and lost_uavs(summary) > 0:
+        return 1
+    return 0
 
 
 def _figure_process(args: argparse.Namespace, out_dir: Path):
