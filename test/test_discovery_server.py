@@ -51,6 +51,39 @@ def test_a_server_only_when_asked_for_and_not_for_one_participant(requested, lay
     assert launcher.DISCOVERY_MODES[0] == "simple"  # the default
 
 
+@pytest.mark.parametrize(("mode", "layout", "env", "expected"), [
+    ("server", "node", {}, False),  # the start-up load breaks Fast DDS's shared-memory port locks
+    ("server", "agent", {}, True),
+    ("server", "packed", {}, True),
+    ("simple", "node", {}, True),
+    ("server", "node", {"FISHUAV_SHARED_MEMORY": "1"}, True),
+    ("simple", "packed", {"FISHUAV_SHARED_MEMORY": "0"}, False),
+    ("simple", "packed", {"FASTDDS_BUILTIN_TRANSPORTS": "UDPv4"}, False),
+    ("server", "node", {"FASTDDS_BUILTIN_TRANSPORTS": "UDPv4", "FISHUAV_SHARED_MEMORY": "1"}, False),
+])
+def test_shared_memory_is_left_out_only_for_the_node_layout_through_a_server(mode, layout, env, expected,
+                                                                               monkeypatch):
+    for name in ("FISHUAV_SHARED_MEMORY", "FASTDDS_BUILTIN_TRANSPORTS"):
+        monkeypatch.delenv(name, raising=False)
+    for name, value in env.items():
+        monkeypatch.setenv(name, value)
+    assert launcher.shared_memory_wanted(mode, layout) is expected
+
+
+def test_a_bad_shared_memory_switch_is_refused_naming_it(monkeypatch):
+    monkeypatch.setenv("FISHUAV_SHARED_MEMORY", "yes")
+    with pytest.raises(launcher.LaunchError, match="FISHUAV_SHARED_MEMORY"):
+        launcher.shared_memory_wanted("server", "node")
+
+
+def test_without_shared_memory_even_a_small_run_gets_a_udp_only_profile(tmp_path, monkeypatch):
+    monkeypatch.delenv("FASTDDS_BUILTIN_TRANSPORTS", raising=False)
+    assert "FASTDDS_DEFAULT_PROFILES_FILE" not in launcher.ros_environment(5, 10, tmp_path, fleet=4)
+    env = launcher.ros_environment(5, 10, tmp_path, fleet=4, shared_memory=False)
+    profile = Path(env["FASTDDS_DEFAULT_PROFILES_FILE"]).read_text()
+    assert "UDPv4" in profile and "SHM" not in profile and "<useBuiltinTransports>false" in profile
+
+
 def test_a_server_cannot_serve_a_multi_host_part_and_unknown_modes_are_refused():
     with pytest.raises(ValueError, match="multi-host"):
         launcher.discovery_mode("server", "node", launcher.Part(2, 2))
@@ -218,7 +251,7 @@ def test_a_node_layout_run_through_the_server_writes_the_reference_trajectories_
     assert listed is not None and "joining it as a super client" in listed.stderr, listed and listed.stderr
     assert WANTED_TOPICS <= topics, sorted(topics)  # seen while the run flew
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["discovery"] == "server" and summary["processes"] == 10
+    assert summary["discovery"] == "server" and summary["processes"] == 10 and summary["transport"] == "udp"
     assert (out / "trajectories.csv").read_text() == (tmp_path / "ref" / "trajectories.csv").read_text()
     with open(out / "trajectories.csv") as f:
         assert {row["agent"] for row in csv.DictReader(f)} >= {"0", "1", "2", "3"}

@@ -203,8 +203,35 @@ def partition(config: RunConfig, layout: str, workers: int | None = None,
     raise ValueError(f"layout must be one of {LAYOUTS}, got {layout!r}")
 
 
+SHARED_MEMORY_ENV = "FISHUAV_SHARED_MEMORY"  # 1 / 0: force Fast DDS's shared-memory transport on / off
+# Layouts whose runs through a discovery server leave shared memory out (all traffic on loopback UDP). In 2 of 24
+# node-layout runs through the server (N = 27) ~20 participants logged "Failed init_port fastrtps_port<P>:
+# open_and_lock_file failed" during the start-up (55 processes starting at once on 2 cores; Fast DDS's port lock
+# gives up under load, eProsima/Fast-DDS#6117) and the agent whose port it was never got its messages (lost at
+# t = 0.2 s, or the first step never completed); 0 of the 22 others logged one. Over loopback UDP: 0 of 12 such
+# failures, start-up 8.9-14.7 s against 11.6-17.5 s, 1.3-2.1x real time against 1.0-1.9x. The agent layout (29
+# processes, start-up ~5.5 s either way) keeps shared memory: over UDP it flew 2.3-2.4x against 2.7-3.2x; so does
+# packed, whose few processes start without that load and whose bursts need it (N = 243: 0.08x over UDP against
+# 0.23x). docs/performance.md, "Shared memory and the discovery server".
+SERVER_UDP_LAYOUTS = ("node",)
+
+
+def shared_memory_wanted(mode: str, layout: str) -> bool:
+    """Whether a run's participants use Fast DDS's shared-memory transport (beside UDP): not through a discovery
+    server in the node layout (:data:`SERVER_UDP_LAYOUTS`), else yes; ``$FISHUAV_SHARED_MEMORY`` (1 or
+    0) decides instead when set; ``FASTDDS_BUILTIN_TRANSPORTS=UDPv4`` always means UDP only."""
+    if os.environ.get("FASTDDS_BUILTIN_TRANSPORTS", "").upper() == "UDPV4":
+        return False
+    forced = os.environ.get(SHARED_MEMORY_ENV, "").strip()
+    if forced:
+        if forced not in ("0", "1"):
+            raise LaunchError(f"{SHARED_MEMORY_ENV} must be 0 or 1, got {forced!r}")
+        return forced == "1"
+    return not (mode == "server" and layout in SERVER_UDP_LAYOUTS)
+
+
 def ros_environment(domain_id: int, processes: int, scratch: Path, part: Part | None = None,
-                    fleet: int = 0) -> dict[str, str]:
+                    fleet: int = 0, shared_memory: bool = True) -> dict[str, str]:
     """The environment every process of the run shares (domain, discovery range, Fast DDS profile).
 
     A profile (see :func:`needs_profile`) sizes the shared-memory transport to a ``fleet`` above 32 and, past 32
@@ -212,16 +239,17 @@ def ros_environment(domain_id: int, processes: int, scratch: Path, part: Part | 
     subnet (multicast), or with static peers localhost plus exactly those peers (``ROS_STATIC_PEERS``), nothing
     else; its profile makes UDP sends non-blocking. ``FASTDDS_BUILTIN_TRANSPORTS=UDPv4`` in the environment
     keeps shared memory out of the profile too (all traffic on UDP, e.g. network namespaces sharing one
-    ``/dev/shm``).
+    ``/dev/shm``), and so does ``shared_memory=False`` (:func:`shared_memory_wanted`), which always writes a
+    profile (UDP only).
     """
     discovery = "LOCALHOST" if part is None or part.peers else "SUBNET"
     env = {"ROS_DOMAIN_ID": str(domain_id), "ROS_AUTOMATIC_DISCOVERY_RANGE": discovery,
            "RMW_IMPLEMENTATION": "rmw_fastrtps_cpp"}
     if part is not None and part.peers:
         env["ROS_STATIC_PEERS"] = ";".join(part.peers)
-    if needs_profile(processes, fleet, part):
+    udp_only = not shared_memory or os.environ.get("FASTDDS_BUILTIN_TRANSPORTS", "").upper() == "UDPV4"
+    if needs_profile(processes, fleet, part) or not shared_memory:
         profile = scratch / "fastdds_profile.xml"
-        udp_only = os.environ.get("FASTDDS_BUILTIN_TRANSPORTS", "").upper() == "UDPV4"
         profile.write_text(fastdds_profile(processes, multi_host=part is not None, shared_memory=not udp_only,
                                            fleet=fleet))
         env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(profile)
@@ -566,9 +594,11 @@ def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packe
                                spawn=spawn)
     groups = [] if layout == "single" else partition(config, layout, workers, part)
     mode = discovery_mode(discovery_request, layout, part)
+    shared_memory = shared_memory_wanted(mode, layout)
     with tempfile.TemporaryDirectory(prefix="fishuav-") as scratch_dir:
         scratch = Path(scratch_dir)
-        env = ros_environment(domain, len(groups) + 1, scratch, part, fleet=config.swarm.n)
+        env = ros_environment(domain, len(groups) + 1, scratch, part, fleet=config.swarm.n,
+                              shared_memory=shared_memory)
         os.environ.update(env)  # this process (the world) joins the same domain
         if layout == "single":
             summary, _, _ = run_single(config, vehicle=vehicle, duration=duration, out_dir=out_dir,
@@ -618,7 +648,7 @@ def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packe
             except KeyboardInterrupt:
                 world.finish(interrupted=True)
             summary = dict(world.summary, layout=layout, processes=len(procs) + 1, startup_s=world.startup_s,
-                           discovery=mode)
+                           discovery=mode, transport="shm+udp" if shared_memory else "udp")
             if part is not None:
                 summary.update(part=part.label(), hosts=part.count)
             if out_dir is not None:
