@@ -125,47 +125,6 @@ def test_diffusion_nodes_only_ever_use_their_current_neighbours_exchange(ros_con
     assert used > 9 * 50 * 0.5  # on average more than half a neighbour per agent per step was heard
 
 
-def test_subscribing_ahead_changes_no_trajectory_and_still_combines_only_current_neighbours(ros_context,
-                                                                                             monkeypatch):
-    """``neighbor_lookahead`` (FISHUAV_NEIGHBOR_LOOKAHEAD): each node also subscribes to its nearest sensed UAVs
-    before they become neighbours; the flight is still the reference engine's, bit for bit."""
-    from fishuav_swarm.nodes import diffusion_node
-
-    monkeypatch.setenv(diffusion_node.LOOKAHEAD_ENV, "6")
-    config = load_config("evade", overrides={"swarm": {"n": 9}, "mission": {"seed": 5}})
-    _, world, nodes = run_single(config, vehicle="kinematic", duration=6.0, context=ros_context, barrier_timeout=20.0)
-    assert assert_equal_to_reference(config, "kinematic", world) == 30
-    graphs = {r["step"]: (list(r["graph_ids"]), r["adjacency"]) for r in world.records}
-    diffusion = [n for n in nodes if type(n).__name__ == "DiffusionNode"]
-    assert {n.neighbor_lookahead for n in diffusion} == {6}
-    for node in diffusion:
-        for step, sender in node.consumed:
-            ids, adjacency = graphs[step]
-            assert adjacency[ids.index(node.agent_id), ids.index(sender)], (node.agent_id, step, sender)
-        assert node._ahead and 0 < node.subscriptions_ahead < node.subscriptions_created
-
-
-def test_lookahead_senders_are_the_nearest_sensed_within_reach():
-    from fishuav_swarm.nodes.diffusion_node import lookahead_senders
-
-    ids = np.array([4, 9, 2, 7, 5])
-    positions = np.array([[3.0, 0, 0], [1.0, 0, 0], [0, 2.0, 0], [0, 0, 20.0], [0, -1.0, 0]])
-    here = np.zeros(3)
-    assert lookahead_senders(ids, positions, here, 0, 3, 10.0) == [5, 9, 2]  # 1 m twice: the smaller id first
-    assert lookahead_senders(ids, positions, here, 0, 10, 10.0) == [5, 9, 2, 4]  # 7 is out of reach
-    assert lookahead_senders(ids, positions, here, 9, 2, 10.0) == [5, 2]  # never the agent itself
-    assert lookahead_senders(ids, positions, here, 0, 0, 10.0) == []
-    assert lookahead_senders(np.array([], dtype=np.int64), np.zeros((0, 3)), here, 0, 3, 10.0) == []
-
-
-def test_a_bad_lookahead_default_is_refused_naming_the_variable(monkeypatch):
-    from fishuav_swarm.nodes import diffusion_node
-
-    monkeypatch.setenv(diffusion_node.LOOKAHEAD_ENV, "-2")
-    with pytest.raises(ValueError, match="FISHUAV_NEIGHBOR_LOOKAHEAD"):
-        diffusion_node.default_lookahead()
-
-
 class Heckler(Node):
     """Publishes malformed and hostile messages on every input topic of agent 0 and the world."""
 

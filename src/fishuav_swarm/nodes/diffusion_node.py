@@ -17,7 +17,6 @@ rejected, logged (throttled) and counted in ``rejected.by_reason``; they never s
 from __future__ import annotations
 
 import collections
-import os
 import time
 
 import numpy as np
@@ -52,28 +51,11 @@ def timeout_check_period(neighbor_timeout: float) -> float:
     return max(MIN_CHECK_PERIOD, float(neighbor_timeout) / TIMEOUT_CHECKS)
 
 
-LOOKAHEAD_ENV = "FISHUAV_NEIGHBOR_LOOKAHEAD"  # the default of neighbor_lookahead, for A/B benchmarks
-
-
-def default_lookahead() -> int:
-    """``neighbor_lookahead``'s default: ``$FISHUAV_NEIGHBOR_LOOKAHEAD`` if set, else 0 (off)."""
-    value = os.environ.get(LOOKAHEAD_ENV, "0").strip() or "0"
-    if not value.isdigit():
-        raise ValueError(f"{LOOKAHEAD_ENV} must be a non-negative integer, got {value!r}")
-    return int(value)
-
-
-def node_specs(agent_id: int, neighbor_cache: int = 4, neighbor_timeout: float = 5.0,
-               neighbor_lookahead: int | None = None) -> list[ParameterSpec]:
-    lookahead = default_lookahead() if neighbor_lookahead is None else int(neighbor_lookahead)
+def node_specs(agent_id: int, neighbor_cache: int = 4, neighbor_timeout: float = 5.0) -> list[ParameterSpec]:
     return [agent_id_spec(agent_id),
             ParameterSpec("neighbor_cache", int(neighbor_cache), ParameterDescriptor(
                 type=ParameterType.PARAMETER_INTEGER, read_only=True,
                 description="subscriptions of former neighbours kept open [1]")),
-            ParameterSpec("neighbor_lookahead", lookahead, ParameterDescriptor(
-                type=ParameterType.PARAMETER_INTEGER, read_only=True,
-                description="after each step, also subscribe to the nearest this many sensed UAVs within the "
-                            "radio range (+ two steps at 2 v_max), before they become neighbours; 0: off [1]")),
             ParameterSpec("neighbor_timeout", float(neighbor_timeout), ParameterDescriptor(
                 type=ParameterType.PARAMETER_DOUBLE, read_only=True,
                 description="wall time to wait for a neighbour's exchange before combining without it [s]"))]
@@ -90,29 +72,17 @@ def neighbors_valid_numpy(neighbors: np.ndarray, agent_id: int) -> bool:
     return not (agent_id in neighbors or np.any(np.diff(neighbors) <= 0))
 
 
-def lookahead_senders(sensed_ids: np.ndarray, sensed_positions: np.ndarray, position: np.ndarray, agent_id: int,
-                      count: int, reach: float) -> list[int]:
-    """The ids of the nearest ``count`` sensed UAVs (other than ``agent_id``) within ``reach`` of ``position``,
-    nearest first (ties: the smaller id first)."""
-    if count <= 0 or sensed_ids.size == 0:
-        return []
-    distance = np.linalg.norm(sensed_positions - position, axis=1)
-    order = np.lexsort((sensed_ids, distance))
-    return [int(sensed_ids[r]) for r in order if distance[r] <= reach and int(sensed_ids[r]) != agent_id][:count]
-
-
 class DiffusionNode(Node):
     """Agent k's estimation and decision (SPEC §3–§4.5b) over ROS topics; the math is in the cores."""
 
     def __init__(self, agent_id: int, *, parameter_overrides=None, context=None, cli_args=None,
-                 neighbor_cache: int = 4, neighbor_timeout: float = 5.0, neighbor_lookahead: int | None = None
-                 ) -> None:
+                 neighbor_cache: int = 4, neighbor_timeout: float = 5.0) -> None:
         super().__init__(NODE_NAME, namespace=names.uav_namespace(agent_id), context=context, cli_args=cli_args,
                          parameter_overrides=list(parameter_overrides or []),  # steps, not /clock: no sim time
                          automatically_declare_parameters_from_overrides=False, enable_rosout=False,
                          start_parameter_services=False)
         params, extra = declare(self, ("swarm", "attacker", "mission", "world"),
-                                node_specs(agent_id, neighbor_cache, neighbor_timeout, neighbor_lookahead))
+                                node_specs(agent_id, neighbor_cache, neighbor_timeout))
         self.swarm, self.attacker_params, self.world = params["swarm"], params["attacker"], params["world"]
         self.attackers = len(declare_attackers(self, self.attacker_params).resolve(self.attacker_params)[1])  # K
         self.slots = max(1, self.attackers)  # attacker slots of the records (SPEC §8.3)
@@ -120,10 +90,6 @@ class DiffusionNode(Node):
         self.obstacles = obstacles if len(obstacles) else None
         self.agent_id = int(extra["agent_id"])
         self.neighbor_cache = int(extra["neighbor_cache"])
-        self.neighbor_lookahead = int(extra["neighbor_lookahead"])
-        self._ahead: list[int] = []  # the senders subscribed to ahead after the last step (kept like neighbours)
-        self.subscriptions_created = 0  # exchange subscriptions created, in all
-        self.subscriptions_ahead = 0  # of them, created ahead (neighbor_lookahead) rather than on a new neighbour
         self.neighbor_timeout = float(extra["neighbor_timeout"])
         self.dt = self.swarm.dt
         self.memory = agent.AgentMemory.initial(1, self.slots)
@@ -284,36 +250,18 @@ class DiffusionNode(Node):
                 del store[old]
 
     def _subscribe_neighbors(self, neighbors: list[int]) -> None:
-        """Subscribe to every current neighbour's exchange (and keep the ones subscribed to ahead); keep a few
-        former ones (LRU), drop the rest."""
+        """Subscribe to every current neighbour's exchange; keep a few former ones (LRU), drop the rest."""
         for sender in neighbors:
             if sender in self._exchange_subs:
                 self._exchange_subs.move_to_end(sender)
                 continue
-            self._exchange_subs[sender] = self._exchange_subscription(sender)
-        current = set(neighbors).union(self._ahead)
+            self._exchange_subs[sender] = self.create_subscription(
+                Float64MultiArray, names.diffusion_topic(sender),
+                lambda msg, sender=sender: self.on_exchange(sender, msg), qos.EXCHANGE_READER_QOS, raw=True)
+        current = set(neighbors)
         former = [s for s in self._exchange_subs if s not in current]
         for sender in former[:max(0, len(former) - self.neighbor_cache)]:
             self.destroy_subscription(self._exchange_subs.pop(sender))
-
-    def _exchange_subscription(self, sender: int):
-        self.subscriptions_created += 1
-        return self.create_subscription(Float64MultiArray, names.diffusion_topic(sender),
-                                        lambda msg, sender=sender: self.on_exchange(sender, msg),
-                                        qos.EXCHANGE_READER_QOS, raw=True)
-
-    def _subscribe_ahead(self, sensing: dict[str, np.ndarray], position: np.ndarray) -> None:
-        """After step i: subscribe to the nearest ``neighbor_lookahead`` sensed UAVs within the radio range plus
-        two steps at 2 v_max (:func:`lookahead_senders`), so that a UAV about to become a neighbour is matched
-        before its exchange is needed. Only current neighbours' exchanges are ever combined; this moves DDS's
-        matching of a new subscription off the lockstep's critical path."""
-        self._ahead = lookahead_senders(sensing["sensed_ids"], sensing["sensed_positions"].reshape(-1, 3),
-                                        position, self.agent_id, self.neighbor_lookahead,
-                                        self.swarm.comm_range + 4.0 * self.swarm.v_max * self.dt)
-        for sender in self._ahead:
-            if sender not in self._exchange_subs:
-                self._exchange_subs[sender] = self._exchange_subscription(sender)
-                self.subscriptions_ahead += 1
 
     @property
     def subscribed_senders(self) -> set[int]:
@@ -394,8 +342,6 @@ class DiffusionNode(Node):
             "w_attacker": self.memory.w_attacker[0].reshape(-1), "w_food_noncoop": self.memory.w_food_noncoop[0],
             "w_attacker_noncoop": self.memory.w_attacker_noncoop[0].reshape(-1), "command": command[0]}))
         self._cmd_pub.publish(codecs.twist_stamped_cdr(command[0], stamp))
-        if self.neighbor_lookahead > 0:
-            self._subscribe_ahead(sensing, observation.position[0])
         self.sensing.pop(i, None)
         self._expected.pop(i, None)
         self.odom.pop(i, None)
