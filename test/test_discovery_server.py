@@ -45,10 +45,16 @@ def test_each_domain_has_its_own_port_below_every_port_fast_dds_takes_itself():
     ("server", "packed", None, "server"),
     ("server", "single", None, "simple"),  # one participant: nothing to discover
     ("simple", "agent", launcher.Part(1, 2), "simple"),  # across hosts
+    ("auto", "node", None, "server"),  # the default: the node layout's 56 participants start 4-5x faster
+    ("auto", "agent", None, "simple"),
+    ("auto", "packed", None, "simple"),
+    ("auto", "single", None, "simple"),
+    ("auto", "node", launcher.Part(1, 2), "simple"),  # across hosts
 ])
-def test_a_server_only_when_asked_for_and_not_for_one_participant(requested, layout, part, expected):
+def test_a_server_by_default_for_the_node_layout_on_one_host_and_never_for_one_participant(requested, layout, part,
+                                                                                           expected):
     assert launcher.discovery_mode(requested, layout, part) == expected
-    assert launcher.DISCOVERY_MODES[0] == "simple"  # the default
+    assert launcher.DISCOVERY_MODES[0] == "auto"  # the default
 
 
 @pytest.mark.parametrize(("mode", "layout", "env", "expected"), [

@@ -1,14 +1,14 @@
 """Where a run's Fast DDS discovery server listens, and how a process joins it (runner, workers, tools).
 
-A multi-process run on one host with ``--discovery server`` has its participants discover each other through one
-discovery server (``fishuav_swarm.launch.discovery``) instead of Fast DDS's simple discovery, where every
-participant announces every endpoint to every other one. The server of a run in ``ROS_DOMAIN_ID`` d listens on
-loopback UDP port :func:`server_port` (``6600 + d``), so a tool started in another shell with the same
-``ROS_DOMAIN_ID`` finds it without being told (:func:`inspection_environment`). That range is below every port
-Fast DDS opens by itself: the RTPS ports start at 7400 for domain 0, and each live participant on the host holds
-one UDP port from 7000 up (7000, 7001, ... host-wide, across domains: Fast DDS's reservation of its participant
-id), so a server on ``7000 + d`` could not start once d other participants were up. The kernel's ephemeral ports
-start far above (32768).
+A multi-process run on one host with ``--discovery server`` (the node layout's default) has its participants
+discover each other through one discovery server (``fishuav_swarm.launch.discovery``) instead of Fast DDS's simple
+discovery, where every participant announces every endpoint to every other one. The server of a run in
+``ROS_DOMAIN_ID`` d listens on loopback UDP port :func:`server_port` (``6600 + d``), so a tool started in another
+shell with the same ``ROS_DOMAIN_ID`` finds it without being told (:func:`inspection_environment`). That range is
+below every port Fast DDS opens by itself: the RTPS ports start at 7400 for domain 0, and each live participant on
+the host holds one UDP port from 7000 up (7000, 7001, ... host-wide, across domains: Fast DDS's reservation of its
+participant id), so a server on ``7000 + d`` could not start once d other participants were up. The kernel's
+ephemeral ports start far above (32768).
 
 Roles (Fast DDS reads both variables when a participant is created):
 

@@ -74,10 +74,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--spawn", choices=("fork", "exec"), default="fork",
                         help="ros engine: fork the workers from one pre-imported, JIT-warmed zygote (shares memory, "
                              "starts fast) or start each as a fresh interpreter")
-    parser.add_argument("--discovery", choices=("simple", "server"), default="simple",
-                        help="ros engine, one host: how the participants find each other; server: through a Fast "
-                             "DDS discovery server on 127.0.0.1:6600+ROS_DOMAIN_ID (the agent and node layouts "
-                             "start several times faster; see docs/performance.md for its known failure)")
+    parser.add_argument("--discovery", choices=("auto", "simple", "server"), default="auto",
+                        help="ros engine: how the participants find each other; server: through a Fast DDS "
+                             "discovery server on 127.0.0.1:6600+ROS_DOMAIN_ID (one host; the node layout starts "
+                             "4-5x faster); simple: Fast DDS's own; auto: server for the node layout on one host, "
+                             "simple otherwise")
     parser.add_argument("--rtf", type=float, default=0.0,
                         help="ros engine: pace the clock to at most this many times real time (0 = as fast as "
                              "it goes)")
@@ -177,7 +178,7 @@ def fly(args: argparse.Namespace, config: RunConfig, out_dir: Path | None, durat
                        show_progress=not args.quiet, rtf=args.rtf, domain_id=args.domain_id,
                        barrier_timeout=args.barrier_timeout, foxglove_port=args.foxglove,
                        record=not args.no_record, part=args.part, spawn=args.spawn,
-                       discovery_request=getattr(args, "discovery", "simple"))
+                       discovery_request=getattr(args, "discovery", "auto"))
     finally:
         if previous is None:
             os.environ.pop(LOG_LEVEL_ENV, None)

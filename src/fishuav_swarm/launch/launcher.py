@@ -58,7 +58,7 @@ from fishuav_swarm.launch.worker import TEARDOWN_GRACE, WORLD_TIMEOUT, WorldWatc
 from fishuav_swarm.outputs import write_summary
 
 LAYOUTS = ("packed", "agent", "node", "single")
-DISCOVERY_MODES = ("simple", "server")  # the first is the default
+DISCOVERY_MODES = ("auto", "simple", "server")  # the first is the default
 DISCOVERY_SERVER_READY_TIMEOUT = 30.0  # s (wall): the server's import and participant, on a loaded machine
 PROFILE_THRESHOLD = 32  # processes beyond which localhost discovery needs a wider peer range
 FASTDDS_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
@@ -260,19 +260,24 @@ def ros_environment(domain_id: int, processes: int, scratch: Path, part: Part | 
 def discovery_mode(requested: str, layout: str, part: Part | None = None) -> str:
     """``"simple"`` or ``"server"``: how the participants of a run discover each other.
 
-    ``simple`` (the default) is Fast DDS's own: every participant announces every endpoint to every other one,
-    which at the node layout's 56 participants (N = 27) took 40-60 s here. ``server`` gives a one-host
-    run a discovery server (:class:`DiscoveryServer`): start-up about 12 s at N = 27 in the node layout, but 5 of 40
-    such runs went wrong (an agent whose diffusion node never exchanged, or discovery that never completed:
-    docs/performance.md, "Start-up with a discovery server"), so it is not the default. The single layout (one
-    participant) always runs simple; a multi-host part cannot have a server (the other hosts find each other by
-    multicast or static peers). Raises ValueError for a mode that cannot apply.
+    ``simple`` is Fast DDS's own: every participant announces every endpoint to every other one, which at the
+    node layout's 56 participants (N = 27) took 40-60 s here. ``server`` gives a one-host run a discovery server
+    (:class:`DiscoveryServer`): each worker learns only the endpoints of its own topics; the node layout starts in
+    ~10 s at N = 27 (over loopback UDP, :func:`shared_memory_wanted`). ``auto`` (the default) is ``server`` for
+    the node layout on one host and ``simple`` otherwise (the agent layout starts in 5-10 s either way; packed
+    has 3 participants). The single layout (one participant) always runs simple; a multi-host part cannot have
+    a server (the other hosts find each other by multicast or static peers). Raises ValueError for a mode that
+    cannot apply. Measurements: docs/performance.md, "Shared memory and the discovery server".
     """
     if requested not in DISCOVERY_MODES:
         raise ValueError(f"discovery must be one of {DISCOVERY_MODES}, got {requested!r}")
     if requested == "server" and part is not None:
         raise ValueError("a multi-host part uses simple discovery (--discovery simple)")
-    return "simple" if layout == "single" else requested
+    if layout == "single":
+        return "simple"
+    if requested == "auto":
+        return "server" if layout == "node" and part is None else "simple"
+    return requested
 
 
 class DiscoveryServer:
@@ -576,7 +581,7 @@ def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packe
             out_dir: str | Path | None = None, show_progress: bool = False, rtf: float = 0.0,
             domain_id: int | None = None, barrier_timeout: float = 10.0, startup_timeout: float = 120.0,
             workers: int | None = None, foxglove_port: int | None = None, record: bool = True,
-            part: Part | None = None, spawn: str = "fork", discovery_request: str = "simple") -> dict:
+            part: Part | None = None, spawn: str = "fork", discovery_request: str = "auto") -> dict:
     """Run the mission as a ROS 2 graph in ``layout``; returns the summary (also written to ``out_dir``).
 
     ``discovery_request`` (:data:`DISCOVERY_MODES`): see :func:`discovery_mode`; the single layout (one
