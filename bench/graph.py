@@ -67,10 +67,10 @@ from typing import Any
 
 REPO = Path(__file__).resolve().parents[1]
 LAYOUTS = ("packed", "packed-norecord", "agent", "agent-exec", "agent-server", "node", "node-exec", "node-server",
-           "single")
+           "node-simple", "single")
 # "-norecord": the same without the bag; "-exec": workers started as fresh interpreters instead of forked from the
-# warmed-up zygote (--spawn exec); "-server": a Fast DDS discovery server instead of simple discovery
-# (--discovery server)
+# warmed-up zygote (--spawn exec); "-server" / "-simple": a Fast DDS discovery server / simple discovery instead of
+# the layout's default (--discovery auto: a server for node, simple for the others)
 RTF_GOALS = {"packed": 15.0, "agent": 8.0, "node": 3.0}
 STARTUP_GOAL_S = 10.0
 RSS_GOALS_BYTES = {"agent": 2 * 1024**3}
@@ -313,7 +313,7 @@ def run_layout(layout: str, duration: float, domain: int, timeout: float, stderr
            "evade", "--n", str(n), "--vehicle", "dynamic", "--duration", f"{duration:g}", "--out", str(out_dir),
            "--quiet", "--no-plot", "--domain-id", str(domain)] + (["--no-record"] if variant == "norecord" else []) + (
                ["--spawn", "exec"] if variant == "exec" else []) + (
-               ["--discovery", "server"] if variant == "server" else [])
+               ["--discovery", variant] if variant in ("server", "simple") else [])
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     env["PYTHONPATH"] = os.pathsep.join(p for p in (str(REPO / "src"), env.get("PYTHONPATH")) if p)
     workers_before, shm_before, udp_before = pgrep(WORKER_PATTERN), shm_entries(), udp_counters()
