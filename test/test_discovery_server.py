@@ -59,7 +59,7 @@ def test_a_server_by_default_for_the_node_layout_on_one_host_and_never_for_one_p
 
 @pytest.mark.parametrize(("mode", "layout", "env", "expected"), [
     ("server", "node", {}, False),  # the start-up load breaks Fast DDS's shared-memory port locks
-    ("server", "agent", {}, True),
+    ("server", "agent", {}, False),
     ("server", "packed", {}, True),
     ("simple", "node", {}, True),
     ("server", "node", {"FISHUAV_SHARED_MEMORY": "1"}, True),
@@ -67,7 +67,7 @@ def test_a_server_by_default_for_the_node_layout_on_one_host_and_never_for_one_p
     ("simple", "packed", {"FASTDDS_BUILTIN_TRANSPORTS": "UDPv4"}, False),
     ("server", "node", {"FASTDDS_BUILTIN_TRANSPORTS": "UDPv4", "FISHUAV_SHARED_MEMORY": "1"}, False),
 ])
-def test_shared_memory_is_left_out_only_for_the_node_layout_through_a_server(mode, layout, env, expected,
+def test_shared_memory_is_left_out_for_the_agent_and_node_layouts_through_a_server(mode, layout, env, expected,
                                                                                monkeypatch):
     for name in ("FISHUAV_SHARED_MEMORY", "FASTDDS_BUILTIN_TRANSPORTS"):
         monkeypatch.delenv(name, raising=False)
@@ -86,8 +86,36 @@ def test_without_shared_memory_even_a_small_run_gets_a_udp_only_profile(tmp_path
     monkeypatch.delenv("FASTDDS_BUILTIN_TRANSPORTS", raising=False)
     assert "FASTDDS_DEFAULT_PROFILES_FILE" not in launcher.ros_environment(5, 10, tmp_path, fleet=4)
     env = launcher.ros_environment(5, 10, tmp_path, fleet=4, shared_memory=False)
-    profile = Path(env["FASTDDS_DEFAULT_PROFILES_FILE"]).read_text()
-    assert "UDPv4" in profile and "SHM" not in profile and "<useBuiltinTransports>false" in profile
+    profile = ET.fromstring(Path(env["FASTDDS_DEFAULT_PROFILES_FILE"]).read_text())
+    ns = {"dds": "http://www.eprosima.com"}
+    transports = profile.findall("dds:profiles/dds:transport_descriptors/dds:transport_descriptor", ns)
+    assert [t.findtext("dds:type", namespaces=ns) for t in transports] == ["UDPv4"]
+    assert [a.text for a in transports[0].findall("dds:interfaceWhiteList/dds:address", ns)] == ["127.0.0.1"]
+    assert profile.findtext("dds:profiles/dds:participant/dds:rtps/dds:useBuiltinTransports", namespaces=ns) == "false"
+    # rmw_fastrtps's LOCALHOST range would add its own shared-memory transport: the profile decides instead
+    assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SYSTEM_DEFAULT"
+
+
+def test_a_node_layout_worker_through_the_server_has_no_shared_memory_transport(tmp_path, monkeypatch):
+    """What a worker's participant really gets from that environment: no Fast DDS shared-memory thread, and
+    sockets on 127.0.0.1 alone (a participant with the LOCALHOST range gets both, whatever its profile says)."""
+    for name in ("FISHUAV_SHARED_MEMORY", "FASTDDS_BUILTIN_TRANSPORTS"):
+        monkeypatch.delenv(name, raising=False)
+    env = launcher.ros_environment(DOMAIN, 10, tmp_path, fleet=4,
+                                   shared_memory=launcher.shared_memory_wanted("server", "node"))
+    probe = ("import os, time, rclpy; rclpy.init(); n = rclpy.create_node('transport_probe'); time.sleep(1.0); "
+             "tasks = os.listdir('/proc/self/task'); "
+             "print(' '.join(open(f'/proc/self/task/{t}/comm').read().strip() for t in tasks))")
+    child = dict(os.environ, **env, **discovery.client_environment(DOMAIN))
+    threads = subprocess.run([sys.executable, "-c", probe], env=child, capture_output=True, text=True, timeout=60,
+                             check=True).stdout.split()
+    assert any(t.startswith("dds.udp") for t in threads), threads
+    assert not any(t.startswith("dds.shm") for t in threads), threads
+    child_simple = dict(os.environ, **launcher.ros_environment(DOMAIN, 10, tmp_path / "simple", fleet=4))
+    (tmp_path / "simple").mkdir(exist_ok=True)
+    threads = subprocess.run([sys.executable, "-c", probe], env=child_simple, capture_output=True, text=True,
+                             timeout=60, check=True).stdout.split()
+    assert any(t.startswith("dds.shm") for t in threads), threads  # the check above can fail
 
 
 def test_a_server_cannot_serve_a_multi_host_part_and_unknown_modes_are_refused():

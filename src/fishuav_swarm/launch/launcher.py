@@ -131,14 +131,20 @@ def needs_profile(processes: int, fleet: int, part: Part | None) -> bool:
     return processes > PROFILE_THRESHOLD or part is not None or shm_sizing(fleet) is not None
 
 
-def fastdds_profile(processes: int, *, multi_host: bool, shared_memory: bool, fleet: int = 0) -> str:
+LOOPBACK_UDP = ("\n        <interfaceWhiteList>\n          <address>127.0.0.1</address>\n"
+                "        </interfaceWhiteList>")
+
+
+def fastdds_profile(processes: int, *, multi_host: bool, shared_memory: bool, fleet: int = 0,
+                    loopback_only: bool = False) -> str:
     """The Fast DDS XML profile of a run (UDPv4 and, unless disabled, shared memory sized to the fleet)."""
     shm_id = "\n          <transport_id>fishuav_shm</transport_id>"
     sizing = shm_sizing(fleet)
     shm = SHM_DESCRIPTOR.format(sizing="" if sizing is None else SHM_SIZING.format(segment=sizing[0],
                                                                                      port_queue=sizing[1]))
     return FASTDDS_PROFILE.format(peers=max(100, 2 * processes + 10),
-                                  udp_extra=MULTI_HOST_UDP if multi_host else "",
+                                  udp_extra=(MULTI_HOST_UDP if multi_host else "") + (LOOPBACK_UDP if loopback_only
+                                                                                       else ""),
                                   shm_descriptor=shm if shared_memory else "",
                                   shm_id=shm_id if shared_memory else "")
 
@@ -204,21 +210,23 @@ def partition(config: RunConfig, layout: str, workers: int | None = None,
 
 
 SHARED_MEMORY_ENV = "FISHUAV_SHARED_MEMORY"  # 1 / 0: force Fast DDS's shared-memory transport on / off
-# Layouts whose runs through a discovery server leave shared memory out (all traffic on loopback UDP). In 2 of 24
-# node-layout runs through the server (N = 27) ~20 participants logged "Failed init_port fastrtps_port<P>:
-# open_and_lock_file failed" during the start-up (55 processes starting at once on 2 cores; Fast DDS's port lock
-# gives up under load, eProsima/Fast-DDS#6117) and the agent whose port it was never got its messages (lost at
-# t = 0.2 s, or the first step never completed); 0 of the 22 others logged one. Over loopback UDP: 0 of 12 such
-# failures, start-up 8.9-14.7 s against 11.6-17.5 s, 1.3-2.1x real time against 1.0-1.9x. The agent layout (29
-# processes, start-up ~5.5 s either way) keeps shared memory: over UDP it flew 2.3-2.4x against 2.7-3.2x; so does
-# packed, whose few processes start without that load and whose bursts need it (N = 243: 0.08x over UDP against
-# 0.23x). docs/performance.md, "Shared memory and the discovery server".
-SERVER_UDP_LAYOUTS = ("node",)
+# Layouts whose runs through a discovery server leave shared memory out (all traffic on loopback UDP). In 2 of 54
+# node-layout runs through the server with shared memory (N = 27) ~20 participants logged "Failed init_port
+# fastrtps_port<P>: open_and_lock_file failed" during the start-up (55 processes starting at once on 2 cores;
+# Fast DDS's port lock gives up under load, eProsima/Fast-DDS#6117) and the agent whose port it was never got its
+# messages (lost at t = 0.2 s, or the first step never completed); none of the 52 others logged one. One agent-layout
+# run of 2 lost agent 23 the same way. Over loopback UDP alone: 0 of 12 node-layout runs failed, start-up 8.0-11.3 s
+# (against 11.6-17.5 s), 1.31-1.88x real time; the agent layout 2 of 2, 4.5-4.9 s, 2.87-3.41x (against 5.8-6.6 s,
+# 0.43-2.77x). Packed keeps shared memory: 3 processes start without that load, and its sensing bursts at large N
+# needed its sized segments. rmw_fastrtps's LOCALHOST range always adds its own shared-memory transport, so UDP alone
+# takes the SYSTEM_DEFAULT range and a profile whose one transport is UDP on 127.0.0.1 (ros_environment).
+# docs/performance.md, "Shared memory and the discovery server".
+SERVER_UDP_LAYOUTS = ("agent", "node")
 
 
 def shared_memory_wanted(mode: str, layout: str) -> bool:
     """Whether a run's participants use Fast DDS's shared-memory transport (beside UDP): not through a discovery
-    server in the node layout (:data:`SERVER_UDP_LAYOUTS`), else yes; ``$FISHUAV_SHARED_MEMORY`` (1 or
+    server in the agent and node layouts (:data:`SERVER_UDP_LAYOUTS`), else yes; ``$FISHUAV_SHARED_MEMORY`` (1 or
     0) decides instead when set; ``FASTDDS_BUILTIN_TRANSPORTS=UDPv4`` always means UDP only."""
     if os.environ.get("FASTDDS_BUILTIN_TRANSPORTS", "").upper() == "UDPV4":
         return False
@@ -251,9 +259,13 @@ def ros_environment(domain_id: int, processes: int, scratch: Path, part: Part | 
     if needs_profile(processes, fleet, part) or not shared_memory:
         profile = scratch / "fastdds_profile.xml"
         profile.write_text(fastdds_profile(processes, multi_host=part is not None, shared_memory=not udp_only,
-                                           fleet=fleet))
+                                           fleet=fleet, loopback_only=not shared_memory and part is None))
         env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(profile)
         env["FASTDDS_DEFAULT_PROFILES_FILE"] = str(profile)
+    if not shared_memory and part is None:
+        # rmw_fastrtps's LOCALHOST range replaces the profile's transports with its own shared memory + UDP:
+        # the range is left to the profile, whose only transport is UDP on 127.0.0.1 (nothing leaves loopback)
+        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SYSTEM_DEFAULT"
     return env
 
 
