@@ -85,7 +85,10 @@ def test_a_bad_shared_memory_switch_is_refused_naming_it(monkeypatch):
 def test_without_shared_memory_even_a_small_run_gets_a_udp_only_profile(tmp_path, monkeypatch):
     monkeypatch.delenv("FASTDDS_BUILTIN_TRANSPORTS", raising=False)
     assert "FASTDDS_DEFAULT_PROFILES_FILE" not in launcher.ros_environment(5, 10, tmp_path, fleet=4)
-    env = launcher.ros_environment(5, 10, tmp_path, fleet=4, shared_memory=False)
+    # simple discovery keeps the LOCALHOST range: its participants find each other through its localhost peers
+    simple = launcher.ros_environment(5, 10, tmp_path, fleet=4, shared_memory=False)
+    assert simple["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+    env = launcher.ros_environment(5, 10, tmp_path, fleet=4, shared_memory=False, server=True)
     profile = ET.fromstring(Path(env["FASTDDS_DEFAULT_PROFILES_FILE"]).read_text())
     ns = {"dds": "http://www.eprosima.com"}
     transports = profile.findall("dds:profiles/dds:transport_descriptors/dds:transport_descriptor", ns)
@@ -102,7 +105,7 @@ def test_a_node_layout_worker_through_the_server_has_no_shared_memory_transport(
     for name in ("FISHUAV_SHARED_MEMORY", "FASTDDS_BUILTIN_TRANSPORTS"):
         monkeypatch.delenv(name, raising=False)
     env = launcher.ros_environment(DOMAIN, 10, tmp_path, fleet=4,
-                                   shared_memory=launcher.shared_memory_wanted("server", "node"))
+                                   shared_memory=launcher.shared_memory_wanted("server", "node"), server=True)
     probe = ("import os, time, rclpy; rclpy.init(); n = rclpy.create_node('transport_probe'); time.sleep(1.0); "
              "tasks = os.listdir('/proc/self/task'); "
              "print(' '.join(open(f'/proc/self/task/{t}/comm').read().strip() for t in tasks))")

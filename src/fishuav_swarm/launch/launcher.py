@@ -239,16 +239,17 @@ def shared_memory_wanted(mode: str, layout: str) -> bool:
 
 
 def ros_environment(domain_id: int, processes: int, scratch: Path, part: Part | None = None,
-                    fleet: int = 0, shared_memory: bool = True) -> dict[str, str]:
+                    fleet: int = 0, shared_memory: bool = True, server: bool = False) -> dict[str, str]:
     """The environment every process of the run shares (domain, discovery range, Fast DDS profile).
 
     A profile (see :func:`needs_profile`) sizes the shared-memory transport to a ``fleet`` above 32 and, past 32
     processes, widens the localhost peer range. One host: localhost-only discovery. A multi-host part: the
     subnet (multicast), or with static peers localhost plus exactly those peers (``ROS_STATIC_PEERS``), nothing
     else; its profile makes UDP sends non-blocking. ``FASTDDS_BUILTIN_TRANSPORTS=UDPv4`` in the environment
-    keeps shared memory out of the profile too (all traffic on UDP, e.g. network namespaces sharing one
-    ``/dev/shm``), and so does ``shared_memory=False`` (:func:`shared_memory_wanted`), which always writes a
-    profile (UDP only).
+    keeps shared memory out of the profile too, and so does ``shared_memory=False`` (:func:`shared_memory_wanted`),
+    which always writes a profile. With the LOCALHOST range rmw_fastrtps adds its own shared-memory transport to
+    any profile, so only a run through a discovery server (``server``: its clients need no multicast) really goes
+    without it: the range is left to the profile (SYSTEM_DEFAULT), whose one transport is UDP on 127.0.0.1.
     """
     discovery = "LOCALHOST" if part is None or part.peers else "SUBNET"
     env = {"ROS_DOMAIN_ID": str(domain_id), "ROS_AUTOMATIC_DISCOVERY_RANGE": discovery,
@@ -256,15 +257,16 @@ def ros_environment(domain_id: int, processes: int, scratch: Path, part: Part | 
     if part is not None and part.peers:
         env["ROS_STATIC_PEERS"] = ";".join(part.peers)
     udp_only = not shared_memory or os.environ.get("FASTDDS_BUILTIN_TRANSPORTS", "").upper() == "UDPV4"
+    loopback_udp = not shared_memory and server and part is None
     if needs_profile(processes, fleet, part) or not shared_memory:
         profile = scratch / "fastdds_profile.xml"
         profile.write_text(fastdds_profile(processes, multi_host=part is not None, shared_memory=not udp_only,
-                                           fleet=fleet, loopback_only=not shared_memory and part is None))
+                                           fleet=fleet, loopback_only=loopback_udp))
         env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(profile)
         env["FASTDDS_DEFAULT_PROFILES_FILE"] = str(profile)
-    if not shared_memory and part is None:
-        # rmw_fastrtps's LOCALHOST range replaces the profile's transports with its own shared memory + UDP:
-        # the range is left to the profile, whose only transport is UDP on 127.0.0.1 (nothing leaves loopback)
+    if loopback_udp:
+        # rmw_fastrtps's LOCALHOST range adds its own shared memory + UDP to the profile's transports: the range
+        # is left to the profile, whose only transport is UDP on 127.0.0.1 (nothing leaves loopback)
         env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SYSTEM_DEFAULT"
     return env
 
@@ -615,7 +617,7 @@ def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packe
     with tempfile.TemporaryDirectory(prefix="fishuav-") as scratch_dir:
         scratch = Path(scratch_dir)
         env = ros_environment(domain, len(groups) + 1, scratch, part, fleet=config.swarm.n,
-                              shared_memory=shared_memory)
+                              shared_memory=shared_memory, server=mode == "server")
         os.environ.update(env)  # this process (the world) joins the same domain
         if layout == "single":
             summary, _, _ = run_single(config, vehicle=vehicle, duration=duration, out_dir=out_dir,
