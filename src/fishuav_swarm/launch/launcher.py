@@ -245,9 +245,9 @@ def ros_environment(domain_id: int, processes: int, scratch: Path, part: Part | 
     A profile (see :func:`needs_profile`) sizes the shared-memory transport to a ``fleet`` above 32 and, past 32
     processes, widens the localhost peer range. One host: localhost-only discovery. A multi-host part: the
     subnet (multicast), or with static peers localhost plus exactly those peers (``ROS_STATIC_PEERS``), nothing
-    else; its profile makes UDP sends non-blocking. ``FASTDDS_BUILTIN_TRANSPORTS=UDPv4`` in the environment
-    keeps shared memory out of the profile too, and so does ``shared_memory=False`` (:func:`shared_memory_wanted`),
-    which always writes a profile. With the LOCALHOST range rmw_fastrtps adds its own shared-memory transport to
+    else; its profile makes UDP sends non-blocking. ``shared_memory=False`` (:func:`shared_memory_wanted`, which
+    reads ``FASTDDS_BUILTIN_TRANSPORTS=UDPv4`` and ``FISHUAV_SHARED_MEMORY``) keeps shared memory out of the
+    profile and always writes one. With the LOCALHOST range rmw_fastrtps adds its own shared-memory transport to
     any profile, so only a run through a discovery server (``server``: its clients need no multicast) really goes
     without it: the range is left to the profile (SYSTEM_DEFAULT), whose one transport is UDP on 127.0.0.1.
     """
@@ -256,11 +256,10 @@ def ros_environment(domain_id: int, processes: int, scratch: Path, part: Part | 
            "RMW_IMPLEMENTATION": "rmw_fastrtps_cpp"}
     if part is not None and part.peers:
         env["ROS_STATIC_PEERS"] = ";".join(part.peers)
-    udp_only = not shared_memory or os.environ.get("FASTDDS_BUILTIN_TRANSPORTS", "").upper() == "UDPV4"
     loopback_udp = not shared_memory and server and part is None
     if needs_profile(processes, fleet, part) or not shared_memory:
         profile = scratch / "fastdds_profile.xml"
-        profile.write_text(fastdds_profile(processes, multi_host=part is not None, shared_memory=not udp_only,
+        profile.write_text(fastdds_profile(processes, multi_host=part is not None, shared_memory=shared_memory,
                                            fleet=fleet, loopback_only=loopback_udp))
         env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(profile)
         env["FASTDDS_DEFAULT_PROFILES_FILE"] = str(profile)
@@ -619,6 +618,9 @@ def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packe
         env = ros_environment(domain, len(groups) + 1, scratch, part, fleet=config.swarm.n,
                               shared_memory=shared_memory, server=mode == "server")
         os.environ.update(env)  # this process (the world) joins the same domain
+        # rmw_fastrtps's LOCALHOST range adds shared memory to any profile (ros_environment)
+        udp_alone = not shared_memory and env["ROS_AUTOMATIC_DISCOVERY_RANGE"] != "LOCALHOST"
+        transport = "udp" if udp_alone else "shm+udp"
         if layout == "single":
             summary, _, _ = run_single(config, vehicle=vehicle, duration=duration, out_dir=out_dir,
                                        show_progress=show_progress, rtf=rtf, barrier_timeout=barrier_timeout,
@@ -667,7 +669,7 @@ def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packe
             except KeyboardInterrupt:
                 world.finish(interrupted=True)
             summary = dict(world.summary, layout=layout, processes=len(procs) + 1, startup_s=world.startup_s,
-                           discovery=mode, transport="shm+udp" if shared_memory else "udp")
+                           discovery=mode, transport=transport)
             if part is not None:
                 summary.update(part=part.label(), hosts=part.count)
             if out_dir is not None:
@@ -803,7 +805,8 @@ def run_remote_part(config: RunConfig, part: Part, *, vehicle: str, layout: str,
     groups = partition(config, layout, workers, part)
     with tempfile.TemporaryDirectory(prefix="fishuav-") as scratch_dir:
         scratch = Path(scratch_dir)
-        env = ros_environment(domain, len(groups) + 1, scratch, part, fleet=config.swarm.n)
+        env = ros_environment(domain, len(groups) + 1, scratch, part, fleet=config.swarm.n,
+                              shared_memory=shared_memory_wanted("simple", layout))
         os.environ.update(env)
         config_file = scratch / "config.yaml"
         config_file.write_text(config.to_ros_params_yaml())
