@@ -64,3 +64,24 @@ def test_an_ignored_signal_stays_ignored_and_a_default_one_still_ends_the_proces
     """)
     result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
     assert result.returncode == -signal.SIGTERM and "not reached" not in result.stdout
+
+
+def test_sigint_inside_a_held_block_is_raised_at_its_end_not_inside_it():
+    completed = []
+    with pytest.raises(KeyboardInterrupt), DeferredSignals() as signals:
+        for step in range(3):
+            with signals.holding():
+                if step == 1:
+                    os.kill(os.getpid(), signal.SIGINT)
+                completed.append(sum(range(10_000)) > 0)  # Python runs on inside the block
+    assert completed == [True, True]  # step 1 finished, step 2 never began
+
+
+def test_a_signal_held_over_a_block_that_raised_acts_once_the_raise_is_handled():
+    with pytest.raises(KeyboardInterrupt), DeferredSignals() as signals:
+        try:
+            with signals.holding():
+                os.kill(os.getpid(), signal.SIGINT)
+                raise ValueError("the block's own failure")
+        except ValueError:
+            pass  # handled: the context's end delivers the held Ctrl-C

@@ -175,3 +175,27 @@ def test_one_liar_drags_plain_atc_but_not_the_resilient_combine():
     assert plain.mean() > 2.5
     assert gated.mean() < 2.0 and gated.mean() < 1.1 * truthful.mean()
     assert honest_target_error(-1, resilient=True)[50:].mean() < 1.1 * truthful.mean()  # no cost without a liar
+
+
+def test_a_ctrl_c_during_a_step_ends_the_run_after_that_step_with_its_outputs(tmp_path, monkeypatch):
+    """SIGINT inside a step (a numba kernel may be calling into Python then) waits for the step's end: the run
+    stops interrupted with every step it took written, instead of an exception from inside the kernel."""
+    import csv
+    import os
+    import signal
+
+    from fishuav_swarm.engine.reference import run_reference
+
+    config = load_config("evade", overrides={"swarm": {"n": 6}})
+    original = ReferenceEngine.step
+
+    def step_with_a_ctrl_c(self):
+        if self.step_index == 4:
+            os.kill(os.getpid(), signal.SIGINT)
+        return original(self)  # Python goes on running inside the step after the signal
+
+    monkeypatch.setattr(ReferenceEngine, "step", step_with_a_ctrl_c)
+    summary = run_reference(config, duration=5.0, out_dir=tmp_path, show_progress=False, record=False)
+    assert summary["interrupted"] and summary["steps"] == 5
+    with open(tmp_path / "metrics.csv") as handle:
+        assert len(list(csv.DictReader(handle))) == 5

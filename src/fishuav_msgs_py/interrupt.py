@@ -5,8 +5,10 @@ does not arrive as that exception: pybind11 turns it into ``RuntimeError: Unable
 to Python object`` in the spinning thread, or the executor logs it as a FATAL callback exception (seen in CI: an
 interrupted runner exited with 1 instead of 130). Inside ``with DeferredSignals() as signals:``,
 ``signals.spin_once(executor, t)`` holds SIGINT and SIGTERM while the executor runs and hands them to the handlers
-that were in place as soon as it returns; outside a spin they act at once. Every program keeps its own meaning of
-a signal, delivered at a safe point.
+that were in place as soon as it returns; outside a spin they act at once. ``with signals.holding():`` does the
+same for any block: the reference engine holds them over each step, because a ``KeyboardInterrupt`` raised
+inside a numba kernel's call into Python comes out as ``SystemError`` (seen in CI: a Ctrl-C'd reference run
+exited 1 instead of 130). Every program keeps its own meaning of a signal, delivered at a safe point.
 
 :func:`call_within` bounds a DDS call that may never return (Fast DDS blocked on a killed peer's shared memory):
 the caller goes on after the timeout and the call is left to a daemon thread.
@@ -14,16 +16,17 @@ the caller goes on after the timeout and the call is left to a daemon thread.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 class DeferredSignals:
-    """A context manager: stop signals that land during :meth:`spin_once` wait for it to return."""
+    """A context manager: stop signals that land during :meth:`spin_once` or :meth:`holding` wait for its end."""
 
     def __init__(self) -> None:
         self._previous: dict[int, object] = {}
@@ -39,6 +42,8 @@ class DeferredSignals:
         return self
 
     def __exit__(self, *exc: object) -> None:
+        if exc[0] is None:  # a signal held over a block that raised, and the raise was handled: act now
+            self._deliver_held()
         for num, handler in self._previous.items():
             signal.signal(num, handler)
         self._previous = {}
@@ -49,13 +54,25 @@ class DeferredSignals:
         else:
             _deliver(signum, self._previous.get(signum, signal.SIG_DFL))
 
-    def spin_once(self, executor, timeout_sec: float) -> None:
-        """``executor.spin_once(timeout_sec=...)``, then whatever stop signal arrived meanwhile."""
+    @contextlib.contextmanager
+    def holding(self) -> Iterator[None]:
+        """Stop signals that land inside the block wait for its end, then act as their handlers would.
+
+        A block that raises keeps its exception; what it held acts at the next block's end, or when the context
+        ends without an exception."""
         self._spinning = True
         try:
-            executor.spin_once(timeout_sec=timeout_sec)
+            yield
         finally:
             self._spinning = False
+        self._deliver_held()
+
+    def spin_once(self, executor, timeout_sec: float) -> None:
+        """``executor.spin_once(timeout_sec=...)``, then whatever stop signal arrived meanwhile."""
+        with self.holding():
+            executor.spin_once(timeout_sec=timeout_sec)
+
+    def _deliver_held(self) -> None:
         if self._held:
             held, self._held = dict.fromkeys(self._held), []
             for num in held:

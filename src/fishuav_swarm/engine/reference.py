@@ -20,6 +20,7 @@ from fishuav_attacker.core import chase
 from fishuav_dynamics import KinematicBatch, VehicleBatch
 from fishuav_dynamics.core.wind import WindModel
 from fishuav_msgs_py.codecs import odometry_velocity
+from fishuav_msgs_py.interrupt import DeferredSignals
 from fishuav_swarm.config import RunConfig, check_vehicle_kind
 from fishuav_swarm.core import agent, graph, lattice, rng, target, world
 from fishuav_swarm.outputs import RunWriter, fork_is_safe
@@ -310,6 +311,24 @@ def _bag_state_oracle(engine: ReferenceEngine, bag, attacker_velocity: np.ndarra
     bag.write_state(engine.t, ids, engine.vehicles.take(ids).world(), attacker)
 
 
+def _step_and_record(engine: ReferenceEngine, writer: RunWriter | None, bag, progress: Progress | None,
+                     metrics_rows: list[dict[str, float]]) -> None:
+    """One step of :func:`run_reference` with its outputs: metrics row, CSV rows, bag messages, progress line."""
+    record_ = engine.step()
+    metrics_rows.append(record_.metrics)
+    if writer:
+        _write_record(writer, record_, capture_counts(engine.capture_attackers, engine.k))
+    if bag:
+        bag.write_decisions(record_.t, record_.ids, record_.commands, record_.positions, record_.zone,
+                            record_.adjacency, record_.w_food,
+                            record_.w_attacker if engine.has_attacker else None, record_.attacker_position,
+                            engine.fleet_wind(record_.step), record_.target, edges=record_.edges())
+        _bag_state(engine, bag, engine.attacker_velocities)
+    if progress:
+        progress.update(engine.t, {z: int(record_.metrics[f"zone_{z}"]) for z in (1, 2, 3, 4)},
+                        len(engine.captures), int(engine.alive.sum()))
+
+
 def run_reference(config: RunConfig, *, vehicle: str = "dynamic", duration: float | None = None,
                   out_dir: str | Path | None = None, show_progress: bool = True, record: bool = True) -> dict:
     """Fly until the end test or ``duration`` (default T_max); stream outputs to ``out_dir`` if given.
@@ -337,25 +356,15 @@ def run_reference(config: RunConfig, *, vehicle: str = "dynamic", duration: floa
     threads = _one_vehicle_thread(bag)
     start = time.perf_counter()
     try:
-        for _ in range(n_steps):
-            record_ = engine.step()
-            metrics_rows.append(record_.metrics)
-            if writer:
-                _write_record(writer, record_, capture_counts(engine.capture_attackers, engine.k))
-            if bag:
-                bag.write_decisions(record_.t, record_.ids, record_.commands, record_.positions, record_.zone,
-                                    record_.adjacency, record_.w_food,
-                                    record_.w_attacker if engine.has_attacker else None, record_.attacker_position,
-                                    engine.fleet_wind(record_.step), record_.target, edges=record_.edges())
-                _bag_state(engine, bag, engine.attacker_velocities)
-            if progress:
-                progress.update(engine.t, {z: int(record_.metrics[f"zone_{z}"]) for z in (1, 2, 3, 4)},
-                                len(engine.captures), int(engine.alive.sum()))
-            if engine.reached():
-                reach_time = engine.t
-                break
-            if not engine.alive.any():
-                break
+        with DeferredSignals() as signals:  # Ctrl-C / SIGTERM between steps, never inside one (numba kernels)
+            for _ in range(n_steps):
+                with signals.holding():
+                    _step_and_record(engine, writer, bag, progress, metrics_rows)
+                if engine.reached():
+                    reach_time = engine.t
+                    break
+                if not engine.alive.any():
+                    break
     except KeyboardInterrupt:
         interrupted = True
     finally:
