@@ -16,11 +16,10 @@ the caller goes on after the timeout and the call is left to a daemon thread.
 
 from __future__ import annotations
 
-import contextlib
 import os
 import signal
 import threading
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
@@ -54,29 +53,53 @@ class DeferredSignals:
         else:
             _deliver(signum, self._previous.get(signum, signal.SIG_DFL))
 
-    @contextlib.contextmanager
-    def holding(self) -> Iterator[None]:
-        """Stop signals that land inside the block wait for its end, then act as their handlers would.
+    def holding(self) -> _Held:
+        """``with signals.holding():`` stop signals that land inside the block wait for its end, then act as their
+        handlers would. A block that raises keeps its exception; what it held acts at the next block's end, or
+        when the context ends without an exception."""
+        return _Held(self)
 
-        A block that raises keeps its exception; what it held acts at the next block's end, or when the context
-        ends without an exception."""
+    def spin_once(self, executor, timeout_sec: float) -> None:
+        """``executor.spin_once(timeout_sec=...)`` (one callback), then whatever stop signal arrived meanwhile."""
         self._spinning = True
         try:
-            yield
+            executor.spin_once(timeout_sec=timeout_sec)
         finally:
             self._spinning = False
         self._deliver_held()
 
-    def spin_once(self, executor, timeout_sec: float) -> None:
-        """``executor.spin_once(timeout_sec=...)``, then whatever stop signal arrived meanwhile."""
-        with self.holding():
-            executor.spin_once(timeout_sec=timeout_sec)
+    def spin_until_complete(self, executor, future, timeout_sec: float) -> None:
+        """``executor.spin_until_future_complete(future, timeout_sec)``: every callback that is ready for up to
+        ``timeout_sec`` (or until ``future`` is done) in one call, then whatever stop signal arrived meanwhile."""
+        self._spinning = True
+        try:
+            executor.spin_until_future_complete(future, timeout_sec=timeout_sec)
+        finally:
+            self._spinning = False
+        self._deliver_held()
 
     def _deliver_held(self) -> None:
         if self._held:
             held, self._held = dict.fromkeys(self._held), []
             for num in held:
                 _deliver(num, self._previous.get(num, signal.SIG_DFL))
+
+
+class _Held:
+    """:meth:`DeferredSignals.holding`'s context manager (a class: cheaper per step than a generator)."""
+
+    __slots__ = ("_signals",)
+
+    def __init__(self, signals: DeferredSignals) -> None:
+        self._signals = signals
+
+    def __enter__(self) -> None:
+        self._signals._spinning = True
+
+    def __exit__(self, kind: object, *exc: object) -> None:
+        self._signals._spinning = False
+        if kind is None:
+            self._signals._deliver_held()
 
 
 def _deliver(signum: int, handler: object) -> None:

@@ -19,6 +19,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.task import Future
 
 from fishuav_attacker.nodes.attacker_node import AttackerNode
 from fishuav_dynamics.nodes.uav_node import UavNode
@@ -195,11 +196,16 @@ def make_world(config: RunConfig, vehicle: str, context: Context, *, duration: f
     return world, recording
 
 
-def spin_until(executor: EventsExecutor, done, timeout_sec: float = 0.05) -> None:
-    """Spin with ``spin_once`` until ``done()`` (EventsExecutor.spin() starves timers in these wheels)."""
+def spin_until(executor: EventsExecutor, done, timeout_sec: float = 0.05, future: Future | None = None) -> None:
+    """Spin until ``done()`` (EventsExecutor.spin() starves timers in these wheels): with ``spin_once``, one
+    callback per check; with a ``future`` that completes when ``done()`` turns true, every callback of up to
+    ``timeout_sec`` per call (``spin_until_future_complete``) and ``done()`` checked between calls."""
     with DeferredSignals() as signals:  # Ctrl-C between callbacks, never inside one
         while not done():
-            signals.spin_once(executor, timeout_sec=timeout_sec)
+            if future is None:
+                signals.spin_once(executor, timeout_sec=timeout_sec)
+            else:
+                signals.spin_until_complete(executor, future, timeout_sec=timeout_sec)
 
 
 def spin_count(executor: EventsExecutor, count: int, timeout_sec: float) -> None:
@@ -235,7 +241,7 @@ def run_single(config: RunConfig, *, vehicle: str = "dynamic", duration: float |
         for node in [world, *nodes] + ([recording.node] if recording else []):
             executor.add_node(node)
         try:
-            spin_until(executor, lambda: world.done)
+            spin_until(executor, lambda: world.done, future=world.finished)
         except (KeyboardInterrupt, ExternalShutdownException):
             world.finish(interrupted=True)
         spin_count(executor, 20, timeout_sec=0.01)  # the done status and the last markers reach the recorder

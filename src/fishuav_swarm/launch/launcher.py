@@ -661,7 +661,7 @@ def run_ros(config: RunConfig, *, vehicle: str = "dynamic", layout: str = "packe
             try:
                 with DeferredSignals() as signals:
                     while not world.done:
-                        signals.spin_once(executor, timeout_sec=0.05)
+                        signals.spin_until_complete(executor, world.finished, timeout_sec=0.05)
                         if world.step == 0:
                             raise_if_a_worker_died(procs)
                             if time.monotonic() - started > startup_timeout:

@@ -20,6 +20,7 @@ import rclpy
 from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
+from rclpy.task import Future
 from std_msgs.msg import Float64MultiArray
 
 from fishuav_dynamics import ConfigError
@@ -37,6 +38,9 @@ def die_with_parent() -> None:
         pass
 
 
+# s (wall): one spin's length. A spin_once per callback cost the packed worker ~6 % of its time in Python (the loop's
+# checks and the signal hold around every one of its ~500 callbacks a tick); the watchdog and signals act between spins
+SPIN_S = 0.1
 WORLD_TIMEOUT = 5.0  # s (wall): a worker whose world vanished (crashed, other host) gives up after this
 
 
@@ -139,13 +143,20 @@ def main(argv: list[str] | None = None) -> int:
         executor = EventsExecutor(context=context)
         for node in nodes:
             executor.add_node(node)
-        nodes[0].create_subscription(Float64MultiArray, names.STATUS,
-                                     lambda msg: done.append(True) if run_is_over(msg) else None,
+        over = Future()  # completed by the world's final status: the spin below returns at once
+
+        def on_status(msg: bytes) -> None:
+            if run_is_over(msg):
+                done.append(True)
+                over.set_result(True)
+
+        nodes[0].create_subscription(Float64MultiArray, names.STATUS, on_status,
                                      qos.STATUS_READER_QOS, raw=True)  # the bytes: no message object per tick
         watchdog = WorldWatchdog(nodes[0], args.world_timeout)
         with DeferredSignals() as signals:  # SIGINT / SIGTERM between callbacks, never inside one
             while not done and context.ok() and not watchdog.world_gone():
-                signals.spin_once(executor, timeout_sec=0.1)
+                # every ready callback for up to SPIN_S in one call into the executor, not one per call
+                signals.spin_until_complete(executor, over, timeout_sec=SPIN_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -26,6 +26,7 @@ from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message, serialize_message
+from rclpy.task import Future
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64MultiArray
 from visualization_msgs.msg import MarkerArray
@@ -136,6 +137,7 @@ class WorldNode(Node):
         self.records: list[dict] = []  # per step: ids, positions, commands (for tests / equivalence)
         self.reach_time: float | None = None
         self.done = False
+        self.finished = Future()  # done when finish() ran: a spin until it returns at once
         self.interrupted = False
         self.summary: dict | None = None
         self.dds_stuck = False  # the done status did not get through DDS in time (see DONE_STATUS_TIMEOUT_S)
@@ -573,6 +575,7 @@ class WorldNode(Node):
                                  lost_agents=self.lost_agents, collisions=self.collisions,
                                  capture_attackers=self.capture_attackers)
         self.summary["rejoined_agents"] = self.rejoined_agents
+        self.finished.set_result(True)
         if self.writer:
             self.writer.write_summary(self.summary)
             self.writer.close()
