@@ -75,3 +75,49 @@ def test_the_zygote_warm_up_covers_what_the_agents_compute(tmp_path):
     cores, vehicle dynamics, attacker) compile nothing more in the nodes than in the reference engine."""
     scope = "fishuav_swarm.core,fishuav_dynamics.core,fishuav_attacker.core"
     assert _new_signatures(tmp_path, every_path=False, scope=scope) == {}
+
+
+TYPE_SUPPORT_SCRIPT = textwrap.dedent("""
+    import json, sys
+    import rclpy
+    from rclpy.context import Context
+    from fishuav_swarm.config import load_config
+    from fishuav_swarm.launch.graph import NodeSpec, make_node
+    from fishuav_swarm.launch.zygote import warm_up_type_support
+
+    if sys.argv[1] == "warm":
+        warm_up_type_support()
+    before = set(sys.modules)
+    context = Context()
+    rclpy.init(context=context)
+    nodes = []
+    for scenario in ("evade", "pack"):  # one attacker (index -1) and a pack (indices 0..)
+        config = load_config(scenario, overrides={"swarm": {"n": 2}})
+        attacker = NodeSpec("attacker", -1 if scenario == "evade" else 0)
+        for spec in (NodeSpec("uav", 0), NodeSpec("diffusion", 0), attacker):
+            for services in (True, False):
+                nodes.append(make_node(spec, config, "dynamic", context, services=services))
+    loaded = sorted(name for name in set(sys.modules) - before
+                    if name.endswith("rosidl_typesupport_c") or name.startswith("rosidl_generator_py"))
+    for node in nodes:
+        node.destroy_node()
+    rclpy.try_shutdown(context=context)
+    print("LOADED " + json.dumps(loaded))
+""")
+
+
+def _type_support_loaded_by_worker_nodes(warm: bool) -> list[str]:
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    result = subprocess.run([sys.executable, "-c", TYPE_SUPPORT_SCRIPT, "warm" if warm else "cold"], cwd=ROOT, env=env,
+                            capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-3000:]
+    line = [line for line in result.stdout.splitlines() if line.startswith("LOADED ")][-1]
+    return json.loads(line[7:])
+
+
+def test_the_zygote_loads_the_type_support_of_every_worker_node():
+    """After ``warm_up_type_support`` (the zygote, before it forks), building every kind of worker node (UAV,
+    diffusion, attacker; services on and off; one attacker and a pack) loads no type support module and no
+    ``rosidl_generator_py``: a forked worker pays none of it. Without the warm-up the same nodes do load them."""
+    assert _type_support_loaded_by_worker_nodes(warm=True) == []
+    assert "rosidl_generator_py" in _type_support_loaded_by_worker_nodes(warm=False)

@@ -49,6 +49,39 @@ def warm_up(every_path: bool = False) -> None:
         _warm_up_bag_odometry()
 
 
+def warm_up_type_support() -> None:
+    """Load the C type support of every message and service type a worker's nodes create, before forking.
+
+    rclpy loads a type's support on its first publisher, subscription or service in a process, and the first load
+    also imports ``rosidl_generator_py`` (its parser, lark): ~85 ms of CPU in every forked worker (66 ms for the
+    first type), ~4.7 CPU-s for the node layout's 55 workers at N = 27, during a start-up that is CPU-bound on
+    two cores. Loaded here once, the workers share it. test/test_warm_up_covers_the_graph.py checks that building
+    every worker node kind loads nothing more.
+    """
+    from diagnostic_msgs.msg import DiagnosticArray  # noqa: PLC0415
+    from geometry_msgs.msg import TwistStamped  # noqa: PLC0415
+    from nav_msgs.msg import Odometry  # noqa: PLC0415
+    from rcl_interfaces.msg import Log, ParameterEvent  # noqa: PLC0415
+    from rcl_interfaces.srv import (  # noqa: PLC0415
+        DescribeParameters,
+        GetParameters,
+        GetParameterTypes,
+        ListParameters,
+        SetParameters,
+        SetParametersAtomically,
+    )
+    from rclpy.type_support import check_for_type_support  # noqa: PLC0415
+    from rosgraph_msgs.msg import Clock  # noqa: PLC0415
+    from std_msgs.msg import Float64MultiArray, UInt64  # noqa: PLC0415
+    from type_description_interfaces.srv import GetTypeDescription  # noqa: PLC0415
+    from visualization_msgs.msg import MarkerArray  # noqa: PLC0415
+
+    for kind in (Odometry, TwistStamped, Float64MultiArray, UInt64, DiagnosticArray, MarkerArray, Clock,
+                 ParameterEvent, Log, DescribeParameters, GetParameters, GetParameterTypes, ListParameters,
+                 SetParameters, SetParametersAtomically, GetTypeDescription):
+        check_for_type_support(kind)
+
+
 def _warm_up_graph_nodes() -> None:
     """What only the graph's nodes call: the UAV node's odometry with body rates (``fleet_frames.world_state``) and
     the world node's metrics row without the reference engine's cached pairs (``world.step_metrics``: separation,
@@ -127,6 +160,7 @@ def serve(request_fd: int, reply_fd: int) -> int:
 
     worker.die_with_parent()
     warm_up()
+    warm_up_type_support()
     replies = os.fdopen(reply_fd, "w", buffering=1, closefd=False)
     requests = os.fdopen(request_fd, "r", closefd=False)
     replies.write("ready\n")
