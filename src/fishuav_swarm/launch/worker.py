@@ -38,8 +38,8 @@ def die_with_parent() -> None:
         pass
 
 
-# s (wall): one spin's length. A spin_once per callback cost the packed worker ~6 % of its time in Python (the loop's
-# checks and the signal hold around every one of its ~500 callbacks a tick); the watchdog and signals act between spins
+# s (wall): one spin's length. With a spin_once per callback (~500 a tick in a packed worker) the loop's checks and the
+# signal hold ran around every one (Context.ok alone 3.4 % of the worker); the watchdog and signals act between spins
 SPIN_S = 0.1
 WORLD_TIMEOUT = 5.0  # s (wall): a worker whose world vanished (crashed, other host) gives up after this
 
