@@ -54,13 +54,19 @@ SCRIPT = textwrap.dedent("""
 """)
 
 
-def _new_signatures(tmp_path: Path, every_path: bool, scope: str = "") -> dict[str, list[str]]:
+def _fresh_interpreter_result(script: str, args: list[str], prefix: str, timeout: float):
+    """Run ``script`` with ``args`` in a fresh interpreter; the JSON of its last stdout line starting ``prefix``."""
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    result = subprocess.run([sys.executable, "-c", SCRIPT, str(tmp_path), "every" if every_path else "zygote", scope],
-                            cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    result = subprocess.run([sys.executable, "-c", script, *args], cwd=ROOT, env=env, capture_output=True, text=True,
+                            timeout=timeout)
     assert result.returncode == 0, result.stderr[-3000:]
-    line = [line for line in result.stdout.splitlines() if line.startswith("NEW ")][-1]
-    return json.loads(line[4:])
+    line = [line for line in result.stdout.splitlines() if line.startswith(prefix)][-1]
+    return json.loads(line[len(prefix):])
+
+
+def _new_signatures(tmp_path: Path, every_path: bool, scope: str = "") -> dict[str, list[str]]:
+    return _fresh_interpreter_result(SCRIPT, [str(tmp_path), "every" if every_path else "zygote", scope], "NEW ",
+                                     timeout=600)
 
 
 @pytest.mark.slow
@@ -107,12 +113,7 @@ TYPE_SUPPORT_SCRIPT = textwrap.dedent("""
 
 
 def _type_support_loaded_by_worker_nodes(warm: bool) -> list[str]:
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    result = subprocess.run([sys.executable, "-c", TYPE_SUPPORT_SCRIPT, "warm" if warm else "cold"], cwd=ROOT, env=env,
-                            capture_output=True, text=True, timeout=300)
-    assert result.returncode == 0, result.stderr[-3000:]
-    line = [line for line in result.stdout.splitlines() if line.startswith("LOADED ")][-1]
-    return json.loads(line[7:])
+    return _fresh_interpreter_result(TYPE_SUPPORT_SCRIPT, ["warm" if warm else "cold"], "LOADED ", timeout=300)
 
 
 def test_the_zygote_loads_the_type_support_of_every_worker_node():

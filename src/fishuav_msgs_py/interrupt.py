@@ -61,22 +61,14 @@ class DeferredSignals:
 
     def spin_once(self, executor, timeout_sec: float) -> None:
         """``executor.spin_once(timeout_sec=...)`` (one callback), then whatever stop signal arrived meanwhile."""
-        self._spinning = True
-        try:
+        with self.holding():
             executor.spin_once(timeout_sec=timeout_sec)
-        finally:
-            self._spinning = False
-        self._deliver_held()
 
     def spin_until_complete(self, executor, future, timeout_sec: float) -> None:
         """``executor.spin_until_future_complete(future, timeout_sec)``: every callback that is ready for up to
         ``timeout_sec`` (or until ``future`` is done) in one call, then whatever stop signal arrived meanwhile."""
-        self._spinning = True
-        try:
+        with self.holding():
             executor.spin_until_future_complete(future, timeout_sec=timeout_sec)
-        finally:
-            self._spinning = False
-        self._deliver_held()
 
     def _deliver_held(self) -> None:
         if self._held:

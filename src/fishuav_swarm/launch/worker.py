@@ -135,7 +135,7 @@ def main(argv: list[str] | None = None) -> int:
     rclpy.init(context=context)
     apply_log_level()
     nodes = []
-    done = []
+    over = Future()  # completed by the world's final status: the spin below returns at once
     try:
         nodes = [make_node(NodeSpec.parse(text), config, args.vehicle, context, barrier_timeout=args.barrier_timeout,
                            services=not args.no_services)
@@ -143,18 +143,16 @@ def main(argv: list[str] | None = None) -> int:
         executor = EventsExecutor(context=context)
         for node in nodes:
             executor.add_node(node)
-        over = Future()  # completed by the world's final status: the spin below returns at once
 
         def on_status(msg: bytes) -> None:
             if run_is_over(msg):
-                done.append(True)
                 over.set_result(True)
 
         nodes[0].create_subscription(Float64MultiArray, names.STATUS, on_status,
                                      qos.STATUS_READER_QOS, raw=True)  # the bytes: no message object per tick
         watchdog = WorldWatchdog(nodes[0], args.world_timeout)
         with DeferredSignals() as signals:  # SIGINT / SIGTERM between callbacks, never inside one
-            while not done and context.ok() and not watchdog.world_gone():
+            while not over.done() and context.ok() and not watchdog.world_gone():
                 # every ready callback for up to SPIN_S in one call into the executor, not one per call
                 signals.spin_until_complete(executor, over, timeout_sec=SPIN_S)
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -164,7 +162,7 @@ def main(argv: list[str] | None = None) -> int:
         # bounded: with the stop signals ignored, a teardown stuck on dead peers would hold the runner forever
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        _hard_exit_later(0 if done else 1)
+        _hard_exit_later(0 if over.done() else 1)
         for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown(context=context)

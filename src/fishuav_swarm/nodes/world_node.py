@@ -136,8 +136,7 @@ class WorldNode(Node):
         self.metrics_rows: list[dict[str, float]] = []
         self.records: list[dict] = []  # per step: ids, positions, commands (for tests / equivalence)
         self.reach_time: float | None = None
-        self.done = False
-        self.finished = Future()  # done when finish() ran: a spin until it returns at once
+        self.finished = Future()  # done once finish() ran (``done``): a spin until it returns at once
         self.interrupted = False
         self.summary: dict | None = None
         self.dds_stuck = False  # the done status did not get through DDS in time (see DONE_STATUS_TIMEOUT_S)
@@ -556,11 +555,17 @@ class WorldNode(Node):
         self._tick_wall = time.monotonic()
 
     # ------------------------------------------------------------------ end
+    @property
+    def done(self) -> bool:
+        """The run is over: :meth:`finish` ran."""
+        return self.finished.done()
+
     def finish(self, interrupted: bool = False, sim_time: float | None = None) -> dict:
         """Stop the clock, tell every node the run is over, write summary.json; idempotent."""
         if self.summary is not None:
             return self.summary
-        self.done, self.interrupted = True, interrupted
+        self.interrupted = interrupted
+        self.finished.set_result(True)
         wall = time.monotonic() - (self._start_wall or time.monotonic())
         alive = np.flatnonzero(self.alive)
         self._publish_done_status(records.encode_cdr(records.STATUS, {"step": self.step, "alive": alive, "done": 1}))
@@ -575,7 +580,6 @@ class WorldNode(Node):
                                  lost_agents=self.lost_agents, collisions=self.collisions,
                                  capture_attackers=self.capture_attackers)
         self.summary["rejoined_agents"] = self.rejoined_agents
-        self.finished.set_result(True)
         if self.writer:
             self.writer.write_summary(self.summary)
             self.writer.close()
